@@ -1,0 +1,52 @@
+//! `hmas check`: validation, constraint (5), the dt bound, LMI (14) and the certificate γ*.
+
+use crate::load;
+use crate::sim::simulate;
+use anyhow::Result;
+use hmas_model::lmi::{certificate, lmi_14, Certificate};
+use hmas_model::stability::dt_bound;
+use std::path::Path;
+
+/// Runs `hmas check FILE`.
+pub fn run(path: &Path) -> Result<()> {
+    let model = load::scenario(path)?;
+    let n = model.agents();
+    println!(
+        "{}: valid — {} agents in {}D, dt = {}, {} ticks, {} formations, {} edges",
+        path.display(),
+        n,
+        model.dim,
+        model.dt,
+        model.ticks,
+        model.formations.len(),
+        model.automaton.edges.len()
+    );
+    println!(
+        "constraint (5): holds — L_a = {} > L_r = {} and φ(s) > 0 for all s ≥ 0 (φ(0) = {:.4})",
+        model.law.l_a,
+        model.law.l_r,
+        model.law.phi0()
+    );
+    println!("dt bound: dt = {} < largest stable dt = {:.6e}", model.dt, dt_bound(&model));
+    let summary = simulate(&model, true);
+    let (phi_bar, gamma) = (summary.phi_bar.min(model.law.phi0()), summary.gamma);
+    println!("measured on a full run: φ̄ = {phi_bar:.6e}, γ_T = {gamma:.6}");
+    let lmi = lmi_14(&model, phi_bar, gamma);
+    let worst = lmi.pairs.iter().max_by(|a, b| a.2.total_cmp(&b.2));
+    let at = worst.map_or(String::new(), |(i, j, _)| format!(" (pair {}–{})", i + 1, j + 1));
+    if lmi.holds {
+        println!("LMI (14): holds — largest eigenvalue {:.6e}{at}", lmi.max_eigenvalue);
+    } else {
+        println!("LMI (14): does not hold — largest eigenvalue {:.6e}{at} ≥ 0: {}", lmi.max_eigenvalue, lmi.reason);
+    }
+    match certificate(&model, phi_bar) {
+        Certificate::Gamma { gamma_star, mu } => {
+            println!("certificate: γ* = {gamma_star:.6} (μ = {mu:.6}); measured γ_T = {gamma:.6} ≤ γ*: {}", gamma <= gamma_star)
+        }
+        Certificate::None(why) => println!("certificate: none — {why}"),
+    }
+    for w in model.warnings() {
+        println!("warning: {w}");
+    }
+    Ok(())
+}

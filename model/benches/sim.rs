@@ -1,0 +1,170 @@
+//! Simulator throughput (BENCHMARKS.md, "Simulator"): simulated ticks per second,
+//! single-threaded, for paper-fig3 (N = 4) and for generated scenarios with N = 16, 64, 256
+//! agents (random starts from a fixed seed, one formation on a grid, the path (38), two point
+//! obstacles with avoidance on), under a ring and under a complete coupling graph.
+//!
+//! Groups:
+//! - `ticks`: whole ticks through [`Simulation::advance`] (metrics, controls, coordinator,
+//!   plant); throughput in ticks. ns per agent pair = 1e9 / (ticks/s · N(N−1)/2).
+//! - `controls`: the all-pairs control [`controls`] alone; throughput in agent pairs.
+//!
+//! Run with `cargo bench -p hmas-model --bench sim`.
+
+use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, SamplingMode, Throughput};
+use hmas_model::sim::{controls, AgentControl};
+use hmas_model::{Model, Simulation};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use std::fmt::Write as _;
+use std::hint::black_box;
+use std::time::Duration;
+
+const FIG3: &str = include_str!("../../scenarios/paper-fig3.toml");
+
+/// The coupling graph of a generated scenario.
+#[derive(Clone, Copy)]
+enum Graph {
+    /// `J_{i,i±1} = 0.3` (indices mod N).
+    Ring,
+    /// `J_ij = 0.3` for every i ≠ j.
+    Complete,
+}
+
+impl Graph {
+    fn name(self) -> &'static str {
+        match self {
+            Graph::Ring => "ring",
+            Graph::Complete => "complete",
+        }
+    }
+
+    fn linked(self, n: usize, i: usize, j: usize) -> bool {
+        match self {
+            Graph::Ring => i != j && ((i + 1) % n == j || (j + 1) % n == i),
+            Graph::Complete => i != j,
+        }
+    }
+}
+
+/// Ticks per measured iteration, so that one iteration takes a few milliseconds.
+fn ticks_per_iter(n: usize) -> u64 {
+    match n {
+        0..=16 => 1000,
+        17..=64 => 100,
+        _ => 10,
+    }
+}
+
+/// A planar scenario with `n` agents: random starts (seed 2013) in a square around a grid
+/// formation of spacing 0.5, the path (38), two point obstacles, avoidance on, one group of
+/// all agents, and `graph` as the only coupling matrix. dt sits at half the stability bound
+/// of the complete formation term (2 / (N φ(0))), which does not change the cost of a tick.
+fn scenario(n: usize, graph: Graph) -> String {
+    let side = (n as f64).sqrt().ceil() as usize;
+    let spacing = 0.5;
+    let half = 0.75 * spacing * side as f64;
+    let mut rng = StdRng::seed_from_u64(2013);
+    let dt = 1.0 / (n as f64 * 200.0);
+    let ticks = ticks_per_iter(n) * 4;
+    let mut s = String::new();
+    writeln!(s, "name = \"bench-n{n}-{}\"", graph.name()).unwrap();
+    writeln!(s, "dim = 2\ndt = {dt:e}\nduration = {:e}", dt * ticks as f64).unwrap();
+    for _ in 0..n {
+        let (x, y): (f64, f64) = (rng.random_range(-half..half), rng.random_range(-half..half));
+        writeln!(s, "[[agents]]\nposition = [{x}, {y}]").unwrap();
+    }
+    s.push_str("[paths.main]\na = [[-0.1, 0.0], [0.0, 0.1]]\nb = [\"cos(0.4*t)\", \"sin(0.25*t)\"]\n");
+    s.push_str("[coupling]\nvariant = \"relative-position\"\n");
+    s.push_str("switching = { period = 1.0, sequence = [\"J\"] }\n[coupling.matrices]\nJ = [\n");
+    for i in 0..n {
+        let degree = (0..n).filter(|&j| graph.linked(n, i, j)).count();
+        let row: Vec<String> = (0..n)
+            .map(|j| match () {
+                _ if i == j => format!("{}", -0.3 * degree as f64),
+                _ if graph.linked(n, i, j) => "0.3".to_string(),
+                _ => "0.0".to_string(),
+            })
+            .collect();
+        writeln!(s, "  [{}],", row.join(", ")).unwrap();
+    }
+    s.push_str("]\n[avoidance]\nenabled = true\nrho = 0.5\ndelta = 3.0\n");
+    s.push_str("[[obstacles]]\nkind = \"point\"\nposition = [2.5, 5.0]\n");
+    s.push_str("[[obstacles]]\nkind = \"point\"\nposition = [-0.82, 15.9]\n");
+    s.push_str("[formations.grid]\noffsets = [\n");
+    for k in 0..n {
+        let (gx, gy) = ((k % side) as f64 * spacing, (k / side) as f64 * spacing);
+        writeln!(s, "  [{gx}, {gy}],").unwrap();
+    }
+    s.push_str("]\n[automaton]\ninitial = \"grid\"\n");
+    s
+}
+
+fn load(n: usize, graph: Graph) -> Model {
+    let name = format!("bench-n{n}-{}", graph.name());
+    Model::load(&scenario(n, graph), &name).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn pairs(n: usize) -> u64 {
+    (n * (n - 1) / 2) as u64
+}
+
+/// paper-fig3: the whole 30 s run (30 000 ticks and the final state), as `hmas sim` does it.
+fn fig3(c: &mut Criterion) {
+    let m = Model::load(FIG3, "paper-fig3.toml").unwrap();
+    let mut g = c.benchmark_group("ticks");
+    g.sampling_mode(SamplingMode::Flat).sample_size(20).measurement_time(Duration::from_secs(6));
+    g.throughput(Throughput::Elements(m.ticks));
+    g.bench_function("paper-fig3/full-run", |b| {
+        b.iter(|| black_box(Simulation::new(black_box(&m)).run(|_| {})))
+    });
+    g.finish();
+}
+
+/// Generated scenarios: a fixed number of whole ticks from the initial state.
+fn generated(c: &mut Criterion) {
+    let mut g = c.benchmark_group("ticks");
+    g.sample_size(20).measurement_time(Duration::from_secs(4));
+    for n in [16, 64, 256] {
+        for graph in [Graph::Ring, Graph::Complete] {
+            let m = load(n, graph);
+            let ticks = ticks_per_iter(n);
+            g.throughput(Throughput::Elements(ticks));
+            let id = BenchmarkId::new(format!("n{n}-{}", graph.name()), format!("{} pairs", pairs(n)));
+            g.bench_with_input(id, &m, |b, m| {
+                b.iter_batched_ref(
+                    || Simulation::new(m),
+                    |sim| {
+                        for _ in 0..ticks {
+                            sim.advance(&mut |_| {});
+                        }
+                    },
+                    BatchSize::SmallInput,
+                )
+            });
+        }
+    }
+    g.finish();
+}
+
+/// The all-pairs control alone, on the initial state of the generated scenarios.
+fn all_controls(c: &mut Criterion) {
+    let mut g = c.benchmark_group("controls");
+    g.sample_size(20).measurement_time(Duration::from_secs(2));
+    for n in [16, 64, 256] {
+        let graph = Graph::Complete;
+        let m = load(n, graph);
+        let mut out = vec![AgentControl::default(); n];
+        g.throughput(Throughput::Elements(pairs(n)));
+        let id = BenchmarkId::new(format!("n{n}-{}", graph.name()), format!("{} pairs", pairs(n)));
+        g.bench_function(id, |b| {
+            b.iter(|| {
+                controls(&m, black_box(&m.x0), 0.0, 0, 0, &mut out);
+                black_box(&out);
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, fig3, generated, all_controls);
+criterion_main!(benches);

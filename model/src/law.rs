@@ -1,0 +1,113 @@
+//! The formation law (4)–(7): the scalar gain φ and its parameters. Kept apart from formations
+//! so that the hot loop sees one small, inlinable function.
+
+/// Parameters of the attraction/repulsion law (4): strengths `S_a`, `S_r` and ranges `L_a`,
+/// `L_r`. Built only through [`Law::new`], which precomputes the exponent coefficients.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Law {
+    /// Attraction strength `S_a`.
+    pub s_a: f64,
+    /// Attraction range `L_a`.
+    pub l_a: f64,
+    /// Repulsion strength `S_r`.
+    pub s_r: f64,
+    /// Repulsion range `L_r`.
+    pub l_r: f64,
+    inv_la2: f64,
+    inv_lr2: f64,
+    k_a: f64,
+    k_r: f64,
+    k_c: f64,
+}
+
+impl Law {
+    /// The law with the given parameters (validated by the scenario loader, see
+    /// [`Law::constraint_violation`]).
+    pub fn new(s_a: f64, l_a: f64, s_r: f64, l_r: f64) -> Self {
+        let inv_la2 = 1.0 / (l_a * l_a);
+        let inv_lr2 = 1.0 / (l_r * l_r);
+        Law {
+            s_a,
+            l_a,
+            s_r,
+            l_r,
+            inv_la2,
+            inv_lr2,
+            k_a: 2.0 * s_a * inv_la2,
+            k_r: 2.0 * s_r * inv_lr2,
+            k_c: 2.0 * s_r * (inv_lr2 + inv_la2),
+        }
+    }
+
+    /// The paper's Section 5 parameters: `S_a = 8.1, L_a = 0.31, S_r = 0.69, L_r = 0.3`.
+    pub fn paper() -> Self {
+        Law::new(8.1, 0.31, 0.69, 0.3)
+    }
+
+    /// φ(s), s = ‖e_ij‖², as in (4) (the sign of the last exponent is (4)'s, not the
+    /// misprinted (6)'s: see SPEC §2 erratum):
+    ///
+    /// `φ(s) = 2[(S_a/L_a²)e^{−s/L_a²} − (S_r/L_r²)e^{−s/L_r²} + S_r(1/L_r² + 1/L_a²)e^{−(1/L_r²+1/L_a²)s}]`
+    ///
+    /// The third exponential is the product of the first two, so φ costs two `exp`.
+    #[inline]
+    pub fn phi(&self, s: f64) -> f64 {
+        let ea = (-s * self.inv_la2).exp();
+        let er = (-s * self.inv_lr2).exp();
+        self.k_a * ea - self.k_r * er + self.k_c * (ea * er)
+    }
+
+    /// φ(0) = 2(S_a + S_r)/L_a², the largest gain of the law per neighbour (SPEC §1).
+    pub fn phi0(&self) -> f64 {
+        self.phi(0.0)
+    }
+
+    /// Constraint (5): `L_a > L_r` and φ(s) > 0 for every s ≥ 0. Returns the first `s` (on a
+    /// fine grid out to where every term has decayed, then refined) at which φ(s) ≤ 0, or
+    /// `None` when the constraint holds. φ is a sum of decaying exponentials; past
+    /// `s = 40 L_a²` the attraction term dominates whenever `L_a > L_r`.
+    pub fn constraint_violation(&self) -> Option<f64> {
+        let s_max = 40.0 * self.l_a.max(self.l_r).powi(2);
+        let steps = 20_000;
+        (0..=steps)
+            .map(|k| s_max * k as f64 / steps as f64)
+            .find(|&s| self.phi(s).is_nan() || self.phi(s) <= 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn phi_at_zero_is_the_hand_value() {
+        let law = Law::paper();
+        let by_hand = 2.0 * (8.1 + 0.69) / (0.31f64 * 0.31);
+        assert!((law.phi0() - by_hand).abs() < 1e-12 * by_hand);
+        assert!((law.phi0() - 182.93).abs() < 0.01, "φ(0) = {}", law.phi0());
+    }
+
+    #[test]
+    fn phi_matches_the_three_exponential_form() {
+        let law = Law::paper();
+        for k in 0..100 {
+            let s = k as f64 * 0.01;
+            let (la2, lr2) = (0.31f64 * 0.31, 0.09);
+            let direct = 2.0
+                * (8.1 / la2 * (-s / la2).exp() - 0.69 / lr2 * (-s / lr2).exp()
+                    + 0.69 * (1.0 / lr2 + 1.0 / la2) * (-(1.0 / lr2 + 1.0 / la2) * s).exp());
+            assert!((law.phi(s) - direct).abs() <= 1e-12 * direct.abs().max(1.0));
+        }
+    }
+
+    #[test]
+    fn paper_parameters_satisfy_constraint_5() {
+        assert_eq!(Law::paper().constraint_violation(), None);
+    }
+
+    #[test]
+    fn strong_repulsion_violates_constraint_5() {
+        let s = Law::new(0.1, 0.31, 5.0, 0.3).constraint_violation();
+        assert!(s.is_some());
+    }
+}

@@ -1,0 +1,139 @@
+//! Obstacles and the obstacle-avoiding functions (32)–(36): point obstacles, convex polygons
+//! (closed form per edge) and convex polyhedra (closed form per face), static or moving.
+//!
+//! It exists so that the repulsion `w_i` of every agent, the sensing weight ρ_il (33) and the
+//! penetration count all come from one validated description of each obstacle, computed the
+//! same way (bit for bit) by the reference simulator and by the multi-process runtime.
+
+mod kernel;
+mod validate;
+
+#[cfg(test)]
+mod tests;
+
+use crate::Vec3;
+use kernel::{norm, point_field};
+
+/// The largest magnitude any field coefficient takes. It is only reached within about 1e-150
+/// of a boundary, where the true field (34)/(36) overflows `f64`; it keeps every result finite.
+pub const FIELD_CAP: f64 = 1e300;
+
+/// The shape of an obstacle at its reference position (time 0).
+///
+/// Build the bulky shapes with [`Shape::polygon`], [`Shape::polyhedron`] or [`Shape::cuboid`]:
+/// distances and fields rely on the convexity, orientation and bounds those constructors check.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Shape {
+    /// A mass point `s_l` (34).
+    Point(Vec3),
+    /// A convex polygon in the plane z = 0, vertices counter-clockwise.
+    Polygon(Vec<Vec3>),
+    /// A convex polyhedron: vertices and faces (0-based vertex indices, outward orientation).
+    Polyhedron {
+        /// Corner points.
+        vertices: Vec<Vec3>,
+        /// Faces as vertex index loops, counter-clockwise seen from outside.
+        faces: Vec<Vec<usize>>,
+    },
+}
+
+/// How an obstacle moves: `β_l(t) = β_l(0) + offset(t)`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Motion {
+    /// Does not move.
+    Static,
+    /// Moves at a constant velocity.
+    Velocity(Vec3),
+    /// Moves through waypoints (the first is the offset at t = 0) at a constant speed, and
+    /// stays at the last one.
+    Waypoints {
+        /// Offsets visited in order.
+        points: Vec<Vec3>,
+        /// Speed along the polyline.
+        speed: f64,
+    },
+}
+
+impl Motion {
+    /// The translation of the obstacle at time `t` (waypoints: at the first point for t ≤ 0).
+    pub fn offset(&self, t: f64) -> Vec3 {
+        match self {
+            Motion::Static => Vec3::zeros(),
+            Motion::Velocity(v) => v * t,
+            Motion::Waypoints { points, speed } => along(points, speed * t),
+        }
+    }
+}
+
+/// The point at arc length `s` along the polyline `points`, clamped to its ends.
+fn along(points: &[Vec3], s: f64) -> Vec3 {
+    let mut left = s.max(0.0);
+    for w in points.windows(2) {
+        let step = w[1] - w[0];
+        let len = step.norm();
+        if left < len {
+            return w[0] + step * (left / len);
+        }
+        left -= len;
+    }
+    points.last().copied().unwrap_or_else(Vec3::zeros)
+}
+
+/// One obstacle of a scenario.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Obstacle {
+    /// Its name in the scenario file (guards refer to it).
+    pub name: String,
+    /// Its shape at t = 0.
+    pub shape: Shape,
+    /// Its motion.
+    pub motion: Motion,
+}
+
+impl Obstacle {
+    /// Distance from `x` to the obstacle at time `t`; 0 on the boundary or inside.
+    pub fn distance(&self, x: &Vec3, t: f64) -> f64 {
+        let x = x - self.motion.offset(t);
+        match &self.shape {
+            Shape::Point(s) => norm(&(x - s)),
+            Shape::Polygon(v) => kernel::polygon_distance(v, &x),
+            Shape::Polyhedron { vertices, faces } => {
+                kernel::polyhedron_distance(vertices, faces, &x)
+            }
+        }
+    }
+
+    /// Whether `x` is on the boundary of or inside the obstacle at time `t` (a penetration).
+    pub fn penetrated(&self, x: &Vec3, t: f64) -> bool {
+        let x = x - self.motion.offset(t);
+        match &self.shape {
+            Shape::Point(s) => x == *s,
+            Shape::Polygon(v) => x.z == 0.0 && kernel::polygon_contains(v, &x),
+            Shape::Polyhedron { vertices, faces } => {
+                kernel::polyhedron_contains(vertices, faces, &x)
+            }
+        }
+    }
+
+    /// The unweighted field at `x`: `(x − s)/‖x − s‖³` for a point, `∮ (x − β)/‖x − β‖³ dβ`
+    /// over the boundary otherwise (36). Zero (never NaN) when penetrated.
+    pub fn field(&self, x: &Vec3, t: f64) -> Vec3 {
+        let x = x - self.motion.offset(t);
+        match &self.shape {
+            Shape::Point(s) => point_field(&(x - s)),
+            Shape::Polygon(v) => kernel::polygon_field(v, &x),
+            Shape::Polyhedron { vertices, faces } => kernel::polyhedron_field(vertices, faces, &x),
+        }
+    }
+}
+
+/// The obstacle-avoiding function of one agent at `x` (34)/(36): `Σ_l ρ_il field_l(x)`, with
+/// `ρ_il = rho` while the distance to obstacle l is below `delta` and 0 otherwise (33).
+pub fn avoidance(obstacles: &[Obstacle], x: &Vec3, t: f64, rho: f64, delta: f64) -> Vec3 {
+    obstacles
+        .iter()
+        .filter(|o| o.distance(x, t) < delta)
+        .map(|o| o.field(x, t))
+        .sum::<Vec3>()
+        * rho
+}

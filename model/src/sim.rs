@@ -1,0 +1,299 @@
+//! The in-process reference simulator, built from the three pure steps that the multi-process
+//! runtime calls too: the per-agent control ([`agent_control`], or [`controls`] for all agents
+//! at once), the coordinator step ([`coordinator_step`]) and the plant step ([`plant_step`]).
+//! Tick k: every control is computed from State(k) and Mode(k); the coordinator decides
+//! Mode(k+1) from State(k); the plant integrates `[t_k, t_k + dt)` with the controls held
+//! (SPEC §1, ARCHITECTURE "One tick").
+
+use crate::automaton::{EventRecord, ModeState};
+use crate::coupling::{CouplingMatrix, CouplingVariant};
+use crate::formation::Formation;
+use crate::metrics::{tick_metrics, RunTotals, TickMetrics};
+use crate::model::Model;
+use crate::obstacle::avoidance;
+use crate::scenario::FArgument;
+use crate::Vec3;
+use serde::Serialize;
+
+pub use crate::automaton::step as coordinator_step;
+
+/// What one agent decides for one tick.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct AgentControl {
+    /// The coupling term `Σ_j J_ij (x_j − x_i)` (or `(x_j − x_i − Δ_ij)`, formation-error).
+    pub coupling: Vec3,
+    /// The formation law `u_i^q` (7).
+    pub u: Vec3,
+    /// The obstacle-avoiding function `w_i` (34)/(36).
+    pub w: Vec3,
+    /// The least φ_ij this agent met (∞ with no neighbour), for φ̄ (8).
+    pub phi_min: f64,
+}
+
+impl AgentControl {
+    /// The input the plant holds over the tick: `coupling + u + c_i w_i`.
+    #[inline]
+    pub fn input(&self, c: f64) -> Vec3 {
+        self.coupling + self.u + self.w * c
+    }
+}
+
+/// The terms one pair (i, j) adds to agent i.
+struct PairTerms {
+    phi_e: Vec3,
+    j_d: Vec3,
+    phi: f64,
+}
+
+/// The terms of pair (i, j) for agent i, or `None` when the pair does not interact (other
+/// group, or a link longer than the range). Antisymmetric to the last bit: the terms for
+/// (j, i) are the exact negatives, which lets [`controls`] compute each pair once.
+#[inline(always)]
+fn pair_terms(model: &Model, q: &Formation, jm: &CouplingMatrix, x: &[Vec3], i: usize, j: usize) -> Option<PairTerms> {
+    if !q.linked(i, j) {
+        return None;
+    }
+    let dx = x[j] - x[i];
+    if model.coupling.range_sq.is_some_and(|r2| dx.norm_squared() > r2) {
+        return None;
+    }
+    let e = (x[j] - q.offsets[j]) - (x[i] - q.offsets[i]);
+    let phi = model.law.phi(e.norm_squared());
+    let jij = jm.get(i, j);
+    let j_d = match model.coupling.variant {
+        _ if jij == 0.0 => Vec3::zeros(),
+        CouplingVariant::RelativePosition => dx * jij,
+        CouplingVariant::FormationError => e * jij,
+    };
+    Some(PairTerms { phi_e: e * phi, j_d, phi })
+}
+
+/// The obstacle term of agent i at time t.
+#[inline]
+fn obstacle_term(model: &Model, xi: &Vec3, t: f64) -> Vec3 {
+    if model.avoidance.enabled && !model.obstacles.is_empty() {
+        avoidance(&model.obstacles, xi, t, model.avoidance.rho, model.avoidance.delta)
+    } else {
+        Vec3::zeros()
+    }
+}
+
+/// The control of agent `i` from State(k) (`x` at time `t`) and Mode(k) (`formation`,
+/// `coupling`), reading nothing but the shared state: what an agent process computes.
+pub fn agent_control(model: &Model, i: usize, x: &[Vec3], t: f64, formation: usize, coupling: usize) -> AgentControl {
+    let q = &model.formations[formation];
+    let jm = &model.coupling.matrices[coupling];
+    let mut out = AgentControl { phi_min: f64::INFINITY, ..Default::default() };
+    for j in (0..x.len()).filter(|&j| j != i) {
+        if let Some(p) = pair_terms(model, q, jm, x, i, j) {
+            out.u += p.phi_e;
+            if jm.get(i, j) != 0.0 {
+                out.coupling += p.j_d;
+            }
+            out.phi_min = out.phi_min.min(p.phi);
+        }
+    }
+    out.w = obstacle_term(model, &x[i], t);
+    out
+}
+
+/// Every agent's control at once, each pair computed once (φ_ij = φ_ji). Bit for bit equal
+/// to calling [`agent_control`] for every agent: agent i receives its pair terms in the same
+/// order j = 0, 1, …, and a pair's terms for j are the exact negatives of those for i.
+pub fn controls(model: &Model, x: &[Vec3], t: f64, formation: usize, coupling: usize, out: &mut [AgentControl]) {
+    let q = &model.formations[formation];
+    let jm = &model.coupling.matrices[coupling];
+    out.fill(AgentControl { phi_min: f64::INFINITY, ..Default::default() });
+    for i in 0..x.len() {
+        for j in i + 1..x.len() {
+            if let Some(p) = pair_terms(model, q, jm, x, i, j) {
+                out[i].u += p.phi_e;
+                out[j].u -= p.phi_e;
+                if jm.get(i, j) != 0.0 {
+                    out[i].coupling += p.j_d;
+                    out[j].coupling -= p.j_d;
+                }
+                out[i].phi_min = out[i].phi_min.min(p.phi);
+                out[j].phi_min = out[j].phi_min.min(p.phi);
+            }
+        }
+        out[i].w = obstacle_term(model, &x[i], t);
+    }
+}
+
+/// The plant: integrates `ẋ_i = f(t, ·) + input_i` over `[t_k, t_k + dt)` with classic RK4,
+/// inputs held (zero-order hold), writing State(k+1) into `out`. `formation` is Mode(k), whose
+/// groups decide which path each agent follows and, with a centroid path, whose centroid.
+pub fn plant_step(model: &Model, x: &[Vec3], k: u64, formation: usize, controls: &[AgentControl], out: &mut [Vec3]) {
+    let (h, t) = (model.dt, model.time(k));
+    let q = &model.formations[formation];
+    for g in &q.groups {
+        let path = &model.paths[g.path];
+        let (b1, b2, b4) = (path.drift(t), path.drift(t + 0.5 * h), path.drift(t + h));
+        let centroid_f = (model.f_argument == FArgument::Centroid).then(|| {
+            let m = g.members.len() as f64;
+            let c = g.members.iter().map(|&i| x[i]).sum::<Vec3>() / m;
+            let v = g.members.iter().map(|&i| controls[i].input(model.c[i])).sum::<Vec3>() / m;
+            let g1 = path.f(&c, &b1);
+            let g2 = path.f(&(c + (g1 + v) * (0.5 * h)), &b2);
+            let g3 = path.f(&(c + (g2 + v) * (0.5 * h)), &b2);
+            let g4 = path.f(&(c + (g3 + v) * h), &b4);
+            [g1, g2, g3, g4]
+        });
+        for &i in &g.members {
+            let v = controls[i].input(model.c[i]);
+            let xi = x[i];
+            let [k1, k2, k3, k4] = match centroid_f {
+                Some([g1, g2, g3, g4]) => [g1 + v, g2 + v, g3 + v, g4 + v],
+                None => {
+                    let k1 = path.f(&xi, &b1) + v;
+                    let k2 = path.f(&(xi + k1 * (0.5 * h)), &b2) + v;
+                    let k3 = path.f(&(xi + k2 * (0.5 * h)), &b2) + v;
+                    let k4 = path.f(&(xi + k3 * h), &b4) + v;
+                    [k1, k2, k3, k4]
+                }
+            };
+            out[i] = xi + (k1 + k2 * 2.0 + k3 * 2.0 + k4) * (h / 6.0);
+        }
+    }
+}
+
+/// One tick as the simulator saw it, handed to observers (recorders, progress bars).
+#[derive(Debug)]
+pub struct TickView<'a> {
+    /// k.
+    pub k: u64,
+    /// t_k.
+    pub t: f64,
+    /// State(k).
+    pub x: &'a [Vec3],
+    /// The controls of tick k (empty for the final state K).
+    pub controls: &'a [AgentControl],
+    /// Mode(k).
+    pub mode: &'a ModeState,
+    /// Metrics of State(k).
+    pub metrics: TickMetrics,
+    /// What the coordinator did on State(k).
+    pub events: &'a [EventRecord],
+}
+
+/// The in-process simulation of a model.
+pub struct Simulation<'m> {
+    model: &'m Model,
+    k: u64,
+    x: Vec<Vec3>,
+    next: Vec<Vec3>,
+    mode: ModeState,
+    controls: Vec<AgentControl>,
+    external: Vec<String>,
+    totals: RunTotals,
+    events: Vec<EventRecord>,
+}
+
+impl<'m> Simulation<'m> {
+    /// A simulation at tick 0.
+    pub fn new(model: &'m Model) -> Self {
+        let mode = ModeState::initial(model);
+        let m0 = tick_metrics(model, &model.formations[mode.formation], &model.x0, 0.0);
+        Simulation {
+            model,
+            k: 0,
+            x: model.x0.clone(),
+            next: model.x0.clone(),
+            mode,
+            controls: vec![AgentControl::default(); model.agents()],
+            external: Vec::new(),
+            totals: RunTotals::new(m0.phi, model.agents()),
+            events: Vec::new(),
+        }
+    }
+
+    /// Queues an event from outside; the coordinator decides it on the next tick's state.
+    pub fn inject(&mut self, label: &str) {
+        self.external.push(label.to_string());
+    }
+
+    /// The current tick.
+    pub fn tick(&self) -> u64 {
+        self.k
+    }
+
+    /// Whether every tick of the horizon has run.
+    pub fn done(&self) -> bool {
+        self.k >= self.model.ticks
+    }
+
+    /// Runs tick k (controls, coordinator, plant), showing it to `observe`, and moves to k+1.
+    /// At the horizon it shows the final state once more (with no controls) and does nothing.
+    pub fn advance(&mut self, observe: &mut impl FnMut(&TickView)) {
+        let m = self.model;
+        let (k, t) = (self.k, m.time(self.k));
+        let metrics = tick_metrics(m, &m.formations[self.mode.formation], &self.x, t);
+        if self.done() {
+            self.totals.add(&metrics, &[], m.dt, false);
+            observe(&TickView { k, t, x: &self.x, controls: &[], mode: &self.mode, metrics, events: &[] });
+            return;
+        }
+        controls(m, &self.x, t, self.mode.formation, self.mode.coupling, &mut self.controls);
+        let step = coordinator_step(m, &self.mode, k, &self.x, &self.external);
+        self.external.clear();
+        plant_step(m, &self.x, k, self.mode.formation, &self.controls, &mut self.next);
+        self.totals.add(&metrics, &self.controls, m.dt, true);
+        observe(&TickView { k, t, x: &self.x, controls: &self.controls, mode: &self.mode, metrics, events: &step.records });
+        self.events.extend(step.records);
+        self.mode = step.next;
+        std::mem::swap(&mut self.x, &mut self.next);
+        self.k += 1;
+    }
+
+    /// Runs to the horizon, showing every tick (and the final state) to `observe`.
+    pub fn run(mut self, mut observe: impl FnMut(&TickView)) -> Summary {
+        while !self.done() {
+            self.advance(&mut observe);
+        }
+        self.advance(&mut observe);
+        self.summary()
+    }
+
+    /// The summary of the run so far.
+    pub fn summary(&self) -> Summary {
+        let dim = self.model.dim;
+        Summary {
+            name: self.model.name.clone(),
+            ticks: self.k,
+            t_end: self.model.time(self.k),
+            final_positions: self.x.iter().map(|p| p.as_slice()[..dim].to_vec()).collect(),
+            gamma: self.totals.gamma(),
+            min_clearance: self.totals.min_clearance,
+            min_separation: self.totals.min_separation,
+            penetrations: self.totals.penetrations,
+            phi_bar: self.totals.phi_bar,
+            events: self.events.clone(),
+        }
+    }
+}
+
+/// What `hmas sim` prints.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    /// Scenario name.
+    pub name: String,
+    /// Ticks run.
+    pub ticks: u64,
+    /// Final time.
+    pub t_end: f64,
+    /// Final positions, agent order.
+    pub final_positions: Vec<Vec<f64>>,
+    /// γ_T.
+    pub gamma: f64,
+    /// Least agent–obstacle distance (null without obstacles).
+    pub min_clearance: f64,
+    /// Least inter-agent distance.
+    pub min_separation: f64,
+    /// Agent-ticks in penetration.
+    pub penetrations: u64,
+    /// φ̄ (8).
+    pub phi_bar: f64,
+    /// Every event, with its tick and outcome.
+    pub events: Vec<EventRecord>,
+}

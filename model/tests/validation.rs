@@ -1,0 +1,139 @@
+//! One test per kind of validation error: each checks that the message names the file, the
+//! field and what would be valid.
+
+use hmas_model::Model;
+
+const FIG3: &str = include_str!("../../scenarios/paper-fig3.toml");
+
+/// Loads `text` and returns the error message, failing if it loads.
+fn error_of(text: &str) -> String {
+    match Model::load(text, "test.toml") {
+        Ok(_) => panic!("the scenario should not load"),
+        Err(e) => {
+            let msg = e.to_string();
+            assert!(msg.starts_with("test.toml"), "names the file: {msg}");
+            msg
+        }
+    }
+}
+
+fn fig3_with(from: &str, to: &str) -> String {
+    assert!(FIG3.contains(from), "the base scenario contains {from:?}");
+    FIG3.replacen(from, to, 1)
+}
+
+#[test]
+fn the_base_scenario_loads() {
+    let m = Model::load(FIG3, "fig3").unwrap();
+    assert_eq!(m.agents(), 4);
+    assert_eq!(m.ticks, 30_000);
+}
+
+#[test]
+fn asymmetric_j_names_the_entry() {
+    let msg = error_of(&fig3_with("J1 = [[-0.6, 0.3, 0.0, 0.3]", "J1 = [[-0.6, 0.2, 0.0, 0.4]"));
+    assert!(msg.contains("coupling.matrices.J1[1][2]") && msg.contains("symmetric"), "{msg}");
+}
+
+#[test]
+fn negative_off_diagonal_j_is_refused() {
+    let text = fig3_with(
+        "J1 = [[-0.6, 0.3, 0.0, 0.3], [0.3, -0.6, 0.3, 0.0], [0.0, 0.3, -0.6, 0.3]",
+        "J1 = [[-0.3, 0.3, -0.3, 0.3], [0.3, -0.6, 0.3, 0.0], [-0.3, 0.3, -0.3, 0.3]",
+    );
+    let msg = error_of(&text);
+    assert!(msg.contains("coupling.matrices.J1[1][3]") && msg.contains("≥ 0"), "{msg}");
+}
+
+#[test]
+fn rows_of_j_must_sum_to_zero() {
+    let msg = error_of(&fig3_with("J2 = [[-0.9,", "J2 = [[-0.8,"));
+    assert!(msg.contains("coupling.matrices.J2[1]") && msg.contains("sum to 0"), "{msg}");
+}
+
+#[test]
+fn contradicting_pairs_break_antisymmetry() {
+    let msg = error_of(&fig3_with(
+        "{ i = 1, j = 3, delta = [\"sqrt(2)\", 0.0] },",
+        "{ i = 1, j = 3, delta = [\"sqrt(2)\", 0.0] },\n  { i = 3, j = 1, delta = [\"sqrt(2)\", 0.0] },",
+    ));
+    assert!(msg.contains("formations.square.pairs[6].delta") && msg.contains("antisymmetric"), "{msg}");
+}
+
+#[test]
+fn inconsistent_pairs_name_the_triple() {
+    let msg = error_of(&fig3_with("{ i = 1, j = 3, delta = [\"sqrt(2)\", 0.0] }", "{ i = 1, j = 3, delta = [1.5, 0.0] }"));
+    assert!(msg.contains("formations.square.pairs") && msg.contains("(1, 2, 3)"), "{msg}");
+}
+
+#[test]
+fn constraint_5_names_the_s_where_phi_fails() {
+    let msg = error_of(&fig3_with("s_r = 0.69", "s_r = 50.0"));
+    assert!(msg.contains("field `law`") && msg.contains("constraint (5)") && msg.contains("at s ="), "{msg}");
+}
+
+#[test]
+fn l_a_must_exceed_l_r() {
+    let msg = error_of(&fig3_with("l_a = 0.31", "l_a = 0.29"));
+    assert!(msg.contains("law.l_a") && msg.contains("L_a > L_r"), "{msg}");
+}
+
+#[test]
+fn unstable_dt_says_the_largest_stable_dt() {
+    let msg = error_of(&fig3_with("dt = 0.001", "dt = 0.005"));
+    assert!(msg.contains("field `dt` = 0.005") && msg.contains("largest stable dt is 2.7"), "{msg}");
+}
+
+#[test]
+fn duplicate_edges_are_refused() {
+    let text = fig3_with(
+        "initial = \"square\"",
+        "initial = \"square\"\nedges = [{ from = \"square\", event = \"go\", to = \"square\" }, { from = \"square\", event = \"go\", to = \"square\" }]",
+    );
+    let msg = error_of(&text);
+    assert!(msg.contains("automaton.edges[2].event") && msg.contains("deterministic"), "{msg}");
+}
+
+#[test]
+fn agent_counts_must_agree_between_sections() {
+    let text = fig3_with("[[agents]]\nposition = [4.2, 2.0]\n", "");
+    let msg = error_of(&text);
+    assert!(msg.contains("coupling.matrices.J1") && msg.contains("3 agents"), "{msg}");
+    let text = fig3_with("[formations.square]\npairs = [", "[formations.line]\noffsets = [[0.0, 0.0]]\n\n[formations.square]\npairs = [");
+    let msg = error_of(&text);
+    assert!(msg.contains("formations.line.offsets") && msg.contains("4 agents"), "{msg}");
+}
+
+#[test]
+fn non_convex_polygons_are_refused() {
+    let text = format!(
+        "{FIG3}\n[[obstacles]]\nname = \"dart\"\nkind = \"polygon\"\nvertices = [[0.0, 0.0], [4.0, 0.0], [1.0, 1.0], [0.0, 4.0]]\n"
+    );
+    let msg = error_of(&text);
+    assert!(msg.contains("obstacles[3]") && msg.to_lowercase().contains("convex"), "{msg}");
+}
+
+#[test]
+fn unknown_fields_are_refused_with_their_path() {
+    let msg = error_of(&fig3_with("rho = 0.5", "rho = 0.5\nrhoo = 1.0"));
+    assert!(msg.contains("avoidance") && msg.contains("rhoo"), "{msg}");
+}
+
+#[test]
+fn bad_path_expressions_name_the_component() {
+    let msg = error_of(&fig3_with("\"sin(0.25*t)\"", "\"sin(0.25*y)\""));
+    assert!(msg.contains("paths.main.b[2]") && msg.contains("only variable allowed is t"), "{msg}");
+}
+
+#[test]
+fn unknown_formation_names_the_known_ones() {
+    let msg = error_of(&fig3_with("initial = \"square\"", "initial = \"circle\""));
+    assert!(msg.contains("automaton.initial") && msg.contains("\"square\""), "{msg}");
+}
+
+#[test]
+fn garbage_is_an_error_not_a_panic() {
+    for text in ["", "not toml at all [[[", "name = 1", "\u{0}\u{1}"] {
+        error_of(text);
+    }
+}
