@@ -10,9 +10,11 @@
 //!
 //! Run with `cargo bench -p hmas-model --bench sim`.
 
-use criterion::{criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, SamplingMode, Throughput};
+use criterion::{
+    criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, SamplingMode, Throughput,
+};
 use hmas_model::sim::{controls, AgentControl};
-use hmas_model::{Model, Simulation};
+use hmas_model::{Model, Simulation, Vec3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use std::fmt::Write as _;
@@ -55,25 +57,37 @@ fn ticks_per_iter(n: usize) -> u64 {
     }
 }
 
-/// A planar scenario with `n` agents: random starts (seed 2013) in a square around a grid
-/// formation of spacing 0.5, the path (38), two point obstacles, avoidance on, one group of
-/// all agents, and `graph` as the only coupling matrix. dt sits at half the stability bound
-/// of the complete formation term (2 / (N φ(0))), which does not change the cost of a tick.
+/// A planar scenario with `n` agents: a square grid formation of spacing 0.5, random starts
+/// (seed 2013) uniform in a square 1.5 times the grid's side around its centre, the path
+/// (38), two point obstacles, avoidance on, one group of all agents, and `graph` as the only
+/// coupling matrix. dt sits below half the stability bound of the complete formation term
+/// (2 / (N φ(0))); it does not change the cost of a tick.
 fn scenario(n: usize, graph: Graph) -> String {
     let side = (n as f64).sqrt().ceil() as usize;
     let spacing = 0.5;
-    let half = 0.75 * spacing * side as f64;
+    let (centre, half) = (
+        0.5 * spacing * (side - 1) as f64,
+        0.75 * spacing * side as f64,
+    );
     let mut rng = StdRng::seed_from_u64(2013);
     let dt = 1.0 / (n as f64 * 200.0);
     let ticks = ticks_per_iter(n) * 4;
     let mut s = String::new();
     writeln!(s, "name = \"bench-n{n}-{}\"", graph.name()).unwrap();
-    writeln!(s, "dim = 2\ndt = {dt:e}\nduration = {:e}", dt * ticks as f64).unwrap();
+    writeln!(
+        s,
+        "dim = 2\ndt = {dt:e}\nduration = {:e}",
+        dt * ticks as f64
+    )
+    .unwrap();
     for _ in 0..n {
         let (x, y): (f64, f64) = (rng.random_range(-half..half), rng.random_range(-half..half));
+        let (x, y) = (centre + x, centre + y);
         writeln!(s, "[[agents]]\nposition = [{x}, {y}]").unwrap();
     }
-    s.push_str("[paths.main]\na = [[-0.1, 0.0], [0.0, 0.1]]\nb = [\"cos(0.4*t)\", \"sin(0.25*t)\"]\n");
+    s.push_str(
+        "[paths.main]\na = [[-0.1, 0.0], [0.0, 0.1]]\nb = [\"cos(0.4*t)\", \"sin(0.25*t)\"]\n",
+    );
     s.push_str("[coupling]\nvariant = \"relative-position\"\n");
     s.push_str("switching = { period = 1.0, sequence = [\"J\"] }\n[coupling.matrices]\nJ = [\n");
     for i in 0..n {
@@ -112,7 +126,9 @@ fn pairs(n: usize) -> u64 {
 fn fig3(c: &mut Criterion) {
     let m = Model::load(FIG3, "paper-fig3.toml").unwrap();
     let mut g = c.benchmark_group("ticks");
-    g.sampling_mode(SamplingMode::Flat).sample_size(20).measurement_time(Duration::from_secs(6));
+    g.sampling_mode(SamplingMode::Flat)
+        .sample_size(20)
+        .measurement_time(Duration::from_secs(6));
     g.throughput(Throughput::Elements(m.ticks));
     g.bench_function("paper-fig3/full-run", |b| {
         b.iter(|| black_box(Simulation::new(black_box(&m)).run(|_| {})))
@@ -129,7 +145,10 @@ fn generated(c: &mut Criterion) {
             let m = load(n, graph);
             let ticks = ticks_per_iter(n);
             g.throughput(Throughput::Elements(ticks));
-            let id = BenchmarkId::new(format!("n{n}-{}", graph.name()), format!("{} pairs", pairs(n)));
+            let id = BenchmarkId::new(
+                format!("n{n}-{}", graph.name()),
+                format!("{} pairs", pairs(n)),
+            );
             g.bench_with_input(id, &m, |b, m| {
                 b.iter_batched_ref(
                     || Simulation::new(m),
@@ -146,19 +165,32 @@ fn generated(c: &mut Criterion) {
     g.finish();
 }
 
-/// The all-pairs control alone, on the initial state of the generated scenarios.
+/// The all-pairs control alone, on the initial (random) state of the generated scenarios,
+/// and, for N = 256, on a state near the formation (every agent within 0.1 of its grid
+/// point, as after convergence), where every pair needs both exponentials of φ.
 fn all_controls(c: &mut Criterion) {
     let mut g = c.benchmark_group("controls");
     g.sample_size(20).measurement_time(Duration::from_secs(2));
-    for n in [16, 64, 256] {
+    let mut rng = StdRng::seed_from_u64(37);
+    for (n, near) in [(16, false), (64, false), (256, false), (256, true)] {
         let graph = Graph::Complete;
         let m = load(n, graph);
+        let x: Vec<Vec3> = if near {
+            let jitter = |rng: &mut StdRng| rng.random_range(-0.1..0.1);
+            m.formations[0]
+                .offsets
+                .iter()
+                .map(|p| p + Vec3::new(jitter(&mut rng), jitter(&mut rng), 0.0))
+                .collect()
+        } else {
+            m.x0.clone()
+        };
         let mut out = vec![AgentControl::default(); n];
         g.throughput(Throughput::Elements(pairs(n)));
-        let id = BenchmarkId::new(format!("n{n}-{}", graph.name()), format!("{} pairs", pairs(n)));
-        g.bench_function(id, |b| {
+        let name = format!("n{n}-{}{}", graph.name(), if near { "-near" } else { "" });
+        g.bench_function(BenchmarkId::new(name, format!("{} pairs", pairs(n))), |b| {
             b.iter(|| {
-                controls(&m, black_box(&m.x0), 0.0, 0, 0, &mut out);
+                controls(&m, black_box(&x), 0.0, 0, 0, &mut out);
                 black_box(&out);
             })
         });

@@ -18,6 +18,20 @@ pub struct Law {
     k_a: f64,
     k_r: f64,
     k_c: f64,
+    /// Where the repulsion exponential cannot change φ's bits (see [`Law::phi`]).
+    negligible_r: NegligibleRepulsion,
+}
+
+/// Bounds on the exponents `a = s/L_a²`, `r = s/L_r²` within which `e^{−r}` cannot change
+/// φ(s) by a single bit, so [`Law::phi`] skips its `exp`. Any NaN makes them never hold.
+#[derive(Clone, Debug, PartialEq)]
+struct NegligibleRepulsion {
+    /// `a ≤ a_max`: the attraction term is a normal number far above the subnormals.
+    a_max: f64,
+    /// `r − a ≥ gap`: the repulsion term is below a quarter ulp of the attraction term.
+    gap: f64,
+    /// `r ≥ r_min`: the cross term is below half an ulp of the attraction term.
+    r_min: f64,
 }
 
 impl Law {
@@ -26,17 +40,14 @@ impl Law {
     pub fn new(s_a: f64, l_a: f64, s_r: f64, l_r: f64) -> Self {
         let inv_la2 = 1.0 / (l_a * l_a);
         let inv_lr2 = 1.0 / (l_r * l_r);
-        Law {
-            s_a,
-            l_a,
-            s_r,
-            l_r,
-            inv_la2,
-            inv_lr2,
-            k_a: 2.0 * s_a * inv_la2,
-            k_r: 2.0 * s_r * inv_lr2,
-            k_c: 2.0 * s_r * (inv_lr2 + inv_la2),
-        }
+        let (k_a, k_r, k_c) = (2.0 * s_a * inv_la2, 2.0 * s_r * inv_lr2, 2.0 * s_r * (inv_lr2 + inv_la2));
+        let ln2 = std::f64::consts::LN_2;
+        let negligible_r = NegligibleRepulsion {
+            a_max: k_a.ln() - k_r.max(k_c).max(1.0).ln() + 1000.0 * ln2 - 2.0,
+            gap: (k_r / k_a).ln() + 55.0 * ln2 + 1.0,
+            r_min: (k_c / k_a).ln() + 54.0 * ln2 + 1.0,
+        };
+        Law { s_a, l_a, s_r, l_r, inv_la2, inv_lr2, k_a, k_r, k_c, negligible_r }
     }
 
     /// The paper's Section 5 parameters: `S_a = 8.1, L_a = 0.31, S_r = 0.69, L_r = 0.3`.
@@ -49,11 +60,14 @@ impl Law {
     ///
     /// `φ(s) = 2[(S_a/L_a²)e^{−s/L_a²} − (S_r/L_r²)e^{−s/L_r²} + S_r(1/L_r² + 1/L_a²)e^{−(1/L_r²+1/L_a²)s}]`
     ///
-    /// The third exponential is the product of the first two, so φ costs two `exp`.
+    /// The third exponential is the product of the first two, so φ costs two `exp`, and none
+    /// where `e^{−a}` underflows to exactly 0 anyway (see [`exp_neg`]).
     #[inline]
     pub fn phi(&self, s: f64) -> f64 {
-        let ea = (-s * self.inv_la2).exp();
-        let er = (-s * self.inv_lr2).exp();
+        let (a, r) = (s * self.inv_la2, s * self.inv_lr2);
+        let ea = exp_neg(a);
+        let n = &self.negligible_r;
+        let er = if a <= n.a_max && r - a >= n.gap && r >= n.r_min { 0.0 } else { exp_neg(r) };
         self.k_a * ea - self.k_r * er + self.k_c * (ea * er)
     }
 
@@ -72,6 +86,22 @@ impl Law {
         (0..=steps)
             .map(|k| s_max * k as f64 / steps as f64)
             .find(|&s| self.phi(s).is_nan() || self.phi(s) <= 0.0)
+    }
+}
+
+/// Beyond this `a`, `e^{−a} < 2^{−1075}` (half the least subnormal), so `exp(−a)` rounds to
+/// exactly +0.0: the largest `a` with `exp(−a) ≠ 0` is 745.1332191019411.
+const EXP_UNDERFLOW: f64 = 746.0;
+
+/// `e^{−a}`, bit for bit `(−a).exp()`, skipping the call where the result is exactly 0. Far
+/// pairs of a large swarm land there, and that is `exp`'s slowest path (underflow, errno).
+/// `−(a)` is exact, so `(−s)·c` and `−(s·c)` are the same number; NaN still gives NaN.
+#[inline(always)]
+fn exp_neg(a: f64) -> f64 {
+    if a > EXP_UNDERFLOW {
+        0.0
+    } else {
+        (-a).exp()
     }
 }
 

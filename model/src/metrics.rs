@@ -27,15 +27,18 @@ pub struct TickMetrics {
 /// Metrics of the state `x` at time `t` in formation `q`.
 pub fn tick_metrics(model: &Model, q: &Formation, x: &[Vec3], t: f64) -> TickMetrics {
     let n = x.len();
+    let (offsets, group_of) = (&q.offsets[..n], &q.group_of[..n]);
     let (mut phi, mut e, mut e_abs) = (0.0, 0.0, 0.0);
     let mut min_sep_sq = f64::INFINITY;
     for i in 0..n {
-        for j in i + 1..n {
-            let d = x[j] - x[i];
+        let (xi, oi, gi) = (x[i], offsets[i], group_of[i]);
+        let rest = x[i + 1..].iter().zip(&offsets[i + 1..]).zip(&group_of[i + 1..]);
+        for ((xj, oj), &gj) in rest {
+            let d = xj - xi;
             let dist_sq = d.norm_squared();
             min_sep_sq = min_sep_sq.min(dist_sq);
-            if q.linked(i, j) {
-                let delta = q.delta(i, j);
+            if gj == gi {
+                let delta = oj - oi; // Δ_ij = p_j − p_i, as `Formation::delta`
                 phi += (d - delta).norm_squared();
                 let err = dist_sq.sqrt() - delta.norm();
                 e += err;

@@ -7,7 +7,6 @@
 
 use crate::automaton::{EventRecord, ModeState};
 use crate::coupling::{CouplingMatrix, CouplingVariant};
-use crate::formation::Formation;
 use crate::metrics::{tick_metrics, RunTotals, TickMetrics};
 use crate::model::Model;
 use crate::obstacle::avoidance;
@@ -43,29 +42,93 @@ struct PairTerms {
     phi_e: Vec3,
     j_d: Vec3,
     phi: f64,
+    /// `J_ij ≠ 0`: the coupling term counts.
+    coupled: bool,
 }
 
-/// The terms of pair (i, j) for agent i, or `None` when the pair does not interact (other
-/// group, or a link longer than the range). Antisymmetric to the last bit: the terms for
-/// (j, i) are the exact negatives, which lets [`controls`] compute each pair once.
-#[inline(always)]
-fn pair_terms(model: &Model, q: &Formation, jm: &CouplingMatrix, x: &[Vec3], i: usize, j: usize) -> Option<PairTerms> {
-    if !q.linked(i, j) {
-        return None;
+/// Partners are taken this many at a time: first the ‖e_ij‖² of the whole chunk, then every
+/// φ (the `exp` calls, with next to nothing live across them), then the terms. Only when
+/// each operation runs changes, not the operation, its operands or the order of the sums.
+const CHUNK: usize = 32;
+
+/// Room for one chunk: the partners that interact, and ‖e_ij‖², then φ_ij, of each.
+struct Chunk {
+    j: [usize; CHUNK],
+    phi: [f64; CHUNK],
+}
+
+impl Chunk {
+    fn new() -> Self {
+        Chunk { j: [0; CHUNK], phi: [0.0; CHUNK] }
     }
-    let dx = x[j] - x[i];
-    if model.coupling.range_sq.is_some_and(|r2| dx.norm_squared() > r2) {
-        return None;
+}
+
+/// What pair terms read, sliced to N once per call so the inner loops need no bounds checks.
+struct Pairs<'a> {
+    model: &'a Model,
+    x: &'a [Vec3],
+    offsets: &'a [Vec3],
+    group_of: &'a [usize],
+    jm: &'a CouplingMatrix,
+}
+
+impl<'a> Pairs<'a> {
+    fn new(model: &'a Model, x: &'a [Vec3], formation: usize, coupling: usize) -> Self {
+        let q = &model.formations[formation];
+        let n = x.len();
+        Pairs {
+            model,
+            x,
+            offsets: &q.offsets[..n],
+            group_of: &q.group_of[..n],
+            jm: &model.coupling.matrices[coupling],
+        }
     }
-    let e = (x[j] - q.offsets[j]) - (x[i] - q.offsets[i]);
-    let phi = model.law.phi(e.norm_squared());
-    let jij = jm.get(i, j);
-    let j_d = match model.coupling.variant {
-        _ if jij == 0.0 => Vec3::zeros(),
-        CouplingVariant::RelativePosition => dx * jij,
-        CouplingVariant::FormationError => e * jij,
-    };
-    Some(PairTerms { phi_e: e * phi, j_d, phi })
+
+    /// The terms of agent i with each partner j in `partners` (ascending, i excluded) that
+    /// interacts (same group, link within the range), handed to `sink` in the order of j.
+    /// The only place any pair term is computed: [`agent_control`] and [`controls`] both
+    /// call it, so both see the same bits. Antisymmetric to the last bit: with i and j
+    /// swapped every difference is the exact negative (IEEE `a − b` is `a + (−b)`), φ_ij =
+    /// φ_ji, and `J_ji = J_ij` bitwise, so each term for (j, i) is the exact negative of the
+    /// one for (i, j), which lets [`controls`] compute each pair once.
+    #[inline(always)]
+    fn terms(&self, i: usize, partners: std::ops::Range<usize>, chunk: &mut Chunk, mut sink: impl FnMut(usize, &PairTerms)) {
+        let (x, offsets) = (self.x, self.offsets);
+        let row = &self.jm.entries[i * self.jm.n..][..x.len()];
+        let (xi, gi) = (x[i], self.group_of[i]);
+        let yi = xi - offsets[i];
+        let (law, range_sq, variant) = (&self.model.law, self.model.coupling.range_sq, self.model.coupling.variant);
+        let mut start = partners.start;
+        while start < partners.end {
+            let end = (start + CHUNK).min(partners.end);
+            let mut m = 0;
+            let candidates = x[start..end].iter().zip(&offsets[start..end]).zip(&self.group_of[start..end]);
+            for (k, ((xj, oj), &gj)) in candidates.enumerate() {
+                if gj != gi || range_sq.is_some_and(|r2| (xj - xi).norm_squared() > r2) {
+                    continue;
+                }
+                chunk.j[m] = start + k;
+                chunk.phi[m] = ((xj - oj) - yi).norm_squared();
+                m += 1;
+            }
+            for v in &mut chunk.phi[..m] {
+                *v = law.phi(*v);
+            }
+            for (&j, &phi) in chunk.j[..m].iter().zip(&chunk.phi[..m]) {
+                let (xj, jij) = (x[j], row[j]);
+                let dx = xj - xi;
+                let e = (xj - offsets[j]) - yi;
+                let j_d = match variant {
+                    _ if jij == 0.0 => Vec3::zeros(),
+                    CouplingVariant::RelativePosition => dx * jij,
+                    CouplingVariant::FormationError => e * jij,
+                };
+                sink(j, &PairTerms { phi_e: e * phi, j_d, phi, coupled: jij != 0.0 });
+            }
+            start = end;
+        }
+    }
 }
 
 /// The obstacle term of agent i at time t.
@@ -81,18 +144,18 @@ fn obstacle_term(model: &Model, xi: &Vec3, t: f64) -> Vec3 {
 /// The control of agent `i` from State(k) (`x` at time `t`) and Mode(k) (`formation`,
 /// `coupling`), reading nothing but the shared state: what an agent process computes.
 pub fn agent_control(model: &Model, i: usize, x: &[Vec3], t: f64, formation: usize, coupling: usize) -> AgentControl {
-    let q = &model.formations[formation];
-    let jm = &model.coupling.matrices[coupling];
+    let pairs = Pairs::new(model, x, formation, coupling);
+    let mut chunk = Chunk::new();
     let mut out = AgentControl { phi_min: f64::INFINITY, ..Default::default() };
-    for j in (0..x.len()).filter(|&j| j != i) {
-        if let Some(p) = pair_terms(model, q, jm, x, i, j) {
-            out.u += p.phi_e;
-            if jm.get(i, j) != 0.0 {
-                out.coupling += p.j_d;
-            }
-            out.phi_min = out.phi_min.min(p.phi);
+    let mut add = |_: usize, p: &PairTerms| {
+        out.u += p.phi_e;
+        if p.coupled {
+            out.coupling += p.j_d;
         }
-    }
+        out.phi_min = out.phi_min.min(p.phi);
+    };
+    pairs.terms(i, 0..i, &mut chunk, &mut add);
+    pairs.terms(i, i + 1..x.len(), &mut chunk, &mut add);
     out.w = obstacle_term(model, &x[i], t);
     out
 }
@@ -101,23 +164,30 @@ pub fn agent_control(model: &Model, i: usize, x: &[Vec3], t: f64, formation: usi
 /// to calling [`agent_control`] for every agent: agent i receives its pair terms in the same
 /// order j = 0, 1, …, and a pair's terms for j are the exact negatives of those for i.
 pub fn controls(model: &Model, x: &[Vec3], t: f64, formation: usize, coupling: usize, out: &mut [AgentControl]) {
-    let q = &model.formations[formation];
-    let jm = &model.coupling.matrices[coupling];
+    let pairs = Pairs::new(model, x, formation, coupling);
+    let mut chunk = Chunk::new();
+    let n = x.len();
     out.fill(AgentControl { phi_min: f64::INFINITY, ..Default::default() });
-    for i in 0..x.len() {
-        for j in i + 1..x.len() {
-            if let Some(p) = pair_terms(model, q, jm, x, i, j) {
-                out[i].u += p.phi_e;
-                out[j].u -= p.phi_e;
-                if jm.get(i, j) != 0.0 {
-                    out[i].coupling += p.j_d;
-                    out[j].coupling -= p.j_d;
-                }
-                out[i].phi_min = out[i].phi_min.min(p.phi);
-                out[j].phi_min = out[j].phi_min.min(p.phi);
+    let out = &mut out[..n];
+    for i in 0..n {
+        let (head, tail) = out.split_at_mut(i + 1);
+        let me = &mut head[i];
+        // Agent i's sums stay in registers over its row; the pairs (i', i), i' < i, are
+        // already in `me`, so the order of the additions is unchanged.
+        let (mut u, mut c, mut phi_min) = (me.u, me.coupling, me.phi_min);
+        pairs.terms(i, i + 1..n, &mut chunk, |j, p| {
+            let other = &mut tail[j - i - 1];
+            u += p.phi_e;
+            other.u -= p.phi_e;
+            if p.coupled {
+                c += p.j_d;
+                other.coupling -= p.j_d;
             }
-        }
-        out[i].w = obstacle_term(model, &x[i], t);
+            phi_min = phi_min.min(p.phi);
+            other.phi_min = other.phi_min.min(p.phi);
+        });
+        (me.u, me.coupling, me.phi_min) = (u, c, phi_min);
+        me.w = obstacle_term(model, &x[i], t);
     }
 }
 
@@ -167,7 +237,7 @@ pub struct TickView<'a> {
     pub t: f64,
     /// State(k).
     pub x: &'a [Vec3],
-    /// The controls of tick k (empty for the final state K).
+    /// The controls of tick k (for the final state K: what they would be; never applied).
     pub controls: &'a [AgentControl],
     /// Mode(k).
     pub mode: &'a ModeState,
@@ -224,17 +294,17 @@ impl<'m> Simulation<'m> {
     }
 
     /// Runs tick k (controls, coordinator, plant), showing it to `observe`, and moves to k+1.
-    /// At the horizon it shows the final state once more (with no controls) and does nothing.
+    /// At the horizon it shows the final state (with the controls it would get) and stops.
     pub fn advance(&mut self, observe: &mut impl FnMut(&TickView)) {
         let m = self.model;
         let (k, t) = (self.k, m.time(self.k));
         let metrics = tick_metrics(m, &m.formations[self.mode.formation], &self.x, t);
+        controls(m, &self.x, t, self.mode.formation, self.mode.coupling, &mut self.controls);
         if self.done() {
-            self.totals.add(&metrics, &[], m.dt, false);
-            observe(&TickView { k, t, x: &self.x, controls: &[], mode: &self.mode, metrics, events: &[] });
+            self.totals.add(&metrics, &self.controls, m.dt, false);
+            observe(&TickView { k, t, x: &self.x, controls: &self.controls, mode: &self.mode, metrics, events: &[] });
             return;
         }
-        controls(m, &self.x, t, self.mode.formation, self.mode.coupling, &mut self.controls);
         let step = coordinator_step(m, &self.mode, k, &self.x, &self.external);
         self.external.clear();
         plant_step(m, &self.x, k, self.mode.formation, &self.controls, &mut self.next);

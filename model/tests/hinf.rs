@@ -54,14 +54,11 @@ fn case() -> impl Strategy<Value = Case> {
 
 fn scenario(c: &Case) -> String {
     let n = c.positions.len();
+    let pairs: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
     let mut j = vec![vec![0.0; n]; n];
-    let mut k = 0;
-    for a in 0..n {
-        for b in a + 1..n {
-            j[a][b] = c.weight + c.extra[k];
-            j[b][a] = j[a][b];
-            k += 1;
-        }
+    for (&(a, b), extra) in pairs.iter().zip(&c.extra) {
+        j[a][b] = c.weight + extra;
+        j[b][a] = j[a][b];
     }
     for (a, row) in j.iter_mut().enumerate() {
         row[a] = -row.iter().sum::<f64>();

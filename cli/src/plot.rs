@@ -1,0 +1,106 @@
+//! Plots behind `hmas replay plot`: the figures of the paper, from a recording, as SVG and PNG.
+//!
+//! * `trajectories.{svg,png}` — the agents' paths in the x–y plane (3D runs: the x–y and x–z
+//!   projections), obstacles, and formation snapshots (Figures 2, 3, 6, 8);
+//! * `errors.{svg,png}` — e(t) (40), e(t) zoomed on the settled part, and Φ(t) (12), with the
+//!   taken events marked (Figures 4, 7);
+//! * `gamma.{svg,png}` — for a sweep, γ_T against δ (one line per ρ) and against ρ (one line
+//!   per δ) (Figure 5).
+//!
+//! `plotters` draws each figure once, as SVG, laying text out with `ab_glyph` metrics of DejaVu
+//! Sans (embedded from the `dejavu` crate, so no system fonts are needed); `resvg` rasterises
+//! that SVG to the PNG, antialiased, with the same embedded font. The PNG is the SVG, pixel for
+//! unit, and both come out the same on a machine without any fonts installed. SVG text names
+//! the family `sans-serif`, which viewers map to their own sans-serif font.
+
+mod errors;
+mod gamma;
+mod style;
+mod trajectories;
+
+use anyhow::{anyhow, Context, Result};
+use hmas_model::Model;
+use hmas_recorder::read::{EventMsg, MetricsMsg, StateMsg};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use std::path::{Path, PathBuf};
+
+/// Writes trajectories.{svg,png} and errors.{svg,png} into `dir` (created if missing); returns
+/// the paths written.
+pub fn plot_run(
+    model: &Model,
+    states: &[StateMsg],
+    metrics: &[MetricsMsg],
+    events: &[EventMsg],
+    dir: &Path,
+) -> Result<Vec<PathBuf>> {
+    create(dir)?;
+    let mut written = write_figure(&trajectories::Trajectories::new(model, states, events), dir, "trajectories")?;
+    written.extend(write_figure(&errors::Errors::new(model, metrics, events), dir, "errors")?);
+    Ok(written)
+}
+
+/// Writes gamma.{svg,png} into `dir` (created if missing): γ_T against δ, one line per ρ, and
+/// γ_T against ρ, one line per δ. `points` are (ρ, δ, γ_T) in any order; returns the paths
+/// written.
+pub fn plot_sweep(name: &str, points: &[(f64, f64, f64)], dir: &Path) -> Result<Vec<PathBuf>> {
+    create(dir)?;
+    write_figure(&gamma::Gamma::new(name, points), dir, "gamma")
+}
+
+fn create(dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create the plot directory {}", dir.display()))
+}
+
+/// What drawing on a plotters backend returns.
+type DrawResult<DB> = std::result::Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+
+/// A figure that draws the same on any plotters backend.
+trait Figure {
+    /// Width and height in pixels (SVG user units).
+    fn size(&self) -> (u32, u32);
+    /// Draws the whole figure on `root`.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB>;
+}
+
+/// Draws `figure` as `dir/stem.svg`, and rasterises that SVG as `dir/stem.png`.
+fn write_figure(figure: &impl Figure, dir: &Path, stem: &str) -> Result<Vec<PathBuf>> {
+    style::register_fonts();
+    let size = figure.size();
+    let svg = dir.join(format!("{stem}.svg"));
+    let mut text = String::new();
+    {
+        let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
+        figure.draw(&root).and_then(|()| root.present()).map_err(|e| anyhow!("cannot draw {}: {e}", svg.display()))?;
+    }
+    std::fs::write(&svg, &text).with_context(|| format!("cannot write {}", svg.display()))?;
+    let png = dir.join(format!("{stem}.png"));
+    rasterise(&text, &png)?;
+    Ok(vec![svg, png])
+}
+
+/// Renders SVG `text` to the PNG file `png`, one pixel per SVG unit, on white, antialiased,
+/// with the same embedded DejaVu Sans as the layout (resvg; no system fonts are looked up).
+fn rasterise(text: &str, png: &Path) -> Result<()> {
+    use resvg::{tiny_skia, usvg};
+    static FONTS: std::sync::OnceLock<std::sync::Arc<usvg::fontdb::Database>> = std::sync::OnceLock::new();
+    let fonts = FONTS.get_or_init(|| {
+        let mut db = usvg::fontdb::Database::new();
+        for bytes in style::font_files() {
+            db.load_font_data(bytes.to_vec());
+        }
+        db.set_sans_serif_family(style::FONT_NAME);
+        std::sync::Arc::new(db)
+    });
+    let options = usvg::Options { font_family: style::FONT_NAME.to_string(), fontdb: fonts.clone(), ..Default::default() };
+    let tree = usvg::Tree::from_str(text, &options).with_context(|| format!("cannot rasterise {}", png.display()))?;
+    let size = tree.size().to_int_size();
+    let mut pixmap = tiny_skia::Pixmap::new(size.width(), size.height())
+        .ok_or_else(|| anyhow!("cannot rasterise {}: empty figure", png.display()))?;
+    pixmap.fill(tiny_skia::Color::WHITE);
+    resvg::render(&tree, tiny_skia::Transform::identity(), &mut pixmap.as_mut());
+    pixmap.save_png(png).map_err(|e| anyhow!("cannot write {}: {e}", png.display()))
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,275 @@
+//! `errors.{svg,png}`: the formation error e(t) (40) over the whole run and zoomed on its last
+//! 80 %, where it has settled, and the disagreement Φ(t) (12), like the paper's Figures 4 and
+//! 7. Taken events are dashed vertical lines, labelled in the top panel.
+
+use super::style::{self, DARK, EVENT, GRID_BOLD, GRID_LIGHT};
+use super::{DrawResult, Figure};
+use hmas_model::Model;
+use hmas_recorder::read::{EventMsg, MetricsMsg};
+use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
+use plotters::coord::Shift;
+use plotters::element::DashedPathElement;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use std::iter::once;
+use std::ops::Range;
+
+const WIDTH: u32 = 1200;
+const TITLE_H: u32 = 56;
+const PANEL_H: u32 = 390;
+const NOTE_H: u32 = 28;
+const MARGIN: u32 = 16;
+const X_LABEL: u32 = 62;
+const Y_LABEL: u32 = 100;
+/// The zoomed panel shows the run from this fraction of its length on.
+const ZOOM_FROM: f64 = 0.2;
+/// e(t).
+const E_COLOUR: RGBColor = RGBColor(31, 119, 180);
+/// Φ(t).
+const PHI_COLOUR: RGBColor = RGBColor(44, 140, 44);
+
+/// The error figure of a run.
+pub struct Errors {
+    title: String,
+    e: Vec<(f64, f64)>,
+    phi: Vec<(f64, f64)>,
+    /// Taken events: time and label.
+    events: Vec<(f64, String)>,
+    t: Range<f64>,
+    zoom_from: f64,
+    /// Φ on a log axis, with this floor (zeros drawn at it), when it spans many decades.
+    phi_floor: Option<f64>,
+    notes: Vec<String>,
+}
+
+/// One panel: a series against t.
+struct Spec<'a> {
+    caption: String,
+    t: Range<f64>,
+    y_desc: &'a str,
+    label: &'a str,
+    colour: RGBColor,
+    points: Vec<(f64, f64)>,
+    /// Label the event lines (top panel only).
+    event_labels: bool,
+    /// Draw y = 0.
+    zero: bool,
+}
+
+impl Errors {
+    /// The figure of `metrics` (in tick order) of a run of `model`, with its `events`.
+    pub fn new(model: &Model, metrics: &[MetricsMsg], events: &[EventMsg]) -> Self {
+        let e: Vec<(f64, f64)> = metrics.iter().filter(|m| m.e.is_finite()).map(|m| (m.t, m.e)).collect();
+        let phi: Vec<(f64, f64)> = metrics.iter().filter(|m| m.phi.is_finite()).map(|m| (m.t, m.phi)).collect();
+        let t0 = metrics.first().map_or(0.0, |m| m.t);
+        let t1 = metrics.last().map_or(1.0, |m| m.t).max(t0 + 1e-9);
+        let span = t1 - t0;
+        let zoom_from = t0 + ZOOM_FROM * span;
+        let events: Vec<(f64, String)> =
+            events.iter().filter(|e| e.outcome == "taken").map(|e| (e.t, e.event.clone())).collect();
+        let positive = phi.iter().map(|p| p.1).filter(|&v| v > 0.0);
+        let (lo, hi) = positive.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        let phi_floor = (hi > 0.0 && hi / lo > 1e3).then(|| lo.max(hi * 1e-12));
+        let mut notes = vec![format!(
+            "e(t) = Σ_(i<j, same group) (‖x_j − x_i‖ − ‖Δ_ij‖) (40); Φ(t) = (1/N) Σ_(i<j, same group) ‖x_j − x_i − Δ_ij‖² (12); N = {}.",
+            model.agents()
+        )];
+        if phi_floor.is_some() {
+            notes.push("Φ(t) on a logarithmic axis.".to_string());
+        }
+        Errors {
+            title: format!("{}: formation error e(t) and disagreement Φ(t)", model.name),
+            e,
+            phi,
+            events,
+            t: t0..t1,
+            zoom_from,
+            phi_floor,
+            notes,
+        }
+    }
+
+    fn draw_panel<DB, Y>(&self, area: &DrawingArea<DB, Shift>, spec: &Spec, y: Y, y_range: Range<f64>, log: bool) -> DrawResult<DB>
+    where
+        DB: DrawingBackend,
+        Y: AsRangedCoord<Value = f64>,
+        Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let mut chart = ChartBuilder::on(area)
+            .caption(&spec.caption, style::font(style::NOTE + 2.0).color(&DARK))
+            .margin(MARGIN)
+            .margin_right(MARGIN + 14)
+            .x_label_area_size(X_LABEL)
+            .y_label_area_size(Y_LABEL)
+            .build_cartesian_2d(spec.t.clone(), y)?;
+        chart
+            .configure_mesh()
+            .x_desc("t [s]")
+            .y_desc(spec.y_desc)
+            .label_style(style::font(style::TICK))
+            .axis_desc_style(style::font(style::DESC))
+            .bold_line_style(GRID_BOLD)
+            .light_line_style(GRID_LIGHT)
+            .max_light_lines(4)
+            .draw()?;
+        let (plot_w, _) = chart.plotting_area().dim_in_pixel();
+        if spec.zero {
+            chart.draw_series(once(DashedPathElement::new(
+                vec![(spec.t.start, 0.0), (spec.t.end, 0.0)],
+                6,
+                4,
+                DARK.mix(0.7).stroke_width(1),
+            )))?;
+        }
+        let mut labelled = false;
+        for (k, (t, label)) in self.events.iter().enumerate() {
+            if !spec.t.contains(t) {
+                continue;
+            }
+            let series = chart.draw_series(once(DashedPathElement::new(
+                vec![(*t, y_range.start), (*t, y_range.end)],
+                8,
+                5,
+                EVENT.stroke_width(2),
+            )))?;
+            if !labelled {
+                labelled = true;
+                series.label("taken event").legend(|(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 3, EVENT.stroke_width(2))
+                });
+            }
+            if spec.event_labels {
+                // Stagger labels of events closer than ~15 % of the panel.
+                let close = k > 0 && (t - self.events[k - 1].0) < 0.15 * (spec.t.end - spec.t.start);
+                let row = if close { (k % 3) as i32 } else { 0 };
+                let font = style::font(style::NOTE).color(&EVENT).pos(Pos::new(HPos::Left, VPos::Top));
+                chart.draw_series(once(
+                    EmptyElement::at((*t, y_range.end)) + Text::new(label.clone(), (6, 6 + 22 * row), font),
+                ))?;
+            }
+        }
+        let column = (spec.t.end - spec.t.start) / (plot_w.max(1) as f64 * 1.5);
+        let points = style::thin_series(&spec.points, column);
+        let colour = spec.colour;
+        chart
+            .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
+            .label(spec.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3)));
+        let frac = |v: f64| {
+            if log {
+                (v.max(y_range.start).ln() - y_range.start.ln()) / (y_range.end.ln() - y_range.start.ln())
+            } else {
+                (v - y_range.start) / (y_range.end - y_range.start)
+            }
+        };
+        let pts = spec.points.iter().map(|&(t, v)| ((t - spec.t.start) / (spec.t.end - spec.t.start), frac(v)));
+        let rows = 1 + labelled as usize;
+        let plot_h = PANEL_H.saturating_sub(X_LABEL + 2 * MARGIN + 30) as f64;
+        let (position, _) = style::legend_corner(pts, (300.0 / plot_w as f64, (rows as f64 * 28.0 + 20.0) / plot_h));
+        chart
+            .configure_series_labels()
+            .position(position)
+            .margin(10)
+            .legend_area_size(32)
+            .label_font(style::font(style::TICK))
+            .background_style(WHITE.mix(0.9))
+            .border_style(DARK)
+            .draw()?;
+        Ok(())
+    }
+}
+
+/// `lo..hi` of `values`, or 0..1 without any.
+fn extent(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if lo.is_finite() {
+        (lo, hi)
+    } else {
+        (0.0, 1.0)
+    }
+}
+
+impl Figure for Errors {
+    fn size(&self) -> (u32, u32) {
+        (WIDTH, TITLE_H + 3 * PANEL_H + NOTE_H * self.notes.len() as u32 + 8)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        root.fill(&WHITE)?;
+        let (w, _) = root.dim_in_pixel();
+        let (top, rest) = root.split_vertically(TITLE_H);
+        top.draw(&Text::new(
+            self.title.clone(),
+            (w as i32 / 2, 14),
+            style::bold(style::TITLE).pos(Pos::new(HPos::Center, VPos::Top)),
+        ))?;
+        let (full, rest) = rest.split_vertically(PANEL_H);
+        let (zoom, rest) = rest.split_vertically(PANEL_H);
+        let (phi, notes) = rest.split_vertically(PANEL_H);
+
+        // e(t), whole run.
+        let (lo, hi) = extent(self.e.iter().map(|p| p.1));
+        let y = style::padded(lo.min(0.0), hi.max(0.0), 0.06);
+        let spec = Spec {
+            caption: "e(t), whole run".to_string(),
+            t: self.t.clone(),
+            y_desc: "e(t)",
+            label: "e(t)  (40)",
+            colour: E_COLOUR,
+            points: self.e.clone(),
+            event_labels: true,
+            zero: true,
+        };
+        self.draw_panel(&full, &spec, y.clone(), y, false)?;
+
+        // e(t), zoomed on the settled part: its own range, with 0 in view.
+        let tail: Vec<(f64, f64)> = self.e.iter().copied().filter(|p| p.0 >= self.zoom_from).collect();
+        let (lo, hi) = extent(tail.iter().map(|p| p.1));
+        let y = style::padded(lo.min(0.0), hi.max(0.0), 0.08);
+        let spec = Spec {
+            caption: format!("e(t), zoomed: t ≥ {} s", style::time(self.zoom_from)),
+            t: self.zoom_from..self.t.end,
+            y_desc: "e(t)",
+            label: "e(t)  (40)",
+            colour: E_COLOUR,
+            points: tail,
+            event_labels: false,
+            zero: true,
+        };
+        self.draw_panel(&zoom, &spec, y.clone(), y, false)?;
+
+        // Φ(t), whole run.
+        let mut spec = Spec {
+            caption: "Φ(t), whole run".to_string(),
+            t: self.t.clone(),
+            y_desc: "Φ(t)",
+            label: "Φ(t)  (12)",
+            colour: PHI_COLOUR,
+            points: self.phi.clone(),
+            event_labels: false,
+            zero: false,
+        };
+        match self.phi_floor {
+            Some(floor) => {
+                spec.points.iter_mut().for_each(|p| p.1 = p.1.max(floor));
+                let (lo, hi) = extent(spec.points.iter().map(|p| p.1));
+                let y = (lo / 2.0)..(hi * 2.0);
+                self.draw_panel(&phi, &spec, y.clone().log_scale(), y, true)?;
+            }
+            None => {
+                let (lo, hi) = extent(self.phi.iter().map(|p| p.1));
+                let y = style::padded(lo.min(0.0), hi, 0.06);
+                self.draw_panel(&phi, &spec, y.clone(), y, false)?;
+            }
+        }
+
+        for (k, note) in self.notes.iter().enumerate() {
+            notes.draw(&Text::new(
+                note.clone(),
+                (MARGIN as i32 + 8, k as i32 * NOTE_H as i32 + 4),
+                style::font(style::NOTE).color(&DARK),
+            ))?;
+        }
+        Ok(())
+    }
+}

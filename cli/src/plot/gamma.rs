@@ -1,0 +1,189 @@
+//! `gamma.{svg,png}`: the H∞ index γ_T of a ρ × δ sweep (the paper's Figure 5): against δ with
+//! one line per ρ (left) and against ρ with one line per δ (right), markers at the grid points.
+
+use super::style::{self, DARK, GRID_BOLD, GRID_LIGHT};
+use super::{DrawResult, Figure};
+use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
+use plotters::coord::Shift;
+use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
+use std::ops::Range;
+
+const PANEL_W: u32 = 760;
+const PANEL_H: u32 = 640;
+const TITLE_H: u32 = 56;
+const NOTE_H: u32 = 28;
+const MARGIN: u32 = 18;
+const X_LABEL: u32 = 66;
+const Y_LABEL: u32 = 100;
+
+/// The sweep figure.
+pub struct Gamma {
+    title: String,
+    /// Finite (ρ, δ, γ_T), sorted by ρ then δ.
+    points: Vec<(f64, f64, f64)>,
+    /// γ_T on a log axis (it spans more than two decades and is positive).
+    log: bool,
+    y: Range<f64>,
+    notes: Vec<String>,
+}
+
+/// The distinct values of `v`, ascending.
+fn distinct(v: impl Iterator<Item = f64>) -> Vec<f64> {
+    let mut out: Vec<f64> = v.collect();
+    out.sort_by(f64::total_cmp);
+    out.dedup();
+    out
+}
+
+impl Gamma {
+    /// The figure of sweep `name` over `points` = (ρ, δ, γ_T).
+    pub fn new(name: &str, points: &[(f64, f64, f64)]) -> Self {
+        let mut finite: Vec<(f64, f64, f64)> =
+            points.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite() && p.2.is_finite()).collect();
+        finite.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        let mut notes = Vec::new();
+        let dropped = points.len() - finite.len();
+        if dropped > 0 {
+            notes.push(format!("{dropped} grid point(s) without a finite γ_T are not drawn."));
+        }
+        let (lo, hi) = finite.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), p| (lo.min(p.2), hi.max(p.2)));
+        let log = lo > 0.0 && hi / lo > 100.0;
+        let y = if !lo.is_finite() {
+            0.0..1.0
+        } else if log {
+            (lo / 1.5)..(hi * 1.5)
+        } else {
+            style::padded(lo.min(0.0), hi, 0.06)
+        };
+        if log {
+            notes.push("γ_T on a logarithmic axis.".to_string());
+        }
+        notes.push(format!(
+            "γ_T = the left side of (13) over the run, one simulation per (ρ, δ); {} point(s).",
+            finite.len()
+        ));
+        Gamma { title: format!("{name}: H∞ index γ_T over ρ and δ"), points: finite, log, y, notes }
+    }
+
+    /// One panel: γ_T against `x_of` with one line per value of `line_of`.
+    fn panel<DB, Y>(&self, area: &DrawingArea<DB, Shift>, y: Y, against_delta: bool) -> DrawResult<DB>
+    where
+        DB: DrawingBackend,
+        Y: AsRangedCoord<Value = f64>,
+        Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let (x_of, line_of): (fn(&(f64, f64, f64)) -> f64, fn(&(f64, f64, f64)) -> f64) =
+            if against_delta { (|p| p.1, |p| p.0) } else { (|p| p.0, |p| p.1) };
+        let (x_name, line_name) = if against_delta { ("δ", "ρ") } else { ("ρ", "δ") };
+        let xs = distinct(self.points.iter().map(x_of));
+        let x = match (xs.first(), xs.last()) {
+            (Some(&a), Some(&b)) => style::padded(a, b, 0.05),
+            _ => 0.0..1.0,
+        };
+        let mut chart = ChartBuilder::on(area)
+            .caption(format!("γ_T against {x_name}, one line per {line_name}"), style::font(style::NOTE + 2.0).color(&DARK))
+            .margin(MARGIN)
+            .margin_right(MARGIN + 14)
+            .x_label_area_size(X_LABEL)
+            .y_label_area_size(Y_LABEL)
+            .build_cartesian_2d(x.clone(), y)?;
+        chart
+            .configure_mesh()
+            .x_desc(x_name)
+            .y_desc("γ_T")
+            .label_style(style::font(style::TICK))
+            .axis_desc_style(style::font(style::DESC))
+            .bold_line_style(GRID_BOLD)
+            .light_line_style(GRID_LIGHT)
+            .max_light_lines(4)
+            .draw()?;
+        let lines = distinct(self.points.iter().map(line_of));
+        for (k, &value) in lines.iter().enumerate() {
+            let colour = style::ramp(k, lines.len());
+            let mut pts: Vec<(f64, f64)> =
+                self.points.iter().filter(|p| line_of(p) == value).map(|p| (x_of(p), p.2)).collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            chart
+                .draw_series(LineSeries::new(pts.clone(), colour.stroke_width(2)))?
+                .label(format!("{line_name} = {}", style::num(value)))
+                .legend(move |(x, y)| {
+                    EmptyElement::at((x, y))
+                        + PathElement::new(vec![(0, 0), (24, 0)], colour.stroke_width(3))
+                        + Circle::new((12, 0), 5, colour.filled())
+                });
+            chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, colour.filled())))?;
+        }
+        let frac_y = |v: f64| {
+            if self.log {
+                (v.ln() - self.y.start.ln()) / (self.y.end.ln() - self.y.start.ln())
+            } else {
+                (v - self.y.start) / (self.y.end - self.y.start)
+            }
+        };
+        let (pw, ph) = chart.plotting_area().dim_in_pixel();
+        // Sample the lines densely so that the legend avoids them, not just their markers.
+        let mut samples = Vec::new();
+        for &value in &lines {
+            let mut pts: Vec<(f64, f64)> = self
+                .points
+                .iter()
+                .filter(|p| line_of(p) == value)
+                .map(|p| ((x_of(p) - x.start) / (x.end - x.start), frac_y(p.2)))
+                .collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for w in pts.windows(2) {
+                samples.extend((0..=20).map(|s| {
+                    let f = s as f64 / 20.0;
+                    (w[0].0 + (w[1].0 - w[0].0) * f, w[0].1 + (w[1].1 - w[0].1) * f)
+                }));
+            }
+            samples.extend(pts);
+        }
+        let size = (220.0 / pw.max(1) as f64, (lines.len() as f64 * 27.0 + 20.0) / ph.max(1) as f64);
+        chart
+            .configure_series_labels()
+            .position(style::legend_corner(samples.into_iter(), size).0)
+            .margin(10)
+            .legend_area_size(34)
+            .label_font(style::font(style::TICK))
+            .background_style(WHITE.mix(0.9))
+            .border_style(DARK)
+            .draw()?;
+        Ok(())
+    }
+}
+
+impl Figure for Gamma {
+    fn size(&self) -> (u32, u32) {
+        (2 * PANEL_W, TITLE_H + PANEL_H + NOTE_H * self.notes.len() as u32 + 8)
+    }
+
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        root.fill(&WHITE)?;
+        let (w, _) = root.dim_in_pixel();
+        let (top, rest) = root.split_vertically(TITLE_H);
+        top.draw(&Text::new(
+            self.title.clone(),
+            (w as i32 / 2, 14),
+            style::bold(style::TITLE).pos(Pos::new(HPos::Center, VPos::Top)),
+        ))?;
+        let (body, notes) = rest.split_vertically(PANEL_H);
+        let (left, right) = body.split_horizontally(PANEL_W);
+        if self.log {
+            self.panel(&left, self.y.clone().log_scale(), true)?;
+            self.panel(&right, self.y.clone().log_scale(), false)?;
+        } else {
+            self.panel(&left, self.y.clone(), true)?;
+            self.panel(&right, self.y.clone(), false)?;
+        }
+        for (k, note) in self.notes.iter().enumerate() {
+            notes.draw(&Text::new(
+                note.clone(),
+                (MARGIN as i32 + 8, k as i32 * NOTE_H as i32 + 4),
+                style::font(style::NOTE).color(&DARK),
+            ))?;
+        }
+        Ok(())
+    }
+}

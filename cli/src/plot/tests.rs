@@ -1,0 +1,184 @@
+//! The plots of a tiny synthetic run and sweep: every file is written, the SVGs carry the axis
+//! descriptions and legends, the PNGs are PNGs of the figure's size.
+
+use super::*;
+use hmas_recorder::read::AgentMsg;
+
+const SCENARIO: &str = r#"
+name = "tiny"
+dim = 2
+dt = 0.01
+duration = 1.0
+
+[[agents]]
+position = [0.0, 0.0]
+[[agents]]
+position = [1.0, 0.0]
+[[agents]]
+position = [0.5, 1.0]
+
+[paths.main]
+b = ["0.0", "1.0"]
+
+[coupling]
+switching = { initial = "K3" }
+
+[coupling.matrices]
+K3 = [[-0.4, 0.2, 0.2], [0.2, -0.4, 0.2], [0.2, 0.2, -0.4]]
+
+[[obstacles]]
+name = "post"
+kind = "point"
+position = [2.0, 0.5]
+
+[[obstacles]]
+name = "wall"
+kind = "polygon"
+vertices = [[-2.0, 0.0], [-1.0, 0.0], [-1.0, 1.0], [-2.0, 1.0]]
+
+[formations.triangle]
+offsets = [[0.0, 0.0], [1.0, 0.0], [0.5, 1.0]]
+
+[formations.line]
+offsets = [[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]
+
+[automaton]
+initial = "triangle"
+edges = [{ from = "triangle", event = "flatten", to = "line" }]
+"#;
+
+/// A fresh, empty directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hmas-plot-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    dir
+}
+
+/// Width and height from a PNG's IHDR chunk, after checking the signature.
+fn png_size(bytes: &[u8]) -> (u32, u32) {
+    assert!(bytes.len() > 24, "PNG too short");
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "not a PNG signature");
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+    (be(&bytes[16..20]), be(&bytes[20..24]))
+}
+
+/// Checks `written` holds `stem`.svg and `stem`.png, non-empty, the SVG with every one of
+/// `texts`, the PNG of `size`.
+fn check(written: &[PathBuf], dir: &Path, stem: &str, texts: &[&str], size: (u32, u32)) {
+    let svg = dir.join(format!("{stem}.svg"));
+    let png = dir.join(format!("{stem}.png"));
+    assert!(written.contains(&svg) && written.contains(&png), "{written:?}");
+    let text = std::fs::read_to_string(&svg).unwrap();
+    assert!(text.starts_with("<svg") || text.contains("<svg"), "{stem}.svg is no SVG");
+    for t in texts {
+        assert!(text.contains(t), "{stem}.svg lacks {t:?}");
+    }
+    let bytes = std::fs::read(&png).unwrap();
+    assert_eq!(png_size(&bytes), size, "{stem}.png");
+}
+
+#[test]
+fn plots_a_tiny_run() {
+    let model = Model::load(SCENARIO, "tiny.toml").unwrap();
+    let mut states = Vec::new();
+    let mut metrics = Vec::new();
+    for k in 0..=100u64 {
+        let t = k as f64 * 0.01;
+        let formation = if k < 50 { "triangle" } else { "line" };
+        let agents = (0..3)
+            .map(|i| AgentMsg {
+                id: i + 1,
+                x: vec![i as f64 + 0.1 * t.sin(), t + 0.5 * (i == 2) as u8 as f64 * (1.0 - t)],
+                u: vec![0.0, 0.0],
+                w: vec![0.0, 0.0],
+            })
+            .collect();
+        states.push(StateMsg { tick: k, t, formation: formation.to_string(), coupling: "K3".to_string(), agents });
+        let e = 2.0 * (-5.0 * t).exp() - 0.01;
+        metrics.push(MetricsMsg {
+            tick: k,
+            t,
+            phi: e * e,
+            e,
+            e_abs: e.abs(),
+            min_clearance: Some(1.0),
+            min_separation: Some(0.5),
+            penetrations: 0,
+        });
+    }
+    let events = vec![EventMsg {
+        tick: 49,
+        t: 0.49,
+        event: "flatten".to_string(),
+        from: "triangle".to_string(),
+        to: "line".to_string(),
+        cause: "external".to_string(),
+        outcome: "taken".to_string(),
+        reason: "edge".to_string(),
+    }];
+    let dir = scratch("run");
+    let written = plot_run(&model, &states, &metrics, &events, &dir).unwrap();
+    assert_eq!(written.len(), 4);
+    for p in &written {
+        assert!(std::fs::metadata(p).unwrap().len() > 0, "{} is empty", p.display());
+    }
+    let size = trajectories::Trajectories::new(&model, &states, &events).size();
+    check(
+        &written,
+        &dir,
+        "trajectories",
+        &[">x<", ">y<", "agent 1", "agent 2", "agent 3", "point obstacle", "obstacle", "formation snapshot", "flatten", "tiny"],
+        size,
+    );
+    let size = errors::Errors::new(&model, &metrics, &events).size();
+    check(&written, &dir, "errors", &["t [s]", "e(t)", "Φ(t)", "taken event", "flatten"], size);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn plots_a_3d_run_with_a_moving_obstacle() {
+    let text = SCENARIO
+        .replace("dim = 2", "dim = 3")
+        .replace("[0.0, 0.0]", "[0.0, 0.0, 0.0]")
+        .replace("[1.0, 0.0]", "[1.0, 0.0, 0.0]")
+        .replace("[0.5, 1.0]", "[0.5, 1.0, 0.5]")
+        .replace("[2.0, 0.0]", "[2.0, 0.0, 0.0]")
+        .replace("b = [\"0.0\", \"1.0\"]", "b = [\"0.0\", \"1.0\", \"0.0\"]")
+        .replace("position = [2.0, 0.5]", "position = [2.0, 0.5, 0.0]\nvelocity = [0.0, 1.0, 0.0]")
+        .replace("[[obstacles]]\nname = \"wall\"\nkind = \"polygon\"\nvertices = [[-2.0, 0.0], [-1.0, 0.0], [-1.0, 1.0], [-2.0, 1.0]]\n", "[[obstacles]]\nname = \"box\"\nkind = \"box\"\nmin = [-2.0, 0.0, -1.0]\nmax = [-1.0, 1.0, 0.0]\n");
+    let model = Model::load(&text, "tiny3.toml").unwrap();
+    let states: Vec<StateMsg> = (0..=10u64)
+        .map(|k| {
+            let t = k as f64 * 0.1;
+            StateMsg {
+                tick: k * 10,
+                t,
+                formation: "triangle".to_string(),
+                coupling: "K3".to_string(),
+                agents: (0..3).map(|i| AgentMsg { id: i + 1, x: vec![i as f64, t, 0.1 * i as f64], u: vec![], w: vec![] }).collect(),
+            }
+        })
+        .collect();
+    let dir = scratch("run3");
+    let written = plot_run(&model, &states, &[], &[], &dir).unwrap();
+    let size = trajectories::Trajectories::new(&model, &states, &[]).size();
+    check(&written, &dir, "trajectories", &[">x<", ">y<", ">z<", "x–y", "Moving obstacles"], size);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn plots_a_sweep() {
+    let mut points = Vec::new();
+    for rho in [0.25, 0.5, 1.0] {
+        for delta in [1.0, 2.0, 3.0] {
+            points.push((rho, delta, rho * delta * 0.1));
+        }
+    }
+    points.push((2.0, 1.0, f64::NAN));
+    let dir = scratch("sweep");
+    let written = plot_sweep("tiny-sweep", &points, &dir).unwrap();
+    let size = gamma::Gamma::new("tiny-sweep", &points).size();
+    check(&written, &dir, "gamma", &["δ", "ρ", "γ_T", "ρ = 0.25", "δ = 3", "tiny-sweep", "not drawn"], size);
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -1,0 +1,265 @@
+//! The recording writer: one MCAP file per run, JSON messages in zstd chunks. A chunk closes —
+//! and the file is flushed — once it holds `chunk_bytes` of messages or spans `chunk_seconds`
+//! of simulated time, so a writer killed at any moment leaves every message up to the last
+//! closed chunk readable (and `hmas recover` rebuilds the index). The scenario goes first, as
+//! the attachment `scenario.toml` and in the metadata record `hmas`.
+
+use crate::messages::{Agents, Metrics, State};
+use crate::scene::Scene;
+use crate::schemas::*;
+use crate::{nanos, Error, Result};
+use hmas_model::sim::TickView;
+use hmas_model::Model;
+use mcap::records::MessageHeader;
+use mcap::{Attachment, WriteOptions, Writer};
+use serde::Serialize;
+use std::borrow::Cow;
+use std::collections::BTreeMap;
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::Path;
+
+/// How a run is recorded.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordOptions {
+    /// Write state and scene only every k-th tick (metrics and events are never decimated).
+    pub record_every: u64,
+    /// Close a chunk once it holds this many bytes of messages.
+    pub chunk_bytes: u64,
+    /// Close a chunk once it spans this much simulated time (seconds).
+    pub chunk_seconds: f64,
+    /// At most this many scene updates per simulated second (Foxglove draws at screen rate).
+    pub scene_hz: f64,
+}
+
+impl Default for RecordOptions {
+    fn default() -> Self {
+        RecordOptions { record_every: 1, chunk_bytes: 1 << 20, chunk_seconds: 1.0, scene_hz: 50.0 }
+    }
+}
+
+/// What a finished recording holds.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Written {
+    /// Messages written.
+    pub messages: u64,
+    /// Size of the file in bytes.
+    pub bytes: u64,
+}
+
+/// Channel ids of one recording.
+struct Channels {
+    state: u16,
+    metrics: u16,
+    events: u16,
+    scene: u16,
+}
+
+/// Writes one run as MCAP.
+pub struct Recorder<W: Write + Seek> {
+    out: Writer<W>,
+    path: String,
+    model: std::sync::Arc<Model>,
+    ch: Channels,
+    opts: RecordOptions,
+    scene: Scene,
+    scene_stride: u64,
+    buf: Vec<u8>,
+    messages: u64,
+    chunk_open: Option<(u64, u64)>,
+    log: RunLog,
+}
+
+/// What the closing metadata record `hmas.run` says: the last recorded tick, the final
+/// metrics and every event taken. Built from the messages, so a recovered file gets one too.
+#[derive(Default)]
+pub(crate) struct RunLog {
+    last_state: Option<(u64, f64)>,
+    last_metrics: String,
+    taken: Vec<String>,
+}
+
+impl RunLog {
+    /// Notes a message on `topic` with JSON body `body`.
+    pub(crate) fn observe(&mut self, topic: &str, body: &[u8]) {
+        match topic {
+            TOPIC_STATE => {
+                if let Ok(s) = serde_json::from_slice::<crate::read::StateHead>(body) {
+                    self.last_state = Some((s.tick, s.t));
+                }
+            }
+            TOPIC_METRICS => {
+                self.last_metrics.clear();
+                self.last_metrics.push_str(&String::from_utf8_lossy(body));
+            }
+            TOPIC_EVENTS => {
+                if let Ok(e) = serde_json::from_slice::<crate::read::EventMsg>(body) {
+                    if e.outcome == "taken" {
+                        self.taken.push(format!("{} at tick {} ({} -> {})", e.event, e.tick, e.from, e.to));
+                    }
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// The record's key/value pairs.
+    pub(crate) fn metadata(&self) -> BTreeMap<String, String> {
+        let (ticks, t_end) = self.last_state.unwrap_or((0, 0.0));
+        BTreeMap::from([
+            ("last_tick".to_string(), ticks.to_string()),
+            ("t_end".to_string(), t_end.to_string()),
+            ("final_metrics".to_string(), self.last_metrics.clone()),
+            ("events_taken".to_string(), self.taken.join("; ")),
+        ])
+    }
+}
+
+impl Recorder<BufWriter<File>> {
+    /// Creates `path` (replacing it) for a run of `model`, whose scenario file reads `scenario`.
+    pub fn create(path: &Path, model: &Model, scenario: &str, opts: RecordOptions) -> Result<Self> {
+        let label = path.display().to_string();
+        let file = File::create(path).map_err(|source| Error::Io { path: label.clone(), source })?;
+        Recorder::new(BufWriter::new(file), label, model, scenario, opts)
+    }
+}
+
+/// The writer options every hmas recording uses (also for recovered files).
+pub fn write_options() -> WriteOptions {
+    WriteOptions::new()
+        .compression(Some(mcap::Compression::Zstd))
+        .compression_level(1)
+        .chunk_size(None)
+        .library(format!("hmas-recorder {}", env!("CARGO_PKG_VERSION")))
+        .profile("hmas")
+}
+
+impl<W: Write + Seek> Recorder<W> {
+    /// A recorder writing to `w`; `path` names it in errors.
+    pub fn new(w: W, path: String, model: &Model, scenario: &str, opts: RecordOptions) -> Result<Self> {
+        let mcap_err = |what: &str| {
+            let path = path.clone();
+            let what = what.to_string();
+            move |source| Error::Mcap { path, what, source }
+        };
+        let mut out = write_options().create(w).map_err(mcap_err("starting the file"))?;
+        out.attach(&Attachment {
+            log_time: 0,
+            create_time: 0,
+            name: ATTACHMENT.into(),
+            media_type: "application/toml".into(),
+            data: Cow::Borrowed(scenario.as_bytes()),
+        })
+        .map_err(mcap_err("attaching the scenario"))?;
+        out.write_metadata(&mcap::records::Metadata { name: METADATA.into(), metadata: metadata(model, scenario) })
+            .map_err(mcap_err("writing the metadata"))?;
+        let mut channel = |topic: &str, name: &str, encoding: &str, schema: &str| -> Result<u16> {
+            let id = out.add_schema(name, encoding, schema.as_bytes()).map_err(mcap_err("adding a schema"))?;
+            out.add_channel(id, topic, "json", &BTreeMap::new()).map_err(mcap_err("adding a channel"))
+        };
+        let ch = Channels {
+            state: channel(TOPIC_STATE, "hmas.State", "jsonschema", STATE)?,
+            metrics: channel(TOPIC_METRICS, "hmas.Metrics", "jsonschema", METRICS)?,
+            events: channel(TOPIC_EVENTS, "hmas.Event", "jsonschema", EVENT)?,
+            scene: channel(TOPIC_SCENE, "foxglove.SceneUpdate", "jsonschema", SCENE_UPDATE)?,
+        };
+        let every = opts.record_every.max(1);
+        let per_scene = ((1.0 / opts.scene_hz) / model.dt).round().max(1.0) as u64;
+        let scene_stride = per_scene.div_ceil(every) * every;
+        Ok(Recorder {
+            out,
+            path,
+            model: std::sync::Arc::new(model.clone()),
+            ch,
+            opts: RecordOptions { record_every: every, ..opts },
+            scene: Scene::new(model.agents()),
+            scene_stride,
+            buf: Vec::with_capacity(4096),
+            messages: 0,
+            chunk_open: None,
+            log: RunLog::default(),
+        })
+    }
+
+    /// The file as named in errors.
+    pub fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// Records one tick: state and scene (decimated), metrics and events (always). The final
+    /// state of a run (no controls) is always recorded.
+    pub fn tick(&mut self, v: &TickView) -> Result<()> {
+        let t_ns = nanos(v.t);
+        let last = v.k == self.model.ticks;
+        let model = std::sync::Arc::clone(&self.model);
+        let m = &*model;
+        if v.k % self.opts.record_every == 0 || last {
+            let state = State {
+                tick: v.k,
+                t: v.t,
+                formation: &m.formations[v.mode.formation].name,
+                coupling: &m.coupling.matrices[v.mode.coupling].name,
+                agents: Agents { x: v.x, controls: v.controls, dim: m.dim },
+            };
+            self.write(self.ch.state, t_ns, &state)?;
+            self.log.last_state = Some((v.k, v.t));
+        }
+        self.write(self.ch.metrics, t_ns, &Metrics::new(v.k, v.t, &v.metrics))?;
+        for e in v.events {
+            self.write(self.ch.events, t_ns, e)?;
+        }
+        if v.k % self.scene_stride == 0 || last {
+            let scene = self.scene.update(m, v.x, v.t, t_ns, v.mode.formation, v.mode.coupling);
+            self.write(self.ch.scene, t_ns, &scene)?;
+        }
+        Ok(())
+    }
+
+    /// Writes one message on `channel` at `t_ns`, closing the chunk when it is full or old.
+    fn write(&mut self, channel: u16, t_ns: u64, body: &impl Serialize) -> Result<()> {
+        self.buf.clear();
+        serde_json::to_writer(&mut self.buf, body).map_err(|e| Error::Invalid { path: self.path.clone(), why: format!("encoding a message: {e}") })?;
+        match channel {
+            c if c == self.ch.metrics => self.log.observe(TOPIC_METRICS, &self.buf),
+            c if c == self.ch.events => self.log.observe(TOPIC_EVENTS, &self.buf),
+            _ => {}
+        }
+        let header = MessageHeader { channel_id: channel, sequence: self.messages as u32, log_time: t_ns, publish_time: t_ns };
+        let path = &self.path;
+        self.out
+            .write_to_known_channel(&header, &self.buf)
+            .map_err(|source| Error::Mcap { path: path.clone(), what: "writing a message".into(), source })?;
+        self.messages += 1;
+        let (start, bytes) = self.chunk_open.get_or_insert((t_ns, 0));
+        *bytes += self.buf.len() as u64;
+        if *bytes >= self.opts.chunk_bytes || t_ns.saturating_sub(*start) >= nanos(self.opts.chunk_seconds) {
+            self.chunk_open = None;
+            self.out.flush().map_err(|source| Error::Mcap { path: path.clone(), what: "closing a chunk".into(), source })?;
+        }
+        Ok(())
+    }
+
+    /// Finishes the file: closes the last chunk, writes the summary and index, flushes.
+    pub fn finish(mut self) -> Result<Written> {
+        let path = self.path.clone();
+        let run = mcap::records::Metadata { name: crate::read::RUN_METADATA.into(), metadata: self.log.metadata() };
+        self.out.write_metadata(&run).map_err(|source| Error::Mcap { path: path.clone(), what: "writing the run summary".into(), source })?;
+        self.out.finish().map_err(|source| Error::Mcap { path: path.clone(), what: "finishing the file".into(), source })?;
+        let mut w = self.out.into_inner();
+        w.flush().map_err(|source| Error::Io { path: path.clone(), source })?;
+        let bytes = w.stream_position().map_err(|source| Error::Io { path, source })?;
+        Ok(Written { messages: self.messages, bytes })
+    }
+}
+
+/// The metadata record `hmas`: tool version, scenario name, its SHA-256 and its text.
+fn metadata(model: &Model, scenario: &str) -> BTreeMap<String, String> {
+    use sha2::{Digest, Sha256};
+    let hash: String = Sha256::digest(scenario.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
+    BTreeMap::from([
+        ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ("name".to_string(), model.name.clone()),
+        ("scenario_sha256".to_string(), hash),
+        ("scenario".to_string(), scenario.to_string()),
+    ])
+}

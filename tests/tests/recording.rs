@@ -1,0 +1,118 @@
+//! Recordings through the real `hmas` binary: identical bytes from identical runs,
+//! decimation, sweeps, and clear errors (never panics) on broken input to every reader.
+
+use hmas_tests::{hmas, scenario};
+use std::path::PathBuf;
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("hmas-rec-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn sim_out(scenario_name: &str, out: &std::path::Path, extra: &[&str]) {
+    let mut args = vec!["sim", scenario_name, "--out", out.to_str().unwrap()];
+    args.extend_from_slice(extra);
+    let o = hmas(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+#[test]
+fn two_runs_of_one_scenario_write_identical_bytes() {
+    let dir = temp_dir("determinism");
+    let fig8 = scenario("paper-fig8.toml");
+    let (a, b) = (dir.join("a.mcap"), dir.join("b.mcap"));
+    sim_out(fig8.to_str().unwrap(), &a, &[]);
+    sim_out(fig8.to_str().unwrap(), &b, &[]);
+    let (a, b) = (std::fs::read(a).unwrap(), std::fs::read(b).unwrap());
+    assert!(a.len() > 100_000);
+    assert!(a == b, "the two recordings differ");
+}
+
+fn channel_count(info: &str, topic: &str) -> u64 {
+    let line = info.lines().find(|l| l.trim_start().starts_with(topic)).unwrap_or_else(|| panic!("{topic} in {info}"));
+    line.split_whitespace().nth(1).unwrap().parse().unwrap()
+}
+
+#[test]
+fn record_every_decimates_state_but_never_metrics_or_events() {
+    let dir = temp_dir("decimate");
+    let fig1 = scenario("paper-fig1.toml");
+    let (full, tenth) = (dir.join("full.mcap"), dir.join("tenth.mcap"));
+    sim_out(fig1.to_str().unwrap(), &full, &[]);
+    sim_out(fig1.to_str().unwrap(), &tenth, &["--record-every", "10"]);
+    let info = |p: &PathBuf| String::from_utf8_lossy(&hmas(&["replay", "info", p.to_str().unwrap()]).stdout).into_owned();
+    let (i_full, i_tenth) = (info(&full), info(&tenth));
+    assert_eq!(channel_count(&i_full, "/hmas/state"), 24_001);
+    assert_eq!(channel_count(&i_tenth, "/hmas/state"), 2_401);
+    assert_eq!(channel_count(&i_tenth, "/hmas/metrics"), 24_001);
+    assert_eq!(channel_count(&i_tenth, "/hmas/events"), channel_count(&i_full, "/hmas/events"));
+    assert_eq!(channel_count(&i_full, "/hmas/events"), 9);
+    assert!(i_full.contains("events taken: form at tick 1000"), "{i_full}");
+    let v = hmas(&["replay", "verify", tenth.to_str().unwrap()]);
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    assert!(String::from_utf8_lossy(&v.stdout).contains("verified 2401 recorded states"));
+}
+
+#[test]
+fn a_sweep_writes_one_recording_per_point_and_the_table() {
+    let dir = temp_dir("sweep");
+    let base = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
+    std::fs::write(dir.join("short.toml"), base.replace("duration = 30.0", "duration = 1.0")).unwrap();
+    std::fs::write(dir.join("sweep.toml"), "[sweep]\nbase = \"short.toml\"\nrho = [0.2, 0.4]\ndelta = [2.0]\n").unwrap();
+    let out = dir.join("out");
+    let o = hmas(&["sim", dir.join("sweep.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    assert_eq!(table.as_array().unwrap().len(), 2);
+    for point in table.as_array().unwrap() {
+        let file = point["file"].as_str().unwrap();
+        let v = hmas(&["replay", "verify", file]);
+        assert!(v.status.success(), "{file}: {}", String::from_utf8_lossy(&v.stderr));
+    }
+    assert!(out.join("paper-fig3-rho0.4-delta2.mcap").exists());
+}
+
+#[test]
+fn broken_inputs_give_clear_errors_in_every_reader() {
+    let dir = temp_dir("broken");
+    let good = dir.join("good.mcap");
+    sim_out(scenario("paper-fig8.toml").to_str().unwrap(), &good, &[]);
+    let bytes = std::fs::read(&good).unwrap();
+    let empty = dir.join("empty.mcap");
+    std::fs::write(&empty, b"").unwrap();
+    let text = dir.join("text.mcap");
+    std::fs::write(&text, b"this is not an mcap file at all").unwrap();
+    let truncated = dir.join("truncated.mcap");
+    std::fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let corrupted = dir.join("corrupted.mcap");
+    let mut c = bytes.clone();
+    // 32 KiB in the middle: larger than any message index, so it hits a chunk.
+    for b in &mut c[bytes.len() / 3..bytes.len() / 3 + 32_768] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(&corrupted, &c).unwrap();
+    let cases = [(&empty, "empty"), (&text, "not an MCAP file"), (&truncated, "truncated"), (&corrupted, "damaged")];
+    let out_dir = dir.join("out");
+    for (file, why) in cases {
+        let f = file.to_str().unwrap();
+        // `info` reads the summary only, so damage in the middle of the data is not its to see.
+        let info = if file == &corrupted { vec![] } else { vec![vec!["replay", "info", f]] };
+        for args in info.into_iter().chain([
+            vec!["replay", "verify", f],
+            vec!["replay", "export", "--csv", f, "-o", out_dir.to_str().unwrap()],
+            vec!["replay", "plot", f, "-o", out_dir.to_str().unwrap()],
+        ]) {
+            let o = hmas(&args);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert!(!o.status.success(), "{args:?} should fail");
+            assert!(!err.contains("panicked"), "{args:?}: {err}");
+            assert!(err.contains(f), "{args:?} names the file: {err}");
+            if file != &corrupted {
+                assert!(err.contains(why), "{args:?}: expected {why:?} in {err}");
+            }
+        }
+    }
+    let o = hmas(&["recover", empty.to_str().unwrap(), "-o", dir.join("x.mcap").to_str().unwrap()]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"));
+}
