@@ -27,17 +27,29 @@ pub fn run(path: &Path) -> Result<()> {
         model.law.l_r,
         model.law.phi0()
     );
-    println!("dt bound: dt = {} < largest stable dt = {:.6e}", model.dt, dt_bound(&model));
+    println!(
+        "dt bound: dt = {} < largest stable dt = {:.6e}",
+        model.dt,
+        dt_bound(&model)
+    );
     let summary = simulate(&model, true);
     let (phi_bar, gamma) = (summary.phi_bar.min(model.law.phi0()), summary.gamma);
     println!("measured on a full run: φ̄ = {phi_bar:.6e}, γ_T = {gamma:.6}");
     let lmi = lmi_14(&model, phi_bar, gamma);
     let worst = lmi.pairs.iter().max_by(|a, b| a.2.total_cmp(&b.2));
-    let at = worst.map_or(String::new(), |(i, j, _)| format!(" (pair {}–{})", i + 1, j + 1));
+    let at = worst.map_or(String::new(), |(i, j, _)| {
+        format!(" (pair {}–{})", i + 1, j + 1)
+    });
     if lmi.holds {
-        println!("LMI (14): holds — largest eigenvalue {:.6e}{at}", lmi.max_eigenvalue);
+        println!(
+            "LMI (14): holds — largest eigenvalue {:.6e}{at}",
+            lmi.max_eigenvalue
+        );
     } else {
-        println!("LMI (14): does not hold — largest eigenvalue {:.6e}{at} ≥ 0: {}", lmi.max_eigenvalue, lmi.reason);
+        println!(
+            "LMI (14): does not hold — largest eigenvalue {:.6e}{at} ≥ 0: {}",
+            lmi.max_eigenvalue, lmi.reason
+        );
     }
     match certificate(&model, phi_bar) {
         Certificate::Gamma { gamma_star, mu } => {

@@ -25,7 +25,8 @@ pub enum Input {
 
 /// Reads a file as text, naming it when that fails.
 pub fn read(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path).with_context(|| format!("cannot read scenario file {}", path.display()))
+    std::fs::read_to_string(path)
+        .with_context(|| format!("cannot read scenario file {}", path.display()))
 }
 
 /// Loads one scenario file.
@@ -38,8 +39,12 @@ pub fn scenario(path: &Path) -> Result<Model> {
 /// complete enough to replay on its own.
 pub fn with_avoidance(base: &str, rho: f64, delta: f64) -> Result<String> {
     let mut table: toml::Table = base.parse()?;
-    let avoidance = table.entry("avoidance").or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    let avoidance = avoidance.as_table_mut().ok_or_else(|| anyhow!("`avoidance` is not a table"))?;
+    let avoidance = table
+        .entry("avoidance")
+        .or_insert_with(|| toml::Value::Table(toml::Table::new()));
+    let avoidance = avoidance
+        .as_table_mut()
+        .ok_or_else(|| anyhow!("`avoidance` is not a table"))?;
     avoidance.insert("rho".into(), toml::Value::Float(rho));
     avoidance.insert("delta".into(), toml::Value::Float(delta));
     Ok(toml::to_string(&table)?)
@@ -49,22 +54,34 @@ pub fn with_avoidance(base: &str, rho: f64, delta: f64) -> Result<String> {
 pub fn input(path: &Path) -> Result<Input> {
     let text = read(path)?;
     let file = path.display().to_string();
-    let is_sweep = text.parse::<toml::Table>().is_ok_and(|t| t.contains_key("sweep"));
+    let is_sweep = text
+        .parse::<toml::Table>()
+        .is_ok_and(|t| t.contains_key("sweep"));
     if !is_sweep {
         let model = Model::load(&text, &file).map_err(|e| anyhow!(e))?;
         return Ok(Input::Scenario(model, text));
     }
-    let sweep = parse::<SweepFile>(&text).map_err(|e| anyhow!(e.in_file(&file)))?.sweep;
+    let sweep = parse::<SweepFile>(&text)
+        .map_err(|e| anyhow!(e.in_file(&file)))?
+        .sweep;
     let base_path: PathBuf = path.parent().unwrap_or(Path::new(".")).join(&sweep.base);
     let base_text = read(&base_path).with_context(|| format!("{file}: field `sweep.base`"))?;
     let base = Model::load(&base_text, &base_path.display().to_string()).map_err(|e| anyhow!(e))?;
     for (field, values) in [("sweep.rho", &sweep.rho), ("sweep.delta", &sweep.delta)] {
         if values.is_empty() {
-            return Err(anyhow!("{file}: field `{field}` = []: needs at least one value"));
+            return Err(anyhow!(
+                "{file}: field `{field}` = []: needs at least one value"
+            ));
         }
         for v in values {
-            base.with_avoidance(*v, 1.0).map_err(|e| anyhow!(e.in_file(&file)))?;
+            base.with_avoidance(*v, 1.0)
+                .map_err(|e| anyhow!(e.in_file(&file)))?;
         }
     }
-    Ok(Input::Sweep { base, text: base_text, rho: sweep.rho, delta: sweep.delta })
+    Ok(Input::Sweep {
+        base,
+        text: base_text,
+        rho: sweep.rho,
+        delta: sweep.delta,
+    })
 }

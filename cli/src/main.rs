@@ -72,9 +72,16 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Sim { scenario, json, out, record_every } => sim::run(&scenario, json, out.as_deref(), record_every),
+        Command::Sim {
+            scenario,
+            json,
+            out,
+            record_every,
+        } => sim::run(&scenario, json, out.as_deref(), record_every),
         Command::Check { scenario } => check::run(&scenario).map(|()| ExitCode::SUCCESS),
-        Command::Recover { broken, output } => recover::run(&broken, &output).map(|()| ExitCode::SUCCESS),
+        Command::Recover { broken, output } => {
+            recover::run(&broken, &output).map(|()| ExitCode::SUCCESS)
+        }
         Command::Replay { what } => replay::run(what),
     };
     result.unwrap_or_else(|e| {

@@ -1,7 +1,8 @@
 //! Plots behind `hmas replay plot`: the figures of the paper, from a recording, as SVG and PNG.
 //!
 //! * `trajectories.{svg,png}` — the agents' paths in the x–y plane (3D runs: the x–y and x–z
-//!   projections), obstacles, and formation snapshots (Figures 2, 3, 6, 8);
+//!   projections; a planar run too long to draw to scale: also its first part, to scale, as in
+//!   the paper), obstacles, and formation snapshots (Figures 2, 3, 6, 8);
 //! * `errors.{svg,png}` — e(t) (40), e(t) zoomed on the settled part, and Φ(t) (12), with the
 //!   taken events marked (Figures 4, 7);
 //! * `gamma.{svg,png}` — for a sweep, γ_T against δ (one line per ρ) and against ρ (one line
@@ -35,8 +36,16 @@ pub fn plot_run(
     dir: &Path,
 ) -> Result<Vec<PathBuf>> {
     create(dir)?;
-    let mut written = write_figure(&trajectories::Trajectories::new(model, states, events), dir, "trajectories")?;
-    written.extend(write_figure(&errors::Errors::new(model, metrics, events), dir, "errors")?);
+    let mut written = write_figure(
+        &trajectories::Trajectories::new(model, states, events),
+        dir,
+        "trajectories",
+    )?;
+    written.extend(write_figure(
+        &errors::Errors::new(model, metrics, events),
+        dir,
+        "errors",
+    )?);
     Ok(written)
 }
 
@@ -49,11 +58,13 @@ pub fn plot_sweep(name: &str, points: &[(f64, f64, f64)], dir: &Path) -> Result<
 }
 
 fn create(dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create the plot directory {}", dir.display()))
+    std::fs::create_dir_all(dir)
+        .with_context(|| format!("cannot create the plot directory {}", dir.display()))
 }
 
 /// What drawing on a plotters backend returns.
-type DrawResult<DB> = std::result::Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+type DrawResult<DB> =
+    std::result::Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
 /// A figure that draws the same on any plotters backend.
 trait Figure {
@@ -71,7 +82,10 @@ fn write_figure(figure: &impl Figure, dir: &Path, stem: &str) -> Result<Vec<Path
     let mut text = String::new();
     {
         let root = SVGBackend::with_string(&mut text, size).into_drawing_area();
-        figure.draw(&root).and_then(|()| root.present()).map_err(|e| anyhow!("cannot draw {}: {e}", svg.display()))?;
+        figure
+            .draw(&root)
+            .and_then(|()| root.present())
+            .map_err(|e| anyhow!("cannot draw {}: {e}", svg.display()))?;
     }
     std::fs::write(&svg, &text).with_context(|| format!("cannot write {}", svg.display()))?;
     let png = dir.join(format!("{stem}.png"));
@@ -83,7 +97,8 @@ fn write_figure(figure: &impl Figure, dir: &Path, stem: &str) -> Result<Vec<Path
 /// with the same embedded DejaVu Sans as the layout (resvg; no system fonts are looked up).
 fn rasterise(text: &str, png: &Path) -> Result<()> {
     use resvg::{tiny_skia, usvg};
-    static FONTS: std::sync::OnceLock<std::sync::Arc<usvg::fontdb::Database>> = std::sync::OnceLock::new();
+    static FONTS: std::sync::OnceLock<std::sync::Arc<usvg::fontdb::Database>> =
+        std::sync::OnceLock::new();
     let fonts = FONTS.get_or_init(|| {
         let mut db = usvg::fontdb::Database::new();
         for bytes in style::font_files() {
@@ -92,14 +107,25 @@ fn rasterise(text: &str, png: &Path) -> Result<()> {
         db.set_sans_serif_family(style::FONT_NAME);
         std::sync::Arc::new(db)
     });
-    let options = usvg::Options { font_family: style::FONT_NAME.to_string(), fontdb: fonts.clone(), ..Default::default() };
-    let tree = usvg::Tree::from_str(text, &options).with_context(|| format!("cannot rasterise {}", png.display()))?;
+    let options = usvg::Options {
+        font_family: style::FONT_NAME.to_string(),
+        fontdb: fonts.clone(),
+        ..Default::default()
+    };
+    let tree = usvg::Tree::from_str(text, &options)
+        .with_context(|| format!("cannot rasterise {}", png.display()))?;
     let size = tree.size().to_int_size();
     let mut pixmap = tiny_skia::Pixmap::new(size.width(), size.height())
         .ok_or_else(|| anyhow!("cannot rasterise {}: empty figure", png.display()))?;
     pixmap.fill(tiny_skia::Color::WHITE);
-    resvg::render(&tree, tiny_skia::Transform::identity(), &mut pixmap.as_mut());
-    pixmap.save_png(png).map_err(|e| anyhow!("cannot write {}: {e}", png.display()))
+    resvg::render(
+        &tree,
+        tiny_skia::Transform::identity(),
+        &mut pixmap.as_mut(),
+    );
+    pixmap
+        .save_png(png)
+        .map_err(|e| anyhow!("cannot write {}: {e}", png.display()))
 }
 
 #[cfg(test)]

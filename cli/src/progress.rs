@@ -24,13 +24,18 @@ impl Progress {
             bar.set_message(what.to_string());
             bar
         });
-        Progress { bar, total, start: Instant::now() }
+        Progress {
+            bar,
+            total,
+            start: Instant::now(),
+        }
     }
 
     /// Marks `done` steps as done (cheap enough to call every few thousand steps).
     pub fn set(&self, done: u64) {
         if let Some(bar) = &self.bar {
-            if bar.is_hidden() && self.start.elapsed() > Duration::from_secs(1) && done < self.total {
+            if bar.is_hidden() && self.start.elapsed() > Duration::from_secs(1) && done < self.total
+            {
                 bar.set_draw_target(ProgressDrawTarget::stderr());
             }
             bar.set_position(done);

@@ -6,7 +6,10 @@ use std::path::Path;
 /// Runs `hmas recover BROKEN -o FIXED`.
 pub fn run(broken: &Path, fixed: &Path) -> Result<()> {
     if broken == fixed {
-        bail!("{}: the output must be a different file from the input", fixed.display());
+        bail!(
+            "{}: the output must be a different file from the input",
+            fixed.display()
+        );
     }
     let kept = hmas_recorder::recover(broken, fixed)?;
     println!(

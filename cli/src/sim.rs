@@ -15,7 +15,10 @@ use std::sync::Mutex;
 
 /// Runs `hmas sim FILE [--json] [--out OUT] [--record-every K]`.
 pub fn run(path: &Path, json: bool, out: Option<&Path>, record_every: u64) -> Result<ExitCode> {
-    let opts = RecordOptions { record_every, ..RecordOptions::default() };
+    let opts = RecordOptions {
+        record_every,
+        ..RecordOptions::default()
+    };
     match load::input(path)? {
         Input::Scenario(model, text) => {
             for w in model.warnings() {
@@ -32,7 +35,12 @@ pub fn run(path: &Path, json: bool, out: Option<&Path>, record_every: u64) -> Re
             }
             Ok(code)
         }
-        Input::Sweep { base, text, rho, delta } => {
+        Input::Sweep {
+            base,
+            text,
+            rho,
+            delta,
+        } => {
             let table = sweep(&base, &text, &rho, &delta, out, &opts)?;
             if json {
                 println!("{}", serde_json::to_string_pretty(&table_json(&table))?);
@@ -70,7 +78,12 @@ const QUEUE: usize = 4096;
 
 /// Simulates and records `model` (scenario text `text`) into `out`. SIGINT or SIGTERM stops
 /// the run after the current tick; the file is finished either way.
-fn record(model: &Model, text: &str, out: &Path, opts: RecordOptions) -> Result<(Summary, ExitCode)> {
+fn record(
+    model: &Model,
+    text: &str,
+    out: &Path,
+    opts: RecordOptions,
+) -> Result<(Summary, ExitCode)> {
     let interrupt = Interrupt::listen()?;
     let mut rec = Background::spawn(Recorder::create(out, model, text, opts)?, QUEUE);
     let progress = Progress::new(model.ticks, &model.name);
@@ -111,7 +124,12 @@ fn record(model: &Model, text: &str, out: &Path, opts: RecordOptions) -> Result<
             code
         }
         None => {
-            eprintln!("hmas: wrote {} ({} messages, {} bytes)", out.display(), written.messages, written.bytes);
+            eprintln!(
+                "hmas: wrote {} ({} messages, {} bytes)",
+                out.display(),
+                written.messages,
+                written.bytes
+            );
             ExitCode::SUCCESS
         }
     };
@@ -128,15 +146,29 @@ struct Point {
 
 /// Every (ρ, δ) point of the grid, simulated on all available cores, in grid order; with
 /// `out`, each point is recorded as `OUT/<name>-rho<ρ>-delta<δ>.mcap`.
-fn sweep(base: &Model, text: &str, rho: &[f64], delta: &[f64], out: Option<&Path>, opts: &RecordOptions) -> Result<Vec<Point>> {
+fn sweep(
+    base: &Model,
+    text: &str,
+    rho: &[f64],
+    delta: &[f64],
+    out: Option<&Path>,
+    opts: &RecordOptions,
+) -> Result<Vec<Point>> {
     if let Some(dir) = out {
-        std::fs::create_dir_all(dir).with_context(|| format!("cannot create the directory {}", dir.display()))?;
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the directory {}", dir.display()))?;
     }
-    let grid: Vec<(f64, f64)> = rho.iter().flat_map(|&r| delta.iter().map(move |&d| (r, d))).collect();
-    let results: Mutex<Vec<Option<Result<Point>>>> = Mutex::new((0..grid.len()).map(|_| None).collect());
+    let grid: Vec<(f64, f64)> = rho
+        .iter()
+        .flat_map(|&r| delta.iter().map(move |&d| (r, d)))
+        .collect();
+    let results: Mutex<Vec<Option<Result<Point>>>> =
+        Mutex::new((0..grid.len()).map(|_| None).collect());
     let next = AtomicUsize::new(0);
     let progress = Progress::new(grid.len() as u64, "sweep");
-    let workers = std::thread::available_parallelism().map_or(2, |n| n.get()).min(grid.len());
+    let workers = std::thread::available_parallelism()
+        .map_or(2, |n| n.get())
+        .min(grid.len());
     std::thread::scope(|s| {
         for _ in 0..workers {
             s.spawn(|| loop {
@@ -151,16 +183,34 @@ fn sweep(base: &Model, text: &str, rho: &[f64], delta: &[f64], out: Option<&Path
     });
     progress.finish();
     let results = results.into_inner().unwrap_or_else(|e| e.into_inner());
-    results.into_iter().map(|p| p.unwrap_or_else(|| Err(anyhow!("a sweep point did not run")))).collect()
+    results
+        .into_iter()
+        .map(|p| p.unwrap_or_else(|| Err(anyhow!("a sweep point did not run"))))
+        .collect()
 }
 
-fn sweep_point(base: &Model, text: &str, rho: f64, delta: f64, out: Option<&Path>, opts: &RecordOptions) -> Result<Point> {
+fn sweep_point(
+    base: &Model,
+    text: &str,
+    rho: f64,
+    delta: f64,
+    out: Option<&Path>,
+    opts: &RecordOptions,
+) -> Result<Point> {
     let Some(dir) = out else {
         let summary = simulate(&base.with_avoidance(rho, delta)?, false);
-        return Ok(Point { rho, delta, summary, file: None });
+        return Ok(Point {
+            rho,
+            delta,
+            summary,
+            file: None,
+        });
     };
     let point_text = load::with_avoidance(text, rho, delta)?;
-    let model = Model::load(&point_text, &format!("{} (ρ = {rho}, δ = {delta})", base.name))?;
+    let model = Model::load(
+        &point_text,
+        &format!("{} (ρ = {rho}, δ = {delta})", base.name),
+    )?;
     let file = dir.join(format!("{}-rho{rho}-delta{delta}.mcap", base.name));
     let mut rec = Recorder::create(&file, &model, &point_text, opts.clone())?;
     let mut failed = None;
@@ -173,7 +223,12 @@ fn sweep_point(base: &Model, text: &str, rho: f64, delta: f64, out: Option<&Path
         return Err(anyhow!(e));
     }
     rec.finish()?;
-    Ok(Point { rho, delta, summary, file: Some(file) })
+    Ok(Point {
+        rho,
+        delta,
+        summary,
+        file: Some(file),
+    })
 }
 
 fn table_json(table: &[Point]) -> serde_json::Value {
@@ -201,7 +256,10 @@ fn print_table(name: &str, rho: &[f64], delta: &[f64], table: &[Point]) {
 }
 
 fn print_summary(s: &Summary, dim: usize) {
-    println!("scenario {}: {} ticks, t_end = {:.3} s", s.name, s.ticks, s.t_end);
+    println!(
+        "scenario {}: {} ticks, t_end = {:.3} s",
+        s.name, s.ticks, s.t_end
+    );
     println!("final positions:");
     for (i, p) in s.final_positions.iter().enumerate() {
         let coords: Vec<String> = p.iter().take(dim).map(|c| format!("{c:.6}")).collect();
@@ -217,7 +275,11 @@ fn print_summary(s: &Summary, dim: usize) {
     } else {
         println!("events:");
         for e in &s.events {
-            let to = if e.to.is_empty() { "-".to_string() } else { e.to.clone() };
+            let to = if e.to.is_empty() {
+                "-".to_string()
+            } else {
+                e.to.clone()
+            };
             println!(
                 "  tick {:>8}  t = {:>9.3}  {:<12} {} -> {}  {:?} ({:?}): {}",
                 e.tick, e.t, e.event, e.from, to, e.outcome, e.cause, e.reason

@@ -220,10 +220,23 @@ pub fn step(model: &Model, mode: &ModeState, k: u64, x: &[Vec3], external: &[Str
 fn decide(model: &Model, mode: &mut ModeState, k: u64, event: String, cause: Cause) -> EventRecord {
     let from = model.formations[mode.formation].name.clone();
     let t = model.time(k);
-    let edge = model.automaton.edges.iter().find(|e| e.from == mode.formation && e.event == event);
+    let edge = model
+        .automaton
+        .edges
+        .iter()
+        .find(|e| e.from == mode.formation && e.event == event);
     let Some(edge) = edge else {
         let reason = format!("no edge from `{from}` on `{event}`");
-        return EventRecord { tick: k, t, event, from, to: String::new(), cause, outcome: Outcome::Refused, reason };
+        return EventRecord {
+            tick: k,
+            t,
+            event,
+            from,
+            to: String::new(),
+            cause,
+            outcome: Outcome::Refused,
+            reason,
+        };
     };
     let to = model.formations[edge.to].name.clone();
     let effective = k + 1;
@@ -234,8 +247,21 @@ fn decide(model: &Model, mode: &mut ModeState, k: u64, event: String, cause: Cau
             "dwell time: last switch at tick {}, retried on tick {retry} to take effect at tick {earliest}",
             mode.last_switch.unwrap_or(0)
         );
-        mode.deferred.push(Deferred { event: event.clone(), cause, retry });
-        return EventRecord { tick: k, t, event, from, to, cause, outcome: Outcome::Deferred, reason };
+        mode.deferred.push(Deferred {
+            event: event.clone(),
+            cause,
+            retry,
+        });
+        return EventRecord {
+            tick: k,
+            t,
+            event,
+            from,
+            to,
+            cause,
+            outcome: Outcome::Deferred,
+            reason,
+        };
     }
     mode.formation = edge.to;
     if let Some(c) = edge.coupling {
@@ -243,14 +269,27 @@ fn decide(model: &Model, mode: &mut ModeState, k: u64, event: String, cause: Cau
     }
     mode.last_switch = Some(effective);
     let reason = format!("in force from tick {effective}");
-    EventRecord { tick: k, t, event, from, to, cause, outcome: Outcome::Taken, reason }
+    EventRecord {
+        tick: k,
+        t,
+        event,
+        from,
+        to,
+        cause,
+        outcome: Outcome::Taken,
+        reason,
+    }
 }
 
 /// Whether `guard` holds on the state `x` of tick `k` in formation `formation`.
 pub fn holds(model: &Model, guard: &Guard, formation: usize, k: u64, x: &[Vec3]) -> bool {
     let t = model.time(k);
     match guard {
-        Guard::NearObstacle { obstacle, distance, all } => {
+        Guard::NearObstacle {
+            obstacle,
+            distance,
+            all,
+        } => {
             let o = &model.obstacles[*obstacle];
             let mut near = x.iter().map(|xi| o.distance(xi, t) < *distance);
             if *all {
@@ -260,7 +299,10 @@ pub fn holds(model: &Model, guard: &Guard, formation: usize, k: u64, x: &[Vec3])
             }
         }
         Guard::PastLine { point, normal } => x.iter().all(|xi| (xi - point).dot(normal) > 0.0),
-        Guard::CorridorNarrower { between: [a, b], ahead } => {
+        Guard::CorridorNarrower {
+            between: [a, b],
+            ahead,
+        } => {
             let c = x.iter().sum::<Vec3>() / x.len() as f64;
             let (oa, ob) = (&model.obstacles[*a], &model.obstacles[*b]);
             oa.distance(&c, t) <= *ahead

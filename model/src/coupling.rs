@@ -83,7 +83,10 @@ mod tests {
 
     #[test]
     fn periodic_schedule_cycles_on_tick_arithmetic() {
-        let s = Switching::Periodic { period: 3, sequence: vec![1, 0] };
+        let s = Switching::Periodic {
+            period: 3,
+            sequence: vec![1, 0],
+        };
         let got: Vec<usize> = (0..8).map(|k| s.scheduled(k).unwrap()).collect();
         assert_eq!(got, vec![1, 1, 1, 0, 0, 0, 1, 1]);
     }

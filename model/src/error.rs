@@ -18,7 +18,11 @@ pub struct ScenarioError {
 
 impl ScenarioError {
     /// An error at `field` with `value`, explained by `expected`; the file is filled in by the loader.
-    pub fn at(field: impl Into<String>, value: impl fmt::Display, expected: impl Into<String>) -> Self {
+    pub fn at(
+        field: impl Into<String>,
+        value: impl fmt::Display,
+        expected: impl Into<String>,
+    ) -> Self {
         ScenarioError {
             file: String::new(),
             field: field.into(),

@@ -24,7 +24,10 @@ impl TimeExpr {
                 ))
             }
         }
-        let probe = TimeExpr { text: text.to_string(), flat };
+        let probe = TimeExpr {
+            text: text.to_string(),
+            flat,
+        };
         if !probe.eval(0.0).is_finite() {
             return Err("is not finite at t = 0".into());
         }
@@ -71,7 +74,9 @@ mod tests {
 
     #[test]
     fn rejects_other_variables_and_garbage() {
-        assert!(TimeExpr::parse("cos(x)").unwrap_err().contains("only variable allowed is t"));
+        assert!(TimeExpr::parse("cos(x)")
+            .unwrap_err()
+            .contains("only variable allowed is t"));
         assert!(TimeExpr::parse("cos(").is_err());
     }
 }

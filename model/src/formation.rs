@@ -104,7 +104,10 @@ mod tests {
             name: "f".into(),
             offsets,
             group_of: vec![0; n],
-            groups: vec![Group { members: (0..n).collect(), path: 0 }],
+            groups: vec![Group {
+                members: (0..n).collect(),
+                path: 0,
+            }],
         }
     }
 
@@ -117,8 +120,16 @@ mod tests {
             Vec3::new(2.0 * h, 0.0, 0.0),
             Vec3::new(h, -h, 0.0),
         ]);
-        assert!((diamond.min_width() - 1.0).abs() < 1e-12, "{}", diamond.min_width());
-        let line = one_group(vec![Vec3::zeros(), Vec3::new(0.0, 0.6, 0.0), Vec3::new(0.0, 1.2, 0.0)]);
+        assert!(
+            (diamond.min_width() - 1.0).abs() < 1e-12,
+            "{}",
+            diamond.min_width()
+        );
+        let line = one_group(vec![
+            Vec3::zeros(),
+            Vec3::new(0.0, 0.6, 0.0),
+            Vec3::new(0.0, 1.2, 0.0),
+        ]);
         assert!(line.min_width().abs() < 1e-12);
     }
 }

@@ -40,14 +40,29 @@ impl Law {
     pub fn new(s_a: f64, l_a: f64, s_r: f64, l_r: f64) -> Self {
         let inv_la2 = 1.0 / (l_a * l_a);
         let inv_lr2 = 1.0 / (l_r * l_r);
-        let (k_a, k_r, k_c) = (2.0 * s_a * inv_la2, 2.0 * s_r * inv_lr2, 2.0 * s_r * (inv_lr2 + inv_la2));
+        let (k_a, k_r, k_c) = (
+            2.0 * s_a * inv_la2,
+            2.0 * s_r * inv_lr2,
+            2.0 * s_r * (inv_lr2 + inv_la2),
+        );
         let ln2 = std::f64::consts::LN_2;
         let negligible_r = NegligibleRepulsion {
             a_max: k_a.ln() - k_r.max(k_c).max(1.0).ln() + 1000.0 * ln2 - 2.0,
             gap: (k_r / k_a).ln() + 55.0 * ln2 + 1.0,
             r_min: (k_c / k_a).ln() + 54.0 * ln2 + 1.0,
         };
-        Law { s_a, l_a, s_r, l_r, inv_la2, inv_lr2, k_a, k_r, k_c, negligible_r }
+        Law {
+            s_a,
+            l_a,
+            s_r,
+            l_r,
+            inv_la2,
+            inv_lr2,
+            k_a,
+            k_r,
+            k_c,
+            negligible_r,
+        }
     }
 
     /// The paper's Section 5 parameters: `S_a = 8.1, L_a = 0.31, S_r = 0.69, L_r = 0.3`.
@@ -67,7 +82,11 @@ impl Law {
         let (a, r) = (s * self.inv_la2, s * self.inv_lr2);
         let ea = exp_neg(a);
         let n = &self.negligible_r;
-        let er = if a <= n.a_max && r - a >= n.gap && r >= n.r_min { 0.0 } else { exp_neg(r) };
+        let er = if a <= n.a_max && r - a >= n.gap && r >= n.r_min {
+            0.0
+        } else {
+            exp_neg(r)
+        };
         self.k_a * ea - self.k_r * er + self.k_c * (ea * er)
     }
 

@@ -22,7 +22,14 @@ pub struct Lmi14 {
 }
 
 /// The 4n × 4n matrix of (14) for `J_ij = jij`, lower bound `phi_bar`, `C_i = c I`, γ and N.
-pub fn matrix_14(n_dim: usize, agents: usize, jij: f64, phi_bar: f64, c: f64, gamma: f64) -> DMatrix<f64> {
+pub fn matrix_14(
+    n_dim: usize,
+    agents: usize,
+    jij: f64,
+    phi_bar: f64,
+    c: f64,
+    gamma: f64,
+) -> DMatrix<f64> {
     let nn = agents as f64;
     let pi = (phi_bar + jij) / 2.0;
     let chi = (phi_bar - jij) / 2.0;
@@ -53,7 +60,10 @@ pub fn lmi_14(model: &Model, phi_bar: f64, gamma: f64) -> Lmi14 {
                 .iter()
                 .map(|m| {
                     let mat = matrix_14(model.dim, n, m.get(i, j), phi_bar, model.c[i], gamma);
-                    mat.symmetric_eigenvalues().iter().cloned().fold(f64::NEG_INFINITY, f64::max)
+                    mat.symmetric_eigenvalues()
+                        .iter()
+                        .cloned()
+                        .fold(f64::NEG_INFINITY, f64::max)
                 })
                 .fold(f64::NEG_INFINITY, f64::max);
             pairs.push((i, j, top));
@@ -70,7 +80,12 @@ pub fn lmi_14(model: &Model, phi_bar: f64, gamma: f64) -> Lmi14 {
          settles at an offset, so (DF1) fails (SPEC §5)"
             .to_string()
     };
-    Lmi14 { pairs, max_eigenvalue, holds, reason }
+    Lmi14 {
+        pairs,
+        max_eigenvalue,
+        holds,
+        reason,
+    }
 }
 
 /// The certificate of SPEC §5: `γ* = max(1, N c² / (4(μ − 1)))` with
@@ -95,12 +110,16 @@ pub fn certificate(model: &Model, phi_bar: f64) -> Certificate {
         return Certificate::None("needs coupling.variant = \"formation-error\"; with relative-position coupling (DF1) fails".into());
     }
     if model.f_argument != FArgument::Centroid {
-        return Certificate::None("needs f_argument = \"centroid\", so that f cancels in X_ij".into());
+        return Certificate::None(
+            "needs f_argument = \"centroid\", so that f cancels in X_ij".into(),
+        );
     }
     if model.coupling.range_sq.is_some() {
         return Certificate::None("needs all links alive: drop coupling.range".into());
     }
-    if !model.automaton.edges.is_empty() || model.formations[model.automaton.initial].groups.len() != 1 {
+    if !model.automaton.edges.is_empty()
+        || model.formations[model.automaton.initial].groups.len() != 1
+    {
         return Certificate::None("needs one formation of one group: a switch makes Φ jump".into());
     }
     let lambda2 = model
@@ -108,17 +127,27 @@ pub fn certificate(model: &Model, phi_bar: f64) -> Certificate {
         .matrices
         .iter()
         .map(|m| {
-            let mut ev: Vec<f64> = m.laplacian().symmetric_eigenvalues().iter().cloned().collect();
+            let mut ev: Vec<f64> = m
+                .laplacian()
+                .symmetric_eigenvalues()
+                .iter()
+                .cloned()
+                .collect();
             ev.sort_by(f64::total_cmp);
             ev.get(1).copied().unwrap_or(0.0)
         })
         .fold(f64::INFINITY, f64::min);
     let mu = lambda2 + n as f64 * phi_bar;
     if mu <= 1.0 {
-        return Certificate::None(format!("μ = λ₂(L_J) + N φ̄ = {lambda2:.4} + {n}·{phi_bar:.4e} = {mu:.4} ≤ 1"));
+        return Certificate::None(format!(
+            "μ = λ₂(L_J) + N φ̄ = {lambda2:.4} + {n}·{phi_bar:.4e} = {mu:.4} ≤ 1"
+        ));
     }
     let c = model.c.iter().cloned().fold(0.0, f64::max);
-    Certificate::Gamma { gamma_star: (n as f64 * c * c / (4.0 * (mu - 1.0))).max(1.0), mu }
+    Certificate::Gamma {
+        gamma_star: (n as f64 * c * c / (4.0 * (mu - 1.0))).max(1.0),
+        mu,
+    }
 }
 
 #[cfg(test)]

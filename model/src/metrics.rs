@@ -32,7 +32,10 @@ pub fn tick_metrics(model: &Model, q: &Formation, x: &[Vec3], t: f64) -> TickMet
     let mut min_sep_sq = f64::INFINITY;
     for i in 0..n {
         let (xi, oi, gi) = (x[i], offsets[i], group_of[i]);
-        let rest = x[i + 1..].iter().zip(&offsets[i + 1..]).zip(&group_of[i + 1..]);
+        let rest = x[i + 1..]
+            .iter()
+            .zip(&offsets[i + 1..])
+            .zip(&group_of[i + 1..]);
         for ((xj, oj), &gj) in rest {
             let d = xj - xi;
             let dist_sq = d.norm_squared();
@@ -54,7 +57,14 @@ pub fn tick_metrics(model: &Model, q: &Formation, x: &[Vec3], t: f64) -> TickMet
             penetrations += o.penetrated(xi, t) as u32;
         }
     }
-    TickMetrics { phi: phi / n as f64, e, e_abs, min_clearance, min_separation: min_sep_sq.sqrt(), penetrations }
+    TickMetrics {
+        phi: phi / n as f64,
+        e,
+        e_abs,
+        min_clearance,
+        min_separation: min_sep_sq.sqrt(),
+        penetrations,
+    }
 }
 
 /// Totals over a run: the integrals of γ_T (left Riemann sums over the ticks, SPEC §1) and
@@ -100,7 +110,10 @@ impl RunTotals {
         if integrate {
             self.phi_integral += m.phi * dt;
             self.w_integral += controls.iter().map(|c| c.w.norm_squared()).sum::<f64>() * dt;
-            self.phi_bar = controls.iter().map(|c| c.phi_min).fold(self.phi_bar, f64::min);
+            self.phi_bar = controls
+                .iter()
+                .map(|c| c.phi_min)
+                .fold(self.phi_bar, f64::min);
         }
         self.min_clearance = self.min_clearance.min(m.min_clearance);
         self.min_separation = self.min_separation.min(m.min_separation);

@@ -79,7 +79,11 @@ impl Model {
         let duration = positive("duration", s.duration)?;
         let n = s.agents.len();
         if n == 0 {
-            return Err(ScenarioError::at("agents", "[]", "at least one agent is needed"));
+            return Err(ScenarioError::at(
+                "agents",
+                "[]",
+                "at least one agent is needed",
+            ));
         }
         let x0 = s
             .agents
@@ -104,7 +108,15 @@ impl Model {
         let obstacles = obstacles(&s.obstacles, dim)?;
         let formations = formations(&s.formations, n, dim, &path_names)?;
         let ticks = to_ticks("duration", duration, dt)?;
-        let automaton = automaton(&s.automaton, &formations, &coupling, &obstacles, dim, dt, ticks)?;
+        let automaton = automaton(
+            &s.automaton,
+            &formations,
+            &coupling,
+            &obstacles,
+            dim,
+            dt,
+            ticks,
+        )?;
         let model = Model {
             name: s.name.clone(),
             description: s.description.clone(),
@@ -224,7 +236,11 @@ fn toml_error(text: &str, path: String, e: toml::de::Error) -> ScenarioError {
         format!(" at line {line}, column {col}")
     });
     let msg = e.message().trim_end().to_string();
-    ScenarioError::at(path, "", format!("{msg}{at} (see README, \"Scenario files\")"))
+    ScenarioError::at(
+        path,
+        "",
+        format!("{msg}{at} (see README, \"Scenario files\")"),
+    )
 }
 
 fn check_dim(dim: usize) -> Result<usize> {
@@ -238,7 +254,11 @@ fn positive(field: &str, v: f64) -> Result<f64> {
     if v.is_finite() && v > 0.0 {
         Ok(v)
     } else {
-        Err(ScenarioError::at(field, v, "must be a finite number greater than 0"))
+        Err(ScenarioError::at(
+            field,
+            v,
+            "must be a finite number greater than 0",
+        ))
     }
 }
 
@@ -254,17 +274,29 @@ fn non_negative(field: &str, v: f64) -> Result<f64> {
 fn to_ticks(field: &str, seconds: f64, dt: f64) -> Result<u64> {
     let k = (seconds / dt).round();
     if !(k.is_finite() && (0.0..1e12).contains(&k)) {
-        return Err(ScenarioError::at(field, seconds, format!("must be between 0 and 1e12·dt (dt = {dt})")));
+        return Err(ScenarioError::at(
+            field,
+            seconds,
+            format!("must be between 0 and 1e12·dt (dt = {dt})"),
+        ));
     }
     Ok(k as u64)
 }
 
 fn vector(field: &str, v: &[f64], dim: usize) -> Result<Vec3> {
     if v.len() != dim {
-        return Err(ScenarioError::at(field, format!("{v:?}"), format!("must have {dim} components (dim = {dim})")));
+        return Err(ScenarioError::at(
+            field,
+            format!("{v:?}"),
+            format!("must have {dim} components (dim = {dim})"),
+        ));
     }
     if let Some(k) = v.iter().position(|c| !c.is_finite()) {
-        return Err(ScenarioError::at(format!("{field}[{}]", k + 1), v[k], "must be finite"));
+        return Err(ScenarioError::at(
+            format!("{field}[{}]", k + 1),
+            v[k],
+            "must be finite",
+        ));
     }
     let mut out = Vec3::zeros();
     out.as_mut_slice()[..dim].copy_from_slice(v);
@@ -272,7 +304,12 @@ fn vector(field: &str, v: &[f64], dim: usize) -> Result<Vec3> {
 }
 
 fn law(l: &LawSpec) -> Result<Law> {
-    for (f, v) in [("law.s_a", l.s_a), ("law.l_a", l.l_a), ("law.s_r", l.s_r), ("law.l_r", l.l_r)] {
+    for (f, v) in [
+        ("law.s_a", l.s_a),
+        ("law.l_a", l.l_a),
+        ("law.s_r", l.s_r),
+        ("law.l_r", l.l_r),
+    ] {
         positive(f, v)?;
     }
     if l.l_a <= l.l_r {
@@ -286,7 +323,10 @@ fn law(l: &LawSpec) -> Result<Law> {
     if let Some(s) = law.constraint_violation() {
         return Err(ScenarioError::at(
             "law",
-            format!("S_a = {}, L_a = {}, S_r = {}, L_r = {}", l.s_a, l.l_a, l.s_r, l.l_r),
+            format!(
+                "S_a = {}, L_a = {}, S_r = {}, L_r = {}",
+                l.s_a, l.l_a, l.s_r, l.l_r
+            ),
             format!(
                 "violates constraint (5): φ(s) = {:.6} ≤ 0 at s = {s:.6}; raise S_a or lower S_r",
                 law.phi(s)
@@ -299,7 +339,11 @@ fn law(l: &LawSpec) -> Result<Law> {
 fn paths(specs: &BTreeMap<String, PathSpec>, dim: usize) -> Result<(Vec<Path>, Vec<String>)> {
     if !specs.contains_key("main") {
         let names: Vec<_> = specs.keys().collect();
-        return Err(ScenarioError::at("paths", format!("{names:?}"), "needs a path named `main` ([paths.main])"));
+        return Err(ScenarioError::at(
+            "paths",
+            format!("{names:?}"),
+            "needs a path named `main` ([paths.main])",
+        ));
     }
     let mut out = Vec::new();
     for (name, p) in specs {
@@ -356,12 +400,21 @@ fn path(field: &str, p: &PathSpec, dim: usize) -> Result<Path> {
 fn coupling(c: &CouplingSpec, n: usize, dt: f64) -> Result<Coupling> {
     let mut matrices = Vec::new();
     for (name, rows) in &c.matrices {
-        matrices.push(coupling_matrix(&format!("coupling.matrices.{name}"), name, rows, n)?);
+        matrices.push(coupling_matrix(
+            &format!("coupling.matrices.{name}"),
+            name,
+            rows,
+            n,
+        )?);
     }
     let index = |field: &str, name: &str| {
         matrices.iter().position(|m| m.name == name).ok_or_else(|| {
             let known: Vec<_> = c.matrices.keys().collect();
-            ScenarioError::at(field, format!("{name:?}"), format!("is not a coupling matrix; known: {known:?}"))
+            ScenarioError::at(
+                field,
+                format!("{name:?}"),
+                format!("is not a coupling matrix; known: {known:?}"),
+            )
         })
     };
     let switching = match (&c.switching.period, &c.switching.sequence, &c.switching.initial) {
@@ -395,13 +448,22 @@ fn coupling(c: &CouplingSpec, n: usize, dt: f64) -> Result<Coupling> {
         Some(r) => Some(positive("coupling.range", r)?.powi(2)),
         None => None,
     };
-    Ok(Coupling { variant: c.variant, matrices, switching, range_sq })
+    Ok(Coupling {
+        variant: c.variant,
+        matrices,
+        switching,
+        range_sq,
+    })
 }
 
 fn coupling_matrix(field: &str, name: &str, rows: &[Vec<f64>], n: usize) -> Result<CouplingMatrix> {
     if rows.len() != n || rows.iter().any(|r| r.len() != n) {
         let shape = format!("{} × {}", rows.len(), rows.first().map_or(0, |r| r.len()));
-        return Err(ScenarioError::at(field, shape, format!("must be {n} × {n}: the scenario has {n} agents (section `agents`)")));
+        return Err(ScenarioError::at(
+            field,
+            shape,
+            format!("must be {n} × {n}: the scenario has {n} agents (section `agents`)"),
+        ));
     }
     for (i, row) in rows.iter().enumerate() {
         for (j, &v) in row.iter().enumerate() {
@@ -410,10 +472,23 @@ fn coupling_matrix(field: &str, name: &str, rows: &[Vec<f64>], n: usize) -> Resu
                 return Err(ScenarioError::at(at, v, "must be finite"));
             }
             if i != j && v < 0.0 {
-                return Err(ScenarioError::at(at, v, "off-diagonal entries of J must be ≥ 0 (3)"));
+                return Err(ScenarioError::at(
+                    at,
+                    v,
+                    "off-diagonal entries of J must be ≥ 0 (3)",
+                ));
             }
             if (v - rows[j][i]).abs() > TOL {
-                return Err(ScenarioError::at(at, v, format!("J must be symmetric, but J[{}][{}] = {}", j + 1, i + 1, rows[j][i])));
+                return Err(ScenarioError::at(
+                    at,
+                    v,
+                    format!(
+                        "J must be symmetric, but J[{}][{}] = {}",
+                        j + 1,
+                        i + 1,
+                        rows[j][i]
+                    ),
+                ));
             }
         }
         let sum: f64 = row.iter().sum();
@@ -421,7 +496,9 @@ fn coupling_matrix(field: &str, name: &str, rows: &[Vec<f64>], n: usize) -> Resu
             return Err(ScenarioError::at(
                 format!("{field}[{}]", i + 1),
                 format!("{row:?}"),
-                format!("each row of J must sum to 0 (J_ii = −Σ J_ij, (3)), this one sums to {sum}"),
+                format!(
+                    "each row of J must sum to 0 (J_ii = −Σ J_ij, (3)), this one sums to {sum}"
+                ),
             ));
         }
     }
@@ -429,62 +506,117 @@ fn coupling_matrix(field: &str, name: &str, rows: &[Vec<f64>], n: usize) -> Resu
         let (i, j) = (k / n, k % n);
         rows[i.min(j)][i.max(j)]
     });
-    Ok(CouplingMatrix { name: name.to_string(), n, entries: entries.collect() })
+    Ok(CouplingMatrix {
+        name: name.to_string(),
+        n,
+        entries: entries.collect(),
+    })
 }
 
 fn obstacles(specs: &[ObstacleSpec], dim: usize) -> Result<Vec<Obstacle>> {
     let mut out: Vec<Obstacle> = Vec::new();
     for (k, o) in specs.iter().enumerate() {
         let field = format!("obstacles[{}]", k + 1);
-        let name = o.name.clone().unwrap_or_else(|| format!("obstacle{}", k + 1));
+        let name = o
+            .name
+            .clone()
+            .unwrap_or_else(|| format!("obstacle{}", k + 1));
         if out.iter().any(|p| p.name == name) {
-            return Err(ScenarioError::at(format!("{field}.name"), format!("{name:?}"), "obstacle names must be unique"));
+            return Err(ScenarioError::at(
+                format!("{field}.name"),
+                format!("{name:?}"),
+                "obstacle names must be unique",
+            ));
         }
         let shape = shape(&field, o, dim)?;
         let motion = motion(&field, o, dim)?;
-        out.push(Obstacle { name, shape, motion });
+        out.push(Obstacle {
+            name,
+            shape,
+            motion,
+        });
     }
     Ok(out)
 }
 
 fn required<'a, T>(field: &str, v: &'a Option<T>, what: &str) -> Result<&'a T> {
-    v.as_ref().ok_or_else(|| ScenarioError::at(field, "missing", format!("is required: {what}")))
+    v.as_ref()
+        .ok_or_else(|| ScenarioError::at(field, "missing", format!("is required: {what}")))
 }
 
 fn points(field: &str, v: &[Vec<f64>], dim: usize) -> Result<Vec<Vec3>> {
-    v.iter().enumerate().map(|(k, p)| vector(&format!("{field}[{}]", k + 1), p, dim)).collect()
+    v.iter()
+        .enumerate()
+        .map(|(k, p)| vector(&format!("{field}[{}]", k + 1), p, dim))
+        .collect()
 }
 
 fn shape(field: &str, o: &ObstacleSpec, dim: usize) -> Result<Shape> {
     let kind_err = |need: usize| {
-        Err(ScenarioError::at(format!("{field}.kind"), format!("{:?}", o.kind), format!("needs dim = {need} (the scenario has dim = {dim})")))
+        Err(ScenarioError::at(
+            format!("{field}.kind"),
+            format!("{:?}", o.kind),
+            format!("needs dim = {need} (the scenario has dim = {dim})"),
+        ))
     };
     let built = match o.kind {
         ObstacleKind::Point => {
-            return Ok(Shape::Point(vector(&format!("{field}.position"), required(&format!("{field}.position"), &o.position, "the point's coordinates")?, dim)?))
+            return Ok(Shape::Point(vector(
+                &format!("{field}.position"),
+                required(
+                    &format!("{field}.position"),
+                    &o.position,
+                    "the point's coordinates",
+                )?,
+                dim,
+            )?))
         }
         ObstacleKind::Polygon if dim != 2 => return kind_err(2),
         ObstacleKind::Polyhedron | ObstacleKind::Box if dim != 3 => return kind_err(3),
         ObstacleKind::Polygon => {
-            let v = required(&format!("{field}.vertices"), &o.vertices, "the polygon's corners, in order")?;
+            let v = required(
+                &format!("{field}.vertices"),
+                &o.vertices,
+                "the polygon's corners, in order",
+            )?;
             Shape::polygon(points(&format!("{field}.vertices"), v, dim)?)
         }
         ObstacleKind::Polyhedron => {
-            let v = required(&format!("{field}.vertices"), &o.vertices, "the polyhedron's corners")?;
-            let faces = required(&format!("{field}.faces"), &o.faces, "faces as 1-based vertex loops")?;
+            let v = required(
+                &format!("{field}.vertices"),
+                &o.vertices,
+                "the polyhedron's corners",
+            )?;
+            let faces = required(
+                &format!("{field}.faces"),
+                &o.faces,
+                "faces as 1-based vertex loops",
+            )?;
             let vs = points(&format!("{field}.vertices"), v, dim)?;
             let mut zero_based = Vec::new();
             for (f, face) in faces.iter().enumerate() {
                 if let Some(&bad) = face.iter().find(|&&i| i == 0 || i > vs.len()) {
-                    return Err(ScenarioError::at(format!("{field}.faces[{}]", f + 1), bad, format!("vertex indices run from 1 to {}", vs.len())));
+                    return Err(ScenarioError::at(
+                        format!("{field}.faces[{}]", f + 1),
+                        bad,
+                        format!("vertex indices run from 1 to {}", vs.len()),
+                    ));
                 }
                 zero_based.push(face.iter().map(|i| i - 1).collect());
             }
             Shape::polyhedron(vs, zero_based)
         }
         ObstacleKind::Box => {
-            let lo = vector(&format!("{field}.min"), required(&format!("{field}.min"), &o.min, "the lower corner")?, dim)?;
-            let hi = vector(&format!("{field}.max"), required(&format!("{field}.max"), &o.max, "the upper corner")?, dim)?;
+            let lo = vector(
+                &format!("{field}.min"),
+                required(&format!("{field}.min"), &o.min, "the lower corner")?,
+                dim,
+            )?;
+            let hi = vector(
+                &format!("{field}.max"),
+                required(&format!("{field}.max"), &o.max, "the upper corner")?,
+                dim,
+            )?;
             Shape::cuboid(lo, hi)
         }
     };
@@ -493,21 +625,51 @@ fn shape(field: &str, o: &ObstacleSpec, dim: usize) -> Result<Shape> {
 
 fn motion(field: &str, o: &ObstacleSpec, dim: usize) -> Result<Motion> {
     match (&o.velocity, &o.waypoints) {
-        (Some(_), Some(_)) => Err(ScenarioError::at(field, "velocity and waypoints", "give one of `velocity` or `waypoints`, not both")),
-        (Some(v), None) => Ok(Motion::Velocity(vector(&format!("{field}.velocity"), v, dim)?)),
+        (Some(_), Some(_)) => Err(ScenarioError::at(
+            field,
+            "velocity and waypoints",
+            "give one of `velocity` or `waypoints`, not both",
+        )),
+        (Some(v), None) => Ok(Motion::Velocity(vector(
+            &format!("{field}.velocity"),
+            v,
+            dim,
+        )?)),
         (None, Some(w)) => {
-            let speed = *required(&format!("{field}.speed"), &o.speed, "a moving obstacle with waypoints needs a speed")?;
-            Ok(Motion::Waypoints { points: points(&format!("{field}.waypoints"), w, dim)?, speed: positive(&format!("{field}.speed"), speed)? })
+            let speed = *required(
+                &format!("{field}.speed"),
+                &o.speed,
+                "a moving obstacle with waypoints needs a speed",
+            )?;
+            Ok(Motion::Waypoints {
+                points: points(&format!("{field}.waypoints"), w, dim)?,
+                speed: positive(&format!("{field}.speed"), speed)?,
+            })
         }
         (None, None) => Ok(Motion::Static),
     }
 }
 
-fn formations(specs: &BTreeMap<String, FormationSpec>, n: usize, dim: usize, paths: &[String]) -> Result<Vec<Formation>> {
-    specs.iter().map(|(name, f)| formation(&format!("formations.{name}"), name, f, n, dim, paths)).collect()
+fn formations(
+    specs: &BTreeMap<String, FormationSpec>,
+    n: usize,
+    dim: usize,
+    paths: &[String],
+) -> Result<Vec<Formation>> {
+    specs
+        .iter()
+        .map(|(name, f)| formation(&format!("formations.{name}"), name, f, n, dim, paths))
+        .collect()
 }
 
-fn formation(field: &str, name: &str, f: &FormationSpec, n: usize, dim: usize, paths: &[String]) -> Result<Formation> {
+fn formation(
+    field: &str,
+    name: &str,
+    f: &FormationSpec,
+    n: usize,
+    dim: usize,
+    paths: &[String],
+) -> Result<Formation> {
     let groups = groups(field, f, n, paths)?;
     let mut group_of = vec![0; n];
     for (g, grp) in groups.iter().enumerate() {
@@ -516,7 +678,13 @@ fn formation(field: &str, name: &str, f: &FormationSpec, n: usize, dim: usize, p
         }
     }
     let offsets = match (&f.offsets, &f.pairs) {
-        (Some(_), Some(_)) => return Err(ScenarioError::at(field, "offsets and pairs", "give either `offsets` or `pairs`, not both")),
+        (Some(_), Some(_)) => {
+            return Err(ScenarioError::at(
+                field,
+                "offsets and pairs",
+                "give either `offsets` or `pairs`, not both",
+            ))
+        }
         (Some(o), None) => {
             if o.len() != n {
                 return Err(ScenarioError::at(format!("{field}.offsets"), o.len(), format!("must list one offset per agent: the scenario has {n} agents (section `agents`)")));
@@ -525,36 +693,71 @@ fn formation(field: &str, name: &str, f: &FormationSpec, n: usize, dim: usize, p
         }
         (None, Some(p)) => offsets_from_pairs(&format!("{field}.pairs"), p, &groups, n, dim)?,
         (None, None) if f.dismissed => vec![Vec3::zeros(); n],
-        (None, None) => return Err(ScenarioError::at(field, "{}", "needs `offsets`, `pairs` or `dismissed = true`")),
+        (None, None) => {
+            return Err(ScenarioError::at(
+                field,
+                "{}",
+                "needs `offsets`, `pairs` or `dismissed = true`",
+            ))
+        }
     };
-    Ok(Formation { name: name.to_string(), offsets, group_of, groups })
+    Ok(Formation {
+        name: name.to_string(),
+        offsets,
+        group_of,
+        groups,
+    })
 }
 
 fn groups(field: &str, f: &FormationSpec, n: usize, paths: &[String]) -> Result<Vec<Group>> {
     let main = paths.iter().position(|p| p == "main").unwrap_or(0);
     if f.dismissed {
         if f.groups.is_some() {
-            return Err(ScenarioError::at(format!("{field}.groups"), "given", "a dismissed formation has one group per agent; drop `groups`"));
+            return Err(ScenarioError::at(
+                format!("{field}.groups"),
+                "given",
+                "a dismissed formation has one group per agent; drop `groups`",
+            ));
         }
-        return Ok((0..n).map(|i| Group { members: vec![i], path: main }).collect());
+        return Ok((0..n)
+            .map(|i| Group {
+                members: vec![i],
+                path: main,
+            })
+            .collect());
     }
     let Some(specs) = &f.groups else {
-        return Ok(vec![Group { members: (0..n).collect(), path: main }]);
+        return Ok(vec![Group {
+            members: (0..n).collect(),
+            path: main,
+        }]);
     };
     let mut seen = vec![false; n];
     let mut out = Vec::new();
     for (g, spec) in specs.iter().enumerate() {
         let gf = format!("{field}.groups[{}]", g + 1);
         let path = paths.iter().position(|p| *p == spec.path).ok_or_else(|| {
-            ScenarioError::at(format!("{gf}.path"), format!("{:?}", spec.path), format!("is not a path; known: {paths:?}"))
+            ScenarioError::at(
+                format!("{gf}.path"),
+                format!("{:?}", spec.path),
+                format!("is not a path; known: {paths:?}"),
+            )
         })?;
         let mut members = Vec::new();
         for &a in &spec.agents {
             if a == 0 || a > n {
-                return Err(ScenarioError::at(format!("{gf}.agents"), a, format!("agents are numbered 1 to {n} (section `agents` has {n})")));
+                return Err(ScenarioError::at(
+                    format!("{gf}.agents"),
+                    a,
+                    format!("agents are numbered 1 to {n} (section `agents` has {n})"),
+                ));
             }
             if std::mem::replace(&mut seen[a - 1], true) {
-                return Err(ScenarioError::at(format!("{gf}.agents"), a, "each agent belongs to exactly one group"));
+                return Err(ScenarioError::at(
+                    format!("{gf}.agents"),
+                    a,
+                    "each agent belongs to exactly one group",
+                ));
             }
             members.push(a - 1);
         }
@@ -562,7 +765,11 @@ fn groups(field: &str, f: &FormationSpec, n: usize, paths: &[String]) -> Result<
         out.push(Group { members, path });
     }
     if let Some(missing) = seen.iter().position(|s| !s) {
-        return Err(ScenarioError::at(format!("{field}.groups"), missing + 1, "this agent is in no group; every agent must be in one"));
+        return Err(ScenarioError::at(
+            format!("{field}.groups"),
+            missing + 1,
+            "this agent is in no group; every agent must be in one",
+        ));
     }
     Ok(out)
 }
@@ -574,7 +781,13 @@ fn number(field: &str, v: &Number) -> Result<f64> {
             .ok()
             .filter(TimeExpr::is_constant)
             .map(|ex| ex.eval(0.0))
-            .ok_or_else(|| ScenarioError::at(field, format!("{e:?}"), "must be a number or a constant expression such as \"sqrt(2)/2\""))?,
+            .ok_or_else(|| {
+                ScenarioError::at(
+                    field,
+                    format!("{e:?}"),
+                    "must be a number or a constant expression such as \"sqrt(2)/2\"",
+                )
+            })?,
     };
     if x.is_finite() {
         Ok(x)
@@ -585,20 +798,38 @@ fn number(field: &str, v: &Number) -> Result<f64> {
 
 /// Explicit pairs as in (37) → offsets, after checking `Δ_ij = −Δ_ji` and every triangle
 /// `Δ_ij + Δ_jk = Δ_ik` within each group (SPEC §3).
-fn offsets_from_pairs(field: &str, pairs: &[PairSpec], groups: &[Group], n: usize, dim: usize) -> Result<Vec<Vec3>> {
+fn offsets_from_pairs(
+    field: &str,
+    pairs: &[PairSpec],
+    groups: &[Group],
+    n: usize,
+    dim: usize,
+) -> Result<Vec<Vec3>> {
     let mut d: Vec<Option<Vec3>> = vec![None; n * n];
     for (k, p) in pairs.iter().enumerate() {
         let pf = format!("{field}[{}]", k + 1);
         for (which, a) in [("i", p.i), ("j", p.j)] {
             if a == 0 || a > n {
-                return Err(ScenarioError::at(format!("{pf}.{which}"), a, format!("agents are numbered 1 to {n} (section `agents` has {n})")));
+                return Err(ScenarioError::at(
+                    format!("{pf}.{which}"),
+                    a,
+                    format!("agents are numbered 1 to {n} (section `agents` has {n})"),
+                ));
             }
         }
         if p.i == p.j {
-            return Err(ScenarioError::at(format!("{pf}.j"), p.j, "a pair needs two different agents (Δ_ii = 0)"));
+            return Err(ScenarioError::at(
+                format!("{pf}.j"),
+                p.j,
+                "a pair needs two different agents (Δ_ii = 0)",
+            ));
         }
         if p.delta.len() != dim {
-            return Err(ScenarioError::at(format!("{pf}.delta"), p.delta.len(), format!("must have {dim} components")));
+            return Err(ScenarioError::at(
+                format!("{pf}.delta"),
+                p.delta.len(),
+                format!("must have {dim} components"),
+            ));
         }
         let mut v = Vec3::zeros();
         for (c, x) in p.delta.iter().enumerate() {
@@ -611,7 +842,10 @@ fn offsets_from_pairs(field: &str, pairs: &[PairSpec], groups: &[Group], n: usiz
                     return Err(ScenarioError::at(
                         format!("{pf}.delta"),
                         format!("{:?}", &v.as_slice()[..dim]),
-                        format!("contradicts another pair: Δ must be antisymmetric (Δ_{}{} = −Δ_{}{})", p.i, p.j, p.j, p.i),
+                        format!(
+                            "contradicts another pair: Δ must be antisymmetric (Δ_{}{} = −Δ_{}{})",
+                            p.i, p.j, p.j, p.i
+                        ),
                     ));
                 }
             }
@@ -624,14 +858,22 @@ fn offsets_from_pairs(field: &str, pairs: &[PairSpec], groups: &[Group], n: usiz
         for &a in &g.members {
             for &b in &g.members {
                 if a != b && d[a * n + b].is_none() {
-                    return Err(ScenarioError::at(field, format!("Δ_{}{}", a + 1, b + 1), "is missing: give every pair of agents in a group"));
+                    return Err(ScenarioError::at(
+                        field,
+                        format!("Δ_{}{}", a + 1, b + 1),
+                        "is missing: give every pair of agents in a group",
+                    ));
                 }
             }
         }
         for (x, &a) in g.members.iter().enumerate() {
             for (y, &b) in g.members.iter().enumerate().skip(x + 1) {
                 for &c in &g.members[y + 1..] {
-                    let (ab, bc, ac) = (d[a * n + b].unwrap_or_default(), d[b * n + c].unwrap_or_default(), d[a * n + c].unwrap_or_default());
+                    let (ab, bc, ac) = (
+                        d[a * n + b].unwrap_or_default(),
+                        d[b * n + c].unwrap_or_default(),
+                        d[a * n + c].unwrap_or_default(),
+                    );
                     let gap = (ab + bc - ac).norm();
                     if gap > TOL {
                         return Err(ScenarioError::at(
@@ -642,7 +884,11 @@ fn offsets_from_pairs(field: &str, pairs: &[PairSpec], groups: &[Group], n: usiz
                     }
                 }
             }
-            offsets[a] = if a == first { Vec3::zeros() } else { d[first * n + a].unwrap_or_default() };
+            offsets[a] = if a == first {
+                Vec3::zeros()
+            } else {
+                d[first * n + a].unwrap_or_default()
+            };
         }
     }
     Ok(offsets)
@@ -659,10 +905,20 @@ fn automaton(
 ) -> Result<Automaton> {
     let names: Vec<&str> = formations.iter().map(|f| f.name.as_str()).collect();
     let find = |field: &str, name: &str| {
-        names.iter().position(|n| *n == name).ok_or_else(|| ScenarioError::at(field, format!("{name:?}"), format!("is not a formation; known: {names:?}")))
+        names.iter().position(|n| *n == name).ok_or_else(|| {
+            ScenarioError::at(
+                field,
+                format!("{name:?}"),
+                format!("is not a formation; known: {names:?}"),
+            )
+        })
     };
     let initial = find("automaton.initial", &a.initial)?;
-    let dwell = to_ticks("automaton.dwell", non_negative("automaton.dwell", a.dwell)?, dt)?;
+    let dwell = to_ticks(
+        "automaton.dwell",
+        non_negative("automaton.dwell", a.dwell)?,
+        dt,
+    )?;
     let mut edges: Vec<Edge> = Vec::new();
     let mut seen = HashSet::new();
     for (k, e) in a.edges.iter().enumerate() {
@@ -678,45 +934,111 @@ fn automaton(
         }
         let coupling = match (&e.coupling, &coupling.switching) {
             (None, _) => None,
-            (Some(c), Switching::ByEvent { .. }) => Some(coupling.matrices.iter().position(|m| m.name == *c).ok_or_else(|| {
-                ScenarioError::at(format!("{ef}.coupling"), format!("{c:?}"), "is not a coupling matrix")
-            })?),
+            (Some(c), Switching::ByEvent { .. }) => Some(
+                coupling
+                    .matrices
+                    .iter()
+                    .position(|m| m.name == *c)
+                    .ok_or_else(|| {
+                        ScenarioError::at(
+                            format!("{ef}.coupling"),
+                            format!("{c:?}"),
+                            "is not a coupling matrix",
+                        )
+                    })?,
+            ),
             (Some(c), Switching::Periodic { .. }) => {
-                return Err(ScenarioError::at(format!("{ef}.coupling"), format!("{c:?}"), "edges set the coupling only with `coupling.switching = { initial = … }`"))
+                return Err(ScenarioError::at(
+                    format!("{ef}.coupling"),
+                    format!("{c:?}"),
+                    "edges set the coupling only with `coupling.switching = { initial = … }`",
+                ))
             }
         };
-        edges.push(Edge { from, event: e.event.clone(), to, coupling });
+        edges.push(Edge {
+            from,
+            event: e.event.clone(),
+            to,
+            coupling,
+        });
     }
     let triggers = a
         .triggers
         .iter()
         .enumerate()
-        .map(|(k, t)| trigger(&format!("automaton.triggers[{}]", k + 1), t, obstacles, dim, dt, ticks))
+        .map(|(k, t)| {
+            trigger(
+                &format!("automaton.triggers[{}]", k + 1),
+                t,
+                obstacles,
+                dim,
+                dt,
+                ticks,
+            )
+        })
         .collect::<Result<Vec<_>>>()?;
-    let guards = triggers.iter().filter(|t| matches!(t.kind, TriggerKind::Guard(_))).count();
+    let guards = triggers
+        .iter()
+        .filter(|t| matches!(t.kind, TriggerKind::Guard(_)))
+        .count();
     if guards > 64 {
-        return Err(ScenarioError::at("automaton.triggers", guards, "at most 64 guard triggers are supported"));
+        return Err(ScenarioError::at(
+            "automaton.triggers",
+            guards,
+            "at most 64 guard triggers are supported",
+        ));
     }
-    Ok(Automaton { initial, dwell, edges, triggers })
+    Ok(Automaton {
+        initial,
+        dwell,
+        edges,
+        triggers,
+    })
 }
 
-fn trigger(field: &str, t: &TriggerSpec, obstacles: &[Obstacle], dim: usize, dt: f64, ticks: u64) -> Result<Trigger> {
+fn trigger(
+    field: &str,
+    t: &TriggerSpec,
+    obstacles: &[Obstacle],
+    dim: usize,
+    dt: f64,
+    ticks: u64,
+) -> Result<Trigger> {
     let obstacle = |f: &str, name: &str| {
-        obstacles.iter().position(|o| o.name == name).ok_or_else(|| {
-            let known: Vec<_> = obstacles.iter().map(|o| o.name.as_str()).collect();
-            ScenarioError::at(f, format!("{name:?}"), format!("is not an obstacle; known: {known:?}"))
-        })
+        obstacles
+            .iter()
+            .position(|o| o.name == name)
+            .ok_or_else(|| {
+                let known: Vec<_> = obstacles.iter().map(|o| o.name.as_str()).collect();
+                ScenarioError::at(
+                    f,
+                    format!("{name:?}"),
+                    format!("is not an obstacle; known: {known:?}"),
+                )
+            })
     };
     let kind = match (&t.at, &t.guard) {
         (Some(at), None) => {
-            let k = to_ticks(&format!("{field}.at"), non_negative(&format!("{field}.at"), *at)?, dt)?;
+            let k = to_ticks(
+                &format!("{field}.at"),
+                non_negative(&format!("{field}.at"), *at)?,
+                dt,
+            )?;
             if k >= ticks {
-                return Err(ScenarioError::at(format!("{field}.at"), at, format!("is not before the end of the run ({} s)", ticks as f64 * dt)));
+                return Err(ScenarioError::at(
+                    format!("{field}.at"),
+                    at,
+                    format!("is not before the end of the run ({} s)", ticks as f64 * dt),
+                ));
             }
             TriggerKind::At(k)
         }
         (None, Some(g)) => TriggerKind::Guard(match g {
-            GuardSpec::NearObstacle { obstacle: o, distance, all } => Guard::NearObstacle {
+            GuardSpec::NearObstacle {
+                obstacle: o,
+                distance,
+                all,
+            } => Guard::NearObstacle {
                 obstacle: obstacle(&format!("{field}.guard.obstacle"), o)?,
                 distance: positive(&format!("{field}.guard.distance"), *distance)?,
                 all: *all,
@@ -728,7 +1050,11 @@ fn trigger(field: &str, t: &TriggerSpec, obstacles: &[Obstacle], dim: usize, dt:
             GuardSpec::CorridorNarrower { between, ahead } => {
                 let bf = format!("{field}.guard.between");
                 let [a, b] = between.as_slice() else {
-                    return Err(ScenarioError::at(bf, format!("{between:?}"), "must name exactly two obstacles"));
+                    return Err(ScenarioError::at(
+                        bf,
+                        format!("{between:?}"),
+                        "must name exactly two obstacles",
+                    ));
                 };
                 Guard::CorridorNarrower {
                     between: [obstacle(&bf, a)?, obstacle(&bf, b)?],
@@ -736,7 +1062,16 @@ fn trigger(field: &str, t: &TriggerSpec, obstacles: &[Obstacle], dim: usize, dt:
                 }
             }
         }),
-        _ => return Err(ScenarioError::at(field, format!("{:?}", t.event), "a trigger needs exactly one of `at` (seconds) or `guard`")),
+        _ => {
+            return Err(ScenarioError::at(
+                field,
+                format!("{:?}", t.event),
+                "a trigger needs exactly one of `at` (seconds) or `guard`",
+            ))
+        }
     };
-    Ok(Trigger { event: t.event.clone(), kind })
+    Ok(Trigger {
+        event: t.event.clone(),
+        kind,
+    })
 }

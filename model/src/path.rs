@@ -74,7 +74,10 @@ mod tests {
     fn paper_path_38() {
         let p = Path::Linear {
             a: [[-0.1, 0.0, 0.0], [0.0, 0.1, 0.0], [0.0; 3]],
-            b: vec![TimeExpr::parse("cos(0.4*t)").unwrap(), TimeExpr::parse("sin(0.25*t)").unwrap()],
+            b: vec![
+                TimeExpr::parse("cos(0.4*t)").unwrap(),
+                TimeExpr::parse("sin(0.25*t)").unwrap(),
+            ],
         };
         let y = Vec3::new(1.0, 2.0, 0.0);
         let f = p.f(&y, &p.drift(1.0));
@@ -84,7 +87,11 @@ mod tests {
     #[test]
     fn leader_turns_at_waypoints_and_stops() {
         let p = Path::Leader {
-            points: vec![Vec3::zeros(), Vec3::new(2.0, 0.0, 0.0), Vec3::new(2.0, 1.0, 0.0)],
+            points: vec![
+                Vec3::zeros(),
+                Vec3::new(2.0, 0.0, 0.0),
+                Vec3::new(2.0, 1.0, 0.0),
+            ],
             speed: 1.0,
         };
         assert_eq!(p.drift(1.0), Vec3::new(1.0, 0.0, 0.0));

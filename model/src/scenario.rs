@@ -86,7 +86,12 @@ pub struct LawSpec {
 
 impl Default for LawSpec {
     fn default() -> Self {
-        LawSpec { s_a: 8.1, l_a: 0.31, s_r: 0.69, l_r: 0.3 }
+        LawSpec {
+            s_a: 8.1,
+            l_a: 0.31,
+            s_r: 0.69,
+            l_r: 0.3,
+        }
     }
 }
 
@@ -162,7 +167,11 @@ fn yes() -> bool {
 
 impl Default for AvoidanceSpec {
     fn default() -> Self {
-        AvoidanceSpec { enabled: true, rho: 0.5, delta: 3.0 }
+        AvoidanceSpec {
+            enabled: true,
+            rho: 0.5,
+            delta: 3.0,
+        }
     }
 }
 

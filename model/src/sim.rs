@@ -59,7 +59,10 @@ struct Chunk {
 
 impl Chunk {
     fn new() -> Self {
-        Chunk { j: [0; CHUNK], phi: [0.0; CHUNK] }
+        Chunk {
+            j: [0; CHUNK],
+            phi: [0.0; CHUNK],
+        }
     }
 }
 
@@ -93,17 +96,30 @@ impl<'a> Pairs<'a> {
     /// φ_ji, and `J_ji = J_ij` bitwise, so each term for (j, i) is the exact negative of the
     /// one for (i, j), which lets [`controls`] compute each pair once.
     #[inline(always)]
-    fn terms(&self, i: usize, partners: std::ops::Range<usize>, chunk: &mut Chunk, mut sink: impl FnMut(usize, &PairTerms)) {
+    fn terms(
+        &self,
+        i: usize,
+        partners: std::ops::Range<usize>,
+        chunk: &mut Chunk,
+        mut sink: impl FnMut(usize, &PairTerms),
+    ) {
         let (x, offsets) = (self.x, self.offsets);
         let row = &self.jm.entries[i * self.jm.n..][..x.len()];
         let (xi, gi) = (x[i], self.group_of[i]);
         let yi = xi - offsets[i];
-        let (law, range_sq, variant) = (&self.model.law, self.model.coupling.range_sq, self.model.coupling.variant);
+        let (law, range_sq, variant) = (
+            &self.model.law,
+            self.model.coupling.range_sq,
+            self.model.coupling.variant,
+        );
         let mut start = partners.start;
         while start < partners.end {
             let end = (start + CHUNK).min(partners.end);
             let mut m = 0;
-            let candidates = x[start..end].iter().zip(&offsets[start..end]).zip(&self.group_of[start..end]);
+            let candidates = x[start..end]
+                .iter()
+                .zip(&offsets[start..end])
+                .zip(&self.group_of[start..end]);
             for (k, ((xj, oj), &gj)) in candidates.enumerate() {
                 if gj != gi || range_sq.is_some_and(|r2| (xj - xi).norm_squared() > r2) {
                     continue;
@@ -124,7 +140,15 @@ impl<'a> Pairs<'a> {
                     CouplingVariant::RelativePosition => dx * jij,
                     CouplingVariant::FormationError => e * jij,
                 };
-                sink(j, &PairTerms { phi_e: e * phi, j_d, phi, coupled: jij != 0.0 });
+                sink(
+                    j,
+                    &PairTerms {
+                        phi_e: e * phi,
+                        j_d,
+                        phi,
+                        coupled: jij != 0.0,
+                    },
+                );
             }
             start = end;
         }
@@ -135,7 +159,13 @@ impl<'a> Pairs<'a> {
 #[inline]
 fn obstacle_term(model: &Model, xi: &Vec3, t: f64) -> Vec3 {
     if model.avoidance.enabled && !model.obstacles.is_empty() {
-        avoidance(&model.obstacles, xi, t, model.avoidance.rho, model.avoidance.delta)
+        avoidance(
+            &model.obstacles,
+            xi,
+            t,
+            model.avoidance.rho,
+            model.avoidance.delta,
+        )
     } else {
         Vec3::zeros()
     }
@@ -143,10 +173,20 @@ fn obstacle_term(model: &Model, xi: &Vec3, t: f64) -> Vec3 {
 
 /// The control of agent `i` from State(k) (`x` at time `t`) and Mode(k) (`formation`,
 /// `coupling`), reading nothing but the shared state: what an agent process computes.
-pub fn agent_control(model: &Model, i: usize, x: &[Vec3], t: f64, formation: usize, coupling: usize) -> AgentControl {
+pub fn agent_control(
+    model: &Model,
+    i: usize,
+    x: &[Vec3],
+    t: f64,
+    formation: usize,
+    coupling: usize,
+) -> AgentControl {
     let pairs = Pairs::new(model, x, formation, coupling);
     let mut chunk = Chunk::new();
-    let mut out = AgentControl { phi_min: f64::INFINITY, ..Default::default() };
+    let mut out = AgentControl {
+        phi_min: f64::INFINITY,
+        ..Default::default()
+    };
     let mut add = |_: usize, p: &PairTerms| {
         out.u += p.phi_e;
         if p.coupled {
@@ -163,11 +203,21 @@ pub fn agent_control(model: &Model, i: usize, x: &[Vec3], t: f64, formation: usi
 /// Every agent's control at once, each pair computed once (φ_ij = φ_ji). Bit for bit equal
 /// to calling [`agent_control`] for every agent: agent i receives its pair terms in the same
 /// order j = 0, 1, …, and a pair's terms for j are the exact negatives of those for i.
-pub fn controls(model: &Model, x: &[Vec3], t: f64, formation: usize, coupling: usize, out: &mut [AgentControl]) {
+pub fn controls(
+    model: &Model,
+    x: &[Vec3],
+    t: f64,
+    formation: usize,
+    coupling: usize,
+    out: &mut [AgentControl],
+) {
     let pairs = Pairs::new(model, x, formation, coupling);
     let mut chunk = Chunk::new();
     let n = x.len();
-    out.fill(AgentControl { phi_min: f64::INFINITY, ..Default::default() });
+    out.fill(AgentControl {
+        phi_min: f64::INFINITY,
+        ..Default::default()
+    });
     let out = &mut out[..n];
     for i in 0..n {
         let (head, tail) = out.split_at_mut(i + 1);
@@ -194,7 +244,14 @@ pub fn controls(model: &Model, x: &[Vec3], t: f64, formation: usize, coupling: u
 /// The plant: integrates `ẋ_i = f(t, ·) + input_i` over `[t_k, t_k + dt)` with classic RK4,
 /// inputs held (zero-order hold), writing State(k+1) into `out`. `formation` is Mode(k), whose
 /// groups decide which path each agent follows and, with a centroid path, whose centroid.
-pub fn plant_step(model: &Model, x: &[Vec3], k: u64, formation: usize, controls: &[AgentControl], out: &mut [Vec3]) {
+pub fn plant_step(
+    model: &Model,
+    x: &[Vec3],
+    k: u64,
+    formation: usize,
+    controls: &[AgentControl],
+    out: &mut [Vec3],
+) {
     let (h, t) = (model.dt, model.time(k));
     let q = &model.formations[formation];
     for g in &q.groups {
@@ -203,7 +260,12 @@ pub fn plant_step(model: &Model, x: &[Vec3], k: u64, formation: usize, controls:
         let centroid_f = (model.f_argument == FArgument::Centroid).then(|| {
             let m = g.members.len() as f64;
             let c = g.members.iter().map(|&i| x[i]).sum::<Vec3>() / m;
-            let v = g.members.iter().map(|&i| controls[i].input(model.c[i])).sum::<Vec3>() / m;
+            let v = g
+                .members
+                .iter()
+                .map(|&i| controls[i].input(model.c[i]))
+                .sum::<Vec3>()
+                / m;
             let g1 = path.f(&c, &b1);
             let g2 = path.f(&(c + (g1 + v) * (0.5 * h)), &b2);
             let g3 = path.f(&(c + (g2 + v) * (0.5 * h)), &b2);
@@ -299,17 +361,47 @@ impl<'m> Simulation<'m> {
         let m = self.model;
         let (k, t) = (self.k, m.time(self.k));
         let metrics = tick_metrics(m, &m.formations[self.mode.formation], &self.x, t);
-        controls(m, &self.x, t, self.mode.formation, self.mode.coupling, &mut self.controls);
+        controls(
+            m,
+            &self.x,
+            t,
+            self.mode.formation,
+            self.mode.coupling,
+            &mut self.controls,
+        );
         if self.done() {
             self.totals.add(&metrics, &self.controls, m.dt, false);
-            observe(&TickView { k, t, x: &self.x, controls: &self.controls, mode: &self.mode, metrics, events: &[] });
+            observe(&TickView {
+                k,
+                t,
+                x: &self.x,
+                controls: &self.controls,
+                mode: &self.mode,
+                metrics,
+                events: &[],
+            });
             return;
         }
         let step = coordinator_step(m, &self.mode, k, &self.x, &self.external);
         self.external.clear();
-        plant_step(m, &self.x, k, self.mode.formation, &self.controls, &mut self.next);
+        plant_step(
+            m,
+            &self.x,
+            k,
+            self.mode.formation,
+            &self.controls,
+            &mut self.next,
+        );
         self.totals.add(&metrics, &self.controls, m.dt, true);
-        observe(&TickView { k, t, x: &self.x, controls: &self.controls, mode: &self.mode, metrics, events: &step.records });
+        observe(&TickView {
+            k,
+            t,
+            x: &self.x,
+            controls: &self.controls,
+            mode: &self.mode,
+            metrics,
+            events: &step.records,
+        });
         self.events.extend(step.records);
         self.mode = step.next;
         std::mem::swap(&mut self.x, &mut self.next);
@@ -332,7 +424,11 @@ impl<'m> Simulation<'m> {
             name: self.model.name.clone(),
             ticks: self.k,
             t_end: self.model.time(self.k),
-            final_positions: self.x.iter().map(|p| p.as_slice()[..dim].to_vec()).collect(),
+            final_positions: self
+                .x
+                .iter()
+                .map(|p| p.as_slice()[..dim].to_vec())
+                .collect(),
             gamma: self.totals.gamma(),
             min_clearance: self.totals.min_clearance,
             min_separation: self.totals.min_separation,

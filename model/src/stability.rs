@@ -22,7 +22,11 @@ pub fn dt_bound(model: &Model) -> f64 {
                 }
             });
             let lap = with_row_sums(m);
-            let top = lap.symmetric_eigenvalues().iter().cloned().fold(0.0, f64::max);
+            let top = lap
+                .symmetric_eigenvalues()
+                .iter()
+                .cloned()
+                .fold(0.0, f64::max);
             lambda_max = lambda_max.max(top);
         }
     }

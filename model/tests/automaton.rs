@@ -42,7 +42,9 @@ TRIGGERS
 "#;
 
 fn model(dwell: f64, triggers: &str) -> Model {
-    let text = BASE.replace("DWELL", &dwell.to_string()).replace("TRIGGERS", triggers);
+    let text = BASE
+        .replace("DWELL", &dwell.to_string())
+        .replace("TRIGGERS", triggers);
     Model::load(&text, "automaton-test.toml").unwrap()
 }
 
@@ -59,7 +61,13 @@ fn an_event_with_no_edge_is_refused_and_the_mode_stays() {
     assert_eq!(s.records.len(), 1);
     assert_eq!(s.records[0].outcome, Outcome::Refused);
     assert_eq!(s.records[0].cause, Cause::External);
-    assert!(s.records[0].reason.contains("no edge from `triangle` on `widen`"), "{}", s.records[0].reason);
+    assert!(
+        s.records[0]
+            .reason
+            .contains("no edge from `triangle` on `widen`"),
+        "{}",
+        s.records[0].reason
+    );
 }
 
 #[test]
@@ -77,24 +85,47 @@ fn a_taken_event_switches_formation_and_coupling_at_the_next_tick() {
 fn the_step_is_deterministic() {
     let m = model(0.5, "");
     let mode = ModeState::initial(&m);
-    let ev = ["squeeze".to_string(), "widen".to_string(), "bogus".to_string()];
+    let ev = [
+        "squeeze".to_string(),
+        "widen".to_string(),
+        "bogus".to_string(),
+    ];
     let a = step(&m, &mode, 3, &x0(&m), &ev);
     let b = step(&m, &mode, 3, &x0(&m), &ev);
     assert_eq!(a, b);
     let outcomes: Vec<Outcome> = a.records.iter().map(|r| r.outcome).collect();
-    assert_eq!(outcomes, vec![Outcome::Taken, Outcome::Deferred, Outcome::Refused]);
+    assert_eq!(
+        outcomes,
+        vec![Outcome::Taken, Outcome::Deferred, Outcome::Refused]
+    );
 }
 
 #[test]
 fn dwell_time_defers_a_switch_until_it_has_passed() {
-    let triggers = r#"triggers = [ { event = "squeeze", at = 1.0 }, { event = "widen", at = 1.5 } ]"#;
+    let triggers =
+        r#"triggers = [ { event = "squeeze", at = 1.0 }, { event = "widen", at = 1.5 } ]"#;
     let m = model(2.0, triggers);
     let summary = Simulation::new(&m).run(|_| {});
-    let ev: Vec<(u64, &str, Outcome)> = summary.events.iter().map(|e| (e.tick, e.event.as_str(), e.outcome)).collect();
+    let ev: Vec<(u64, &str, Outcome)> = summary
+        .events
+        .iter()
+        .map(|e| (e.tick, e.event.as_str(), e.outcome))
+        .collect();
     // squeeze decided on tick 100, in force at 101; widen may take effect at 101 + 200 = 301,
     // so it is decided on tick 300.
-    assert_eq!(ev, vec![(100, "squeeze", Outcome::Taken), (150, "widen", Outcome::Deferred), (300, "widen", Outcome::Taken)]);
-    assert!(summary.events[1].reason.contains("retried on tick 300"), "{}", summary.events[1].reason);
+    assert_eq!(
+        ev,
+        vec![
+            (100, "squeeze", Outcome::Taken),
+            (150, "widen", Outcome::Deferred),
+            (300, "widen", Outcome::Taken)
+        ]
+    );
+    assert!(
+        summary.events[1].reason.contains("retried on tick 300"),
+        "{}",
+        summary.events[1].reason
+    );
 }
 
 #[test]
@@ -104,7 +135,10 @@ fn a_guard_raises_its_event_once_on_its_rising_edge() {
     let summary = Simulation::new(&m).run(|_| {});
     assert_eq!(summary.events.len(), 1, "{:?}", summary.events);
     let e = &summary.events[0];
-    assert_eq!((e.event.as_str(), e.cause, e.outcome), ("squeeze", Cause::Guard, Outcome::Taken));
+    assert_eq!(
+        (e.event.as_str(), e.cause, e.outcome),
+        ("squeeze", Cause::Guard, Outcome::Taken)
+    );
     // The path moves everyone at speed 1 in x; the last agent crosses x = 2 a little after 2 s.
     assert!(e.t > 1.5 && e.t < 3.5, "guard fired at t = {}", e.t);
 }

@@ -46,15 +46,27 @@ fn case() -> impl Strategy<Value = Case> {
             0.0f64..1.0,
             0.5f64..3.0,
         )
-            .prop_map(|(positions, offsets, weight, extra, law, c, obstacles, rho, delta)| Case {
-                positions, offsets, weight, extra, law, c, obstacles, rho, delta,
-            })
+            .prop_map(
+                |(positions, offsets, weight, extra, law, c, obstacles, rho, delta)| Case {
+                    positions,
+                    offsets,
+                    weight,
+                    extra,
+                    law,
+                    c,
+                    obstacles,
+                    rho,
+                    delta,
+                },
+            )
     })
 }
 
 fn scenario(c: &Case) -> String {
     let n = c.positions.len();
-    let pairs: Vec<(usize, usize)> = (0..n).flat_map(|a| (a + 1..n).map(move |b| (a, b))).collect();
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|a| (a + 1..n).map(move |b| (a, b)))
+        .collect();
     let mut j = vec![vec![0.0; n]; n];
     for (&(a, b), extra) in pairs.iter().zip(&c.extra) {
         j[a][b] = c.weight + extra;
@@ -80,7 +92,10 @@ fn scenario(c: &Case) -> String {
         t += &format!("[[agents]]\nposition = [{}, {}]\nc = {ci}\n", p.0, p.1);
     }
     for o in &c.obstacles {
-        t += &format!("[[obstacles]]\nkind = \"point\"\nposition = [{}, {}]\n", o.0, o.1);
+        t += &format!(
+            "[[obstacles]]\nkind = \"point\"\nposition = [{}, {}]\n",
+            o.0, o.1
+        );
     }
     t
 }

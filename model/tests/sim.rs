@@ -22,7 +22,12 @@ fn square_37_from_pairs_equals_the_printed_pairs() {
     ];
     for (i, j, d) in printed {
         let got = q.delta(i, j);
-        assert!((got.x - d[0]).abs() < 1e-15 && (got.y - d[1]).abs() < 1e-15, "Δ_{}{} = {got:?}", i + 1, j + 1);
+        assert!(
+            (got.x - d[0]).abs() < 1e-15 && (got.y - d[1]).abs() < 1e-15,
+            "Δ_{}{} = {got:?}",
+            i + 1,
+            j + 1
+        );
     }
 }
 
@@ -33,12 +38,18 @@ fn one_tick_of_fig3_by_hand() {
     let x0 = [[-1.2, -1.1], [-2.0, 3.8], [5.3, 2.0], [4.2, 2.0]];
     let h = std::f64::consts::SQRT_2 / 2.0;
     let p = [[0.0, 0.0], [h, h], [2.0 * h, 0.0], [h, -h]];
-    let j1 = [[-0.6, 0.3, 0.0, 0.3], [0.3, -0.6, 0.3, 0.0], [0.0, 0.3, -0.6, 0.3], [0.3, 0.0, 0.3, -0.6]];
+    let j1 = [
+        [-0.6, 0.3, 0.0, 0.3],
+        [0.3, -0.6, 0.3, 0.0],
+        [0.0, 0.3, -0.6, 0.3],
+        [0.3, 0.0, 0.3, -0.6],
+    ];
     let obstacles = [[2.5, 5.0], [-0.82, 15.9]];
     let (sa, la, sr, lr) = (8.1f64, 0.31f64, 0.69f64, 0.3f64);
     let phi = |s: f64| {
         2.0 * (sa / (la * la) * (-s / (la * la)).exp() - sr / (lr * lr) * (-s / (lr * lr)).exp()
-            + sr * (1.0 / (lr * lr) + 1.0 / (la * la)) * (-(1.0 / (lr * lr) + 1.0 / (la * la)) * s).exp())
+            + sr * (1.0 / (lr * lr) + 1.0 / (la * la))
+                * (-(1.0 / (lr * lr) + 1.0 / (la * la)) * s).exp())
     };
     let dt = 0.001;
     let mut expected = [[0.0; 2]; 4];
@@ -48,7 +59,10 @@ fn one_tick_of_fig3_by_hand() {
             if j == i {
                 continue;
             }
-            let e = [x0[j][0] - x0[i][0] - (p[j][0] - p[i][0]), x0[j][1] - x0[i][1] - (p[j][1] - p[i][1])];
+            let e = [
+                x0[j][0] - x0[i][0] - (p[j][0] - p[i][0]),
+                x0[j][1] - x0[i][1] - (p[j][1] - p[i][1]),
+            ];
             let g = phi(e[0] * e[0] + e[1] * e[1]);
             for c in 0..2 {
                 v[c] += g * e[c] + j1[i][j] * (x0[j][c] - x0[i][c]);
@@ -63,7 +77,12 @@ fn one_tick_of_fig3_by_hand() {
                 }
             }
         }
-        let f = |t: f64, y: [f64; 2]| [-0.1 * y[0] + (0.4 * t).cos() + v[0], 0.1 * y[1] + (0.25 * t).sin() + v[1]];
+        let f = |t: f64, y: [f64; 2]| {
+            [
+                -0.1 * y[0] + (0.4 * t).cos() + v[0],
+                0.1 * y[1] + (0.25 * t).sin() + v[1],
+            ]
+        };
         let y = x0[i];
         let k1 = f(0.0, y);
         let k2 = f(dt / 2.0, [y[0] + dt / 2.0 * k1[0], y[1] + dt / 2.0 * k1[1]]);
@@ -78,7 +97,13 @@ fn one_tick_of_fig3_by_hand() {
     let got = sim.summary().final_positions;
     for i in 0..4 {
         for c in 0..2 {
-            assert!((got[i][c] - expected[i][c]).abs() < 1e-12, "agent {} axis {c}: {} vs {}", i + 1, got[i][c], expected[i][c]);
+            assert!(
+                (got[i][c] - expected[i][c]).abs() < 1e-12,
+                "agent {} axis {c}: {} vs {}",
+                i + 1,
+                got[i][c],
+                expected[i][c]
+            );
         }
         assert!((got[i][0] - x0[i][0]).abs() > 1e-4, "the agents moved");
     }

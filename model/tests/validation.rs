@@ -31,8 +31,14 @@ fn the_base_scenario_loads() {
 
 #[test]
 fn asymmetric_j_names_the_entry() {
-    let msg = error_of(&fig3_with("J1 = [[-0.6, 0.3, 0.0, 0.3]", "J1 = [[-0.6, 0.2, 0.0, 0.4]"));
-    assert!(msg.contains("coupling.matrices.J1[1][2]") && msg.contains("symmetric"), "{msg}");
+    let msg = error_of(&fig3_with(
+        "J1 = [[-0.6, 0.3, 0.0, 0.3]",
+        "J1 = [[-0.6, 0.2, 0.0, 0.4]",
+    ));
+    assert!(
+        msg.contains("coupling.matrices.J1[1][2]") && msg.contains("symmetric"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -42,13 +48,19 @@ fn negative_off_diagonal_j_is_refused() {
         "J1 = [[-0.3, 0.3, -0.3, 0.3], [0.3, -0.6, 0.3, 0.0], [-0.3, 0.3, -0.3, 0.3]",
     );
     let msg = error_of(&text);
-    assert!(msg.contains("coupling.matrices.J1[1][3]") && msg.contains("≥ 0"), "{msg}");
+    assert!(
+        msg.contains("coupling.matrices.J1[1][3]") && msg.contains("≥ 0"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn rows_of_j_must_sum_to_zero() {
     let msg = error_of(&fig3_with("J2 = [[-0.9,", "J2 = [[-0.8,"));
-    assert!(msg.contains("coupling.matrices.J2[1]") && msg.contains("sum to 0"), "{msg}");
+    assert!(
+        msg.contains("coupling.matrices.J2[1]") && msg.contains("sum to 0"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -57,31 +69,49 @@ fn contradicting_pairs_break_antisymmetry() {
         "{ i = 1, j = 3, delta = [\"sqrt(2)\", 0.0] },",
         "{ i = 1, j = 3, delta = [\"sqrt(2)\", 0.0] },\n  { i = 3, j = 1, delta = [\"sqrt(2)\", 0.0] },",
     ));
-    assert!(msg.contains("formations.square.pairs[6].delta") && msg.contains("antisymmetric"), "{msg}");
+    assert!(
+        msg.contains("formations.square.pairs[6].delta") && msg.contains("antisymmetric"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn inconsistent_pairs_name_the_triple() {
-    let msg = error_of(&fig3_with("{ i = 1, j = 3, delta = [\"sqrt(2)\", 0.0] }", "{ i = 1, j = 3, delta = [1.5, 0.0] }"));
-    assert!(msg.contains("formations.square.pairs") && msg.contains("(1, 2, 3)"), "{msg}");
+    let msg = error_of(&fig3_with(
+        "{ i = 1, j = 3, delta = [\"sqrt(2)\", 0.0] }",
+        "{ i = 1, j = 3, delta = [1.5, 0.0] }",
+    ));
+    assert!(
+        msg.contains("formations.square.pairs") && msg.contains("(1, 2, 3)"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn constraint_5_names_the_s_where_phi_fails() {
     let msg = error_of(&fig3_with("s_r = 0.69", "s_r = 50.0"));
-    assert!(msg.contains("field `law`") && msg.contains("constraint (5)") && msg.contains("at s ="), "{msg}");
+    assert!(
+        msg.contains("field `law`") && msg.contains("constraint (5)") && msg.contains("at s ="),
+        "{msg}"
+    );
 }
 
 #[test]
 fn l_a_must_exceed_l_r() {
     let msg = error_of(&fig3_with("l_a = 0.31", "l_a = 0.29"));
-    assert!(msg.contains("law.l_a") && msg.contains("L_a > L_r"), "{msg}");
+    assert!(
+        msg.contains("law.l_a") && msg.contains("L_a > L_r"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn unstable_dt_says_the_largest_stable_dt() {
     let msg = error_of(&fig3_with("dt = 0.001", "dt = 0.005"));
-    assert!(msg.contains("field `dt` = 0.005") && msg.contains("largest stable dt is 2.7"), "{msg}");
+    assert!(
+        msg.contains("field `dt` = 0.005") && msg.contains("largest stable dt is 2.7"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -91,17 +121,29 @@ fn duplicate_edges_are_refused() {
         "initial = \"square\"\nedges = [{ from = \"square\", event = \"go\", to = \"square\" }, { from = \"square\", event = \"go\", to = \"square\" }]",
     );
     let msg = error_of(&text);
-    assert!(msg.contains("automaton.edges[2].event") && msg.contains("deterministic"), "{msg}");
+    assert!(
+        msg.contains("automaton.edges[2].event") && msg.contains("deterministic"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn agent_counts_must_agree_between_sections() {
     let text = fig3_with("[[agents]]\nposition = [4.2, 2.0]\n", "");
     let msg = error_of(&text);
-    assert!(msg.contains("coupling.matrices.J1") && msg.contains("3 agents"), "{msg}");
-    let text = fig3_with("[formations.square]\npairs = [", "[formations.line]\noffsets = [[0.0, 0.0]]\n\n[formations.square]\npairs = [");
+    assert!(
+        msg.contains("coupling.matrices.J1") && msg.contains("3 agents"),
+        "{msg}"
+    );
+    let text = fig3_with(
+        "[formations.square]\npairs = [",
+        "[formations.line]\noffsets = [[0.0, 0.0]]\n\n[formations.square]\npairs = [",
+    );
     let msg = error_of(&text);
-    assert!(msg.contains("formations.line.offsets") && msg.contains("4 agents"), "{msg}");
+    assert!(
+        msg.contains("formations.line.offsets") && msg.contains("4 agents"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -110,7 +152,10 @@ fn non_convex_polygons_are_refused() {
         "{FIG3}\n[[obstacles]]\nname = \"dart\"\nkind = \"polygon\"\nvertices = [[0.0, 0.0], [4.0, 0.0], [1.0, 1.0], [0.0, 4.0]]\n"
     );
     let msg = error_of(&text);
-    assert!(msg.contains("obstacles[3]") && msg.to_lowercase().contains("convex"), "{msg}");
+    assert!(
+        msg.contains("obstacles[3]") && msg.to_lowercase().contains("convex"),
+        "{msg}"
+    );
 }
 
 #[test]
@@ -122,13 +167,19 @@ fn unknown_fields_are_refused_with_their_path() {
 #[test]
 fn bad_path_expressions_name_the_component() {
     let msg = error_of(&fig3_with("\"sin(0.25*t)\"", "\"sin(0.25*y)\""));
-    assert!(msg.contains("paths.main.b[2]") && msg.contains("only variable allowed is t"), "{msg}");
+    assert!(
+        msg.contains("paths.main.b[2]") && msg.contains("only variable allowed is t"),
+        "{msg}"
+    );
 }
 
 #[test]
 fn unknown_formation_names_the_known_ones() {
     let msg = error_of(&fig3_with("initial = \"square\"", "initial = \"circle\""));
-    assert!(msg.contains("automaton.initial") && msg.contains("\"square\""), "{msg}");
+    assert!(
+        msg.contains("automaton.initial") && msg.contains("\"square\""),
+        "{msg}"
+    );
 }
 
 #[test]

@@ -29,7 +29,13 @@ impl Serialize for Agents<'_> {
         let none = AgentControl::default();
         s.collect_seq(self.x.iter().enumerate().map(|(i, x)| {
             let c = self.controls.get(i).unwrap_or(&none);
-            AgentEntry { id: i + 1, x: *x, u: c.coupling + c.u, w: c.w, dim: self.dim }
+            AgentEntry {
+                id: i + 1,
+                x: *x,
+                u: c.coupling + c.u,
+                w: c.w,
+                dim: self.dim,
+            }
         }))
     }
 }

@@ -99,7 +99,10 @@ pub struct Recording {
 }
 
 fn invalid(path: &str, why: impl Into<String>) -> Error {
-    Error::Invalid { path: path.to_string(), why: why.into() }
+    Error::Invalid {
+        path: path.to_string(),
+        why: why.into(),
+    }
 }
 
 /// Checks that `head` starts like an MCAP file.
@@ -108,7 +111,10 @@ fn check_magic(path: &str, head: &[u8], len: u64) -> Result<()> {
         return Err(invalid(path, "the file is empty, not an MCAP recording"));
     }
     if !head.starts_with(mcap::MAGIC) {
-        return Err(invalid(path, "not an MCAP file (it does not start with the MCAP magic bytes)"));
+        return Err(invalid(
+            path,
+            "not an MCAP file (it does not start with the MCAP magic bytes)",
+        ));
     }
     Ok(())
 }
@@ -117,7 +123,10 @@ impl Recording {
     /// Reads `path` whole.
     pub fn open(path: &Path) -> Result<Self> {
         let label = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| Error::Io { path: label.clone(), source })?;
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+            path: label.clone(),
+            source,
+        })?;
         check_magic(&label, &bytes, bytes.len() as u64)?;
         Ok(Recording { path: label, bytes })
     }
@@ -128,32 +137,57 @@ impl Recording {
     }
 
     fn damaged(&self, e: mcap::McapError) -> Error {
-        invalid(&self.path, format!("the recording is truncated or damaged ({e}); `hmas recover` can rebuild it"))
+        invalid(
+            &self.path,
+            format!("the recording is truncated or damaged ({e}); `hmas recover` can rebuild it"),
+        )
     }
 
     /// The attached scenario file, as text.
     pub fn scenario(&self) -> Result<String> {
         let mut stream = mcap::read::LinearReader::new(&self.bytes).map_err(|e| self.damaged(e))?;
         let found = stream.find_map(|r| match r {
-            Ok(mcap::records::Record::Attachment { header, data, .. }) if header.name == ATTACHMENT => Some(Ok(data.into_owned())),
+            Ok(mcap::records::Record::Attachment { header, data, .. })
+                if header.name == ATTACHMENT =>
+            {
+                Some(Ok(data.into_owned()))
+            }
             Ok(_) => None,
             Err(e) => Some(Err(e)),
         });
-        let data = found.ok_or_else(|| invalid(&self.path, format!("has no attachment `{ATTACHMENT}`: not an hmas recording")))?;
+        let data = found.ok_or_else(|| {
+            invalid(
+                &self.path,
+                format!("has no attachment `{ATTACHMENT}`: not an hmas recording"),
+            )
+        })?;
         let data = data.map_err(|e| self.damaged(e))?;
-        String::from_utf8(data).map_err(|_| invalid(&self.path, format!("the attachment `{ATTACHMENT}` is not UTF-8 text")))
+        String::from_utf8(data).map_err(|_| {
+            invalid(
+                &self.path,
+                format!("the attachment `{ATTACHMENT}` is not UTF-8 text"),
+            )
+        })
     }
 
     /// Every message on `topic`, decoded as `T`, in file order.
     pub fn messages<T: serde::de::DeserializeOwned>(&self, topic: &str) -> Result<Vec<T>> {
         let checked = mcap::read::Options::ValidateChunkCrcs.into();
-        let stream = mcap::MessageStream::new_with_options(&self.bytes, checked).map_err(|e| self.damaged(e))?;
+        let stream = mcap::MessageStream::new_with_options(&self.bytes, checked)
+            .map_err(|e| self.damaged(e))?;
         let mut out = Vec::new();
         for m in stream {
             let m = m.map_err(|e| self.damaged(e))?;
             if m.channel.topic == topic {
-                let v = serde_json::from_slice(&m.data)
-                    .map_err(|e| invalid(&self.path, format!("a message on {topic} (log time {} ns) is not valid: {e}", m.log_time)))?;
+                let v = serde_json::from_slice(&m.data).map_err(|e| {
+                    invalid(
+                        &self.path,
+                        format!(
+                            "a message on {topic} (log time {} ns) is not valid: {e}",
+                            m.log_time
+                        ),
+                    )
+                })?;
                 out.push(v);
             }
         }
@@ -177,13 +211,18 @@ pub struct Info {
 /// Reads the summary of `path` with a few seeks, never scanning the data.
 pub fn info(path: &Path) -> Result<Info> {
     let label = path.display().to_string();
-    let io = |source| Error::Io { path: label.clone(), source };
+    let io = |source| Error::Io {
+        path: label.clone(),
+        source,
+    };
     let mut file = std::fs::File::open(path).map_err(io)?;
     let len = file.metadata().map_err(io)?.len();
     let mut head = [0u8; 8];
     let n = file.read(&mut head).map_err(io)?;
     check_magic(&label, &head[..n], len)?;
-    let mut reader = SummaryReader::new_with_options(mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(len));
+    let mut reader = SummaryReader::new_with_options(
+        mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(len),
+    );
     while let Some(event) = reader.next_event() {
         match event.map_err(|e| invalid(&label, format!("cannot read the summary ({e}); the file may be truncated — `hmas recover` can rebuild it")))? {
             SummaryReadEvent::ReadRequest(need) => {
@@ -193,24 +232,47 @@ pub fn info(path: &Path) -> Result<Info> {
             SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(file.seek(to).map_err(io)?),
         }
     }
-    let summary = reader.finish().ok_or_else(|| invalid(&label, "has no summary section (an unfinished recording?); `hmas recover` can rebuild it"))?;
+    let summary = reader.finish().ok_or_else(|| {
+        invalid(
+            &label,
+            "has no summary section (an unfinished recording?); `hmas recover` can rebuild it",
+        )
+    })?;
     let stats = summary.stats.clone().unwrap_or_default();
     let channels = summary
         .channels
         .values()
-        .map(|c| (c.topic.clone(), stats.channel_message_counts.get(&c.id).copied().unwrap_or(0)))
+        .map(|c| {
+            (
+                c.topic.clone(),
+                stats
+                    .channel_message_counts
+                    .get(&c.id)
+                    .copied()
+                    .unwrap_or(0),
+            )
+        })
         .collect();
     let mut records = BTreeMap::new();
     for idx in &summary.metadata_indexes {
         file.seek(SeekFrom::Start(idx.offset)).map_err(io)?;
         let mut buf = vec![0u8; idx.length as usize];
         file.read_exact(&mut buf).map_err(io)?;
-        let body = buf.get(9..).ok_or_else(|| invalid(&label, "a metadata record is cut short"))?;
-        if let Ok(mcap::records::Record::Metadata(m)) = mcap::parse_record(mcap::records::op::METADATA, body) {
+        let body = buf
+            .get(9..)
+            .ok_or_else(|| invalid(&label, "a metadata record is cut short"))?;
+        if let Ok(mcap::records::Record::Metadata(m)) =
+            mcap::parse_record(mcap::records::op::METADATA, body)
+        {
             records.insert(m.name.clone(), m.metadata);
         }
     }
-    let mut hmas = records.remove(METADATA).ok_or_else(|| invalid(&label, "has no `hmas` metadata record: not an hmas recording"))?;
+    let mut hmas = records.remove(METADATA).ok_or_else(|| {
+        invalid(
+            &label,
+            "has no `hmas` metadata record: not an hmas recording",
+        )
+    })?;
     hmas.remove("scenario");
     Ok(Info {
         channels,

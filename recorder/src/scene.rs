@@ -25,7 +25,11 @@ struct Xyz {
 
 impl From<Vec3> for Xyz {
     fn from(p: Vec3) -> Self {
-        Xyz { x: p.x, y: p.y, z: p.z }
+        Xyz {
+            x: p.x,
+            y: p.y,
+            z: p.z,
+        }
     }
 }
 
@@ -44,7 +48,15 @@ struct Pose {
 }
 
 fn pose(p: Vec3) -> Pose {
-    Pose { position: p.into(), orientation: Quat { x: 0.0, y: 0.0, z: 0.0, w: 1.0 } }
+    Pose {
+        position: p.into(),
+        orientation: Quat {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        },
+    }
 }
 
 #[derive(Serialize, Clone, Copy)]
@@ -128,22 +140,46 @@ pub struct SceneUpdate {
 const LINE_STRIP: u8 = 0;
 const LINE_LOOP: u8 = 1;
 const LINE_LIST: u8 = 2;
-const RED: Color = Color { r: 0.8, g: 0.1, b: 0.1, a: 0.9 };
+const RED: Color = Color {
+    r: 0.8,
+    g: 0.1,
+    b: 0.1,
+    a: 0.9,
+};
 
 /// A distinct colour per agent.
 fn agent_color(i: usize) -> Color {
-    let palette = [(0.12, 0.47, 0.71), (1.0, 0.5, 0.05), (0.17, 0.63, 0.17), (0.84, 0.15, 0.16), (0.58, 0.4, 0.74), (0.55, 0.34, 0.29)];
+    let palette = [
+        (0.12, 0.47, 0.71),
+        (1.0, 0.5, 0.05),
+        (0.17, 0.63, 0.17),
+        (0.84, 0.15, 0.16),
+        (0.58, 0.4, 0.74),
+        (0.55, 0.34, 0.29),
+    ];
     let (r, g, b) = palette[i % palette.len()];
     Color { r, g, b, a: 1.0 }
 }
 
 fn line(kind: u8, points: Vec<Xyz>, thickness: f64, color: Color) -> Line {
-    Line { kind, pose: pose(Vec3::zeros()), thickness, scale_invariant: false, points, color, colors: [], indices: [] }
+    Line {
+        kind,
+        pose: pose(Vec3::zeros()),
+        thickness,
+        scale_invariant: false,
+        points,
+        color,
+        colors: [],
+        indices: [],
+    }
 }
 
 fn entity(id: &'static str, t_ns: u64) -> Entity {
     Entity {
-        timestamp: Time { sec: t_ns / 1_000_000_000, nsec: t_ns % 1_000_000_000 },
+        timestamp: Time {
+            sec: t_ns / 1_000_000_000,
+            nsec: t_ns % 1_000_000_000,
+        },
         frame_id: "world",
         id,
         lifetime: Time { sec: 0, nsec: 0 },
@@ -169,23 +205,47 @@ pub struct Scene {
 impl Scene {
     /// A scene for `agents` agents with empty trails.
     pub fn new(agents: usize) -> Self {
-        Scene { trails: vec![VecDeque::with_capacity(TRAIL_LEN); agents], updates: 0 }
+        Scene {
+            trails: vec![VecDeque::with_capacity(TRAIL_LEN); agents],
+            updates: 0,
+        }
     }
 
     /// The update for state `x` at time `t` (`t_ns` in ns) in formation `formation` with
     /// coupling matrix `coupling`; every [`TRAIL_EVERY`]-th one extends and carries the trails.
-    pub fn update(&mut self, model: &Model, x: &[Vec3], t: f64, t_ns: u64, formation: usize, coupling: usize) -> SceneUpdate {
-        let with_trails = self.updates % TRAIL_EVERY == 0;
+    pub fn update(
+        &mut self,
+        model: &Model,
+        x: &[Vec3],
+        t: f64,
+        t_ns: u64,
+        formation: usize,
+        coupling: usize,
+    ) -> SceneUpdate {
+        let with_trails = self.updates.is_multiple_of(TRAIL_EVERY);
         self.updates += 1;
         let mut agents = entity("agents", t_ns);
         for (i, p) in x.iter().enumerate() {
-            agents.spheres.push(Sphere { pose: pose(*p), size: Xyz { x: 0.15, y: 0.15, z: 0.15 }, color: agent_color(i) });
+            agents.spheres.push(Sphere {
+                pose: pose(*p),
+                size: Xyz {
+                    x: 0.15,
+                    y: 0.15,
+                    z: 0.15,
+                },
+                color: agent_color(i),
+            });
             agents.texts.push(Text {
                 pose: pose(p + Vec3::new(0.0, 0.0, 0.2)),
                 billboard: true,
                 font_size: 14.0,
                 scale_invariant: true,
-                color: Color { r: 1.0, g: 1.0, b: 1.0, a: 1.0 },
+                color: Color {
+                    r: 1.0,
+                    g: 1.0,
+                    b: 1.0,
+                    a: 1.0,
+                },
                 text: (i + 1).to_string(),
             });
         }
@@ -199,11 +259,19 @@ impl Scene {
                     trail.pop_front();
                 }
                 trail.push_back(*p);
-                trails.lines.push(line(LINE_STRIP, trail.iter().map(|&q| q.into()).collect(), 0.02, agent_color(i)));
+                trails.lines.push(line(
+                    LINE_STRIP,
+                    trail.iter().map(|&q| q.into()).collect(),
+                    0.02,
+                    agent_color(i),
+                ));
             }
             entities.push(trails);
         }
-        SceneUpdate { deletions: [], entities }
+        SceneUpdate {
+            deletions: [],
+            entities,
+        }
     }
 }
 
@@ -220,7 +288,17 @@ fn edges(model: &Model, x: &[Vec3], formation: usize, coupling: usize) -> Line {
             }
         }
     }
-    line(LINE_LIST, points, 0.01, Color { r: 0.6, g: 0.6, b: 0.6, a: 0.8 })
+    line(
+        LINE_LIST,
+        points,
+        0.01,
+        Color {
+            r: 0.6,
+            g: 0.6,
+            b: 0.6,
+            a: 0.8,
+        },
+    )
 }
 
 /// Every obstacle at time `t`.
@@ -229,15 +307,34 @@ fn obstacles(model: &Model, t: f64, t_ns: u64) -> Entity {
     for o in &model.obstacles {
         let shift = o.motion.offset(t);
         match &o.shape {
-            Shape::Point(p) => e.spheres.push(Sphere { pose: pose(p + shift), size: Xyz { x: 0.1, y: 0.1, z: 0.1 }, color: RED }),
-            Shape::Polygon(v) => e.lines.push(line(LINE_LOOP, v.iter().map(|p| (p + shift).into()).collect(), 0.03, RED)),
+            Shape::Point(p) => e.spheres.push(Sphere {
+                pose: pose(p + shift),
+                size: Xyz {
+                    x: 0.1,
+                    y: 0.1,
+                    z: 0.1,
+                },
+                color: RED,
+            }),
+            Shape::Polygon(v) => e.lines.push(line(
+                LINE_LOOP,
+                v.iter().map(|p| (p + shift).into()).collect(),
+                0.03,
+                RED,
+            )),
             Shape::Polyhedron { vertices, faces } => {
                 let points = faces
                     .iter()
                     .flat_map(|f| (1..f.len() - 1).flat_map(move |k| [f[0], f[k], f[k + 1]]))
                     .map(|i| (vertices[i] + shift).into())
                     .collect();
-                e.triangles.push(Triangles { pose: pose(Vec3::zeros()), points, color: Color { a: 0.5, ..RED }, colors: [], indices: [] });
+                e.triangles.push(Triangles {
+                    pose: pose(Vec3::zeros()),
+                    points,
+                    color: Color { a: 0.5, ..RED },
+                    colors: [],
+                    indices: [],
+                });
             }
         }
     }

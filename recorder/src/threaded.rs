@@ -83,7 +83,12 @@ impl Background {
             }
             rec.finish()
         });
-        Background { to_writer: Some(to_writer), spent, writer: Some(writer), path }
+        Background {
+            to_writer: Some(to_writer),
+            spent,
+            writer: Some(writer),
+            path,
+        }
     }
 
     /// Hands tick `v` to the writer, waiting while `depth` ticks are already queued.
@@ -95,14 +100,29 @@ impl Background {
             }
             Err(_) => Snapshot::of(v),
         };
-        let stopped = || Error::Invalid { path: self.path.clone(), why: "the writer thread stopped".into() };
-        self.to_writer.as_ref().ok_or_else(stopped)?.send(snap).map_err(|_| stopped())
+        let stopped = || Error::Invalid {
+            path: self.path.clone(),
+            why: "the writer thread stopped".into(),
+        };
+        self.to_writer
+            .as_ref()
+            .ok_or_else(stopped)?
+            .send(snap)
+            .map_err(|_| stopped())
     }
 
     /// Waits for the writer to drain the queue and finish the file.
     pub fn finish(mut self) -> Result<Written> {
         drop(self.to_writer.take());
-        let handle = self.writer.take().ok_or_else(|| Error::Invalid { path: self.path.clone(), why: "finished twice".into() })?;
-        handle.join().unwrap_or_else(|_| Err(Error::Invalid { path: self.path.clone(), why: "the writer thread panicked".into() }))
+        let handle = self.writer.take().ok_or_else(|| Error::Invalid {
+            path: self.path.clone(),
+            why: "finished twice".into(),
+        })?;
+        handle.join().unwrap_or_else(|_| {
+            Err(Error::Invalid {
+                path: self.path.clone(),
+                why: "the writer thread panicked".into(),
+            })
+        })
     }
 }

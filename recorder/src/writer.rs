@@ -34,7 +34,12 @@ pub struct RecordOptions {
 
 impl Default for RecordOptions {
     fn default() -> Self {
-        RecordOptions { record_every: 1, chunk_bytes: 1 << 20, chunk_seconds: 1.0, scene_hz: 50.0 }
+        RecordOptions {
+            record_every: 1,
+            chunk_bytes: 1 << 20,
+            chunk_seconds: 1.0,
+            scene_hz: 50.0,
+        }
     }
 }
 
@@ -95,7 +100,10 @@ impl RunLog {
             TOPIC_EVENTS => {
                 if let Ok(e) = serde_json::from_slice::<crate::read::EventMsg>(body) {
                     if e.outcome == "taken" {
-                        self.taken.push(format!("{} at tick {} ({} -> {})", e.event, e.tick, e.from, e.to));
+                        self.taken.push(format!(
+                            "{} at tick {} ({} -> {})",
+                            e.event, e.tick, e.from, e.to
+                        ));
                     }
                 }
             }
@@ -119,7 +127,10 @@ impl Recorder<BufWriter<File>> {
     /// Creates `path` (replacing it) for a run of `model`, whose scenario file reads `scenario`.
     pub fn create(path: &Path, model: &Model, scenario: &str, opts: RecordOptions) -> Result<Self> {
         let label = path.display().to_string();
-        let file = File::create(path).map_err(|source| Error::Io { path: label.clone(), source })?;
+        let file = File::create(path).map_err(|source| Error::Io {
+            path: label.clone(),
+            source,
+        })?;
         Recorder::new(BufWriter::new(file), label, model, scenario, opts)
     }
 }
@@ -129,6 +140,7 @@ pub fn write_options() -> WriteOptions {
     WriteOptions::new()
         .compression(Some(mcap::Compression::Zstd))
         .compression_level(1)
+        .compression_threads(0)
         .chunk_size(None)
         .library(format!("hmas-recorder {}", env!("CARGO_PKG_VERSION")))
         .profile("hmas")
@@ -136,13 +148,21 @@ pub fn write_options() -> WriteOptions {
 
 impl<W: Write + Seek> Recorder<W> {
     /// A recorder writing to `w`; `path` names it in errors.
-    pub fn new(w: W, path: String, model: &Model, scenario: &str, opts: RecordOptions) -> Result<Self> {
+    pub fn new(
+        w: W,
+        path: String,
+        model: &Model,
+        scenario: &str,
+        opts: RecordOptions,
+    ) -> Result<Self> {
         let mcap_err = |what: &str| {
             let path = path.clone();
             let what = what.to_string();
             move |source| Error::Mcap { path, what, source }
         };
-        let mut out = write_options().create(w).map_err(mcap_err("starting the file"))?;
+        let mut out = write_options()
+            .create(w)
+            .map_err(mcap_err("starting the file"))?;
         out.attach(&Attachment {
             log_time: 0,
             create_time: 0,
@@ -151,17 +171,28 @@ impl<W: Write + Seek> Recorder<W> {
             data: Cow::Borrowed(scenario.as_bytes()),
         })
         .map_err(mcap_err("attaching the scenario"))?;
-        out.write_metadata(&mcap::records::Metadata { name: METADATA.into(), metadata: metadata(model, scenario) })
-            .map_err(mcap_err("writing the metadata"))?;
+        out.write_metadata(&mcap::records::Metadata {
+            name: METADATA.into(),
+            metadata: metadata(model, scenario),
+        })
+        .map_err(mcap_err("writing the metadata"))?;
         let mut channel = |topic: &str, name: &str, encoding: &str, schema: &str| -> Result<u16> {
-            let id = out.add_schema(name, encoding, schema.as_bytes()).map_err(mcap_err("adding a schema"))?;
-            out.add_channel(id, topic, "json", &BTreeMap::new()).map_err(mcap_err("adding a channel"))
+            let id = out
+                .add_schema(name, encoding, schema.as_bytes())
+                .map_err(mcap_err("adding a schema"))?;
+            out.add_channel(id, topic, "json", &BTreeMap::new())
+                .map_err(mcap_err("adding a channel"))
         };
         let ch = Channels {
             state: channel(TOPIC_STATE, "hmas.State", "jsonschema", STATE)?,
             metrics: channel(TOPIC_METRICS, "hmas.Metrics", "jsonschema", METRICS)?,
             events: channel(TOPIC_EVENTS, "hmas.Event", "jsonschema", EVENT)?,
-            scene: channel(TOPIC_SCENE, "foxglove.SceneUpdate", "jsonschema", SCENE_UPDATE)?,
+            scene: channel(
+                TOPIC_SCENE,
+                "foxglove.SceneUpdate",
+                "jsonschema",
+                SCENE_UPDATE,
+            )?,
         };
         let every = opts.record_every.max(1);
         let per_scene = ((1.0 / opts.scene_hz) / model.dt).round().max(1.0) as u64;
@@ -171,7 +202,10 @@ impl<W: Write + Seek> Recorder<W> {
             path,
             model: std::sync::Arc::new(model.clone()),
             ch,
-            opts: RecordOptions { record_every: every, ..opts },
+            opts: RecordOptions {
+                record_every: every,
+                ..opts
+            },
             scene: Scene::new(model.agents()),
             scene_stride,
             buf: Vec::with_capacity(4096),
@@ -193,13 +227,17 @@ impl<W: Write + Seek> Recorder<W> {
         let last = v.k == self.model.ticks;
         let model = std::sync::Arc::clone(&self.model);
         let m = &*model;
-        if v.k % self.opts.record_every == 0 || last {
+        if v.k.is_multiple_of(self.opts.record_every) || last {
             let state = State {
                 tick: v.k,
                 t: v.t,
                 formation: &m.formations[v.mode.formation].name,
                 coupling: &m.coupling.matrices[v.mode.coupling].name,
-                agents: Agents { x: v.x, controls: v.controls, dim: m.dim },
+                agents: Agents {
+                    x: v.x,
+                    controls: v.controls,
+                    dim: m.dim,
+                },
             };
             self.write(self.ch.state, t_ns, &state)?;
             self.log.last_state = Some((v.k, v.t));
@@ -208,8 +246,10 @@ impl<W: Write + Seek> Recorder<W> {
         for e in v.events {
             self.write(self.ch.events, t_ns, e)?;
         }
-        if v.k % self.scene_stride == 0 || last {
-            let scene = self.scene.update(m, v.x, v.t, t_ns, v.mode.formation, v.mode.coupling);
+        if v.k.is_multiple_of(self.scene_stride) || last {
+            let scene = self
+                .scene
+                .update(m, v.x, v.t, t_ns, v.mode.formation, v.mode.coupling);
             self.write(self.ch.scene, t_ns, &scene)?;
         }
         Ok(())
@@ -218,23 +258,41 @@ impl<W: Write + Seek> Recorder<W> {
     /// Writes one message on `channel` at `t_ns`, closing the chunk when it is full or old.
     fn write(&mut self, channel: u16, t_ns: u64, body: &impl Serialize) -> Result<()> {
         self.buf.clear();
-        serde_json::to_writer(&mut self.buf, body).map_err(|e| Error::Invalid { path: self.path.clone(), why: format!("encoding a message: {e}") })?;
+        serde_json::to_writer(&mut self.buf, body).map_err(|e| Error::Invalid {
+            path: self.path.clone(),
+            why: format!("encoding a message: {e}"),
+        })?;
         match channel {
             c if c == self.ch.metrics => self.log.observe(TOPIC_METRICS, &self.buf),
             c if c == self.ch.events => self.log.observe(TOPIC_EVENTS, &self.buf),
             _ => {}
         }
-        let header = MessageHeader { channel_id: channel, sequence: self.messages as u32, log_time: t_ns, publish_time: t_ns };
+        let header = MessageHeader {
+            channel_id: channel,
+            sequence: self.messages as u32,
+            log_time: t_ns,
+            publish_time: t_ns,
+        };
         let path = &self.path;
         self.out
             .write_to_known_channel(&header, &self.buf)
-            .map_err(|source| Error::Mcap { path: path.clone(), what: "writing a message".into(), source })?;
+            .map_err(|source| Error::Mcap {
+                path: path.clone(),
+                what: "writing a message".into(),
+                source,
+            })?;
         self.messages += 1;
         let (start, bytes) = self.chunk_open.get_or_insert((t_ns, 0));
         *bytes += self.buf.len() as u64;
-        if *bytes >= self.opts.chunk_bytes || t_ns.saturating_sub(*start) >= nanos(self.opts.chunk_seconds) {
+        if *bytes >= self.opts.chunk_bytes
+            || t_ns.saturating_sub(*start) >= nanos(self.opts.chunk_seconds)
+        {
             self.chunk_open = None;
-            self.out.flush().map_err(|source| Error::Mcap { path: path.clone(), what: "closing a chunk".into(), source })?;
+            self.out.flush().map_err(|source| Error::Mcap {
+                path: path.clone(),
+                what: "closing a chunk".into(),
+                source,
+            })?;
         }
         Ok(())
     }
@@ -242,20 +300,44 @@ impl<W: Write + Seek> Recorder<W> {
     /// Finishes the file: closes the last chunk, writes the summary and index, flushes.
     pub fn finish(mut self) -> Result<Written> {
         let path = self.path.clone();
-        let run = mcap::records::Metadata { name: crate::read::RUN_METADATA.into(), metadata: self.log.metadata() };
-        self.out.write_metadata(&run).map_err(|source| Error::Mcap { path: path.clone(), what: "writing the run summary".into(), source })?;
-        self.out.finish().map_err(|source| Error::Mcap { path: path.clone(), what: "finishing the file".into(), source })?;
+        let run = mcap::records::Metadata {
+            name: crate::read::RUN_METADATA.into(),
+            metadata: self.log.metadata(),
+        };
+        self.out
+            .write_metadata(&run)
+            .map_err(|source| Error::Mcap {
+                path: path.clone(),
+                what: "writing the run summary".into(),
+                source,
+            })?;
+        self.out.finish().map_err(|source| Error::Mcap {
+            path: path.clone(),
+            what: "finishing the file".into(),
+            source,
+        })?;
         let mut w = self.out.into_inner();
-        w.flush().map_err(|source| Error::Io { path: path.clone(), source })?;
-        let bytes = w.stream_position().map_err(|source| Error::Io { path, source })?;
-        Ok(Written { messages: self.messages, bytes })
+        w.flush().map_err(|source| Error::Io {
+            path: path.clone(),
+            source,
+        })?;
+        let bytes = w
+            .stream_position()
+            .map_err(|source| Error::Io { path, source })?;
+        Ok(Written {
+            messages: self.messages,
+            bytes,
+        })
     }
 }
 
 /// The metadata record `hmas`: tool version, scenario name, its SHA-256 and its text.
 fn metadata(model: &Model, scenario: &str) -> BTreeMap<String, String> {
     use sha2::{Digest, Sha256};
-    let hash: String = Sha256::digest(scenario.as_bytes()).iter().map(|b| format!("{b:02x}")).collect();
+    let hash: String = Sha256::digest(scenario.as_bytes())
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect();
     BTreeMap::from([
         ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
         ("name".to_string(), model.name.clone()),

@@ -109,7 +109,15 @@ def start_long_run(tmp: Path, name: str) -> tuple[subprocess.Popen, Path, Path, 
             proc.wait()
             pytest.fail(f"hmas sim wrote nothing to {out} within 60 s")
         time.sleep(0.01)
+    first_size = out.stat().st_size
     time.sleep(RUN_FOR)
+    # Some messages must be on disk, beyond what the writer put there on opening the file.
+    while out.stat().st_size <= first_size and proc.poll() is None:
+        if time.monotonic() > deadline:
+            proc.kill()
+            proc.wait()
+            pytest.fail(f"{out} stayed at {first_size} bytes: the writer flushes nothing while running")
+        time.sleep(0.05)
     if proc.poll() is not None:
         pytest.fail(
             f"hmas sim finished ({proc.returncode}) within {RUN_FOR} s of a {scenario.name} run; "

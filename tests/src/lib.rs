@@ -7,7 +7,10 @@ use std::process::{Command, Output};
 
 /// The workspace root.
 pub fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR")).parent().expect("tests/ sits in the workspace").to_path_buf()
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ sits in the workspace")
+        .to_path_buf()
 }
 
 /// A shipped scenario file.
@@ -18,13 +21,23 @@ pub fn scenario(name: &str) -> PathBuf {
 /// The `hmas` binary of the same build profile as the running test.
 pub fn hmas_bin() -> PathBuf {
     let exe = std::env::current_exe().expect("the test knows where it runs");
-    let profile_dir = exe.parent().and_then(|deps| deps.parent()).expect("tests run from target/<profile>/deps");
+    let profile_dir = exe
+        .parent()
+        .and_then(|deps| deps.parent())
+        .expect("tests run from target/<profile>/deps");
     let bin = profile_dir.join("hmas");
-    assert!(bin.exists(), "{} is missing: run `cargo build --workspace --bins` first (scripts/test does)", bin.display());
+    assert!(
+        bin.exists(),
+        "{} is missing: run `cargo build --workspace --bins` first (scripts/test does)",
+        bin.display()
+    );
     bin
 }
 
 /// Runs `hmas ARGS…` and returns its output.
 pub fn hmas(args: &[&str]) -> Output {
-    Command::new(hmas_bin()).args(args).output().expect("hmas starts")
+    Command::new(hmas_bin())
+        .args(args)
+        .output()
+        .expect("hmas starts")
 }

@@ -19,7 +19,17 @@ fn sim_json_has_the_documented_keys_and_matches_the_library() {
     let out = hmas(&["sim", path.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let v: Value = serde_json::from_str(&stdout(&out)).expect("one JSON object");
-    for key in ["ticks", "t_end", "final_positions", "gamma", "min_clearance", "min_separation", "penetrations", "phi_bar", "events"] {
+    for key in [
+        "ticks",
+        "t_end",
+        "final_positions",
+        "gamma",
+        "min_clearance",
+        "min_separation",
+        "penetrations",
+        "phi_bar",
+        "events",
+    ] {
         assert!(v.get(key).is_some(), "missing key {key}");
     }
     assert_eq!(v["ticks"], 30000);
@@ -29,7 +39,11 @@ fn sim_json_has_the_documented_keys_and_matches_the_library() {
     assert_eq!(fp.len(), 4);
     for (i, p) in fp.iter().enumerate() {
         for (c, x) in p.as_array().unwrap().iter().enumerate() {
-            assert_eq!(x.as_f64().unwrap().to_bits(), lib.final_positions[i][c].to_bits(), "agent {i} axis {c}");
+            assert_eq!(
+                x.as_f64().unwrap().to_bits(),
+                lib.final_positions[i][c].to_bits(),
+                "agent {i} axis {c}"
+            );
         }
     }
     assert_eq!(v["gamma"].as_f64().unwrap(), lib.gamma);
@@ -40,7 +54,14 @@ fn sim_prints_a_readable_summary() {
     let out = hmas(&["sim", scenario("paper-fig3.toml").to_str().unwrap()]);
     assert!(out.status.success(), "{}", stderr(&out));
     let s = stdout(&out);
-    for needle in ["30000 ticks", "agent 4:", "gamma_T", "min clearance", "penetrations   = 0", "phi_bar"] {
+    for needle in [
+        "30000 ticks",
+        "agent 4:",
+        "gamma_T",
+        "min clearance",
+        "penetrations   = 0",
+        "phi_bar",
+    ] {
         assert!(s.contains(needle), "missing {needle:?} in\n{s}");
     }
 }
@@ -52,7 +73,10 @@ fn check_reports_constraint_bound_lmi_and_certificate() {
     let s = stdout(&out);
     assert!(s.contains("constraint (5): holds"), "{s}");
     assert!(s.contains("largest stable dt = 2.72"), "{s}");
-    assert!(s.contains("LMI (14): does not hold — largest eigenvalue"), "{s}");
+    assert!(
+        s.contains("LMI (14): does not hold — largest eigenvalue"),
+        "{s}"
+    );
     assert!(s.contains("certificate: none"), "{s}");
 }
 
@@ -60,7 +84,10 @@ fn temp_file(name: &str, text: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("hmas-cli-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let p = dir.join(name);
-    std::fs::File::create(&p).unwrap().write_all(text.as_bytes()).unwrap();
+    std::fs::File::create(&p)
+        .unwrap()
+        .write_all(text.as_bytes())
+        .unwrap();
     p
 }
 
@@ -72,7 +99,10 @@ fn errors_exit_nonzero_with_one_message_naming_the_file_and_field() {
     assert!(!out.status.success());
     let e = stderr(&out);
     assert_eq!(e.lines().count(), 1, "one line: {e}");
-    assert!(e.contains("bad-dt.toml") && e.contains("field `dt` = -1") && e.contains("greater than 0"), "{e}");
+    assert!(
+        e.contains("bad-dt.toml") && e.contains("field `dt` = -1") && e.contains("greater than 0"),
+        "{e}"
+    );
     assert!(!e.contains("panicked"));
 }
 
@@ -80,12 +110,20 @@ fn errors_exit_nonzero_with_one_message_naming_the_file_and_field() {
 fn missing_and_garbage_files_are_clear_errors_not_panics() {
     let out = hmas(&["sim", "/nonexistent/scenario.toml"]);
     assert!(!out.status.success());
-    assert!(stderr(&out).contains("cannot read scenario file /nonexistent/scenario.toml"), "{}", stderr(&out));
+    assert!(
+        stderr(&out).contains("cannot read scenario file /nonexistent/scenario.toml"),
+        "{}",
+        stderr(&out)
+    );
     let garbage = temp_file("garbage.toml", "\u{1}[[[ not toml");
     for cmd in ["sim", "check"] {
         let out = hmas(&[cmd, garbage.to_str().unwrap()]);
         assert!(!out.status.success());
-        assert!(stderr(&out).contains("garbage.toml") && !stderr(&out).contains("panicked"), "{}", stderr(&out));
+        assert!(
+            stderr(&out).contains("garbage.toml") && !stderr(&out).contains("panicked"),
+            "{}",
+            stderr(&out)
+        );
     }
 }
 
@@ -94,14 +132,26 @@ fn a_sweep_prints_the_gamma_table() {
     let base = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
     let short = base.replace("duration = 30.0", "duration = 2.0");
     temp_file("short-fig3.toml", &short);
-    let sweep = temp_file("sweep.toml", "[sweep]\nbase = \"short-fig3.toml\"\nrho = [0.1, 0.5]\ndelta = [1.0, 3.0, 5.0]\n");
+    let sweep = temp_file(
+        "sweep.toml",
+        "[sweep]\nbase = \"short-fig3.toml\"\nrho = [0.1, 0.5]\ndelta = [1.0, 3.0, 5.0]\n",
+    );
     let out = hmas(&["sim", sweep.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", stderr(&out));
     let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
     let points = v.as_array().unwrap();
     assert_eq!(points.len(), 6);
-    assert_eq!((points[5]["rho"].as_f64(), points[5]["delta"].as_f64()), (Some(0.5), Some(5.0)));
-    assert!(points.iter().all(|p| p["gamma"].as_f64().is_some_and(|g| g > 0.0)));
+    assert_eq!(
+        (points[5]["rho"].as_f64(), points[5]["delta"].as_f64()),
+        (Some(0.5), Some(5.0))
+    );
+    assert!(points
+        .iter()
+        .all(|p| p["gamma"].as_f64().is_some_and(|g| g > 0.0)));
     let text = hmas(&["sim", sweep.to_str().unwrap()]);
-    assert!(stdout(&text).contains("γ_T of paper-fig3 over ρ (rows) × δ (columns)"), "{}", stdout(&text));
+    assert!(
+        stdout(&text).contains("γ_T of paper-fig3 over ρ (rows) × δ (columns)"),
+        "{}",
+        stdout(&text)
+    );
 }

@@ -30,7 +30,10 @@ fn two_runs_of_one_scenario_write_identical_bytes() {
 }
 
 fn channel_count(info: &str, topic: &str) -> u64 {
-    let line = info.lines().find(|l| l.trim_start().starts_with(topic)).unwrap_or_else(|| panic!("{topic} in {info}"));
+    let line = info
+        .lines()
+        .find(|l| l.trim_start().starts_with(topic))
+        .unwrap_or_else(|| panic!("{topic} in {info}"));
     line.split_whitespace().nth(1).unwrap().parse().unwrap()
 }
 
@@ -41,14 +44,22 @@ fn record_every_decimates_state_but_never_metrics_or_events() {
     let (full, tenth) = (dir.join("full.mcap"), dir.join("tenth.mcap"));
     sim_out(fig1.to_str().unwrap(), &full, &[]);
     sim_out(fig1.to_str().unwrap(), &tenth, &["--record-every", "10"]);
-    let info = |p: &PathBuf| String::from_utf8_lossy(&hmas(&["replay", "info", p.to_str().unwrap()]).stdout).into_owned();
+    let info = |p: &PathBuf| {
+        String::from_utf8_lossy(&hmas(&["replay", "info", p.to_str().unwrap()]).stdout).into_owned()
+    };
     let (i_full, i_tenth) = (info(&full), info(&tenth));
     assert_eq!(channel_count(&i_full, "/hmas/state"), 24_001);
     assert_eq!(channel_count(&i_tenth, "/hmas/state"), 2_401);
     assert_eq!(channel_count(&i_tenth, "/hmas/metrics"), 24_001);
-    assert_eq!(channel_count(&i_tenth, "/hmas/events"), channel_count(&i_full, "/hmas/events"));
+    assert_eq!(
+        channel_count(&i_tenth, "/hmas/events"),
+        channel_count(&i_full, "/hmas/events")
+    );
     assert_eq!(channel_count(&i_full, "/hmas/events"), 9);
-    assert!(i_full.contains("events taken: form at tick 1000"), "{i_full}");
+    assert!(
+        i_full.contains("events taken: form at tick 1000"),
+        "{i_full}"
+    );
     let v = hmas(&["replay", "verify", tenth.to_str().unwrap()]);
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
     assert!(String::from_utf8_lossy(&v.stdout).contains("verified 2401 recorded states"));
@@ -58,17 +69,35 @@ fn record_every_decimates_state_but_never_metrics_or_events() {
 fn a_sweep_writes_one_recording_per_point_and_the_table() {
     let dir = temp_dir("sweep");
     let base = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
-    std::fs::write(dir.join("short.toml"), base.replace("duration = 30.0", "duration = 1.0")).unwrap();
-    std::fs::write(dir.join("sweep.toml"), "[sweep]\nbase = \"short.toml\"\nrho = [0.2, 0.4]\ndelta = [2.0]\n").unwrap();
+    std::fs::write(
+        dir.join("short.toml"),
+        base.replace("duration = 30.0", "duration = 1.0"),
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join("sweep.toml"),
+        "[sweep]\nbase = \"short.toml\"\nrho = [0.2, 0.4]\ndelta = [2.0]\n",
+    )
+    .unwrap();
     let out = dir.join("out");
-    let o = hmas(&["sim", dir.join("sweep.toml").to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = hmas(&[
+        "sim",
+        dir.join("sweep.toml").to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let table: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
+    let table: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("sweep.json")).unwrap()).unwrap();
     assert_eq!(table.as_array().unwrap().len(), 2);
     for point in table.as_array().unwrap() {
         let file = point["file"].as_str().unwrap();
         let v = hmas(&["replay", "verify", file]);
-        assert!(v.status.success(), "{file}: {}", String::from_utf8_lossy(&v.stderr));
+        assert!(
+            v.status.success(),
+            "{file}: {}",
+            String::from_utf8_lossy(&v.stderr)
+        );
     }
     assert!(out.join("paper-fig3-rho0.4-delta2.mcap").exists());
 }
@@ -92,15 +121,31 @@ fn broken_inputs_give_clear_errors_in_every_reader() {
         *b ^= 0x5a;
     }
     std::fs::write(&corrupted, &c).unwrap();
-    let cases = [(&empty, "empty"), (&text, "not an MCAP file"), (&truncated, "truncated"), (&corrupted, "damaged")];
+    let cases = [
+        (&empty, "empty"),
+        (&text, "not an MCAP file"),
+        (&truncated, "truncated"),
+        (&corrupted, "damaged"),
+    ];
     let out_dir = dir.join("out");
     for (file, why) in cases {
         let f = file.to_str().unwrap();
         // `info` reads the summary only, so damage in the middle of the data is not its to see.
-        let info = if file == &corrupted { vec![] } else { vec![vec!["replay", "info", f]] };
+        let info = if file == &corrupted {
+            vec![]
+        } else {
+            vec![vec!["replay", "info", f]]
+        };
         for args in info.into_iter().chain([
             vec!["replay", "verify", f],
-            vec!["replay", "export", "--csv", f, "-o", out_dir.to_str().unwrap()],
+            vec![
+                "replay",
+                "export",
+                "--csv",
+                f,
+                "-o",
+                out_dir.to_str().unwrap(),
+            ],
             vec!["replay", "plot", f, "-o", out_dir.to_str().unwrap()],
         ]) {
             let o = hmas(&args);
@@ -113,6 +158,11 @@ fn broken_inputs_give_clear_errors_in_every_reader() {
             }
         }
     }
-    let o = hmas(&["recover", empty.to_str().unwrap(), "-o", dir.join("x.mcap").to_str().unwrap()]);
+    let o = hmas(&[
+        "recover",
+        empty.to_str().unwrap(),
+        "-o",
+        dir.join("x.mcap").to_str().unwrap(),
+    ]);
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"));
 }

@@ -59,23 +59,41 @@ struct Spec<'a> {
 impl Errors {
     /// The figure of `metrics` (in tick order) of a run of `model`, with its `events`.
     pub fn new(model: &Model, metrics: &[MetricsMsg], events: &[EventMsg]) -> Self {
-        let e: Vec<(f64, f64)> = metrics.iter().filter(|m| m.e.is_finite()).map(|m| (m.t, m.e)).collect();
-        let phi: Vec<(f64, f64)> = metrics.iter().filter(|m| m.phi.is_finite()).map(|m| (m.t, m.phi)).collect();
+        let e: Vec<(f64, f64)> = metrics
+            .iter()
+            .filter(|m| m.e.is_finite())
+            .map(|m| (m.t, m.e))
+            .collect();
+        let phi: Vec<(f64, f64)> = metrics
+            .iter()
+            .filter(|m| m.phi.is_finite())
+            .map(|m| (m.t, m.phi))
+            .collect();
         let t0 = metrics.first().map_or(0.0, |m| m.t);
         let t1 = metrics.last().map_or(1.0, |m| m.t).max(t0 + 1e-9);
         let span = t1 - t0;
         let zoom_from = t0 + ZOOM_FROM * span;
-        let events: Vec<(f64, String)> =
-            events.iter().filter(|e| e.outcome == "taken").map(|e| (e.t, e.event.clone())).collect();
+        let events: Vec<(f64, String)> = events
+            .iter()
+            .filter(|e| e.outcome == "taken")
+            .map(|e| (e.t, e.event.clone()))
+            .collect();
         let positive = phi.iter().map(|p| p.1).filter(|&v| v > 0.0);
-        let (lo, hi) = positive.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| (lo.min(v), hi.max(v)));
-        let phi_floor = (hi > 0.0 && hi / lo > 1e3).then(|| lo.max(hi * 1e-12));
+        let (lo, hi) = positive.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
+            (lo.min(v), hi.max(v))
+        });
+        let phi_floor = (hi > 0.0 && hi / lo > 1e3).then(|| (lo / 4.0).max(hi * 1e-12));
         let mut notes = vec![format!(
             "e(t) = Σ_(i<j, same group) (‖x_j − x_i‖ − ‖Δ_ij‖) (40); Φ(t) = (1/N) Σ_(i<j, same group) ‖x_j − x_i − Δ_ij‖² (12); N = {}.",
             model.agents()
         )];
-        if phi_floor.is_some() {
-            notes.push("Φ(t) on a logarithmic axis.".to_string());
+        if let Some(floor) = phi_floor {
+            let zeros = phi.iter().any(|p| p.1 < floor);
+            notes.push(if zeros {
+                "Φ(t) on a logarithmic axis; where it is 0 (no pair shares a group) it is drawn at the bottom of the axis.".to_string()
+            } else {
+                "Φ(t) on a logarithmic axis.".to_string()
+            });
         }
         Errors {
             title: format!("{}: formation error e(t) and disagreement Φ(t)", model.name),
@@ -89,7 +107,90 @@ impl Errors {
         }
     }
 
-    fn draw_panel<DB, Y>(&self, area: &DrawingArea<DB, Shift>, spec: &Spec, y: Y, y_range: Range<f64>, log: bool) -> DrawResult<DB>
+    /// The event labels of a panel: time, text and row (close events are staggered).
+    fn labels(&self, spec: &Spec) -> Vec<(f64, String, i32)> {
+        if !spec.event_labels {
+            return Vec::new();
+        }
+        let span = spec.t.end - spec.t.start;
+        let mut out = Vec::new();
+        let mut previous: Option<f64> = None;
+        for (k, (t, label)) in self.events.iter().enumerate() {
+            if !spec.t.contains(t) {
+                continue;
+            }
+            let close = previous.is_some_and(|p| t - p < 0.15 * span);
+            out.push((*t, label.clone(), if close { (k % 3) as i32 } else { 0 }));
+            previous = Some(*t);
+        }
+        out
+    }
+
+    /// The y range and legend corner of a panel: the corner where the legend hides no data
+    /// and no event label, or else the top, with the range raised to leave it room there.
+    fn fit_legend(
+        &self,
+        spec: &Spec,
+        y: Range<f64>,
+        log: bool,
+    ) -> (Range<f64>, SeriesLabelPosition) {
+        let (plot_w, plot_h) = (
+            f64::from(WIDTH - Y_LABEL - 2 * MARGIN - 14),
+            f64::from(PANEL_H - X_LABEL - 2 * MARGIN - 32),
+        );
+        let span = spec.t.end - spec.t.start;
+        let to = |v: f64| if log { v.max(y.start).ln() } else { v };
+        let (lo, hi) = (to(y.start), to(y.end));
+        let frac = |v: f64| (to(v) - lo) / (hi - lo);
+        let mut pts: Vec<(f64, f64)> = spec
+            .points
+            .iter()
+            .map(|&(t, v)| ((t - spec.t.start) / span, frac(v)))
+            .collect();
+        let mut labels = Vec::new();
+        for (t, label, row) in self.labels(spec) {
+            let (f, w) = (
+                (t - spec.t.start) / span,
+                style::text_width(&label, style::NOTE, false) / plot_w,
+            );
+            let top = 1.0 - (6.0 + 22.0 * row as f64) / plot_h;
+            labels.extend((0..=20).flat_map(|j| {
+                [
+                    (f + w * j as f64 / 20.0, top),
+                    (f + w * j as f64 / 20.0, top - 0.06),
+                ]
+            }));
+        }
+        pts.extend(labels.iter().flat_map(|&q| std::iter::repeat_n(q, 10)));
+        let shown = self.events.iter().any(|(t, _)| spec.t.contains(t));
+        let rows = 1 + shown as usize;
+        let size = (280.0 / plot_w, (rows as f64 * 26.0 + 30.0) / plot_h);
+        let (position, count) = style::legend_corner(pts.into_iter(), size);
+        if count == 0 {
+            return (y, position);
+        }
+        // Room at the top, on the side with fewer event labels.
+        let raised = hi + (hi - lo) * size.1 / (1.0 - size.1);
+        let raised = if log { raised.exp() } else { raised };
+        let right = labels.iter().filter(|q| q.0 > 1.0 - size.0).count();
+        let left = labels.iter().filter(|q| q.0 < size.0).count();
+        let position = if right > left {
+            SeriesLabelPosition::UpperLeft
+        } else {
+            SeriesLabelPosition::UpperRight
+        };
+        (y.start..raised, position)
+    }
+
+    fn draw_panel<DB, Y>(
+        &self,
+        area: &DrawingArea<DB, Shift>,
+        spec: &Spec,
+        y: Y,
+        y_range: Range<f64>,
+        log: bool,
+        position: SeriesLabelPosition,
+    ) -> DrawResult<DB>
     where
         DB: DrawingBackend,
         Y: AsRangedCoord<Value = f64>,
@@ -102,8 +203,13 @@ impl Errors {
             .x_label_area_size(X_LABEL)
             .y_label_area_size(Y_LABEL)
             .build_cartesian_2d(spec.t.clone(), y)?;
+        let fx = style::ticks(&spec.t);
+        let linear = style::ticks(&y_range);
+        let fy: &dyn Fn(&f64) -> String = if log { &style::log_ticks } else { &linear };
         chart
             .configure_mesh()
+            .x_label_formatter(&fx)
+            .y_label_formatter(fy)
             .x_desc("t [s]")
             .y_desc(spec.y_desc)
             .label_style(style::font(style::TICK))
@@ -121,32 +227,25 @@ impl Errors {
                 DARK.mix(0.7).stroke_width(1),
             )))?;
         }
-        let mut labelled = false;
-        for (k, (t, label)) in self.events.iter().enumerate() {
-            if !spec.t.contains(t) {
-                continue;
+        let mut shown = 0;
+        for (t, _) in &self.events {
+            if spec.t.contains(t) {
+                shown += 1;
+                chart.draw_series(once(DashedPathElement::new(
+                    vec![(*t, y_range.start), (*t, y_range.end)],
+                    8,
+                    5,
+                    EVENT.stroke_width(2),
+                )))?;
             }
-            let series = chart.draw_series(once(DashedPathElement::new(
-                vec![(*t, y_range.start), (*t, y_range.end)],
-                8,
-                5,
-                EVENT.stroke_width(2),
-            )))?;
-            if !labelled {
-                labelled = true;
-                series.label("taken event").legend(|(x, y)| {
-                    DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 3, EVENT.stroke_width(2))
-                });
-            }
-            if spec.event_labels {
-                // Stagger labels of events closer than ~15 % of the panel.
-                let close = k > 0 && (t - self.events[k - 1].0) < 0.15 * (spec.t.end - spec.t.start);
-                let row = if close { (k % 3) as i32 } else { 0 };
-                let font = style::font(style::NOTE).color(&EVENT).pos(Pos::new(HPos::Left, VPos::Top));
-                chart.draw_series(once(
-                    EmptyElement::at((*t, y_range.end)) + Text::new(label.clone(), (6, 6 + 22 * row), font),
-                ))?;
-            }
+        }
+        for (t, label, row) in self.labels(spec) {
+            let font = style::font(style::NOTE)
+                .color(&EVENT)
+                .pos(Pos::new(HPos::Left, VPos::Top));
+            chart.draw_series(once(
+                EmptyElement::at((t, y_range.end)) + Text::new(label, (6, 6 + 22 * row), font),
+            ))?;
         }
         let column = (spec.t.end - spec.t.start) / (plot_w.max(1) as f64 * 1.5);
         let points = style::thin_series(&spec.points, column);
@@ -154,18 +253,18 @@ impl Errors {
         chart
             .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
             .label(spec.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3)));
-        let frac = |v: f64| {
-            if log {
-                (v.max(y_range.start).ln() - y_range.start.ln()) / (y_range.end.ln() - y_range.start.ln())
-            } else {
-                (v - y_range.start) / (y_range.end - y_range.start)
-            }
-        };
-        let pts = spec.points.iter().map(|&(t, v)| ((t - spec.t.start) / (spec.t.end - spec.t.start), frac(v)));
-        let rows = 1 + labelled as usize;
-        let plot_h = PANEL_H.saturating_sub(X_LABEL + 2 * MARGIN + 30) as f64;
-        let (position, _) = style::legend_corner(pts, (300.0 / plot_w as f64, (rows as f64 * 28.0 + 20.0) / plot_h));
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
+            });
+        if shown > 0 {
+            // An empty series, so that the events come second in the legend.
+            chart
+                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
+                .label("taken event")
+                .legend(|(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 3, EVENT.stroke_width(2))
+                });
+        }
         chart
             .configure_series_labels()
             .position(position)
@@ -181,7 +280,9 @@ impl Errors {
 
 /// `lo..hi` of `values`, or 0..1 without any.
 fn extent(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
     if lo.is_finite() {
         (lo, hi)
     } else {
@@ -191,7 +292,10 @@ fn extent(values: impl Iterator<Item = f64>) -> (f64, f64) {
 
 impl Figure for Errors {
     fn size(&self) -> (u32, u32) {
-        (WIDTH, TITLE_H + 3 * PANEL_H + NOTE_H * self.notes.len() as u32 + 8)
+        (
+            WIDTH,
+            TITLE_H + 3 * PANEL_H + NOTE_H * self.notes.len() as u32 + 8,
+        )
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
@@ -220,10 +324,16 @@ impl Figure for Errors {
             event_labels: true,
             zero: true,
         };
-        self.draw_panel(&full, &spec, y.clone(), y, false)?;
+        let (y, position) = self.fit_legend(&spec, y, false);
+        self.draw_panel(&full, &spec, y.clone(), y, false, position)?;
 
         // e(t), zoomed on the settled part: its own range, with 0 in view.
-        let tail: Vec<(f64, f64)> = self.e.iter().copied().filter(|p| p.0 >= self.zoom_from).collect();
+        let tail: Vec<(f64, f64)> = self
+            .e
+            .iter()
+            .copied()
+            .filter(|p| p.0 >= self.zoom_from)
+            .collect();
         let (lo, hi) = extent(tail.iter().map(|p| p.1));
         let y = style::padded(lo.min(0.0), hi.max(0.0), 0.08);
         let spec = Spec {
@@ -236,7 +346,8 @@ impl Figure for Errors {
             event_labels: false,
             zero: true,
         };
-        self.draw_panel(&zoom, &spec, y.clone(), y, false)?;
+        let (y, position) = self.fit_legend(&spec, y, false);
+        self.draw_panel(&zoom, &spec, y.clone(), y, false, position)?;
 
         // Φ(t), whole run.
         let mut spec = Spec {
@@ -252,14 +363,15 @@ impl Figure for Errors {
         match self.phi_floor {
             Some(floor) => {
                 spec.points.iter_mut().for_each(|p| p.1 = p.1.max(floor));
-                let (lo, hi) = extent(spec.points.iter().map(|p| p.1));
-                let y = (lo / 2.0)..(hi * 2.0);
-                self.draw_panel(&phi, &spec, y.clone().log_scale(), y, true)?;
+                let (_, hi) = extent(spec.points.iter().map(|p| p.1));
+                let (y, position) = self.fit_legend(&spec, (floor / 1.5)..(hi * 2.0), true);
+                self.draw_panel(&phi, &spec, y.clone().log_scale(), y, true, position)?;
             }
             None => {
                 let (lo, hi) = extent(self.phi.iter().map(|p| p.1));
-                let y = style::padded(lo.min(0.0), hi, 0.06);
-                self.draw_panel(&phi, &spec, y.clone(), y, false)?;
+                let (y, position) =
+                    self.fit_legend(&spec, style::padded(lo.min(0.0), hi, 0.06), false);
+                self.draw_panel(&phi, &spec, y.clone(), y, false, position)?;
             }
         }
 

@@ -25,13 +25,14 @@ pub const DARK: RGBColor = RGBColor(70, 70, 70);
 /// Taken events and the snapshots at them.
 pub const EVENT: RGBColor = RGBColor(200, 30, 30);
 
-/// Registers DejaVu Sans (regular, bold, oblique) as [`FAMILY`], once per process.
+/// Registers DejaVu Sans (regular, bold, oblique) with plotters as [`FAMILY`], once per
+/// process, for laying text out (the PNG rasteriser gets the same files, [`font_files`]).
 ///
 /// The fonts come from the `dejavu` crate (DejaVu fonts 2.37; the crate is MIT OR
 /// Apache-2.0, the fonts are under the Bitstream Vera licence with the DejaVu changes in the
 /// public domain — a permissive licence that allows embedding and redistribution). With
 /// plotters' `ab_glyph` feature they are the only fonts it knows, so no system fonts
-/// (fontconfig, font-kit) are needed to lay out or rasterise text.
+/// (fontconfig, font-kit) are looked up.
 pub fn register_fonts() {
     static ONCE: std::sync::Once = std::sync::Once::new();
     ONCE.call_once(|| {
@@ -51,7 +52,12 @@ pub fn register_fonts() {
 
 /// The embedded font files: DejaVu Sans regular, bold, oblique and bold oblique.
 pub fn font_files() -> [&'static [u8]; 4] {
-    [dejavu::sans::regular(), dejavu::sans::bold(), dejavu::sans::oblique(), dejavu::sans::bold_oblique()]
+    [
+        dejavu::sans::regular(),
+        dejavu::sans::bold(),
+        dejavu::sans::oblique(),
+        dejavu::sans::bold_oblique(),
+    ]
 }
 
 /// A text style of `size` pixels in [`FAMILY`], black.
@@ -86,9 +92,18 @@ pub fn agent(i: usize) -> RGBColor {
 /// A colour for the `k`-th of `n` ordered values (a viridis-like ramp, dark violet to green,
 /// leaving out the yellow end that is hard to see on white).
 pub fn ramp(k: usize, n: usize) -> RGBColor {
-    const STOPS: [(f64, f64, f64); 5] =
-        [(68.0, 1.0, 84.0), (59.0, 82.0, 139.0), (33.0, 145.0, 140.0), (94.0, 201.0, 98.0), (170.0, 200.0, 40.0)];
-    let s = if n <= 1 { 0.0 } else { k as f64 / (n - 1) as f64 } * (STOPS.len() - 1) as f64;
+    const STOPS: [(f64, f64, f64); 5] = [
+        (68.0, 1.0, 84.0),
+        (59.0, 82.0, 139.0),
+        (33.0, 145.0, 140.0),
+        (94.0, 201.0, 98.0),
+        (170.0, 200.0, 40.0),
+    ];
+    let s = if n <= 1 {
+        0.0
+    } else {
+        k as f64 / (n - 1) as f64
+    } * (STOPS.len() - 1) as f64;
     let i = (s.floor() as usize).min(STOPS.len() - 2);
     let f = s - i as f64;
     let (a, b) = (STOPS[i], STOPS[i + 1]);
@@ -114,11 +129,18 @@ pub fn num(v: f64) -> String {
 /// The corner of a plot where a legend of `size` (fractions of the plot's width and height)
 /// covers the fewest of `points` (in plot fractions, (0, 0) lower left), and how many it
 /// covers there. Ties go to the upper right, then upper left, lower right, lower left.
-pub fn legend_corner(points: impl Iterator<Item = (f64, f64)>, size: (f64, f64)) -> (SeriesLabelPosition, usize) {
+pub fn legend_corner(
+    points: impl Iterator<Item = (f64, f64)>,
+    size: (f64, f64),
+) -> (SeriesLabelPosition, usize) {
     let (w, h) = (size.0.clamp(0.05, 1.0), size.1.clamp(0.05, 1.0));
     // (position, x range, y range)
     let corners = [
-        (SeriesLabelPosition::UpperRight, (1.0 - w, 1.0), (1.0 - h, 1.0)),
+        (
+            SeriesLabelPosition::UpperRight,
+            (1.0 - w, 1.0),
+            (1.0 - h, 1.0),
+        ),
         (SeriesLabelPosition::UpperLeft, (0.0, w), (1.0 - h, 1.0)),
         (SeriesLabelPosition::LowerRight, (1.0 - w, 1.0), (0.0, h)),
         (SeriesLabelPosition::LowerLeft, (0.0, w), (0.0, h)),
@@ -153,7 +175,10 @@ pub fn thin(points: &[(f64, f64)], scale: (f64, f64), step: f64) -> Vec<(f64, f6
     for (k, &p) in points.iter().enumerate() {
         let keep = match out.last() {
             None => true,
-            Some(&q) => k + 1 == points.len() || ((p.0 - q.0) / scale.0).hypot((p.1 - q.1) / scale.1) >= step,
+            Some(&q) => {
+                k + 1 == points.len()
+                    || ((p.0 - q.0) / scale.0).hypot((p.1 - q.1) / scale.1) >= step
+            }
         };
         if keep {
             out.push(p);
@@ -178,8 +203,12 @@ pub fn thin_series(points: &[(f64, f64)], column: f64) -> Vec<(f64, f64)> {
             end += 1;
         }
         let slice = &points[start..end];
-        let lo = (0..slice.len()).min_by(|&a, &b| slice[a].1.total_cmp(&slice[b].1)).unwrap_or(0);
-        let hi = (0..slice.len()).max_by(|&a, &b| slice[a].1.total_cmp(&slice[b].1)).unwrap_or(0);
+        let lo = (0..slice.len())
+            .min_by(|&a, &b| slice[a].1.total_cmp(&slice[b].1))
+            .unwrap_or(0);
+        let hi = (0..slice.len())
+            .max_by(|&a, &b| slice[a].1.total_cmp(&slice[b].1))
+            .unwrap_or(0);
         let mut keep = vec![0, lo, hi, slice.len() - 1];
         keep.sort_unstable();
         keep.dedup();
@@ -195,7 +224,11 @@ pub fn padded(lo: f64, hi: f64, frac: f64) -> std::ops::Range<f64> {
         return -1.0..1.0;
     }
     let span = hi - lo;
-    let pad = if span > 1e-12 * lo.abs().max(hi.abs()).max(1e-300) { span * frac } else { lo.abs().max(1.0) * 0.1 };
+    let pad = if span > 1e-12 * lo.abs().max(hi.abs()).max(1e-300) {
+        span * frac
+    } else {
+        lo.abs().max(1.0) * 0.1
+    };
     (lo - pad)..(hi + pad)
 }
 
@@ -213,8 +246,15 @@ pub fn time(t: f64) -> String {
 /// The width in pixels of `text` at `size` (bold or not), as the layout measures it.
 pub fn text_width(text: &str, size: f64, bold: bool) -> f64 {
     register_fonts();
-    let style = if bold { FontStyle::Bold } else { FontStyle::Normal };
-    (FAMILY, size, style).into_font().box_size(text).map_or(text.chars().count() as f64 * size * 0.6, |b| b.0 as f64)
+    let style = if bold {
+        FontStyle::Bold
+    } else {
+        FontStyle::Normal
+    };
+    (FAMILY, size, style)
+        .into_font()
+        .box_size(text)
+        .map_or(text.chars().count() as f64 * size * 0.6, |b| b.0 as f64)
 }
 
 /// `text` broken at spaces into lines no wider than `width` pixels at `size`.
@@ -222,7 +262,11 @@ pub fn wrap(text: &str, size: f64, width: f64) -> Vec<String> {
     let mut lines: Vec<String> = Vec::new();
     let mut line = String::new();
     for word in text.split(' ') {
-        let candidate = if line.is_empty() { word.to_string() } else { format!("{line} {word}") };
+        let candidate = if line.is_empty() {
+            word.to_string()
+        } else {
+            format!("{line} {word}")
+        };
         if !line.is_empty() && text_width(&candidate, size, false) > width {
             lines.push(std::mem::replace(&mut line, word.to_string()));
         } else {
@@ -239,14 +283,41 @@ pub fn wrap(text: &str, size: f64, width: f64) -> Vec<String> {
 /// dropped, and never "-0".
 pub fn ticks(range: &std::ops::Range<f64>) -> impl Fn(&f64) -> String {
     let step = (range.end - range.start).abs() / 10.0;
-    let decimals = if step > 0.0 && step.is_finite() { (1.0 - step.log10().floor()).clamp(0.0, 12.0) as usize } else { 2 };
+    let decimals = if step > 0.0 && step.is_finite() {
+        (1.0 - step.log10().floor()).clamp(0.0, 12.0) as usize
+    } else {
+        2
+    };
     move |v: &f64| {
         let s = format!("{v:.decimals$}");
-        let s = if s.contains('.') { s.trim_end_matches('0').trim_end_matches('.').to_string() } else { s };
+        let s = if s.contains('.') {
+            s.trim_end_matches('0').trim_end_matches('.').to_string()
+        } else {
+            s
+        };
         if s == "-0" {
             "0".to_string()
         } else {
             s
         }
+    }
+}
+
+/// Tick labels for a logarithmic axis: powers of ten as "0.01", "1", "100" within 10^±3 and
+/// "1e-6" beyond; other values with two significant digits.
+pub fn log_ticks(v: &f64) -> String {
+    if *v <= 0.0 || !v.is_finite() {
+        return num(*v);
+    }
+    let e = v.log10().round();
+    if (v / 10f64.powf(e) - 1.0).abs() < 1e-6 {
+        if (-3.0..=3.0).contains(&e) {
+            num(10f64.powf(e))
+        } else {
+            format!("1e{e}")
+        }
+    } else {
+        let s = format!("{v:.1e}");
+        s.replace("e0", "")
     }
 }

@@ -7,7 +7,7 @@ use hmas_recorder::read::AgentMsg;
 const SCENARIO: &str = r#"
 name = "tiny"
 dim = 2
-dt = 0.01
+dt = 0.001
 duration = 1.0
 
 [[agents]]
@@ -63,16 +63,53 @@ fn png_size(bytes: &[u8]) -> (u32, u32) {
     (be(&bytes[16..20]), be(&bytes[20..24]))
 }
 
-/// Checks `written` holds `stem`.svg and `stem`.png, non-empty, the SVG with every one of
-/// `texts`, the PNG of `size`.
-fn check(written: &[PathBuf], dir: &Path, stem: &str, texts: &[&str], size: (u32, u32)) {
+/// The texts of an SVG's `<text>` elements, trimmed.
+fn svg_texts(svg: &str) -> Vec<String> {
+    svg.split("<text")
+        .skip(1)
+        .filter_map(|t| {
+            Some(
+                t.split_once('>')?
+                    .1
+                    .split_once("</text>")?
+                    .0
+                    .trim()
+                    .to_string(),
+            )
+        })
+        .collect()
+}
+
+/// Checks `written` holds `stem`.svg and `stem`.png, non-empty, the SVG with a text element
+/// that is each of `exact` and one that contains each of `partial`, the PNG of `size`.
+fn check(
+    written: &[PathBuf],
+    dir: &Path,
+    stem: &str,
+    exact: &[&str],
+    partial: &[&str],
+    size: (u32, u32),
+) {
     let svg = dir.join(format!("{stem}.svg"));
     let png = dir.join(format!("{stem}.png"));
-    assert!(written.contains(&svg) && written.contains(&png), "{written:?}");
+    assert!(
+        written.contains(&svg) && written.contains(&png),
+        "{written:?}"
+    );
     let text = std::fs::read_to_string(&svg).unwrap();
-    assert!(text.starts_with("<svg") || text.contains("<svg"), "{stem}.svg is no SVG");
-    for t in texts {
-        assert!(text.contains(t), "{stem}.svg lacks {t:?}");
+    assert!(text.starts_with("<svg"), "{stem}.svg is no SVG");
+    let texts = svg_texts(&text);
+    for t in exact {
+        assert!(
+            texts.iter().any(|s| s == t),
+            "{stem}.svg lacks the text {t:?}: {texts:?}"
+        );
+    }
+    for t in partial {
+        assert!(
+            texts.iter().any(|s| s.contains(t)),
+            "{stem}.svg lacks a text with {t:?}: {texts:?}"
+        );
     }
     let bytes = std::fs::read(&png).unwrap();
     assert_eq!(png_size(&bytes), size, "{stem}.png");
@@ -89,12 +126,21 @@ fn plots_a_tiny_run() {
         let agents = (0..3)
             .map(|i| AgentMsg {
                 id: i + 1,
-                x: vec![i as f64 + 0.1 * t.sin(), t + 0.5 * (i == 2) as u8 as f64 * (1.0 - t)],
+                x: vec![
+                    i as f64 + 0.1 * t.sin(),
+                    t + 0.5 * (i == 2) as u8 as f64 * (1.0 - t),
+                ],
                 u: vec![0.0, 0.0],
                 w: vec![0.0, 0.0],
             })
             .collect();
-        states.push(StateMsg { tick: k, t, formation: formation.to_string(), coupling: "K3".to_string(), agents });
+        states.push(StateMsg {
+            tick: k,
+            t,
+            formation: formation.to_string(),
+            coupling: "K3".to_string(),
+            agents,
+        });
         let e = 2.0 * (-5.0 * t).exp() - 0.01;
         metrics.push(MetricsMsg {
             tick: k,
@@ -121,18 +167,48 @@ fn plots_a_tiny_run() {
     let written = plot_run(&model, &states, &metrics, &events, &dir).unwrap();
     assert_eq!(written.len(), 4);
     for p in &written {
-        assert!(std::fs::metadata(p).unwrap().len() > 0, "{} is empty", p.display());
+        assert!(
+            std::fs::metadata(p).unwrap().len() > 0,
+            "{} is empty",
+            p.display()
+        );
     }
     let size = trajectories::Trajectories::new(&model, &states, &events).size();
     check(
         &written,
         &dir,
         "trajectories",
-        &[">x<", ">y<", "agent 1", "agent 2", "agent 3", "point obstacle", "obstacle", "formation snapshot", "flatten", "tiny"],
+        &[
+            "x",
+            "y",
+            "agent 1",
+            "agent 2",
+            "agent 3",
+            "point obstacle",
+            "obstacle",
+            "formation snapshot",
+            "snapshot at a switch",
+        ],
+        &["tiny: trajectories", "flatten, t = 0.49 s"],
         size,
     );
     let size = errors::Errors::new(&model, &metrics, &events).size();
-    check(&written, &dir, "errors", &["t [s]", "e(t)", "Φ(t)", "taken event", "flatten"], size);
+    check(
+        &written,
+        &dir,
+        "errors",
+        &[
+            "t [s]",
+            "e(t)",
+            "Φ(t)",
+            "taken event",
+            "flatten",
+            "e(t)  (40)",
+            "Φ(t)  (12)",
+        ],
+        &["tiny:"],
+        size,
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -156,14 +232,28 @@ fn plots_a_3d_run_with_a_moving_obstacle() {
                 t,
                 formation: "triangle".to_string(),
                 coupling: "K3".to_string(),
-                agents: (0..3).map(|i| AgentMsg { id: i + 1, x: vec![i as f64, t, 0.1 * i as f64], u: vec![], w: vec![] }).collect(),
+                agents: (0..3)
+                    .map(|i| AgentMsg {
+                        id: i + 1,
+                        x: vec![i as f64, t, 0.1 * i as f64],
+                        u: vec![],
+                        w: vec![],
+                    })
+                    .collect(),
             }
         })
         .collect();
     let dir = scratch("run3");
     let written = plot_run(&model, &states, &[], &[], &dir).unwrap();
     let size = trajectories::Trajectories::new(&model, &states, &[]).size();
-    check(&written, &dir, "trajectories", &[">x<", ">y<", ">z<", "x–y", "Moving obstacles"], size);
+    check(
+        &written,
+        &dir,
+        "trajectories",
+        &["x", "y", "z", "x–y projection", "x–z projection"],
+        &["Moving obstacles", "3D run"],
+        size,
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -179,6 +269,37 @@ fn plots_a_sweep() {
     let dir = scratch("sweep");
     let written = plot_sweep("tiny-sweep", &points, &dir).unwrap();
     let size = gamma::Gamma::new("tiny-sweep", &points).size();
-    check(&written, &dir, "gamma", &["δ", "ρ", "γ_T", "ρ = 0.25", "δ = 3", "tiny-sweep", "not drawn"], size);
+    check(
+        &written,
+        &dir,
+        "gamma",
+        &["δ", "ρ", "γ_T", "ρ = 0.25", "ρ = 1", "δ = 3"],
+        &["tiny-sweep", "not drawn"],
+        size,
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn plots_an_empty_run_and_sweep() {
+    let model = Model::load(SCENARIO, "tiny.toml").unwrap();
+    let dir = scratch("empty");
+    let written = plot_run(&model, &[], &[], &[], &dir).unwrap();
+    assert_eq!(written.len(), 4);
+    let broken = vec![StateMsg {
+        tick: 0,
+        t: 0.0,
+        formation: "nonexistent".to_string(),
+        coupling: String::new(),
+        agents: vec![AgentMsg {
+            id: 7,
+            x: vec![f64::NAN, 0.0],
+            u: vec![],
+            w: vec![],
+        }],
+    }];
+    plot_run(&model, &broken, &[], &[], &dir).unwrap();
+    let written = plot_sweep("empty", &[], &dir).unwrap();
+    assert_eq!(written.len(), 2);
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -23,7 +23,8 @@ use std::ops::Range;
 type P3 = [f64; 3];
 
 /// What drawing a panel returns: its plotting area in pixels.
-type PanelResult<DB> = Result<(Range<i32>, Range<i32>), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+type PanelResult<DB> =
+    Result<(Range<i32>, Range<i32>), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
 /// Height of the title strip.
 const TITLE_H: u32 = 56;
@@ -130,13 +131,14 @@ pub struct Trajectories {
     tracks: Vec<Vec<(f64, P3)>>,
     has_points: bool,
     has_shapes: bool,
-    has_events: bool,
     panels: Vec<Panel>,
     /// Panels side by side (true) or stacked (false).
     across: bool,
     /// Whether the panels have caption strips.
     captions: bool,
     legend: Placement,
+    /// The figure is at least this wide (for the title); narrower panels are centred.
+    min_width: u32,
 }
 
 impl Trajectories {
@@ -146,8 +148,12 @@ impl Trajectories {
         let mut tracks = vec![Vec::new(); n];
         for s in states {
             for a in &s.agents {
+                let x = p3(&a.x);
+                if !x.iter().all(|c| c.is_finite()) {
+                    continue;
+                }
                 if let Some(track) = a.id.checked_sub(1).and_then(|i| tracks.get_mut(i)) {
-                    track.push((s.t, p3(&a.x)));
+                    track.push((s.t, x));
                 }
             }
         }
@@ -160,21 +166,40 @@ impl Trajectories {
             notes: Vec::new(),
             agents: n,
             tracks,
-            has_points: model.obstacles.iter().any(|o| matches!(o.shape, Shape::Point(_))),
-            has_shapes: model.obstacles.iter().any(|o| !matches!(o.shape, Shape::Point(_))),
-            has_events,
+            has_points: model
+                .obstacles
+                .iter()
+                .any(|o| matches!(o.shape, Shape::Point(_))),
+            has_shapes: model
+                .obstacles
+                .iter()
+                .any(|o| !matches!(o.shape, Shape::Point(_))),
             panels: Vec::new(),
             across: true,
             captions: false,
             legend: Placement::Outside,
+            min_width: 0,
         };
         // A panel of `axes` over `window`; obstacles widen its frame only if `widen`.
-        let panel = |fig: &Trajectories, axes: (usize, usize), caption: String, window: (f64, f64), widen: bool| {
+        let panel = |fig: &Trajectories,
+                     axes: (usize, usize),
+                     caption: String,
+                     window: (f64, f64),
+                     widen: bool| {
             let lo = states.partition_point(|s| s.t < window.0);
             let hi = states.partition_point(|s| s.t <= window.1);
             let snapshots = snapshots(model, &states[lo..hi], events);
             let obstacles = obstacles(model, window, &snapshots);
-            let panel = Panel { axes, caption, window, snapshots, obstacles, x: 0.0..1.0, y: 0.0..1.0, plot: (1, 1) };
+            let panel = Panel {
+                axes,
+                caption,
+                window,
+                snapshots,
+                obstacles,
+                x: 0.0..1.0,
+                y: 0.0..1.0,
+                plot: (1, 1),
+            };
             let bounds = fig.bounds(&panel, widen);
             (panel, bounds)
         };
@@ -188,7 +213,8 @@ impl Trajectories {
         } else {
             let (mut p, b) = panel(&fig, (0, 1), String::new(), whole, true);
             let aspect = b.h() / b.w();
-            let to_scale = (MIN_ASPECT / MAX_WIDENING..=MAX_ASPECT * MAX_WIDENING).contains(&aspect);
+            let to_scale =
+                (MIN_ASPECT / MAX_WIDENING..=MAX_ASPECT * MAX_WIDENING).contains(&aspect);
             let first = if to_scale { None } else { first_part(states) };
             if first.is_some() {
                 p.caption = "whole run".to_string();
@@ -196,7 +222,13 @@ impl Trajectories {
             fig.panels.push(p);
             boxes.push(b);
             if let Some(t) = first {
-                let (p, b) = panel(&fig, (0, 1), format!("first part: t ≤ {} s", style::time(t)), (t0, t), false);
+                let (p, b) = panel(
+                    &fig,
+                    (0, 1),
+                    format!("first part: t ≤ {} s", style::time(t)),
+                    (t0, t),
+                    false,
+                );
                 fig.panels.push(p);
                 boxes.push(b);
             }
@@ -205,7 +237,10 @@ impl Trajectories {
 
         // Shape of each panel from its data, then a common height (side by side) or width
         // (stacked), then room for the title, then ranges widened to one scale.
-        let aspects: Vec<f64> = boxes.iter().map(|b| (b.h() / b.w()).clamp(MIN_ASPECT, MAX_ASPECT)).collect();
+        let aspects: Vec<f64> = boxes
+            .iter()
+            .map(|b| (b.h() / b.w()).clamp(MIN_ASPECT, MAX_ASPECT))
+            .collect();
         let count = fig.panels.len();
         fig.across = count == 1 || aspects.iter().all(|&a| a >= 1.0);
         let (max_w, max_h): (f64, f64) = match (count, fig.across) {
@@ -227,17 +262,9 @@ impl Trajectories {
             let w = sizes.iter().map(|s| s.0).fold(0.0, f64::max);
             sizes.iter_mut().for_each(|s| s.0 = w);
         }
-        let frame = f64::from(Y_LABEL + 2 * MARGIN);
-        let total = if fig.across {
-            sizes.iter().map(|s| s.0 + frame).sum::<f64>()
-        } else {
-            sizes.iter().map(|s| s.0 + frame).fold(0.0, f64::max)
-        };
-        let wanted = (style::text_width(&fig.title, style::TITLE, true) + 60.0).max(760.0);
-        if total < wanted {
-            let extra = if fig.across { (wanted - total) / count as f64 } else { wanted - total };
-            sizes.iter_mut().for_each(|s| s.0 += extra);
-        }
+        fig.min_width = (style::text_width(&fig.title, style::TITLE, true) + 60.0)
+            .max(700.0)
+            .ceil() as u32;
         let mut stretched = Vec::new();
         let mut legends = Vec::new();
         for (k, (b, &(pw, ph))) in boxes.iter().zip(&sizes).enumerate() {
@@ -256,7 +283,9 @@ impl Trajectories {
             legends.push(fig.legend_corner(&fig.panels[k]));
         }
         // The legend goes to a corner where it hides nothing, or beside the panels.
-        if let Some((k, (position, 0))) = legends.into_iter().enumerate().min_by_key(|(_, (_, c))| *c) {
+        if let Some((k, (position, 0))) =
+            legends.into_iter().enumerate().min_by_key(|(_, (_, c))| *c)
+        {
             fig.legend = Placement::Inside(k, position);
         }
 
@@ -269,8 +298,12 @@ impl Trajectories {
             .iter()
             .filter(|p| !p.snapshots.is_empty())
             .map(|p| {
-                let times: Vec<String> =
-                    p.snapshots.iter().filter(|s| s.event.is_none()).map(|s| style::time(s.t)).collect();
+                let times: Vec<String> = p
+                    .snapshots
+                    .iter()
+                    .filter(|s| s.event.is_none())
+                    .map(|s| style::time(s.t))
+                    .collect();
                 times.join(", ")
             })
             .collect();
@@ -279,8 +312,16 @@ impl Trajectories {
             lists.dedup();
             let times = match (lists.len(), fig.across) {
                 (1, _) => format!("t = {} s", lists[0]),
-                (_, true) => format!("t = {} s (left) and t = {} s (right)", lists[0], lists[1..].join(", ")),
-                (_, false) => format!("t = {} s (top) and t = {} s (bottom)", lists[0], lists[1..].join(", ")),
+                (_, true) => format!(
+                    "t = {} s (left) and t = {} s (right)",
+                    lists[0],
+                    lists[1..].join(", ")
+                ),
+                (_, false) => format!(
+                    "t = {} s (top) and t = {} s (bottom)",
+                    lists[0],
+                    lists[1..].join(", ")
+                ),
             };
             let mut note = format!("Formation snapshots at {times}: the agents, joined by the pairs of the formation in force");
             if has_events {
@@ -289,7 +330,11 @@ impl Trajectories {
             note.push('.');
             notes.push(note);
         }
-        if model.obstacles.iter().any(|o| !matches!(o.motion, Motion::Static)) {
+        if model
+            .obstacles
+            .iter()
+            .any(|o| !matches!(o.motion, Motion::Static))
+        {
             notes.push(format!(
                 "Moving obstacles: solid at t = {} s, faint at the snapshot times, dashed: their path.",
                 style::time(t0)
@@ -305,13 +350,24 @@ impl Trajectories {
             }
         }
         let width = f64::from(fig.size().0 - 2 * MARGIN - 16);
-        fig.notes = notes.iter().flat_map(|n| style::wrap(n, style::NOTE, width)).collect();
+        fig.notes = notes
+            .iter()
+            .flat_map(|n| style::wrap(n, style::NOTE, width))
+            .collect();
         fig
     }
 
     /// The tracks of agent-points within `window`, projected on `axes`.
-    fn track_points<'a>(&'a self, axes: (usize, usize), window: (f64, f64)) -> impl Iterator<Item = (f64, f64)> + 'a {
-        self.tracks.iter().flatten().filter(move |(t, _)| *t >= window.0 && *t <= window.1).map(move |(_, p)| (p[axes.0], p[axes.1]))
+    fn track_points<'a>(
+        &'a self,
+        axes: (usize, usize),
+        window: (f64, f64),
+    ) -> impl Iterator<Item = (f64, f64)> + 'a {
+        self.tracks
+            .iter()
+            .flatten()
+            .filter(move |(t, _)| *t >= window.0 && *t <= window.1)
+            .map(move |(_, p)| (p[axes.0], p[axes.1]))
     }
 
     /// Everything `panel` must show, padded; obstacles count only if `widen` (a first-part panel
@@ -343,7 +399,12 @@ impl Trajectories {
         let (x, y, axes) = (&p.x, &p.y, p.axes);
         let (w, h) = self.legend_size();
         let size = ((w + 12.0) / p.plot.0 as f64, (h + 12.0) / p.plot.1 as f64);
-        let frac = |q: (f64, f64)| ((q.0 - x.start) / (x.end - x.start), (q.1 - y.start) / (y.end - y.start));
+        let frac = |q: (f64, f64)| {
+            (
+                (q.0 - x.start) / (x.end - x.start),
+                (q.1 - y.start) / (y.end - y.start),
+            )
+        };
         let mut pts: Vec<(f64, f64)> = self.track_points(axes, p.window).map(frac).collect();
         // Markers and labels weigh more than a stretch of line.
         for s in &p.snapshots {
@@ -355,13 +416,18 @@ impl Trajectories {
         }
         for o in &p.obstacles {
             match o.poses.first() {
-                Some(Outline::Star(q)) => pts.extend(std::iter::repeat_n(frac((q[axes.0], q[axes.1])), 50)),
+                Some(Outline::Star(q)) => {
+                    pts.extend(std::iter::repeat_n(frac((q[axes.0], q[axes.1])), 50))
+                }
                 Some(Outline::Hull(v)) => {
                     // Sample the hull's area so that big obstacles count.
                     let hull = convex_hull(v.iter().map(|q| (q[axes.0], q[axes.1])).collect());
                     for i in 0..=20 {
                         for j in 0..=20 {
-                            let q = (x.start + (x.end - x.start) * i as f64 / 20.0, y.start + (y.end - y.start) * j as f64 / 20.0);
+                            let q = (
+                                x.start + (x.end - x.start) * i as f64 / 20.0,
+                                y.start + (y.end - y.start) * j as f64 / 20.0,
+                            );
                             if inside(&hull, q) {
                                 pts.extend(std::iter::repeat_n(frac(q), 20));
                             }
@@ -375,7 +441,11 @@ impl Trajectories {
     }
 
     /// Draws panel `k` on `area`; returns its plotting area in pixels.
-    fn draw_panel<DB: DrawingBackend>(&self, k: usize, area: &DrawingArea<DB, Shift>) -> PanelResult<DB> {
+    fn draw_panel<DB: DrawingBackend>(
+        &self,
+        k: usize,
+        area: &DrawingArea<DB, Shift>,
+    ) -> PanelResult<DB> {
         let p = &self.panels[k];
         let area = if self.captions {
             let (top, rest) = area.split_vertically(CAPTION_H);
@@ -384,7 +454,9 @@ impl Trajectories {
             top.draw(&Text::new(
                 p.caption.clone(),
                 (x, 8),
-                style::font(style::NOTE + 2.0).color(&DARK).pos(Pos::new(HPos::Center, VPos::Top)),
+                style::font(style::NOTE + 2.0)
+                    .color(&DARK)
+                    .pos(Pos::new(HPos::Center, VPos::Top)),
             ))?;
             rest
         } else {
@@ -411,13 +483,27 @@ impl Trajectories {
         let pr = |q: &P3| (q[p.axes.0], q[p.axes.1]);
         let within = |q: (f64, f64)| p.x.contains(&q.0) && p.y.contains(&q.1);
         // Pixel size of one unit, to thin lines to what shows.
-        let scale = ((p.x.end - p.x.start) / p.plot.0 as f64, (p.y.end - p.y.start) / p.plot.1 as f64);
+        let scale = (
+            (p.x.end - p.x.start) / p.plot.0 as f64,
+            (p.y.end - p.y.start) / p.plot.1 as f64,
+        );
 
         // Obstacles with an extent, under everything else, cut to the frame.
         for o in &p.obstacles {
-            for run in o.path.iter().map(pr).collect::<Vec<_>>().split(|&q| !within(q)) {
+            for run in o
+                .path
+                .iter()
+                .map(pr)
+                .collect::<Vec<_>>()
+                .split(|&q| !within(q))
+            {
                 if run.len() >= 2 {
-                    chart.draw_series(once(DashedPathElement::new(run.to_vec(), 5, 5, DARK.mix(0.6).stroke_width(1))))?;
+                    chart.draw_series(once(DashedPathElement::new(
+                        run.to_vec(),
+                        5,
+                        5,
+                        DARK.mix(0.6).stroke_width(1),
+                    )))?;
                 }
             }
             for (k, pose) in o.poses.iter().enumerate().rev() {
@@ -429,11 +515,19 @@ impl Trajectories {
                     if hull.len() < 3 {
                         continue;
                     }
-                    let fill = if now { OBSTACLE_FILL.mix(0.85) } else { OBSTACLE_FILL.mix(0.3) };
+                    let fill = if now {
+                        OBSTACLE_FILL.mix(0.85)
+                    } else {
+                        OBSTACLE_FILL.mix(0.3)
+                    };
                     chart.draw_series(once(Polygon::new(hull.clone(), fill.filled())))?;
                     let mut ring = hull.clone();
                     ring.push(hull[0]);
-                    let edge = if now { BLACK.stroke_width(2) } else { DARK.mix(0.5).stroke_width(1) };
+                    let edge = if now {
+                        BLACK.stroke_width(2)
+                    } else {
+                        DARK.mix(0.5).stroke_width(1)
+                    };
                     chart.draw_series(once(PathElement::new(ring, edge)))?;
                 } else if hull.iter().all(|&q| within(q)) {
                     // A polygon seen edge-on (x–z view of a planar polygon in 3D).
@@ -444,8 +538,11 @@ impl Trajectories {
 
         // Trajectories over the panel's window.
         for (i, track) in self.tracks.iter().enumerate() {
-            let pts: Vec<(f64, f64)> =
-                track.iter().filter(|(t, _)| *t >= p.window.0 && *t <= p.window.1).map(|(_, q)| pr(q)).collect();
+            let pts: Vec<(f64, f64)> = track
+                .iter()
+                .filter(|(t, _)| *t >= p.window.0 && *t <= p.window.1)
+                .map(|(_, q)| pr(q))
+                .collect();
             let pts = style::thin(&pts, scale, 0.7);
             let colour = style::agent(i);
             chart.draw_series(LineSeries::new(pts, colour.stroke_width(2)))?;
@@ -455,18 +552,32 @@ impl Trajectories {
         for s in &p.snapshots {
             let event = s.event.is_some();
             for &(i, j) in &s.edges {
-                let (Some(a), Some(b)) = (s.x[i], s.x[j]) else { continue };
+                let (Some(a), Some(b)) = (s.x[i], s.x[j]) else {
+                    continue;
+                };
                 let line = vec![pr(&a), pr(&b)];
                 if event {
-                    chart.draw_series(once(DashedPathElement::new(line, 7, 4, EVENT.stroke_width(2))))?;
+                    chart.draw_series(once(DashedPathElement::new(
+                        line,
+                        7,
+                        4,
+                        EVENT.stroke_width(2),
+                    )))?;
                 } else {
-                    chart.draw_series(once(PathElement::new(line, SNAPSHOT_EDGE.mix(0.6).stroke_width(2))))?;
+                    chart.draw_series(once(PathElement::new(
+                        line,
+                        SNAPSHOT_EDGE.mix(0.6).stroke_width(2),
+                    )))?;
                 }
             }
             chart.draw_series(s.x.iter().enumerate().filter_map(|(i, q)| {
                 let q = pr(q.as_ref()?);
                 let c = style::agent(i);
-                Some(EmptyElement::at(q) + Circle::new((0, 0), 5, c.filled()) + Circle::new((0, 0), 5, BLACK.stroke_width(1)))
+                Some(
+                    EmptyElement::at(q)
+                        + Circle::new((0, 0), 5, c.filled())
+                        + Circle::new((0, 0), 5, BLACK.stroke_width(1)),
+                )
             }))?;
         }
         self.label_snapshots(k, &chart)?;
@@ -480,7 +591,9 @@ impl Trajectories {
                 }
                 let now = k == 0;
                 let colour = if now { BLACK } else { RGBColor(150, 150, 150) };
-                chart.draw_series(once(EmptyElement::at(pr(q)) + Polygon::new(style::star(13.0), colour.filled())))?;
+                chart.draw_series(once(
+                    EmptyElement::at(pr(q)) + Polygon::new(style::star(13.0), colour.filled()),
+                ))?;
             }
         }
 
@@ -518,7 +631,10 @@ impl Trajectories {
                 used.push([left, top, left + w.ceil() as i32, top + h.ceil() as i32]);
             }
         }
-        let overlaps = |r: &[i32; 4], used: &[[i32; 4]]| used.iter().any(|u| r[0] < u[2] && u[0] < r[2] && r[1] < u[3] && u[1] < r[3]);
+        let overlaps = |r: &[i32; 4], used: &[[i32; 4]]| {
+            used.iter()
+                .any(|u| r[0] < u[2] && u[0] < r[2] && r[1] < u[3] && u[1] < r[3])
+        };
         let area = chart.plotting_area().strip_coord_spec();
         let mut order: Vec<&Snapshot> = p.snapshots.iter().collect();
         order.sort_by_key(|s| s.event.is_none());
@@ -550,13 +666,26 @@ impl Trajectories {
                 candidates.push((left.0 - 10 - w, left.1 - h / 2 - k * (h + 2)));
                 candidates.push((left.0 - 10 - w, left.1 - h / 2 + k * (h + 2)));
             }
-            let free = candidates.into_iter().map(|(x, y)| [x, y, x + w, y + h]).find(|r| {
-                r[0] >= xs.start && r[2] <= xs.end && r[1] >= ys.start && r[3] <= ys.end && !overlaps(r, &used)
-            });
+            let free = candidates
+                .into_iter()
+                .map(|(x, y)| [x, y, x + w, y + h])
+                .find(|r| {
+                    r[0] >= xs.start
+                        && r[2] <= xs.end
+                        && r[1] >= ys.start
+                        && r[3] <= ys.end
+                        && !overlaps(r, &used)
+                });
             if let Some(r) = free {
                 used.push(r);
-                let font = style::font(style::NOTE).color(&colour).pos(Pos::new(HPos::Left, VPos::Top));
-                area.draw(&Text::new(text, (r[0] - xs.start + 2, r[1] - ys.start + 2), font))?;
+                let font = style::font(style::NOTE)
+                    .color(&colour)
+                    .pos(Pos::new(HPos::Left, VPos::Top));
+                area.draw(&Text::new(
+                    text,
+                    (r[0] - xs.start + 2, r[1] - ys.start + 2),
+                    font,
+                ))?;
             }
         }
         Ok(())
@@ -564,7 +693,9 @@ impl Trajectories {
 
     /// The legend's entries.
     fn entries(&self) -> Vec<(Symbol, String)> {
-        let mut out: Vec<(Symbol, String)> = (0..self.agents).map(|i| (Symbol::Agent(style::agent(i)), format!("agent {}", i + 1))).collect();
+        let mut out: Vec<(Symbol, String)> = (0..self.agents)
+            .map(|i| (Symbol::Agent(style::agent(i)), format!("agent {}", i + 1)))
+            .collect();
         let snapshots = || self.panels.iter().flat_map(|p| &p.snapshots);
         if snapshots().any(|s| s.event.is_none()) {
             out.push((Symbol::Snapshot, "formation snapshot".to_string()));
@@ -584,12 +715,23 @@ impl Trajectories {
     /// The legend's size in pixels.
     fn legend_size(&self) -> (f64, f64) {
         let entries = self.entries();
-        let text = entries.iter().map(|e| style::text_width(&e.1, style::TICK, false)).fold(0.0, f64::max);
-        (text + LEGEND_TEXT as f64 + 16.0, (entries.len() as i32 * LEGEND_ROW + 14) as f64)
+        let text = entries
+            .iter()
+            .map(|e| style::text_width(&e.1, style::TICK, false))
+            .fold(0.0, f64::max);
+        (
+            text + LEGEND_TEXT as f64 + 16.0,
+            (entries.len() as i32 * LEGEND_ROW + 14) as f64,
+        )
     }
 
     /// The top left corner of the legend in `position` of a plotting area `xs` × `ys`.
-    fn legend_corner_at(&self, position: &SeriesLabelPosition, xs: &Range<i32>, ys: &Range<i32>) -> (i32, i32) {
+    fn legend_corner_at(
+        &self,
+        position: &SeriesLabelPosition,
+        xs: &Range<i32>,
+        ys: &Range<i32>,
+    ) -> (i32, i32) {
         let (w, h) = self.legend_size();
         let (w, h) = (w.ceil() as i32, h.ceil() as i32);
         match position {
@@ -601,36 +743,63 @@ impl Trajectories {
     }
 
     /// Draws the legend with its top left corner at `at` (pixels of `root`).
-    fn draw_legend<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>, at: (i32, i32)) -> DrawResult<DB> {
+    fn draw_legend<DB: DrawingBackend>(
+        &self,
+        root: &DrawingArea<DB, Shift>,
+        at: (i32, i32),
+    ) -> DrawResult<DB> {
         let (w, h) = self.legend_size();
         let (x0, y0) = at;
         let corner = (x0 + w.ceil() as i32, y0 + h.ceil() as i32);
-        root.draw(&Rectangle::new([(x0, y0), corner], WHITE.mix(0.92).filled()))?;
+        root.draw(&Rectangle::new(
+            [(x0, y0), corner],
+            WHITE.mix(0.92).filled(),
+        ))?;
         root.draw(&Rectangle::new([(x0, y0), corner], DARK.stroke_width(1)))?;
         for (k, (symbol, text)) in self.entries().into_iter().enumerate() {
             let y = y0 + 7 + LEGEND_ROW / 2 + k as i32 * LEGEND_ROW;
             let (x, mid) = (x0 + 12, x0 + 23);
             match symbol {
                 Symbol::Agent(c) => {
-                    root.draw(&PathElement::new(vec![(x, y), (x + 22, y)], c.stroke_width(3)))?;
+                    root.draw(&PathElement::new(
+                        vec![(x, y), (x + 22, y)],
+                        c.stroke_width(3),
+                    ))?;
                     root.draw(&Circle::new((mid, y), 4, c.filled()))?;
                 }
                 Symbol::Snapshot => {
-                    root.draw(&PathElement::new(vec![(x, y), (x + 22, y)], SNAPSHOT_EDGE.mix(0.6).stroke_width(2)))?;
+                    root.draw(&PathElement::new(
+                        vec![(x, y), (x + 22, y)],
+                        SNAPSHOT_EDGE.mix(0.6).stroke_width(2),
+                    ))?;
                     root.draw(&Circle::new((mid, y), 5, WHITE.filled()))?;
                     root.draw(&Circle::new((mid, y), 5, BLACK.stroke_width(1)))?;
                 }
                 Symbol::Switch => {
-                    root.draw(&DashedPathElement::new(vec![(x, y), (x + 22, y)], 5, 3, EVENT.stroke_width(2)))?;
+                    root.draw(&DashedPathElement::new(
+                        vec![(x, y), (x + 22, y)],
+                        5,
+                        3,
+                        EVENT.stroke_width(2),
+                    ))?;
                     root.draw(&Circle::new((mid, y), 5, WHITE.filled()))?;
                     root.draw(&Circle::new((mid, y), 5, BLACK.stroke_width(1)))?;
                 }
                 Symbol::Obstacle => {
-                    root.draw(&Rectangle::new([(x, y - 8), (x + 22, y + 8)], OBSTACLE_FILL.filled()))?;
-                    root.draw(&Rectangle::new([(x, y - 8), (x + 22, y + 8)], BLACK.stroke_width(1)))?;
+                    root.draw(&Rectangle::new(
+                        [(x, y - 8), (x + 22, y + 8)],
+                        OBSTACLE_FILL.filled(),
+                    ))?;
+                    root.draw(&Rectangle::new(
+                        [(x, y - 8), (x + 22, y + 8)],
+                        BLACK.stroke_width(1),
+                    ))?;
                 }
                 Symbol::Star => {
-                    let star: Vec<(i32, i32)> = style::star(10.0).into_iter().map(|(dx, dy)| (mid + dx, y + dy)).collect();
+                    let star: Vec<(i32, i32)> = style::star(10.0)
+                        .into_iter()
+                        .map(|(dx, dy)| (mid + dx, y + dy))
+                        .collect();
                     root.draw(&Polygon::new(star, BLACK.filled()))?;
                 }
             }
@@ -640,22 +809,44 @@ impl Trajectories {
         Ok(())
     }
 
+    /// The size of the panels and the legend beside them, if it is.
+    fn body_size(&self) -> (u32, u32) {
+        let sizes: Vec<(u32, u32)> = self.panels.iter().map(|p| self.panel_size(p)).collect();
+        let (w, h) = if self.across {
+            (
+                sizes.iter().map(|s| s.0).sum(),
+                sizes.iter().map(|s| s.1).max().unwrap_or(0),
+            )
+        } else {
+            (
+                sizes.iter().map(|s| s.0).max().unwrap_or(0),
+                sizes.iter().map(|s| s.1).sum(),
+            )
+        };
+        let legend = if self.legend == Placement::Outside {
+            self.legend_size().0.ceil() as u32 + MARGIN
+        } else {
+            0
+        };
+        (w + legend, h)
+    }
+
     fn panel_size(&self, p: &Panel) -> (u32, u32) {
         let caption = if self.captions { CAPTION_H } else { 0 };
-        (p.plot.0 + Y_LABEL + 2 * MARGIN, p.plot.1 + X_LABEL + 2 * MARGIN + caption)
+        (
+            p.plot.0 + Y_LABEL + 2 * MARGIN,
+            p.plot.1 + X_LABEL + 2 * MARGIN + caption,
+        )
     }
 }
 
 impl Figure for Trajectories {
     fn size(&self) -> (u32, u32) {
-        let sizes: Vec<(u32, u32)> = self.panels.iter().map(|p| self.panel_size(p)).collect();
-        let (w, h) = if self.across {
-            (sizes.iter().map(|s| s.0).sum(), sizes.iter().map(|s| s.1).max().unwrap_or(0))
-        } else {
-            (sizes.iter().map(|s| s.0).max().unwrap_or(0), sizes.iter().map(|s| s.1).sum())
-        };
-        let legend = if self.legend == Placement::Outside { self.legend_size().0.ceil() as u32 + MARGIN } else { 0 };
-        (w + legend, h + TITLE_H + NOTE_H * self.notes.len() as u32 + 8)
+        let (w, h) = self.body_size();
+        (
+            w.max(self.min_width),
+            h + TITLE_H + NOTE_H * self.notes.len() as u32 + 8,
+        )
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
@@ -668,17 +859,28 @@ impl Figure for Trajectories {
             style::bold(style::TITLE).pos(Pos::new(HPos::Center, VPos::Top)),
         ))?;
         let notes_h = NOTE_H * self.notes.len() as u32 + 8;
-        let (mut body, notes) = rest.split_vertically(h - TITLE_H - notes_h);
+        let (body, notes) = rest.split_vertically(h - TITLE_H - notes_h);
+        // Centre the panels (and a legend beside them) under a wider title.
+        let (_, mut body) = body.split_horizontally(w.saturating_sub(self.body_size().0) / 2);
         let mut frames = Vec::new();
         for (k, p) in self.panels.iter().enumerate() {
             let (pw, ph) = self.panel_size(p);
-            let (area, next) = if self.across { body.split_horizontally(pw) } else { body.split_vertically(ph) };
+            let (area, next) = if self.across {
+                body.split_horizontally(pw)
+            } else {
+                body.split_vertically(ph)
+            };
             frames.push(self.draw_panel(k, &area)?);
             body = next;
         }
         let at = match &self.legend {
-            Placement::Inside(k, position) => frames.get(*k).map(|(xs, ys)| self.legend_corner_at(position, xs, ys)),
-            Placement::Outside => frames.iter().map(|(xs, ys)| (xs.end + MARGIN as i32, ys.start)).max_by_key(|a| a.0),
+            Placement::Inside(k, position) => frames
+                .get(*k)
+                .map(|(xs, ys)| self.legend_corner_at(position, xs, ys)),
+            Placement::Outside => frames
+                .iter()
+                .map(|(xs, ys)| (xs.end + MARGIN as i32, ys.start))
+                .max_by_key(|a| a.0),
         };
         if let Some(at) = at {
             self.draw_legend(root, at)?;
@@ -710,7 +912,12 @@ fn first_part(states: &[StateMsg]) -> Option<f64> {
     let mut b = Box2::empty();
     let mut end = None;
     for s in states {
-        s.agents.iter().for_each(|a| b.add((a.x.first().copied().unwrap_or(0.0), a.x.get(1).copied().unwrap_or(0.0))));
+        s.agents.iter().for_each(|a| {
+            b.add((
+                a.x.first().copied().unwrap_or(0.0),
+                a.x.get(1).copied().unwrap_or(0.0),
+            ))
+        });
         if ratio(&b) <= FIRST_PART {
             end = Some(s.t);
         }
@@ -735,19 +942,29 @@ fn obstacles(model: &Model, window: (f64, f64), snapshots: &[Snapshot]) -> Vec<D
                 match &o.shape {
                     Shape::Point(s) => Outline::Star(shift(s)),
                     Shape::Polygon(v) => Outline::Hull(v.iter().map(shift).collect()),
-                    Shape::Polyhedron { vertices, .. } => Outline::Hull(vertices.iter().map(shift).collect()),
+                    Shape::Polyhedron { vertices, .. } => {
+                        Outline::Hull(vertices.iter().map(shift).collect())
+                    }
                 }
             };
             if matches!(o.motion, Motion::Static) {
-                return Drawn { poses: vec![at(window.0)], path: Vec::new() };
+                return Drawn {
+                    poses: vec![at(window.0)],
+                    path: Vec::new(),
+                };
             }
             let path = (0..=200)
-                .map(|k| match at(window.0 + (window.1 - window.0) * k as f64 / 200.0) {
-                    Outline::Star(p) => p,
-                    Outline::Hull(v) => centroid(&v),
-                })
+                .map(
+                    |k| match at(window.0 + (window.1 - window.0) * k as f64 / 200.0) {
+                        Outline::Star(p) => p,
+                        Outline::Hull(v) => centroid(&v),
+                    },
+                )
                 .collect();
-            Drawn { poses: times.iter().map(|&t| at(t)).collect(), path }
+            Drawn {
+                poses: times.iter().map(|&t| at(t)).collect(),
+                path,
+            }
         })
         .collect()
 }
@@ -756,12 +973,23 @@ fn obstacles(model: &Model, window: (f64, f64), snapshots: &[Snapshot]) -> Vec<D
 /// among them (the state on which it was decided); a round one too close to an event's gives
 /// way to it.
 fn snapshots(model: &Model, states: &[StateMsg], events: &[EventMsg]) -> Vec<Snapshot> {
-    let (Some(first), Some(last)) = (states.first(), states.last()) else { return Vec::new() };
+    let (Some(first), Some(last)) = (states.first(), states.last()) else {
+        return Vec::new();
+    };
     let span = last.t - first.t;
-    let taken: Vec<&EventMsg> =
-        events.iter().filter(|e| e.outcome == "taken" && e.tick >= first.tick && e.tick <= last.tick).collect();
-    let mut picks: Vec<(usize, Option<String>)> =
-        taken.iter().map(|e| (nearest(states, |s| s.tick as f64, e.tick as f64), Some(e.event.clone()))).collect();
+    let taken: Vec<&EventMsg> = events
+        .iter()
+        .filter(|e| e.outcome == "taken" && e.tick >= first.tick && e.tick <= last.tick)
+        .collect();
+    let mut picks: Vec<(usize, Option<String>)> = taken
+        .iter()
+        .map(|e| {
+            (
+                nearest(states, |s| s.tick as f64, e.tick as f64),
+                Some(e.event.clone()),
+            )
+        })
+        .collect();
     for t in snapshot_times(first.t, last.t) {
         if t > first.t && taken.iter().any(|e| (e.t - t).abs() < 0.03 * span) {
             continue;
@@ -777,18 +1005,27 @@ fn snapshots(model: &Model, states: &[StateMsg], events: &[EventMsg]) -> Vec<Sna
             let s = &states[k];
             let mut x = vec![None; n];
             for a in &s.agents {
+                let p = p3(&a.x);
                 if let Some(slot) = a.id.checked_sub(1).and_then(|i| x.get_mut(i)) {
-                    *slot = Some(p3(&a.x));
+                    *slot = p.iter().all(|c| c.is_finite()).then_some(p);
                 }
             }
             let edges = model
                 .formation_index(&s.formation)
                 .map(|q| {
                     let f = &model.formations[q];
-                    (0..n).flat_map(|i| (i + 1..n).map(move |j| (i, j))).filter(|&(i, j)| f.linked(i, j)).collect()
+                    (0..n)
+                        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+                        .filter(|&(i, j)| f.linked(i, j))
+                        .collect()
                 })
                 .unwrap_or_default();
-            Snapshot { t: s.t, x, edges, event }
+            Snapshot {
+                t: s.t,
+                x,
+                edges,
+                event,
+            }
         })
         .collect()
 }
@@ -834,12 +1071,18 @@ fn nearest(states: &[StateMsg], key: impl Fn(&StateMsg) -> f64, target: f64) -> 
 }
 
 fn p3(x: &[f64]) -> P3 {
-    [x.first().copied().unwrap_or(0.0), x.get(1).copied().unwrap_or(0.0), x.get(2).copied().unwrap_or(0.0)]
+    [
+        x.first().copied().unwrap_or(0.0),
+        x.get(1).copied().unwrap_or(0.0),
+        x.get(2).copied().unwrap_or(0.0),
+    ]
 }
 
 fn centroid(v: &[P3]) -> P3 {
     let n = v.len().max(1) as f64;
-    let s = v.iter().fold([0.0; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
+    let s = v
+        .iter()
+        .fold([0.0; 3], |a, p| [a[0] + p[0], a[1] + p[1], a[2] + p[2]]);
     [s[0] / n, s[1] / n, s[2] / n]
 }
 
@@ -857,14 +1100,21 @@ fn convex_hull(mut pts: Vec<(f64, f64)>) -> Vec<(f64, f64)> {
     if pts.len() < 3 {
         return pts;
     }
-    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0);
+    let cross = |o: (f64, f64), a: (f64, f64), b: (f64, f64)| {
+        (a.0 - o.0) * (b.1 - o.1) - (a.1 - o.1) * (b.0 - o.0)
+    };
     let mut hull: Vec<(f64, f64)> = Vec::with_capacity(2 * pts.len());
     for pass in 0..2 {
         let start = hull.len();
-        let iter: Box<dyn Iterator<Item = &(f64, f64)>> =
-            if pass == 0 { Box::new(pts.iter()) } else { Box::new(pts.iter().rev()) };
+        let iter: Box<dyn Iterator<Item = &(f64, f64)>> = if pass == 0 {
+            Box::new(pts.iter())
+        } else {
+            Box::new(pts.iter().rev())
+        };
         for &p in iter {
-            while hull.len() >= start + 2 && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 1e-12 {
+            while hull.len() >= start + 2
+                && cross(hull[hull.len() - 2], hull[hull.len() - 1], p) <= 1e-12
+            {
                 hull.pop();
             }
             hull.push(p);
@@ -933,7 +1183,10 @@ struct Box2 {
 
 impl Box2 {
     fn empty() -> Self {
-        Box2 { x: f64::INFINITY..f64::NEG_INFINITY, y: f64::INFINITY..f64::NEG_INFINITY }
+        Box2 {
+            x: f64::INFINITY..f64::NEG_INFINITY,
+            y: f64::INFINITY..f64::NEG_INFINITY,
+        }
     }
     fn add(&mut self, (x, y): (f64, f64)) {
         if x.is_finite() && y.is_finite() {
@@ -951,12 +1204,18 @@ impl Box2 {
     /// empty or single-point box gets room too.
     fn padded(&self) -> Box2 {
         if !(self.x.start.is_finite() && self.y.start.is_finite()) {
-            return Box2 { x: -1.0..1.0, y: -1.0..1.0 };
+            return Box2 {
+                x: -1.0..1.0,
+                y: -1.0..1.0,
+            };
         }
         let larger = self.w().max(self.h());
         let floor = if larger > 0.0 { 0.02 * larger } else { 1.0 };
         let (px, py) = ((0.06 * self.w()).max(floor), (0.06 * self.h()).max(floor));
-        Box2 { x: (self.x.start - px)..(self.x.end + px), y: (self.y.start - py)..(self.y.end + py) }
+        Box2 {
+            x: (self.x.start - px)..(self.x.end + px),
+            y: (self.y.start - py)..(self.y.end + py),
+        }
     }
 }
 
@@ -966,7 +1225,13 @@ mod tests {
 
     #[test]
     fn hull_of_a_square_with_an_inner_point() {
-        let h = convex_hull(vec![(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 1.0), (0.5, 0.5)]);
+        let h = convex_hull(vec![
+            (0.0, 0.0),
+            (1.0, 0.0),
+            (1.0, 1.0),
+            (0.0, 1.0),
+            (0.5, 0.5),
+        ]);
         assert_eq!(h.len(), 4);
         assert!(inside(&h, (0.5, 0.5)));
         assert!(!inside(&h, (1.5, 0.5)));
@@ -979,9 +1244,18 @@ mod tests {
 
     #[test]
     fn snapshot_times_are_round() {
-        assert_eq!(snapshot_times(0.0, 30.0), vec![0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0]);
-        assert_eq!(snapshot_times(0.0, 11.39), vec![0.0, 2.0, 4.0, 6.0, 8.0, 10.0, 11.39]);
-        let short: Vec<String> = snapshot_times(0.0, 1.0).into_iter().map(style::time).collect();
+        assert_eq!(
+            snapshot_times(0.0, 30.0),
+            vec![0.0, 5.0, 10.0, 15.0, 20.0, 25.0, 30.0]
+        );
+        assert_eq!(
+            snapshot_times(0.0, 11.39),
+            vec![0.0, 2.5, 5.0, 7.5, 10.0, 11.39]
+        );
+        let short: Vec<String> = snapshot_times(0.0, 1.0)
+            .into_iter()
+            .map(style::time)
+            .collect();
         assert_eq!(short, ["0", "0.2", "0.4", "0.6", "0.8", "1"]);
     }
 }
