@@ -1,7 +1,6 @@
 //! The JSON bodies of the `hmas.*` channels, borrowed from the tick they describe so that
 //! writing one costs no copy of the state.
 
-use hmas_model::metrics::TickMetrics;
 use hmas_model::sim::AgentControl;
 use hmas_model::Vec3;
 use serde::ser::SerializeMap;
@@ -67,34 +66,4 @@ pub struct State<'a> {
     pub formation: &'a str,
     pub coupling: &'a str,
     pub agents: Agents<'a>,
-}
-
-/// `hmas.Metrics`: infinite figures (no obstacle, one agent) are written as `null`.
-#[derive(Serialize)]
-pub struct Metrics {
-    pub tick: u64,
-    pub t: f64,
-    pub phi: f64,
-    pub e: f64,
-    pub e_abs: f64,
-    pub min_clearance: Option<f64>,
-    pub min_separation: Option<f64>,
-    pub penetrations: u32,
-}
-
-impl Metrics {
-    /// The message for tick `tick` at `t`.
-    pub fn new(tick: u64, t: f64, m: &TickMetrics) -> Self {
-        let finite = |v: f64| v.is_finite().then_some(v);
-        Metrics {
-            tick,
-            t,
-            phi: m.phi,
-            e: m.e,
-            e_abs: m.e_abs,
-            min_clearance: finite(m.min_clearance),
-            min_separation: finite(m.min_separation),
-            penetrations: m.penetrations,
-        }
-    }
 }

@@ -5,7 +5,7 @@
 use crate::schemas::*;
 use crate::{Error, Result};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
@@ -50,8 +50,9 @@ pub struct StateHead {
     pub t: f64,
 }
 
-/// An `hmas.Metrics` message.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
+/// An `hmas.Metrics` message (written and read): infinite figures (no obstacle, one agent)
+/// are `null`.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct MetricsMsg {
     /// Tick.
     pub tick: u64,
@@ -69,6 +70,23 @@ pub struct MetricsMsg {
     pub min_separation: Option<f64>,
     /// Agent–obstacle pairs in penetration.
     pub penetrations: u32,
+}
+
+impl MetricsMsg {
+    /// The message for tick `tick` at `t`.
+    pub fn new(tick: u64, t: f64, m: &hmas_model::metrics::TickMetrics) -> Self {
+        let finite = |v: f64| v.is_finite().then_some(v);
+        MetricsMsg {
+            tick,
+            t,
+            phi: m.phi,
+            e: m.e,
+            e_abs: m.e_abs,
+            min_clearance: finite(m.min_clearance),
+            min_separation: finite(m.min_separation),
+            penetrations: m.penetrations,
+        }
+    }
 }
 
 /// An `hmas.Event` message.

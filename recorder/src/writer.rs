@@ -4,7 +4,8 @@
 //! closed chunk readable (and `hmas recover` rebuilds the index). The scenario goes first, as
 //! the attachment `scenario.toml` and in the metadata record `hmas`.
 
-use crate::messages::{Agents, Metrics, State};
+use crate::messages::{Agents, State};
+use crate::read::MetricsMsg;
 use crate::scene::Scene;
 use crate::schemas::*;
 use crate::{nanos, Error, Result};
@@ -242,7 +243,11 @@ impl<W: Write + Seek> Recorder<W> {
             self.write(self.ch.state, t_ns, &state)?;
             self.log.last_state = Some((v.k, v.t));
         }
-        self.write(self.ch.metrics, t_ns, &Metrics::new(v.k, v.t, &v.metrics))?;
+        self.write(
+            self.ch.metrics,
+            t_ns,
+            &MetricsMsg::new(v.k, v.t, &v.metrics),
+        )?;
         for e in v.events {
             self.write(self.ch.events, t_ns, e)?;
         }

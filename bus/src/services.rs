@@ -1,0 +1,400 @@
+//! The services of a run (ARCHITECTURE.md, "Services"), opened or created under the run's
+//! iceoryx2 configuration with limits sized from the number of agents N.
+//!
+//! | service name | pattern | payload | from → to |
+//! | --- | --- | --- | --- |
+//! | `state` | pub-sub, slice `[AgentState]` + user header [`StateHeader`] | all N states | plant → agents, coordinator, recorder, observers |
+//! | `control` | pub-sub [`Control`] | one agent's control | each agent → plant, recorder |
+//! | `mode` | pub-sub [`Mode`] | the mode in force from a tick on | coordinator → agents, plant, recorder |
+//! | `events` | pub-sub [`EventFrame`] | what the automaton did | coordinator → recorder, observers |
+//! | `trigger` | request-response [`TriggerRequest`] → [`TriggerReply`] | an event label in, the outcome out | any client → coordinator |
+//! | `state.ready`, `control.ready`, `mode.ready`, `events.ready` | event | wake-ups after a publish | as the service of the same stem |
+//!
+//! The names are plain (the run prefix, not the name, isolates runs), so a foreign client
+//! opens e.g. `"state"` with the run's prefix and root path in its config. Every process of a
+//! run must use the same [`Limits`] (iceoryx2 refuses to open a service whose limits are below
+//! the requested ones, and requires the same overflow behaviour); a foreign client may ask for
+//! less, but must set `enable_safe_overflow` as [`Limits::safe_overflow`] says.
+
+use core::time::Duration;
+
+use iceoryx2::node::Node;
+use iceoryx2::port::{BackpressureAction, BackpressureInfo};
+use iceoryx2::prelude::{AllocationStrategy, ServiceName};
+
+use crate::frames::{
+    AgentState, Control, EventFrame, Mode, StateHeader, TriggerReply, TriggerRequest,
+};
+use crate::run::Run;
+use crate::BusError;
+
+/// The iceoryx2 service variant hmas uses: inter-process, ports used from one thread.
+pub type Service = iceoryx2::service::ipc::Service;
+/// Publishes `state` (the plant).
+pub type StatePublisher = iceoryx2::port::publisher::Publisher<Service, [AgentState], StateHeader>;
+/// Receives `state`.
+pub type StateSubscriber =
+    iceoryx2::port::subscriber::Subscriber<Service, [AgentState], StateHeader>;
+/// A received `state` sample (header via `user_header()`, agents via `payload()`).
+pub type StateSample = iceoryx2::sample::Sample<Service, [AgentState], StateHeader>;
+/// Publishes `control` (an agent).
+pub type ControlPublisher = iceoryx2::port::publisher::Publisher<Service, Control, ()>;
+/// Receives `control`.
+pub type ControlSubscriber = iceoryx2::port::subscriber::Subscriber<Service, Control, ()>;
+/// Publishes `mode` (the coordinator).
+pub type ModePublisher = iceoryx2::port::publisher::Publisher<Service, Mode, ()>;
+/// Receives `mode`.
+pub type ModeSubscriber = iceoryx2::port::subscriber::Subscriber<Service, Mode, ()>;
+/// Publishes `events` (the coordinator).
+pub type EventsPublisher = iceoryx2::port::publisher::Publisher<Service, EventFrame, ()>;
+/// Receives `events`.
+pub type EventsSubscriber = iceoryx2::port::subscriber::Subscriber<Service, EventFrame, ()>;
+/// Answers `trigger` requests (the coordinator).
+pub type TriggerServer =
+    iceoryx2::port::server::Server<Service, TriggerRequest, (), TriggerReply, ()>;
+/// Sends `trigger` requests (CLI, Python, …).
+pub type TriggerClient =
+    iceoryx2::port::client::Client<Service, TriggerRequest, (), TriggerReply, ()>;
+/// Notifies a `*.ready` event.
+pub type Notifier = iceoryx2::port::notifier::Notifier<Service>;
+/// Waits on a `*.ready` event.
+pub type Listener = iceoryx2::port::listener::Listener<Service>;
+
+/// Service names.
+pub mod names {
+    /// The plant's state, slice of N [`AgentState`](crate::frames::AgentState).
+    pub const STATE: &str = "state";
+    /// The agents' controls.
+    pub const CONTROL: &str = "control";
+    /// The coordinator's mode.
+    pub const MODE: &str = "mode";
+    /// The automaton's events.
+    pub const EVENTS: &str = "events";
+    /// External event requests.
+    pub const TRIGGER: &str = "trigger";
+    /// Wake-up after a `state` publish.
+    pub const STATE_READY: &str = "state.ready";
+    /// Wake-up after a `control` publish.
+    pub const CONTROL_READY: &str = "control.ready";
+    /// Wake-up after a `mode` publish.
+    pub const MODE_READY: &str = "mode.ready";
+    /// Wake-up after an `events` publish.
+    pub const EVENTS_READY: &str = "events.ready";
+}
+
+/// The `*.ready` event services.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ready {
+    /// `state.ready`: the plant published a state.
+    State,
+    /// `control.ready`: an agent published its control.
+    Control,
+    /// `mode.ready`: the coordinator published a mode.
+    Mode,
+    /// `events.ready`: the coordinator published an event.
+    Events,
+}
+
+impl Ready {
+    /// The service name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::State => names::STATE_READY,
+            Self::Control => names::CONTROL_READY,
+            Self::Mode => names::MODE_READY,
+            Self::Events => names::EVENTS_READY,
+        }
+    }
+}
+
+/// The service limits of a run, sized from N. Every process of a run must use equal limits.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Limits {
+    /// N, the number of agents (the length of the `state` slice).
+    pub agents: usize,
+    /// Processes beyond the run's own (CLI, Python clients, `hmas event`, …) that may attach
+    /// at once, each with one port per service.
+    pub observers: usize,
+    /// `false` (lockstep): a full subscriber buffer makes the publisher wait, at most
+    /// [`Limits::backpressure_timeout`], then that subscriber misses the sample; `true` (real
+    /// time): the oldest sample in a full buffer is overwritten.
+    pub safe_overflow: bool,
+    /// The bound of the back-pressure wait when `safe_overflow` is off: a subscriber that was
+    /// killed (and whose buffer therefore never drains) cannot block a publisher forever.
+    pub backpressure_timeout: Duration,
+    /// Buffer of a `state` subscriber (the recorder's; agents need 1–2).
+    pub state_buffer: usize,
+    /// Buffer of a `control` subscriber: two ticks of N controls.
+    pub control_buffer: usize,
+    /// Buffer of a `mode` subscriber.
+    pub mode_buffer: usize,
+    /// Buffer of an `events` subscriber.
+    pub events_buffer: usize,
+}
+
+impl Limits {
+    /// Observers allowed by [`Limits::for_agents`].
+    pub const DEFAULT_OBSERVERS: usize = 4;
+
+    /// The lockstep limits for `n` agents.
+    pub fn for_agents(n: usize) -> Self {
+        let n = n.max(1);
+        Self {
+            agents: n,
+            observers: Self::DEFAULT_OBSERVERS,
+            safe_overflow: false,
+            backpressure_timeout: Duration::from_secs(2),
+            state_buffer: 8,
+            control_buffer: 2 * n + 2,
+            mode_buffer: 8,
+            events_buffer: 64,
+        }
+    }
+
+    /// The real-time limits for `n` agents: overflow overwrites instead of waiting.
+    pub fn real_time(n: usize) -> Self {
+        Self {
+            safe_overflow: true,
+            ..Self::for_agents(n)
+        }
+    }
+
+    /// Nodes per service: the agents, plant, coordinator, recorder, the launcher, observers.
+    pub fn max_nodes(&self) -> usize {
+        self.agents + 4 + self.observers
+    }
+
+    /// Ports on the receiving side of a service every run process reads: the N agents,
+    /// plant, coordinator, recorder, and the observers.
+    fn readers(&self) -> usize {
+        self.agents + 3 + self.observers
+    }
+}
+
+/// One process's connection to the bus of a run: its iceoryx2 node and the run's limits.
+/// Ports made from it live on after the `Bus` is dropped only as long as the node does, so
+/// keep the `Bus` for the life of the process.
+pub struct Bus {
+    node: Node<Service>,
+    limits: Limits,
+}
+
+impl core::fmt::Debug for Bus {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Bus")
+            .field("node", self.node.name())
+            .field("limits", &self.limits)
+            .finish()
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, BusError> {
+    ServiceName::new(name).map_err(|e| BusError::ice(format!("service name {name}"), e))
+}
+
+macro_rules! pubsub {
+    ($fn_pub:ident, $fn_sub:ident, $name:expr, $payload:ty, $pubty:ty, $subty:ty,
+     publishers: $np:expr, history: $hist:expr, buffer: $buf:ident) => {
+        /// A publisher of this service (see the module table).
+        pub fn $fn_pub(&self) -> Result<$pubty, BusError> {
+            let l = &self.limits;
+            let bound = l.backpressure_timeout;
+            self.node
+                .service_builder(&service_name($name)?)
+                .publish_subscribe::<$payload>()
+                .max_publishers($np(l))
+                .max_subscribers(l.readers())
+                .max_nodes(l.max_nodes())
+                .history_size($hist)
+                .subscriber_max_buffer_size(l.$buf)
+                .enable_safe_overflow(l.safe_overflow)
+                .open_or_create()
+                .map_err(|e| BusError::ice(format!("open service {}", $name), e))?
+                .publisher_builder()
+                .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
+                .create()
+                .map_err(|e| BusError::ice(format!("publisher {}", $name), e))
+        }
+
+        /// A subscriber of this service, with the buffer of [`Limits`].
+        pub fn $fn_sub(&self) -> Result<$subty, BusError> {
+            let l = &self.limits;
+            self.node
+                .service_builder(&service_name($name)?)
+                .publish_subscribe::<$payload>()
+                .max_publishers($np(l))
+                .max_subscribers(l.readers())
+                .max_nodes(l.max_nodes())
+                .history_size($hist)
+                .subscriber_max_buffer_size(l.$buf)
+                .enable_safe_overflow(l.safe_overflow)
+                .open_or_create()
+                .map_err(|e| BusError::ice(format!("open service {}", $name), e))?
+                .subscriber_builder()
+                .buffer_size(l.$buf)
+                .create()
+                .map_err(|e| BusError::ice(format!("subscriber {}", $name), e))
+        }
+    };
+}
+
+/// Back-pressure: retry for at most `bound`, then drop the sample for that one subscriber.
+fn bounded(info: &BackpressureInfo, bound: Duration) -> BackpressureAction {
+    if info.elapsed_time < bound {
+        BackpressureAction::Retry
+    } else {
+        BackpressureAction::DiscardData
+    }
+}
+
+impl Bus {
+    /// Joins the bus of `run` as the node `name` (e.g. `plant`, `agent-3`).
+    pub fn new(run: &Run, name: &str, limits: Limits) -> Result<Self, BusError> {
+        Ok(Self {
+            node: run.node(name)?,
+            limits,
+        })
+    }
+
+    /// The process's iceoryx2 node.
+    pub fn node(&self) -> &Node<Service> {
+        &self.node
+    }
+
+    /// The run's limits.
+    pub fn limits(&self) -> &Limits {
+        &self.limits
+    }
+
+    /// The `state` publisher (the plant): slices of exactly N agents, preallocated.
+    pub fn state_publisher(&self) -> Result<StatePublisher, BusError> {
+        let l = &self.limits;
+        let bound = l.backpressure_timeout;
+        self.state_service()?
+            .publisher_builder()
+            .initial_max_slice_len(l.agents)
+            .allocation_strategy(AllocationStrategy::Static)
+            .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
+            .create()
+            .map_err(|e| BusError::ice("publisher state", e))
+    }
+
+    /// A `state` subscriber, with a buffer of [`Limits::state_buffer`].
+    pub fn state_subscriber(&self) -> Result<StateSubscriber, BusError> {
+        self.state_service()?
+            .subscriber_builder()
+            .buffer_size(self.limits.state_buffer)
+            .create()
+            .map_err(|e| BusError::ice("subscriber state", e))
+    }
+
+    fn state_service(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+            Service,
+            [AgentState],
+            StateHeader,
+        >,
+        BusError,
+    > {
+        let l = &self.limits;
+        self.node
+            .service_builder(&service_name(names::STATE)?)
+            .publish_subscribe::<[AgentState]>()
+            .user_header::<StateHeader>()
+            .max_publishers(2)
+            .max_subscribers(l.readers())
+            .max_nodes(l.max_nodes())
+            .history_size(1)
+            .subscriber_max_buffer_size(l.state_buffer)
+            .enable_safe_overflow(l.safe_overflow)
+            .open_or_create()
+            .map_err(|e| BusError::ice("open service state", e))
+    }
+
+    pubsub!(control_publisher, control_subscriber, names::CONTROL, Control,
+        ControlPublisher, ControlSubscriber,
+        publishers: |l: &Limits| l.agents + 1, history: 0, buffer: control_buffer);
+    pubsub!(mode_publisher, mode_subscriber, names::MODE, Mode, ModePublisher, ModeSubscriber,
+        publishers: |_: &Limits| 2, history: 1, buffer: mode_buffer);
+    pubsub!(events_publisher, events_subscriber, names::EVENTS, EventFrame,
+        EventsPublisher, EventsSubscriber,
+        publishers: |_: &Limits| 2, history: 0, buffer: events_buffer);
+
+    fn trigger_service(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::request_response::PortFactory<
+            Service,
+            TriggerRequest,
+            (),
+            TriggerReply,
+            (),
+        >,
+        BusError,
+    > {
+        let l = &self.limits;
+        self.node
+            .service_builder(&service_name(names::TRIGGER)?)
+            .request_response::<TriggerRequest, TriggerReply>()
+            .max_servers(2)
+            .max_clients(l.observers + 4)
+            .max_nodes(l.max_nodes())
+            .max_active_requests_per_client(4)
+            .max_response_buffer_size(4)
+            .open_or_create()
+            .map_err(|e| BusError::ice("open service trigger", e))
+    }
+
+    /// The `trigger` server (the coordinator).
+    pub fn trigger_server(&self) -> Result<TriggerServer, BusError> {
+        self.trigger_service()?
+            .server_builder()
+            .create()
+            .map_err(|e| BusError::ice("server trigger", e))
+    }
+
+    /// A `trigger` client.
+    pub fn trigger_client(&self) -> Result<TriggerClient, BusError> {
+        self.trigger_service()?
+            .client_builder()
+            .create()
+            .map_err(|e| BusError::ice("client trigger", e))
+    }
+
+    fn ready_service(
+        &self,
+        r: Ready,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<Service>, BusError> {
+        let l = &self.limits;
+        let notifiers = match r {
+            Ready::Control => l.agents + 1,
+            _ => 2,
+        };
+        self.node
+            .service_builder(&service_name(r.name())?)
+            .event()
+            .max_notifiers(notifiers)
+            .max_listeners(l.readers())
+            .max_nodes(l.max_nodes())
+            .open_or_create()
+            .map_err(|e| BusError::ice(format!("open service {}", r.name()), e))
+    }
+
+    /// A notifier of the event `r`.
+    pub fn notifier(&self, r: Ready) -> Result<Notifier, BusError> {
+        self.ready_service(r)?
+            .notifier_builder()
+            .create()
+            .map_err(|e| BusError::ice(format!("notifier {}", r.name()), e))
+    }
+
+    /// A listener of the event `r`.
+    pub fn listener(&self, r: Ready) -> Result<Listener, BusError> {
+        self.ready_service(r)?
+            .listener_builder()
+            .create()
+            .map_err(|e| BusError::ice(format!("listener {}", r.name()), e))
+    }
+}

@@ -1,0 +1,188 @@
+//! Real processes on the bus: a ping-pong of 1000 round trips between this test and a child
+//! process, and the cleanup of a run whose process was SIGKILLed.
+//!
+//! The child roles are tests of this same binary that do nothing unless an environment
+//! variable names their job; the parent starts `current_exe() --exact <role> --nocapture`
+//! with that variable set. No timing is asserted; timeouts are generous.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use hmas_bus::pingpong::{self, Settings};
+use hmas_bus::run::{cleanup_stale, Run, SHM_DIR};
+use hmas_bus::services::{Bus, Limits, Ready};
+use hmas_bus::wait::WaitStrategy;
+
+const ROLE: &str = "HMAS_BUS_TEST_ROLE";
+const RUN: &str = "HMAS_BUS_TEST_RUN";
+const BASE: &str = "HMAS_BUS_TEST_BASE";
+const WAIT: &str = "HMAS_BUS_TEST_WAIT";
+
+fn base(tag: &str) -> PathBuf {
+    std::env::temp_dir().join(format!("hmas-bus-test-{tag}-{}", std::process::id()))
+}
+
+fn child(role: &str) -> Command {
+    let mut c = Command::new(std::env::current_exe().unwrap());
+    c.args(["--exact", role, "--nocapture", "--test-threads", "1"]);
+    c.env(ROLE, role);
+    c
+}
+
+fn files_under(dir: &Path) -> Vec<PathBuf> {
+    let mut out = Vec::new();
+    if let Ok(rd) = std::fs::read_dir(dir) {
+        for e in rd.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                out.extend(files_under(&p));
+            } else {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+fn shm_with(prefix: &str) -> Vec<String> {
+    std::fs::read_dir(SHM_DIR)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(prefix))
+        .collect()
+}
+
+/// The pong role (a no-op unless started by [`ping_pong_between_processes`]).
+#[test]
+fn role_pong() {
+    if std::env::var(ROLE).as_deref() != Ok("role_pong") {
+        return;
+    }
+    let base = PathBuf::from(std::env::var(BASE).unwrap());
+    let run = Run::join(&base, &std::env::var(RUN).unwrap()).unwrap();
+    let settings = Settings {
+        wait: std::env::var(WAIT).unwrap().parse().unwrap(),
+        timeout: Duration::from_secs(60),
+        ..Settings::default()
+    };
+    pingpong::pong(&run, &settings).unwrap();
+}
+
+#[test]
+fn ping_pong_between_processes() {
+    let base = base("pingpong");
+    cleanup_stale(&base).unwrap();
+    for wait in [
+        WaitStrategy::Block,
+        WaitStrategy::SpinThenBlock { spins: 100 },
+        WaitStrategy::Yield,
+    ] {
+        let run = Run::create(&base).unwrap();
+        let prefix = run.prefix();
+        let mut pong = child("role_pong")
+            .env(RUN, run.id())
+            .env(BASE, &base)
+            .env(WAIT, wait.to_string())
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+        let settings = Settings {
+            rounds: 1000,
+            warmup: 10,
+            wait,
+            timeout: Duration::from_secs(60),
+        };
+        let stats = pingpong::ping(&run, &settings);
+        let status = pong.wait().unwrap();
+        let stats = stats.unwrap();
+        assert!(status.success(), "pong: {status}");
+        assert_eq!(stats.n, 1000);
+        eprintln!("{wait}: {stats}");
+        // Every node of the run is gone: iceoryx2 removed its files, in /dev/shm (but for its
+        // persistent per-prefix node counter `…_node.0_10_0.global_mgmt`) and under the root
+        // path (only the run's owner file is left there).
+        let shm: Vec<_> = shm_with(&prefix)
+            .into_iter()
+            .filter(|n| !n.ends_with(".global_mgmt"))
+            .collect();
+        assert_eq!(shm, Vec::<String>::new(), "{wait}");
+        let left: Vec<_> = files_under(run.root())
+            .into_iter()
+            .filter(|p| p.file_name().unwrap() != "owner")
+            .collect();
+        assert_eq!(left, Vec::<PathBuf>::new(), "{wait}");
+        let root = run.root().to_owned();
+        drop(run);
+        assert!(!root.exists());
+        assert_eq!(shm_with(&prefix), Vec::<String>::new(), "{wait}");
+    }
+    let _ = std::fs::remove_dir_all(&base);
+}
+
+/// A process that creates a run with every service, reports, then waits to be killed (a no-op
+/// unless started by [`cleanup_removes_a_killed_run`]).
+#[test]
+fn role_victim() {
+    if std::env::var(ROLE).as_deref() != Ok("role_victim") {
+        return;
+    }
+    let base = PathBuf::from(std::env::var(BASE).unwrap());
+    let run = Run::create(&base).unwrap();
+    let bus = Bus::new(&run, "victim", Limits::for_agents(3)).unwrap();
+    let _ports = (
+        bus.state_publisher().unwrap(),
+        bus.state_subscriber().unwrap(),
+        bus.control_publisher().unwrap(),
+        bus.control_subscriber().unwrap(),
+        bus.mode_publisher().unwrap(),
+        bus.mode_subscriber().unwrap(),
+        bus.events_publisher().unwrap(),
+        bus.events_subscriber().unwrap(),
+        bus.trigger_server().unwrap(),
+        bus.trigger_client().unwrap(),
+        bus.notifier(Ready::State).unwrap(),
+        bus.listener(Ready::Control).unwrap(),
+    );
+    println!("RUN {}", run.id());
+    std::thread::sleep(Duration::from_secs(120));
+}
+
+#[test]
+fn cleanup_removes_a_killed_run() {
+    let base = base("cleanup");
+    let mut victim = child("role_victim")
+        .env(BASE, &base)
+        .stdout(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut id = None;
+    for line in BufReader::new(victim.stdout.take().unwrap()).lines() {
+        // libtest may print `test role_victim ... ` ahead of the line.
+        let line = line.unwrap();
+        if let Some(at) = line.find("RUN ") {
+            id = Some(line[at + 4..].trim().to_owned());
+            break;
+        }
+    }
+    let id = id.expect("the victim reports its run");
+    let prefix = format!("hmas_{id}_");
+    // While the victim lives, cleanup leaves its run alone.
+    let report = cleanup_stale(&base).unwrap();
+    assert!(report.runs.is_empty(), "{report:?}");
+    assert!(!shm_with(&prefix).is_empty());
+    victim.kill().unwrap(); // SIGKILL: no destructor runs
+    victim.wait().unwrap();
+    assert!(
+        !shm_with(&prefix).is_empty(),
+        "a killed run leaves shared memory"
+    );
+    let report = cleanup_stale(&base).unwrap();
+    assert_eq!(report.runs, vec![id.clone()]);
+    assert!(report.dead_nodes >= 1, "{report:?}");
+    assert_eq!(shm_with(&prefix), Vec::<String>::new());
+    assert!(!base.join(&id).exists());
+    let _ = std::fs::remove_dir_all(&base);
+}
