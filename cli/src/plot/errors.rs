@@ -299,14 +299,7 @@ impl Figure for Errors {
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
-        root.fill(&WHITE)?;
-        let (w, _) = root.dim_in_pixel();
-        let (top, rest) = root.split_vertically(TITLE_H);
-        top.draw(&Text::new(
-            self.title.clone(),
-            (w as i32 / 2, 14),
-            style::bold(style::TITLE).pos(Pos::new(HPos::Center, VPos::Top)),
-        ))?;
+        let rest = style::titled(root, &self.title, TITLE_H)?;
         let (full, rest) = rest.split_vertically(PANEL_H);
         let (zoom, rest) = rest.split_vertically(PANEL_H);
         let (phi, notes) = rest.split_vertically(PANEL_H);

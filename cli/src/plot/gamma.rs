@@ -6,7 +6,6 @@ use super::{DrawResult, Figure};
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
-use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::ops::Range;
 
 const PANEL_W: u32 = 760;
@@ -250,14 +249,7 @@ impl Figure for Gamma {
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
-        root.fill(&WHITE)?;
-        let (w, _) = root.dim_in_pixel();
-        let (top, rest) = root.split_vertically(TITLE_H);
-        top.draw(&Text::new(
-            self.title.clone(),
-            (w as i32 / 2, 14),
-            style::bold(style::TITLE).pos(Pos::new(HPos::Center, VPos::Top)),
-        ))?;
+        let rest = style::titled(root, &self.title, TITLE_H)?;
         let (body, notes) = rest.split_vertically(PANEL_H);
         let (left, right) = body.split_horizontally(PANEL_W);
         // Legends where they hide no line; else both at the top, with the range raised.

@@ -1,8 +1,10 @@
 //! What the figures share: the embedded font, colours, text sizes, number formats and the choice
 //! of a legend corner.
 
+use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::register_font;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 
 /// The font family every text uses (registered with the embedded DejaVu Sans).
 pub const FAMILY: &str = "sans-serif";
@@ -320,4 +322,22 @@ pub fn log_ticks(v: &f64) -> String {
         let s = format!("{v:.1e}");
         s.replace("e0", "")
     }
+}
+
+/// Clears `root` to white, writes `title` centred in a band `height` pixels high at its top,
+/// and returns the area below the band.
+pub fn titled<DB: DrawingBackend>(
+    root: &DrawingArea<DB, Shift>,
+    title: &str,
+    height: u32,
+) -> Result<DrawingArea<DB, Shift>, DrawingAreaErrorKind<DB::ErrorType>> {
+    root.fill(&WHITE)?;
+    let (w, _) = root.dim_in_pixel();
+    let (top, rest) = root.split_vertically(height);
+    top.draw(&Text::new(
+        title.to_string(),
+        (w as i32 / 2, 14),
+        bold(TITLE).pos(Pos::new(HPos::Center, VPos::Top)),
+    ))?;
+    Ok(rest)
 }

@@ -850,14 +850,8 @@ impl Figure for Trajectories {
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
-        root.fill(&WHITE)?;
         let (w, h) = root.dim_in_pixel();
-        let (top, rest) = root.split_vertically(TITLE_H);
-        top.draw(&Text::new(
-            self.title.clone(),
-            (w as i32 / 2, 14),
-            style::bold(style::TITLE).pos(Pos::new(HPos::Center, VPos::Top)),
-        ))?;
+        let rest = style::titled(root, &self.title, TITLE_H)?;
         let notes_h = NOTE_H * self.notes.len() as u32 + 8;
         let (body, notes) = rest.split_vertically(h - TITLE_H - notes_h);
         // Centre the panels (and a legend beside them) under a wider title.
