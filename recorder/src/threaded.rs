@@ -1,7 +1,9 @@
-//! A recorder on its own thread: the run hands each tick over a bounded crossbeam channel and
-//! goes on; serialising and compressing happen on the other core. When the writer falls
-//! behind, the channel fills and the run waits (bounded back-pressure: nothing is dropped).
-//! Spent snapshots come back through a second channel, so no tick allocates once warm.
+//! A recorder on its own thread: the run hands ticks over a bounded crossbeam channel in
+//! batches and goes on; serialising and compressing happen on the other core. Batches, because
+//! a cross-core wake-up costs tens of µs on this machine (ARCHITECTURE.md): handing over every
+//! tick alone made the pair slower than one thread. When the writer falls behind, the channel
+//! fills and the run waits (bounded back-pressure: nothing is dropped). Spent batches come back
+//! through a second channel, so no tick allocates once warm.
 
 use crate::writer::{Recorder, Written};
 use crate::{Error, Result};
@@ -62,44 +64,68 @@ impl Snapshot {
     }
 }
 
+/// Ticks handed over at once.
+const BATCH: usize = 256;
+
+/// A batch: snapshots, of which the first `.1` are in use (the rest wait to be reused).
+type Batch = (Vec<Snapshot>, usize);
+
 /// A [`Recorder`] running on a background thread.
 pub struct Background {
-    to_writer: Option<Sender<Snapshot>>,
-    spent: Receiver<Snapshot>,
+    to_writer: Option<Sender<Batch>>,
+    spent: Receiver<Batch>,
+    filling: Batch,
     writer: Option<JoinHandle<Result<Written>>>,
     path: String,
 }
 
 impl Background {
-    /// Moves `rec` onto a thread; at most `depth` ticks wait in between.
+    /// Moves `rec` onto a thread; at most about `depth` ticks wait in between.
     pub fn spawn<W: Write + Seek + Send + 'static>(mut rec: Recorder<W>, depth: usize) -> Self {
         let path = rec.path().to_string();
-        let (to_writer, ticks) = bounded::<Snapshot>(depth);
-        let (give_back, spent) = bounded::<Snapshot>(depth + 2);
+        let batches = depth.div_ceil(BATCH).max(1);
+        let (to_writer, ticks) = bounded::<Batch>(batches);
+        let (give_back, spent) = bounded::<Batch>(batches + 2);
         let writer = std::thread::spawn(move || {
-            for snap in ticks {
-                rec.tick(&snap.view())?;
-                let _ = give_back.try_send(snap);
+            for (snaps, used) in ticks {
+                for snap in &snaps[..used] {
+                    rec.tick(&snap.view())?;
+                }
+                let _ = give_back.try_send((snaps, 0));
             }
             rec.finish()
         });
+        let filling = (Vec::with_capacity(BATCH), 0);
         Background {
             to_writer: Some(to_writer),
             spent,
+            filling,
             writer: Some(writer),
             path,
         }
     }
 
-    /// Hands tick `v` to the writer, waiting while `depth` ticks are already queued.
+    /// Queues tick `v` for the writer; hands over a full batch, waiting while the queue is full.
     pub fn tick(&mut self, v: &TickView) -> Result<()> {
-        let snap = match self.spent.try_recv() {
-            Ok(mut s) => {
-                s.fill(v);
-                s
-            }
-            Err(_) => Snapshot::of(v),
-        };
+        let (snaps, used) = &mut self.filling;
+        match snaps.get_mut(*used) {
+            Some(s) => s.fill(v),
+            None => snaps.push(Snapshot::of(v)),
+        }
+        *used += 1;
+        if *used == BATCH {
+            self.hand_over()?;
+        }
+        Ok(())
+    }
+
+    /// Sends the batch being filled and starts another (a spent one when there is one).
+    fn hand_over(&mut self) -> Result<()> {
+        let next = self
+            .spent
+            .try_recv()
+            .unwrap_or_else(|_| (Vec::with_capacity(BATCH), 0));
+        let full = std::mem::replace(&mut self.filling, next);
         let stopped = || Error::Invalid {
             path: self.path.clone(),
             why: "the writer thread stopped".into(),
@@ -107,20 +133,24 @@ impl Background {
         self.to_writer
             .as_ref()
             .ok_or_else(stopped)?
-            .send(snap)
+            .send(full)
             .map_err(|_| stopped())
     }
 
-    /// Waits for the writer to drain the queue and finish the file.
+    /// Hands over what is left, waits for the writer to drain the queue and finish the file.
     pub fn finish(mut self) -> Result<Written> {
+        if self.filling.1 > 0 {
+            self.hand_over()?;
+        }
         drop(self.to_writer.take());
+        let path = self.path.clone();
         let handle = self.writer.take().ok_or_else(|| Error::Invalid {
-            path: self.path.clone(),
+            path: path.clone(),
             why: "finished twice".into(),
         })?;
         handle.join().unwrap_or_else(|_| {
             Err(Error::Invalid {
-                path: self.path.clone(),
+                path,
                 why: "the writer thread panicked".into(),
             })
         })
