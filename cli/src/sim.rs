@@ -33,6 +33,16 @@ pub fn run(path: &Path, json: bool, out: Option<&Path>, record_every: u64) -> Re
             } else {
                 print_summary(&summary, model.dim);
             }
+            if let Some(k) = summary.diverged_at {
+                anyhow::bail!(
+                    "{}: the state would leave the finite numbers at tick {k} (t = {} s); the run \
+                     stopped at tick {}: the scenario diverges (an unstable path `A` over a long \
+                     `duration`?)",
+                    path.display(),
+                    model.time(k),
+                    summary.ticks
+                );
+            }
             Ok(code)
         }
         Input::Sweep {

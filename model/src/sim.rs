@@ -320,6 +320,7 @@ pub struct Simulation<'m> {
     external: Vec<String>,
     totals: RunTotals,
     events: Vec<EventRecord>,
+    diverged: Option<u64>,
 }
 
 impl<'m> Simulation<'m> {
@@ -337,6 +338,7 @@ impl<'m> Simulation<'m> {
             external: Vec::new(),
             totals: RunTotals::new(m0.phi, model.agents()),
             events: Vec::new(),
+            diverged: None,
         }
     }
 
@@ -350,14 +352,25 @@ impl<'m> Simulation<'m> {
         self.k
     }
 
-    /// Whether every tick of the horizon has run.
+    /// Whether every tick of the horizon has run, or the state has diverged.
     pub fn done(&self) -> bool {
-        self.k >= self.model.ticks
+        self.k >= self.model.ticks || self.diverged.is_some()
+    }
+
+    /// The first tick whose state would not be finite (the run stopped at the tick before),
+    /// if the scenario diverged — an unstable path `A`, say, over a long horizon.
+    pub fn diverged(&self) -> Option<u64> {
+        self.diverged
     }
 
     /// Runs tick k (controls, coordinator, plant), showing it to `observe`, and moves to k+1.
     /// At the horizon it shows the final state (with the controls it would get) and stops.
+    /// A state that would leave the finite numbers is never taken: the run stops at tick k
+    /// and [`Simulation::diverged`] says so.
     pub fn advance(&mut self, observe: &mut impl FnMut(&TickView)) {
+        if self.diverged.is_some() {
+            return;
+        }
         let m = self.model;
         let (k, t) = (self.k, m.time(self.k));
         let metrics = tick_metrics(m, &m.formations[self.mode.formation], &self.x, t);
@@ -404,6 +417,10 @@ impl<'m> Simulation<'m> {
         });
         self.events.extend(step.records);
         self.mode = step.next;
+        if self.next.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+            self.diverged = Some(k + 1);
+            return;
+        }
         std::mem::swap(&mut self.x, &mut self.next);
         self.k += 1;
     }
@@ -435,6 +452,7 @@ impl<'m> Simulation<'m> {
             penetrations: self.totals.penetrations,
             phi_bar: self.totals.phi_bar,
             events: self.events.clone(),
+            diverged_at: self.diverged,
         }
     }
 }
@@ -462,4 +480,6 @@ pub struct Summary {
     pub phi_bar: f64,
     /// Every event, with its tick and outcome.
     pub events: Vec<EventRecord>,
+    /// The first tick whose state would not have been finite, if the run diverged.
+    pub diverged_at: Option<u64>,
 }

@@ -133,3 +133,25 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn a_diverging_scenario_stops_at_its_last_finite_state() {
+    // (38)'s A has the eigenvalue +0.1: over 8000 s, y grows like e^{800} and overflows.
+    let long = FIG3
+        .replace("duration = 30.0", "duration = 8000.0")
+        .replace("dt = 0.001", "dt = 0.002");
+    let m = Model::load(&long, "long").unwrap();
+    let mut last_seen = 0;
+    let s = Simulation::new(&m).run(|t| {
+        assert!(
+            t.x.iter().all(|p| p.iter().all(|c| c.is_finite())),
+            "tick {} is finite",
+            t.k
+        );
+        last_seen = t.k;
+    });
+    let k = s.diverged_at.expect("the run diverges");
+    assert!(k < m.ticks && k > 1_000_000, "diverged at {k}");
+    assert_eq!(s.ticks, k - 1);
+    assert_eq!(last_seen, k - 1);
+}
