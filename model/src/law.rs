@@ -159,4 +159,29 @@ mod tests {
         let s = Law::new(0.1, 0.31, 5.0, 0.3).constraint_violation();
         assert!(s.is_some());
     }
+
+    /// The shortcuts of `phi` (an underflowing `exp` skipped, a negligible `e^{−r}` dropped)
+    /// change no bit: against the plain two-`exp` formula with the same constants, over
+    /// s from 1e-9 to 1e6 (log-spaced), for the paper's law and others.
+    #[test]
+    fn phi_shortcuts_are_bit_exact() {
+        let laws = [
+            Law::paper(),
+            Law::new(8.1, 1.0, 0.69, 0.3),
+            Law::new(2.0, 0.5, 0.4, 0.49),
+            Law::new(30.0, 3.0, 5.0, 0.1),
+        ];
+        for law in &laws {
+            for k in 0..200_000 {
+                let s = 1e-9 * 10f64.powf(15.0 * k as f64 / 200_000.0);
+                let (ea, er) = ((-(s * law.inv_la2)).exp(), (-(s * law.inv_lr2)).exp());
+                let plain = law.k_a * ea - law.k_r * er + law.k_c * (ea * er);
+                assert_eq!(
+                    law.phi(s).to_bits(),
+                    plain.to_bits(),
+                    "s = {s:e}, law {law:?}"
+                );
+            }
+        }
+    }
 }

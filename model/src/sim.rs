@@ -49,7 +49,7 @@ struct PairTerms {
 /// Partners are taken this many at a time: first the ‖e_ij‖² of the whole chunk, then every
 /// φ (the `exp` calls, with next to nothing live across them), then the terms. Only when
 /// each operation runs changes, not the operation, its operands or the order of the sums.
-const CHUNK: usize = 32;
+const CHUNK: usize = 128;
 
 /// Room for one chunk: the partners that interact, and ‖e_ij‖², then φ_ij, of each.
 struct Chunk {
