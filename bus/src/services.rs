@@ -197,19 +197,8 @@ macro_rules! pubsub {
      publishers: $np:expr, history: $hist:expr, buffer: $buf:ident) => {
         /// A publisher of this service (see the module table).
         pub fn $fn_pub(&self) -> Result<$pubty, BusError> {
-            let l = &self.limits;
-            let bound = l.backpressure_timeout;
-            self.node
-                .service_builder(&service_name($name)?)
-                .publish_subscribe::<$payload>()
-                .max_publishers($np(l))
-                .max_subscribers(l.readers())
-                .max_nodes(l.max_nodes())
-                .history_size($hist)
-                .subscriber_max_buffer_size(l.$buf)
-                .enable_safe_overflow(l.safe_overflow)
-                .open_or_create()
-                .map_err(|e| BusError::ice(format!("open service {}", $name), e))?
+            let bound = self.limits.backpressure_timeout;
+            self.pubsub_service::<$payload>($name, $np(&self.limits), $hist, self.limits.$buf)?
                 .publisher_builder()
                 .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
                 .create()
@@ -218,20 +207,10 @@ macro_rules! pubsub {
 
         /// A subscriber of this service, with the buffer of [`Limits`].
         pub fn $fn_sub(&self) -> Result<$subty, BusError> {
-            let l = &self.limits;
-            self.node
-                .service_builder(&service_name($name)?)
-                .publish_subscribe::<$payload>()
-                .max_publishers($np(l))
-                .max_subscribers(l.readers())
-                .max_nodes(l.max_nodes())
-                .history_size($hist)
-                .subscriber_max_buffer_size(l.$buf)
-                .enable_safe_overflow(l.safe_overflow)
-                .open_or_create()
-                .map_err(|e| BusError::ice(format!("open service {}", $name), e))?
+            let buffer = self.limits.$buf;
+            self.pubsub_service::<$payload>($name, $np(&self.limits), $hist, buffer)?
                 .subscriber_builder()
-                .buffer_size(l.$buf)
+                .buffer_size(buffer)
                 .create()
                 .map_err(|e| BusError::ice(format!("subscriber {}", $name), e))
         }
@@ -286,6 +265,32 @@ impl Bus {
             .buffer_size(self.limits.state_buffer)
             .create()
             .map_err(|e| BusError::ice("subscriber state", e))
+    }
+
+    /// Opens (or creates) the publish-subscribe service `name` with payload `T` and the run's
+    /// limits; every process of a run must ask for the same ones.
+    fn pubsub_service<T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
+        &self,
+        name: &str,
+        publishers: usize,
+        history: usize,
+        buffer: usize,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>,
+        BusError,
+    > {
+        let l = &self.limits;
+        self.node
+            .service_builder(&service_name(name)?)
+            .publish_subscribe::<T>()
+            .max_publishers(publishers)
+            .max_subscribers(l.readers())
+            .max_nodes(l.max_nodes())
+            .history_size(history)
+            .subscriber_max_buffer_size(buffer)
+            .enable_safe_overflow(l.safe_overflow)
+            .open_or_create()
+            .map_err(|e| BusError::ice(format!("open service {name}"), e))
     }
 
     fn state_service(
