@@ -276,13 +276,6 @@ impl Figure for Gamma {
             self.panel(&left, y.clone(), &y, true, left_at)?;
             self.panel(&right, y.clone(), &y, false, right_at)?;
         }
-        for (k, note) in self.notes.iter().enumerate() {
-            notes.draw(&Text::new(
-                note.clone(),
-                (MARGIN as i32 + 8, k as i32 * NOTE_H as i32 + 4),
-                style::font(style::NOTE).color(&DARK),
-            ))?;
-        }
-        Ok(())
+        style::notes(&notes, &self.notes, (MARGIN, 4, NOTE_H))
     }
 }

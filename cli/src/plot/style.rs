@@ -341,3 +341,20 @@ pub fn titled<DB: DrawingBackend>(
     ))?;
     Ok(rest)
 }
+
+/// Writes `notes` one per line into `area`, starting `left` pixels in and `top` pixels down,
+/// `line` pixels apart.
+pub fn notes<DB: DrawingBackend>(
+    area: &DrawingArea<DB, Shift>,
+    notes: &[String],
+    (left, top, line): (u32, i32, u32),
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    for (k, note) in notes.iter().enumerate() {
+        area.draw(&Text::new(
+            note.clone(),
+            (left as i32 + 8, k as i32 * line as i32 + top),
+            font(NOTE).color(&DARK),
+        ))?;
+    }
+    Ok(())
+}

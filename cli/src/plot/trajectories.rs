@@ -879,14 +879,7 @@ impl Figure for Trajectories {
         if let Some(at) = at {
             self.draw_legend(root, at)?;
         }
-        for (k, note) in self.notes.iter().enumerate() {
-            notes.draw(&Text::new(
-                note.clone(),
-                (MARGIN as i32 + 8, k as i32 * NOTE_H as i32 + 2),
-                style::font(style::NOTE).color(&DARK),
-            ))?;
-        }
-        Ok(())
+        style::notes(&notes, &self.notes, (MARGIN, 2, NOTE_H))
     }
 }
 
