@@ -24,6 +24,7 @@
 //!     def type_name(): return "hmas_Control"
 //! ```
 
+use bytemuck::{Pod, Zeroable};
 use hmas_model::automaton::{Cause, Outcome};
 use hmas_model::sim::AgentControl;
 use hmas_model::Vec3;
@@ -71,7 +72,7 @@ fn vec3(v: &Vec3) -> [f64; 3] {
 /// | offset | size | field | type |
 /// | --- | --- | --- | --- |
 /// | 0 | 24 | `x` | `f64[3]` |
-#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend, Pod, Zeroable)]
 #[type_name("hmas_AgentState")]
 #[repr(C)]
 pub struct AgentState {
@@ -91,10 +92,32 @@ impl AgentState {
     }
 }
 
+/// The agents' states as the model's vectors, in place: zero-copy on a received sample (an
+/// [`AgentState`] and a [`Vec3`] are both three `f64`s, `repr(C)`).
+pub fn positions(states: &[AgentState]) -> &[Vec3] {
+    bytemuck::cast_slice(states)
+}
+
+/// [`positions`], writable: the plant integrates straight into a loaned sample.
+pub fn positions_mut(states: &mut [AgentState]) -> &mut [Vec3] {
+    bytemuck::cast_slice_mut(states)
+}
+
+/// [`StateHeader::status`]: a state of a running run, to be acted on.
+pub const STATUS_RUNNING: u32 = 0;
+/// [`StateHeader::status`]: the run is over (the horizon was reached, the state diverged, or
+/// the plant was asked to stop); the slice repeats the last state and nobody acts on it. The
+/// tick is the one after the last tick run.
+pub const STATUS_STOPPED: u32 = 1;
+
 /// The user header of every `state` sample; the payload is the slice of the N agents'
 /// [`AgentState`]s.
 ///
-/// Type name `hmas_StateHeader`. Layout (size 56, align 8):
+/// Mode(k) rides in the header: the plant publishes State(k) only once it holds Mode(k), so
+/// an agent wakes once per tick, for the state, rather than twice. The plant's figures of the
+/// previous tick ride along too, for the recorder's `/hmas/latency` channel.
+///
+/// Type name `hmas_StateHeader`. Layout (size 80, align 8):
 ///
 /// | offset | size | field | type |
 /// | --- | --- | --- | --- |
@@ -102,7 +125,12 @@ impl AgentState {
 /// | 8 | 8 | `t` | `f64` |
 /// | 16 | 4 | `formation` | `u32` |
 /// | 20 | 4 | `coupling` | `u32` |
-/// | 24 | 32 | `scenario_hash` | `u8[32]` |
+/// | 24 | 4 | `status` | `u32` ([`STATUS_RUNNING`], [`STATUS_STOPPED`]) |
+/// | 28 | 4 | `missed` | `u32` |
+/// | 32 | 4 | `rejected` | `u32` |
+/// | 36 | 4 | `_pad` | `u32` (zero) |
+/// | 40 | 8 | `loop_ns` | `u64` |
+/// | 48 | 32 | `scenario_hash` | `u8[32]` |
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("hmas_StateHeader")]
 #[repr(C)]
@@ -115,9 +143,29 @@ pub struct StateHeader {
     pub formation: u32,
     /// The index of the coupling in force at tick k (scenario order, 0-based).
     pub coupling: u32,
-    /// The hash of the scenario the run executes; a process that was started with another
+    /// [`STATUS_RUNNING`] or [`STATUS_STOPPED`].
+    pub status: u32,
+    /// Controls the plant replaced by the agent's previous one so far (real time: missed the
+    /// deadline; both modes: rejected).
+    pub missed: u32,
+    /// Controls the plant rejected so far: not finite, for another tick, or from an agent
+    /// index ≥ N.
+    pub rejected: u32,
+    /// Padding, always zero.
+    pub _pad: u32,
+    /// The loop time of tick k − 1 in ns: State(k − 1) published → every Control(k − 1)
+    /// held (0 at tick 0).
+    pub loop_ns: u64,
+    /// The SHA-256 of the scenario text the run executes; a process started with another
     /// scenario refuses the state.
     pub scenario_hash: [u8; 32],
+}
+
+impl StateHeader {
+    /// Whether the run is over ([`STATUS_STOPPED`]).
+    pub fn stopped(&self) -> bool {
+        self.status == STATUS_STOPPED
+    }
 }
 
 /// One agent's control for one tick, the payload of the `control` service; the wire form of
@@ -462,12 +510,17 @@ impl TriggerReply {
 const _: () = {
     use core::mem::{align_of, offset_of, size_of};
     assert!(size_of::<AgentState>() == 24 && align_of::<AgentState>() == 8);
-    assert!(size_of::<StateHeader>() == 56 && align_of::<StateHeader>() == 8);
+    assert!(size_of::<StateHeader>() == 80 && align_of::<StateHeader>() == 8);
     assert!(offset_of!(StateHeader, tick) == 0);
     assert!(offset_of!(StateHeader, t) == 8);
     assert!(offset_of!(StateHeader, formation) == 16);
     assert!(offset_of!(StateHeader, coupling) == 20);
-    assert!(offset_of!(StateHeader, scenario_hash) == 24);
+    assert!(offset_of!(StateHeader, status) == 24);
+    assert!(offset_of!(StateHeader, missed) == 28);
+    assert!(offset_of!(StateHeader, rejected) == 32);
+    assert!(offset_of!(StateHeader, _pad) == 36);
+    assert!(offset_of!(StateHeader, loop_ns) == 40);
+    assert!(offset_of!(StateHeader, scenario_hash) == 48);
     assert!(size_of::<Control>() == 96 && align_of::<Control>() == 8);
     assert!(offset_of!(Control, tick) == 0);
     assert!(offset_of!(Control, agent) == 8);
@@ -549,7 +602,7 @@ mod tests {
             size_of::<EventFrame>()
         );
         assert_eq!(8 + 4 + 1 + 3 + 192, size_of::<TriggerReply>());
-        assert_eq!(8 + 8 + 4 + 4 + 32, size_of::<StateHeader>());
+        assert_eq!(8 + 8 + 4 * 6 + 8 + 32, size_of::<StateHeader>());
         assert_eq!(64 + 4, size_of::<TriggerRequest>());
     }
 

@@ -6,7 +6,8 @@
 //! * [`run`] — a run id, the run's own iceoryx2 prefix and root path, cleanup of dead runs;
 //! * [`services`] — the services of ARCHITECTURE.md, with limits sized from N;
 //! * [`wait`] — the `--wait block|spin-then-block|yield|spin` strategies;
-//! * [`pingpong`] — a two-process round trip, the floor of the loop latency.
+//! * [`pingpong`] — a two-process round trip, the floor of the loop latency;
+//! * [`process`] — what every run process shares: arguments, scenario, exit codes.
 //!
 //! A typical process:
 //!
@@ -20,6 +21,7 @@
 
 pub mod frames;
 pub mod pingpong;
+pub mod process;
 pub mod run;
 pub mod services;
 pub mod wait;
@@ -61,6 +63,9 @@ pub enum BusError {
     /// A wait ran out of time: the peer is dead or stuck.
     #[error("timed out after {0:?} waiting for {1}")]
     Timeout(std::time::Duration, &'static str),
+    /// The run's processes did not all come up.
+    #[error("the run did not start: {0}")]
+    Startup(String),
     /// SIGINT or SIGTERM arrived while waiting.
     #[error("interrupted by a termination request")]
     Interrupted,

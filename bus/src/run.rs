@@ -39,7 +39,9 @@ use std::path::{Path, PathBuf};
 
 use iceoryx2::config::Config;
 use iceoryx2::node::{Node, NodeBuilder, NodeState};
-use iceoryx2::prelude::{ipc, CallbackProgression, FileName, NodeName, SemanticString};
+use iceoryx2::prelude::{
+    ipc, CallbackProgression, FileName, NodeName, SemanticString, SignalHandlingMode,
+};
 
 use crate::BusError;
 
@@ -150,6 +152,8 @@ impl Run {
         NodeBuilder::new()
             .name(&node_name)
             .config(&self.config)
+            // SIGINT/SIGTERM are ours: see `wait::handle_termination`.
+            .signal_handling_mode(SignalHandlingMode::Disabled)
             .create::<ipc::Service>()
             .map_err(|e| BusError::ice("node", e))
     }

@@ -9,6 +9,7 @@
 //! | `events` | pub-sub [`EventFrame`] | what the automaton did | coordinator → recorder, observers |
 //! | `trigger` | request-response [`TriggerRequest`] → [`TriggerReply`] | an event label in, the outcome out | any client → coordinator |
 //! | `state.ready`, `control.ready`, `mode.ready`, `events.ready` | event | wake-ups after a publish | as the service of the same stem |
+//! | `hello` | event | "my ports are up" | every run process → plant (the start barrier, [`Bus::await_peers`]) |
 //!
 //! The names are plain (the run prefix, not the name, isolates runs), so a foreign client
 //! opens e.g. `"state"` with the run's prefix and root path in its config. Every process of a
@@ -80,6 +81,8 @@ pub mod names {
     pub const MODE_READY: &str = "mode.ready";
     /// Wake-up after an `events` publish.
     pub const EVENTS_READY: &str = "events.ready";
+    /// A process has opened all its ports.
+    pub const HELLO: &str = "hello";
 }
 
 /// The `*.ready` event services.
@@ -93,6 +96,8 @@ pub enum Ready {
     Mode,
     /// `events.ready`: the coordinator published an event.
     Events,
+    /// `hello`: a process has opened all its ports ([`Bus::announce`]).
+    Hello,
 }
 
 impl Ready {
@@ -103,6 +108,7 @@ impl Ready {
             Self::Control => names::CONTROL_READY,
             Self::Mode => names::MODE_READY,
             Self::Events => names::EVENTS_READY,
+            Self::Hello => names::HELLO,
         }
     }
 }
@@ -124,7 +130,8 @@ pub struct Limits {
     pub backpressure_timeout: Duration,
     /// Buffer of a `state` subscriber (the recorder's; agents need 1–2).
     pub state_buffer: usize,
-    /// Buffer of a `control` subscriber: two ticks of N controls.
+    /// Buffer of a `control` subscriber: ten ticks of N controls (the recorder may lag the
+    /// plant by the `state` buffer, eight ticks).
     pub control_buffer: usize,
     /// Buffer of a `mode` subscriber.
     pub mode_buffer: usize,
@@ -145,7 +152,7 @@ impl Limits {
             safe_overflow: false,
             backpressure_timeout: Duration::from_secs(2),
             state_buffer: 8,
-            control_buffer: 2 * n + 2,
+            control_buffer: 10 * n + 2,
             mode_buffer: 8,
             events_buffer: 64,
         }
@@ -375,6 +382,7 @@ impl Bus {
         let l = &self.limits;
         let notifiers = match r {
             Ready::Control => l.agents + 1,
+            Ready::Hello => l.max_nodes(),
             _ => 2,
         };
         self.node
@@ -401,5 +409,60 @@ impl Bus {
             .listener_builder()
             .create()
             .map_err(|e| BusError::ice(format!("listener {}", r.name()), e))
+    }
+
+    /// Tells the plant that this process has opened all its ports: open the `state`
+    /// subscriber last, then call this (the plant counts `state` subscribers).
+    pub fn announce(&self) -> Result<(), BusError> {
+        self.notifier(Ready::Hello)?
+            .notify()
+            .map_err(|e| BusError::ice("notify hello", e))?;
+        Ok(())
+    }
+
+    /// The start barrier (the plant): waits until `state` has at least `readers`
+    /// subscribers, `control` at least N publishers and `mode` one, waking on every `hello`
+    /// (no fixed sleep: a process that announced before this listener existed is already
+    /// counted by the first look). Gives up after `timeout`, saying what is missing.
+    pub fn await_peers(&self, readers: usize, timeout: Duration) -> Result<(), BusError> {
+        use iceoryx2::service::port_factory::PortFactory as _;
+        let hello = self.listener(Ready::Hello)?;
+        let start = std::time::Instant::now();
+        loop {
+            let state = self
+                .state_service()?
+                .dynamic_config()
+                .number_of_subscribers();
+            let control = self
+                .pubsub_service::<Control>(
+                    names::CONTROL,
+                    self.limits.agents + 1,
+                    0,
+                    self.limits.control_buffer,
+                )?
+                .dynamic_config()
+                .number_of_publishers();
+            let mode = self
+                .pubsub_service::<Mode>(names::MODE, 2, 1, self.limits.mode_buffer)?
+                .dynamic_config()
+                .number_of_publishers();
+            if state >= readers && control >= self.limits.agents && mode >= 1 {
+                return Ok(());
+            }
+            crate::wait::check_stop()?;
+            let left = timeout
+                .checked_sub(start.elapsed())
+                .filter(|d| !d.is_zero());
+            let Some(left) = left else {
+                return Err(BusError::Startup(format!(
+                    "after {timeout:?}: {state} of {readers} state readers, {control} of {} \
+                     agents' control publishers, {mode} of 1 mode publisher",
+                    self.limits.agents
+                )));
+            };
+            hello
+                .timed_wait(|_| {}, left.min(crate::wait::STOP_SLICE))
+                .map_err(|e| BusError::ice("wait hello", e))?;
+        }
     }
 }

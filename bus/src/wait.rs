@@ -16,17 +16,56 @@
 //! All processes of one run use one strategy, so a sender can use `may_block` of its own
 //! strategy to decide.
 //!
-//! Only the blocking strategies notice SIGINT/SIGTERM through iceoryx2's handler (which
-//! iceoryx2 installs on its first wait call) and return [`BusError::Interrupted`]; a spinning
-//! process is ended by the default signal action, and its node is cleaned up as a dead node.
+//! SIGINT and SIGTERM: iceoryx2's own handler is off (it would be installed only on a
+//! process's first blocking wait, so a spinning process would die by the default action). A
+//! process calls [`handle_termination`] once; from then on a signal only sets a flag, every
+//! strategy looks at it between polls (a blocking wait sleeps in slices of at most
+//! [`STOP_SLICE`]) and returns [`BusError::Interrupted`], and the process ends cleanly — a
+//! recorder finishes its file.
 
 use core::fmt;
 use core::str::FromStr;
 use core::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, OnceLock};
 use std::time::Instant;
 
 use crate::services::Listener;
 use crate::BusError;
+
+/// The longest a blocking wait sleeps before it looks at the termination flag again.
+pub const STOP_SLICE: Duration = Duration::from_millis(10);
+
+static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
+
+/// Makes SIGINT and SIGTERM set this process's termination flag instead of ending it (call it
+/// once, early; later calls do nothing). Every wait then returns [`BusError::Interrupted`].
+pub fn handle_termination() -> Result<(), BusError> {
+    if STOP.get().is_some() {
+        return Ok(());
+    }
+    let flag = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        signal_hook::flag::register(sig, Arc::clone(&flag))
+            .map_err(|e| BusError::io(std::path::Path::new("signal handler"), e))?;
+    }
+    let _ = STOP.set(flag);
+    Ok(())
+}
+
+/// Whether SIGINT or SIGTERM has arrived (after [`handle_termination`]).
+pub fn termination_requested() -> bool {
+    STOP.get().is_some_and(|f| f.load(Ordering::Relaxed))
+}
+
+/// [`BusError::Interrupted`] once a termination was requested.
+pub(crate) fn check_stop() -> Result<(), BusError> {
+    if termination_requested() {
+        Err(BusError::Interrupted)
+    } else {
+        Ok(())
+    }
+}
 
 /// How a process spends the time until its input is there.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -86,6 +125,7 @@ impl WaitStrategy {
                     }
                     core::hint::spin_loop();
                 }
+                check_stop()?;
                 if start.elapsed() > timeout {
                     return Err(BusError::Timeout(timeout, what));
                 }
@@ -94,6 +134,7 @@ impl WaitStrategy {
                 if let Some(v) = poll()? {
                     return Ok(v);
                 }
+                check_stop()?;
                 if start.elapsed() > timeout {
                     return Err(BusError::Timeout(timeout, what));
                 }
@@ -120,22 +161,20 @@ fn block<T>(
     what: &'static str,
     mut poll: impl FnMut() -> Result<Option<T>, BusError>,
 ) -> Result<T, BusError> {
-    use iceoryx2::port::listener::ListenerWaitError;
     loop {
         if let Some(v) = poll()? {
             return Ok(v);
         }
+        check_stop()?;
         let Some(left) = timeout
             .checked_sub(start.elapsed())
             .filter(|d| !d.is_zero())
         else {
             return Err(BusError::Timeout(timeout, what));
         };
-        match listener.timed_wait(|_| {}, left) {
-            Ok(_) => {}
-            Err(ListenerWaitError::InterruptSignal) => return Err(BusError::Interrupted),
-            Err(e) => return Err(BusError::ice(what, e)),
-        }
+        listener
+            .timed_wait(|_| {}, left.min(STOP_SLICE))
+            .map_err(|e| BusError::ice(what, e))?;
     }
 }
 

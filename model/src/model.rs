@@ -65,6 +65,13 @@ pub struct Model {
     pub automaton: Automaton,
 }
 
+/// The SHA-256 of a scenario text: what the processes of one run compare to be sure they run
+/// the same scenario, and what a recording names its scenario by.
+pub fn scenario_hash(text: &str) -> [u8; 32] {
+    use sha2::{Digest, Sha256};
+    Sha256::digest(text.as_bytes()).into()
+}
+
 impl Model {
     /// Parses and validates scenario text; `file` names it in errors.
     pub fn load(text: &str, file: &str) -> Result<Model> {

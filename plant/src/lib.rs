@@ -1,2 +1,296 @@
-//! hmas-plant — the plant process: owns the state, enforces the tick barrier and integrates
-//! with [`hmas_model::sim::plant_step`]. The runtime issue fills the loop.
+//! hmas-plant — the plant process: owns the state x, publishes State(k) (with Mode(k) in its
+//! header), collects every agent's Control(k), integrates `[t_k, t_k + dt)` with
+//! [`hmas_model::sim::plant_step`] — the simulator's own step — and paces the run: a barrier
+//! in lockstep, a wall-clock period with a deadline in real time (a missed control is
+//! replaced by that agent's previous one and counted). A control that is not finite, is for
+//! another tick or comes from an unknown agent is rejected and counted; the counts travel in
+//! the next state's header to the recorder.
+//!
+//! [`PlantTask`] is the plant without the transport, for tests; [`run`] is the loop.
+
+use core::time::Duration;
+use std::time::Instant;
+
+use hmas_bus::frames::{positions_mut, Control, Mode, StateHeader, STATUS_RUNNING, STATUS_STOPPED};
+use hmas_bus::process::{Common, Loaded, LoopMode};
+use hmas_bus::services::{Ready, StatePublisher};
+use hmas_bus::BusError;
+use hmas_model::automaton::ModeState;
+use hmas_model::sim::{plant_step, AgentControl};
+use hmas_model::{Model, Vec3};
+
+/// What the plant did with one control frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Accept {
+    /// Held for this tick.
+    Held,
+    /// A second control of one agent for one tick: the first one counts.
+    Duplicate,
+    /// Rejected (counted): not finite, another tick, or an unknown agent.
+    Rejected,
+}
+
+/// How one tick of the plant ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stepped {
+    /// State(k + 1) is ready.
+    Next,
+    /// State(k + 1) would not be finite (the tick of that state): the run ends at k.
+    Diverged(u64),
+}
+
+/// The plant, free of any transport.
+#[derive(Debug)]
+pub struct PlantTask<'m> {
+    model: &'m Model,
+    hash: [u8; 32],
+    k: u64,
+    x: Vec<Vec3>,
+    next: Vec<Vec3>,
+    mode: Mode,
+    controls: Vec<AgentControl>,
+    held: Vec<bool>,
+    waiting: usize,
+    missed: u32,
+    rejected: u32,
+}
+
+impl<'m> PlantTask<'m> {
+    /// The plant of `model` (scenario hash `hash`) at tick 0, in the initial mode.
+    pub fn new(model: &'m Model, hash: [u8; 32]) -> Self {
+        let n = model.agents();
+        let m0 = ModeState::initial(model);
+        Self {
+            model,
+            hash,
+            k: 0,
+            x: model.x0.clone(),
+            next: model.x0.clone(),
+            mode: Mode {
+                effective_tick: 0,
+                formation: m0.formation as u32,
+                coupling: m0.coupling as u32,
+            },
+            controls: vec![AgentControl::default(); n],
+            held: vec![false; n],
+            waiting: n,
+            missed: 0,
+            rejected: 0,
+        }
+    }
+
+    /// The current tick k.
+    pub fn tick(&self) -> u64 {
+        self.k
+    }
+
+    /// Whether k is the horizon: its controls are collected (for the recording), not applied.
+    pub fn at_horizon(&self) -> bool {
+        self.k >= self.model.ticks
+    }
+
+    /// State(k).
+    pub fn x(&self) -> &[Vec3] {
+        &self.x
+    }
+
+    /// The header of State(k) (or, `stopped`, of the frame that ends the run), carrying the
+    /// loop time `loop_ns` of the tick before.
+    pub fn header(&self, stopped: bool, loop_ns: u64) -> StateHeader {
+        StateHeader {
+            tick: self.k,
+            t: self.model.time(self.k),
+            formation: self.mode.formation,
+            coupling: self.mode.coupling,
+            status: if stopped {
+                STATUS_STOPPED
+            } else {
+                STATUS_RUNNING
+            },
+            missed: self.missed,
+            rejected: self.rejected,
+            _pad: 0,
+            loop_ns,
+            scenario_hash: self.hash,
+        }
+    }
+
+    /// Takes one control frame for tick k.
+    pub fn accept(&mut self, c: &Control) -> Accept {
+        let i = c.agent as usize;
+        let finite = [c.coupling, c.u, c.w]
+            .iter()
+            .flatten()
+            .all(|v| v.is_finite())
+            && !c.phi_min.is_nan();
+        if c.tick != self.k || i >= self.held.len() || !finite {
+            self.rejected += 1;
+            return Accept::Rejected;
+        }
+        if self.held[i] {
+            return Accept::Duplicate;
+        }
+        self.held[i] = true;
+        self.waiting -= 1;
+        self.controls[i] = c.agent_control();
+        Accept::Held
+    }
+
+    /// Whether every agent's control for tick k is held.
+    pub fn complete(&self) -> bool {
+        self.waiting == 0
+    }
+
+    /// The deadline passed: every agent whose control is missing keeps its previous one
+    /// (counted as missed).
+    pub fn fill_missing(&mut self) {
+        self.missed += self.waiting as u32;
+        self.waiting = 0;
+    }
+
+    /// Integrates tick k with the held controls and moves to k + 1 in `next` (Mode(k + 1)).
+    pub fn step(&mut self, next: Mode) -> Stepped {
+        let f = self.mode.formation as usize;
+        plant_step(
+            self.model,
+            &self.x,
+            self.k,
+            f,
+            &self.controls,
+            &mut self.next,
+        );
+        if self.next.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+            return Stepped::Diverged(self.k + 1);
+        }
+        std::mem::swap(&mut self.x, &mut self.next);
+        self.k += 1;
+        self.mode = next;
+        self.held.fill(false);
+        self.waiting = self.held.len();
+        Stepped::Next
+    }
+}
+
+/// How the plant paces the run.
+#[derive(Clone, Copy, Debug)]
+pub struct Pacing {
+    /// lockstep or real time.
+    pub mode: LoopMode,
+    /// Real time: the wall-clock period of one tick.
+    pub period: Duration,
+    /// Real time: how long after the state the controls may come.
+    pub deadline: Duration,
+}
+
+/// How the plant's run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// The horizon.
+    Horizon,
+    /// The state would have left the finite numbers at this tick.
+    Diverged(u64),
+}
+
+fn publish(publisher: &StatePublisher, header: StateHeader, x: &[Vec3]) -> Result<(), BusError> {
+    let mut sample = publisher
+        .loan_slice(x.len())
+        .map_err(|e| BusError::ice("loan state", e))?;
+    *sample.user_header_mut() = header;
+    positions_mut(sample.payload_mut()).copy_from_slice(x);
+    sample.send().map_err(|e| BusError::ice("send state", e))?;
+    Ok(())
+}
+
+/// The plant process: joins the run, waits until `readers` processes read `state` (and every
+/// agent and the coordinator publish), then runs to the horizon, a divergence or a stop; it
+/// ends every run with a stopped frame, so the others end too.
+pub fn run(
+    common: &Common,
+    loaded: &Loaded,
+    readers: usize,
+    pacing: Pacing,
+) -> Result<End, BusError> {
+    let model = &loaded.model;
+    let mut task = PlantTask::new(model, loaded.hash);
+    let (_run, bus) = common.connect("plant", model.agents())?;
+    let states = bus.state_publisher()?;
+    let state_ready = bus.notifier(Ready::State)?;
+    let controls = bus.control_subscriber()?;
+    let control_ready = bus.listener(Ready::Control)?;
+    let modes = bus.mode_subscriber()?;
+    let mode_ready = bus.listener(Ready::Mode)?;
+    bus.await_peers(readers, common.timeout())?;
+    let (wait, timeout) = (common.wait, common.timeout());
+    let notify = || -> Result<(), BusError> {
+        if wait.may_block() {
+            state_ready
+                .notify()
+                .map_err(|e| BusError::ice("notify state.ready", e))?;
+        }
+        Ok(())
+    };
+    let start = Instant::now();
+    let mut loop_ns = 0;
+    let result = loop {
+        if pacing.mode == LoopMode::Realtime {
+            let due = start + pacing.period.mul_f64(task.tick() as f64);
+            if let Some(d) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+        }
+        publish(&states, task.header(false, loop_ns), task.x())?;
+        notify()?;
+        let t0 = Instant::now();
+        let collect = |task: &mut PlantTask| -> Result<Option<()>, iceoryx2_err::Receive> {
+            while let Some(c) = controls.receive()? {
+                task.accept(&c);
+            }
+            Ok(task.complete().then_some(()))
+        };
+        let got = match pacing.mode {
+            LoopMode::Lockstep => {
+                wait.wait_for(&control_ready, timeout, "controls", || collect(&mut task))
+            }
+            LoopMode::Realtime => {
+                wait.wait_for(&control_ready, pacing.deadline, "controls", || {
+                    collect(&mut task)
+                })
+            }
+        };
+        match got {
+            Ok(()) => {}
+            Err(BusError::Timeout(..)) if pacing.mode == LoopMode::Realtime => task.fill_missing(),
+            Err(e) => break Err(e),
+        }
+        loop_ns = t0.elapsed().as_nanos() as u64;
+        if task.at_horizon() {
+            break Ok(End::Horizon);
+        }
+        let k = task.tick();
+        let mode = wait.wait_for(&mode_ready, timeout, "mode", || {
+            while let Some(m) = modes.receive()? {
+                if m.effective_tick == k + 1 {
+                    return Ok(Some(*m));
+                }
+            }
+            Ok::<_, iceoryx2_err::Receive>(None)
+        });
+        let mode = match mode {
+            Ok(m) => m,
+            Err(e) => break Err(e),
+        };
+        if let Stepped::Diverged(at) = task.step(mode) {
+            break Ok(End::Diverged(at));
+        }
+    };
+    // Whatever ended the run, a stopped frame lets the others end now rather than time out.
+    let mut last = task.header(true, loop_ns);
+    last.tick += 1;
+    let _ = publish(&states, last, task.x()).and_then(|_| notify());
+    result
+}
+
+/// iceoryx2's error of `receive`, named once.
+mod iceoryx2_err {
+    pub type Receive = hmas_bus::iceoryx2::port::ReceiveError;
+}

@@ -4,8 +4,9 @@
 //! SPEC §7 — state, metrics, events and a Foxglove scene — in zstd chunks that close on a
 //! bounded size and a bounded stretch of simulated time, so that a killed writer loses at most
 //! one chunk. The readers ([`read`]) serve `hmas replay`, and [`recover()`] rebuilds an indexed
-//! file from a truncated one. `hmas sim --out` uses it now, the recorder process later.
+//! file from a truncated one. `hmas sim --out` and the recorder process of `hmas run` ([`live`]) both use it.
 
+pub mod live;
 mod messages;
 pub mod read;
 mod recover;
@@ -17,7 +18,7 @@ mod writer;
 pub use read::Recording;
 pub use recover::{recover, Recovered};
 pub use threaded::{Background, Snapshot};
-pub use writer::{RecordOptions, Recorder, Written};
+pub use writer::{Latency, RecordOptions, Recorder, Written};
 
 /// Errors of writing or reading a recording, with the file they concern.
 #[derive(Debug, thiserror::Error)]

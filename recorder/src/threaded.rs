@@ -5,7 +5,7 @@
 //! fills and the run waits (bounded back-pressure: nothing is dropped). Spent batches come back
 //! through a second channel, so no tick allocates once warm.
 
-use crate::writer::{Recorder, Written};
+use crate::writer::{Latency, Recorder, Written};
 use crate::{Error, Result};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use hmas_model::automaton::{EventRecord, ModeState};
@@ -24,6 +24,7 @@ pub struct Snapshot {
     mode: ModeState,
     metrics: TickMetrics,
     events: Vec<EventRecord>,
+    latency: Option<Latency>,
 }
 
 impl Snapshot {
@@ -36,6 +37,7 @@ impl Snapshot {
             mode: v.mode.clone(),
             metrics: v.metrics,
             events: v.events.to_vec(),
+            latency: None,
         }
     }
 
@@ -49,6 +51,7 @@ impl Snapshot {
         self.mode.clone_from(v.mode);
         self.events.clear();
         self.events.extend_from_slice(v.events);
+        self.latency = None;
     }
 
     fn view(&self) -> TickView<'_> {
@@ -90,6 +93,9 @@ impl Background {
             for (snaps, used) in ticks {
                 for snap in &snaps[..used] {
                     rec.tick(&snap.view())?;
+                    if let Some(l) = &snap.latency {
+                        rec.latency(l)?;
+                    }
                 }
                 let _ = give_back.try_send((snaps, 0));
             }
@@ -107,11 +113,17 @@ impl Background {
 
     /// Queues tick `v` for the writer; hands over a full batch, waiting while the queue is full.
     pub fn tick(&mut self, v: &TickView) -> Result<()> {
+        self.tick_with(v, None)
+    }
+
+    /// [`Background::tick`], with the loop figures of the tick for `/hmas/latency`.
+    pub fn tick_with(&mut self, v: &TickView, latency: Option<Latency>) -> Result<()> {
         let (snaps, used) = &mut self.filling;
         match snaps.get_mut(*used) {
             Some(s) => s.fill(v),
             None => snaps.push(Snapshot::of(v)),
         }
+        snaps[*used].latency = latency;
         *used += 1;
         if *used == BATCH {
             self.hand_over()?;

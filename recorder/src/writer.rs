@@ -59,6 +59,27 @@ struct Channels {
     metrics: u16,
     events: u16,
     scene: u16,
+    /// Added with the first latency figure: a recording of `hmas sim` has none.
+    latency: Option<u16>,
+}
+
+/// Wall-clock figures of one tick of the multi-process loop, the `/hmas/latency` message
+/// (`hmas.Latency`). Not deterministic: the one channel two runs of a scenario differ on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+pub struct Latency {
+    /// The tick.
+    pub tick: u64,
+    /// Its simulated time, in ns (the message's log time).
+    #[serde(skip)]
+    pub t_ns: u64,
+    /// State(k) published → every Control(k) held by the plant, ns.
+    pub loop_ns: u64,
+    /// Controls the plant replaced by the agent's previous one, so far.
+    pub misses: u64,
+    /// Controls the plant rejected (not finite, wrong tick, unknown agent), so far.
+    pub rejected: u64,
+    /// Ticks the recorder did not receive (real time only), so far.
+    pub dropped: u64,
 }
 
 /// Writes one run as MCAP.
@@ -72,6 +93,9 @@ pub struct Recorder<W: Write + Seek> {
     scene_stride: u64,
     buf: Vec<u8>,
     messages: u64,
+    /// Messages so far per channel id: each channel numbers its own messages, so that extra
+    /// channels (latency) leave the others' records unchanged.
+    sequences: BTreeMap<u16, u32>,
     chunk_open: Option<(u64, u64)>,
     log: RunLog,
 }
@@ -194,6 +218,7 @@ impl<W: Write + Seek> Recorder<W> {
                 "jsonschema",
                 SCENE_UPDATE,
             )?,
+            latency: None,
         };
         let every = opts.record_every.max(1);
         let per_scene = ((1.0 / opts.scene_hz) / model.dt).round().max(1.0) as u64;
@@ -211,6 +236,7 @@ impl<W: Write + Seek> Recorder<W> {
             scene_stride,
             buf: Vec::with_capacity(4096),
             messages: 0,
+            sequences: BTreeMap::new(),
             chunk_open: None,
             log: RunLog::default(),
         })
@@ -260,6 +286,29 @@ impl<W: Write + Seek> Recorder<W> {
         Ok(())
     }
 
+    /// Records the loop figures of one tick on `/hmas/latency` (created on first use).
+    pub fn latency(&mut self, l: &Latency) -> Result<()> {
+        let channel = match self.ch.latency {
+            Some(c) => c,
+            None => {
+                let err = |what: &str| {
+                    let (path, what) = (self.path.clone(), what.to_string());
+                    move |source| Error::Mcap { path, what, source }
+                };
+                let id = self
+                    .out
+                    .add_schema("hmas.Latency", "jsonschema", LATENCY.as_bytes())
+                    .map_err(err("adding a schema"))?;
+                let c = self
+                    .out
+                    .add_channel(id, TOPIC_LATENCY, "json", &BTreeMap::new())
+                    .map_err(err("adding a channel"))?;
+                *self.ch.latency.insert(c)
+            }
+        };
+        self.write(channel, l.t_ns, l)
+    }
+
     /// Writes one message on `channel` at `t_ns`, closing the chunk when it is full or old.
     fn write(&mut self, channel: u16, t_ns: u64, body: &impl Serialize) -> Result<()> {
         self.buf.clear();
@@ -272,9 +321,11 @@ impl<W: Write + Seek> Recorder<W> {
             c if c == self.ch.events => self.log.observe(TOPIC_EVENTS, &self.buf),
             _ => {}
         }
+        let sequence = self.sequences.entry(channel).or_insert(0);
+        *sequence = sequence.wrapping_add(1);
         let header = MessageHeader {
             channel_id: channel,
-            sequence: self.messages as u32,
+            sequence: *sequence - 1,
             log_time: t_ns,
             publish_time: t_ns,
         };
@@ -338,8 +389,7 @@ impl<W: Write + Seek> Recorder<W> {
 
 /// The metadata record `hmas`: tool version, scenario name, its SHA-256 and its text.
 fn metadata(model: &Model, scenario: &str) -> BTreeMap<String, String> {
-    use sha2::{Digest, Sha256};
-    let hash: String = Sha256::digest(scenario.as_bytes())
+    let hash: String = hmas_model::model::scenario_hash(scenario)
         .iter()
         .map(|b| format!("{b:02x}"))
         .collect();

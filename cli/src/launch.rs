@@ -1,0 +1,380 @@
+//! `hmas run`: starts the processes of a run (plant, coordinator, recorder, N agents — the
+//! binaries beside `hmas`), supervises them and stops them cleanly.
+//!
+//! The children share a new run (its own iceoryx2 prefix and root, [`Run::create`]) and start
+//! in their own process group, so a Ctrl-C on the terminal reaches `hmas run` alone; it then
+//! sends SIGTERM to every child, each ends at its next wait, and the recorder finishes its
+//! file. A child that dies (any signal, any non-zero exit) stops the run the same way, and
+//! `hmas run` exits non-zero naming it. The plant is the start barrier (it waits until every
+//! process has opened its ports), so nothing here sleeps. At the end the run's shared memory
+//! and root directory are removed, including what a killed child left.
+
+use crate::placement::Placement;
+use anyhow::{bail, Context, Result};
+use hmas_bus::process::{LoopMode, EXIT_DIVERGED};
+use hmas_bus::run::{cleanup_stale, Run};
+use hmas_bus::wait::WaitStrategy;
+use signal_hook::consts::{SIGCHLD, SIGINT, SIGTERM};
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, ExitStatus};
+use std::time::{Duration, Instant};
+
+/// How to run.
+#[derive(Clone, Debug)]
+pub struct Options {
+    /// The scenario file.
+    pub scenario: PathBuf,
+    /// The recording, if any.
+    pub out: Option<PathBuf>,
+    /// `--record-every`.
+    pub record_every: u64,
+    /// Lockstep or real time.
+    pub mode: LoopMode,
+    /// The wait strategy of every process.
+    pub wait: WaitStrategy,
+    /// Where the processes run.
+    pub cpus: Placement,
+    /// Real time: simulated seconds per wall-clock second.
+    pub speed: f64,
+    /// Real time: the control deadline, µs (default half the period).
+    pub deadline_us: Option<u64>,
+    /// How long a process waits for a peer before giving up, ms.
+    pub timeout_ms: u64,
+    /// The directory run roots live under.
+    pub base: PathBuf,
+}
+
+/// The file in a run's root that says what the run is (read by `hmas ps` and `hmas event`).
+pub const INFO_FILE: &str = "info";
+
+/// One child process.
+struct Proc {
+    name: String,
+    child: Child,
+    status: Option<ExitStatus>,
+}
+
+/// Why a run stopped before its end.
+enum Stop {
+    Signal(i32),
+    Died(String, u32, ExitStatus),
+}
+
+fn signal_name(sig: i32) -> String {
+    nix::sys::signal::Signal::try_from(sig)
+        .map(|s| s.as_str().to_owned())
+        .unwrap_or_else(|_| format!("signal {sig}"))
+}
+
+/// A child's end in words: `exited with code 1`, `was killed by SIGKILL`.
+fn describe(status: &ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with code {c}"),
+        (None, Some(s)) => format!("was killed by {}", signal_name(s)),
+        _ => "ended".to_owned(),
+    }
+}
+
+/// The binary `name` beside the running `hmas`.
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the hmas binary")?;
+    let path = exe.with_file_name(name);
+    if !path.is_file() {
+        bail!(
+            "cannot find {name} next to {} (build every binary: `cargo build --release --bins`)",
+            exe.display()
+        );
+    }
+    Ok(path)
+}
+
+/// Runs `hmas run` with `opts`.
+pub fn run(opts: &Options) -> Result<ExitCode> {
+    let loaded = hmas_bus::process::load(&opts.scenario).map_err(anyhow::Error::msg)?;
+    let model = &loaded.model;
+    for w in model.warnings() {
+        eprintln!("hmas: warning: {w}");
+    }
+    let n = model.agents();
+    if opts.mode == LoopMode::Realtime && !(opts.speed.is_finite() && opts.speed > 0.0) {
+        bail!("--speed {}: must be a positive number", opts.speed);
+    }
+    if let Some(dir) = opts.out.as_deref().and_then(Path::parent) {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create directory {}", dir.display()))?;
+        }
+    }
+    let bins = Bins::find()?;
+    let cleaned = cleanup_stale(&opts.base)?;
+    if !cleaned.runs.is_empty() {
+        eprintln!(
+            "hmas: removed what {} dead run(s) left: {}",
+            cleaned.runs.len(),
+            cleaned.runs.join(", ")
+        );
+    }
+    let run = Run::create(&opts.base)?;
+    write_info(&run, opts, n)?;
+    eprintln!(
+        "hmas: run {} — {}: {n} agents, {} ticks, {}, wait {}, cpus {}",
+        run.id(),
+        model.name,
+        model.ticks,
+        opts.mode,
+        opts.wait,
+        opts.cpus
+    );
+    // Signals first, so that no SIGCHLD of an early child is missed.
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGCHLD])?;
+    let handle = signals.handle();
+    let (tx, rx) = crossbeam::channel::unbounded();
+    let forwarder = std::thread::spawn(move || {
+        for sig in signals.forever() {
+            if tx.send(sig).is_err() {
+                break;
+            }
+        }
+    });
+    let started = Instant::now();
+    let spawned = spawn_all(&bins, opts, &run, n);
+    let result = spawned.map(|mut procs| {
+        let stop = supervise(&mut procs, &rx);
+        (procs, stop)
+    });
+    handle.close();
+    let _ = forwarder.join();
+    let (procs, stop) = result?;
+    let elapsed = started.elapsed();
+    let leftovers = finish_run(run);
+    report(opts, model.ticks, &procs, stop, elapsed, leftovers)
+}
+
+/// The process binaries.
+struct Bins {
+    agent: PathBuf,
+    plant: PathBuf,
+    coordinator: PathBuf,
+    recorder: PathBuf,
+}
+
+impl Bins {
+    fn find() -> Result<Self> {
+        Ok(Self {
+            agent: sibling("hmas-agent")?,
+            plant: sibling("hmas-plant")?,
+            coordinator: sibling("hmas-coordinator")?,
+            recorder: sibling("hmas-recorder")?,
+        })
+    }
+}
+
+fn write_info(run: &Run, opts: &Options, n: usize) -> Result<()> {
+    let info = format!(
+        "scenario={}\nagents={n}\nmode={}\nwait={}\nout={}\n",
+        opts.scenario.display(),
+        opts.mode,
+        opts.wait,
+        opts.out
+            .as_deref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_default()
+    );
+    let path = run.root().join(INFO_FILE);
+    std::fs::write(&path, info).with_context(|| format!("cannot write {}", path.display()))
+}
+
+fn spawn_all(bins: &Bins, opts: &Options, run: &Run, n: usize) -> Result<Vec<Proc>> {
+    let common = |bin: &Path| {
+        let mut c = Command::new(bin);
+        c.arg("--run")
+            .arg(run.id())
+            .arg("--base")
+            .arg(&opts.base)
+            .arg("--scenario")
+            .arg(&opts.scenario)
+            .arg("--wait")
+            .arg(opts.wait.to_string())
+            .arg("--mode")
+            .arg(opts.mode.to_string())
+            .arg("--timeout-ms")
+            .arg(opts.timeout_ms.to_string());
+        // Their own process group: a terminal's Ctrl-C reaches `hmas run` only.
+        c.process_group(0);
+        c
+    };
+    let mut jobs: Vec<(String, Command)> = Vec::new();
+    let readers = n + 1 + usize::from(opts.out.is_some());
+    let mut plant = common(&bins.plant);
+    plant.arg("--readers").arg(readers.to_string());
+    plant.arg("--speed").arg(opts.speed.to_string());
+    if let Some(d) = opts.deadline_us {
+        plant.arg("--deadline-us").arg(d.to_string());
+    }
+    jobs.push(("plant".into(), plant));
+    jobs.push(("coordinator".into(), common(&bins.coordinator)));
+    if let Some(out) = &opts.out {
+        let mut rec = common(&bins.recorder);
+        rec.arg("--out")
+            .arg(out)
+            .arg("--record-every")
+            .arg(opts.record_every.to_string());
+        jobs.push(("recorder".into(), rec));
+    }
+    for i in 0..n {
+        let mut a = common(&bins.agent);
+        a.arg("--index").arg(i.to_string());
+        jobs.push((format!("agent-{i}"), a));
+    }
+    let mut procs: Vec<Proc> = Vec::with_capacity(jobs.len());
+    for (j, (name, mut cmd)) in jobs.into_iter().enumerate() {
+        let child = match cmd.spawn() {
+            Ok(c) => c,
+            Err(e) => {
+                terminate(&mut procs, nix::sys::signal::Signal::SIGKILL);
+                for p in &mut procs {
+                    let _ = p.child.wait();
+                }
+                bail!("cannot start {name}: {e}");
+            }
+        };
+        opts.cpus.pin(child.id(), &name, j)?;
+        procs.push(Proc {
+            name,
+            child,
+            status: None,
+        });
+    }
+    Ok(procs)
+}
+
+fn terminate(procs: &mut [Proc], sig: nix::sys::signal::Signal) {
+    for p in procs.iter().filter(|p| p.status.is_none()) {
+        let pid = nix::unistd::Pid::from_raw(p.child.id() as i32);
+        let _ = nix::sys::signal::kill(pid, sig);
+    }
+}
+
+/// How long the children get to end after SIGTERM before SIGKILL.
+const GRACE: Duration = Duration::from_secs(5);
+
+/// Waits until every child has ended; stops them all as soon as one fails or a signal comes.
+fn supervise(procs: &mut [Proc], signals: &crossbeam::channel::Receiver<i32>) -> Option<Stop> {
+    use nix::sys::signal::Signal;
+    let mut stop: Option<Stop> = None;
+    let mut kill_at: Option<Instant> = None;
+    loop {
+        for p in procs.iter_mut().filter(|p| p.status.is_none()) {
+            let Ok(Some(status)) = p.child.try_wait() else {
+                continue;
+            };
+            p.status = Some(status);
+            let expected = status.success()
+                || (p.name == "plant" && status.code() == Some(EXIT_DIVERGED as i32));
+            if stop.is_none() && !expected {
+                stop = Some(Stop::Died(p.name.clone(), p.child.id(), status));
+            }
+        }
+        if procs.iter().all(|p| p.status.is_some()) {
+            return stop;
+        }
+        if stop.is_some() && kill_at.is_none() {
+            terminate(procs, Signal::SIGTERM);
+            kill_at = Some(Instant::now() + GRACE);
+        }
+        let wait = kill_at.map_or(Duration::from_secs(1), |t| {
+            t.saturating_duration_since(Instant::now())
+        });
+        match signals.recv_timeout(wait) {
+            Ok(sig) if sig == SIGINT || sig == SIGTERM => {
+                if stop.is_none() {
+                    stop = Some(Stop::Signal(sig));
+                } else {
+                    // A second Ctrl-C: stop waiting for anyone.
+                    terminate(procs, Signal::SIGKILL);
+                }
+            }
+            Ok(_) => {}
+            Err(_) => {
+                if kill_at.is_some_and(|t| Instant::now() >= t) {
+                    terminate(procs, Signal::SIGKILL);
+                }
+            }
+        }
+    }
+}
+
+/// Ends the run: the dead children's iceoryx2 resources, the run's shared memory and root go.
+/// Returns what could not be removed.
+fn finish_run(run: Run) -> Vec<PathBuf> {
+    let id = run.id().to_owned();
+    let base = run.base().to_owned();
+    let prefix = run.prefix();
+    drop(run);
+    let _ = cleanup_stale(&base);
+    let mut left: Vec<PathBuf> = std::fs::read_dir(hmas_bus::run::SHM_DIR)
+        .map(|rd| {
+            rd.flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                .map(|e| e.path())
+                .collect()
+        })
+        .unwrap_or_default();
+    let root = base.join(&id);
+    if root.exists() {
+        left.push(root);
+    }
+    left
+}
+
+fn report(
+    opts: &Options,
+    ticks: u64,
+    procs: &[Proc],
+    stop: Option<Stop>,
+    elapsed: Duration,
+    leftovers: Vec<PathBuf>,
+) -> Result<ExitCode> {
+    for p in &leftovers {
+        eprintln!("hmas: warning: could not remove {}", p.display());
+    }
+    let recording = opts
+        .out
+        .as_deref()
+        .map(|o| format!("; {} is finished", o.display()))
+        .unwrap_or_default();
+    let diverged = procs.iter().any(|p| {
+        p.name == "plant" && p.status.and_then(|s| s.code()) == Some(EXIT_DIVERGED as i32)
+    });
+    match stop {
+        None if diverged => {
+            eprintln!("hmas: the run stopped early: the scenario diverges{recording}");
+            Ok(ExitCode::from(1))
+        }
+        None => {
+            let s = elapsed.as_secs_f64();
+            eprintln!(
+                "hmas: ran {} ticks with {} processes in {s:.3} s ({:.0} ticks/s){recording}",
+                ticks + 1,
+                procs.len(),
+                (ticks + 1) as f64 / s
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Some(Stop::Signal(sig)) => {
+            eprintln!(
+                "hmas: {}: stopped every process of the run{recording}",
+                signal_name(sig)
+            );
+            Ok(ExitCode::from(128 + sig as u8))
+        }
+        Some(Stop::Died(name, pid, status)) => {
+            eprintln!(
+                "hmas: {name} (pid {pid}) {}; stopped the rest of the run{recording}",
+                describe(&status)
+            );
+            Ok(ExitCode::from(1))
+        }
+    }
+}

@@ -1,0 +1,268 @@
+//! The recorder process of `hmas run`: it subscribes to `state`, `control` and `events`,
+//! rebuilds each tick as the simulator shows it ([`TickView`]) and hands it to the same
+//! [`Recorder`] `hmas sim --out` uses, on a writer thread ([`Background`], a bounded
+//! crossbeam channel). So a lockstep run and `hmas sim` write the same bytes on every
+//! deterministic channel; the loop figures of each tick go to `/hmas/latency`.
+//!
+//! Tick k is complete once State(k + 1) (or the frame that stops the run) is in: the plant
+//! publishes it only after it holds every Control(k) and Mode(k + 1), and the coordinator
+//! publishes the events of tick k before Mode(k + 1). In lockstep nothing is dropped: a full
+//! buffer makes the publishers wait (bounded back-pressure) and the loop slows. In real time a
+//! tick whose state never arrived is counted as dropped.
+
+use crate::nanos;
+use crate::threaded::Background;
+use crate::writer::{Latency, RecordOptions, Recorder, Written};
+use hmas_bus::frames::{positions, AgentState, Control, EventFrame, StateHeader};
+use hmas_bus::process::{Common, Loaded};
+use hmas_bus::services::Ready;
+use hmas_bus::BusError;
+use hmas_model::automaton::{EventRecord, ModeState};
+use hmas_model::metrics::tick_metrics;
+use hmas_model::sim::{AgentControl, TickView};
+use hmas_model::{Model, Vec3};
+use std::collections::VecDeque;
+use std::path::Path;
+
+/// Ticks of controls held at once (the plant runs at most the `state` buffer ahead).
+const RING: usize = 16;
+
+/// The controls received for one tick.
+#[derive(Clone, Debug)]
+struct Slot {
+    tick: Option<u64>,
+    controls: Vec<AgentControl>,
+    have: Vec<bool>,
+}
+
+/// The state of a tick waiting for the next state (which completes it).
+#[derive(Debug)]
+struct Pending {
+    header: StateHeader,
+    x: Vec<Vec3>,
+}
+
+/// The recorder's assembly of ticks from frames, free of the transport (tests feed it frames).
+#[derive(Debug)]
+pub struct LiveTask<'m> {
+    model: &'m Model,
+    ring: Vec<Slot>,
+    last: Vec<AgentControl>,
+    events: VecDeque<EventRecord>,
+    pending: Option<Pending>,
+    mode: ModeState,
+    dropped: u64,
+}
+
+impl<'m> LiveTask<'m> {
+    /// Nothing received yet.
+    pub fn new(model: &'m Model) -> Self {
+        let n = model.agents();
+        let slot = Slot {
+            tick: None,
+            controls: vec![AgentControl::default(); n],
+            have: vec![false; n],
+        };
+        Self {
+            model,
+            ring: vec![slot; RING],
+            last: vec![AgentControl::default(); n],
+            events: VecDeque::new(),
+            pending: None,
+            mode: ModeState::initial(model),
+            dropped: 0,
+        }
+    }
+
+    /// Takes one control frame (one of an unknown agent or an old tick is ignored: the plant
+    /// counts those).
+    pub fn control(&mut self, c: &Control) {
+        let i = c.agent as usize;
+        let old = self
+            .pending
+            .as_ref()
+            .is_some_and(|p| c.tick < p.header.tick);
+        if i >= self.last.len() || old {
+            return;
+        }
+        let slot = &mut self.ring[(c.tick % RING as u64) as usize];
+        if slot.tick != Some(c.tick) {
+            slot.tick = Some(c.tick);
+            slot.have.fill(false);
+        }
+        if !slot.have[i] {
+            slot.have[i] = true;
+            slot.controls[i] = c.agent_control();
+        }
+    }
+
+    /// Takes one event frame.
+    pub fn event(&mut self, e: &EventFrame) {
+        if let (Some(cause), Some(outcome)) = (e.cause(), e.outcome()) {
+            self.events.push_back(EventRecord {
+                tick: e.tick,
+                t: e.t,
+                event: e.label().to_owned(),
+                from: e.from().to_owned(),
+                to: e.to().to_owned(),
+                cause,
+                outcome,
+                reason: e.reason().to_owned(),
+            });
+        }
+    }
+
+    /// Takes one state: shows the tick it completes to `out` (with its loop figures), and
+    /// returns whether the run is over.
+    pub fn state(
+        &mut self,
+        header: &StateHeader,
+        states: &[AgentState],
+        mut out: impl FnMut(&TickView, Latency),
+    ) -> bool {
+        if let Some(p) = self.pending.take() {
+            self.complete(&p, header, &mut out);
+            self.dropped += header.tick.saturating_sub(p.header.tick + 1);
+            self.pending = Some(p);
+        }
+        if header.stopped() {
+            return true;
+        }
+        match &mut self.pending {
+            Some(p) => {
+                p.header = *header;
+                p.x.clear();
+                p.x.extend_from_slice(positions(states));
+            }
+            None => {
+                self.pending = Some(Pending {
+                    header: *header,
+                    x: positions(states).to_vec(),
+                })
+            }
+        }
+        false
+    }
+
+    /// Shows pending tick `p` to `out` once `next` (the state after it) is in. A tick the run
+    /// was stopped in the middle of (controls missing) is left out; in real time a missing
+    /// control is the agent's previous one, as in the plant.
+    fn complete(
+        &mut self,
+        p: &Pending,
+        next: &StateHeader,
+        out: &mut impl FnMut(&TickView, Latency),
+    ) {
+        let h = &p.header;
+        let slot = &mut self.ring[(h.tick % RING as u64) as usize];
+        let fresh = slot.tick == Some(h.tick);
+        let all = fresh && slot.have.iter().all(|&b| b);
+        if next.stopped() && !all && next.tick == h.tick + 1 && next.missed == h.missed {
+            return;
+        }
+        for (i, last) in self.last.iter_mut().enumerate() {
+            if fresh && slot.have[i] {
+                *last = slot.controls[i];
+            }
+        }
+        slot.tick = None;
+        while self.events.front().is_some_and(|e| e.tick < h.tick) {
+            self.events.pop_front();
+        }
+        let n = self.events.iter().take_while(|e| e.tick == h.tick).count();
+        let events: Vec<EventRecord> = self.events.drain(..n).collect();
+        (self.mode.formation, self.mode.coupling) = (h.formation as usize, h.coupling as usize);
+        let m = self.model;
+        let view = TickView {
+            k: h.tick,
+            t: h.t,
+            x: &p.x,
+            controls: &self.last,
+            mode: &self.mode,
+            metrics: tick_metrics(m, &m.formations[self.mode.formation], &p.x, h.t),
+            events: &events,
+        };
+        let latency = Latency {
+            tick: h.tick,
+            t_ns: nanos(h.t),
+            loop_ns: next.loop_ns,
+            misses: next.missed as u64,
+            rejected: next.rejected as u64,
+            dropped: self.dropped,
+        };
+        out(&view, latency);
+    }
+}
+
+/// Ticks that may wait for the writer thread before the loop waits for it.
+const QUEUE: usize = 4096;
+
+/// The recorder process: joins the run, opens its ports, announces itself, and records until
+/// the run stops (or this process is asked to stop: the file is finished either way).
+pub fn run(
+    common: &Common,
+    loaded: &Loaded,
+    out: &Path,
+    opts: RecordOptions,
+) -> Result<Written, String> {
+    let model = &loaded.model;
+    let (_run, bus) = common
+        .connect("recorder", model.agents())
+        .map_err(|e| e.to_string())?;
+    let ports = (|| {
+        let controls = bus.control_subscriber()?;
+        let events = bus.events_subscriber()?;
+        let state_ready = bus.listener(Ready::State)?;
+        let states = bus.state_subscriber()?;
+        Ok::<_, BusError>((controls, events, state_ready, states))
+    })()
+    .map_err(|e| e.to_string())?;
+    let (controls, events, state_ready, states) = ports;
+    let rec = Recorder::create(out, model, &loaded.text, opts).map_err(|e| e.to_string())?;
+    let mut rec = Background::spawn(rec, QUEUE);
+    bus.announce().map_err(|e| e.to_string())?;
+    let mut task = LiveTask::new(model);
+    let mut failed: Option<String> = None;
+    let (wait, timeout) = (common.wait, common.timeout());
+    loop {
+        let sample = match wait.wait_for(&state_ready, timeout, "state", || states.receive()) {
+            Ok(s) => s,
+            Err(BusError::Interrupted) => break,
+            Err(e) => {
+                failed = Some(e.to_string());
+                break;
+            }
+        };
+        let drained = (|| {
+            while let Some(c) = controls.receive()? {
+                task.control(&c);
+            }
+            while let Some(e) = events.receive()? {
+                task.event(&e);
+            }
+            Ok::<_, hmas_bus::iceoryx2::port::ReceiveError>(())
+        })();
+        if let Err(e) = drained {
+            failed = Some(format!("receiving: {e}"));
+            break;
+        }
+        let mut write_err = None;
+        let done = task.state(sample.user_header(), sample.payload(), |v, l| {
+            if write_err.is_none() {
+                write_err = rec.tick_with(v, Some(l)).err();
+            }
+        });
+        if let Some(e) = write_err {
+            failed = Some(e.to_string());
+            break;
+        }
+        if done {
+            break;
+        }
+    }
+    let written = rec.finish().map_err(|e| e.to_string())?;
+    match failed {
+        Some(e) => Err(format!("{e} ({} is finished)", out.display())),
+        None => Ok(written),
+    }
+}
