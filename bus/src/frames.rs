@@ -139,9 +139,9 @@ pub struct StateHeader {
     pub tick: u64,
     /// The simulated time `t_k = k · dt`, in seconds (bit-exact as in the reference simulator).
     pub t: f64,
-    /// The index of the formation in force at tick k (scenario order, 0-based).
+    /// The index of the formation in force at tick k (0-based, in the model's order: names sorted, as `hmas_model::Model` holds them).
     pub formation: u32,
-    /// The index of the coupling in force at tick k (scenario order, 0-based).
+    /// The index of the coupling in force at tick k (0-based, in the model's order: names sorted, as `hmas_model::Model` holds them).
     pub coupling: u32,
     /// [`STATUS_RUNNING`] or [`STATUS_STOPPED`].
     pub status: u32,
@@ -244,9 +244,9 @@ impl Control {
 pub struct Mode {
     /// The tick from which this mode is in force (a decision on `State(k)` has `k + 1`).
     pub effective_tick: u64,
-    /// The formation index (scenario order, 0-based); it also fixes the groups.
+    /// The formation index (0-based, in the model's order: names sorted, as `hmas_model::Model` holds them); it also fixes the groups.
     pub formation: u32,
-    /// The coupling index (scenario order, 0-based).
+    /// The coupling index (0-based, in the model's order: names sorted, as `hmas_model::Model` holds them).
     pub coupling: u32,
 }
 

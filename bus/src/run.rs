@@ -283,6 +283,21 @@ fn remove_dead_nodes(config: &Config) -> Result<(usize, usize), BusError> {
     Ok((removed, alive))
 }
 
+/// The ids of the live runs under `base` (their creator process still runs), sorted.
+pub fn live_runs(base: &Path) -> Vec<String> {
+    let Ok(rd) = fs::read_dir(base) else {
+        return Vec::new();
+    };
+    let mut ids: Vec<String> = rd
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|id| parse_id(id).is_some() && creator_alive(id, &base.join(id)))
+        .collect();
+    ids.sort();
+    ids
+}
+
 /// What [`cleanup_stale`] removed.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Cleanup {

@@ -10,10 +10,11 @@ mod plot;
 mod progress;
 mod recover;
 mod replay;
+mod runs;
 mod sim;
 
 use clap::{Parser, Subcommand};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 /// hmas runs the H∞ formation controller of Xue, Yao & Wang (2013) for hybrid multi-agent
@@ -92,6 +93,23 @@ enum Command {
         #[arg(long, default_value_t = 10_000, value_name = "MS")]
         timeout_ms: u64,
     },
+    /// Sends an event to a running run and prints the coordinator's reply.
+    ///
+    /// The coordinator decides it on the next tick: taken (in force from which tick), refused
+    /// (why: no edge from the current formation on this label) or deferred (the dwell time;
+    /// until when). Exits 0 when taken or deferred, 1 when refused.
+    Event {
+        /// The event label (an edge label of the scenario's automaton).
+        label: String,
+        /// The run (see `hmas ps`); may be left out when only one run is live.
+        #[arg(long, value_name = "ID")]
+        run: Option<String>,
+        /// How long to wait for the reply, ms.
+        #[arg(long, default_value_t = 5_000, value_name = "MS")]
+        timeout_ms: u64,
+    },
+    /// Lists the live runs on this machine: id, agents, mode, wait strategy, scenario.
+    Ps,
     /// Validates a scenario and reports constraint (5), the dt bound, LMI (14) and γ*.
     ///
     /// φ̄ and γ_T for the LMI and the certificate are measured on a full simulated run.
@@ -146,6 +164,17 @@ fn main() -> ExitCode {
             timeout_ms,
             base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
         }),
+        Command::Event {
+            label,
+            run,
+            timeout_ms,
+        } => runs::event(
+            Path::new(hmas_bus::run::DEFAULT_BASE),
+            &label,
+            run.as_deref(),
+            std::time::Duration::from_millis(timeout_ms),
+        ),
+        Command::Ps => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE)),
         Command::Check { scenario } => check::run(&scenario).map(|()| ExitCode::SUCCESS),
         Command::Recover { broken, output } => {
             recover::run(&broken, &output).map(|()| ExitCode::SUCCESS)

@@ -81,6 +81,17 @@ pub fn reply(records: &[EventRecord], label: &str, nth: usize, tick: u64) -> Tri
         })
 }
 
+/// Answers the requests still waiting when the run ends: refused, the run has ended.
+fn refuse_late(server: &hmas_bus::services::TriggerServer, tick: u64) {
+    while let Ok(Some(req)) = server.receive() {
+        let _ = req.send_copy(TriggerReply::new(
+            tick,
+            hmas_model::automaton::Outcome::Refused,
+            "the run has ended",
+        ));
+    }
+}
+
 /// The coordinator process: joins the run, opens its ports, announces itself, and decides on
 /// every state until the horizon or a stop.
 pub fn run(common: &Common, loaded: &Loaded) -> Result<(), BusError> {
@@ -103,6 +114,7 @@ pub fn run(common: &Common, loaded: &Loaded) -> Result<(), BusError> {
         let sample = wait.wait_for(&state_ready, timeout, "state", || states.receive())?;
         let header = sample.user_header();
         if header.stopped() || !task.decides(header.tick) {
+            refuse_late(&server, header.tick);
             return Ok(());
         }
         while let Some(req) = server

@@ -190,14 +190,10 @@ impl Recording {
 
     /// Every message on `topic`, decoded as `T`, in file order.
     pub fn messages<T: serde::de::DeserializeOwned>(&self, topic: &str) -> Result<Vec<T>> {
-        let checked = mcap::read::Options::ValidateChunkCrcs.into();
-        let stream = mcap::MessageStream::new_with_options(&self.bytes, checked)
-            .map_err(|e| self.damaged(e))?;
-        let mut out = Vec::new();
-        for m in stream {
-            let m = m.map_err(|e| self.damaged(e))?;
-            if m.channel.topic == topic {
-                let v = serde_json::from_slice(&m.data).map_err(|e| {
+        self.raw(topic)?
+            .iter()
+            .map(|m| {
+                serde_json::from_slice(&m.data).map_err(|e| {
                     invalid(
                         &self.path,
                         format!(
@@ -205,12 +201,43 @@ impl Recording {
                             m.log_time
                         ),
                     )
-                })?;
-                out.push(v);
+                })
+            })
+            .collect()
+    }
+
+    /// Every message on `topic` as stored (chunk CRCs checked), in file order.
+    pub fn raw(&self, topic: &str) -> Result<Vec<RawMessage>> {
+        let checked = mcap::read::Options::ValidateChunkCrcs.into();
+        let stream = mcap::MessageStream::new_with_options(&self.bytes, checked)
+            .map_err(|e| self.damaged(e))?;
+        let mut out = Vec::new();
+        for m in stream {
+            let m = m.map_err(|e| self.damaged(e))?;
+            if m.channel.topic == topic {
+                out.push(RawMessage {
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                    data: m.data.into_owned(),
+                });
             }
         }
         Ok(out)
     }
+}
+
+/// One message as stored: its record's header fields and its undecoded bytes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RawMessage {
+    /// The sequence number (per channel).
+    pub sequence: u32,
+    /// Log time, ns of simulated time.
+    pub log_time: u64,
+    /// Publish time, ns of simulated time.
+    pub publish_time: u64,
+    /// The JSON body.
+    pub data: Vec<u8>,
 }
 
 /// What `replay info` shows, read from the summary section and the closing metadata only.

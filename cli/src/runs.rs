@@ -1,0 +1,127 @@
+//! `hmas ps` and `hmas event`: the live runs on this machine, and events sent to one of them.
+//! A run says what it is in the `info` file `hmas run` writes into its root; `hmas event`
+//! needs it for the run's service limits (N and the mode).
+
+use crate::launch::INFO_FILE;
+use anyhow::{anyhow, bail, Result};
+use hmas_bus::frames::{TriggerRequest, LABEL_CAP};
+use hmas_bus::process::LoopMode;
+use hmas_bus::run::{live_runs, Run};
+use hmas_bus::services::Bus;
+use hmas_model::automaton::Outcome;
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::{Duration, Instant};
+
+/// The `key=value` lines of a run's info file.
+fn info(base: &Path, id: &str) -> BTreeMap<String, String> {
+    std::fs::read_to_string(base.join(id).join(INFO_FILE))
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| l.split_once('='))
+        .map(|(k, v)| (k.to_owned(), v.to_owned()))
+        .collect()
+}
+
+/// `hmas ps`: one line per live run.
+pub fn ps(base: &Path) -> Result<ExitCode> {
+    let ids = live_runs(base);
+    if ids.is_empty() {
+        eprintln!("hmas: no live runs under {}", base.display());
+        return Ok(ExitCode::SUCCESS);
+    }
+    println!(
+        "{:<20} {:>6} {:<9} {:<16} SCENARIO  (OUT)",
+        "RUN", "AGENTS", "MODE", "WAIT"
+    );
+    for id in ids {
+        let i = info(base, &id);
+        let get = |k: &str| i.get(k).map(String::as_str).unwrap_or("?");
+        let out = i.get("out").filter(|o| !o.is_empty());
+        println!(
+            "{id:<20} {:>6} {:<9} {:<16} {}{}",
+            get("agents"),
+            get("mode"),
+            get("wait"),
+            get("scenario"),
+            out.map(|o| format!("  ({o})")).unwrap_or_default()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The run `hmas event` talks to: the one named, or the only live one.
+fn pick_run(base: &Path, id: Option<&str>) -> Result<String> {
+    if let Some(id) = id {
+        return Ok(id.to_owned());
+    }
+    let ids = live_runs(base);
+    match ids.as_slice() {
+        [] => bail!(
+            "no live run under {} (start one with `hmas run`)",
+            base.display()
+        ),
+        [one] => Ok(one.clone()),
+        many => bail!(
+            "{} live runs ({}): name one with --run (see `hmas ps`)",
+            many.len(),
+            many.join(", ")
+        ),
+    }
+}
+
+/// `hmas event LABEL [--run ID]`: sends the event, prints the coordinator's reply. Exits 0
+/// when it was taken or deferred, 1 when refused.
+pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> Result<ExitCode> {
+    if label.is_empty() || label.len() > LABEL_CAP {
+        bail!(
+            "event label `{label}`: must be 1 to {LABEL_CAP} bytes long (it is {})",
+            label.len()
+        );
+    }
+    let id = pick_run(base, run)?;
+    let run = Run::join(base, &id)?;
+    let i = info(base, &id);
+    let agents: usize = i
+        .get("agents")
+        .and_then(|a| a.parse().ok())
+        .ok_or_else(|| anyhow!("run {id}: its info file does not say how many agents it has"))?;
+    let mode: LoopMode = i
+        .get("mode")
+        .and_then(|m| m.parse().ok())
+        .unwrap_or(LoopMode::Lockstep);
+    let bus = Bus::new(
+        &run,
+        &format!("event-{}", std::process::id()),
+        mode.limits(agents),
+    )?;
+    let client = bus.trigger_client()?;
+    let pending = client
+        .send_copy(TriggerRequest::new(label))
+        .map_err(|e| anyhow!("run {id}: cannot send the event: {e}"))?;
+    let start = Instant::now();
+    let reply = loop {
+        if let Some(r) = pending
+            .receive()
+            .map_err(|e| anyhow!("run {id}: receiving the reply: {e}"))?
+        {
+            break *r.payload();
+        }
+        if start.elapsed() > timeout {
+            bail!(
+                "run {id}: no reply from the coordinator within {timeout:?} (is the run stalled?)"
+            );
+        }
+        // A one-off request from the command line: a short sleep between looks is plenty.
+        std::thread::sleep(Duration::from_millis(1));
+    };
+    let (word, code) = match reply.outcome() {
+        Some(Outcome::Taken) => ("taken", ExitCode::SUCCESS),
+        Some(Outcome::Deferred) => ("deferred", ExitCode::SUCCESS),
+        Some(Outcome::Refused) => ("refused", ExitCode::FAILURE),
+        None => ("unknown outcome", ExitCode::FAILURE),
+    };
+    println!("{label}: {word} at tick {}: {}", reply.tick, reply.reason());
+    Ok(code)
+}

@@ -1,0 +1,269 @@
+//! The runtime with real processes over real iceoryx2: `hmas run` records what `hmas sim`
+//! records (byte for byte on every deterministic channel), two runs at once stay apart, a
+//! killed agent or a Ctrl-C stops the run cleanly, and nothing of a run is left behind — no
+//! shared memory, no run directory, no process.
+
+use hmas_recorder::Recording;
+use hmas_tests::{hmas, hmas_bin, scenario};
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+/// The channels two runs of one scenario must write identically (SPEC §7: all but latency).
+const DETERMINISTIC: [&str; 4] = [
+    "/hmas/state",
+    "/hmas/metrics",
+    "/hmas/events",
+    "/foxglove/scene",
+];
+
+fn out_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hmas-runtime-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A live `hmas run`, its run id read from its first line, the rest of stderr collected.
+struct Running {
+    child: Child,
+    id: String,
+    lines: mpsc::Receiver<String>,
+}
+
+impl Running {
+    fn start(args: &[&str]) -> Running {
+        let mut child = Command::new(hmas_bin())
+            .arg("run")
+            .args(args)
+            .stderr(Stdio::piped())
+            .stdout(Stdio::null())
+            .spawn()
+            .unwrap();
+        let (tx, lines) = mpsc::channel();
+        let stderr = child.stderr.take().unwrap();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                let _ = tx.send(line);
+            }
+        });
+        let first = lines
+            .recv_timeout(Duration::from_secs(30))
+            .expect("hmas run prints its run id first");
+        let id = first
+            .strip_prefix("hmas: run ")
+            .and_then(|r| r.split_whitespace().next())
+            .unwrap_or_else(|| panic!("no run id in `{first}`"))
+            .to_owned();
+        Running { child, id, lines }
+    }
+
+    /// Waits for the end; the exit status and everything printed after the first line.
+    fn finish(mut self) -> (ExitStatus, String) {
+        let status = self.child.wait().unwrap();
+        let text: Vec<String> = self.lines.iter().collect();
+        (status, text.join("\n"))
+    }
+
+    /// The pid of the process of this run whose command line holds every one of `words`.
+    fn pid_of(&self, words: &[&str]) -> Option<i32> {
+        processes_of(&self.id)
+            .into_iter()
+            .find(|(_, cmd)| words.iter().all(|w| cmd.contains(w)))
+            .map(|(pid, _)| pid)
+    }
+}
+
+/// Processes whose command line mentions run `id`: pid and command line.
+fn processes_of(id: &str) -> Vec<(i32, String)> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
+            continue;
+        };
+        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
+            continue;
+        };
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        if cmd.contains(id) {
+            out.push((pid, cmd));
+        }
+    }
+    out
+}
+
+/// Nothing of run `id` is left: no shared memory, no run directory, no process.
+fn assert_nothing_left(id: &str) {
+    let prefix = format!("hmas_{id}_");
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(shm.is_empty(), "run {id} left in /dev/shm: {shm:?}");
+    let root = Path::new("/tmp/hmas").join(id);
+    assert!(!root.exists(), "run {id} left {}", root.display());
+    let procs = processes_of(id);
+    assert!(procs.is_empty(), "run {id} left processes: {procs:?}");
+}
+
+fn sim_recording(name: &str, dir: &Path) -> PathBuf {
+    let out = dir.join(format!("sim-{name}.mcap"));
+    let o = hmas(&[
+        "sim",
+        scenario(&format!("{name}.toml")).to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    out
+}
+
+/// Every deterministic channel of `run` equals that of `sim`, record for record; the run
+/// also has one latency figure per tick.
+fn assert_same_recording(sim: &Path, run: &Path) {
+    let (a, b) = (Recording::open(sim).unwrap(), Recording::open(run).unwrap());
+    for topic in DETERMINISTIC {
+        let (x, y) = (a.raw(topic).unwrap(), b.raw(topic).unwrap());
+        assert_eq!(x.len(), y.len(), "{topic}: message counts differ");
+        if let Some(i) = (0..x.len()).find(|&i| x[i] != y[i]) {
+            panic!(
+                "{topic}: message {i} differs:\nsim {}\nrun {}",
+                String::from_utf8_lossy(&x[i].data),
+                String::from_utf8_lossy(&y[i].data)
+            );
+        }
+    }
+    let states = a.raw("/hmas/state").unwrap().len();
+    assert_eq!(b.raw("/hmas/latency").unwrap().len(), states);
+    assert!(a.raw("/hmas/latency").unwrap().is_empty());
+}
+
+fn run_and_compare(name: &str, wait: &str) {
+    let dir = out_dir(name);
+    let sim = sim_recording(name, &dir);
+    let out = dir.join(format!("run-{name}.mcap"));
+    let file = scenario(&format!("{name}.toml"));
+    let run = Running::start(&[
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--wait",
+        wait,
+    ]);
+    let id = run.id.clone();
+    let (status, text) = run.finish();
+    assert!(status.success(), "{text}");
+    assert_same_recording(&sim, &out);
+    assert_nothing_left(&id);
+}
+
+#[test]
+fn paper_fig8_as_processes_equals_sim() {
+    run_and_compare("paper-fig8", "block");
+}
+
+#[test]
+fn paper_fig1_as_processes_equals_sim() {
+    run_and_compare("paper-fig1", "yield");
+}
+
+/// Two runs of paper-fig3 at once: neither sees the other, both equal `hmas sim`.
+#[test]
+fn two_runs_at_once_stay_apart_and_equal_sim() {
+    let dir = out_dir("fig3-twice");
+    let sim = sim_recording("paper-fig3", &dir);
+    let file = scenario("paper-fig3.toml");
+    let outs = [dir.join("run-a.mcap"), dir.join("run-b.mcap")];
+    let runs: Vec<Running> = outs
+        .iter()
+        .map(|o| Running::start(&[file.to_str().unwrap(), "--out", o.to_str().unwrap()]))
+        .collect();
+    assert_ne!(runs[0].id, runs[1].id);
+    for (run, out) in runs.into_iter().zip(&outs) {
+        let id = run.id.clone();
+        let (status, text) = run.finish();
+        assert!(status.success(), "{text}");
+        assert_same_recording(&sim, out);
+        assert_nothing_left(&id);
+    }
+}
+
+/// Waits until the run's recording has its first closed chunk (the run is under way).
+fn wait_until_running(out: &Path) {
+    let start = Instant::now();
+    while std::fs::metadata(out).map_or(true, |m| m.len() < 64 * 1024) {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the run never started"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_killed_agent_stops_the_run_within_a_second_naming_it() {
+    let dir = out_dir("sigkill");
+    let out = dir.join("killed.mcap");
+    let file = scenario("paper-fig3.toml");
+    let run = Running::start(&[file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    wait_until_running(&out);
+    let pid = run
+        .pid_of(&["hmas-agent", "--index 2"])
+        .expect("agent 2 runs");
+    use nix::sys::signal::{kill, Signal};
+    kill(nix::unistd::Pid::from_raw(pid), Signal::SIGKILL).unwrap();
+    let killed = Instant::now();
+    let id = run.id.clone();
+    let (status, text) = run.finish();
+    let took = killed.elapsed();
+    assert!(!status.success(), "{text}");
+    assert!(
+        text.contains(&format!("agent-2 (pid {pid}) was killed by SIGKILL")),
+        "{text}"
+    );
+    assert!(took < Duration::from_secs(1), "took {took:?} to stop");
+    // The recording is finished: its summary and closing metadata are there.
+    let o = hmas(&["replay", "info", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_nothing_left(&id);
+}
+
+#[test]
+fn ctrl_c_finishes_the_recording_and_leaves_nothing() {
+    let dir = out_dir("sigint");
+    let out = dir.join("interrupted.mcap");
+    let file = scenario("paper-fig3.toml");
+    let run = Running::start(&[file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    wait_until_running(&out);
+    let pid = nix::unistd::Pid::from_raw(run.child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
+    let id = run.id.clone();
+    let (status, text) = run.finish();
+    assert_eq!(status.code(), Some(130), "{text}");
+    assert!(text.contains("SIGINT"), "{text}");
+    let rec = Recording::open(&out).unwrap();
+    let states = rec.raw("/hmas/state").unwrap();
+    assert!(
+        !states.is_empty() && states.len() < 30_001,
+        "{}",
+        states.len()
+    );
+    let o = hmas(&["replay", "info", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_nothing_left(&id);
+}
+
+#[test]
+fn a_scenario_error_is_reported_before_any_process_starts() {
+    let dir = out_dir("bad");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "name = \"x\"\ndt = -1\n").unwrap();
+    let o = hmas(&["run", bad.to_str().unwrap()]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("bad.toml"), "{err}");
+    assert!(!err.contains("hmas: run "), "{err}");
+}
