@@ -5,7 +5,7 @@
 //! [`AgentTask`] is the agent without the transport (one state in, one control out), so tests
 //! drive it directly; [`run`] is the process loop around it.
 
-use hmas_bus::frames::{positions, AgentState, Control, StateHeader};
+use hmas_bus::frames::{now_ns, positions, AgentState, Control, StateHeader};
 use hmas_bus::process::{hex, Common, Loaded};
 use hmas_bus::services::Ready;
 use hmas_bus::BusError;
@@ -113,9 +113,11 @@ pub fn run(common: &Common, index: usize, loaded: &Loaded) -> Result<(), AgentEr
     let notify = wait.may_block();
     loop {
         let sample = wait.wait_for(&state_ready, timeout, "state", || states.receive())?;
-        let Some(c) = task.process(sample.user_header(), sample.payload())? else {
+        let woke_ns = now_ns();
+        let Some(mut c) = task.process(sample.user_header(), sample.payload())? else {
             return Ok(());
         };
+        (c.woke_ns, c.sent_ns) = (woke_ns, now_ns());
         control
             .send_copy(c)
             .map_err(|e| BusError::ice("send control", e))?;

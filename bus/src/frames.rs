@@ -19,7 +19,8 @@
 //!     _fields_ = [("tick", ctypes.c_uint64), ("agent", ctypes.c_uint32),
 //!                 ("_pad", ctypes.c_uint32), ("coupling", ctypes.c_double * 3),
 //!                 ("u", ctypes.c_double * 3), ("w", ctypes.c_double * 3),
-//!                 ("phi_min", ctypes.c_double)]
+//!                 ("phi_min", ctypes.c_double), ("woke_ns", ctypes.c_uint64),
+//!                 ("sent_ns", ctypes.c_uint64)]
 //!     @staticmethod
 //!     def type_name(): return "hmas_Control"
 //! ```
@@ -103,6 +104,14 @@ pub fn positions_mut(states: &mut [AgentState]) -> &mut [Vec3] {
     bytemuck::cast_slice_mut(states)
 }
 
+/// The time on `CLOCK_MONOTONIC` in ns: one clock for every process of the machine, so a
+/// time stamped by one process and read by another gives a latency.
+pub fn now_ns() -> u64 {
+    nix::time::clock_gettime(nix::time::ClockId::CLOCK_MONOTONIC)
+        .map(|t| t.tv_sec() as u64 * 1_000_000_000 + t.tv_nsec() as u64)
+        .unwrap_or(0)
+}
+
 /// [`StateHeader::status`]: a state of a running run, to be acted on.
 pub const STATUS_RUNNING: u32 = 0;
 /// [`StateHeader::status`]: the run is over (the horizon was reached, the state diverged, or
@@ -117,7 +126,7 @@ pub const STATUS_STOPPED: u32 = 1;
 /// an agent wakes once per tick, for the state, rather than twice. The plant's figures of the
 /// previous tick ride along too, for the recorder's `/hmas/latency` channel.
 ///
-/// Type name `hmas_StateHeader`. Layout (size 80, align 8):
+/// Type name `hmas_StateHeader`. Layout (size 88, align 8):
 ///
 /// | offset | size | field | type |
 /// | --- | --- | --- | --- |
@@ -130,7 +139,8 @@ pub const STATUS_STOPPED: u32 = 1;
 /// | 32 | 4 | `rejected` | `u32` |
 /// | 36 | 4 | `_pad` | `u32` (zero) |
 /// | 40 | 8 | `loop_ns` | `u64` |
-/// | 48 | 32 | `scenario_hash` | `u8[32]` |
+/// | 48 | 8 | `published_ns` | `u64` |
+/// | 56 | 32 | `scenario_hash` | `u8[32]` |
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("hmas_StateHeader")]
 #[repr(C)]
@@ -156,6 +166,9 @@ pub struct StateHeader {
     /// The loop time of tick k − 1 in ns: State(k − 1) published → every Control(k − 1)
     /// held (0 at tick 0).
     pub loop_ns: u64,
+    /// When the plant published this state: [`now_ns`] (`CLOCK_MONOTONIC`, one clock for
+    /// every process of the machine), for the agents' wake-up latency.
+    pub published_ns: u64,
     /// The SHA-256 of the scenario text the run executes; a process started with another
     /// scenario refuses the state.
     pub scenario_hash: [u8; 32],
@@ -171,7 +184,7 @@ impl StateHeader {
 /// One agent's control for one tick, the payload of the `control` service; the wire form of
 /// [`hmas_model::sim::AgentControl`].
 ///
-/// Type name `hmas_Control`. Layout (size 96, align 8):
+/// Type name `hmas_Control`. Layout (size 112, align 8):
 ///
 /// | offset | size | field | type |
 /// | --- | --- | --- | --- |
@@ -182,6 +195,8 @@ impl StateHeader {
 /// | 40 | 24 | `u` | `f64[3]` |
 /// | 64 | 24 | `w` | `f64[3]` |
 /// | 88 | 8 | `phi_min` | `f64` |
+/// | 96 | 8 | `woke_ns` | `u64` |
+/// | 104 | 8 | `sent_ns` | `u64` |
 #[derive(Clone, Copy, Debug, Default, PartialEq, ZeroCopySend)]
 #[type_name("hmas_Control")]
 #[repr(C)]
@@ -200,6 +215,10 @@ pub struct Control {
     pub w: [f64; 3],
     /// The least φ_ij this agent met, `+∞` with no neighbour ([`AgentControl::phi_min`]).
     pub phi_min: f64,
+    /// When the agent had State(k) in hand ([`now_ns`]); 0 when not measured.
+    pub woke_ns: u64,
+    /// When the agent sent this control ([`now_ns`]); 0 when not measured.
+    pub sent_ns: u64,
 }
 
 impl Control {
@@ -213,6 +232,8 @@ impl Control {
             u: vec3(&c.u),
             w: vec3(&c.w),
             phi_min: c.phi_min,
+            woke_ns: 0,
+            sent_ns: 0,
         }
     }
 
@@ -510,7 +531,7 @@ impl TriggerReply {
 const _: () = {
     use core::mem::{align_of, offset_of, size_of};
     assert!(size_of::<AgentState>() == 24 && align_of::<AgentState>() == 8);
-    assert!(size_of::<StateHeader>() == 80 && align_of::<StateHeader>() == 8);
+    assert!(size_of::<StateHeader>() == 88 && align_of::<StateHeader>() == 8);
     assert!(offset_of!(StateHeader, tick) == 0);
     assert!(offset_of!(StateHeader, t) == 8);
     assert!(offset_of!(StateHeader, formation) == 16);
@@ -520,8 +541,9 @@ const _: () = {
     assert!(offset_of!(StateHeader, rejected) == 32);
     assert!(offset_of!(StateHeader, _pad) == 36);
     assert!(offset_of!(StateHeader, loop_ns) == 40);
-    assert!(offset_of!(StateHeader, scenario_hash) == 48);
-    assert!(size_of::<Control>() == 96 && align_of::<Control>() == 8);
+    assert!(offset_of!(StateHeader, published_ns) == 48);
+    assert!(offset_of!(StateHeader, scenario_hash) == 56);
+    assert!(size_of::<Control>() == 112 && align_of::<Control>() == 8);
     assert!(offset_of!(Control, tick) == 0);
     assert!(offset_of!(Control, agent) == 8);
     assert!(offset_of!(Control, _pad) == 12);
@@ -529,6 +551,8 @@ const _: () = {
     assert!(offset_of!(Control, u) == 40);
     assert!(offset_of!(Control, w) == 64);
     assert!(offset_of!(Control, phi_min) == 88);
+    assert!(offset_of!(Control, woke_ns) == 96);
+    assert!(offset_of!(Control, sent_ns) == 104);
     assert!(size_of::<Mode>() == 16 && align_of::<Mode>() == 8);
     assert!(offset_of!(Mode, effective_tick) == 0);
     assert!(offset_of!(Mode, formation) == 8);
@@ -596,13 +620,13 @@ mod tests {
     fn layout_sums_have_no_hidden_padding() {
         use core::mem::size_of;
         // Sum of the field sizes equals the size: nothing is implicit.
-        assert_eq!(8 + 4 + 4 + 3 * 24 + 8, size_of::<Control>());
+        assert_eq!(8 + 4 + 4 + 3 * 24 + 8 + 8 + 8, size_of::<Control>());
         assert_eq!(
             8 + 8 + 4 * 4 + 1 + 1 + 6 + 64 * 3 + 192,
             size_of::<EventFrame>()
         );
         assert_eq!(8 + 4 + 1 + 3 + 192, size_of::<TriggerReply>());
-        assert_eq!(8 + 8 + 4 * 6 + 8 + 32, size_of::<StateHeader>());
+        assert_eq!(8 + 8 + 4 * 6 + 8 + 8 + 32, size_of::<StateHeader>());
         assert_eq!(64 + 4, size_of::<TriggerRequest>());
     }
 

@@ -43,6 +43,34 @@ pub struct Options {
     pub timeout_ms: u64,
     /// The directory run roots live under.
     pub base: PathBuf,
+    /// Print the loop latency summary as one JSON object on stdout.
+    pub stats: bool,
+    /// Print nothing but errors (`hmas bench` runs many).
+    pub quiet: bool,
+    /// Stop the run (cleanly, like SIGTERM) after this long; not an error.
+    pub time_limit: Option<Duration>,
+}
+
+/// What a run gave.
+#[derive(Debug)]
+pub struct Outcome {
+    /// The exit code `hmas run` reports.
+    pub code: ExitCode,
+    /// The plant's figures (none if the plant never ran).
+    pub stats: Option<hmas_plant::LoopStats>,
+    /// A signal to `hmas` stopped the run.
+    pub interrupted: bool,
+    /// The time limit stopped the run.
+    pub limited: bool,
+}
+
+/// `eprintln!` unless the options say quiet.
+macro_rules! say {
+    ($opts:expr, $($arg:tt)*) => {
+        if !$opts.quiet {
+            eprintln!($($arg)*);
+        }
+    };
 }
 
 /// The file in a run's root that says what the run is (read by `hmas ps` and `hmas event`).
@@ -59,6 +87,7 @@ struct Proc {
 enum Stop {
     Signal(i32),
     Died(String, u32, ExitStatus),
+    TimeLimit,
 }
 
 fn signal_name(sig: i32) -> String {
@@ -91,10 +120,15 @@ fn sibling(name: &str) -> Result<PathBuf> {
 
 /// Runs `hmas run` with `opts`.
 pub fn run(opts: &Options) -> Result<ExitCode> {
+    execute(opts).map(|o| o.code)
+}
+
+/// Runs the processes of a run with `opts` to the end; what it gave.
+pub fn execute(opts: &Options) -> Result<Outcome> {
     let loaded = hmas_bus::process::load(&opts.scenario).map_err(anyhow::Error::msg)?;
     let model = &loaded.model;
     for w in model.warnings() {
-        eprintln!("hmas: warning: {w}");
+        say!(opts, "hmas: warning: {w}");
     }
     let n = model.agents();
     if opts.mode == LoopMode::Realtime && !(opts.speed.is_finite() && opts.speed > 0.0) {
@@ -109,7 +143,8 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
     let bins = Bins::find()?;
     let cleaned = cleanup_stale(&opts.base)?;
     if !cleaned.runs.is_empty() {
-        eprintln!(
+        say!(
+            opts,
             "hmas: removed what {} dead run(s) left: {}",
             cleaned.runs.len(),
             cleaned.runs.join(", ")
@@ -117,7 +152,8 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
     }
     let run = Run::create(&opts.base)?;
     write_info(&run, opts, n)?;
-    eprintln!(
+    say!(
+        opts,
         "hmas: run {} — {}: {n} agents, {} ticks, {}, wait {}, cpus {}",
         run.id(),
         model.name,
@@ -140,15 +176,27 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
     let started = Instant::now();
     let spawned = spawn_all(&bins, opts, &run, n);
     let result = spawned.map(|mut procs| {
-        let stop = supervise(&mut procs, &rx);
+        let stop = supervise(&mut procs, &rx, opts.time_limit.map(|d| started + d));
         (procs, stop)
     });
     handle.close();
     let _ = forwarder.join();
     let (procs, stop) = result?;
     let elapsed = started.elapsed();
+    let stats = hmas_plant::read_stats(run.root());
     let leftovers = finish_run(run);
-    report(opts, model.ticks, &procs, stop, elapsed, leftovers)
+    if let (true, Some(s)) = (opts.stats, &stats) {
+        println!("{}", stats_json(opts, n, s));
+    }
+    let interrupted = matches!(stop, Some(Stop::Signal(_)));
+    let limited = matches!(stop, Some(Stop::TimeLimit));
+    let code = report(opts, &procs, stop, elapsed, stats, leftovers);
+    Ok(Outcome {
+        code,
+        stats,
+        interrupted,
+        limited,
+    })
 }
 
 /// The process binaries.
@@ -260,7 +308,11 @@ fn terminate(procs: &mut [Proc], sig: nix::sys::signal::Signal) {
 const GRACE: Duration = Duration::from_secs(5);
 
 /// Waits until every child has ended; stops them all as soon as one fails or a signal comes.
-fn supervise(procs: &mut [Proc], signals: &crossbeam::channel::Receiver<i32>) -> Option<Stop> {
+fn supervise(
+    procs: &mut [Proc],
+    signals: &crossbeam::channel::Receiver<i32>,
+    limit: Option<Instant>,
+) -> Option<Stop> {
     use nix::sys::signal::Signal;
     let mut stop: Option<Stop> = None;
     let mut kill_at: Option<Instant> = None;
@@ -279,11 +331,14 @@ fn supervise(procs: &mut [Proc], signals: &crossbeam::channel::Receiver<i32>) ->
         if procs.iter().all(|p| p.status.is_some()) {
             return stop;
         }
+        if stop.is_none() && limit.is_some_and(|t| Instant::now() >= t) {
+            stop = Some(Stop::TimeLimit);
+        }
         if stop.is_some() && kill_at.is_none() {
             terminate(procs, Signal::SIGTERM);
             kill_at = Some(Instant::now() + GRACE);
         }
-        let wait = kill_at.map_or(Duration::from_secs(1), |t| {
+        let wait = kill_at.or(limit).map_or(Duration::from_secs(1), |t| {
             t.saturating_duration_since(Instant::now())
         });
         match signals.recv_timeout(wait) {
@@ -328,16 +383,33 @@ fn finish_run(run: Run) -> Vec<PathBuf> {
     left
 }
 
+/// The latency summary `--stats` prints (the form `hmas bench --json` prints too).
+pub fn stats_json(opts: &Options, agents: usize, s: &hmas_plant::LoopStats) -> serde_json::Value {
+    serde_json::json!({
+        "agents": agents,
+        "ticks": s.measured,
+        "mode": opts.mode.to_string(),
+        "wait": opts.wait.to_string(),
+        "cpus": opts.cpus.to_string(),
+        "loop_us": s.loop_us,
+        "wake_us": s.wake_us,
+        "reply_us": s.reply_us,
+        "ticks_per_s": s.ticks as f64 / s.seconds,
+        "missed": s.missed,
+        "rejected": s.rejected,
+    })
+}
+
 fn report(
     opts: &Options,
-    ticks: u64,
     procs: &[Proc],
     stop: Option<Stop>,
     elapsed: Duration,
+    stats: Option<hmas_plant::LoopStats>,
     leftovers: Vec<PathBuf>,
-) -> Result<ExitCode> {
+) -> ExitCode {
     for p in &leftovers {
-        eprintln!("hmas: warning: could not remove {}", p.display());
+        say!(opts, "hmas: warning: could not remove {}", p.display());
     }
     let recording = opts
         .out
@@ -349,32 +421,51 @@ fn report(
     });
     match stop {
         None if diverged => {
-            eprintln!("hmas: the run stopped early: the scenario diverges{recording}");
-            Ok(ExitCode::from(1))
+            say!(
+                opts,
+                "hmas: the run stopped early: the scenario diverges{recording}"
+            );
+            ExitCode::from(1)
         }
         None => {
-            let s = elapsed.as_secs_f64();
-            eprintln!(
-                "hmas: ran {} ticks with {} processes in {s:.3} s ({:.0} ticks/s){recording}",
-                ticks + 1,
+            let Some(s) = stats else {
+                say!(opts, "hmas: the run ended in {elapsed:.3?}{recording}");
+                return ExitCode::SUCCESS;
+            };
+            let l = &s.loop_us;
+            say!(
+                opts,
+                "hmas: ran {} ticks with {} processes in {:.3} s ({:.0} ticks/s); loop p50 {:.1} \
+                 µs, p99 {:.1} µs, max {:.1} µs; {} missed, {} rejected{recording}",
+                s.ticks,
                 procs.len(),
-                (ticks + 1) as f64 / s
+                s.seconds,
+                s.ticks as f64 / s.seconds,
+                l.p50,
+                l.p99,
+                l.max,
+                s.missed,
+                s.rejected
             );
-            Ok(ExitCode::SUCCESS)
+            ExitCode::SUCCESS
         }
         Some(Stop::Signal(sig)) => {
             eprintln!(
                 "hmas: {}: stopped every process of the run{recording}",
                 signal_name(sig)
             );
-            Ok(ExitCode::from(128 + sig as u8))
+            ExitCode::from(128 + sig as u8)
+        }
+        Some(Stop::TimeLimit) => {
+            say!(opts, "hmas: stopped the run at its time limit{recording}");
+            ExitCode::SUCCESS
         }
         Some(Stop::Died(name, pid, status)) => {
             eprintln!(
                 "hmas: {name} (pid {pid}) {}; stopped the rest of the run{recording}",
                 describe(&status)
             );
-            Ok(ExitCode::from(1))
+            ExitCode::from(1)
         }
     }
 }

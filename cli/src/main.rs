@@ -1,6 +1,7 @@
 //! `hmas`: the command line of hmas. Thin on purpose: it parses arguments, reads files and
 //! prints; the model and recorder crates do the work.
 
+mod bench;
 mod check;
 mod interrupt;
 mod launch;
@@ -92,6 +93,67 @@ enum Command {
         /// How long a process waits for a peer before it gives up, ms.
         #[arg(long, default_value_t = 10_000, value_name = "MS")]
         timeout_ms: u64,
+        /// After the run, print the loop latency summary as one JSON object on stdout:
+        /// agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999, max}.
+        #[arg(long)]
+        stats: bool,
+    },
+    /// Measures the control-loop latency of the runtime on a generated scenario.
+    ///
+    /// Runs the processes of `hmas run` (N agents keeping a ring; no recording) and reports
+    /// the loop latency per tick — the plant publishing State(k) until it holds every
+    /// Control(k) — with p50, p90, p99, p99.9 and max over the ticks after a warm-up of 100,
+    /// and per agent the wake-up (State(k) published → agent has it) and the reply (→ Control(k)
+    /// sent). Lockstep measures against, in the same invocation with the same wait strategy
+    /// and placement: one hop of a two-process iceoryx2 ping-pong (the floor), the same loops
+    /// as threads over crossbeam, and the same protocol over Unix domain sockets. Real time
+    /// runs at 1 kHz and counts the deadline misses. `--sweep` measures N = 1, 4, 16, 64 ×
+    /// every wait strategy × four placements and writes bench.json, bench.md and latency.svg/png
+    /// into `--out`.
+    Bench {
+        /// Agents N.
+        #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1024))]
+        agents: u64,
+        /// Ticks per measurement (after the warm-up of 100).
+        #[arg(long, default_value_t = 100_000, value_parser = clap::value_parser!(u64).range(1..))]
+        ticks: u64,
+        /// lockstep, or realtime (1 kHz).
+        #[arg(long, default_value = "lockstep", value_name = "MODE")]
+        mode: hmas_bus::process::LoopMode,
+        /// How every process waits (the default is the fastest on this 2-vCPU machine).
+        #[arg(long, default_value = "yield", value_name = "STRATEGY")]
+        wait: hmas_bus::wait::WaitStrategy,
+        /// Where the processes run: unpinned, spread, split, or a CPU list.
+        #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
+        cpus: placement::Placement,
+        /// Print one JSON object: agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99,
+        /// p999, max}, and more.
+        #[arg(long)]
+        json: bool,
+        /// Measure N = 1, 4, 16, 64 × every wait strategy × placements 0, spread, unpinned,
+        /// split.
+        #[arg(long)]
+        sweep: bool,
+        /// Leave out the baselines (floor, threads, Unix sockets).
+        #[arg(long)]
+        no_baselines: bool,
+        /// The longest one measurement may run, s; a hopeless combination (busy-polling
+        /// processes outnumbering the CPUs) is cut short and says so.
+        #[arg(long, default_value_t = 20.0, value_name = "S")]
+        budget_s: f64,
+        /// Where `--sweep` writes its files.
+        #[arg(long, default_value = "out/bench", value_name = "DIR")]
+        out: PathBuf,
+    },
+    /// The floor's second process (started by `hmas bench`).
+    #[command(hide = true)]
+    BenchPong {
+        /// The run.
+        #[arg(long)]
+        run: String,
+        /// The wait strategy.
+        #[arg(long)]
+        wait: hmas_bus::wait::WaitStrategy,
     },
     /// Sends an event to a running run and prints the coordinator's reply.
     ///
@@ -152,6 +214,7 @@ fn main() -> ExitCode {
             speed,
             deadline_us,
             timeout_ms,
+            stats,
         } => launch::run(&launch::Options {
             scenario,
             out,
@@ -163,6 +226,9 @@ fn main() -> ExitCode {
             deadline_us,
             timeout_ms,
             base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
+            stats,
+            quiet: false,
+            time_limit: None,
         }),
         Command::Event {
             label,
@@ -174,6 +240,30 @@ fn main() -> ExitCode {
             run.as_deref(),
             std::time::Duration::from_millis(timeout_ms),
         ),
+        Command::Bench {
+            agents,
+            ticks,
+            mode,
+            wait,
+            cpus,
+            json,
+            sweep,
+            no_baselines,
+            budget_s,
+            out,
+        } => bench::run(&bench::Args {
+            agents: agents as usize,
+            ticks,
+            mode,
+            wait,
+            cpus,
+            json,
+            sweep,
+            no_baselines,
+            budget: std::time::Duration::from_secs_f64(budget_s.max(0.1)),
+            out,
+        }),
+        Command::BenchPong { run, wait } => bench::pong(&run, wait),
         Command::Ps => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE)),
         Command::Check { scenario } => check::run(&scenario).map(|()| ExitCode::SUCCESS),
         Command::Recover { broken, output } => {

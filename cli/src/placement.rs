@@ -40,7 +40,23 @@ impl Placement {
         }
     }
 
-    /// Pins process `pid` (the `j`-th spawned, named `name`).
+    /// The CPUs of a role as `hmas run` spawns them: `plant` (first), `coordinator`, then
+    /// `agent-<i>` (no recorder: what `hmas bench` runs).
+    pub fn cpus_of_role(&self, role: &str) -> Option<Vec<usize>> {
+        let j = match role {
+            "plant" => 0,
+            "coordinator" => 1,
+            r => {
+                2 + r
+                    .strip_prefix("agent-")
+                    .and_then(|i| i.parse().ok())
+                    .unwrap_or(0)
+            }
+        };
+        self.cpus_of(role, j)
+    }
+
+    /// Pins process `pid` (0: the calling thread), the `j`-th spawned, named `name`.
     pub fn pin(&self, pid: u32, name: &str, j: usize) -> Result<()> {
         use nix::sched::{sched_setaffinity, CpuSet};
         let Some(cpus) = self.cpus_of(name, j) else {

@@ -6,7 +6,9 @@
 //! * `errors.{svg,png}` — e(t) (40), e(t) zoomed on the settled part, and Φ(t) (12), with the
 //!   taken events marked (Figures 4, 7);
 //! * `gamma.{svg,png}` — for a sweep, γ_T against δ (one line per ρ) and against ρ (one line
-//!   per δ) (Figure 5).
+//!   per δ) (Figure 5);
+//! * `latency.{svg,png}` — `hmas bench --sweep`: loop latency against N per wait strategy and
+//!   CPU placement.
 //!
 //! `plotters` draws each figure once, as SVG, laying text out with `ab_glyph` metrics of DejaVu
 //! Sans (embedded from the `dejavu` crate, so no system fonts are needed); `resvg` rasterises
@@ -16,6 +18,7 @@
 
 mod errors;
 mod gamma;
+mod latency;
 mod style;
 mod trajectories;
 
@@ -55,6 +58,13 @@ pub fn plot_run(
 pub fn plot_sweep(name: &str, points: &[(f64, f64, f64)], dir: &Path) -> Result<Vec<PathBuf>> {
     create(dir)?;
     write_figure(&gamma::Gamma::new(name, points), dir, "gamma")
+}
+
+/// Writes latency.{svg,png} into `dir` (created if missing): `hmas bench --sweep`'s loop
+/// latency against N, per wait strategy and placement; returns the paths written.
+pub fn plot_latency(points: &[latency::Point], dir: &Path) -> Result<Vec<PathBuf>> {
+    create(dir)?;
+    write_figure(&latency::Latency::new(points), dir, "latency")
 }
 
 fn create(dir: &Path) -> Result<()> {

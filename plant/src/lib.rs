@@ -11,7 +11,9 @@
 use core::time::Duration;
 use std::time::Instant;
 
-use hmas_bus::frames::{positions_mut, Control, Mode, StateHeader, STATUS_RUNNING, STATUS_STOPPED};
+use hmas_bus::frames::{
+    now_ns, positions_mut, Control, Mode, StateHeader, STATUS_RUNNING, STATUS_STOPPED,
+};
 use hmas_bus::process::{Common, Loaded, LoopMode};
 use hmas_bus::services::{Ready, StatePublisher};
 use hmas_bus::BusError;
@@ -111,6 +113,7 @@ impl<'m> PlantTask<'m> {
             rejected: self.rejected,
             _pad: 0,
             loop_ns,
+            published_ns: 0,
             scenario_hash: self.hash,
         }
     }
@@ -182,6 +185,129 @@ pub struct Pacing {
     pub deadline: Duration,
 }
 
+/// The file in the run's root where the plant leaves its [`LoopStats`] for `hmas run`.
+pub const STATS_FILE: &str = "plant-stats.json";
+
+/// Latency percentiles, µs.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Percentiles {
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// 99.9th percentile.
+    pub p999: f64,
+    /// The slowest.
+    pub max: f64,
+}
+
+/// The plant's figures of one run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct LoopStats {
+    /// Ticks run (each with its controls collected).
+    pub ticks: u64,
+    /// Ticks in the percentiles: all but the first [`WARMUP`] (when the run is long enough).
+    pub measured: u64,
+    /// Wall-clock seconds from State(0) to the end.
+    pub seconds: f64,
+    /// Controls replaced by the agent's previous one.
+    pub missed: u32,
+    /// Controls rejected.
+    pub rejected: u32,
+    /// The loop latency of a tick: State(k) published → every Control(k) held.
+    pub loop_us: Percentiles,
+    /// Per control, all agents together: State(k) published → the agent has it.
+    pub wake_us: Percentiles,
+    /// Per control, all agents together: the agent has State(k) → it sends Control(k)
+    /// (computing the control and publishing it).
+    pub reply_us: Percentiles,
+}
+
+/// Ticks at the start of a run left out of the percentiles (page faults, caches, first
+/// wake-ups).
+pub const WARMUP: u64 = 100;
+
+type Histogram = hdrhistogram::Histogram<u64>;
+
+/// A histogram of ns from 1 ns to 1 h, 3 significant digits.
+fn histogram() -> Histogram {
+    Histogram::new_with_bounds(1, 3_600_000_000_000, 3).expect("static bounds are valid")
+}
+
+fn percentiles(h: &Histogram) -> Percentiles {
+    let q = |p: f64| h.value_at_quantile(p) as f64 / 1e3;
+    Percentiles {
+        p50: q(0.5),
+        p90: q(0.9),
+        p99: q(0.99),
+        p999: q(0.999),
+        max: h.max() as f64 / 1e3,
+    }
+}
+
+/// Collects the loop latency of every tick and the agents' wake-up and reply times.
+struct Meter {
+    tick: Histogram,
+    wake: Histogram,
+    reply: Histogram,
+    ticks: u64,
+    start: Instant,
+}
+
+impl Meter {
+    fn new() -> Self {
+        Self {
+            tick: histogram(),
+            wake: histogram(),
+            reply: histogram(),
+            ticks: 0,
+            start: Instant::now(),
+        }
+    }
+
+    fn measuring(&self) -> bool {
+        self.ticks >= WARMUP
+    }
+
+    /// A control held for the state published at `published_ns`.
+    fn control(&mut self, c: &Control, published_ns: u64) {
+        if self.measuring() && c.woke_ns != 0 {
+            self.wake
+                .saturating_record(c.woke_ns.saturating_sub(published_ns).max(1));
+            self.reply
+                .saturating_record(c.sent_ns.saturating_sub(c.woke_ns).max(1));
+        }
+    }
+
+    fn tick(&mut self, loop_ns: u64) {
+        if self.measuring() {
+            self.tick.saturating_record(loop_ns.max(1));
+        }
+        self.ticks += 1;
+    }
+
+    fn stats(&self, task: &PlantTask) -> LoopStats {
+        LoopStats {
+            ticks: self.ticks,
+            measured: self.tick.len(),
+            seconds: self.start.elapsed().as_secs_f64(),
+            missed: task.missed,
+            rejected: task.rejected,
+            loop_us: percentiles(&self.tick),
+            wake_us: percentiles(&self.wake),
+            reply_us: percentiles(&self.reply),
+        }
+    }
+}
+
+/// Reads the stats the plant of the run rooted at `root` left (`None` when it left none).
+pub fn read_stats(root: &std::path::Path) -> Option<LoopStats> {
+    let text = std::fs::read_to_string(root.join(STATS_FILE)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
 /// How the plant's run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum End {
@@ -212,7 +338,8 @@ pub fn run(
 ) -> Result<End, BusError> {
     let model = &loaded.model;
     let mut task = PlantTask::new(model, loaded.hash);
-    let (_run, bus) = common.connect("plant", model.agents())?;
+    let (joined, bus) = common.connect("plant", model.agents())?;
+    let run_dir = joined.root().to_owned();
     let states = bus.state_publisher()?;
     let state_ready = bus.notifier(Ready::State)?;
     let controls = bus.control_subscriber()?;
@@ -220,6 +347,7 @@ pub fn run(
     let modes = bus.mode_subscriber()?;
     let mode_ready = bus.listener(Ready::Mode)?;
     bus.await_peers(readers, common.timeout())?;
+    let mut meter = Meter::new();
     let (wait, timeout) = (common.wait, common.timeout());
     let notify = || -> Result<(), BusError> {
         if wait.may_block() {
@@ -238,31 +366,31 @@ pub fn run(
                 std::thread::sleep(d);
             }
         }
-        publish(&states, task.header(false, loop_ns), task.x())?;
+        let t0 = now_ns();
+        let mut header = task.header(false, loop_ns);
+        header.published_ns = t0;
+        publish(&states, header, task.x())?;
         notify()?;
-        let t0 = Instant::now();
-        let collect = |task: &mut PlantTask| -> Result<Option<()>, iceoryx2_err::Receive> {
+        let mut collect = || -> Result<Option<()>, iceoryx2_err::Receive> {
             while let Some(c) = controls.receive()? {
-                task.accept(&c);
+                if task.accept(&c) == Accept::Held {
+                    meter.control(&c, t0);
+                }
             }
             Ok(task.complete().then_some(()))
         };
-        let got = match pacing.mode {
-            LoopMode::Lockstep => {
-                wait.wait_for(&control_ready, timeout, "controls", || collect(&mut task))
-            }
-            LoopMode::Realtime => {
-                wait.wait_for(&control_ready, pacing.deadline, "controls", || {
-                    collect(&mut task)
-                })
-            }
+        let bound = match pacing.mode {
+            LoopMode::Lockstep => timeout,
+            LoopMode::Realtime => pacing.deadline,
         };
+        let got = wait.wait_for(&control_ready, bound, "controls", &mut collect);
         match got {
             Ok(()) => {}
             Err(BusError::Timeout(..)) if pacing.mode == LoopMode::Realtime => task.fill_missing(),
             Err(e) => break Err(e),
         }
-        loop_ns = t0.elapsed().as_nanos() as u64;
+        loop_ns = now_ns().saturating_sub(t0);
+        meter.tick(loop_ns);
         if task.at_horizon() {
             break Ok(End::Horizon);
         }
@@ -287,6 +415,8 @@ pub fn run(
     let mut last = task.header(true, loop_ns);
     last.tick += 1;
     let _ = publish(&states, last, task.x()).and_then(|_| notify());
+    let stats = serde_json::to_string(&meter.stats(&task)).unwrap_or_default();
+    let _ = std::fs::write(run_dir.join(STATS_FILE), stats);
     result
 }
 

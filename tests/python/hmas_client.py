@@ -80,7 +80,7 @@ class AgentState(ctypes.Structure):
 
 
 class StateHeader(ctypes.Structure):
-    """The user header of every `state` sample (size 80, align 8)."""
+    """The user header of every `state` sample (size 88, align 8)."""
 
     _fields_ = [
         ("tick", ctypes.c_uint64),
@@ -92,6 +92,7 @@ class StateHeader(ctypes.Structure):
         ("rejected", ctypes.c_uint32),
         ("_pad", ctypes.c_uint32),
         ("loop_ns", ctypes.c_uint64),
+        ("published_ns", ctypes.c_uint64),
         ("scenario_hash", ctypes.c_uint8 * 32),
     ]
 
@@ -131,7 +132,7 @@ LAYOUTS = [
     (AgentState, 24, 8, {"x": 0}),
     (
         StateHeader,
-        80,
+        88,
         8,
         {
             "tick": 0,
@@ -143,7 +144,8 @@ LAYOUTS = [
             "rejected": 32,
             "_pad": 36,
             "loop_ns": 40,
-            "scenario_hash": 48,
+            "published_ns": 48,
+            "scenario_hash": 56,
         },
     ),
     (TriggerRequest, 68, 4, {"label": 0, "len": 64}),

@@ -1,0 +1,340 @@
+//! `hmas bench`: the control-loop latency of the real runtime (the processes of `hmas run`) on
+//! a generated scenario, next to what bounds it and what it competes with, measured in the
+//! same invocation with the same wait strategy and CPU placement:
+//!
+//! * the floor — a two-process iceoryx2 ping-pong (`hmas bench-pong` is the other process);
+//!   half its round trip is one hop of this machine;
+//! * the same loops as threads of one process over crossbeam channels (`hmas_bench::threads`);
+//! * the same protocol over Unix domain sockets between processes (`hmas_bench::uds`).
+//!
+//! One measurement by default; `--sweep` runs N × wait strategy × placement and writes the
+//! table as JSON and markdown and the latency-against-N plots into `--out`. Ctrl-C stops the
+//! sweep after the current measurement and still writes what was measured.
+
+mod report;
+mod scenario;
+
+use crate::launch::{self, Options};
+use crate::placement::Placement;
+use anyhow::{anyhow, Context, Result};
+use hmas_bus::pingpong;
+use hmas_bus::process::LoopMode;
+use hmas_bus::run::{cleanup_stale, Run};
+use hmas_bus::wait::WaitStrategy;
+use hmas_plant::{LoopStats, Percentiles};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::process::{Command, ExitCode};
+use std::time::Duration;
+
+/// What `hmas bench` was asked.
+#[derive(Clone, Debug)]
+pub struct Args {
+    /// N.
+    pub agents: usize,
+    /// Ticks per measurement.
+    pub ticks: u64,
+    /// Lockstep or real time (1 kHz).
+    pub mode: LoopMode,
+    /// The wait strategy.
+    pub wait: WaitStrategy,
+    /// The placement.
+    pub cpus: Placement,
+    /// Print one JSON object.
+    pub json: bool,
+    /// Run the sweep.
+    pub sweep: bool,
+    /// Leave out the baselines.
+    pub no_baselines: bool,
+    /// The longest one measurement may take (a catastrophic combination is cut short).
+    pub budget: Duration,
+    /// Where the sweep's files go.
+    pub out: PathBuf,
+}
+
+/// One measured combination.
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    /// N.
+    pub agents: usize,
+    /// Ticks in the percentiles.
+    pub ticks: u64,
+    /// The mode.
+    pub mode: String,
+    /// The wait strategy.
+    pub wait: String,
+    /// The placement.
+    pub cpus: String,
+    /// The runtime's loop latency.
+    pub loop_us: Percentiles,
+    /// State published → agent awake.
+    pub wake_us: Percentiles,
+    /// Agent awake → control sent.
+    pub reply_us: Percentiles,
+    /// Ticks per second of the runtime.
+    pub ticks_per_s: f64,
+    /// Controls replaced by the previous one (real time: deadline misses).
+    pub missed: u32,
+    /// Deadline misses per 100 000 ticks (real time).
+    pub misses_per_100k: f64,
+    /// Cut short by the budget.
+    pub cut_short: bool,
+    /// The baselines, same strategy and placement.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub baselines: Option<Baselines>,
+}
+
+/// The baselines of one combination, and the runtime against them.
+#[derive(Clone, Debug, Serialize)]
+pub struct Baselines {
+    /// One hop of the floor (half the ping-pong round trip), µs.
+    pub hop_us: Percentiles,
+    /// The threads-over-crossbeam loop.
+    pub threads_us: Option<Percentiles>,
+    /// The Unix-socket loop.
+    pub uds_us: Option<Percentiles>,
+    /// Runtime p50 ÷ one-hop p50.
+    pub over_hop: f64,
+    /// The target: p50 ≤ 1.5 × (N + 1) × one-hop p50.
+    pub hop_target_met: bool,
+    /// Runtime p50 ÷ threads p50.
+    pub over_threads: Option<f64>,
+    /// Runtime p50 ÷ Unix-socket p50.
+    pub over_uds: Option<f64>,
+}
+
+/// Warm-up ticks left out of every percentile.
+const WARMUP: u64 = hmas_plant::WARMUP;
+
+/// Runs `hmas bench`.
+pub fn run(args: &Args) -> Result<ExitCode> {
+    let rows = if args.sweep {
+        sweep(args)?
+    } else {
+        let row = measure(args, args.agents, args.wait, &args.cpus, args.ticks)?;
+        vec![row.ok_or_else(|| anyhow!("interrupted"))?]
+    };
+    if args.json && !args.sweep {
+        println!("{}", serde_json::to_string(&rows[0])?);
+    } else {
+        print!("{}", report::markdown(&rows));
+    }
+    if args.sweep {
+        report::write(&args.out, &rows)?;
+        eprintln!(
+            "hmas: wrote {0}/bench.json, {0}/bench.md and the plots in {0}/",
+            args.out.display()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The sweep: N = 1, 4, 16, 64 × every wait strategy × four placements.
+fn sweep(args: &Args) -> Result<Vec<Row>> {
+    let waits: Vec<WaitStrategy> = WaitStrategy::NAMES
+        .iter()
+        .map(|w| w.parse().expect("the names parse"))
+        .collect();
+    let places = [
+        Placement::List(vec![0]),
+        Placement::Spread,
+        Placement::Unpinned,
+        Placement::Split,
+    ];
+    let total = 4 * waits.len() * places.len();
+    let mut rows = Vec::new();
+    for n in [1, 4, 16, 64] {
+        for wait in &waits {
+            for place in &places {
+                eprintln!(
+                    "hmas bench: [{}/{total}] {n} agents, wait {wait}, cpus {place}",
+                    rows.len() + 1
+                );
+                match measure(args, n, *wait, place, args.ticks)? {
+                    Some(row) => rows.push(row),
+                    None => {
+                        eprintln!("hmas bench: interrupted; writing what was measured");
+                        return Ok(rows);
+                    }
+                }
+            }
+        }
+    }
+    Ok(rows)
+}
+
+/// One combination: the runtime, then (unless left out) its baselines. `None` when Ctrl-C
+/// stopped it.
+fn measure(
+    args: &Args,
+    n: usize,
+    wait: WaitStrategy,
+    cpus: &Placement,
+    ticks: u64,
+) -> Result<Option<Row>> {
+    // The horizon's state is a tick too: ticks + WARMUP states in all, `ticks` measured.
+    let (text, model) = scenario::generate(n, ticks + WARMUP - 1)?;
+    let dir = std::env::temp_dir().join(format!("hmas-bench-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let file = dir.join(format!("bench-{n}.toml"));
+    std::fs::write(&file, &text).with_context(|| format!("cannot write {}", file.display()))?;
+    let opts = Options {
+        scenario: file.clone(),
+        out: None,
+        record_every: 1,
+        mode: args.mode,
+        wait,
+        cpus: cpus.clone(),
+        // Real time at 1 kHz whatever dt the scenario needed.
+        speed: model.dt / 1e-3,
+        deadline_us: None,
+        timeout_ms: 10_000,
+        base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
+        stats: false,
+        quiet: true,
+        time_limit: Some(args.budget),
+    };
+    let outcome = launch::execute(&opts)?;
+    if outcome.interrupted {
+        return Ok(None);
+    }
+    let stats = outcome
+        .stats
+        .ok_or_else(|| anyhow!("the run of {n} agents gave no figures"))?;
+    let baselines = if args.no_baselines || args.mode == LoopMode::Realtime {
+        None
+    } else {
+        Some(baselines(&file, n, wait, cpus, ticks, args.budget, &stats)?)
+    };
+    Ok(Some(row(&opts, n, &stats, outcome.limited, baselines)))
+}
+
+fn row(
+    opts: &Options,
+    n: usize,
+    s: &LoopStats,
+    cut_short: bool,
+    baselines: Option<Baselines>,
+) -> Row {
+    Row {
+        agents: n,
+        ticks: s.measured,
+        mode: opts.mode.to_string(),
+        wait: opts.wait.to_string(),
+        cpus: opts.cpus.to_string(),
+        loop_us: s.loop_us,
+        wake_us: s.wake_us,
+        reply_us: s.reply_us,
+        ticks_per_s: s.ticks as f64 / s.seconds,
+        missed: s.missed,
+        misses_per_100k: s.missed as f64 * 1e5 / s.ticks.max(1) as f64,
+        cut_short,
+        baselines,
+    }
+}
+
+/// Percentiles of a histogram of ns, in µs, scaled by `scale`.
+fn percentiles(h: &hdrhistogram::Histogram<u64>, scale: f64) -> Percentiles {
+    let q = |p: f64| h.value_at_quantile(p) as f64 / 1e3 * scale;
+    Percentiles {
+        p50: q(0.5),
+        p90: q(0.9),
+        p99: q(0.99),
+        p999: q(0.999),
+        max: h.max() as f64 / 1e3 * scale,
+    }
+}
+
+fn baselines(
+    file: &Path,
+    n: usize,
+    wait: WaitStrategy,
+    cpus: &Placement,
+    ticks: u64,
+    budget: Duration,
+    hmas: &LoopStats,
+) -> Result<Baselines> {
+    let hop = floor(wait, cpus)?;
+    let loaded = hmas_bus::process::load(file).map_err(anyhow::Error::msg)?;
+    let owned = cpus.clone();
+    let place = move |role: &str| owned.cpus_of_role(role);
+    let settings = |ticks: u64| hmas_bench::Settings {
+        ticks,
+        warmup: WARMUP.min(ticks / 2),
+        wait,
+        timeout: Duration::from_secs(10),
+    };
+    // A pilot of a few hundred ticks sizes each baseline to the budget: a catastrophic
+    // combination (busy-polling threads outnumbering the CPUs) is measured on fewer ticks.
+    let sized = |f: &dyn Fn(u64) -> Result<hmas_bench::Baseline, String>| {
+        let pilot = f(300.min(ticks)).map_err(anyhow::Error::msg)?;
+        let per_tick = pilot.seconds / pilot.ticks.max(1) as f64;
+        let fit = (budget.as_secs_f64() / per_tick.max(1e-9)) as u64;
+        let k = ticks.min(fit).max(300.min(ticks));
+        f(k).map_err(anyhow::Error::msg)
+    };
+    let threads = sized(&|k| hmas_bench::threads(&loaded.model, &settings(k), &place))?;
+    let uds = sized(&|k| hmas_bench::uds(file, &loaded, &settings(k), &place))?;
+    let (t, u) = (percentiles(&threads.hist, 1.0), percentiles(&uds.hist, 1.0));
+    let p50 = hmas.loop_us.p50;
+    Ok(Baselines {
+        over_hop: p50 / hop.p50,
+        hop_target_met: p50 <= 1.5 * (n as f64 + 1.0) * hop.p50,
+        hop_us: hop,
+        over_threads: Some(p50 / t.p50),
+        over_uds: Some(p50 / u.p50),
+        threads_us: Some(t),
+        uds_us: Some(u),
+    })
+}
+
+/// One hop of this machine with this strategy and placement: half the round trip of a
+/// two-process iceoryx2 ping-pong (ping on the plant's CPUs, pong on agent 0's).
+fn floor(wait: WaitStrategy, cpus: &Placement) -> Result<Percentiles> {
+    let base = PathBuf::from(hmas_bus::run::DEFAULT_BASE);
+    cleanup_stale(&base)?;
+    let run = Run::create(&base)?;
+    let exe = std::env::current_exe().context("cannot locate the hmas binary")?;
+    let mut pong = Command::new(exe)
+        .args(["bench-pong", "--run", run.id(), "--wait", &wait.to_string()])
+        .spawn()
+        .context("cannot start the ping-pong partner")?;
+    cpus.pin(pong.id(), "agent-0", 2)?;
+    let settings = pingpong::Settings {
+        rounds: 20_000,
+        warmup: 1_000,
+        wait,
+        timeout: Duration::from_secs(10),
+    };
+    let stats = std::thread::scope(|s| {
+        s.spawn(|| -> Result<pingpong::Stats> {
+            cpus.pin(0, "plant", 0)?;
+            Ok(pingpong::ping(&run, &settings)?)
+        })
+        .join()
+        .map_err(|_| anyhow!("the ping thread panicked"))?
+    });
+    let _ = pong.wait();
+    drop(run);
+    let stats = stats?;
+    let us = |ns: u64| ns as f64 / 2e3;
+    Ok(Percentiles {
+        p50: us(stats.p50),
+        p90: us(stats.p90),
+        p99: us(stats.p99),
+        p999: us(stats.p999),
+        max: us(stats.max),
+    })
+}
+
+/// `hmas bench-pong --run ID --wait W`: the floor's second process.
+pub fn pong(run_id: &str, wait: WaitStrategy) -> Result<ExitCode> {
+    let run = Run::join(Path::new(hmas_bus::run::DEFAULT_BASE), run_id)?;
+    let settings = pingpong::Settings {
+        wait,
+        timeout: Duration::from_secs(30),
+        ..pingpong::Settings::default()
+    };
+    pingpong::pong(&run, &settings)?;
+    Ok(ExitCode::SUCCESS)
+}

@@ -1,0 +1,77 @@
+//! What `hmas bench` prints and writes: a markdown table (stdout and `bench.md`), the rows as
+//! JSON (`bench.json`) and the latency plot (`latency.{svg,png}`).
+
+use super::Row;
+use anyhow::{Context, Result};
+use std::path::Path;
+
+fn ratio(v: Option<f64>) -> String {
+    v.map_or_else(|| "—".into(), |r| format!("{r:.2}"))
+}
+
+/// The rows as a markdown table.
+pub fn markdown(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| N | mode | wait | cpus | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
+         wake p50 | reply p50 | misses/100k | hop p50 µs | threads p50 | uds p50 | ÷hop | \
+         ≤1.5(N+1)hop | ÷threads | ÷uds |\n",
+    );
+    s += "| ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
+          ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |\n";
+    for r in rows {
+        let l = &r.loop_us;
+        let b = r.baselines.as_ref();
+        let cut = if r.cut_short { " (cut short)" } else { "" };
+        s += &format!(
+            "| {} | {} | {} | {} | {}{cut} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {:.1} | \
+             {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {} |\n",
+            r.agents,
+            r.mode,
+            r.wait,
+            r.cpus,
+            r.ticks,
+            r.ticks_per_s,
+            l.p50,
+            l.p90,
+            l.p99,
+            l.p999,
+            l.max,
+            r.wake_us.p50,
+            r.reply_us.p50,
+            r.misses_per_100k,
+            b.map_or("—".into(), |b| format!("{:.1}", b.hop_us.p50)),
+            b.and_then(|b| b.threads_us).map_or("—".into(), |t| format!("{:.1}", t.p50)),
+            b.and_then(|b| b.uds_us).map_or("—".into(), |u| format!("{:.1}", u.p50)),
+            ratio(b.map(|b| b.over_hop)),
+            b.map_or("—", |b| if b.hop_target_met { "yes" } else { "no" }),
+            ratio(b.and_then(|b| b.over_threads)),
+            ratio(b.and_then(|b| b.over_uds)),
+        );
+    }
+    s
+}
+
+/// Writes `bench.json`, `bench.md` and `latency.{svg,png}` into `dir`.
+pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    let json = dir.join("bench.json");
+    std::fs::write(&json, serde_json::to_string_pretty(rows)?)
+        .with_context(|| format!("cannot write {}", json.display()))?;
+    let md = dir.join("bench.md");
+    std::fs::write(&md, markdown(rows))
+        .with_context(|| format!("cannot write {}", md.display()))?;
+    let points: Vec<_> = rows
+        .iter()
+        .map(|r| {
+            (
+                r.cpus.clone(),
+                r.wait.clone(),
+                r.agents,
+                r.loop_us.p50,
+                r.loop_us.p99,
+            )
+        })
+        .collect();
+    crate::plot::plot_latency(&points, dir)?;
+    Ok(())
+}

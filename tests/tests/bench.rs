@@ -1,0 +1,64 @@
+//! `hmas bench` smoke test: a short run proves the command works end to end (the runtime, the
+//! floor, both baselines) and prints the JSON object scripts read. Figures are not judged here
+//! — they belong to BENCHMARKS.md — only their shape and order.
+
+use hmas_tests::hmas;
+
+fn json(args: &[&str]) -> serde_json::Value {
+    let o = hmas(args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    serde_json::from_slice(&o.stdout).expect("one JSON object on stdout")
+}
+
+fn assert_ordered(p: &serde_json::Value) {
+    let q = |k: &str| p[k].as_f64().unwrap_or_else(|| panic!("{k} in {p}"));
+    assert!(q("p50") > 0.0, "{p}");
+    assert!(q("p50") <= q("p90") && q("p90") <= q("p99"), "{p}");
+    assert!(q("p99") <= q("p999") && q("p999") <= q("max"), "{p}");
+}
+
+#[test]
+fn a_short_lockstep_bench_prints_its_json_with_baselines() {
+    let v = json(&[
+        "bench", "--agents", "4", "--ticks", "2000", "--wait", "block", "--json",
+    ]);
+    assert_eq!(v["agents"], 4);
+    assert_eq!(v["mode"], "lockstep");
+    assert_eq!(v["wait"], "block");
+    assert_eq!(v["cpus"], "unpinned");
+    // 2000 ticks measured, after the warm-up of 100.
+    assert_eq!(v["ticks"], 2000);
+    assert_ordered(&v["loop_us"]);
+    let b = &v["baselines"];
+    for k in ["hop_us", "threads_us", "uds_us"] {
+        assert_ordered(&b[k]);
+    }
+    assert!(b["over_hop"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn a_short_real_time_bench_counts_its_misses() {
+    let v = json(&[
+        "bench", "--agents", "2", "--ticks", "300", "--mode", "realtime", "--wait", "block",
+        "--json",
+    ]);
+    assert_eq!(v["mode"], "realtime");
+    assert!(v["missed"].as_u64().is_some(), "{v}");
+    assert!(v.get("baselines").is_none(), "{v}");
+    // 1 kHz: 301 ticks take at least 0.3 s, so fewer than ~1000 ticks/s.
+    assert!(v["ticks_per_s"].as_f64().unwrap() < 1100.0, "{v}");
+}
+
+#[test]
+fn bad_bench_arguments_are_clear_errors() {
+    for (args, needle) in [
+        (vec!["bench", "--agents", "0"], "agents"),
+        (vec!["bench", "--cpus", "7-3"], "7-3"),
+        (vec!["bench", "--wait", "busy"], "busy"),
+    ] {
+        let o = hmas(&args);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(needle), "{err}");
+    }
+}
