@@ -367,6 +367,13 @@ impl Bus {
             .map_err(|e| BusError::ice("server trigger", e))
     }
 
+    /// How many `trigger` servers are up (a request sent before the coordinator's server
+    /// exists reaches nobody).
+    pub fn trigger_servers(&self) -> Result<usize, BusError> {
+        use iceoryx2::service::port_factory::PortFactory as _;
+        Ok(self.trigger_service()?.dynamic_config().number_of_servers())
+    }
+
     /// A `trigger` client.
     pub fn trigger_client(&self) -> Result<TriggerClient, BusError> {
         self.trigger_service()?

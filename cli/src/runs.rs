@@ -97,10 +97,17 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
         mode.limits(agents),
     )?;
     let client = bus.trigger_client()?;
+    let start = Instant::now();
+    // A run just started may not have its coordinator up yet.
+    while bus.trigger_servers()? == 0 {
+        if start.elapsed() > timeout {
+            bail!("run {id}: its coordinator did not come up within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
     let pending = client
         .send_copy(TriggerRequest::new(label))
         .map_err(|e| anyhow!("run {id}: cannot send the event: {e}"))?;
-    let start = Instant::now();
     let reply = loop {
         if let Some(r) = pending
             .receive()

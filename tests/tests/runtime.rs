@@ -267,3 +267,35 @@ fn a_scenario_error_is_reported_before_any_process_starts() {
     assert!(err.contains("bad.toml"), "{err}");
     assert!(!err.contains("hmas: run "), "{err}");
 }
+
+#[test]
+fn hmas_ps_lists_a_live_run_and_hmas_event_gets_the_coordinators_reply() {
+    let file = scenario("paper-fig1.toml");
+    let run = Running::start(&[file.to_str().unwrap(), "--mode", "realtime", "--speed", "2"]);
+    let ps = hmas(&["ps"]);
+    let listing = String::from_utf8_lossy(&ps.stdout);
+    assert!(
+        listing.contains(&run.id) && listing.contains("realtime"),
+        "{listing}"
+    );
+    let o = hmas(&["event", "no-such-event", "--run", &run.id]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        said.contains("refused") && said.contains("no edge"),
+        "{said}"
+    );
+    let o = hmas(&["event", "x", "--run", "not-a-run"]);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("not-a-run"));
+    let pid = nix::unistd::Pid::from_raw(run.child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGTERM).unwrap();
+    let id = run.id.clone();
+    let (status, text) = run.finish();
+    assert_eq!(status.code(), Some(143), "{text}");
+    assert_nothing_left(&id);
+}
