@@ -99,8 +99,13 @@ impl<'m> AgentTask<'m> {
 }
 
 /// The agent process: joins the run, opens its ports, announces itself, then answers every
-/// state until the horizon or a stop.
-pub fn run(common: &Common, index: usize, loaded: &Loaded) -> Result<(), AgentError> {
+/// state until the horizon or a stop; `on_tick` sees each tick answered (tests count there).
+pub fn run(
+    common: &Common,
+    index: usize,
+    loaded: &Loaded,
+    on_tick: &mut dyn FnMut(u64),
+) -> Result<(), AgentError> {
     let task = AgentTask::new(&loaded.model, index, loaded.hash)
         .map_err(|e| BusError::Startup(e.to_string()))?;
     let (_run, bus) = common.connect(&format!("agent-{index}"), loaded.model.agents())?;
@@ -126,6 +131,7 @@ pub fn run(common: &Common, index: usize, loaded: &Loaded) -> Result<(), AgentEr
                 .notify()
                 .map_err(|e| BusError::ice("notify control.ready", e))?;
         }
+        on_tick(c.tick);
         if task.is_last(c.tick) {
             return Ok(());
         }

@@ -103,13 +103,17 @@ pub struct Baselines {
     pub over_uds: Option<f64>,
 }
 
+/// Ticks of the pilot run that sizes a baseline to the budget.
+const PILOT: u64 = 50;
+
 /// Warm-up ticks left out of every percentile.
 const WARMUP: u64 = hmas_plant::WARMUP;
 
 /// Runs `hmas bench`.
 pub fn run(args: &Args) -> Result<ExitCode> {
+    let interrupt = crate::interrupt::Interrupt::listen()?;
     let rows = if args.sweep {
-        sweep(args)?
+        sweep(args, &interrupt)?
     } else {
         let row = measure(args, args.agents, args.wait, &args.cpus, args.ticks)?;
         vec![row.ok_or_else(|| anyhow!("interrupted"))?]
@@ -130,7 +134,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
 }
 
 /// The sweep: N = 1, 4, 16, 64 × every wait strategy × four placements.
-fn sweep(args: &Args) -> Result<Vec<Row>> {
+fn sweep(args: &Args, interrupt: &crate::interrupt::Interrupt) -> Result<Vec<Row>> {
     let waits: Vec<WaitStrategy> = WaitStrategy::NAMES
         .iter()
         .map(|w| w.parse().expect("the names parse"))
@@ -151,8 +155,8 @@ fn sweep(args: &Args) -> Result<Vec<Row>> {
                     rows.len() + 1
                 );
                 match measure(args, n, *wait, place, args.ticks)? {
-                    Some(row) => rows.push(row),
-                    None => {
+                    Some(row) if interrupt.received().is_none() => rows.push(row),
+                    _ => {
                         eprintln!("hmas bench: interrupted; writing what was measured");
                         return Ok(rows);
                     }
@@ -254,7 +258,7 @@ fn baselines(
     budget: Duration,
     hmas: &LoopStats,
 ) -> Result<Baselines> {
-    let hop = floor(wait, cpus)?;
+    let hop = floor(wait, cpus, budget)?;
     let loaded = hmas_bus::process::load(file).map_err(anyhow::Error::msg)?;
     let owned = cpus.clone();
     let place = move |role: &str| owned.cpus_of_role(role);
@@ -264,13 +268,13 @@ fn baselines(
         wait,
         timeout: Duration::from_secs(10),
     };
-    // A pilot of a few hundred ticks sizes each baseline to the budget: a catastrophic
+    // A pilot of a few ticks sizes each baseline to the budget: a catastrophic
     // combination (busy-polling threads outnumbering the CPUs) is measured on fewer ticks.
     let sized = |f: &dyn Fn(u64) -> Result<hmas_bench::Baseline, String>| {
-        let pilot = f(300.min(ticks)).map_err(anyhow::Error::msg)?;
+        let pilot = f(PILOT.min(ticks)).map_err(anyhow::Error::msg)?;
         let per_tick = pilot.seconds / pilot.ticks.max(1) as f64;
         let fit = (budget.as_secs_f64() / per_tick.max(1e-9)) as u64;
-        let k = ticks.min(fit).max(300.min(ticks));
+        let k = ticks.min(fit).max(PILOT.min(ticks));
         f(k).map_err(anyhow::Error::msg)
     };
     let threads = sized(&|k| hmas_bench::threads(&loaded.model, &settings(k), &place))?;
@@ -290,7 +294,30 @@ fn baselines(
 
 /// One hop of this machine with this strategy and placement: half the round trip of a
 /// two-process iceoryx2 ping-pong (ping on the plant's CPUs, pong on agent 0's).
-fn floor(wait: WaitStrategy, cpus: &Placement) -> Result<Percentiles> {
+fn floor(wait: WaitStrategy, cpus: &Placement, budget: Duration) -> Result<Percentiles> {
+    // A pilot sizes the measurement to the budget (a busy-polling pair on one CPU takes
+    // milliseconds a round trip).
+    let pilot = ping_pong(wait, cpus, 200, 50)?;
+    let per_round = pilot.p50 as f64 * 1e-9;
+    let rounds = ((budget.as_secs_f64() / 2.0 / per_round.max(1e-9)) as usize).clamp(200, 20_000);
+    let stats = ping_pong(wait, cpus, rounds, (rounds / 20).max(50))?;
+    let us = |ns: u64| ns as f64 / 2e3;
+    Ok(Percentiles {
+        p50: us(stats.p50),
+        p90: us(stats.p90),
+        p99: us(stats.p99),
+        p999: us(stats.p999),
+        max: us(stats.max),
+    })
+}
+
+/// One ping-pong of `rounds` round trips after `warmup`.
+fn ping_pong(
+    wait: WaitStrategy,
+    cpus: &Placement,
+    rounds: usize,
+    warmup: usize,
+) -> Result<pingpong::Stats> {
     let base = PathBuf::from(hmas_bus::run::DEFAULT_BASE);
     cleanup_stale(&base)?;
     let run = Run::create(&base)?;
@@ -301,8 +328,8 @@ fn floor(wait: WaitStrategy, cpus: &Placement) -> Result<Percentiles> {
         .context("cannot start the ping-pong partner")?;
     cpus.pin(pong.id(), "agent-0", 2)?;
     let settings = pingpong::Settings {
-        rounds: 20_000,
-        warmup: 1_000,
+        rounds,
+        warmup,
         wait,
         timeout: Duration::from_secs(10),
     };
@@ -316,15 +343,7 @@ fn floor(wait: WaitStrategy, cpus: &Placement) -> Result<Percentiles> {
     });
     let _ = pong.wait();
     drop(run);
-    let stats = stats?;
-    let us = |ns: u64| ns as f64 / 2e3;
-    Ok(Percentiles {
-        p50: us(stats.p50),
-        p90: us(stats.p90),
-        p99: us(stats.p99),
-        p999: us(stats.p999),
-        max: us(stats.max),
-    })
+    stats
 }
 
 /// `hmas bench-pong --run ID --wait W`: the floor's second process.

@@ -123,8 +123,9 @@ enum Command {
         /// How every process waits (the default is the fastest on this 2-vCPU machine).
         #[arg(long, default_value = "yield", value_name = "STRATEGY")]
         wait: hmas_bus::wait::WaitStrategy,
-        /// Where the processes run: unpinned, spread, split, or a CPU list.
-        #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
+        /// Where the processes run: unpinned, spread, split, or a CPU list (the default is
+        /// the best on this 2-vCPU machine).
+        #[arg(long, default_value = "spread", value_name = "PLACEMENT")]
         cpus: placement::Placement,
         /// Print one JSON object: agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99,
         /// p999, max}, and more.

@@ -93,8 +93,8 @@ fn refuse_late(server: &hmas_bus::services::TriggerServer, tick: u64) {
 }
 
 /// The coordinator process: joins the run, opens its ports, announces itself, and decides on
-/// every state until the horizon or a stop.
-pub fn run(common: &Common, loaded: &Loaded) -> Result<(), BusError> {
+/// every state until the horizon or a stop; `on_tick` sees each tick decided.
+pub fn run(common: &Common, loaded: &Loaded, on_tick: &mut dyn FnMut(u64)) -> Result<(), BusError> {
     let model = &loaded.model;
     let mut task = CoordinatorTask::new(model);
     let (_run, bus) = common.connect("coordinator", model.agents())?;
@@ -150,5 +150,6 @@ pub fn run(common: &Common, loaded: &Loaded) -> Result<(), BusError> {
             let _ = req.send_copy(reply(&records, label, nth, header.tick));
         }
         labels.clear();
+        on_tick(header.tick);
     }
 }

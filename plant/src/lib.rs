@@ -329,12 +329,14 @@ fn publish(publisher: &StatePublisher, header: StateHeader, x: &[Vec3]) -> Resul
 
 /// The plant process: joins the run, waits until `readers` processes read `state` (and every
 /// agent and the coordinator publish), then runs to the horizon, a divergence or a stop; it
-/// ends every run with a stopped frame, so the others end too.
+/// ends every run with a stopped frame, so the others end too. `on_tick` sees each tick whose
+/// controls are in.
 pub fn run(
     common: &Common,
     loaded: &Loaded,
     readers: usize,
     pacing: Pacing,
+    on_tick: &mut dyn FnMut(u64),
 ) -> Result<End, BusError> {
     let model = &loaded.model;
     let mut task = PlantTask::new(model, loaded.hash);
@@ -391,6 +393,7 @@ pub fn run(
         }
         loop_ns = now_ns().saturating_sub(t0);
         meter.tick(loop_ns);
+        on_tick(task.tick());
         if task.at_horizon() {
             break Ok(End::Horizon);
         }

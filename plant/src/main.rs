@@ -39,7 +39,7 @@ fn main() -> ExitCode {
             period,
             deadline: args.deadline_us.map_or(period / 2, Duration::from_micros),
         };
-        hmas_plant::run(&args.common, &l, args.readers, pacing)
+        hmas_plant::run(&args.common, &l, args.readers, pacing, &mut |_| {})
             .map(|end| (end, l.model.dt))
             .map_err(|e| e.to_string())
     });

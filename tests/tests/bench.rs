@@ -25,7 +25,7 @@ fn a_short_lockstep_bench_prints_its_json_with_baselines() {
     assert_eq!(v["agents"], 4);
     assert_eq!(v["mode"], "lockstep");
     assert_eq!(v["wait"], "block");
-    assert_eq!(v["cpus"], "unpinned");
+    assert_eq!(v["cpus"], "spread");
     // 2000 ticks measured, after the warm-up of 100.
     assert_eq!(v["ticks"], 2000);
     assert_ordered(&v["loop_us"]);

@@ -19,6 +19,19 @@ pub fn markdown(rows: &[Row]) -> String {
     s += "| ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
           ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |\n";
     for r in rows {
+        if r.ticks == 0 {
+            s += &format!(
+                "| {} | {} | {} | {} | 0 (cut short: no tick past the warm-up within the budget) \
+                 | {:.0} |{}\n",
+                r.agents,
+                r.mode,
+                r.wait,
+                r.cpus,
+                r.ticks_per_s,
+                " — |".repeat(15)
+            );
+            continue;
+        }
         let l = &r.loop_us;
         let b = r.baselines.as_ref();
         let cut = if r.cut_short { " (cut short)" } else { "" };

@@ -1,0 +1,151 @@
+//! No allocation per tick: the plant, agent and coordinator loops — over real iceoryx2, each
+//! on a thread of this test process — count, with a counting global allocator, what their own
+//! thread allocates from tick 200 to their last tick (set-up and the first ticks, when
+//! connections are made lazily, are not per tick). The only allocation left per tick is
+//! iceoryx2's own, one per published sample.
+
+// A global allocator is `unsafe` to implement: this file only forwards to the system allocator
+// and counts.
+#![allow(unsafe_code)]
+
+use hmas_bus::process::{Common, LoopMode};
+use hmas_bus::run::{cleanup_stale, Run};
+use hmas_bus::wait::WaitStrategy;
+use hmas_plant::Pacing;
+use hmas_tests::scenario;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Duration;
+
+struct Counting;
+
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+thread_local! {
+    static MINE: std::cell::Cell<u64> = const { std::cell::Cell::new(0) };
+}
+
+fn count() {
+    ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+    MINE.with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: every call is forwarded unchanged to `System`, which upholds the contract.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        // SAFETY: forwarded with the caller's guarantees.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: `ptr` came from `System.alloc` with this layout.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        // SAFETY: forwarded with the caller's guarantees.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+/// Counts what the calling thread allocates between its tick `FROM` and its last tick.
+struct Window {
+    at_from: u64,
+    at_last: u64,
+    ticks: u64,
+}
+
+/// The first tick counted (warm-up: caches, lazily opened connections).
+const FROM: u64 = 200;
+
+impl Window {
+    fn new() -> Self {
+        Self {
+            at_from: 0,
+            at_last: 0,
+            ticks: 0,
+        }
+    }
+
+    fn tick(&mut self, k: u64) {
+        let mine = MINE.with(|c| c.get());
+        if k == FROM {
+            self.at_from = mine;
+        }
+        if k >= FROM {
+            (self.at_last, self.ticks) = (mine, k - FROM);
+        }
+    }
+
+    fn allocations(&self) -> u64 {
+        self.at_last - self.at_from
+    }
+}
+
+#[test]
+fn the_loops_allocate_nothing_per_tick() {
+    let dir = std::env::temp_dir().join(format!("hmas-alloc-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let base = dir.join("runs");
+    cleanup_stale(&base).unwrap();
+    let run = Run::create(&base).unwrap();
+    let file = dir.join("fig3.toml");
+    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
+    std::fs::write(&file, text.replace("duration = 30.0", "duration = 3.0")).unwrap();
+    let loaded = hmas_bus::process::load(&file).unwrap();
+    let n = loaded.model.agents();
+    let common = Common {
+        run: run.id().to_owned(),
+        base: base.clone(),
+        scenario: file.clone(),
+        wait: WaitStrategy::Block,
+        mode: LoopMode::Lockstep,
+        timeout_ms: 20_000,
+    };
+    let counted: Vec<(String, u64, u64)> = std::thread::scope(|s| {
+        let (common, loaded) = (&common, &loaded);
+        let coordinator = s.spawn(move || {
+            let mut w = Window::new();
+            hmas_coordinator::run(common, loaded, &mut |k| w.tick(k)).unwrap();
+            ("coordinator".to_string(), w.allocations(), w.ticks)
+        });
+        let agents: Vec<_> = (0..n)
+            .map(|i| {
+                s.spawn(move || {
+                    let mut w = Window::new();
+                    hmas_agent::run(common, i, loaded, &mut |k| w.tick(k)).unwrap();
+                    (format!("agent {i}"), w.allocations(), w.ticks)
+                })
+            })
+            .collect();
+        let pacing = Pacing {
+            mode: LoopMode::Lockstep,
+            period: Duration::ZERO,
+            deadline: Duration::ZERO,
+        };
+        let mut w = Window::new();
+        hmas_plant::run(common, loaded, n + 1, pacing, &mut |k| w.tick(k)).unwrap();
+        let mut all = vec![("plant".to_string(), w.allocations(), w.ticks)];
+        all.push(coordinator.join().unwrap());
+        all.extend(agents.into_iter().map(|a| a.join().unwrap()));
+        all
+    });
+    drop(run);
+    // iceoryx2 0.10 itself allocates one small shared state (an `Rc`) per loaned sample
+    // (`SampleMutUninit::new` → `ChunkMutSharedState::new`), and each role publishes one
+    // sample per tick (paper-fig3 raises no events). That is the bound: nothing of ours.
+    for (who, allocations, ticks) in &counted {
+        println!("{who}: {allocations} allocations in {ticks} ticks");
+        assert!(*ticks > 2_000, "{who} ran {ticks} ticks");
+        assert!(
+            *allocations <= *ticks,
+            "{who} allocated {allocations} times in {ticks} ticks: more than iceoryx2's one per \
+             published sample"
+        );
+    }
+}
