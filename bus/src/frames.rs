@@ -114,10 +114,13 @@ pub fn now_ns() -> u64 {
 
 /// [`StateHeader::status`]: a state of a running run, to be acted on.
 pub const STATUS_RUNNING: u32 = 0;
-/// [`StateHeader::status`]: the run is over (the horizon was reached, the state diverged, or
-/// the plant was asked to stop); the slice repeats the last state and nobody acts on it. The
-/// tick is the one after the last tick run.
+/// [`StateHeader::status`]: the run is over (the horizon was reached or the state diverged);
+/// the slice repeats the last state and nobody acts on it. The tick is the one after the last
+/// tick run, whose controls the plant all held.
 pub const STATUS_STOPPED: u32 = 1;
+/// [`StateHeader::status`]: the run was cut off (the plant was asked to stop, or failed) in
+/// the middle of the tick before: its controls may never all come.
+pub const STATUS_ABORTED: u32 = 2;
 
 /// The user header of every `state` sample; the payload is the slice of the N agents'
 /// [`AgentState`]s.
@@ -134,7 +137,7 @@ pub const STATUS_STOPPED: u32 = 1;
 /// | 8 | 8 | `t` | `f64` |
 /// | 16 | 4 | `formation` | `u32` |
 /// | 20 | 4 | `coupling` | `u32` |
-/// | 24 | 4 | `status` | `u32` ([`STATUS_RUNNING`], [`STATUS_STOPPED`]) |
+/// | 24 | 4 | `status` | `u32` ([`STATUS_RUNNING`], [`STATUS_STOPPED`], [`STATUS_ABORTED`]) |
 /// | 28 | 4 | `missed` | `u32` |
 /// | 32 | 4 | `rejected` | `u32` |
 /// | 36 | 4 | `_pad` | `u32` (zero) |
@@ -153,7 +156,7 @@ pub struct StateHeader {
     pub formation: u32,
     /// The index of the coupling in force at tick k (0-based, in the model's order: names sorted, as `hmas_model::Model` holds them).
     pub coupling: u32,
-    /// [`STATUS_RUNNING`] or [`STATUS_STOPPED`].
+    /// [`STATUS_RUNNING`], [`STATUS_STOPPED`] or [`STATUS_ABORTED`].
     pub status: u32,
     /// Controls the plant replaced by the agent's previous one so far (real time: missed the
     /// deadline; both modes: rejected).
@@ -175,9 +178,14 @@ pub struct StateHeader {
 }
 
 impl StateHeader {
-    /// Whether the run is over ([`STATUS_STOPPED`]).
+    /// Whether the run is over ([`STATUS_STOPPED`] or [`STATUS_ABORTED`]).
     pub fn stopped(&self) -> bool {
-        self.status == STATUS_STOPPED
+        self.status != STATUS_RUNNING
+    }
+
+    /// Whether the run was cut off in the middle of the tick before ([`STATUS_ABORTED`]).
+    pub fn aborted(&self) -> bool {
+        self.status == STATUS_ABORTED
     }
 }
 

@@ -27,29 +27,50 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
 use std::time::Duration;
 
-/// What `hmas bench` was asked.
-#[derive(Clone, Debug)]
+/// What `hmas bench` was asked (its command line).
+#[derive(clap::Args, Clone, Debug)]
 pub struct Args {
-    /// N.
-    pub agents: usize,
-    /// Ticks per measurement.
+    /// Agents N.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u16).range(1..=1024))]
+    pub agents: u16,
+    /// Ticks per measurement (after the warm-up of 100).
+    #[arg(long, default_value_t = 100_000, value_parser = clap::value_parser!(u64).range(1..))]
     pub ticks: u64,
-    /// Lockstep or real time (1 kHz).
+    /// lockstep, or realtime (1 kHz).
+    #[arg(long, default_value = "lockstep", value_name = "MODE")]
     pub mode: LoopMode,
-    /// The wait strategy.
+    /// How every process waits (the default is the fastest on this 2-vCPU machine).
+    #[arg(long, default_value = "yield", value_name = "STRATEGY")]
     pub wait: WaitStrategy,
-    /// The placement.
+    /// Where the processes run: unpinned, spread, split, or a CPU list (the default is the
+    /// best on this 2-vCPU machine).
+    #[arg(long, default_value = "spread", value_name = "PLACEMENT")]
     pub cpus: Placement,
-    /// Print one JSON object.
+    /// Print one JSON object: agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999,
+    /// max}, and more.
+    #[arg(long)]
     pub json: bool,
-    /// Run the sweep.
+    /// Measure N = 1, 4, 16, 64 × every wait strategy × placements 0, spread, unpinned, split.
+    #[arg(long)]
     pub sweep: bool,
-    /// Leave out the baselines.
+    /// Leave out the baselines (floor, threads, Unix sockets).
+    #[arg(long)]
     pub no_baselines: bool,
-    /// The longest one measurement may take (a catastrophic combination is cut short).
+    /// The longest one measurement may run, s; a hopeless combination (busy-polling processes
+    /// outnumbering the CPUs) is cut short and says so.
+    #[arg(long = "budget-s", default_value = "20", value_name = "S", value_parser = seconds)]
     pub budget: Duration,
-    /// Where the sweep's files go.
+    /// Where `--sweep` writes its files.
+    #[arg(long, default_value = "out/bench", value_name = "DIR")]
     pub out: PathBuf,
+}
+
+/// A positive number of seconds.
+fn seconds(s: &str) -> Result<Duration, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v > 0.0 && v.is_finite() => Ok(Duration::from_secs_f64(v)),
+        _ => Err(format!("`{s}` is not a positive number of seconds")),
+    }
 }
 
 /// One measured combination.
@@ -115,7 +136,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let rows = if args.sweep {
         sweep(args, &interrupt)?
     } else {
-        let row = measure(args, args.agents, args.wait, &args.cpus, args.ticks)?;
+        let row = measure(args, args.agents.into(), args.wait, &args.cpus, args.ticks)?;
         vec![row.ok_or_else(|| anyhow!("interrupted"))?]
     };
     if args.json && !args.sweep {

@@ -110,42 +110,7 @@ enum Command {
     /// runs at 1 kHz and counts the deadline misses. `--sweep` measures N = 1, 4, 16, 64 ×
     /// every wait strategy × four placements and writes bench.json, bench.md and latency.svg/png
     /// into `--out`.
-    Bench {
-        /// Agents N.
-        #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1024))]
-        agents: u64,
-        /// Ticks per measurement (after the warm-up of 100).
-        #[arg(long, default_value_t = 100_000, value_parser = clap::value_parser!(u64).range(1..))]
-        ticks: u64,
-        /// lockstep, or realtime (1 kHz).
-        #[arg(long, default_value = "lockstep", value_name = "MODE")]
-        mode: hmas_bus::process::LoopMode,
-        /// How every process waits (the default is the fastest on this 2-vCPU machine).
-        #[arg(long, default_value = "yield", value_name = "STRATEGY")]
-        wait: hmas_bus::wait::WaitStrategy,
-        /// Where the processes run: unpinned, spread, split, or a CPU list (the default is
-        /// the best on this 2-vCPU machine).
-        #[arg(long, default_value = "spread", value_name = "PLACEMENT")]
-        cpus: placement::Placement,
-        /// Print one JSON object: agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99,
-        /// p999, max}, and more.
-        #[arg(long)]
-        json: bool,
-        /// Measure N = 1, 4, 16, 64 × every wait strategy × placements 0, spread, unpinned,
-        /// split.
-        #[arg(long)]
-        sweep: bool,
-        /// Leave out the baselines (floor, threads, Unix sockets).
-        #[arg(long)]
-        no_baselines: bool,
-        /// The longest one measurement may run, s; a hopeless combination (busy-polling
-        /// processes outnumbering the CPUs) is cut short and says so.
-        #[arg(long, default_value_t = 20.0, value_name = "S")]
-        budget_s: f64,
-        /// Where `--sweep` writes its files.
-        #[arg(long, default_value = "out/bench", value_name = "DIR")]
-        out: PathBuf,
-    },
+    Bench(bench::Args),
     /// The floor's second process (started by `hmas bench`).
     #[command(hide = true)]
     BenchPong {
@@ -241,29 +206,7 @@ fn main() -> ExitCode {
             run.as_deref(),
             std::time::Duration::from_millis(timeout_ms),
         ),
-        Command::Bench {
-            agents,
-            ticks,
-            mode,
-            wait,
-            cpus,
-            json,
-            sweep,
-            no_baselines,
-            budget_s,
-            out,
-        } => bench::run(&bench::Args {
-            agents: agents as usize,
-            ticks,
-            mode,
-            wait,
-            cpus,
-            json,
-            sweep,
-            no_baselines,
-            budget: std::time::Duration::from_secs_f64(budget_s.max(0.1)),
-            out,
-        }),
+        Command::Bench(args) => bench::run(&args),
         Command::BenchPong { run, wait } => bench::pong(&run, wait),
         Command::Ps => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE)),
         Command::Check { scenario } => check::run(&scenario).map(|()| ExitCode::SUCCESS),

@@ -417,6 +417,9 @@ pub fn run(
     // Whatever ended the run, a stopped frame lets the others end now rather than time out.
     let mut last = task.header(true, loop_ns);
     last.tick += 1;
+    if result.is_err() {
+        last.status = hmas_bus::frames::STATUS_ABORTED;
+    }
     let _ = publish(&states, last, task.x()).and_then(|_| notify());
     let stats = serde_json::to_string(&meter.stats(&task)).unwrap_or_default();
     let _ = std::fs::write(run_dir.join(STATS_FILE), stats);

@@ -112,6 +112,21 @@ impl<'m> LiveTask<'m> {
         }
     }
 
+    /// Whether the tick that State `next` completes still lacks a control that will come: in
+    /// lockstep the plant holds every Control(k) before it publishes State(k + 1), but one
+    /// send reaches its subscribers one after the other, so an agent descheduled between the
+    /// plant's queue and the recorder's delivers here late.
+    pub fn awaiting_controls(&self, next: &StateHeader) -> bool {
+        let Some(p) = &self.pending else {
+            return false;
+        };
+        if next.aborted() {
+            return false;
+        }
+        let slot = &self.ring[(p.header.tick % RING as u64) as usize];
+        slot.tick != Some(p.header.tick) || !slot.have.iter().all(|&b| b)
+    }
+
     /// Takes one state: shows the tick it completes to `out` (with its loop figures), and
     /// returns whether the run is over.
     pub fn state(
@@ -157,7 +172,7 @@ impl<'m> LiveTask<'m> {
         let slot = &mut self.ring[(h.tick % RING as u64) as usize];
         let fresh = slot.tick == Some(h.tick);
         let all = fresh && slot.have.iter().all(|&b| b);
-        if next.stopped() && !all && next.tick == h.tick + 1 && next.missed == h.missed {
+        if next.aborted() && !all {
             return;
         }
         for (i, last) in self.last.iter_mut().enumerate() {
@@ -233,7 +248,7 @@ pub fn run(
                 break;
             }
         };
-        let drained = (|| {
+        let drain = |task: &mut LiveTask| {
             while let Some(c) = controls.receive()? {
                 task.control(&c);
             }
@@ -241,9 +256,26 @@ pub fn run(
                 task.event(&e);
             }
             Ok::<_, hmas_bus::iceoryx2::port::ReceiveError>(())
-        })();
+        };
+        let header = *sample.user_header();
+        let lockstep = common.mode == hmas_bus::process::LoopMode::Lockstep;
+        let drained = drain(&mut task)
+            .map_err(|e| format!("receiving: {e}"))
+            .and_then(|()| {
+                // Rare: a control still on its way (see `awaiting_controls`); it comes within
+                // microseconds, so poll for it, yielding.
+                let start = std::time::Instant::now();
+                while lockstep && task.awaiting_controls(&header) {
+                    if start.elapsed() > timeout || hmas_bus::wait::termination_requested() {
+                        return Err("a control the plant held never reached the recorder".into());
+                    }
+                    std::thread::yield_now();
+                    drain(&mut task).map_err(|e| format!("receiving: {e}"))?;
+                }
+                Ok(())
+            });
         if let Err(e) = drained {
-            failed = Some(format!("receiving: {e}"));
+            failed = Some(e);
             break;
         }
         let mut write_err = None;

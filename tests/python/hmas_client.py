@@ -58,9 +58,10 @@ INFO_FILE = "info"
 LABEL_CAP = 64
 REASON_CAP = 192
 
-# StateHeader.status (frames.rs STATUS_RUNNING, STATUS_STOPPED).
+# StateHeader.status (frames.rs STATUS_RUNNING, STATUS_STOPPED, STATUS_ABORTED).
 STATUS_RUNNING = 0
 STATUS_STOPPED = 1
+STATUS_ABORTED = 2
 
 # TriggerReply.outcome (frames.rs outcome_code).
 OUTCOMES = {0: "taken", 1: "refused", 2: "deferred"}
@@ -236,7 +237,7 @@ class State:
 
     @property
     def stopped(self) -> bool:
-        return self.status == STATUS_STOPPED
+        return self.status != STATUS_RUNNING
 
 
 @dataclass(frozen=True)

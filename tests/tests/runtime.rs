@@ -225,10 +225,15 @@ fn a_killed_agent_stops_the_run_within_a_second_naming_it() {
         "{text}"
     );
     assert!(took < Duration::from_secs(1), "took {took:?} to stop");
-    // The recording is finished: its summary and closing metadata are there.
+    assert_finished_and_nothing_left(&out, &id);
+}
+
+/// The recording is finished (its summary and closing metadata are there, `replay info`
+/// reads them) and nothing of run `id` is left.
+fn assert_finished_and_nothing_left(out: &Path, id: &str) {
     let o = hmas(&["replay", "info", out.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_nothing_left(&id);
+    assert_nothing_left(id);
 }
 
 #[test]
@@ -251,9 +256,7 @@ fn ctrl_c_finishes_the_recording_and_leaves_nothing() {
         "{}",
         states.len()
     );
-    let o = hmas(&["replay", "info", out.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_nothing_left(&id);
+    assert_finished_and_nothing_left(&out, &id);
 }
 
 #[test]

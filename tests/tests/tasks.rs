@@ -170,3 +170,45 @@ fn the_coordinator_answers_each_request_with_its_own_record() {
     let r = reply(&records, "other", 0, 5);
     assert_eq!(r.outcome(), Some(Outcome::Refused));
 }
+
+/// A control that reaches the recorder after the state that completes its tick (one send
+/// reaches the plant first, the recorder later) is waited for, not replaced.
+#[test]
+fn the_recorder_waits_for_a_control_that_comes_after_the_next_state() {
+    let (m, hash) = model("paper-fig3.toml");
+    let mut plant = PlantTask::new(&m, hash);
+    let agents: Vec<AgentTask> = (0..m.agents())
+        .map(|i| AgentTask::new(&m, i, hash).unwrap())
+        .collect();
+    let mut live = LiveTask::new(&m);
+    let header = plant.header(false, 0);
+    let states = frames(plant.x());
+    live.state(&header, &states, |_, _| panic!("nothing to complete yet"));
+    let controls: Vec<Control> = agents
+        .iter()
+        .map(|a| a.process(&header, &states).unwrap().unwrap())
+        .collect();
+    for c in &controls {
+        plant.accept(c);
+    }
+    for c in &controls[1..] {
+        live.control(c);
+    }
+    let mut coordinator = CoordinatorTask::new(&m);
+    let (_, mode) = coordinator.process(&header, &states, &[]);
+    plant.step(mode);
+    let next = plant.header(false, 0);
+    assert!(live.awaiting_controls(&next));
+    // A run cut off mid-tick: nothing more will come, nothing is waited for.
+    let mut aborted = next;
+    aborted.status = hmas_bus::frames::STATUS_ABORTED;
+    assert!(!live.awaiting_controls(&aborted));
+    live.control(&controls[0]);
+    assert!(!live.awaiting_controls(&next));
+    let mut seen_ticks = Vec::new();
+    live.state(&next, &frames(plant.x()), |v, _| {
+        seen_ticks.push((v.k, v.controls.to_vec()))
+    });
+    assert_eq!(seen_ticks.len(), 1);
+    assert_eq!(seen_ticks[0].1[0], controls[0].agent_control());
+}
