@@ -214,6 +214,7 @@ fn measure(
         speed: model.dt / 1e-3,
         deadline_us: None,
         timeout_ms: 10_000,
+        on_agent_loss: "stop".into(),
         base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
         stats: false,
         quiet: true,

@@ -20,34 +20,54 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitCode, ExitStatus};
 use std::time::{Duration, Instant};
 
-/// How to run.
-#[derive(Clone, Debug)]
+/// How to run: the command line of `hmas run`, and what `hmas bench` sets besides.
+#[derive(clap::Args, Clone, Debug)]
 pub struct Options {
-    /// The scenario file.
+    /// The scenario file (TOML).
     pub scenario: PathBuf,
-    /// The recording, if any.
+    /// Record the run to this MCAP file (the recorder process).
+    #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
-    /// `--record-every`.
+    /// Record state and scene only every K-th tick (metrics, events, latency: every tick).
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub record_every: u64,
-    /// Lockstep or real time.
+    /// lockstep: a barrier per tick, deterministic. realtime: one tick per dt / SPEED of
+    /// wall-clock time, with a deadline for the controls (a missed one is replaced by the
+    /// agent's previous control, counted and recorded).
+    #[arg(long, default_value = "lockstep", value_name = "MODE")]
     pub mode: LoopMode,
-    /// The wait strategy of every process.
+    /// How every process waits for its input: block, spin-then-block[:SPINS], yield, spin.
+    #[arg(long, default_value = "block", value_name = "STRATEGY")]
     pub wait: WaitStrategy,
-    /// Where the processes run.
+    /// Where the processes run: unpinned, spread, split (plant, coordinator and recorder
+    /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1.
+    #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
     pub cpus: Placement,
+    /// When an agent process dies: stop the run (the only policy so far).
+    #[arg(long, default_value = "stop", value_parser = ["stop"])]
+    pub on_agent_loss: String,
     /// Real time: simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
-    /// Real time: the control deadline, µs (default half the period).
+    /// Real time: how long after its state a control may come, µs (default: half the
+    /// period).
+    #[arg(long, value_name = "US")]
     pub deadline_us: Option<u64>,
-    /// How long a process waits for a peer before giving up, ms.
+    /// How long a process waits for a peer before it gives up, ms.
+    #[arg(long, default_value_t = 10_000, value_name = "MS")]
     pub timeout_ms: u64,
-    /// The directory run roots live under.
-    pub base: PathBuf,
-    /// Print the loop latency summary as one JSON object on stdout.
+    /// After the run, print the loop latency summary as one JSON object on stdout:
+    /// agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999, max}.
+    #[arg(long)]
     pub stats: bool,
+    /// The directory run roots live under.
+    #[arg(skip = PathBuf::from(hmas_bus::run::DEFAULT_BASE))]
+    pub base: PathBuf,
     /// Print nothing but errors (`hmas bench` runs many).
+    #[arg(skip)]
     pub quiet: bool,
     /// Stop the run (cleanly, like SIGTERM) after this long; not an error.
+    #[arg(skip)]
     pub time_limit: Option<Duration>,
 }
 

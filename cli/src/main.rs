@@ -59,45 +59,7 @@ enum Command {
     /// of `hmas sim` on every deterministic channel, byte for byte. Ctrl-C or SIGTERM, or any
     /// process dying, stops every process, finishes the recording, leaves nothing in /dev/shm
     /// and exits non-zero saying why (which process, which signal or exit code).
-    Run {
-        /// The scenario file (TOML).
-        scenario: PathBuf,
-        /// Record the run to this MCAP file (the recorder process).
-        #[arg(long, value_name = "FILE")]
-        out: Option<PathBuf>,
-        /// Record state and scene only every K-th tick (metrics, events, latency: every tick).
-        #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
-        record_every: u64,
-        /// lockstep: a barrier per tick, deterministic. realtime: one tick per dt / SPEED of
-        /// wall-clock time, with a deadline for the controls (a missed one is replaced by the
-        /// agent's previous control, counted and recorded).
-        #[arg(long, default_value = "lockstep", value_name = "MODE")]
-        mode: hmas_bus::process::LoopMode,
-        /// How every process waits for its input: block, spin-then-block[:SPINS], yield, spin.
-        #[arg(long, default_value = "block", value_name = "STRATEGY")]
-        wait: hmas_bus::wait::WaitStrategy,
-        /// Where the processes run: unpinned, spread, split (plant, coordinator and recorder
-        /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1.
-        #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
-        cpus: placement::Placement,
-        /// When an agent process dies: stop the run (the only policy so far).
-        #[arg(long, default_value = "stop", value_parser = ["stop"])]
-        on_agent_loss: String,
-        /// Real time: simulated seconds per wall-clock second.
-        #[arg(long, default_value_t = 1.0)]
-        speed: f64,
-        /// Real time: how long after its state a control may come, µs (default: half the
-        /// period).
-        #[arg(long, value_name = "US")]
-        deadline_us: Option<u64>,
-        /// How long a process waits for a peer before it gives up, ms.
-        #[arg(long, default_value_t = 10_000, value_name = "MS")]
-        timeout_ms: u64,
-        /// After the run, print the loop latency summary as one JSON object on stdout:
-        /// agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999, max}.
-        #[arg(long)]
-        stats: bool,
-    },
+    Run(launch::Options),
     /// Measures the control-loop latency of the runtime on a generated scenario.
     ///
     /// Runs the processes of `hmas run` (N agents keeping a ring; no recording) and reports
@@ -169,33 +131,7 @@ fn main() -> ExitCode {
             out,
             record_every,
         } => sim::run(&scenario, json, out.as_deref(), record_every),
-        Command::Run {
-            scenario,
-            out,
-            record_every,
-            mode,
-            wait,
-            cpus,
-            on_agent_loss: _,
-            speed,
-            deadline_us,
-            timeout_ms,
-            stats,
-        } => launch::run(&launch::Options {
-            scenario,
-            out,
-            record_every,
-            mode,
-            wait,
-            cpus,
-            speed,
-            deadline_us,
-            timeout_ms,
-            base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
-            stats,
-            quiet: false,
-            time_limit: None,
-        }),
+        Command::Run(opts) => launch::run(&opts),
         Command::Event {
             label,
             run,
