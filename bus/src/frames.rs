@@ -31,10 +31,11 @@ use hmas_model::sim::AgentControl;
 use hmas_model::Vec3;
 use iceoryx2::prelude::ZeroCopySend;
 
-/// Capacity in bytes of an event label ([`EventFrame::label`], [`TriggerRequest::label`]).
-pub const LABEL_CAP: usize = 64;
+/// Capacity in bytes of an event label ([`EventFrame::label`], [`TriggerRequest::label`]):
+/// the longest label a scenario may have ([`hmas_model::model::NAME_MAX`]).
+pub const LABEL_CAP: usize = hmas_model::model::NAME_MAX;
 /// Capacity in bytes of a formation name ([`EventFrame::from`], [`EventFrame::to`]).
-pub const NAME_CAP: usize = 64;
+pub const NAME_CAP: usize = hmas_model::model::NAME_MAX;
 /// Capacity in bytes of a reason ([`EventFrame::reason`], [`TriggerReply::reason`]).
 pub const REASON_CAP: usize = 192;
 

@@ -657,6 +657,25 @@ fn motion(field: &str, o: &ObstacleSpec, dim: usize) -> Result<Motion> {
     }
 }
 
+/// The longest formation name or event label, in bytes: names travel between the processes of
+/// a run in fixed-size frames (`hmas_bus::frames`), and a longer one would be cut there.
+pub const NAME_MAX: usize = 64;
+
+/// A formation name or event label: 1 to [`NAME_MAX`] bytes.
+fn name(field: &str, s: &str) -> Result<()> {
+    if s.is_empty() || s.len() > NAME_MAX {
+        return Err(ScenarioError::at(
+            field,
+            format!("{s:?}"),
+            format!(
+                "must be 1 to {NAME_MAX} bytes long (it is {}): names travel in fixed-size frames",
+                s.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn formations(
     specs: &BTreeMap<String, FormationSpec>,
     n: usize,
@@ -665,7 +684,11 @@ fn formations(
 ) -> Result<Vec<Formation>> {
     specs
         .iter()
-        .map(|(name, f)| formation(&format!("formations.{name}"), name, f, n, dim, paths))
+        .map(|(key, f)| {
+            let field = format!("formations.{key}");
+            name(&field, key)?;
+            formation(&field, key, f, n, dim, paths)
+        })
         .collect()
 }
 
@@ -930,6 +953,7 @@ fn automaton(
     let mut seen = HashSet::new();
     for (k, e) in a.edges.iter().enumerate() {
         let ef = format!("automaton.edges[{}]", k + 1);
+        name(&format!("{ef}.event"), &e.event)?;
         let from = find(&format!("{ef}.from"), &e.from)?;
         let to = find(&format!("{ef}.to"), &e.to)?;
         if !seen.insert((from, e.event.clone())) {
@@ -1011,6 +1035,7 @@ fn trigger(
     dt: f64,
     ticks: u64,
 ) -> Result<Trigger> {
+    name(&format!("{field}.event"), &t.event)?;
     let obstacle = |f: &str, name: &str| {
         obstacles
             .iter()

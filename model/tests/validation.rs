@@ -188,3 +188,31 @@ fn garbage_is_an_error_not_a_panic() {
         error_of(text);
     }
 }
+
+#[test]
+fn names_and_labels_longer_than_a_frame_holds_are_refused() {
+    let long = "s".repeat(65);
+    let msg = error_of(&fig3_with(
+        "[formations.square]",
+        &format!("[formations.{long}]"),
+    ));
+    assert!(
+        msg.contains(&format!("formations.{long}")) && msg.contains("1 to 64 bytes"),
+        "{msg}"
+    );
+    let text = fig3_with(
+        "initial = \"square\"",
+        &format!("initial = \"square\"\nedges = [{{ from = \"square\", event = \"{long}\", to = \"square\" }}]"),
+    );
+    let msg = error_of(&text);
+    assert!(
+        msg.contains("automaton.edges[1].event") && msg.contains("(it is 65)"),
+        "{msg}"
+    );
+    let ok = "e".repeat(64);
+    let text = fig3_with(
+        "initial = \"square\"",
+        &format!("initial = \"square\"\nedges = [{{ from = \"square\", event = \"{ok}\", to = \"square\" }}]"),
+    );
+    Model::load(&text, "test.toml").unwrap();
+}
