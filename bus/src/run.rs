@@ -165,16 +165,35 @@ impl Run {
     }
 }
 
-impl Drop for Run {
-    fn drop(&mut self) {
-        if self.owner {
-            // Whatever a node of this process left (none if all were dropped first).
+impl Run {
+    /// Ends a run this process created, once every process of it has ended: removes what
+    /// their iceoryx2 nodes left (a killed process's too), the run's shared memory and its
+    /// root path. Returns what could not be removed (nothing, normally).
+    pub fn close(mut self) -> Vec<PathBuf> {
+        self.remove();
+        let mut left = self.shm_leftovers();
+        if self.root.exists() {
+            left.push(self.root.clone());
+        }
+        left
+    }
+
+    /// What [`Run::close`] and the drop of an owner remove.
+    fn remove(&mut self) {
+        if std::mem::take(&mut self.owner) {
             let _ = remove_dead_nodes(&self.config);
             let _ = fs::remove_dir_all(&self.root);
             for p in self.shm_leftovers() {
                 let _ = fs::remove_file(p);
             }
         }
+    }
+}
+
+impl Drop for Run {
+    fn drop(&mut self) {
+        // Whatever a node of this process left (none if all were dropped first).
+        self.remove();
     }
 }
 

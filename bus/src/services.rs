@@ -199,13 +199,21 @@ fn service_name(name: &str) -> Result<ServiceName, BusError> {
     ServiceName::new(name).map_err(|e| BusError::ice(format!("service name {name}"), e))
 }
 
+type PortFactory<T> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>;
+
 macro_rules! pubsub {
-    ($fn_pub:ident, $fn_sub:ident, $name:expr, $payload:ty, $pubty:ty, $subty:ty,
-     publishers: $np:expr, history: $hist:expr, buffer: $buf:ident) => {
+    ($fn_svc:ident, $fn_pub:ident, $fn_sub:ident, $name:expr, $payload:ty, $pubty:ty,
+     $subty:ty, publishers: $np:expr, history: $hist:expr, buffer: $buf:ident) => {
+        /// This service, opened (or created) with the run's limits.
+        fn $fn_svc(&self) -> Result<PortFactory<$payload>, BusError> {
+            self.pubsub_service::<$payload>($name, $np(&self.limits), $hist, self.limits.$buf)
+        }
+
         /// A publisher of this service (see the module table).
         pub fn $fn_pub(&self) -> Result<$pubty, BusError> {
             let bound = self.limits.backpressure_timeout;
-            self.pubsub_service::<$payload>($name, $np(&self.limits), $hist, self.limits.$buf)?
+            self.$fn_svc()?
                 .publisher_builder()
                 .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
                 .create()
@@ -214,10 +222,9 @@ macro_rules! pubsub {
 
         /// A subscriber of this service, with the buffer of [`Limits`].
         pub fn $fn_sub(&self) -> Result<$subty, BusError> {
-            let buffer = self.limits.$buf;
-            self.pubsub_service::<$payload>($name, $np(&self.limits), $hist, buffer)?
+            self.$fn_svc()?
                 .subscriber_builder()
-                .buffer_size(buffer)
+                .buffer_size(self.limits.$buf)
                 .create()
                 .map_err(|e| BusError::ice(format!("subscriber {}", $name), e))
         }
@@ -282,10 +289,7 @@ impl Bus {
         publishers: usize,
         history: usize,
         buffer: usize,
-    ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>,
-        BusError,
-    > {
+    ) -> Result<PortFactory<T>, BusError> {
         let l = &self.limits;
         self.node
             .service_builder(&service_name(name)?)
@@ -325,12 +329,13 @@ impl Bus {
             .map_err(|e| BusError::ice("open service state", e))
     }
 
-    pubsub!(control_publisher, control_subscriber, names::CONTROL, Control,
+    pubsub!(control_service, control_publisher, control_subscriber, names::CONTROL, Control,
         ControlPublisher, ControlSubscriber,
         publishers: |l: &Limits| l.agents + 1, history: 0, buffer: control_buffer);
-    pubsub!(mode_publisher, mode_subscriber, names::MODE, Mode, ModePublisher, ModeSubscriber,
+    pubsub!(mode_service, mode_publisher, mode_subscriber, names::MODE, Mode, ModePublisher,
+        ModeSubscriber,
         publishers: |_: &Limits| 2, history: 1, buffer: mode_buffer);
-    pubsub!(events_publisher, events_subscriber, names::EVENTS, EventFrame,
+    pubsub!(events_service, events_publisher, events_subscriber, names::EVENTS, EventFrame,
         EventsPublisher, EventsSubscriber,
         publishers: |_: &Limits| 2, history: 0, buffer: events_buffer);
 
@@ -441,18 +446,10 @@ impl Bus {
                 .dynamic_config()
                 .number_of_subscribers();
             let control = self
-                .pubsub_service::<Control>(
-                    names::CONTROL,
-                    self.limits.agents + 1,
-                    0,
-                    self.limits.control_buffer,
-                )?
+                .control_service()?
                 .dynamic_config()
                 .number_of_publishers();
-            let mode = self
-                .pubsub_service::<Mode>(names::MODE, 2, 1, self.limits.mode_buffer)?
-                .dynamic_config()
-                .number_of_publishers();
+            let mode = self.mode_service()?.dynamic_config().number_of_publishers();
             if state >= readers && control >= self.limits.agents && mode >= 1 {
                 return Ok(());
             }

@@ -21,7 +21,7 @@ use hmas_bus::pingpong;
 use hmas_bus::process::LoopMode;
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
-use hmas_plant::{LoopStats, Percentiles};
+use hmas_plant::{percentiles, LoopStats, Percentiles};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -96,6 +96,8 @@ pub struct Row {
     pub ticks_per_s: f64,
     /// Controls replaced by the previous one (real time: deadline misses).
     pub missed: u32,
+    /// Controls the plant rejected (not finite, another tick, unknown agent).
+    pub rejected: u32,
     /// Deadline misses per 100 000 ticks (real time).
     pub misses_per_100k: f64,
     /// Cut short by the budget.
@@ -235,7 +237,9 @@ fn measure(
     Ok(Some(row(&opts, n, &stats, outcome.limited, baselines)))
 }
 
-fn row(
+/// The row of one run of `opts` with `n` agents: what `hmas bench` reports, and what
+/// `hmas run --stats` prints.
+pub fn row(
     opts: &Options,
     n: usize,
     s: &LoopStats,
@@ -253,21 +257,10 @@ fn row(
         reply_us: s.reply_us,
         ticks_per_s: s.ticks as f64 / s.seconds,
         missed: s.missed,
+        rejected: s.rejected,
         misses_per_100k: s.missed as f64 * 1e5 / s.ticks.max(1) as f64,
         cut_short,
         baselines,
-    }
-}
-
-/// Percentiles of a histogram of ns, in µs, scaled by `scale`.
-fn percentiles(h: &hdrhistogram::Histogram<u64>, scale: f64) -> Percentiles {
-    let q = |p: f64| h.value_at_quantile(p) as f64 / 1e3 * scale;
-    Percentiles {
-        p50: q(0.5),
-        p90: q(0.9),
-        p99: q(0.99),
-        p999: q(0.999),
-        max: h.max() as f64 / 1e3 * scale,
     }
 }
 
@@ -301,7 +294,7 @@ fn baselines(
     };
     let threads = sized(&|k| hmas_bench::threads(&loaded.model, &settings(k), &place))?;
     let uds = sized(&|k| hmas_bench::uds(file, &loaded, &settings(k), &place))?;
-    let (t, u) = (percentiles(&threads.hist, 1.0), percentiles(&uds.hist, 1.0));
+    let (t, u) = (percentiles(&threads.hist), percentiles(&uds.hist));
     let p50 = hmas.loop_us.p50;
     Ok(Baselines {
         over_hop: p50 / hop.p50,

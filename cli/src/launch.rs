@@ -204,9 +204,10 @@ pub fn execute(opts: &Options) -> Result<Outcome> {
     let (procs, stop) = result?;
     let elapsed = started.elapsed();
     let stats = hmas_plant::read_stats(run.root());
-    let leftovers = finish_run(run);
+    let leftovers = run.close();
     if let (true, Some(s)) = (opts.stats, &stats) {
-        println!("{}", stats_json(opts, n, s));
+        let row = crate::bench::row(opts, n, s, false, None);
+        println!("{}", serde_json::to_string(&row)?);
     }
     let interrupted = matches!(stop, Some(Stop::Signal(_)));
     let limited = matches!(stop, Some(Stop::TimeLimit));
@@ -378,46 +379,6 @@ fn supervise(
             }
         }
     }
-}
-
-/// Ends the run: the dead children's iceoryx2 resources, the run's shared memory and root go.
-/// Returns what could not be removed.
-fn finish_run(run: Run) -> Vec<PathBuf> {
-    let id = run.id().to_owned();
-    let base = run.base().to_owned();
-    let prefix = run.prefix();
-    drop(run);
-    let _ = cleanup_stale(&base);
-    let mut left: Vec<PathBuf> = std::fs::read_dir(hmas_bus::run::SHM_DIR)
-        .map(|rd| {
-            rd.flatten()
-                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
-                .map(|e| e.path())
-                .collect()
-        })
-        .unwrap_or_default();
-    let root = base.join(&id);
-    if root.exists() {
-        left.push(root);
-    }
-    left
-}
-
-/// The latency summary `--stats` prints (the form `hmas bench --json` prints too).
-pub fn stats_json(opts: &Options, agents: usize, s: &hmas_plant::LoopStats) -> serde_json::Value {
-    serde_json::json!({
-        "agents": agents,
-        "ticks": s.measured,
-        "mode": opts.mode.to_string(),
-        "wait": opts.wait.to_string(),
-        "cpus": opts.cpus.to_string(),
-        "loop_us": s.loop_us,
-        "wake_us": s.wake_us,
-        "reply_us": s.reply_us,
-        "ticks_per_s": s.ticks as f64 / s.seconds,
-        "missed": s.missed,
-        "rejected": s.rejected,
-    })
 }
 
 fn report(

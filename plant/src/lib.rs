@@ -236,7 +236,8 @@ fn histogram() -> Histogram {
     Histogram::new_with_bounds(1, 3_600_000_000_000, 3).expect("static bounds are valid")
 }
 
-fn percentiles(h: &Histogram) -> Percentiles {
+/// The percentiles of a histogram of ns, in µs.
+pub fn percentiles(h: &hdrhistogram::Histogram<u64>) -> Percentiles {
     let q = |p: f64| h.value_at_quantile(p) as f64 / 1e3;
     Percentiles {
         p50: q(0.5),

@@ -35,6 +35,13 @@ struct Slot {
     have: Vec<bool>,
 }
 
+impl Slot {
+    /// Whether this slot holds every agent's control for `tick`.
+    fn complete(&self, tick: u64) -> bool {
+        self.tick == Some(tick) && self.have.iter().all(|&b| b)
+    }
+}
+
 /// The state of a tick waiting for the next state (which completes it).
 #[derive(Debug)]
 struct Pending {
@@ -123,8 +130,7 @@ impl<'m> LiveTask<'m> {
         if next.aborted() {
             return false;
         }
-        let slot = &self.ring[(p.header.tick % RING as u64) as usize];
-        slot.tick != Some(p.header.tick) || !slot.have.iter().all(|&b| b)
+        !self.ring[(p.header.tick % RING as u64) as usize].complete(p.header.tick)
     }
 
     /// Takes one state: shows the tick it completes to `out` (with its loop figures), and
@@ -171,8 +177,7 @@ impl<'m> LiveTask<'m> {
         let h = &p.header;
         let slot = &mut self.ring[(h.tick % RING as u64) as usize];
         let fresh = slot.tick == Some(h.tick);
-        let all = fresh && slot.have.iter().all(|&b| b);
-        if next.aborted() && !all {
+        if next.aborted() && !slot.complete(h.tick) {
             return;
         }
         for (i, last) in self.last.iter_mut().enumerate() {
