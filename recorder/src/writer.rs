@@ -4,8 +4,7 @@
 //! closed chunk readable (and `hmas recover` rebuilds the index). The scenario goes first, as
 //! the attachment `scenario.toml` and in the metadata record `hmas`.
 
-use crate::messages::{Agents, State};
-use crate::read::MetricsMsg;
+use crate::messages::{self, Names, State};
 use crate::scene::Scene;
 use crate::schemas::*;
 use crate::{nanos, Error, Result};
@@ -87,6 +86,7 @@ pub struct Recorder<W: Write + Seek> {
     out: Writer<W>,
     path: String,
     model: std::sync::Arc<Model>,
+    names: Names,
     ch: Channels,
     opts: RecordOptions,
     scene: Scene,
@@ -105,7 +105,7 @@ pub struct Recorder<W: Write + Seek> {
 #[derive(Default)]
 pub(crate) struct RunLog {
     last_state: Option<(u64, f64)>,
-    last_metrics: String,
+    last_metrics: Vec<u8>,
     taken: Vec<String>,
 }
 
@@ -120,7 +120,7 @@ impl RunLog {
             }
             TOPIC_METRICS => {
                 self.last_metrics.clear();
-                self.last_metrics.push_str(&String::from_utf8_lossy(body));
+                self.last_metrics.extend_from_slice(body);
             }
             TOPIC_EVENTS => {
                 if let Ok(e) = serde_json::from_slice::<crate::read::EventMsg>(body) {
@@ -142,7 +142,10 @@ impl RunLog {
         BTreeMap::from([
             ("last_tick".to_string(), ticks.to_string()),
             ("t_end".to_string(), t_end.to_string()),
-            ("final_metrics".to_string(), self.last_metrics.clone()),
+            (
+                "final_metrics".to_string(),
+                String::from_utf8_lossy(&self.last_metrics).into_owned(),
+            ),
             ("events_taken".to_string(), self.taken.join("; ")),
         ])
     }
@@ -227,6 +230,7 @@ impl<W: Write + Seek> Recorder<W> {
             out,
             path,
             model: std::sync::Arc::new(model.clone()),
+            names: Names::of(model),
             ch,
             opts: RecordOptions {
                 record_every: every,
@@ -258,24 +262,23 @@ impl<W: Write + Seek> Recorder<W> {
             let state = State {
                 tick: v.k,
                 t: v.t,
-                formation: &m.formations[v.mode.formation].name,
-                coupling: &m.coupling.matrices[v.mode.coupling].name,
-                agents: Agents {
-                    x: v.x,
-                    controls: v.controls,
-                    dim: m.dim,
-                },
+                formation: v.mode.formation,
+                coupling: v.mode.coupling,
+                x: v.x,
+                controls: v.controls,
             };
-            self.write(self.ch.state, t_ns, &state)?;
+            self.buf.clear();
+            messages::state(&mut self.buf, &self.names, &state);
+            self.emit(self.ch.state, t_ns)?;
             self.log.last_state = Some((v.k, v.t));
         }
-        self.write(
-            self.ch.metrics,
-            t_ns,
-            &MetricsMsg::new(v.k, v.t, &v.metrics),
-        )?;
+        self.buf.clear();
+        messages::metrics(&mut self.buf, v.k, v.t, &v.metrics);
+        self.log.observe(TOPIC_METRICS, &self.buf);
+        self.emit(self.ch.metrics, t_ns)?;
         for e in v.events {
             self.write(self.ch.events, t_ns, e)?;
+            self.log.observe(TOPIC_EVENTS, &self.buf);
         }
         if v.k.is_multiple_of(self.scene_stride) || last {
             let scene = self
@@ -309,18 +312,19 @@ impl<W: Write + Seek> Recorder<W> {
         self.write(channel, l.t_ns, l)
     }
 
-    /// Writes one message on `channel` at `t_ns`, closing the chunk when it is full or old.
+    /// Writes `body` as JSON on `channel` at `t_ns`.
     fn write(&mut self, channel: u16, t_ns: u64, body: &impl Serialize) -> Result<()> {
         self.buf.clear();
         serde_json::to_writer(&mut self.buf, body).map_err(|e| Error::Invalid {
             path: self.path.clone(),
             why: format!("encoding a message: {e}"),
         })?;
-        match channel {
-            c if c == self.ch.metrics => self.log.observe(TOPIC_METRICS, &self.buf),
-            c if c == self.ch.events => self.log.observe(TOPIC_EVENTS, &self.buf),
-            _ => {}
-        }
+        self.emit(channel, t_ns)
+    }
+
+    /// Writes the message in `buf` on `channel` at `t_ns`, closing the chunk when it is full
+    /// or old.
+    fn emit(&mut self, channel: u16, t_ns: u64) -> Result<()> {
         let sequence = self.sequences.entry(channel).or_insert(0);
         *sequence = sequence.wrapping_add(1);
         let header = MessageHeader {
