@@ -18,6 +18,9 @@
 //! coordinator step (`hmas_model::sim::coordinator_step`) runs on the plant's thread after the
 //! controls are in, outside the measured latency: it is not part of what the transport costs.
 //!
+//! For real time the floor is the machine itself: [`probe()`] counts how often each CPU stops
+//! running a busy thread for longer than the deadline (a vCPU descheduled by the hypervisor).
+//!
 //! Either baseline takes the user's [`WaitStrategy`] (how every waiting side spends the time
 //! until its input is there) and a [`Placement`] (which CPUs the plant and each agent may run
 //! on): on the 2-vCPU machine this project measures on, those two decide the latency.
@@ -28,11 +31,13 @@ use hmas_bus::wait::WaitStrategy;
 use hmas_model::Vec3;
 use nix::sched::CpuSet;
 
+pub mod stalls;
 pub mod threads;
 pub mod uds;
 pub mod uds_agent;
 pub mod wire;
 
+pub use stalls::{probe, Stalls};
 pub use threads::threads;
 pub use uds::{uds, uds_with_agent};
 

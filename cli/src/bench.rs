@@ -94,12 +94,17 @@ pub struct Row {
     pub reply_us: Percentiles,
     /// Ticks per second of the runtime.
     pub ticks_per_s: f64,
-    /// Controls replaced by the previous one (real time: deadline misses).
+    /// Controls replaced by the previous one (real time: not in by the deadline).
     pub missed: u32,
+    /// Ticks whose deadline passed before every control was in (real time).
+    pub late: u32,
     /// Controls the plant rejected (not finite, another tick, unknown agent).
     pub rejected: u32,
-    /// Deadline misses per 100 000 ticks (real time).
+    /// Deadline misses per 100 000 ticks (real time): late ticks.
     pub misses_per_100k: f64,
+    /// Real time: the machine's floor, measured just before the run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub stalls: Option<StallFloor>,
     /// Cut short by the budget.
     pub cut_short: bool,
     /// The baselines, same strategy and placement.
@@ -125,6 +130,45 @@ pub struct Baselines {
     /// Runtime p50 ÷ Unix-socket p50.
     pub over_uds: Option<f64>,
 }
+
+/// How often the machine's CPUs stopped running a busy thread for longer than the deadline
+/// (`hmas_bench::probe`, every CPU at once, nothing else running): misses no strategy can avoid.
+#[derive(Clone, Debug, Serialize)]
+pub struct StallFloor {
+    /// How long each CPU was probed, s.
+    pub seconds: f64,
+    /// The deadline, µs.
+    pub deadline_us: f64,
+    /// Gaps longer than the deadline, all CPUs together, per 100 000 ms.
+    pub per_100k_ms: f64,
+    /// The longest gap, µs.
+    pub max_us: f64,
+    /// Per CPU, the share of the time lost in gaps over 20 µs, %.
+    pub lost_pct: Vec<f64>,
+}
+
+impl StallFloor {
+    /// Probes every CPU of the machine for `seconds` against `deadline`.
+    fn measure(seconds: f64, deadline: Duration) -> Result<Self> {
+        let n = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let cpus: Vec<usize> = (0..n).collect();
+        eprintln!(
+            "hmas bench: probing CPUs {cpus:?} for stalls over {deadline:?} ({seconds:.1} s)"
+        );
+        let s = hmas_bench::probe(&cpus, Duration::from_secs_f64(seconds), deadline)
+            .map_err(anyhow::Error::msg)?;
+        Ok(StallFloor {
+            seconds: s.seconds,
+            deadline_us: s.deadline_us,
+            per_100k_ms: s.over_deadline_per_100k_ms(),
+            max_us: s.max_us(),
+            lost_pct: s.cpus.iter().map(|c| c.lost_pct).collect(),
+        })
+    }
+}
+
+/// The period of a real-time run: 1 kHz.
+const PERIOD: Duration = Duration::from_millis(1);
 
 /// Ticks of the pilot run that sizes a baseline to the budget.
 const PILOT: u64 = 50;
@@ -213,7 +257,7 @@ fn measure(
         wait,
         cpus: cpus.clone(),
         // Real time at 1 kHz whatever dt the scenario needed.
-        speed: model.dt / 1e-3,
+        speed: model.dt / PERIOD.as_secs_f64(),
         deadline_us: None,
         timeout_ms: 10_000,
         on_agent_loss: "stop".into(),
@@ -221,6 +265,18 @@ fn measure(
         stats: false,
         quiet: true,
         time_limit: Some(args.budget),
+    };
+    // The real-time floor first, on a quiet machine: as long as the run, within the budget.
+    let stalls = if args.mode == LoopMode::Realtime && !args.no_baselines {
+        let run_s = ticks as f64 * PERIOD.as_secs_f64();
+        // The plant's default deadline: half the period.
+        let deadline = PERIOD / 2;
+        Some(StallFloor::measure(
+            run_s.min(args.budget.as_secs_f64()),
+            deadline,
+        )?)
+    } else {
+        None
     };
     let outcome = launch::execute(&opts)?;
     if outcome.interrupted {
@@ -234,7 +290,9 @@ fn measure(
     } else {
         Some(baselines(&file, n, wait, cpus, ticks, args.budget, &stats)?)
     };
-    Ok(Some(row(&opts, n, &stats, outcome.limited, baselines)))
+    let mut row = row(&opts, n, &stats, outcome.limited, baselines);
+    row.stalls = stalls;
+    Ok(Some(row))
 }
 
 /// The row of one run of `opts` with `n` agents: what `hmas bench` reports, and what
@@ -257,8 +315,10 @@ pub fn row(
         reply_us: s.reply_us,
         ticks_per_s: s.ticks as f64 / s.seconds,
         missed: s.missed,
+        late: s.late,
         rejected: s.rejected,
-        misses_per_100k: s.missed as f64 * 1e5 / s.ticks.max(1) as f64,
+        misses_per_100k: s.late as f64 * 1e5 / s.ticks.max(1) as f64,
+        stalls: None,
         cut_short,
         baselines,
     }

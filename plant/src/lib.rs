@@ -54,6 +54,7 @@ pub struct PlantTask<'m> {
     held: Vec<bool>,
     waiting: usize,
     missed: u32,
+    late: u32,
     rejected: u32,
 }
 
@@ -77,6 +78,7 @@ impl<'m> PlantTask<'m> {
             held: vec![false; n],
             waiting: n,
             missed: 0,
+            late: 0,
             rejected: 0,
         }
     }
@@ -145,9 +147,10 @@ impl<'m> PlantTask<'m> {
     }
 
     /// The deadline passed: every agent whose control is missing keeps its previous one
-    /// (counted as missed).
+    /// (counted as missed, and the tick as late).
     pub fn fill_missing(&mut self) {
         self.missed += self.waiting as u32;
+        self.late += u32::from(self.waiting > 0);
         self.waiting = 0;
     }
 
@@ -214,6 +217,8 @@ pub struct LoopStats {
     pub seconds: f64,
     /// Controls replaced by the agent's previous one.
     pub missed: u32,
+    /// Ticks whose deadline passed before every control was in (real time).
+    pub late: u32,
     /// Controls rejected.
     pub rejected: u32,
     /// The loop latency of a tick: State(k) published → every Control(k) held.
@@ -295,6 +300,7 @@ impl Meter {
             measured: self.tick.len(),
             seconds: self.start.elapsed().as_secs_f64(),
             missed: task.missed,
+            late: task.late,
             rejected: task.rejected,
             loop_us: percentiles(&self.tick),
             wake_us: percentiles(&self.wake),

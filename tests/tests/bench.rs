@@ -43,8 +43,16 @@ fn a_short_real_time_bench_counts_its_misses() {
         "--json",
     ]);
     assert_eq!(v["mode"], "realtime");
-    assert!(v["missed"].as_u64().is_some(), "{v}");
+    // A late tick misses at least one control.
+    let (late, missed) = (v["late"].as_u64().unwrap(), v["missed"].as_u64().unwrap());
+    assert!(late <= missed, "{v}");
     assert!(v.get("baselines").is_none(), "{v}");
+    // The machine's floor, probed on every CPU for as long as the run (0.3 s).
+    let floor = &v["stalls"];
+    assert_eq!(floor["seconds"].as_f64(), Some(0.3), "{v}");
+    assert_eq!(floor["deadline_us"].as_f64(), Some(500.0), "{v}");
+    let cpus = std::thread::available_parallelism().unwrap().get();
+    assert_eq!(floor["lost_pct"].as_array().map(Vec::len), Some(cpus), "{v}");
     // 1 kHz: 301 ticks take at least 0.3 s, so fewer than ~1000 ticks/s.
     assert!(v["ticks_per_s"].as_f64().unwrap() < 1100.0, "{v}");
 }

@@ -13,11 +13,11 @@ fn ratio(v: Option<f64>) -> String {
 pub fn markdown(rows: &[Row]) -> String {
     let mut s = String::from(
         "| N | mode | wait | cpus | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
-         wake p50 | reply p50 | misses/100k | hop p50 µs | threads p50 | uds p50 | ÷hop | \
+         wake p50 | reply p50 | misses/100k | stalls/100k ms | hop p50 µs | threads p50 | uds p50 | ÷hop | \
          ≤1.5(N+1)hop | ÷threads | ÷uds |\n",
     );
     s += "| ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
-          ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |\n";
+          ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |\n";
     for r in rows {
         if r.ticks == 0 {
             s += &format!(
@@ -28,7 +28,7 @@ pub fn markdown(rows: &[Row]) -> String {
                 r.wait,
                 r.cpus,
                 r.ticks_per_s,
-                " — |".repeat(15)
+                " — |".repeat(16)
             );
             continue;
         }
@@ -37,7 +37,7 @@ pub fn markdown(rows: &[Row]) -> String {
         let cut = if r.cut_short { " (cut short)" } else { "" };
         s += &format!(
             "| {} | {} | {} | {} | {}{cut} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {:.1} | \
-             {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {} |\n",
+             {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.agents,
             r.mode,
             r.wait,
@@ -52,6 +52,7 @@ pub fn markdown(rows: &[Row]) -> String {
             r.wake_us.p50,
             r.reply_us.p50,
             r.misses_per_100k,
+            r.stalls.as_ref().map_or("—".into(), |f| format!("{:.1}", f.per_100k_ms)),
             b.map_or("—".into(), |b| format!("{:.1}", b.hop_us.p50)),
             b.and_then(|b| b.threads_us).map_or("—".into(), |t| format!("{:.1}", t.p50)),
             b.and_then(|b| b.uds_us).map_or("—".into(), |u| format!("{:.1}", u.p50)),
