@@ -9,7 +9,7 @@
 //! | `events` | pub-sub [`EventFrame`] | what the automaton did | coordinator → recorder, observers |
 //! | `trigger` | request-response [`TriggerRequest`] → [`TriggerReply`] | an event label in, the outcome out | any client → coordinator |
 //! | `state.ready`, `control.ready`, `mode.ready`, `events.ready` | event | wake-ups after a publish | as the service of the same stem |
-//! | `hello` | event | "my ports are up" | every run process → plant (the start barrier, [`Bus::await_peers`]) |
+//! | `hello` | event | "my ports are up" (and a file in `<run root>/ready`) | every run process → plant (the start barrier, [`Bus::await_peers`]) |
 //!
 //! The names are plain (the run prefix, not the name, isolates runs), so a foreign client
 //! opens e.g. `"state"` with the run's prefix and root path in its config. Every process of a
@@ -183,6 +183,10 @@ impl Limits {
 /// keep the `Bus` for the life of the process.
 pub struct Bus {
     node: Node<Service>,
+    /// The node's name, which [`Bus::announce`] leaves in [`Bus::ready`].
+    name: String,
+    /// `<run root>/ready`: one empty file per process whose ports are up.
+    ready: std::path::PathBuf,
     limits: Limits,
 }
 
@@ -245,6 +249,8 @@ impl Bus {
     pub fn new(run: &Run, name: &str, limits: Limits) -> Result<Self, BusError> {
         Ok(Self {
             node: run.node(name)?,
+            name: name.to_owned(),
+            ready: run.root().join("ready"),
             limits,
         })
     }
@@ -423,34 +429,38 @@ impl Bus {
             .map_err(|e| BusError::ice(format!("listener {}", r.name()), e))
     }
 
-    /// Tells the plant that this process has opened all its ports: open the `state`
-    /// subscriber last, then call this (the plant counts `state` subscribers).
+    /// Tells the plant that this process has opened all its ports (call it after opening
+    /// them): leaves a file named after the process in `<run root>/ready`, then wakes the
+    /// plant on `hello`.
     pub fn announce(&self) -> Result<(), BusError> {
+        let file = self.ready.join(&self.name);
+        std::fs::create_dir_all(&self.ready)
+            .and_then(|_| std::fs::write(&file, b""))
+            .map_err(|e| BusError::io(&file, e))?;
         self.notifier(Ready::Hello)?
             .notify()
             .map_err(|e| BusError::ice("notify hello", e))?;
         Ok(())
     }
 
-    /// The start barrier (the plant): waits until `state` has at least `readers`
-    /// subscribers, `control` at least N publishers and `mode` one, waking on every `hello`
-    /// (no fixed sleep: a process that announced before this listener existed is already
-    /// counted by the first look). Gives up after `timeout`, saying what is missing.
+    /// The start barrier (the plant): waits until `readers` processes have announced
+    /// themselves ([`Bus::announce`]), waking on every `hello` (no fixed sleep: a process that
+    /// announced before this listener existed has already left its file). The files, not the
+    /// ports, are counted: an observer that subscribes to `state` early (a Python client) must
+    /// not stand in for a run process whose ports are not up yet, which would then miss
+    /// State(0). Gives up after `timeout`, naming who announced.
     pub fn await_peers(&self, readers: usize, timeout: Duration) -> Result<(), BusError> {
-        use iceoryx2::service::port_factory::PortFactory as _;
         let hello = self.listener(Ready::Hello)?;
         let start = std::time::Instant::now();
         loop {
-            let state = self
-                .state_service()?
-                .dynamic_config()
-                .number_of_subscribers();
-            let control = self
-                .control_service()?
-                .dynamic_config()
-                .number_of_publishers();
-            let mode = self.mode_service()?.dynamic_config().number_of_publishers();
-            if state >= readers && control >= self.limits.agents && mode >= 1 {
+            let mut ready: Vec<String> = std::fs::read_dir(&self.ready)
+                .map(|d| {
+                    d.filter_map(|e| e.ok())
+                        .map(|e| e.file_name().to_string_lossy().into_owned())
+                        .collect()
+                })
+                .unwrap_or_default();
+            if ready.len() >= readers {
                 return Ok(());
             }
             crate::wait::check_stop()?;
@@ -458,10 +468,15 @@ impl Bus {
                 .checked_sub(start.elapsed())
                 .filter(|d| !d.is_zero());
             let Some(left) = left else {
+                ready.sort();
                 return Err(BusError::Startup(format!(
-                    "after {timeout:?}: {state} of {readers} state readers, {control} of {} \
-                     agents' control publishers, {mode} of 1 mode publisher",
-                    self.limits.agents
+                    "after {timeout:?}: {} of {readers} processes have their ports up ({})",
+                    ready.len(),
+                    if ready.is_empty() {
+                        "none".to_string()
+                    } else {
+                        ready.join(", ")
+                    }
                 )));
             };
             hello

@@ -186,3 +186,33 @@ fn cleanup_removes_a_killed_run() {
     assert!(!base.join(&id).exists());
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// The start barrier counts the run's processes that announced, not the ports: an observer
+/// subscribed to `state` early does not stand in for a process whose ports are not up.
+#[test]
+fn the_start_barrier_waits_for_announced_processes_not_observers() {
+    let base = base("barrier");
+    let run = Run::create(&base).unwrap();
+    let limits = Limits::for_agents(1);
+    let plant = Bus::new(&run, "plant", limits.clone()).unwrap();
+    let observer = Bus::new(&run, "observer", limits.clone()).unwrap();
+    let _observing = observer.state_subscriber().unwrap();
+    let short = Duration::from_millis(200);
+    let e = plant.await_peers(1, short).unwrap_err().to_string();
+    assert!(e.contains("0 of 1 processes") && e.contains("none"), "{e}");
+    let agent = Bus::new(&run, "agent-0", limits).unwrap();
+    let _ports = (
+        agent.control_publisher().unwrap(),
+        agent.state_subscriber().unwrap(),
+    );
+    agent.announce().unwrap();
+    plant.await_peers(1, Duration::from_secs(10)).unwrap();
+    let e = plant.await_peers(2, short).unwrap_err().to_string();
+    assert!(
+        e.contains("1 of 2 processes") && e.contains("agent-0"),
+        "{e}"
+    );
+    drop((_ports, agent, _observing, observer, plant));
+    assert!(run.close().is_empty());
+    let _ = std::fs::remove_dir_all(&base);
+}
