@@ -6,6 +6,7 @@
 //! one chunk. The readers ([`read`]) serve `hmas replay`, and [`recover()`] rebuilds an indexed
 //! file from a truncated one. `hmas sim --out` and the recorder process of `hmas run` ([`live`]) both use it.
 
+mod encode;
 pub mod live;
 mod messages;
 pub mod read;
@@ -17,7 +18,7 @@ mod writer;
 
 pub use read::Recording;
 pub use recover::{recover, Recovered};
-pub use threaded::{Background, Snapshot};
+pub use threaded::Background;
 pub use writer::{Latency, RecordOptions, Recorder, Written};
 
 /// Errors of writing or reading a recording, with the file they concern.

@@ -1,111 +1,53 @@
-//! A recorder on its own thread: the run hands ticks over a bounded crossbeam channel in
-//! batches and goes on; serialising and compressing happen on the other core. Batches, because
-//! a cross-core wake-up costs tens of µs on this machine (ARCHITECTURE.md): handing over every
-//! tick alone made the pair slower than one thread. When the writer falls behind, the channel
-//! fills and the run waits (bounded back-pressure: nothing is dropped). Spent batches come back
-//! through a second channel, so no tick allocates once warm.
+//! A recorder on its own thread. The run's thread encodes each tick (the JSON bodies, the
+//! scene) and hands the bodies over a bounded crossbeam channel in batches; writing them as
+//! MCAP and compressing happen on the other core, so each core does about half of the work.
+//! Batches, because a cross-core wake-up costs tens of µs on this machine (ARCHITECTURE.md):
+//! handing over every tick alone made the pair slower than one thread. When the writer falls
+//! behind, the channel fills and the run waits (bounded back-pressure: nothing is dropped).
+//! Spent batches come back through a second channel, so no tick allocates once warm.
 
+use crate::encode::{Encoded, Encoder};
 use crate::writer::{Latency, Recorder, Written};
 use crate::{Error, Result};
 use crossbeam::channel::{bounded, Receiver, Sender};
-use hmas_model::automaton::{EventRecord, ModeState};
-use hmas_model::metrics::TickMetrics;
-use hmas_model::sim::{AgentControl, TickView};
-use hmas_model::Vec3;
+use hmas_model::sim::TickView;
 use std::io::{Seek, Write};
 use std::thread::JoinHandle;
-
-/// An owned copy of one tick, sent to the writer thread.
-pub struct Snapshot {
-    k: u64,
-    t: f64,
-    x: Vec<Vec3>,
-    controls: Vec<AgentControl>,
-    mode: ModeState,
-    metrics: TickMetrics,
-    events: Vec<EventRecord>,
-    latency: Option<Latency>,
-}
-
-impl Snapshot {
-    fn of(v: &TickView) -> Self {
-        Snapshot {
-            k: v.k,
-            t: v.t,
-            x: v.x.to_vec(),
-            controls: v.controls.to_vec(),
-            mode: v.mode.clone(),
-            metrics: v.metrics,
-            events: v.events.to_vec(),
-            latency: None,
-        }
-    }
-
-    /// Overwrites this snapshot with `v`, reusing its buffers.
-    fn fill(&mut self, v: &TickView) {
-        (self.k, self.t, self.metrics) = (v.k, v.t, v.metrics);
-        self.x.clear();
-        self.x.extend_from_slice(v.x);
-        self.controls.clear();
-        self.controls.extend_from_slice(v.controls);
-        self.mode.clone_from(v.mode);
-        self.events.clear();
-        self.events.extend_from_slice(v.events);
-        self.latency = None;
-    }
-
-    fn view(&self) -> TickView<'_> {
-        TickView {
-            k: self.k,
-            t: self.t,
-            x: &self.x,
-            controls: &self.controls,
-            mode: &self.mode,
-            metrics: self.metrics,
-            events: &self.events,
-        }
-    }
-}
 
 /// Ticks handed over at once.
 const BATCH: usize = 256;
 
-/// A batch: snapshots, of which the first `.1` are in use (the rest wait to be reused).
-type Batch = (Vec<Snapshot>, usize);
-
-/// A [`Recorder`] running on a background thread.
+/// A [`Recorder`] whose writing runs on a background thread.
 pub struct Background {
-    to_writer: Option<Sender<Batch>>,
-    spent: Receiver<Batch>,
-    filling: Batch,
+    to_writer: Option<Sender<Encoded>>,
+    spent: Receiver<Encoded>,
+    encoder: Encoder,
+    /// The batch being filled, and how many ticks it holds.
+    filling: (Encoded, usize),
     writer: Option<JoinHandle<Result<Written>>>,
     path: String,
 }
 
 impl Background {
-    /// Moves `rec` onto a thread; at most about `depth` ticks wait in between.
-    pub fn spawn<W: Write + Seek + Send + 'static>(mut rec: Recorder<W>, depth: usize) -> Self {
-        let path = rec.path().to_string();
+    /// Moves the writing of `rec` onto a thread; at most about `depth` ticks wait in between.
+    pub fn spawn<W: Write + Seek + Send + 'static>(rec: Recorder<W>, depth: usize) -> Self {
+        let (encoder, mut sink, filling) = rec.into_parts();
+        let path = sink.path().to_string();
         let batches = depth.div_ceil(BATCH).max(1);
-        let (to_writer, ticks) = bounded::<Batch>(batches);
-        let (give_back, spent) = bounded::<Batch>(batches + 2);
+        let (to_writer, ticks) = bounded::<Encoded>(batches);
+        let (give_back, spent) = bounded::<Encoded>(batches + 2);
         let writer = std::thread::spawn(move || {
-            for (snaps, used) in ticks {
-                for snap in &snaps[..used] {
-                    rec.tick(&snap.view())?;
-                    if let Some(l) = &snap.latency {
-                        rec.latency(l)?;
-                    }
-                }
-                let _ = give_back.try_send((snaps, 0));
+            for batch in ticks {
+                sink.write(&batch)?;
+                let _ = give_back.try_send(batch);
             }
-            rec.finish()
+            sink.finish()
         });
-        let filling = (Vec::with_capacity(BATCH), 0);
         Background {
             to_writer: Some(to_writer),
             spent,
-            filling,
+            encoder,
+            filling: (filling, 0),
             writer: Some(writer),
             path,
         }
@@ -118,14 +60,13 @@ impl Background {
 
     /// [`Background::tick`], with the loop figures of the tick for `/hmas/latency`.
     pub fn tick_with(&mut self, v: &TickView, latency: Option<Latency>) -> Result<()> {
-        let (snaps, used) = &mut self.filling;
-        match snaps.get_mut(*used) {
-            Some(s) => s.fill(v),
-            None => snaps.push(Snapshot::of(v)),
+        let (batch, ticks) = &mut self.filling;
+        self.encoder.tick(v, batch, &self.path)?;
+        if let Some(l) = &latency {
+            self.encoder.latency(l, batch, &self.path)?;
         }
-        snaps[*used].latency = latency;
-        *used += 1;
-        if *used == BATCH {
+        *ticks += 1;
+        if *ticks == BATCH {
             self.hand_over()?;
         }
         Ok(())
@@ -133,11 +74,9 @@ impl Background {
 
     /// Sends the batch being filled and starts another (a spent one when there is one).
     fn hand_over(&mut self) -> Result<()> {
-        let next = self
-            .spent
-            .try_recv()
-            .unwrap_or_else(|_| (Vec::with_capacity(BATCH), 0));
-        let full = std::mem::replace(&mut self.filling, next);
+        let mut next = self.spent.try_recv().unwrap_or_default();
+        next.clear();
+        let (full, _) = std::mem::replace(&mut self.filling, (next, 0));
         let stopped = || Error::Invalid {
             path: self.path.clone(),
             why: "the writer thread stopped".into(),

@@ -4,8 +4,7 @@
 //! closed chunk readable (and `hmas recover` rebuilds the index). The scenario goes first, as
 //! the attachment `scenario.toml` and in the metadata record `hmas`.
 
-use crate::messages::{self, Names, State};
-use crate::scene::Scene;
+use crate::encode::{Encoded, Encoder, Topic};
 use crate::schemas::*;
 use crate::{nanos, Error, Result};
 use hmas_model::sim::TickView;
@@ -81,17 +80,21 @@ pub struct Latency {
     pub dropped: u64,
 }
 
-/// Writes one run as MCAP.
+/// Writes one run as MCAP: an [`Encoder`] makes each tick's bodies, a [`Sink`] writes them.
 pub struct Recorder<W: Write + Seek> {
+    sink: Sink<W>,
+    encoder: Encoder,
+    scratch: Encoded,
+}
+
+/// The MCAP half of a [`Recorder`]: channels, per-channel sequence numbers, chunks that close
+/// on a bounded size and a bounded stretch of simulated time, and the closing run log.
+pub(crate) struct Sink<W: Write + Seek> {
     out: Writer<W>,
     path: String,
-    model: std::sync::Arc<Model>,
-    names: Names,
     ch: Channels,
-    opts: RecordOptions,
-    scene: Scene,
-    scene_stride: u64,
-    buf: Vec<u8>,
+    chunk_bytes: u64,
+    chunk_seconds: f64,
     messages: u64,
     /// Messages so far per channel id: each channel numbers its own messages, so that extra
     /// channels (latency) leave the others' records unchanged.
@@ -223,108 +226,108 @@ impl<W: Write + Seek> Recorder<W> {
             )?,
             latency: None,
         };
-        let every = opts.record_every.max(1);
-        let per_scene = ((1.0 / opts.scene_hz) / model.dt).round().max(1.0) as u64;
-        let scene_stride = per_scene.div_ceil(every) * every;
-        Ok(Recorder {
+        let sink = Sink {
             out,
             path,
-            model: std::sync::Arc::new(model.clone()),
-            names: Names::of(model),
             ch,
-            opts: RecordOptions {
-                record_every: every,
-                ..opts
-            },
-            scene: Scene::new(model.agents()),
-            scene_stride,
-            buf: Vec::with_capacity(4096),
+            chunk_bytes: opts.chunk_bytes,
+            chunk_seconds: opts.chunk_seconds,
             messages: 0,
             sequences: BTreeMap::new(),
             chunk_open: None,
             log: RunLog::default(),
+        };
+        Ok(Recorder {
+            sink,
+            encoder: Encoder::new(model, &opts),
+            scratch: Encoded::default(),
         })
+    }
+
+    /// Takes the recorder apart: the encoder, the sink, and an empty buffer of messages.
+    pub(crate) fn into_parts(self) -> (Encoder, Sink<W>, Encoded) {
+        (self.encoder, self.sink, self.scratch)
     }
 
     /// The file as named in errors.
     pub fn path(&self) -> &str {
-        &self.path
+        &self.sink.path
     }
 
     /// Records one tick: state and scene (decimated), metrics and events (always). The final
     /// state of a run (no controls) is always recorded.
     pub fn tick(&mut self, v: &TickView) -> Result<()> {
-        let t_ns = nanos(v.t);
-        let last = v.k == self.model.ticks;
-        let model = std::sync::Arc::clone(&self.model);
-        let m = &*model;
-        if v.k.is_multiple_of(self.opts.record_every) || last {
-            let state = State {
-                tick: v.k,
-                t: v.t,
-                formation: v.mode.formation,
-                coupling: v.mode.coupling,
-                x: v.x,
-                controls: v.controls,
-            };
-            self.buf.clear();
-            messages::state(&mut self.buf, &self.names, &state);
-            self.emit(self.ch.state, t_ns)?;
-            self.log.last_state = Some((v.k, v.t));
-        }
-        self.buf.clear();
-        messages::metrics(&mut self.buf, v.k, v.t, &v.metrics);
-        self.log.observe(TOPIC_METRICS, &self.buf);
-        self.emit(self.ch.metrics, t_ns)?;
-        for e in v.events {
-            self.write(self.ch.events, t_ns, e)?;
-            self.log.observe(TOPIC_EVENTS, &self.buf);
-        }
-        if v.k.is_multiple_of(self.scene_stride) || last {
-            let scene = self
-                .scene
-                .update(m, v.x, v.t, t_ns, v.mode.formation, v.mode.coupling);
-            self.write(self.ch.scene, t_ns, &scene)?;
-        }
-        Ok(())
+        self.scratch.clear();
+        self.encoder.tick(v, &mut self.scratch, &self.sink.path)?;
+        self.sink.write(&self.scratch)
     }
 
     /// Records the loop figures of one tick on `/hmas/latency` (created on first use).
     pub fn latency(&mut self, l: &Latency) -> Result<()> {
-        let channel = match self.ch.latency {
-            Some(c) => c,
-            None => {
-                let err = |what: &str| {
-                    let (path, what) = (self.path.clone(), what.to_string());
-                    move |source| Error::Mcap { path, what, source }
-                };
-                let id = self
-                    .out
-                    .add_schema("hmas.Latency", "jsonschema", LATENCY.as_bytes())
-                    .map_err(err("adding a schema"))?;
-                let c = self
-                    .out
-                    .add_channel(id, TOPIC_LATENCY, "json", &BTreeMap::new())
-                    .map_err(err("adding a channel"))?;
-                *self.ch.latency.insert(c)
-            }
+        self.scratch.clear();
+        self.encoder
+            .latency(l, &mut self.scratch, &self.sink.path)?;
+        self.sink.write(&self.scratch)
+    }
+
+    /// Finishes the file: closes the last chunk, writes the summary and index, flushes.
+    pub fn finish(self) -> Result<Written> {
+        self.sink.finish()
+    }
+}
+
+impl<W: Write + Seek> Sink<W> {
+    /// The file as named in errors.
+    pub(crate) fn path(&self) -> &str {
+        &self.path
+    }
+
+    /// Writes the messages of `e` in order.
+    pub(crate) fn write(&mut self, e: &Encoded) -> Result<()> {
+        for (m, body) in e.iter() {
+            let channel = match m.topic {
+                Topic::State => {
+                    self.log.last_state = Some((m.tick, m.t));
+                    self.ch.state
+                }
+                Topic::Metrics => {
+                    self.log.observe(TOPIC_METRICS, body);
+                    self.ch.metrics
+                }
+                Topic::Events => {
+                    self.log.observe(TOPIC_EVENTS, body);
+                    self.ch.events
+                }
+                Topic::Scene => self.ch.scene,
+                Topic::Latency => self.latency_channel()?,
+            };
+            self.emit(channel, m.t_ns, body)?;
+        }
+        Ok(())
+    }
+
+    /// The channel `/hmas/latency`, added on first use: a recording of `hmas sim` has none.
+    fn latency_channel(&mut self) -> Result<u16> {
+        if let Some(c) = self.ch.latency {
+            return Ok(c);
+        }
+        let err = |what: &str| {
+            let (path, what) = (self.path.clone(), what.to_string());
+            move |source| Error::Mcap { path, what, source }
         };
-        self.write(channel, l.t_ns, l)
+        let id = self
+            .out
+            .add_schema("hmas.Latency", "jsonschema", LATENCY.as_bytes())
+            .map_err(err("adding a schema"))?;
+        let c = self
+            .out
+            .add_channel(id, TOPIC_LATENCY, "json", &BTreeMap::new())
+            .map_err(err("adding a channel"))?;
+        Ok(*self.ch.latency.insert(c))
     }
 
-    /// Writes `body` as JSON on `channel` at `t_ns`.
-    fn write(&mut self, channel: u16, t_ns: u64, body: &impl Serialize) -> Result<()> {
-        self.buf.clear();
-        serde_json::to_writer(&mut self.buf, body).map_err(|e| Error::Invalid {
-            path: self.path.clone(),
-            why: format!("encoding a message: {e}"),
-        })?;
-        self.emit(channel, t_ns)
-    }
-
-    /// Writes the message in `buf` on `channel` at `t_ns`, closing the chunk when it is full
-    /// or old.
-    fn emit(&mut self, channel: u16, t_ns: u64) -> Result<()> {
+    /// Writes `body` on `channel` at `t_ns`, closing the chunk when it is full or old.
+    fn emit(&mut self, channel: u16, t_ns: u64, body: &[u8]) -> Result<()> {
         let sequence = self.sequences.entry(channel).or_insert(0);
         *sequence = sequence.wrapping_add(1);
         let header = MessageHeader {
@@ -335,7 +338,7 @@ impl<W: Write + Seek> Recorder<W> {
         };
         let path = &self.path;
         self.out
-            .write_to_known_channel(&header, &self.buf)
+            .write_to_known_channel(&header, body)
             .map_err(|source| Error::Mcap {
                 path: path.clone(),
                 what: "writing a message".into(),
@@ -343,10 +346,8 @@ impl<W: Write + Seek> Recorder<W> {
             })?;
         self.messages += 1;
         let (start, bytes) = self.chunk_open.get_or_insert((t_ns, 0));
-        *bytes += self.buf.len() as u64;
-        if *bytes >= self.opts.chunk_bytes
-            || t_ns.saturating_sub(*start) >= nanos(self.opts.chunk_seconds)
-        {
+        *bytes += body.len() as u64;
+        if *bytes >= self.chunk_bytes || t_ns.saturating_sub(*start) >= nanos(self.chunk_seconds) {
             self.chunk_open = None;
             self.out.flush().map_err(|source| Error::Mcap {
                 path: path.clone(),
@@ -357,8 +358,9 @@ impl<W: Write + Seek> Recorder<W> {
         Ok(())
     }
 
-    /// Finishes the file: closes the last chunk, writes the summary and index, flushes.
-    pub fn finish(mut self) -> Result<Written> {
+    /// Finishes the file: closes the last chunk, writes the run log, the summary and index,
+    /// flushes.
+    pub(crate) fn finish(mut self) -> Result<Written> {
         let path = self.path.clone();
         let run = mcap::records::Metadata {
             name: crate::read::RUN_METADATA.into(),

@@ -52,7 +52,11 @@ fn a_short_real_time_bench_counts_its_misses() {
     assert_eq!(floor["seconds"].as_f64(), Some(0.3), "{v}");
     assert_eq!(floor["deadline_us"].as_f64(), Some(500.0), "{v}");
     let cpus = std::thread::available_parallelism().unwrap().get();
-    assert_eq!(floor["lost_pct"].as_array().map(Vec::len), Some(cpus), "{v}");
+    assert_eq!(
+        floor["lost_pct"].as_array().map(Vec::len),
+        Some(cpus),
+        "{v}"
+    );
     // 1 kHz: 301 ticks take at least 0.3 s, so fewer than ~1000 ticks/s.
     assert!(v["ticks_per_s"].as_f64().unwrap() < 1100.0, "{v}");
 }
