@@ -1,5 +1,5 @@
 //! Turning ticks into message bodies, apart from writing them. Encoding (JSON numbers, the
-//! scene) is about a third of a recording's cost and MCAP with zstd the rest, so a run that
+//! scene) is a quarter to a third of a recording's cost and MCAP with zstd the rest, so a run that
 //! records on a second thread ([`crate::Background`]) encodes on its own thread and hands the
 //! finished bodies over: the two halves then run on the two cores.
 
@@ -11,7 +11,6 @@ use hmas_model::sim::TickView;
 use hmas_model::Model;
 use serde::Serialize;
 use std::ops::Range;
-use std::sync::Arc;
 
 /// The channel a body goes to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -103,7 +102,7 @@ impl Encoded {
 /// What of a tick is recorded, and its bodies: state and scene (decimated), metrics and events
 /// (always). Holds the scene's trails, so one encoder serves one run.
 pub struct Encoder {
-    model: Arc<Model>,
+    model: Model,
     names: Names,
     scene: Scene,
     record_every: u64,
@@ -116,7 +115,7 @@ impl Encoder {
         let every = opts.record_every.max(1);
         let per_scene = ((1.0 / opts.scene_hz) / model.dt).round().max(1.0) as u64;
         Encoder {
-            model: Arc::new(model.clone()),
+            model: model.clone(),
             names: Names::of(model),
             scene: Scene::new(model.agents()),
             record_every: every,
@@ -129,7 +128,7 @@ impl Encoder {
     pub(crate) fn tick(&mut self, v: &TickView, out: &mut Encoded, path: &str) -> Result<()> {
         let t_ns = nanos(v.t);
         let at = (v.k, v.t, t_ns);
-        let m = &*self.model;
+        let m = &self.model;
         let last = v.k == m.ticks;
         if v.k.is_multiple_of(self.record_every) || last {
             let state = State {
