@@ -183,9 +183,7 @@ impl Limits {
 /// keep the `Bus` for the life of the process.
 pub struct Bus {
     node: Node<Service>,
-    /// The node's name, which [`Bus::announce`] leaves in [`Bus::ready`].
-    name: String,
-    /// `<run root>/ready`: one empty file per process whose ports are up.
+    /// `<run root>/ready`: one empty file per process whose ports are up, named as its node.
     ready: std::path::PathBuf,
     limits: Limits,
 }
@@ -249,7 +247,6 @@ impl Bus {
     pub fn new(run: &Run, name: &str, limits: Limits) -> Result<Self, BusError> {
         Ok(Self {
             node: run.node(name)?,
-            name: name.to_owned(),
             ready: run.root().join("ready"),
             limits,
         })
@@ -433,7 +430,7 @@ impl Bus {
     /// them): leaves a file named after the process in `<run root>/ready`, then wakes the
     /// plant on `hello`.
     pub fn announce(&self) -> Result<(), BusError> {
-        let file = self.ready.join(&self.name);
+        let file = self.ready.join(self.node.name().as_str());
         std::fs::create_dir_all(&self.ready)
             .and_then(|_| std::fs::write(&file, b""))
             .map_err(|e| BusError::io(&file, e))?;

@@ -334,8 +334,8 @@ fn publish(publisher: &StatePublisher, header: StateHeader, x: &[Vec3]) -> Resul
     Ok(())
 }
 
-/// The plant process: joins the run, waits until `readers` processes read `state` (and every
-/// agent and the coordinator publish), then runs to the horizon, a divergence or a stop; it
+/// The plant process: joins the run, waits until its `readers` (the processes that read
+/// `state`) have announced that their ports are up, then runs to the horizon, a divergence or a stop; it
 /// ends every run with a stopped frame, so the others end too. `on_tick` sees each tick whose
 /// controls are in.
 pub fn run(
