@@ -24,7 +24,7 @@ mod trajectories;
 
 use anyhow::{anyhow, Context, Result};
 use hmas_model::Model;
-use hmas_recorder::read::{EventMsg, MetricsMsg, StateMsg};
+use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg, State as StateMsg};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

@@ -1,12 +1,16 @@
-//! `hmas replay`: what a recording holds (`info`, from the summary alone), its figures
-//! (`plot`), a bit-for-bit re-simulation (`verify`) and CSV for spreadsheets (`export`).
+//! `hmas replay`: what a recording holds (`info`, from the summary alone), its messages as
+//! JSON lines (`cat`), its figures (`plot`), a bit-for-bit re-simulation of everything
+//! deterministic (`verify`) and CSV for spreadsheets (`export`).
 
 use anyhow::{anyhow, bail, Context, Result};
-use clap::Subcommand;
-use hmas_model::{Model, Simulation};
-use hmas_recorder::read::{self, EventMsg, MetricsMsg, StateMsg};
-use hmas_recorder::schemas::{TOPIC_EVENTS, TOPIC_METRICS, TOPIC_STATE};
+use clap::{Args, Subcommand};
+use hmas_model::Model;
+use hmas_recorder::dynamic::{Decoder, Json};
+use hmas_recorder::proto;
+use hmas_recorder::read::{self, Stored};
+use hmas_recorder::schemas::{ATTACHMENT, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_STATE};
 use hmas_recorder::Recording;
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
@@ -15,10 +19,23 @@ use std::process::ExitCode;
 #[derive(Subcommand)]
 pub enum Replay {
     /// Scenario name, duration, ticks, channels and message counts, events taken and final
-    /// metrics — read from the file's summary, without scanning it.
+    /// metrics — read from the file's summary (its CRC checked), without scanning the data.
     Info {
         /// The recording.
         file: PathBuf,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Prints every message as one JSON object per line (jq-friendly), decoded with the
+    /// schema the file carries: `{"topic", "sequence", "log_time", "publish_time", "data"}`,
+    /// times in ns of simulated time, `data` in protobuf's JSON mapping with the `.proto`
+    /// field names (an absent optional field is left out).
+    Cat {
+        /// The recording.
+        file: PathBuf,
+        #[command(flatten)]
+        select: Select,
     },
     /// Draws the paper's figures as SVG and PNG: trajectories with obstacles and formation
     /// snapshots, e(t) and Φ(t); for a sweep's `sweep.json`, γ_T against ρ and δ.
@@ -29,12 +46,16 @@ pub enum Replay {
         #[arg(short, long, value_name = "DIR")]
         output: Option<PathBuf>,
     },
-    /// Re-simulates from the attached scenario and checks every recorded state bit for bit.
+    /// Vouches for a recording: re-simulates the attached scenario and compares every
+    /// message of every deterministic channel (state, metrics, events, scene) byte for byte,
+    /// checks that no tick is missing or repeated, the scenario attachment against the
+    /// metadata's text and SHA-256, and the summary against the data. Names the first
+    /// difference (channel, tick, field, agent, both values) and exits 1.
     Verify {
         /// The recording.
         file: PathBuf,
     },
-    /// Writes states and metrics as CSV (`states.csv`, `metrics.csv`).
+    /// Writes states, metrics and events as CSV (`states.csv`, `metrics.csv`, `events.csv`).
     Export {
         /// The recording.
         file: PathBuf,
@@ -44,79 +65,232 @@ pub enum Replay {
         /// Directory for the CSV files (default: the current directory).
         #[arg(short, long, value_name = "DIR", default_value = ".")]
         output: PathBuf,
+        /// Only these topics (default: /hmas/state, /hmas/metrics and /hmas/events).
+        #[arg(long, value_delimiter = ',', num_args = 1.., value_name = "TOPIC")]
+        topics: Vec<String>,
     },
+}
+
+/// Which messages `cat` prints.
+#[derive(Args)]
+pub struct Select {
+    /// Only these topics (comma-separated or repeated; default: every topic).
+    #[arg(long, value_delimiter = ',', num_args = 1.., value_name = "TOPIC")]
+    topics: Vec<String>,
+    /// Only messages at or after this simulated time, in seconds.
+    #[arg(long, value_name = "T", value_parser = seconds)]
+    from: Option<f64>,
+    /// Only messages at or before this simulated time, in seconds.
+    #[arg(long, value_name = "T", value_parser = seconds)]
+    to: Option<f64>,
+}
+
+/// A time in seconds: a finite number ≥ 0.
+fn seconds(s: &str) -> std::result::Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!(
+            "`{s}` is not a time: give seconds of simulated time, a number ≥ 0 (e.g. 12.5)"
+        )),
+    }
 }
 
 /// Runs one replay subcommand.
 pub fn run(what: Replay) -> Result<ExitCode> {
     match what {
-        Replay::Info { file } => info(&file),
+        Replay::Info { file, json } => info(&file, json),
+        Replay::Cat { file, select } => cat(&file, &select),
         Replay::Plot { file, output } => plot(&file, output),
         Replay::Verify { file } => verify(&file),
-        Replay::Export { file, output, .. } => export(&file, &output),
+        Replay::Export {
+            file,
+            output,
+            topics,
+            ..
+        } => export(&file, &output, &topics),
     }
 }
 
-fn info(file: &Path) -> Result<ExitCode> {
+fn info(file: &Path, json: bool) -> Result<ExitCode> {
     let info = read::info(file)?;
-    let get = |m: &std::collections::BTreeMap<String, String>, k: &str| {
-        m.get(k).cloned().unwrap_or_else(|| "-".into())
-    };
-    println!("{}", file.display());
-    println!(
-        "scenario:  {} (sha256 {})",
-        get(&info.hmas, "name"),
-        get(&info.hmas, "scenario_sha256")
-    );
-    println!("written by hmas {}", get(&info.hmas, "version"));
+    if json {
+        let final_metrics: serde_json::Value = info
+            .run
+            .get("final_metrics")
+            .and_then(|m| serde_json::from_str(m).ok())
+            .unwrap_or(serde_json::Value::Null);
+        let mut run: serde_json::Map<String, serde_json::Value> = info
+            .run
+            .iter()
+            .map(|(k, v)| (k.clone(), v.clone().into()))
+            .collect();
+        run.insert("final_metrics".into(), final_metrics);
+        let channels: BTreeMap<&String, serde_json::Value> = info
+            .channels
+            .iter()
+            .map(|(topic, n)| {
+                let schema = info.schemas.get(topic).cloned().unwrap_or_default();
+                (
+                    topic,
+                    serde_json::json!({ "messages": n, "schema": schema }),
+                )
+            })
+            .collect();
+        let out = serde_json::json!({
+            "file": file.display().to_string(),
+            "hmas": info.hmas,
+            "run": if info.run.is_empty() { serde_json::Value::Null } else { run.into() },
+            "time_range_ns": [info.time_range.0, info.time_range.1],
+            "channels": channels,
+        });
+        return print_lines(std::iter::once(out.to_string()));
+    }
+    let get =
+        |m: &BTreeMap<String, String>, k: &str| m.get(k).cloned().unwrap_or_else(|| "-".into());
+    let mut lines = vec![
+        file.display().to_string(),
+        format!(
+            "scenario:  {} (sha256 {})",
+            get(&info.hmas, "name"),
+            get(&info.hmas, "scenario_sha256")
+        ),
+        format!("written by hmas {}", get(&info.hmas, "version")),
+    ];
     let (start, end) = info.time_range;
-    println!(
-        "duration:  {:.3} s of simulated time ({} ns to {} ns)",
-        (end - start) as f64 * 1e-9,
-        start,
-        end
-    );
+    lines.push(format!(
+        "duration:  {:.3} s of simulated time ({start} ns to {end} ns)",
+        end.saturating_sub(start) as f64 * 1e-9
+    ));
     if info.run.is_empty() {
-        println!("run:       no closing record: the run did not finish");
+        lines.push("run:       no closing record: the run did not finish".into());
     } else {
-        println!(
+        lines.push(format!(
             "ticks:     {} (last recorded tick; t_end = {} s)",
             get(&info.run, "last_tick"),
             get(&info.run, "t_end")
-        );
+        ));
         if info.run.contains_key("recovered") {
-            println!("           (rebuilt by `hmas recover`)");
+            lines.push("           (rebuilt by `hmas recover`)".into());
         }
         let taken = get(&info.run, "events_taken");
-        println!(
+        lines.push(format!(
             "events taken: {}",
-            if taken.is_empty() {
-                "none".into()
-            } else {
-                taken
-            }
-        );
-        println!("final metrics: {}", get(&info.run, "final_metrics"));
+            if taken.is_empty() { "none" } else { &taken }
+        ));
+        lines.push(format!(
+            "final metrics: {}",
+            get(&info.run, "final_metrics")
+        ));
     }
-    println!("channels:");
+    lines.push("channels:".into());
     for (topic, count) in &info.channels {
-        println!("  {topic:<18} {count:>10} messages");
+        let schema = info.schemas.get(topic).map_or("", String::as_str);
+        lines.push(format!("  {topic:<18} {count:>10} messages  {schema}"));
     }
-    Ok(ExitCode::SUCCESS)
+    print_lines(lines)
+}
+
+/// Prints `lines` to stdout; a reader that went away (`| head`) ends the output quietly.
+fn print_lines(lines: impl IntoIterator<Item = String>) -> Result<ExitCode> {
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let written = lines
+        .into_iter()
+        .try_for_each(|l| writeln!(out, "{l}"))
+        .and_then(|()| out.flush());
+    match written {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(ExitCode::SUCCESS),
+    }
+}
+
+fn cat(file: &Path, select: &Select) -> Result<ExitCode> {
+    if let (Some(from), Some(to)) = (select.from, select.to) {
+        if from > to {
+            bail!("--from {from} is after --to {to}: give a start at or before the end");
+        }
+    }
+    let rec = Recording::open(file)?;
+    let contents = rec.scan(|_| Ok(()))?;
+    let known: Vec<&str> = contents
+        .channels
+        .values()
+        .map(|c| c.topic.as_str())
+        .collect();
+    if let Some(t) = select.topics.iter().find(|t| !known.contains(&t.as_str())) {
+        bail!(
+            "{}: has no topic {t}; its topics are {}",
+            file.display(),
+            known.join(", ")
+        );
+    }
+    let ns = |s: f64| (s * 1e9).round() as u64;
+    let (from, to) = (select.from.map(ns), select.to.map(ns));
+    let wanted = |m: &Stored| {
+        (select.topics.is_empty() || select.topics.contains(&m.channel.topic))
+            && from.is_none_or(|f| m.header.log_time >= f)
+            && to.is_none_or(|t| m.header.log_time <= t)
+    };
+    let mut out = std::io::BufWriter::new(std::io::stdout().lock());
+    let mut decoder = Decoder::default();
+    let mut gone = false;
+    let scanned = rec.scan(|m| {
+        if gone || !wanted(&m) {
+            return Ok(());
+        }
+        let data =
+            decoder
+                .decode(m.channel, m.data)
+                .map_err(|why| hmas_recorder::Error::Invalid {
+                    path: rec.path().to_string(),
+                    why: format!("{why} (log time {} ns)", m.header.log_time),
+                })?;
+        let line = Line {
+            topic: &m.channel.topic,
+            sequence: m.header.sequence,
+            log_time: m.header.log_time,
+            publish_time: m.header.publish_time,
+            data: Json(&data),
+        };
+        let written = serde_json::to_writer(&mut out, &line)
+            .map_err(std::io::Error::from)
+            .and_then(|()| writeln!(out));
+        if let Err(e) = written {
+            gone = e.kind() == std::io::ErrorKind::BrokenPipe;
+            if !gone {
+                return Err(hmas_recorder::Error::Io {
+                    path: "stdout".into(),
+                    cause: e,
+                });
+            }
+        }
+        Ok(())
+    });
+    scanned?;
+    print_done(out.flush())
+}
+
+/// One line of `cat`, in the key names and order of the official `mcap cat --json`.
+#[derive(serde::Serialize)]
+struct Line<'a> {
+    topic: &'a str,
+    sequence: u32,
+    log_time: u64,
+    publish_time: u64,
+    data: Json<'a>,
+}
+
+/// The end of a stream to stdout: a reader that went away is not an error.
+fn print_done(flushed: std::io::Result<()>) -> Result<ExitCode> {
+    match flushed {
+        Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
+        _ => Ok(ExitCode::SUCCESS),
+    }
 }
 
 /// The model a recording was made from, loaded from its attachment.
 fn attached_model(rec: &Recording) -> Result<Model> {
     let text = rec.scenario()?;
-    Model::load(
-        &text,
-        &format!(
-            "{} (attached {})",
-            rec.path(),
-            hmas_recorder::schemas::ATTACHMENT
-        ),
-    )
-    .map_err(|e| anyhow!(e))
+    Model::load(&text, &format!("{} (attached {ATTACHMENT})", rec.path())).map_err(|e| anyhow!(e))
 }
 
 fn plot(file: &Path, output: Option<PathBuf>) -> Result<ExitCode> {
@@ -133,15 +307,10 @@ fn plot(file: &Path, output: Option<PathBuf>) -> Result<ExitCode> {
     } else {
         let rec = Recording::open(file)?;
         let model = attached_model(&rec)?;
-        let states: Vec<StateMsg> = rec.messages(TOPIC_STATE)?;
-        let metrics: Vec<MetricsMsg> = rec.messages(TOPIC_METRICS)?;
-        let events: Vec<EventMsg> = rec.messages(TOPIC_EVENTS)?;
-        crate::plot::plot_run(&model, &states, &metrics, &events, &dir)?
+        let run = rec.run()?;
+        crate::plot::plot_run(&model, &run.states, &run.metrics, &run.events, &dir)?
     };
-    for p in written {
-        println!("wrote {}", p.display());
-    }
-    Ok(ExitCode::SUCCESS)
+    print_lines(written.iter().map(|p| format!("wrote {}", p.display())))
 }
 
 /// The (ρ, δ, γ_T) points of a sweep table written by `hmas sim SWEEP --out DIR`.
@@ -166,143 +335,161 @@ fn sweep_points(file: &Path, text: &str) -> Result<Vec<(f64, f64, f64)>> {
 
 fn verify(file: &Path) -> Result<ExitCode> {
     let rec = Recording::open(file)?;
-    let model = attached_model(&rec)?;
-    let states: Vec<StateMsg> = rec.messages(TOPIC_STATE)?;
-    if states.is_empty() {
-        bail!("{}: holds no state messages to verify", file.display());
-    }
-    let mut next = states.iter().peekable();
-    let mut first_difference: Option<String> = None;
-    let mut checked = 0u64;
-    let mut sim = Simulation::new(&model);
-    while next.peek().is_some() && first_difference.is_none() {
-        let last = sim.done();
-        sim.advance(&mut |tick| {
-            let Some(s) = next.next_if(|s| s.tick == tick.k) else {
-                return;
-            };
-            checked += 1;
-            first_difference = compare(s, tick.x, model.dim);
-        });
-        if last {
-            break;
-        }
-    }
-    if let Some(diff) = first_difference {
-        eprintln!("hmas: {}: verify FAILED: {diff}", file.display());
-        return Ok(ExitCode::FAILURE);
-    }
-    if let Some(s) = next.next() {
-        eprintln!(
-            "hmas: {}: verify FAILED: state of tick {} was never reached by the re-simulation",
-            file.display(),
-            s.tick
-        );
-        return Ok(ExitCode::FAILURE);
-    }
-    println!("{}: verified {checked} recorded states bit for bit against a re-simulation of the attached scenario", file.display());
-    Ok(ExitCode::SUCCESS)
-}
-
-/// The first difference between a recorded state and the simulated one, if any.
-fn compare(s: &StateMsg, x: &[hmas_model::Vec3], dim: usize) -> Option<String> {
-    if s.agents.len() != x.len() {
-        return Some(format!(
-            "tick {}: {} agents recorded, {} simulated",
-            s.tick,
-            s.agents.len(),
-            x.len()
+    let v = hmas_recorder::verify(&rec)?;
+    let total: u64 = v.compared.values().sum();
+    let per: Vec<String> = v
+        .compared
+        .iter()
+        .map(|(topic, n)| format!("{topic} {n}"))
+        .collect();
+    let mut lines = vec![format!(
+        "{}: verified {total} messages bit for bit against a re-simulation of the attached scenario ({}), ticks 0 to {}",
+        file.display(),
+        per.join(", "),
+        v.last_tick
+    )];
+    if v.partial {
+        lines.push(format!(
+            "the recording stops at tick {} of {} (a stopped run or a recovered file): what it holds is verified, nothing after it",
+            v.last_tick, v.horizon
         ));
     }
-    for (a, sim) in s.agents.iter().zip(x) {
-        for axis in 0..dim {
-            let (got, want) = (a.x.get(axis).copied().unwrap_or(f64::NAN), sim[axis]);
-            if got.to_bits() != want.to_bits() {
-                return Some(format!(
-                    "first difference at tick {}, agent {}, axis {axis}: recorded {got:?}, re-simulated {want:?}",
-                    s.tick, a.id
-                ));
-            }
-        }
-    }
-    None
+    print_lines(lines)
 }
 
-fn export(file: &Path, dir: &Path) -> Result<ExitCode> {
+/// The topics `export` writes, and their files.
+const EXPORTS: [(&str, &str); 3] = [
+    (TOPIC_STATE, "states.csv"),
+    (TOPIC_METRICS, "metrics.csv"),
+    (TOPIC_EVENTS, "events.csv"),
+];
+
+fn export(file: &Path, dir: &Path, topics: &[String]) -> Result<ExitCode> {
+    if let Some(t) = topics.iter().find(|t| !EXPORTS.iter().any(|(e, _)| e == t)) {
+        let valid: Vec<&str> = EXPORTS.iter().map(|(t, _)| *t).collect();
+        bail!(
+            "--topics: `{t}` cannot be exported as CSV; valid: {}",
+            valid.join(", ")
+        );
+    }
     let rec = Recording::open(file)?;
     let model = attached_model(&rec)?;
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
-    let axes = ["x", "y", "z"];
-    let states: Vec<StateMsg> = rec.messages(TOPIC_STATE)?;
-    let mut header = vec![
-        "tick".to_string(),
-        "t".into(),
-        "formation".into(),
-        "coupling".into(),
-        "agent".into(),
-    ];
-    for v in ["x", "u", "w"] {
-        header.extend(axes[..model.dim].iter().map(|a| format!("{v}_{a}")));
-    }
-    let states_csv = dir.join("states.csv");
-    let mut out = csv_file(&states_csv, &header.join(","))?;
-    for s in &states {
-        for a in &s.agents {
-            let nums: Vec<String> =
-                a.x.iter()
-                    .chain(&a.u)
-                    .chain(&a.w)
-                    .map(|v| format!("{v:?}"))
-                    .collect();
-            writeln!(
-                out,
-                "{},{:?},{},{},{},{}",
-                s.tick,
-                s.t,
-                s.formation,
-                s.coupling,
-                a.id,
-                nums.join(",")
-            )?;
-        }
-    }
-    out.flush()?;
-    let metrics: Vec<MetricsMsg> = rec.messages(TOPIC_METRICS)?;
-    let metrics_csv = dir.join("metrics.csv");
-    let mut out = csv_file(
-        &metrics_csv,
-        "tick,t,phi,e,e_abs,min_clearance,min_separation,penetrations",
-    )?;
-    let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:?}"));
-    for m in &metrics {
-        writeln!(
-            out,
-            "{},{:?},{:?},{:?},{:?},{},{},{}",
-            m.tick,
-            m.t,
-            m.phi,
-            m.e,
-            m.e_abs,
-            opt(m.min_clearance),
-            opt(m.min_separation),
-            m.penetrations
-        )?;
-    }
-    out.flush()?;
-    println!(
-        "wrote {} ({} rows) and {} ({} rows)",
-        states_csv.display(),
-        states.iter().map(|s| s.agents.len()).sum::<usize>(),
-        metrics_csv.display(),
-        metrics.len()
-    );
-    Ok(ExitCode::SUCCESS)
+    let chosen = |t: &str| topics.is_empty() || topics.iter().any(|x| x == t);
+    let mut csv = Csv::create(dir, model.dim, &chosen)?;
+    rec.scan(|m| csv.row(&rec, &m))?;
+    let report = csv.finish()?;
+    print_lines(std::iter::once(format!("wrote {}", report.join(" and "))))
 }
 
-fn csv_file(path: &Path, header: &str) -> Result<std::io::BufWriter<std::fs::File>> {
-    let f =
-        std::fs::File::create(path).with_context(|| format!("cannot create {}", path.display()))?;
-    let mut w = std::io::BufWriter::new(f);
-    writeln!(w, "{header}")?;
-    Ok(w)
+/// The CSV files of `export`, each with its rows so far.
+struct Csv {
+    files: BTreeMap<&'static str, (PathBuf, std::io::BufWriter<std::fs::File>, u64)>,
+}
+
+impl Csv {
+    /// Creates the files of the topics `chosen` selects, in `dir`, with their header rows.
+    fn create(dir: &Path, dim: usize, chosen: &dyn Fn(&str) -> bool) -> Result<Self> {
+        let axes = ["x", "y", "z"];
+        let mut state = vec!["tick", "t", "formation", "coupling", "agent"]
+            .into_iter()
+            .map(String::from)
+            .collect::<Vec<_>>();
+        for v in ["x", "u", "w"] {
+            state.extend(axes[..dim].iter().map(|a| format!("{v}_{a}")));
+        }
+        let headers = [
+            state.join(","),
+            "tick,t,phi,e,e_abs,min_clearance,min_separation,penetrations".into(),
+            "tick,t,event,from,to,cause,outcome,reason".into(),
+        ];
+        let mut files = BTreeMap::new();
+        for ((topic, name), header) in EXPORTS.iter().zip(headers) {
+            if chosen(topic) {
+                let path = dir.join(name);
+                let f = std::fs::File::create(&path)
+                    .with_context(|| format!("cannot create {}", path.display()))?;
+                let mut w = std::io::BufWriter::new(f);
+                writeln!(w, "{header}").with_context(|| format!("writing {}", path.display()))?;
+                files.insert(*topic, (path, w, 0));
+            }
+        }
+        Ok(Csv { files })
+    }
+
+    /// Writes the rows of message `m`, if its topic is exported.
+    fn row(&mut self, rec: &Recording, m: &Stored) -> hmas_recorder::Result<()> {
+        let Some((path, w, rows)) = self.files.get_mut(m.channel.topic.as_str()) else {
+            return Ok(());
+        };
+        let io = |cause| hmas_recorder::Error::Io {
+            path: path.display().to_string(),
+            cause,
+        };
+        let f = |v: &f64| format!("{v:?}");
+        let opt = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:?}"));
+        match m.channel.topic.as_str() {
+            TOPIC_STATE => {
+                let s: proto::State = rec.decode(m)?;
+                for a in &s.agents {
+                    let nums: Vec<String> = a.x.iter().chain(&a.u).chain(&a.w).map(f).collect();
+                    let line = format!(
+                        "{},{:?},{},{},{},{}",
+                        s.tick,
+                        s.t,
+                        quote(&s.formation),
+                        quote(&s.coupling),
+                        a.id,
+                        nums.join(",")
+                    );
+                    writeln!(w, "{line}").map_err(io)?;
+                    *rows += 1;
+                }
+            }
+            TOPIC_METRICS => {
+                let x: proto::Metrics = rec.decode(m)?;
+                let line = format!(
+                    "{},{:?},{:?},{:?},{:?},{},{},{}",
+                    x.tick,
+                    x.t,
+                    x.phi,
+                    x.e,
+                    x.e_abs,
+                    opt(x.min_clearance),
+                    opt(x.min_separation),
+                    x.penetrations
+                );
+                writeln!(w, "{line}").map_err(io)?;
+                *rows += 1;
+            }
+            _ => {
+                let e: proto::Event = rec.decode(m)?;
+                let texts = [&e.event, &e.from, &e.to, &e.cause, &e.outcome, &e.reason];
+                let texts: Vec<String> = texts.iter().map(|s| quote(s)).collect();
+                writeln!(w, "{},{:?},{}", e.tick, e.t, texts.join(",")).map_err(io)?;
+                *rows += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Flushes every file; says what was written.
+    fn finish(self) -> Result<Vec<String>> {
+        let mut report = Vec::new();
+        for (_, (path, mut w, rows)) in self.files {
+            w.flush()
+                .with_context(|| format!("writing {}", path.display()))?;
+            report.push(format!("{} ({rows} rows)", path.display()));
+        }
+        Ok(report)
+    }
+}
+
+/// A CSV field: as is, or quoted (RFC 4180) when it holds a comma, a quote or a line break.
+fn quote(s: &str) -> String {
+    if s.contains([',', '"', '\n', '\r']) {
+        format!("\"{}\"", s.replace('"', "\"\""))
+    } else {
+        s.to_string()
+    }
 }

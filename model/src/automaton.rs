@@ -127,6 +127,28 @@ pub struct EventRecord {
     pub reason: String,
 }
 
+impl Cause {
+    /// The name a recording and `hmas sim --json` give it: `time`, `guard` or `external`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Cause::Time => "time",
+            Cause::Guard => "guard",
+            Cause::External => "external",
+        }
+    }
+}
+
+impl Outcome {
+    /// The name a recording and `hmas sim --json` give it: `taken`, `refused` or `deferred`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Outcome::Taken => "taken",
+            Outcome::Refused => "refused",
+            Outcome::Deferred => "deferred",
+        }
+    }
+}
+
 /// An event waiting for the dwell time to pass.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Deferred {

@@ -1,10 +1,11 @@
 //! Recording cost: the paper-fig3 run (30 000 ticks, every tick recorded) without a recorder,
-//! with the recorder inline, and with the recorder on its writer thread (what `hmas sim --out`
-//! does); plus the writer's throughput in messages and bytes per second.
+//! with its messages encoded but not written, with the recorder inline, and with the recorder
+//! on its writer thread (what `hmas sim --out` does); plus the writer's throughput in messages
+//! and bytes per second.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use hmas_model::{Model, Simulation};
-use hmas_recorder::{Background, RecordOptions, Recorder};
+use hmas_recorder::{Background, Encoded, Encoder, RecordOptions, Recorder};
 use std::io::Cursor;
 
 const FIG3: &str = include_str!("../../scenarios/paper-fig3.toml");
@@ -47,6 +48,31 @@ fn bench(c: &mut Criterion) {
     g.sample_size(20);
     g.throughput(Throughput::Elements(m.ticks));
     g.bench_function("sim_only", |b| b.iter(|| Simulation::new(&m).run(|_| {})));
+    g.bench_function("sim_plus_encode", |b| {
+        b.iter(|| {
+            let mut enc = Encoder::new(&m, &RecordOptions::default());
+            let mut out = Encoded::default();
+            Simulation::new(&m).run(|t| {
+                out.clear();
+                enc.tick(t, &mut out)
+            });
+        })
+    });
+    g.bench_function("sim_plus_writer_thread_to_memory", |b| {
+        b.iter(|| {
+            let rec = Recorder::new(
+                Cursor::new(Vec::with_capacity(16 << 20)),
+                "mem".into(),
+                &m,
+                FIG3,
+                RecordOptions::default(),
+            )
+            .unwrap();
+            let mut rec = Background::spawn(rec, 4096);
+            Simulation::new(&m).run(|t| rec.tick(t).unwrap());
+            rec.finish().unwrap()
+        })
+    });
     g.bench_function("sim_plus_writer_thread_to_file", |b| {
         b.iter(|| record_background(&m, &path))
     });

@@ -1,15 +1,15 @@
-//! Turning ticks into message bodies, apart from writing them. Encoding (JSON numbers, the
-//! scene) is a quarter to a third of a recording's cost and MCAP with zstd the rest, so a run that
-//! records on a second thread ([`crate::Background`]) encodes on its own thread and hands the
-//! finished bodies over: the two halves then run on the two cores.
+//! Turning ticks into message bodies, apart from writing them. A run that records on a second
+//! thread ([`crate::Background`]) encodes state, metrics and events on its own thread and hands
+//! the bodies over; the scene — a third of the encoding — it hands over as its inputs (a
+//! [`SceneStage`] on the writer's thread makes the body), which balances the two threads
+//! (BENCHMARKS.md: the run's thread was the longer one).
 
-use crate::messages::{self, Names, State};
+use crate::messages::{self, State};
 use crate::scene::Scene;
 use crate::writer::{Latency, RecordOptions};
-use crate::{nanos, Error, Result};
+use crate::{nanos, proto};
 use hmas_model::sim::TickView;
-use hmas_model::Model;
-use serde::Serialize;
+use hmas_model::{Model, Vec3};
 use std::ops::Range;
 
 /// The channel a body goes to.
@@ -23,6 +23,10 @@ pub(crate) enum Topic {
     Events,
     /// `/foxglove/scene`.
     Scene,
+    /// `/foxglove/scene`, whose body is still to be made from these inputs by a
+    /// [`SceneStage`]: formation and coupling index (`u32` each), then every position
+    /// (three `f64`), little-endian.
+    SceneInput,
     /// `/hmas/latency`.
     Latency,
 }
@@ -38,7 +42,7 @@ pub(crate) struct Message {
     pub t: f64,
     /// Log and publish time, ns.
     pub t_ns: u64,
-    /// The JSON body.
+    /// The protobuf body.
     pub body: Range<usize>,
 }
 
@@ -71,20 +75,9 @@ impl Encoded {
         self.close(topic, at, start);
     }
 
-    /// Appends `body` as serde JSON.
-    fn push_serde(
-        &mut self,
-        topic: Topic,
-        at: (u64, f64, u64),
-        body: &impl Serialize,
-    ) -> serde_json::Result<()> {
-        let start = self.bytes.len();
-        if let Err(e) = serde_json::to_writer(&mut self.bytes, body) {
-            self.bytes.truncate(start);
-            return Err(e);
-        }
-        self.close(topic, at, start);
-        Ok(())
+    /// Appends `body`.
+    fn push_proto(&mut self, topic: Topic, at: (u64, f64, u64), body: &impl prost::Message) {
+        self.push(topic, at, |buf| body.encode_raw(buf));
     }
 
     /// Records the bytes from `start` on as one message at `(tick, t, t_ns)`.
@@ -100,32 +93,65 @@ impl Encoded {
 }
 
 /// What of a tick is recorded, and its bodies: state and scene (decimated), metrics and events
-/// (always). Holds the scene's trails, so one encoder serves one run.
+/// (always). Holds the scene's trails (unless a [`SceneStage`] took them), so one encoder
+/// serves one run.
 pub struct Encoder {
     model: Model,
-    names: Names,
-    scene: Scene,
+    scene: Option<Scene>,
     record_every: u64,
     scene_stride: u64,
 }
 
+/// Makes the scene's bodies from the inputs an [`Encoder`] handed over ([`Topic::SceneInput`]):
+/// the scene's half of an encoder, for the writer's thread.
+pub(crate) struct SceneStage {
+    model: Model,
+    scene: Scene,
+    x: Vec<Vec3>,
+    body: Vec<u8>,
+}
+
+impl SceneStage {
+    /// The body of the scene update whose inputs are `input`, at `t` (`t_ns` in ns).
+    pub(crate) fn body(&mut self, input: &[u8], t: f64, t_ns: u64) -> &[u8] {
+        let word =
+            |i: usize| u32::from_le_bytes(input[4 * i..4 * i + 4].try_into().expect("4 bytes"));
+        let (formation, coupling) = (word(0) as usize, word(1) as usize);
+        self.x.clear();
+        self.x.extend(input[8..].chunks_exact(24).map(|p| {
+            let c = |k: usize| f64::from_le_bytes(p[8 * k..8 * k + 8].try_into().expect("8 bytes"));
+            Vec3::new(c(0), c(1), c(2))
+        }));
+        self.body.clear();
+        self.scene.update(
+            &self.model,
+            &self.x,
+            t,
+            t_ns,
+            formation,
+            coupling,
+            &mut self.body,
+        );
+        &self.body
+    }
+}
+
 impl Encoder {
     /// The encoder of a run of `model` recorded as `opts` says.
-    pub(crate) fn new(model: &Model, opts: &RecordOptions) -> Self {
+    pub fn new(model: &Model, opts: &RecordOptions) -> Self {
         let every = opts.record_every.max(1);
         let per_scene = ((1.0 / opts.scene_hz) / model.dt).round().max(1.0) as u64;
         Encoder {
             model: model.clone(),
-            names: Names::of(model),
-            scene: Scene::new(model.agents()),
+            scene: Some(Scene::new(model.agents())),
             record_every: every,
             scene_stride: per_scene.div_ceil(every) * every,
         }
     }
 
     /// Appends the messages of tick `v` to `out`. The final state of a run (no controls) is
-    /// always recorded. `path` names the file in errors.
-    pub(crate) fn tick(&mut self, v: &TickView, out: &mut Encoded, path: &str) -> Result<()> {
+    /// always recorded.
+    pub fn tick(&mut self, v: &TickView, out: &mut Encoded) {
         let t_ns = nanos(v.t);
         let at = (v.k, v.t, t_ns);
         let m = &self.model;
@@ -139,35 +165,58 @@ impl Encoder {
                 x: v.x,
                 controls: v.controls,
             };
-            out.push(Topic::State, at, |buf| {
-                messages::state(buf, &self.names, &state)
-            });
+            out.push(Topic::State, at, |buf| messages::state(m, &state, buf));
         }
         out.push(Topic::Metrics, at, |buf| {
             messages::metrics(buf, v.k, v.t, &v.metrics)
         });
-        let invalid = |e: serde_json::Error| Error::Invalid {
-            path: path.to_string(),
-            why: format!("encoding a message: {e}"),
-        };
         for e in v.events {
-            out.push_serde(Topic::Events, at, e).map_err(invalid)?;
+            out.push_proto(Topic::Events, at, &messages::event(e));
         }
         if v.k.is_multiple_of(self.scene_stride) || last {
-            let scene = self
-                .scene
-                .update(m, v.x, v.t, t_ns, v.mode.formation, v.mode.coupling);
-            out.push_serde(Topic::Scene, at, &scene).map_err(invalid)?;
+            let mode = v.mode;
+            match &mut self.scene {
+                Some(scene) => out.push(Topic::Scene, at, |buf| {
+                    scene.update(m, v.x, v.t, t_ns, mode.formation, mode.coupling, buf)
+                }),
+                None => out.push(Topic::SceneInput, at, |buf| {
+                    buf.extend_from_slice(&(mode.formation as u32).to_le_bytes());
+                    buf.extend_from_slice(&(mode.coupling as u32).to_le_bytes());
+                    for p in v.x {
+                        for c in p.iter() {
+                            buf.extend_from_slice(&c.to_le_bytes());
+                        }
+                    }
+                }),
+            }
         }
-        Ok(())
+    }
+
+    /// Hands the scene over to a [`SceneStage`]: from now on this encoder writes the scene's
+    /// inputs, and the stage makes the bodies.
+    pub(crate) fn defer_scene(&mut self) -> SceneStage {
+        let n = self.model.agents();
+        SceneStage {
+            model: self.model.clone(),
+            scene: self.scene.take().unwrap_or_else(|| Scene::new(n)),
+            x: Vec::with_capacity(n),
+            body: Vec::new(),
+        }
     }
 
     /// Appends the loop figures `l` (`/hmas/latency`) to `out`.
-    pub(crate) fn latency(&self, l: &Latency, out: &mut Encoded, path: &str) -> Result<()> {
-        out.push_serde(Topic::Latency, (l.tick, l.t_ns as f64 * 1e-9, l.t_ns), l)
-            .map_err(|e| Error::Invalid {
-                path: path.to_string(),
-                why: format!("encoding a message: {e}"),
-            })
+    pub(crate) fn latency(&self, l: &Latency, out: &mut Encoded) {
+        let body = proto::Latency {
+            tick: l.tick,
+            loop_ns: l.loop_ns,
+            misses: l.misses,
+            rejected: l.rejected,
+            dropped: l.dropped,
+        };
+        out.push_proto(
+            Topic::Latency,
+            (l.tick, l.t_ns as f64 * 1e-9, l.t_ns),
+            &body,
+        );
     }
 }

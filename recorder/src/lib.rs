@@ -1,46 +1,44 @@
-//! hmas-recorder — recordings of hmas runs as MCAP files (SPEC §7).
+//! hmas-recorder — recordings of hmas runs as MCAP files.
 //!
-//! The writer ([`Recorder`]) turns every tick of a run into JSON messages on the channels of
-//! SPEC §7 — state, metrics, events and a Foxglove scene — in zstd chunks that close on a
-//! bounded size and a bounded stretch of simulated time, so that a killed writer loses at most
-//! one chunk. The readers ([`read`]) serve `hmas replay`, and [`recover()`] rebuilds an indexed
-//! file from a truncated one. `hmas sim --out` and the recorder process of `hmas run` ([`live`]) both use it.
+//! The writer ([`Recorder`]) turns every tick of a run into protobuf messages ([`proto`], from
+//! `proto/hmas.proto`) on the channels of a recording — state, metrics, events and a Foxglove
+//! scene — in zstd chunks that close on a bounded size and a bounded stretch of simulated
+//! time, so that a killed writer loses at most one chunk. The readers ([`read`]) serve
+//! `hmas replay`, [`verify()`] re-simulates a recording and checks every deterministic byte,
+//! and [`recover()`] rebuilds an indexed file from a truncated one. `hmas sim --out` and the
+//! recorder process of `hmas run` ([`live`]) both use it.
 
+pub mod dynamic;
 mod encode;
 pub mod live;
+mod mcap_out;
 mod messages;
+pub mod proto;
 pub mod read;
 mod recover;
 mod scene;
 pub mod schemas;
 mod threaded;
+mod verify;
 mod writer;
 
+pub use encode::{Encoded, Encoder};
 pub use read::Recording;
 pub use recover::{recover, Recovered};
 pub use threaded::Background;
-pub use writer::{Latency, RecordOptions, Recorder, Written};
+pub use verify::{verify, Verified};
+pub use writer::{sha256_hex, Latency, RecordOptions, Recorder, Written};
 
 /// Errors of writing or reading a recording, with the file they concern.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// The file could not be opened, read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {cause}")]
     Io {
         /// The file.
         path: String,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// The MCAP layer refused.
-    #[error("{path}: {what}: {source}")]
-    Mcap {
-        /// The file.
-        path: String,
-        /// What was being done.
-        what: String,
-        /// Why.
-        source: mcap::McapError,
+        /// Why (not the error's `source()`: the message already says it).
+        cause: std::io::Error,
     },
     /// The file is MCAP but not an hmas recording, or is damaged.
     #[error("{path}: {why}")]
@@ -49,6 +47,14 @@ pub enum Error {
         path: String,
         /// What is wrong.
         why: String,
+    },
+    /// The recording reads, but is not what it says it is (`replay verify`).
+    #[error("{path}: verify FAILED: {what}")]
+    Differs {
+        /// The file.
+        path: String,
+        /// The first difference: channel, tick, field, both values.
+        what: String,
     },
 }
 

@@ -1,77 +1,16 @@
-//! The JSON bodies of the per-tick channels `hmas.State` and `hmas.Metrics`, written by hand
-//! straight into the message buffer. They are most of a recording's bytes and of its writer's
-//! time: going through serde cost a small copy per token and a string escape per name, twice
-//! per tick. The output is byte for byte what serde_json writes for the same message (the
-//! tests hold it to that), so recordings did not change.
+//! The bodies of the deterministic channels: the model's values as the protobuf messages of
+//! `proto/hmas.proto`. The per-tick messages — state and metrics, most of a recording's bytes
+//! and of its encoding time — are written by hand into the message buffer: prost's generic
+//! path needs the message built first and computes every nested length twice, and it cost a
+//! third of the run's own time (BENCHMARKS.md). The tests hold the bytes to prost's encoding
+//! of the same message.
 
+use crate::proto;
+use hmas_model::automaton::EventRecord;
 use hmas_model::metrics::TickMetrics;
 use hmas_model::sim::AgentControl;
 use hmas_model::{Model, Vec3};
-
-/// Writes JSON tokens into a byte buffer, numbers as serde_json formats them.
-struct Json<'a>(&'a mut Vec<u8>);
-
-impl Json<'_> {
-    fn raw(&mut self, s: &str) -> &mut Self {
-        self.0.extend_from_slice(s.as_bytes());
-        self
-    }
-
-    fn uint(&mut self, v: u64) -> &mut Self {
-        self.raw(itoa::Buffer::new().format(v))
-    }
-
-    /// A finite number in its shortest round-trip form; NaN and ±∞ as `null`.
-    fn float(&mut self, v: f64) -> &mut Self {
-        if v.is_finite() {
-            self.raw(zmij::Buffer::new().format_finite(v))
-        } else {
-            self.raw("null")
-        }
-    }
-
-    /// The first `dim` components of `v` as an array.
-    fn vector(&mut self, v: &Vec3, dim: usize) -> &mut Self {
-        self.raw("[");
-        for (i, c) in v.iter().take(dim).enumerate() {
-            if i > 0 {
-                self.raw(",");
-            }
-            self.float(*c);
-        }
-        self.raw("]")
-    }
-}
-
-/// The names a state message quotes, escaped once per run rather than once per tick.
-pub struct Names {
-    formations: Vec<String>,
-    couplings: Vec<String>,
-    dim: usize,
-}
-
-impl Names {
-    /// The JSON strings of `model`'s formation and coupling names.
-    pub fn of(model: &Model) -> Self {
-        let quote = |s: &String| serde_json::Value::from(s.as_str()).to_string();
-        Names {
-            formations: model
-                .formations
-                .iter()
-                .map(|f| &f.name)
-                .map(quote)
-                .collect(),
-            couplings: model
-                .coupling
-                .matrices
-                .iter()
-                .map(|m| &m.name)
-                .map(quote)
-                .collect(),
-            dim: model.dim,
-        }
-    }
-}
+use prost::encoding::encoded_len_varint;
 
 /// One tick as `hmas.State` sees it.
 pub struct State<'a> {
@@ -89,39 +28,279 @@ pub struct State<'a> {
     pub controls: &'a [AgentControl],
 }
 
-/// Writes `s` as `hmas.State` into `buf`: `{tick, t, formation, coupling, agents: [{id, x, u,
-/// w}]}`, ids from 1. `u` is the agent's own control (coupling plus the formation law (7)),
-/// `w` the obstacle term; the plant adds `c_i w_i`. An agent without a control shows zeros.
-pub fn state(buf: &mut Vec<u8>, names: &Names, s: &State) {
-    let mut j = Json(buf);
-    j.raw("{\"tick\":").uint(s.tick).raw(",\"t\":").float(s.t);
-    j.raw(",\"formation\":").raw(&names.formations[s.formation]);
-    j.raw(",\"coupling\":").raw(&names.couplings[s.coupling]);
-    j.raw(",\"agents\":[");
-    let none = AgentControl::default();
-    for (i, x) in s.x.iter().enumerate() {
-        let c = s.controls.get(i).unwrap_or(&none);
-        j.raw(if i > 0 { ",{\"id\":" } else { "{\"id\":" });
-        j.uint(i as u64 + 1).raw(",\"x\":").vector(x, names.dim);
-        j.raw(",\"u\":").vector(&(c.coupling + c.u), names.dim);
-        j.raw(",\"w\":").vector(&c.w, names.dim).raw("}");
-    }
-    j.raw("]}");
+/// A field key: its number and wire type (0 varint, 1 fixed 64-bit, 2 length-delimited).
+const fn key(field: u8, wire: u8) -> u8 {
+    field << 3 | wire
 }
 
-/// Writes tick `tick` at `t` with metrics `m` as `hmas.Metrics` into `buf`: infinite figures
-/// (no obstacle, one agent) are `null`.
+/// Appends `s`, a state of `model`, as `hmas.State` to `buf`: ids from 1, `u` the agent's own
+/// control (coupling plus the formation law (7)), `w` the obstacle term. An agent without a
+/// control (the final state) shows zeros. Fields equal to their default are left out, as
+/// proto3 (and prost) does.
+pub fn state(model: &Model, s: &State, buf: &mut Vec<u8>) {
+    uint(buf, key(1, 0), s.tick);
+    double(buf, key(2, 1), s.t);
+    text(buf, key(3, 2), &model.formations[s.formation].name);
+    text(buf, key(4, 2), &model.coupling.matrices[s.coupling].name);
+    let dim = model.dim;
+    let none = AgentControl::default();
+    buf.reserve(s.x.len() * AGENT_MAX);
+    for (i, x) in s.x.iter().enumerate() {
+        let c = s.controls.get(i).unwrap_or(&none);
+        agent(buf, i as u64 + 1, [x, &(c.coupling + c.u), &c.w], dim);
+    }
+}
+
+/// The most bytes one agent of a state takes: key and length, id (to 2^32), three vectors of
+/// three doubles with their keys and lengths.
+const AGENT_MAX: usize = 2 + 6 + 3 * (2 + 24);
+
+/// Appends one agent of a state (field 5: `id`, then `x`, `u`, `w` packed), built in a small
+/// array and appended at once.
+fn agent(buf: &mut Vec<u8>, id: u64, vectors: [&Vec3; 3], dim: usize) {
+    let mut a = [0u8; AGENT_MAX];
+    let body = 1 + encoded_len_varint(id) + 3 * (2 + 8 * dim);
+    a[0] = key(5, 2);
+    a[1] = body as u8;
+    a[2] = key(1, 0);
+    let mut n = 3 + put_varint(&mut a[3..], id);
+    for (field, v) in (2u8..).zip(vectors) {
+        a[n] = key(field, 2);
+        a[n + 1] = 8 * dim as u8;
+        n += 2;
+        for c in &v.as_slice()[..dim] {
+            a[n..n + 8].copy_from_slice(&c.to_le_bytes());
+            n += 8;
+        }
+    }
+    // A copy of the whole array is a few vector moves; one of `n` bytes, a call to memmove.
+    buf.extend_from_slice(&a);
+    buf.truncate(buf.len() - (AGENT_MAX - n));
+}
+
+/// Writes `v` as a varint at the start of `out`; returns its length.
+fn put_varint(out: &mut [u8], mut v: u64) -> usize {
+    let mut n = 0;
+    while v >= 0x80 {
+        out[n] = v as u8 | 0x80;
+        v >>= 7;
+        n += 1;
+    }
+    out[n] = v as u8;
+    n + 1
+}
+
+/// A base-128 varint (the values here are mostly below 128: one byte).
+fn varint(buf: &mut Vec<u8>, mut v: u64) {
+    while v >= 0x80 {
+        buf.push(v as u8 | 0x80);
+        v >>= 7;
+    }
+    buf.push(v as u8);
+}
+
+/// A varint field, left out when 0.
+fn uint(buf: &mut Vec<u8>, key: u8, v: u64) {
+    if v != 0 {
+        buf.push(key);
+        varint(buf, v);
+    }
+}
+
+/// A double field, left out when 0 (±0: proto3 does not tell them apart).
+fn double(buf: &mut Vec<u8>, key: u8, v: f64) {
+    if v != 0.0 {
+        buf.push(key);
+        buf.extend_from_slice(&v.to_le_bytes());
+    }
+}
+
+/// A string field, left out when empty.
+fn text(buf: &mut Vec<u8>, key: u8, s: &str) {
+    if !s.is_empty() {
+        buf.push(key);
+        varint(buf, s.len() as u64);
+        buf.extend_from_slice(s.as_bytes());
+    }
+}
+
+/// Appends tick `tick` at `t` with metrics `m` as `hmas.Metrics` to `buf`: figures that are
+/// infinite (no obstacle, one agent) are absent.
 pub fn metrics(buf: &mut Vec<u8>, tick: u64, t: f64, m: &TickMetrics) {
-    let mut j = Json(buf);
-    j.raw("{\"tick\":").uint(tick).raw(",\"t\":").float(t);
-    j.raw(",\"phi\":").float(m.phi).raw(",\"e\":").float(m.e);
-    j.raw(",\"e_abs\":").float(m.e_abs);
-    j.raw(",\"min_clearance\":").float(m.min_clearance);
-    j.raw(",\"min_separation\":").float(m.min_separation);
-    j.raw(",\"penetrations\":")
-        .uint(m.penetrations.into())
-        .raw("}");
+    buf.reserve(64);
+    uint(buf, key(1, 0), tick);
+    double(buf, key(2, 1), t);
+    double(buf, key(3, 1), m.phi);
+    double(buf, key(4, 1), m.e);
+    double(buf, key(5, 1), m.e_abs);
+    for (field, v) in [(6, m.min_clearance), (7, m.min_separation)] {
+        if v.is_finite() {
+            buf.push(key(field, 1));
+            buf.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+    uint(buf, key(8, 0), m.penetrations.into());
+}
+
+/// What the automaton did, as `hmas.Event`.
+pub fn event(e: &EventRecord) -> proto::Event {
+    proto::Event {
+        tick: e.tick,
+        t: e.t,
+        event: e.event.clone(),
+        from: e.from.clone(),
+        to: e.to.clone(),
+        cause: e.cause.as_str().into(),
+        outcome: e.outcome.as_str().into(),
+        reason: e.reason.clone(),
+    }
 }
 
 #[cfg(test)]
-mod tests;
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use prost::Message;
+
+    /// Any f64 at all, the special values often.
+    fn any_f64() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            Just(0.0),
+            Just(-0.0),
+            Just(f64::NAN),
+            Just(f64::INFINITY),
+            Just(f64::MIN_POSITIVE / 3.0),
+            any::<u64>().prop_map(f64::from_bits),
+            -1e3..1e3f64,
+        ]
+    }
+
+    fn vec3() -> impl Strategy<Value = Vec3> {
+        (any_f64(), any_f64(), any_f64()).prop_map(|(a, b, c)| Vec3::new(a, b, c))
+    }
+
+    fn model(dim: usize) -> Model {
+        let text = std::fs::read_to_string(if dim == 2 {
+            "../scenarios/paper-fig1.toml"
+        } else {
+            "../scenarios/octahedron-box.toml"
+        })
+        .unwrap();
+        Model::load(&text, "scenario").unwrap()
+    }
+
+    /// What prost writes for the same state: the bytes [`state`] must equal.
+    fn reference(model: &Model, s: &State) -> Vec<u8> {
+        let dim = model.dim;
+        let none = AgentControl::default();
+        let msg = proto::State {
+            tick: s.tick,
+            t: s.t,
+            formation: model.formations[s.formation].name.clone(),
+            coupling: model.coupling.matrices[s.coupling].name.clone(),
+            agents: s
+                .x
+                .iter()
+                .enumerate()
+                .map(|(i, x)| {
+                    let c = s.controls.get(i).unwrap_or(&none);
+                    proto::Agent {
+                        id: i as u32 + 1,
+                        x: x.as_slice()[..dim].to_vec(),
+                        u: (c.coupling + c.u).as_slice()[..dim].to_vec(),
+                        w: c.w.as_slice()[..dim].to_vec(),
+                    }
+                })
+                .collect(),
+        };
+        msg.encode_to_vec()
+    }
+
+    proptest! {
+        /// The hand-written state is byte for byte what prost writes for the same message:
+        /// any f64 (NaN, ±0, subnormals), any tick, final states without controls, 2D and 3D.
+        #[test]
+        fn the_state_body_is_what_prost_writes(
+            dim in 2usize..=3,
+            tick in prop_oneof![Just(0u64), any::<u64>()],
+            t in any_f64(),
+            agents in prop::collection::vec((vec3(), vec3(), vec3(), vec3()), 0..130),
+            with_controls in any::<bool>(),
+        ) {
+            let m = model(dim);
+            let x: Vec<Vec3> = agents.iter().map(|a| a.0).collect();
+            let controls: Vec<AgentControl> = agents
+                .iter()
+                .map(|&(_, coupling, u, w)| AgentControl { coupling, u, w, phi_min: 0.0 })
+                .collect();
+            let s = State {
+                tick,
+                t,
+                formation: tick as usize % m.formations.len(),
+                coupling: tick as usize % m.coupling.matrices.len(),
+                x: &x,
+                controls: if with_controls { &controls } else { &[] },
+            };
+            let mut buf = vec![7u8];
+            state(&m, &s, &mut buf);
+            prop_assert_eq!(&buf[1..], &reference(&m, &s)[..]);
+        }
+    }
+
+    /// What prost writes for the same metrics: the bytes [`metrics`] must equal.
+    fn metrics_reference(tick: u64, t: f64, m: &TickMetrics) -> Vec<u8> {
+        let finite = |v: f64| v.is_finite().then_some(v);
+        proto::Metrics {
+            tick,
+            t,
+            phi: m.phi,
+            e: m.e,
+            e_abs: m.e_abs,
+            min_clearance: finite(m.min_clearance),
+            min_separation: finite(m.min_separation),
+            penetrations: m.penetrations,
+        }
+        .encode_to_vec()
+    }
+
+    proptest! {
+        /// The hand-written metrics are byte for byte what prost writes: any f64, an absent
+        /// clearance or separation (infinite), a present 0.
+        #[test]
+        fn the_metrics_body_is_what_prost_writes(
+            tick in prop_oneof![Just(0u64), any::<u64>()],
+            v in prop::collection::vec(prop_oneof![any_f64(), Just(f64::INFINITY)], 6),
+            penetrations in prop_oneof![Just(0u32), any::<u32>()],
+        ) {
+            let m = TickMetrics {
+                phi: v[1],
+                e: v[2],
+                e_abs: v[3],
+                min_clearance: v[4],
+                min_separation: v[5],
+                penetrations,
+            };
+            let mut buf = vec![7u8];
+            metrics(&mut buf, tick, v[0], &m);
+            prop_assert_eq!(&buf[1..], &metrics_reference(tick, v[0], &m)[..]);
+        }
+    }
+
+    #[test]
+    fn infinite_metrics_are_absent_not_sentinels() {
+        let m = TickMetrics {
+            phi: 1.0,
+            e: -0.5,
+            e_abs: 0.5,
+            min_clearance: f64::INFINITY,
+            min_separation: 0.25,
+            penetrations: 2,
+        };
+        let mut buf = Vec::new();
+        metrics(&mut buf, 7, 0.007, &m);
+        let back = proto::Metrics::decode(&buf[..]).unwrap();
+        assert_eq!(back.min_clearance, None);
+        assert_eq!(back.min_separation, Some(0.25));
+        assert_eq!(back.penetrations, 2);
+    }
+}

@@ -1,119 +1,98 @@
-//! Reading recordings back: the summary alone (for `replay info`, without scanning the file),
-//! the attached scenario, and the typed messages of each channel (for `replay plot`, `verify`
-//! and `export`). Every failure names the file and says what is wrong with it.
+//! Reading recordings back: one pass over the whole file with every CRC checked (chunks, the
+//! data section, the summary section) and every length bounded by the bytes that are there, so
+//! that no damaged or hostile file can make a reader allocate what the file does not hold, or
+//! panic; the summary alone for `replay info` ([`info`]). Every failure names the file and
+//! says what is wrong with it.
 
+mod summary;
+
+use crate::proto;
 use crate::schemas::*;
 use crate::{Error, Result};
-use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
-use serde::{Deserialize, Serialize};
+use mcap::records::{MessageHeader, Record};
+use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::BTreeMap;
-use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
-/// The name of the metadata record that closes a recording: what `replay info` shows.
-pub const RUN_METADATA: &str = "hmas.run";
+pub use summary::{info, Info};
 
-/// One agent of an `hmas.State` message.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-pub struct AgentMsg {
-    /// 1-based agent id.
-    pub id: usize,
-    /// Position.
-    pub x: Vec<f64>,
-    /// Own control (coupling + formation law).
-    pub u: Vec<f64>,
-    /// Obstacle term.
-    pub w: Vec<f64>,
-}
-
-/// An `hmas.State` message.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-pub struct StateMsg {
-    /// Tick.
-    pub tick: u64,
-    /// Simulated time.
-    pub t: f64,
-    /// Formation in force.
-    pub formation: String,
-    /// Coupling matrix in force.
-    pub coupling: String,
-    /// Every agent.
-    pub agents: Vec<AgentMsg>,
-}
-
-/// The head of an `hmas.State` message (tick and time only).
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-pub struct StateHead {
-    /// Tick.
-    pub tick: u64,
-    /// Simulated time.
-    pub t: f64,
-}
-
-/// An `hmas.Metrics` message (written and read): infinite figures (no obstacle, one agent)
-/// are `null`.
-#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
-pub struct MetricsMsg {
-    /// Tick.
-    pub tick: u64,
-    /// Simulated time.
-    pub t: f64,
-    /// Φ (12).
-    pub phi: f64,
-    /// e (40).
-    pub e: f64,
-    /// Σ|…| twin of e.
-    pub e_abs: f64,
-    /// Least clearance (None without obstacles).
-    pub min_clearance: Option<f64>,
-    /// Least separation.
-    pub min_separation: Option<f64>,
-    /// Agent–obstacle pairs in penetration.
-    pub penetrations: u32,
-}
-
-impl MetricsMsg {
-    /// The message for tick `tick` at `t`.
-    pub fn new(tick: u64, t: f64, m: &hmas_model::metrics::TickMetrics) -> Self {
-        let finite = |v: f64| v.is_finite().then_some(v);
-        MetricsMsg {
-            tick,
-            t,
-            phi: m.phi,
-            e: m.e,
-            e_abs: m.e_abs,
-            min_clearance: finite(m.min_clearance),
-            min_separation: finite(m.min_separation),
-            penetrations: m.penetrations,
-        }
-    }
-}
-
-/// An `hmas.Event` message.
-#[derive(Clone, Debug, Deserialize, PartialEq)]
-pub struct EventMsg {
-    /// Decision tick.
-    pub tick: u64,
-    /// Its time.
-    pub t: f64,
-    /// Label.
-    pub event: String,
-    /// Formation it was raised in.
-    pub from: String,
-    /// Formation it leads to.
-    pub to: String,
-    /// time, guard or external.
-    pub cause: String,
-    /// taken, refused or deferred.
-    pub outcome: String,
-    /// Why.
-    pub reason: String,
-}
+/// The longest record a reader accepts inside a chunk, and the largest chunk it decompresses
+/// (when the file itself is smaller): hmas closes its chunks at 1 MiB of messages.
+const RECORD_LIMIT: usize = 64 << 20;
 
 /// A whole recording in memory.
 pub struct Recording {
     path: String,
     bytes: Vec<u8>,
+}
+
+/// A channel of a recording, as its channel and schema records describe it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Channel {
+    /// Its topic.
+    pub topic: String,
+    /// Its message encoding (`protobuf` for every hmas channel).
+    pub message_encoding: String,
+    /// The name of its schema (`hmas.State`, `foxglove.SceneUpdate`, …).
+    pub schema: String,
+    /// The schema's encoding (`protobuf`).
+    pub schema_encoding: String,
+    /// The schema's data: a serialized FileDescriptorSet.
+    pub schema_data: Vec<u8>,
+}
+
+/// One message as stored, with its channel.
+#[derive(Clone, Copy, Debug)]
+pub struct Stored<'a> {
+    /// Its channel.
+    pub channel: &'a Channel,
+    /// Its record's header: channel id, sequence, log and publish time.
+    pub header: MessageHeader,
+    /// Its body, undecoded.
+    pub data: &'a [u8],
+}
+
+/// What a pass over a recording met, apart from the messages.
+#[derive(Clone, Debug, Default)]
+pub struct Contents {
+    /// The channels, by id.
+    pub channels: BTreeMap<u16, Channel>,
+    /// The attachments, in file order: name and bytes.
+    pub attachments: Vec<(String, Vec<u8>)>,
+    /// The metadata records of the data section, in file order: name and pairs.
+    pub metadata: Vec<(String, BTreeMap<String, String>)>,
+    /// Messages per channel id.
+    pub counts: BTreeMap<u16, u64>,
+    /// First and last log time of any message, if there was one.
+    pub time_range: Option<(u64, u64)>,
+    /// Chunks met.
+    pub chunks: u32,
+    /// Schema records met in the data section.
+    pub schemas: u16,
+    /// The summary's Statistics record, if the file has one.
+    pub statistics: Option<mcap::records::Statistics>,
+    /// Channel ids the summary section describes, with their topics.
+    pub summary_channels: BTreeMap<u16, String>,
+    /// Whether the pass reached the end of the file (footer and closing magic).
+    pub finished: bool,
+}
+
+impl Contents {
+    /// The metadata record named `name`, if there is one.
+    pub fn metadata(&self, name: &str) -> Option<&BTreeMap<String, String>> {
+        self.metadata
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, m)| m)
+    }
+
+    /// The attachment named `name`, if there is one.
+    pub fn attachment(&self, name: &str) -> Option<&[u8]> {
+        self.attachments
+            .iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, d)| &d[..])
+    }
 }
 
 fn invalid(path: &str, why: impl Into<String>) -> Error {
@@ -137,13 +116,31 @@ fn check_magic(path: &str, head: &[u8], len: u64) -> Result<()> {
     Ok(())
 }
 
+/// How a pass treats the end of the file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// The file must be whole: summary, footer and closing magic.
+    Whole,
+    /// The file may stop anywhere (a writer killed mid-run): `hmas recover`.
+    Anywhere,
+}
+
+/// Why a pass stopped early.
+#[derive(Debug)]
+pub enum Stop<E> {
+    /// The file is damaged, truncated or not what hmas writes (the reason, in words).
+    Damaged(String),
+    /// The visitor refused a record.
+    Visitor(E),
+}
+
 impl Recording {
     /// Reads `path` whole.
     pub fn open(path: &Path) -> Result<Self> {
         let label = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+        let bytes = std::fs::read(path).map_err(|cause| Error::Io {
             path: label.clone(),
-            source,
+            cause,
         })?;
         check_magic(&label, &bytes, bytes.len() as u64)?;
         Ok(Recording { path: label, bytes })
@@ -154,33 +151,173 @@ impl Recording {
         &self.path
     }
 
-    fn damaged(&self, e: mcap::McapError) -> Error {
+    fn damaged(&self, why: &str) -> Error {
         invalid(
             &self.path,
-            format!("the recording is truncated or damaged ({e}); `hmas recover` can rebuild it"),
+            format!("the recording is truncated or damaged ({why}); `hmas recover` can rebuild what precedes the damage"),
         )
+    }
+
+    /// Reads the whole file, every CRC checked, showing each message to `visit` in file order;
+    /// returns everything else it met. The file must be a whole hmas recording with protobuf
+    /// channels (an older JSON one gets an error that says so).
+    pub fn scan(&self, mut visit: impl FnMut(Stored) -> Result<()>) -> Result<Contents> {
+        let mut contents = Contents::default();
+        match self.pass(End::Whole, &mut contents, &mut visit) {
+            Ok(()) => Ok(contents),
+            Err(Stop::Visitor(e)) => Err(e),
+            Err(Stop::Damaged(why)) => Err(self.damaged(&why)),
+        }
+    }
+
+    /// Reads the file from the start with every CRC checked, filling `contents` and showing
+    /// each message to `visit`, until the end (`End::Whole`: the closing magic must be there)
+    /// or the first damage. The channels must be protobuf.
+    pub fn pass<E>(
+        &self,
+        end: End,
+        contents: &mut Contents,
+        mut visit: impl FnMut(Stored) -> std::result::Result<(), E>,
+    ) -> std::result::Result<(), Stop<E>> {
+        let limit = RECORD_LIMIT.max(self.bytes.len());
+        let options = LinearReaderOptions::default()
+            .with_skip_end_magic(end == End::Anywhere)
+            .with_prevalidate_chunk_crcs(true)
+            .with_validate_data_section_crc(true)
+            .with_validate_summary_section_crc(true)
+            .with_record_length_limit(limit);
+        let mut reader = LinearReader::new_with_options(options);
+        let mut fed = 0usize;
+        let mut schemas: BTreeMap<u16, (String, String, Vec<u8>)> = BTreeMap::new();
+        let mut in_summary = false;
+        while let Some(event) = reader.next_event() {
+            let event = event.map_err(|e| match e {
+                mcap::McapError::UnsupportedCompression(c) => Stop::Damaged(format!(
+                    "its chunks are compressed with `{c}`, which hmas does not read (it reads zstd, lz4 and uncompressed chunks)"
+                )),
+                e => Stop::Damaged(e.to_string()),
+            })?;
+            let (opcode, data) = match event {
+                LinearReadEvent::ReadRequest(n) => {
+                    let take = n.min(self.bytes.len() - fed);
+                    reader
+                        .insert(take)
+                        .copy_from_slice(&self.bytes[fed..fed + take]);
+                    reader.notify_read(take);
+                    fed += take;
+                    continue;
+                }
+                LinearReadEvent::Record { opcode, data } => (opcode, data),
+            };
+            let record =
+                mcap::parse_record(opcode, data).map_err(|e| Stop::Damaged(e.to_string()))?;
+            match record {
+                Record::Schema { header, data } if !in_summary => {
+                    contents.schemas += 1;
+                    schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
+                }
+                Record::Channel(c) if !in_summary => {
+                    let channel = self.channel(&c, &schemas).map_err(Stop::Damaged)?;
+                    contents.channels.insert(c.id, channel);
+                }
+                Record::Channel(c) => {
+                    contents.summary_channels.insert(c.id, c.topic);
+                }
+                Record::Message { header, data } => {
+                    *contents.counts.entry(header.channel_id).or_insert(0) += 1;
+                    let t = header.log_time;
+                    let range = contents.time_range.get_or_insert((t, t));
+                    *range = (range.0.min(t), range.1.max(t));
+                    let channel = contents.channels.get(&header.channel_id).ok_or_else(|| {
+                        Stop::Damaged(format!(
+                            "a message names channel {}, which no channel record defines",
+                            header.channel_id
+                        ))
+                    })?;
+                    visit(Stored {
+                        channel,
+                        header,
+                        data: &data,
+                    })
+                    .map_err(Stop::Visitor)?;
+                }
+                Record::Attachment { header, data, .. } => {
+                    contents.attachments.push((header.name, data.into_owned()));
+                }
+                Record::Metadata(m) if !in_summary => {
+                    contents.metadata.push((m.name, m.metadata));
+                }
+                Record::Statistics(s) => contents.statistics = Some(s),
+                Record::DataEnd(_) => in_summary = true,
+                Record::Footer(_) => contents.finished = true,
+                _ => {}
+            }
+        }
+        contents.chunks = self.chunks();
+        if end == End::Whole && !contents.finished {
+            return Err(Stop::Damaged("the file ends before its footer".into()));
+        }
+        Ok(())
+    }
+
+    /// The chunk records of the data section, counted without decompressing them (as far as
+    /// the file reads: the pass that decompresses them reports any damage).
+    fn chunks(&self) -> u32 {
+        let records = mcap::read::LinearReader::new_with_options(
+            &self.bytes,
+            mcap::read::Options::IgnoreEndMagic.into(),
+        );
+        records.map_or(0, |r| {
+            r.map_while(|r| r.ok())
+                .filter(|r| matches!(r, Record::Chunk { .. }))
+                .count() as u32
+        })
+    }
+
+    /// The channel `c` describes, with its schema; refuses what an hmas reader cannot decode.
+    fn channel(
+        &self,
+        c: &mcap::records::Channel,
+        schemas: &BTreeMap<u16, (String, String, Vec<u8>)>,
+    ) -> std::result::Result<Channel, String> {
+        if c.message_encoding != ENCODING {
+            return Err(format!(
+                "channel {} has message encoding `{}`: this hmas ({}) reads recordings whose messages are protobuf; a recording with JSON messages was written by hmas 0.1 and is read by hmas 0.1",
+                c.topic,
+                c.message_encoding,
+                env!("CARGO_PKG_VERSION")
+            ));
+        }
+        let (name, encoding, data) = schemas.get(&c.schema_id).ok_or_else(|| {
+            format!(
+                "channel {} names schema {}, which no schema record defines",
+                c.topic, c.schema_id
+            )
+        })?;
+        Ok(Channel {
+            topic: c.topic.clone(),
+            message_encoding: c.message_encoding.clone(),
+            schema: name.clone(),
+            schema_encoding: encoding.clone(),
+            schema_data: data.clone(),
+        })
     }
 
     /// The attached scenario file, as text.
     pub fn scenario(&self) -> Result<String> {
-        let mut stream = mcap::read::LinearReader::new(&self.bytes).map_err(|e| self.damaged(e))?;
-        let found = stream.find_map(|r| match r {
-            Ok(mcap::records::Record::Attachment { header, data, .. })
-                if header.name == ATTACHMENT =>
-            {
-                Some(Ok(data.into_owned()))
-            }
-            Ok(_) => None,
-            Err(e) => Some(Err(e)),
-        });
-        let data = found.ok_or_else(|| {
+        let contents = self.scan(|_| Ok(()))?;
+        self.scenario_in(&contents)
+    }
+
+    /// The scenario file attached to the recording whose pass met `contents`, as text.
+    pub fn scenario_in(&self, contents: &Contents) -> Result<String> {
+        let data = contents.attachment(ATTACHMENT).ok_or_else(|| {
             invalid(
                 &self.path,
                 format!("has no attachment `{ATTACHMENT}`: not an hmas recording"),
             )
         })?;
-        let data = data.map_err(|e| self.damaged(e))?;
-        String::from_utf8(data).map_err(|_| {
+        String::from_utf8(data.to_vec()).map_err(|_| {
             invalid(
                 &self.path,
                 format!("the attachment `{ATTACHMENT}` is not UTF-8 text"),
@@ -188,141 +325,62 @@ impl Recording {
         })
     }
 
-    /// Every message on `topic`, decoded as `T`, in file order.
-    pub fn messages<T: serde::de::DeserializeOwned>(&self, topic: &str) -> Result<Vec<T>> {
-        self.raw(topic)?
-            .iter()
-            .map(|m| {
-                serde_json::from_slice(&m.data).map_err(|e| {
-                    invalid(
-                        &self.path,
-                        format!(
-                            "a message on {topic} (log time {} ns) is not valid: {e}",
-                            m.log_time
-                        ),
-                    )
-                })
-            })
-            .collect()
-    }
-
-    /// Every message on `topic` as stored (chunk CRCs checked), in file order.
-    pub fn raw(&self, topic: &str) -> Result<Vec<RawMessage>> {
-        let checked = mcap::read::Options::ValidateChunkCrcs.into();
-        let stream = mcap::MessageStream::new_with_options(&self.bytes, checked)
-            .map_err(|e| self.damaged(e))?;
+    /// Every message on `topic` decoded as `T` (a message of `proto/hmas.proto`), in file
+    /// order.
+    pub fn messages<T: prost::Message + Default>(&self, topic: &str) -> Result<Vec<T>> {
         let mut out = Vec::new();
-        for m in stream {
-            let m = m.map_err(|e| self.damaged(e))?;
+        self.scan(|m| {
             if m.channel.topic == topic {
-                out.push(RawMessage {
-                    sequence: m.sequence,
-                    log_time: m.log_time,
-                    publish_time: m.publish_time,
-                    data: m.data.into_owned(),
-                });
+                out.push(self.decode(&m)?);
             }
-        }
+            Ok(())
+        })?;
         Ok(out)
     }
-}
 
-/// One message as stored: its record's header fields and its undecoded bytes.
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct RawMessage {
-    /// The sequence number (per channel).
-    pub sequence: u32,
-    /// Log time, ns of simulated time.
-    pub log_time: u64,
-    /// Publish time, ns of simulated time.
-    pub publish_time: u64,
-    /// The JSON body.
-    pub data: Vec<u8>,
-}
-
-/// What `replay info` shows, read from the summary section and the closing metadata only.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Info {
-    /// Messages per topic.
-    pub channels: BTreeMap<String, u64>,
-    /// First and last log time, ns.
-    pub time_range: (u64, u64),
-    /// The metadata record `hmas` (version, name, scenario hash, …) without the scenario text.
-    pub hmas: BTreeMap<String, String>,
-    /// The closing record `hmas.run` (ticks, events taken, final metrics), if the run finished.
-    pub run: BTreeMap<String, String>,
-}
-
-/// Reads the summary of `path` with a few seeks, never scanning the data.
-pub fn info(path: &Path) -> Result<Info> {
-    let label = path.display().to_string();
-    let io = |source| Error::Io {
-        path: label.clone(),
-        source,
-    };
-    let mut file = std::fs::File::open(path).map_err(io)?;
-    let len = file.metadata().map_err(io)?.len();
-    let mut head = [0u8; 8];
-    let n = file.read(&mut head).map_err(io)?;
-    check_magic(&label, &head[..n], len)?;
-    let mut reader = SummaryReader::new_with_options(
-        mcap::sans_io::summary_reader::SummaryReaderOptions::default().with_file_size(len),
-    );
-    while let Some(event) = reader.next_event() {
-        match event.map_err(|e| invalid(&label, format!("cannot read the summary ({e}); the file may be truncated — `hmas recover` can rebuild it")))? {
-            SummaryReadEvent::ReadRequest(need) => {
-                let got = file.read(reader.insert(need)).map_err(io)?;
-                reader.notify_read(got);
-            }
-            SummaryReadEvent::SeekRequest(to) => reader.notify_seeked(file.seek(to).map_err(io)?),
-        }
+    /// The body of `m` decoded as `T`; an error names the file, the channel and the message.
+    pub fn decode<T: prost::Message + Default>(&self, m: &Stored) -> Result<T> {
+        decode(m).map_err(|why| invalid(&self.path, why))
     }
-    let summary = reader.finish().ok_or_else(|| {
-        invalid(
-            &label,
-            "has no summary section (an unfinished recording?); `hmas recover` can rebuild it",
+}
+
+/// The body of `m` decoded as `T`; an error names the channel and the message.
+pub fn decode<T: prost::Message + Default>(m: &Stored) -> std::result::Result<T, String> {
+    T::decode(m.data).map_err(|e| {
+        format!(
+            "message {} on {} (log time {} ns) does not decode as {}: {e}",
+            m.header.sequence, m.channel.topic, m.header.log_time, m.channel.schema
         )
-    })?;
-    let stats = summary.stats.clone().unwrap_or_default();
-    let channels = summary
-        .channels
-        .values()
-        .map(|c| {
-            (
-                c.topic.clone(),
-                stats
-                    .channel_message_counts
-                    .get(&c.id)
-                    .copied()
-                    .unwrap_or(0),
-            )
-        })
-        .collect();
-    let mut records = BTreeMap::new();
-    for idx in &summary.metadata_indexes {
-        file.seek(SeekFrom::Start(idx.offset)).map_err(io)?;
-        let mut buf = vec![0u8; idx.length as usize];
-        file.read_exact(&mut buf).map_err(io)?;
-        let body = buf
-            .get(9..)
-            .ok_or_else(|| invalid(&label, "a metadata record is cut short"))?;
-        if let Ok(mcap::records::Record::Metadata(m)) =
-            mcap::parse_record(mcap::records::op::METADATA, body)
-        {
-            records.insert(m.name.clone(), m.metadata);
-        }
-    }
-    let mut hmas = records.remove(METADATA).ok_or_else(|| {
-        invalid(
-            &label,
-            "has no `hmas` metadata record: not an hmas recording",
-        )
-    })?;
-    hmas.remove("scenario");
-    Ok(Info {
-        channels,
-        time_range: (stats.message_start_time, stats.message_end_time),
-        hmas,
-        run: records.remove(RUN_METADATA).unwrap_or_default(),
     })
+}
+
+/// The decoded messages `hmas replay plot` draws.
+pub struct Run {
+    /// Every state.
+    pub states: Vec<proto::State>,
+    /// Every metrics message.
+    pub metrics: Vec<proto::Metrics>,
+    /// Every event.
+    pub events: Vec<proto::Event>,
+}
+
+impl Recording {
+    /// The states, metrics and events of the recording, in one pass.
+    pub fn run(&self) -> Result<Run> {
+        let mut run = Run {
+            states: Vec::new(),
+            metrics: Vec::new(),
+            events: Vec::new(),
+        };
+        self.scan(|m| {
+            match m.channel.topic.as_str() {
+                TOPIC_STATE => run.states.push(self.decode(&m)?),
+                TOPIC_METRICS => run.metrics.push(self.decode(&m)?),
+                TOPIC_EVENTS => run.events.push(self.decode(&m)?),
+                _ => {}
+            }
+            Ok(())
+        })?;
+        Ok(run)
+    }
 }

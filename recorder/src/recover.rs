@@ -1,12 +1,14 @@
-//! `hmas recover`: rebuilds a valid, indexed recording from a truncated one (a writer killed
-//! mid-run, a copy cut short). Everything up to the first record that cannot be read is kept:
-//! the attachment, the metadata and every message of every complete chunk.
+//! `hmas recover`: rebuilds a valid, indexed recording from a truncated or damaged one (a
+//! writer killed mid-run, a copy cut short). Everything before the first record that cannot
+//! be read is kept — the attachment, the metadata and every message of every whole chunk
+//! whose CRC holds — and a closing record `hmas.run` is written from the messages if the
+//! file had none.
 
-use crate::writer::{write_options, RunLog};
+use crate::read::{Contents, End, Recording, Stop};
+use crate::schemas::{ENCODING, RUN_METADATA};
+use crate::writer::{io_error, start, RunLog};
 use crate::{Error, Result};
-use mcap::read::{ChunkFlattener, Options};
-use mcap::records::{MessageHeader, Record};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
 use std::path::Path;
@@ -24,115 +26,70 @@ pub struct Recovered {
 
 /// Reads what it can of `broken` and writes it, indexed and finished, to `fixed`.
 pub fn recover(broken: &Path, fixed: &Path) -> Result<Recovered> {
-    let (inp, outp) = (broken.display().to_string(), fixed.display().to_string());
-    let bytes = std::fs::read(broken).map_err(|source| Error::Io {
-        path: inp.clone(),
-        source,
-    })?;
-    if !bytes.starts_with(mcap::MAGIC) {
-        return Err(Error::Invalid {
-            path: inp,
-            why:
-                "not an MCAP file (it does not start with the MCAP magic bytes); nothing to recover"
-                    .into(),
-        });
-    }
-    let mcap_err = |what: &'static str| {
-        let path = outp.clone();
-        move |source| Error::Mcap {
+    let rec = Recording::open(broken).map_err(|e| match e {
+        Error::Invalid { path, why } => Error::Invalid {
             path,
-            what: what.into(),
-            source,
-        }
-    };
-    let file = File::create(fixed).map_err(|source| Error::Io {
-        path: outp.clone(),
-        source,
+            why: format!("{why}; nothing to recover"),
+        },
+        e => e,
     })?;
-    let mut out = write_options()
-        .create(BufWriter::new(file))
-        .map_err(mcap_err("starting the file"))?;
-    let records = ChunkFlattener::new_with_options(&bytes, Options::IgnoreEndMagic.into())
-        .map_err(|e| Error::Invalid {
-            path: inp.clone(),
-            why: format!("cannot start reading: {e}"),
-        })?;
-    let mut kept = Recovered {
-        messages: 0,
-        attachments: 0,
-        stopped: None,
-    };
-    let mut schemas: HashMap<u16, u16> = HashMap::new();
-    let mut channels: HashMap<u16, (u16, String)> = HashMap::new();
+    let outp = fixed.display().to_string();
+    let err = io_error(&outp);
+    let file = File::create(fixed).map_err(&err)?;
+    let mut out = start(BufWriter::new(file), &outp)?;
+    let mut ids: BTreeMap<u16, u16> = BTreeMap::new();
     let mut log = RunLog::default();
-    let mut has_run = false;
-    for record in records {
-        let record = match record {
-            Ok(r) => r,
-            Err(e) => {
-                kept.stopped = Some(e.to_string());
-                break;
+    let mut messages = 0;
+    let mut contents = Contents::default();
+    let stopped = rec.pass(End::Anywhere, &mut contents, |m| {
+        let id = match ids.get(&m.header.channel_id) {
+            Some(id) => *id,
+            None => {
+                let c = m.channel;
+                let schema = out
+                    .add_schema(&c.schema, &c.schema_encoding, &c.schema_data)
+                    .map_err(&err)?;
+                let id = out.add_channel(schema, &c.topic, ENCODING).map_err(&err)?;
+                *ids.entry(m.header.channel_id).or_insert(id)
             }
         };
-        match record {
-            Record::Schema { header, data } => {
-                let id = out
-                    .add_schema(&header.name, &header.encoding, &data)
-                    .map_err(mcap_err("adding a schema"))?;
-                schemas.insert(header.id, id);
-            }
-            Record::Channel(c) => {
-                let schema = schemas.get(&c.schema_id).copied().unwrap_or(0);
-                let id = out
-                    .add_channel(schema, &c.topic, &c.message_encoding, &c.metadata)
-                    .map_err(mcap_err("adding a channel"))?;
-                channels.insert(c.id, (id, c.topic));
-            }
-            Record::Message { header, data } => {
-                let Some((id, topic)) = channels.get(&header.channel_id) else {
-                    continue;
-                };
-                log.observe(topic, &data);
-                let h = MessageHeader {
-                    channel_id: *id,
-                    ..header
-                };
-                out.write_to_known_channel(&h, &data)
-                    .map_err(mcap_err("writing a message"))?;
-                kept.messages += 1;
-            }
-            Record::Attachment { header, data, .. } => {
-                let a = mcap::Attachment {
-                    log_time: header.log_time,
-                    create_time: header.create_time,
-                    name: header.name,
-                    media_type: header.media_type,
-                    data,
-                };
-                out.attach(&a).map_err(mcap_err("writing an attachment"))?;
-                kept.attachments += 1;
-            }
-            Record::Metadata(m) => {
-                has_run |= m.name == crate::read::RUN_METADATA;
-                out.write_metadata(&m)
-                    .map_err(mcap_err("writing metadata"))?;
-            }
-            _ => {}
+        log.observe_message(&m);
+        let h = m.header;
+        out.message(id, h.sequence, h.log_time, h.publish_time, m.data);
+        messages += 1;
+        if out.chunk_len() >= 1 << 20 {
+            out.close_chunk().map_err(&err)?;
+        }
+        Ok(())
+    });
+    let stopped = match stopped {
+        Ok(()) => None,
+        Err(Stop::Damaged(why)) => Some(why),
+        Err(Stop::Visitor(e)) => return Err(e),
+    };
+    for (old, c) in &contents.channels {
+        if !ids.contains_key(old) {
+            let schema = out
+                .add_schema(&c.schema, &c.schema_encoding, &c.schema_data)
+                .map_err(&err)?;
+            out.add_channel(schema, &c.topic, ENCODING).map_err(&err)?;
         }
     }
-    if !has_run {
-        let run = mcap::records::Metadata {
-            name: crate::read::RUN_METADATA.into(),
-            metadata: with_note(log.metadata()),
-        };
-        out.write_metadata(&run)
-            .map_err(mcap_err("writing the run summary"))?;
+    for (name, data) in &contents.attachments {
+        out.attach(name, "application/toml", data).map_err(&err)?;
     }
-    out.finish().map_err(mcap_err("finishing the file"))?;
-    Ok(kept)
-}
-
-fn with_note(mut m: BTreeMap<String, String>) -> BTreeMap<String, String> {
-    m.insert("recovered".into(), "true".into());
-    m
+    for (name, metadata) in &contents.metadata {
+        out.metadata(name, metadata).map_err(&err)?;
+    }
+    if contents.metadata(RUN_METADATA).is_none() {
+        let mut metadata = log.metadata();
+        metadata.insert("recovered".into(), "true".into());
+        out.metadata(RUN_METADATA, &metadata).map_err(&err)?;
+    }
+    out.finish().map_err(&err)?;
+    Ok(Recovered {
+        messages,
+        attachments: contents.attachments.len() as u64,
+        stopped,
+    })
 }

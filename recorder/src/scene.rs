@@ -1,13 +1,20 @@
-//! The Foxglove 3D scene (`foxglove.SceneUpdate`): agents as labelled spheres, obstacles
-//! (points as spheres, polygons as line loops, polyhedra as triangle lists), formation edges as
-//! a line list and trails of bounded length. Every field the published schema requires is
-//! filled; everything is in the frame `world`. Typed structs, not `serde_json::Value`: a scene
-//! update is written up to 50 times per simulated second.
+//! The Foxglove 3D scene (`foxglove.SceneUpdate`, Foxglove's published schema): agents as
+//! labelled spheres, obstacles (points as spheres, polygons as line loops, polyhedra as
+//! triangle lists), formation edges as a line list and trails of bounded length, all in the
+//! frame `world`.
+//!
+//! Written by hand in protobuf's wire format, each nested message in place and its length
+//! put in front of it when it ends: prost computes the length of every nested message once
+//! per level above it, and the scene — five levels deep, up to 50 updates per simulated
+//! second — cost as much as the state channel (BENCHMARKS.md). The tests hold the bytes to
+//! prost's encoding of Foxglove's own types, built the plain way (`reference.rs`).
 
 use hmas_model::obstacle::Shape;
 use hmas_model::{Model, Vec3};
-use serde::Serialize;
 use std::collections::VecDeque;
+
+#[cfg(test)]
+mod reference;
 
 /// Points kept per agent trail.
 pub const TRAIL_LEN: usize = 100;
@@ -16,139 +23,21 @@ pub const TRAIL_LEN: usize = 100;
 /// `trails` entity until the next replaces it).
 pub const TRAIL_EVERY: u64 = 10;
 
-#[derive(Serialize, Clone, Copy)]
-struct Xyz {
-    x: f64,
-    y: f64,
-    z: f64,
-}
+/// A colour: red, green, blue, alpha in [0, 1].
+type Rgba = [f64; 4];
 
-impl From<Vec3> for Xyz {
-    fn from(p: Vec3) -> Self {
-        Xyz {
-            x: p.x,
-            y: p.y,
-            z: p.z,
-        }
-    }
-}
+const RED: Rgba = [0.8, 0.1, 0.1, 0.9];
+const RED_FACES: Rgba = [0.8, 0.1, 0.1, 0.5];
+const WHITE: Rgba = [1.0, 1.0, 1.0, 1.0];
+const GREY: Rgba = [0.6, 0.6, 0.6, 0.8];
 
-#[derive(Serialize, Clone, Copy)]
-struct Quat {
-    x: f64,
-    y: f64,
-    z: f64,
-    w: f64,
-}
-
-#[derive(Serialize, Clone, Copy)]
-struct Pose {
-    position: Xyz,
-    orientation: Quat,
-}
-
-fn pose(p: Vec3) -> Pose {
-    Pose {
-        position: p.into(),
-        orientation: Quat {
-            x: 0.0,
-            y: 0.0,
-            z: 0.0,
-            w: 1.0,
-        },
-    }
-}
-
-#[derive(Serialize, Clone, Copy)]
-struct Color {
-    r: f64,
-    g: f64,
-    b: f64,
-    a: f64,
-}
-
-#[derive(Serialize)]
-struct Time {
-    sec: u64,
-    nsec: u64,
-}
-
-#[derive(Serialize)]
-struct Sphere {
-    pose: Pose,
-    size: Xyz,
-    color: Color,
-}
-
-#[derive(Serialize)]
-struct Line {
-    #[serde(rename = "type")]
-    kind: u8,
-    pose: Pose,
-    thickness: f64,
-    scale_invariant: bool,
-    points: Vec<Xyz>,
-    color: Color,
-    colors: [Color; 0],
-    indices: [u32; 0],
-}
-
-#[derive(Serialize)]
-struct Triangles {
-    pose: Pose,
-    points: Vec<Xyz>,
-    color: Color,
-    colors: [Color; 0],
-    indices: [u32; 0],
-}
-
-#[derive(Serialize)]
-struct Text {
-    pose: Pose,
-    billboard: bool,
-    font_size: f64,
-    scale_invariant: bool,
-    color: Color,
-    text: String,
-}
-
-#[derive(Serialize)]
-struct Entity {
-    timestamp: Time,
-    frame_id: &'static str,
-    id: &'static str,
-    lifetime: Time,
-    frame_locked: bool,
-    metadata: [(); 0],
-    arrows: [(); 0],
-    cubes: [(); 0],
-    spheres: Vec<Sphere>,
-    cylinders: [(); 0],
-    lines: Vec<Line>,
-    triangles: Vec<Triangles>,
-    texts: Vec<Text>,
-    models: [(); 0],
-}
-
-/// One `foxglove.SceneUpdate` message.
-#[derive(Serialize)]
-pub struct SceneUpdate {
-    deletions: [(); 0],
-    entities: Vec<Entity>,
-}
-
-const LINE_STRIP: u8 = 0;
-const LINE_LOOP: u8 = 1;
-const LINE_LIST: u8 = 2;
-const RED: Color = Color {
-    r: 0.8,
-    g: 0.1,
-    b: 0.1,
-    a: 0.9,
-};
+/// `LinePrimitive.Type`.
+const LINE_STRIP: u64 = 0;
+const LINE_LOOP: u64 = 1;
+const LINE_LIST: u64 = 2;
 
 /// A distinct colour per agent.
-fn agent_color(i: usize) -> Color {
+fn agent_color(i: usize) -> Rgba {
     let palette = [
         (0.12, 0.47, 0.71),
         (1.0, 0.5, 0.05),
@@ -158,41 +47,130 @@ fn agent_color(i: usize) -> Color {
         (0.55, 0.34, 0.29),
     ];
     let (r, g, b) = palette[i % palette.len()];
-    Color { r, g, b, a: 1.0 }
+    [r, g, b, 1.0]
 }
 
-fn line(kind: u8, points: Vec<Xyz>, thickness: f64, color: Color) -> Line {
-    Line {
-        kind,
-        pose: pose(Vec3::zeros()),
-        thickness,
-        scale_invariant: false,
-        points,
-        color,
-        colors: [],
-        indices: [],
+/// Protobuf fields, appended to a message's bytes; as prost writes them, a scalar equal to its
+/// default is left out and a present sub-message is always written.
+struct Pb<'a>(&'a mut Vec<u8>);
+
+impl Pb<'_> {
+    fn key(&mut self, field: u32, wire: u32) {
+        self.varint(u64::from(field << 3 | wire));
     }
-}
 
-fn entity(id: &'static str, t_ns: u64) -> Entity {
-    Entity {
-        timestamp: Time {
-            sec: t_ns / 1_000_000_000,
-            nsec: t_ns % 1_000_000_000,
-        },
-        frame_id: "world",
-        id,
-        lifetime: Time { sec: 0, nsec: 0 },
-        frame_locked: false,
-        metadata: [],
-        arrows: [],
-        cubes: [],
-        spheres: Vec::new(),
-        cylinders: [],
-        lines: Vec::new(),
-        triangles: Vec::new(),
-        texts: Vec::new(),
-        models: [],
+    fn varint(&mut self, mut v: u64) {
+        while v >= 0x80 {
+            self.0.push(v as u8 | 0x80);
+            v >>= 7;
+        }
+        self.0.push(v as u8);
+    }
+
+    fn uint(&mut self, field: u32, v: u64) {
+        if v != 0 {
+            self.key(field, 0);
+            self.varint(v);
+        }
+    }
+
+    fn boolean(&mut self, field: u32, v: bool) {
+        self.uint(field, v.into());
+    }
+
+    fn double(&mut self, field: u32, v: f64) {
+        if v != 0.0 {
+            self.key(field, 1);
+            self.0.extend_from_slice(&v.to_le_bytes());
+        }
+    }
+
+    fn text(&mut self, field: u32, s: &str) {
+        if !s.is_empty() {
+            self.key(field, 2);
+            self.varint(s.len() as u64);
+            self.0.extend_from_slice(s.as_bytes());
+        }
+    }
+
+    /// A sub-message in field `field`, whose fields `body` writes. Its length goes into a
+    /// byte kept for it in front, which suffices below 128 bytes; a longer body is moved up
+    /// to make room for the longer varint.
+    fn message(&mut self, field: u32, body: impl FnOnce(&mut Pb)) {
+        self.key(field, 2);
+        let at = self.0.len();
+        self.0.push(0);
+        body(&mut Pb(self.0));
+        let len = self.0.len() - at - 1;
+        if len < 0x80 {
+            self.0[at] = len as u8;
+            return;
+        }
+        let mut prefix = Vec::with_capacity(4);
+        Pb(&mut prefix).varint(len as u64);
+        self.0.splice(at..=at, prefix);
+    }
+
+    /// A `Vector3` or `Point3` (x, y, z in fields 1 to 3).
+    fn xyz(&mut self, field: u32, p: Vec3) {
+        self.message(field, |m| {
+            m.double(1, p.x);
+            m.double(2, p.y);
+            m.double(3, p.z);
+        });
+    }
+
+    fn color(&mut self, field: u32, c: Rgba) {
+        self.message(field, |m| {
+            for (f, v) in (1..).zip(c) {
+                m.double(f, v);
+            }
+        });
+    }
+
+    /// A `Pose` at `p` with the identity orientation.
+    fn pose(&mut self, field: u32, p: Vec3) {
+        self.message(field, |m| {
+            m.xyz(1, p);
+            m.message(2, |q| q.double(4, 1.0));
+        });
+    }
+
+    /// A `SceneEntity` (field 2 of `SceneUpdate`) named `id` at `t_ns` in the frame `world`,
+    /// kept until replaced; `body` writes its primitives.
+    fn entity(&mut self, id: &str, t_ns: u64, body: impl FnOnce(&mut Pb)) {
+        self.message(2, |e| {
+            e.message(1, |ts| {
+                ts.uint(1, t_ns / 1_000_000_000);
+                ts.uint(2, t_ns % 1_000_000_000);
+            });
+            e.text(2, "world");
+            e.text(3, id);
+            e.message(4, |_| {});
+            body(e);
+        });
+    }
+
+    /// A `SpherePrimitive` (field 9 of `SceneEntity`) of diameter `d`.
+    fn sphere(&mut self, p: Vec3, d: f64, color: Rgba) {
+        self.message(9, |s| {
+            s.pose(1, p);
+            s.xyz(2, Vec3::new(d, d, d));
+            s.color(3, color);
+        });
+    }
+
+    /// A `LinePrimitive` (field 11 of `SceneEntity`).
+    fn line(&mut self, kind: u64, points: impl Iterator<Item = Vec3>, thickness: f64, color: Rgba) {
+        self.message(11, |l| {
+            l.uint(1, kind);
+            l.pose(2, Vec3::zeros());
+            l.double(3, thickness);
+            for p in points {
+                l.xyz(5, p);
+            }
+            l.color(6, color);
+        });
     }
 }
 
@@ -211,8 +189,10 @@ impl Scene {
         }
     }
 
-    /// The update for state `x` at time `t` (`t_ns` in ns) in formation `formation` with
-    /// coupling matrix `coupling`; every [`TRAIL_EVERY`]-th one extends and carries the trails.
+    /// Appends the update for state `x` at time `t` (`t_ns` in ns) in formation `formation`
+    /// with coupling matrix `coupling` to `buf`; every [`TRAIL_EVERY`]-th one extends and
+    /// carries the trails.
+    #[allow(clippy::too_many_arguments)]
     pub fn update(
         &mut self,
         model: &Model,
@@ -221,122 +201,131 @@ impl Scene {
         t_ns: u64,
         formation: usize,
         coupling: usize,
-    ) -> SceneUpdate {
+        buf: &mut Vec<u8>,
+    ) {
         let with_trails = self.updates.is_multiple_of(TRAIL_EVERY);
         self.updates += 1;
-        let mut agents = entity("agents", t_ns);
-        for (i, p) in x.iter().enumerate() {
-            agents.spheres.push(Sphere {
-                pose: pose(*p),
-                size: Xyz {
-                    x: 0.15,
-                    y: 0.15,
-                    z: 0.15,
-                },
-                color: agent_color(i),
-            });
-            agents.texts.push(Text {
-                pose: pose(p + Vec3::new(0.0, 0.0, 0.2)),
-                billboard: true,
-                font_size: 14.0,
-                scale_invariant: true,
-                color: Color {
-                    r: 1.0,
-                    g: 1.0,
-                    b: 1.0,
-                    a: 1.0,
-                },
-                text: (i + 1).to_string(),
-            });
-        }
-        let mut shape = entity("formation", t_ns);
-        shape.lines.push(edges(model, x, formation, coupling));
-        let mut entities = vec![agents, shape, obstacles(model, t, t_ns)];
+        let mut pb = Pb(buf);
+        pb.entity("agents", t_ns, |e| {
+            for (i, p) in x.iter().enumerate() {
+                e.sphere(*p, 0.15, agent_color(i));
+            }
+            for (i, p) in x.iter().enumerate() {
+                e.message(13, |text| {
+                    text.pose(1, p + Vec3::new(0.0, 0.0, 0.2));
+                    text.boolean(2, true);
+                    text.double(3, 14.0);
+                    text.boolean(4, true);
+                    text.color(5, WHITE);
+                    text.text(6, itoa::Buffer::new().format(i + 1));
+                });
+            }
+        });
+        pb.entity("formation", t_ns, |e| {
+            e.line(LINE_LIST, edges(model, x, formation, coupling), 0.01, GREY)
+        });
+        pb.entity("obstacles", t_ns, |e| obstacles(e, model, t));
         if with_trails {
-            let mut trails = entity("trails", t_ns);
-            for (i, (trail, p)) in self.trails.iter_mut().zip(x).enumerate() {
+            for (trail, p) in self.trails.iter_mut().zip(x) {
                 if trail.len() == TRAIL_LEN {
                     trail.pop_front();
                 }
                 trail.push_back(*p);
-                trails.lines.push(line(
-                    LINE_STRIP,
-                    trail.iter().map(|&q| q.into()).collect(),
-                    0.02,
-                    agent_color(i),
-                ));
             }
-            entities.push(trails);
-        }
-        SceneUpdate {
-            deletions: [],
-            entities,
+            pb.entity("trails", t_ns, |e| {
+                for (i, trail) in self.trails.iter().enumerate() {
+                    e.line(LINE_STRIP, trail.iter().copied(), 0.02, agent_color(i));
+                }
+            });
         }
     }
 }
 
-/// The formation's edges: pairs in one group that the coupling matrix links.
-fn edges(model: &Model, x: &[Vec3], formation: usize, coupling: usize) -> Line {
+/// The ends of the formation's edges, two points per edge: pairs in one group that the
+/// coupling matrix links.
+fn edges<'a>(
+    model: &'a Model,
+    x: &'a [Vec3],
+    formation: usize,
+    coupling: usize,
+) -> impl Iterator<Item = Vec3> + 'a {
     let q = &model.formations[formation];
     let j = &model.coupling.matrices[coupling];
-    let mut points = Vec::new();
-    for a in 0..x.len() {
-        for b in a + 1..x.len() {
-            if q.linked(a, b) && j.get(a, b) != 0.0 {
-                points.push(x[a].into());
-                points.push(x[b].into());
-            }
-        }
-    }
-    line(
-        LINE_LIST,
-        points,
-        0.01,
-        Color {
-            r: 0.6,
-            g: 0.6,
-            b: 0.6,
-            a: 0.8,
-        },
-    )
+    (0..x.len())
+        .flat_map(move |a| (a + 1..x.len()).map(move |b| (a, b)))
+        .filter(move |&(a, b)| q.linked(a, b) && j.get(a, b) != 0.0)
+        .flat_map(move |(a, b)| [x[a], x[b]])
 }
 
-/// Every obstacle at time `t`.
-fn obstacles(model: &Model, t: f64, t_ns: u64) -> Entity {
-    let mut e = entity("obstacles", t_ns);
+/// Every obstacle at time `t`: spheres first, then lines, then triangles, as the fields of
+/// `SceneEntity` are numbered.
+fn obstacles(e: &mut Pb, model: &Model, t: f64) {
     for o in &model.obstacles {
-        let shift = o.motion.offset(t);
-        match &o.shape {
-            Shape::Point(p) => e.spheres.push(Sphere {
-                pose: pose(p + shift),
-                size: Xyz {
-                    x: 0.1,
-                    y: 0.1,
-                    z: 0.1,
-                },
-                color: RED,
-            }),
-            Shape::Polygon(v) => e.lines.push(line(
-                LINE_LOOP,
-                v.iter().map(|p| (p + shift).into()).collect(),
-                0.03,
-                RED,
-            )),
-            Shape::Polyhedron { vertices, faces } => {
-                let points = faces
-                    .iter()
-                    .flat_map(|f| (1..f.len() - 1).flat_map(move |k| [f[0], f[k], f[k + 1]]))
-                    .map(|i| (vertices[i] + shift).into())
-                    .collect();
-                e.triangles.push(Triangles {
-                    pose: pose(Vec3::zeros()),
-                    points,
-                    color: Color { a: 0.5, ..RED },
-                    colors: [],
-                    indices: [],
-                });
-            }
+        if let Shape::Point(p) = &o.shape {
+            e.sphere(p + o.motion.offset(t), 0.1, RED);
         }
     }
-    e
+    for o in &model.obstacles {
+        if let Shape::Polygon(v) = &o.shape {
+            let shift = o.motion.offset(t);
+            e.line(LINE_LOOP, v.iter().map(|p| p + shift), 0.03, RED);
+        }
+    }
+    for o in &model.obstacles {
+        if let Shape::Polyhedron { vertices, faces } = &o.shape {
+            let shift = o.motion.offset(t);
+            e.message(12, |tri| {
+                tri.pose(1, Vec3::zeros());
+                let corners = faces
+                    .iter()
+                    .flat_map(|f| (1..f.len() - 1).flat_map(move |k| [f[0], f[k], f[k + 1]]));
+                for i in corners {
+                    tri.xyz(2, vertices[i] + shift);
+                }
+                tri.color(3, RED_FACES);
+            });
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use prost::Message;
+
+    /// Every shipped scenario (2D and 3D; points, polygons, polyhedra, moving obstacles;
+    /// formation switches): the hand-written updates, trails included, equal prost's
+    /// encoding of Foxglove's types built the plain way, over a stretch of each run.
+    #[test]
+    fn the_scene_is_what_prost_writes_for_foxglove_types() {
+        let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../scenarios");
+        for entry in std::fs::read_dir(dir).unwrap() {
+            let path = entry.unwrap().path();
+            let text = std::fs::read_to_string(&path).unwrap();
+            let Ok(model) = Model::load(&text, &path.display().to_string()) else {
+                continue; // a sweep file
+            };
+            let (mut ours, mut theirs) = (
+                Scene::new(model.agents()),
+                reference::Scene::new(model.agents()),
+            );
+            let mut sim = hmas_model::Simulation::new(&model);
+            let mut checked = 0;
+            while !sim.done() && sim.tick() < 4000 {
+                sim.advance(&mut |v| {
+                    if v.k % 20 != 0 {
+                        return;
+                    }
+                    let t_ns = crate::nanos(v.t);
+                    let (f, c) = (v.mode.formation, v.mode.coupling);
+                    let mut buf = Vec::new();
+                    ours.update(&model, v.x, v.t, t_ns, f, c, &mut buf);
+                    let want = theirs.update(&model, v.x, v.t, t_ns, f, c).encode_to_vec();
+                    assert_eq!(buf, want, "{}: tick {}", path.display(), v.k);
+                    checked += 1;
+                });
+            }
+            assert!(checked >= 20, "{}", path.display());
+        }
+    }
 }

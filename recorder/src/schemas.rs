@@ -1,16 +1,11 @@
-//! The JSON Schemas of every channel: our `hmas.*` schemas and Foxglove's published ones
-//! (vendored unchanged from the npm package `@foxglove/schemas`, see `schemas/foxglove/SOURCE.md`).
+//! The channels of a recording and their schemas: every channel is protobuf, and its schema is
+//! a FileDescriptorSet — ours ([`crate::proto::DESCRIPTORS`], from `proto/hmas.proto`) for the
+//! `hmas.*` messages, Foxglove's published one (from the Foxglove SDK) for the scene.
 
-/// `hmas.State`: the state of every agent at a tick.
-pub const STATE: &str = include_str!("../schemas/hmas/hmas.State.json");
-/// `hmas.Metrics`: Φ, e, clearance, separation, penetrations at a tick.
-pub const METRICS: &str = include_str!("../schemas/hmas/hmas.Metrics.json");
-/// `hmas.Event`: what the automaton did with an event.
-pub const EVENT: &str = include_str!("../schemas/hmas/hmas.Event.json");
-/// `hmas.Latency`: wall-clock figures of the multi-process loop.
-pub const LATENCY: &str = include_str!("../schemas/hmas/hmas.Latency.json");
-/// `foxglove.SceneUpdate`, as published by Foxglove.
-pub const SCENE_UPDATE: &str = include_str!("../schemas/foxglove/SceneUpdate.json");
+use foxglove::Encode;
+
+/// The message encoding of every channel, and the schema encoding of every schema.
+pub const ENCODING: &str = "protobuf";
 
 /// Topic of the state channel.
 pub const TOPIC_STATE: &str = "/hmas/state";
@@ -25,5 +20,38 @@ pub const TOPIC_SCENE: &str = "/foxglove/scene";
 
 /// Name of the attachment that holds the scenario file.
 pub const ATTACHMENT: &str = "scenario.toml";
-/// Name of the metadata record.
+/// Name of the metadata record that opens a recording: version, scenario and how it was
+/// recorded.
 pub const METADATA: &str = "hmas";
+/// Name of the metadata record that closes a recording: what `replay info` shows.
+pub const RUN_METADATA: &str = "hmas.run";
+
+/// A channel's schema: its name, and its FileDescriptorSet.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Schema {
+    /// The full name of the message type (`hmas.State`, `foxglove.SceneUpdate`).
+    pub name: &'static str,
+    /// The serialized FileDescriptorSet that defines it.
+    pub data: std::borrow::Cow<'static, [u8]>,
+}
+
+/// The schema of the messages on `topic`, for the topics an hmas recording has.
+pub fn schema(topic: &str) -> Option<Schema> {
+    let ours = |name| {
+        Some(Schema {
+            name,
+            data: crate::proto::DESCRIPTORS.into(),
+        })
+    };
+    match topic {
+        TOPIC_STATE => ours("hmas.State"),
+        TOPIC_METRICS => ours("hmas.Metrics"),
+        TOPIC_EVENTS => ours("hmas.Event"),
+        TOPIC_LATENCY => ours("hmas.Latency"),
+        TOPIC_SCENE => foxglove::schemas::SceneUpdate::get_schema().map(|s| Schema {
+            name: "foxglove.SceneUpdate",
+            data: s.data,
+        }),
+        _ => None,
+    }
+}

@@ -1,6 +1,7 @@
-//! A recorder on its own thread. The run's thread encodes each tick (the JSON bodies, the
-//! scene) and hands the bodies over a bounded crossbeam channel in batches; writing them as
-//! MCAP and compressing happen on the other core, so each core does about half of the work.
+//! A recorder on its own thread. The run's thread encodes each tick (the protobuf bodies; the
+//! scene's inputs) and hands them over a bounded crossbeam channel in batches; making the
+//! scene, writing MCAP and compressing happen on the other core, so each core does about half
+//! of the work.
 //! Batches, because a cross-core wake-up costs tens of µs on this machine (ARCHITECTURE.md):
 //! handing over every tick alone made the pair slower than one thread. When the writer falls
 //! behind, the channel fills and the run waits (bounded back-pressure: nothing is dropped).
@@ -31,14 +32,15 @@ pub struct Background {
 impl Background {
     /// Moves the writing of `rec` onto a thread; at most about `depth` ticks wait in between.
     pub fn spawn<W: Write + Seek + Send + 'static>(rec: Recorder<W>, depth: usize) -> Self {
-        let (encoder, mut sink, filling) = rec.into_parts();
+        let (mut encoder, mut sink, filling) = rec.into_parts();
+        let mut scene = encoder.defer_scene();
         let path = sink.path().to_string();
         let batches = depth.div_ceil(BATCH).max(1);
         let (to_writer, ticks) = bounded::<Encoded>(batches);
         let (give_back, spent) = bounded::<Encoded>(batches + 2);
         let writer = std::thread::spawn(move || {
             for batch in ticks {
-                sink.write(&batch)?;
+                sink.write(&batch, Some(&mut scene))?;
                 let _ = give_back.try_send(batch);
             }
             sink.finish()
@@ -61,9 +63,9 @@ impl Background {
     /// [`Background::tick`], with the loop figures of the tick for `/hmas/latency`.
     pub fn tick_with(&mut self, v: &TickView, latency: Option<Latency>) -> Result<()> {
         let (batch, ticks) = &mut self.filling;
-        self.encoder.tick(v, batch, &self.path)?;
+        self.encoder.tick(v, batch);
         if let Some(l) = &latency {
-            self.encoder.latency(l, batch, &self.path)?;
+            self.encoder.latency(l, batch);
         }
         *ticks += 1;
         if *ticks == BATCH {

@@ -1,18 +1,16 @@
-//! The recording writer: one MCAP file per run, JSON messages in zstd chunks. A chunk closes —
+//! The recording writer: one MCAP file per run, protobuf messages in zstd chunks. A chunk closes —
 //! and the file is flushed — once it holds `chunk_bytes` of messages or spans `chunk_seconds`
 //! of simulated time, so a writer killed at any moment leaves every message up to the last
 //! closed chunk readable (and `hmas recover` rebuilds the index). The scenario goes first, as
 //! the attachment `scenario.toml` and in the metadata record `hmas`.
 
-use crate::encode::{Encoded, Encoder, Topic};
+use crate::encode::{Encoded, Encoder, SceneStage, Topic};
+use crate::mcap_out::McapOut;
 use crate::schemas::*;
-use crate::{nanos, Error, Result};
+use crate::{nanos, proto, Error, Result};
 use hmas_model::sim::TickView;
 use hmas_model::Model;
-use mcap::records::MessageHeader;
-use mcap::{Attachment, WriteOptions, Writer};
-use serde::Serialize;
-use std::borrow::Cow;
+use prost::Message;
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
@@ -29,6 +27,8 @@ pub struct RecordOptions {
     pub chunk_seconds: f64,
     /// At most this many scene updates per simulated second (Foxglove draws at screen rate).
     pub scene_hz: f64,
+    /// Whether the recording has the channel `/hmas/latency` (a run of processes: `hmas run`).
+    pub latency: bool,
 }
 
 impl Default for RecordOptions {
@@ -38,6 +38,7 @@ impl Default for RecordOptions {
             chunk_bytes: 1 << 20,
             chunk_seconds: 1.0,
             scene_hz: 50.0,
+            latency: false,
         }
     }
 }
@@ -57,18 +58,17 @@ struct Channels {
     metrics: u16,
     events: u16,
     scene: u16,
-    /// Added with the first latency figure: a recording of `hmas sim` has none.
+    /// Only in a recording of `hmas run`.
     latency: Option<u16>,
 }
 
 /// Wall-clock figures of one tick of the multi-process loop, the `/hmas/latency` message
 /// (`hmas.Latency`). Not deterministic: the one channel two runs of a scenario differ on.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Latency {
     /// The tick.
     pub tick: u64,
     /// Its simulated time, in ns (the message's log time).
-    #[serde(skip)]
     pub t_ns: u64,
     /// State(k) published → every Control(k) held by the plant, ns.
     pub loop_ns: u64,
@@ -90,7 +90,7 @@ pub struct Recorder<W: Write + Seek> {
 /// The MCAP half of a [`Recorder`]: channels, per-channel sequence numbers, chunks that close
 /// on a bounded size and a bounded stretch of simulated time, and the closing run log.
 pub(crate) struct Sink<W: Write + Seek> {
-    out: Writer<W>,
+    out: McapOut<W>,
     path: String,
     ch: Channels,
     chunk_bytes: u64,
@@ -99,7 +99,10 @@ pub(crate) struct Sink<W: Write + Seek> {
     /// Messages so far per channel id: each channel numbers its own messages, so that extra
     /// channels (latency) leave the others' records unchanged.
     sequences: BTreeMap<u16, u32>,
-    chunk_open: Option<(u64, u64)>,
+    /// The log time of the open chunk's first message.
+    chunk_start: Option<u64>,
+    /// The tick of the last message written.
+    last_tick: Option<u64>,
     log: RunLog,
 }
 
@@ -113,20 +116,16 @@ pub(crate) struct RunLog {
 }
 
 impl RunLog {
-    /// Notes a message on `topic` with JSON body `body`.
+    /// Notes a message on `topic` with body `body` (the state's tick and time are noted by
+    /// [`RunLog::state`]; a body that does not decode is left out).
     pub(crate) fn observe(&mut self, topic: &str, body: &[u8]) {
         match topic {
-            TOPIC_STATE => {
-                if let Ok(s) = serde_json::from_slice::<crate::read::StateHead>(body) {
-                    self.last_state = Some((s.tick, s.t));
-                }
-            }
             TOPIC_METRICS => {
                 self.last_metrics.clear();
                 self.last_metrics.extend_from_slice(body);
             }
             TOPIC_EVENTS => {
-                if let Ok(e) = serde_json::from_slice::<crate::read::EventMsg>(body) {
+                if let Ok(e) = proto::Event::decode(body) {
                     if e.outcome == "taken" {
                         self.taken.push(format!(
                             "{} at tick {} ({} -> {})",
@@ -139,16 +138,37 @@ impl RunLog {
         }
     }
 
-    /// The record's key/value pairs.
+    /// Notes a message read back from a file (`hmas recover`).
+    pub(crate) fn observe_message(&mut self, m: &crate::read::Stored) {
+        if m.channel.topic != TOPIC_STATE {
+            return self.observe(&m.channel.topic, m.data);
+        }
+        if let Ok(s) = proto::State::decode(m.data) {
+            self.state(s.tick, s.t);
+        }
+    }
+
+    /// The tick of the last state noted.
+    pub(crate) fn last_state(&self) -> Option<u64> {
+        self.last_state.map(|(tick, _)| tick)
+    }
+
+    /// Notes the state of tick `tick` at `t`.
+    pub(crate) fn state(&mut self, tick: u64, t: f64) {
+        self.last_state = Some((tick, t));
+    }
+
+    /// The record's key/value pairs: `final_metrics` is the last metrics message as JSON.
     pub(crate) fn metadata(&self) -> BTreeMap<String, String> {
         let (ticks, t_end) = self.last_state.unwrap_or((0, 0.0));
+        let last = proto::Metrics::decode(&self.last_metrics[..]).ok();
+        let final_metrics = last.map_or(String::new(), |m| {
+            serde_json::to_string(&m).unwrap_or_default()
+        });
         BTreeMap::from([
             ("last_tick".to_string(), ticks.to_string()),
             ("t_end".to_string(), t_end.to_string()),
-            (
-                "final_metrics".to_string(),
-                String::from_utf8_lossy(&self.last_metrics).into_owned(),
-            ),
+            ("final_metrics".to_string(), final_metrics),
             ("events_taken".to_string(), self.taken.join("; ")),
         ])
     }
@@ -158,23 +178,35 @@ impl Recorder<BufWriter<File>> {
     /// Creates `path` (replacing it) for a run of `model`, whose scenario file reads `scenario`.
     pub fn create(path: &Path, model: &Model, scenario: &str, opts: RecordOptions) -> Result<Self> {
         let label = path.display().to_string();
-        let file = File::create(path).map_err(|source| Error::Io {
-            path: label.clone(),
-            source,
-        })?;
+        let file = replace(path).map_err(io_error(&label))?;
         Recorder::new(BufWriter::new(file), label, model, scenario, opts)
     }
 }
 
-/// The writer options every hmas recording uses (also for recovered files).
-pub fn write_options() -> WriteOptions {
-    WriteOptions::new()
-        .compression(Some(mcap::Compression::Zstd))
-        .compression_level(1)
-        .compression_threads(0)
-        .chunk_size(None)
-        .library(format!("hmas-recorder {}", env!("CARGO_PKG_VERSION")))
-        .profile("hmas")
+/// A new file at `path`, in place of any file there. The old one is unlinked rather than
+/// truncated: ext4 flushes a file truncated and written again to the disk when it is closed
+/// (`auto_da_alloc`), which made recording over an existing file cost a third more
+/// (BENCHMARKS.md).
+pub(crate) fn replace(path: &Path) -> std::io::Result<File> {
+    match std::fs::symlink_metadata(path) {
+        Ok(m) if m.is_file() => std::fs::remove_file(path)?,
+        _ => {}
+    }
+    File::create(path)
+}
+
+/// Starts an hmas recording on `w` (`path` names it in errors): magic and header.
+pub(crate) fn start<W: Write + Seek>(w: W, path: &str) -> Result<McapOut<W>> {
+    let library = format!("hmas-recorder {}", env!("CARGO_PKG_VERSION"));
+    McapOut::new(w, "hmas", &library).map_err(io_error(path))
+}
+
+/// The error of writing `path`.
+pub(crate) fn io_error(path: &str) -> impl Fn(std::io::Error) -> Error + '_ {
+    move |cause| Error::Io {
+        path: path.to_string(),
+        cause,
+    }
 }
 
 impl<W: Write + Seek> Recorder<W> {
@@ -186,45 +218,18 @@ impl<W: Write + Seek> Recorder<W> {
         scenario: &str,
         opts: RecordOptions,
     ) -> Result<Self> {
-        let mcap_err = |what: &str| {
-            let path = path.clone();
-            let what = what.to_string();
-            move |source| Error::Mcap { path, what, source }
-        };
-        let mut out = write_options()
-            .create(w)
-            .map_err(mcap_err("starting the file"))?;
-        out.attach(&Attachment {
-            log_time: 0,
-            create_time: 0,
-            name: ATTACHMENT.into(),
-            media_type: "application/toml".into(),
-            data: Cow::Borrowed(scenario.as_bytes()),
-        })
-        .map_err(mcap_err("attaching the scenario"))?;
-        out.write_metadata(&mcap::records::Metadata {
-            name: METADATA.into(),
-            metadata: metadata(model, scenario),
-        })
-        .map_err(mcap_err("writing the metadata"))?;
-        let mut channel = |topic: &str, name: &str, encoding: &str, schema: &str| -> Result<u16> {
-            let id = out
-                .add_schema(name, encoding, schema.as_bytes())
-                .map_err(mcap_err("adding a schema"))?;
-            out.add_channel(id, topic, "json", &BTreeMap::new())
-                .map_err(mcap_err("adding a channel"))
-        };
+        let mut out = start(w, &path)?;
+        out.attach(ATTACHMENT, "application/toml", scenario.as_bytes())
+            .map_err(io_error(&path))?;
+        out.metadata(METADATA, &metadata(model, scenario, &opts))
+            .map_err(io_error(&path))?;
+        let mut channel = |topic| open_channel(&mut out, &path, topic);
         let ch = Channels {
-            state: channel(TOPIC_STATE, "hmas.State", "jsonschema", STATE)?,
-            metrics: channel(TOPIC_METRICS, "hmas.Metrics", "jsonschema", METRICS)?,
-            events: channel(TOPIC_EVENTS, "hmas.Event", "jsonschema", EVENT)?,
-            scene: channel(
-                TOPIC_SCENE,
-                "foxglove.SceneUpdate",
-                "jsonschema",
-                SCENE_UPDATE,
-            )?,
-            latency: None,
+            state: channel(TOPIC_STATE)?,
+            metrics: channel(TOPIC_METRICS)?,
+            events: channel(TOPIC_EVENTS)?,
+            scene: channel(TOPIC_SCENE)?,
+            latency: opts.latency.then(|| channel(TOPIC_LATENCY)).transpose()?,
         };
         let sink = Sink {
             out,
@@ -234,7 +239,8 @@ impl<W: Write + Seek> Recorder<W> {
             chunk_seconds: opts.chunk_seconds,
             messages: 0,
             sequences: BTreeMap::new(),
-            chunk_open: None,
+            chunk_start: None,
+            last_tick: None,
             log: RunLog::default(),
         };
         Ok(Recorder {
@@ -258,16 +264,16 @@ impl<W: Write + Seek> Recorder<W> {
     /// state of a run (no controls) is always recorded.
     pub fn tick(&mut self, v: &TickView) -> Result<()> {
         self.scratch.clear();
-        self.encoder.tick(v, &mut self.scratch, &self.sink.path)?;
-        self.sink.write(&self.scratch)
+        self.encoder.tick(v, &mut self.scratch);
+        self.sink.write(&self.scratch, None)
     }
 
-    /// Records the loop figures of one tick on `/hmas/latency` (created on first use).
+    /// Records the loop figures of one tick on `/hmas/latency` (a recording made with
+    /// [`RecordOptions::latency`]).
     pub fn latency(&mut self, l: &Latency) -> Result<()> {
         self.scratch.clear();
-        self.encoder
-            .latency(l, &mut self.scratch, &self.sink.path)?;
-        self.sink.write(&self.scratch)
+        self.encoder.latency(l, &mut self.scratch);
+        self.sink.write(&self.scratch, None)
     }
 
     /// Finishes the file: closes the last chunk, writes the summary and index, flushes.
@@ -283,11 +289,12 @@ impl<W: Write + Seek> Sink<W> {
     }
 
     /// Writes the messages of `e` in order.
-    pub(crate) fn write(&mut self, e: &Encoded) -> Result<()> {
+    pub(crate) fn write(&mut self, e: &Encoded, mut scene: Option<&mut SceneStage>) -> Result<()> {
         for (m, body) in e.iter() {
+            let mut body = body;
             let channel = match m.topic {
                 Topic::State => {
-                    self.log.last_state = Some((m.tick, m.t));
+                    self.log.state(m.tick, m.t);
                     self.ch.state
                 }
                 Topic::Metrics => {
@@ -299,93 +306,60 @@ impl<W: Write + Seek> Sink<W> {
                     self.ch.events
                 }
                 Topic::Scene => self.ch.scene,
-                Topic::Latency => self.latency_channel()?,
+                Topic::SceneInput => {
+                    let stage = scene.as_deref_mut().ok_or_else(|| Error::Invalid {
+                        path: self.path.clone(),
+                        why: "scene inputs without the stage that makes their bodies".into(),
+                    })?;
+                    body = stage.body(body, m.t, m.t_ns);
+                    self.ch.scene
+                }
+                Topic::Latency => self.ch.latency.ok_or_else(|| Error::Invalid {
+                    path: self.path.clone(),
+                    why: "loop figures for a recording made without /hmas/latency".into(),
+                })?,
             };
-            self.emit(channel, m.t_ns, body)?;
+            if self.last_tick != Some(m.tick) {
+                self.last_tick = Some(m.tick);
+                self.close_if_due(m.t_ns)?;
+            }
+            self.emit(channel, m.t_ns, body);
         }
         Ok(())
     }
 
-    /// The channel `/hmas/latency`, added on first use: a recording of `hmas sim` has none.
-    fn latency_channel(&mut self) -> Result<u16> {
-        if let Some(c) = self.ch.latency {
-            return Ok(c);
-        }
-        let err = |what: &str| {
-            let (path, what) = (self.path.clone(), what.to_string());
-            move |source| Error::Mcap { path, what, source }
+    /// Closes the open chunk before a tick starting at `t_ns` if it is full or spans too much
+    /// simulated time: chunks hold whole ticks, so a file cut after any chunk ends on a tick.
+    fn close_if_due(&mut self, t_ns: u64) -> Result<()> {
+        let Some(start) = self.chunk_start else {
+            return Ok(());
         };
-        let id = self
-            .out
-            .add_schema("hmas.Latency", "jsonschema", LATENCY.as_bytes())
-            .map_err(err("adding a schema"))?;
-        let c = self
-            .out
-            .add_channel(id, TOPIC_LATENCY, "json", &BTreeMap::new())
-            .map_err(err("adding a channel"))?;
-        Ok(*self.ch.latency.insert(c))
+        if self.out.chunk_len() >= self.chunk_bytes
+            || t_ns.saturating_sub(start) >= nanos(self.chunk_seconds)
+        {
+            self.chunk_start = None;
+            self.out.close_chunk().map_err(io_error(&self.path))?;
+        }
+        Ok(())
     }
 
-    /// Writes `body` on `channel` at `t_ns`, closing the chunk when it is full or old.
-    fn emit(&mut self, channel: u16, t_ns: u64, body: &[u8]) -> Result<()> {
+    /// Writes `body` on `channel` at `t_ns` into the open chunk.
+    fn emit(&mut self, channel: u16, t_ns: u64, body: &[u8]) {
         let sequence = self.sequences.entry(channel).or_insert(0);
+        self.out.message(channel, *sequence, t_ns, t_ns, body);
         *sequence = sequence.wrapping_add(1);
-        let header = MessageHeader {
-            channel_id: channel,
-            sequence: *sequence - 1,
-            log_time: t_ns,
-            publish_time: t_ns,
-        };
-        let path = &self.path;
-        self.out
-            .write_to_known_channel(&header, body)
-            .map_err(|source| Error::Mcap {
-                path: path.clone(),
-                what: "writing a message".into(),
-                source,
-            })?;
         self.messages += 1;
-        let (start, bytes) = self.chunk_open.get_or_insert((t_ns, 0));
-        *bytes += body.len() as u64;
-        if *bytes >= self.chunk_bytes || t_ns.saturating_sub(*start) >= nanos(self.chunk_seconds) {
-            self.chunk_open = None;
-            self.out.flush().map_err(|source| Error::Mcap {
-                path: path.clone(),
-                what: "closing a chunk".into(),
-                source,
-            })?;
-        }
-        Ok(())
+        self.chunk_start.get_or_insert(t_ns);
     }
 
     /// Finishes the file: closes the last chunk, writes the run log, the summary and index,
     /// flushes.
     pub(crate) fn finish(mut self) -> Result<Written> {
-        let path = self.path.clone();
-        let run = mcap::records::Metadata {
-            name: crate::read::RUN_METADATA.into(),
-            metadata: self.log.metadata(),
-        };
+        let err = io_error(&self.path);
         self.out
-            .write_metadata(&run)
-            .map_err(|source| Error::Mcap {
-                path: path.clone(),
-                what: "writing the run summary".into(),
-                source,
-            })?;
-        self.out.finish().map_err(|source| Error::Mcap {
-            path: path.clone(),
-            what: "finishing the file".into(),
-            source,
-        })?;
-        let mut w = self.out.into_inner();
-        w.flush().map_err(|source| Error::Io {
-            path: path.clone(),
-            source,
-        })?;
-        let bytes = w
-            .stream_position()
-            .map_err(|source| Error::Io { path, source })?;
+            .metadata(RUN_METADATA, &self.log.metadata())
+            .map_err(&err)?;
+        let (_, bytes) = self.out.finish().map_err(&err)?;
         Ok(Written {
             messages: self.messages,
             bytes,
@@ -393,16 +367,36 @@ impl<W: Write + Seek> Sink<W> {
     }
 }
 
-/// The metadata record `hmas`: tool version, scenario name, its SHA-256 and its text.
-fn metadata(model: &Model, scenario: &str) -> BTreeMap<String, String> {
-    let hash: String = hmas_model::model::scenario_hash(scenario)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect();
+/// Adds `topic` with its schema to `out` (`path` names the file in errors).
+fn open_channel<W: Write + Seek>(out: &mut McapOut<W>, path: &str, topic: &str) -> Result<u16> {
+    let s = schema(topic).ok_or_else(|| Error::Invalid {
+        path: path.to_string(),
+        why: format!("no schema for {topic}"),
+    })?;
+    let id = out
+        .add_schema(s.name, ENCODING, &s.data)
+        .map_err(io_error(path))?;
+    out.add_channel(id, topic, ENCODING).map_err(io_error(path))
+}
+
+/// The metadata record `hmas`: tool version, scenario name, its SHA-256 and its text, and
+/// what a re-simulation needs to write the same messages (`replay verify`).
+fn metadata(model: &Model, scenario: &str, opts: &RecordOptions) -> BTreeMap<String, String> {
     BTreeMap::from([
         ("version".to_string(), env!("CARGO_PKG_VERSION").to_string()),
+        ("encoding".to_string(), ENCODING.to_string()),
         ("name".to_string(), model.name.clone()),
-        ("scenario_sha256".to_string(), hash),
+        ("scenario_sha256".to_string(), sha256_hex(scenario)),
         ("scenario".to_string(), scenario.to_string()),
+        ("record_every".to_string(), opts.record_every.to_string()),
+        ("scene_hz".to_string(), opts.scene_hz.to_string()),
     ])
+}
+
+/// The SHA-256 of `text`, in hex, as the metadata record `hmas` holds it.
+pub fn sha256_hex(text: &str) -> String {
+    hmas_model::model::scenario_hash(text)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
 }

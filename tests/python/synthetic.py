@@ -1,9 +1,11 @@
 """A small recording in the shape of SPEC §7, written with mcap's Python writer.
 
-It lets the checker be tested without `hmas`: the agents just sit at their initial
-positions. `write_recording()` takes hooks to damage the result in one place, so a test can
-show that check_recording notices. It also shows, message by message, what a conforming
-writer puts in each channel (every field the Foxglove schemas require is filled).
+It lets the checker be tested on recordings that `hmas` would never write: the agents just
+sit at their initial positions. The protobuf messages are built from the FileDescriptorSets
+of a real recording (`schemas_from`: the hmas.* schemas and Foxglove's foxglove.SceneUpdate,
+as the binary embeds them), so no protoc and no generated code are needed. `write_recording()`
+takes hooks to damage the result in one place, so a test can show that check_recording
+notices. It also shows, message by message, what a conforming writer puts in each channel.
 """
 
 from __future__ import annotations
@@ -12,133 +14,149 @@ import hashlib
 import json
 import tomllib
 from pathlib import Path
-from typing import Any, Callable
+from typing import Callable
 
+from google.protobuf.message import Message as ProtoMessage
+from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
-from check_recording import REPO, SCHEMA_DIR
+from check_recording import REPO, to_dict
+from recording_io import message_class
 
-Hook = Callable[[str, dict[str, Any]], dict[str, Any] | None]
+# topic -> message name, in the order hmas opens the channels.
+CHANNELS = [
+    ("/hmas/state", "hmas.State"),
+    ("/hmas/metrics", "hmas.Metrics"),
+    ("/hmas/events", "hmas.Event"),
+    ("/foxglove/scene", "foxglove.SceneUpdate"),
+]
 
-
-def schema_bytes(name: str) -> bytes:
-    if name.startswith("foxglove."):
-        return (SCHEMA_DIR / "foxglove" / f"{name.split('.', 1)[1]}.json").read_bytes()
-    return (SCHEMA_DIR / "hmas" / f"{name}.json").read_bytes()
-
-
-def stamp(ns: int) -> dict[str, int]:
-    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-
-IDENTITY = {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}
+# hook(topic, message) returns the message to write (changed in place or a new one), None to
+# drop it, or bytes to write as the message's body instead.
+Hook = Callable[[str, ProtoMessage], "ProtoMessage | bytes | None"]
 
 
-def pose(p: list[float]) -> dict[str, Any]:
-    x = list(p) + [0.0] * (3 - len(p))
-    return {"position": {"x": x[0], "y": x[1], "z": x[2]}, "orientation": dict(IDENTITY)}
+def schemas_from(path: str | Path) -> dict[str, bytes]:
+    """Message name -> serialized FileDescriptorSet, from the schema records of a recording.
+    hmas.Latency, which a `hmas sim` file has no channel for, is in the hmas.* set too."""
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    out = {s.name: s.data for s in summary.schemas.values()}
+    hmas = next(data for name, data in out.items() if name.startswith("hmas."))
+    out.setdefault("hmas.Latency", hmas)
+    return out
 
 
-def entity(ns: int, ident: str, **prims: list) -> dict[str, Any]:
-    e = {
-        "timestamp": stamp(ns),
-        "frame_id": "world",
-        "id": ident,
-        "lifetime": {"sec": 0, "nsec": 0},
-        "frame_locked": False,
-        "metadata": [],
-        "arrows": [],
-        "cubes": [],
-        "spheres": [],
-        "cylinders": [],
-        "lines": [],
-        "triangles": [],
-        "texts": [],
-        "models": [],
+def rust_float(x: float) -> str:
+    """`x` as Rust's `f64::to_string` prints it (what the `hmas.run` record holds)."""
+    text = repr(float(x))
+    return text[:-2] if text.endswith(".0") else text
+
+
+def run_metadata(last_state: ProtoMessage | None, last_metrics: ProtoMessage | None, taken: list[str]) -> dict[str, str]:
+    """The closing record `hmas.run` a writer makes from its messages."""
+    final = ""
+    if last_metrics is not None:
+        final = json.dumps(to_dict(last_metrics), separators=(",", ":"))
+    return {
+        "last_tick": str(last_state.tick if last_state is not None else 0),
+        "t_end": rust_float(last_state.t if last_state is not None else 0.0),
+        "final_metrics": final,
+        "events_taken": "; ".join(taken),
     }
-    e.update(prims)
-    return e
 
 
-def scene(ns: int, positions: list[list[float]], obstacles: list[dict]) -> dict[str, Any]:
-    color = {"r": 0.2, "g": 0.5, "b": 1.0, "a": 1.0}
-    entities = []
+class Types:
+    """The message classes of the schemas."""
+
+    def __init__(self, schemas: dict[str, bytes]):
+        self.schemas = schemas
+        self.state = message_class(("hmas.State", schemas["hmas.State"]))
+        self.metrics = message_class(("hmas.Metrics", schemas["hmas.Metrics"]))
+        self.event = message_class(("hmas.Event", schemas["hmas.Event"]))
+        self.scene = message_class(("foxglove.SceneUpdate", schemas["foxglove.SceneUpdate"]))
+
+
+def _xyz(target, p: list[float]) -> None:
+    x = list(p) + [0.0] * (3 - len(p))
+    target.x, target.y, target.z = x[0], x[1], x[2]
+
+
+def _pose(target, p: list[float]) -> None:
+    _xyz(target.position, p)
+    target.orientation.w = 1.0
+
+
+def _color(target, r: float, g: float, b: float, a: float) -> None:
+    target.r, target.g, target.b, target.a = r, g, b, a
+
+
+def scene(types: Types, ns: int, positions: list[list[float]], obstacles: list[dict]) -> ProtoMessage:
+    """A foxglove.SceneUpdate of the agents (spheres and labels), their edges and the obstacles."""
+    u = types.scene()
+
+    def entity(ident: str):
+        e = u.entities.add()
+        e.timestamp.seconds, e.timestamp.nanos = divmod(ns, 1_000_000_000)
+        e.frame_id = "world"
+        e.id = ident
+        e.lifetime.SetInParent()
+        return e
+
     for i, p in enumerate(positions, 1):
-        entities.append(
-            entity(
-                ns,
-                f"agent/{i}",
-                spheres=[{"pose": pose(p), "size": {"x": 0.2, "y": 0.2, "z": 0.2}, "color": color}],
-                texts=[
-                    {
-                        "pose": pose(p),
-                        "billboard": True,
-                        "font_size": 12.0,
-                        "scale_invariant": True,
-                        "color": color,
-                        "text": str(i),
-                    }
-                ],
-            )
-        )
-    pts = [pose(p)["position"] for p in positions]
-    entities.append(
-        entity(
-            ns,
-            "edges",
-            lines=[
-                {
-                    "type": 2,
-                    "pose": pose([0.0, 0.0, 0.0]),
-                    "thickness": 0.02,
-                    "scale_invariant": False,
-                    "points": pts,
-                    "color": color,
-                    "colors": [],
-                    "indices": [],
-                }
-            ],
-        )
-    )
+        e = entity(f"agent/{i}")
+        s = e.spheres.add()
+        _pose(s.pose, p)
+        _xyz(s.size, [0.2, 0.2, 0.2])
+        _color(s.color, 0.2, 0.5, 1.0, 1.0)
+        t = e.texts.add()
+        _pose(t.pose, p)
+        t.billboard, t.font_size, t.scale_invariant, t.text = True, 12.0, True, str(i)
+        _color(t.color, 1.0, 1.0, 1.0, 1.0)
+    e = entity("edges")
+    line = e.lines.add()
+    line.type = 2  # LINE_LIST
+    _pose(line.pose, [0.0, 0.0, 0.0])
+    line.thickness = 0.02
+    for p in positions:
+        _xyz(line.points.add(), p)
+    _color(line.color, 0.6, 0.6, 0.6, 0.8)
     for k, ob in enumerate(obstacles, 1):
-        where = ob.get("position") or ob.get("min") or [0.0, 0.0]
-        entities.append(
-            entity(
-                ns,
-                f"obstacle/{k}",
-                triangles=[
-                    {
-                        "pose": pose(where),
-                        "points": [{"x": 0.0, "y": 0.0, "z": 0.0}, {"x": 0.1, "y": 0.0, "z": 0.0}, {"x": 0.0, "y": 0.1, "z": 0.0}],
-                        "color": {"r": 1.0, "g": 0.0, "b": 0.0, "a": 0.5},
-                        "colors": [],
-                        "indices": [],
-                    }
-                ],
-            )
-        )
-    return {"deletions": [], "entities": entities}
+        e = entity(f"obstacle/{k}")
+        tri = e.triangles.add()
+        _pose(tri.pose, ob.get("position") or ob.get("min") or [0.0, 0.0])
+        for p in ([0.0, 0.0], [0.1, 0.0], [0.0, 0.1]):
+            _xyz(tri.points.add(), p)
+        _color(tri.color, 1.0, 0.0, 0.0, 0.5)
+    return u
 
 
 def write_recording(
     out: Path,
     scenario: Path,
+    schemas: dict[str, bytes],
     ticks: int = 50,
     *,
     hook: Hook | None = None,
     attachment: bytes | None = None,
     metadata: dict[str, str] | None = None,
+    closing: dict[str, str] | None | bool = True,
     schema_override: dict[str, bytes] | None = None,
+    channel_override: dict[str, dict[str, str]] | None = None,
     log_time_offset: int = 0,
     finish: bool = True,
     chunk_size: int = 4096,
 ) -> Path:
     """Write a conforming recording of `ticks` ticks; the keyword arguments damage it.
 
-    hook(topic, message) may return a changed message (or None to drop it); attachment and
-    metadata replace the stored scenario and `hmas` record; schema_override replaces embedded
-    schema bytes by name; log_time_offset shifts /hmas/state log times; finish=False leaves the
-    file as a killed writer would (no summary, no footer).
+    schemas: message name -> FileDescriptorSet (`schemas_from` a real recording).
+    hook(topic, message) may change a message, replace it by raw bytes, or drop it (None);
+    attachment and metadata replace the stored scenario and the `hmas` record; closing: True
+    writes the `hmas.run` record the messages call for, a dict writes that instead, False none;
+    schema_override replaces the schema data of a message name; channel_override[topic] may
+    set `message_encoding`, `schema_name` and `schema_encoding`; log_time_offset shifts
+    /hmas/state log times; finish=False leaves the file as a killed writer would (no
+    closing record, no summary, no footer).
     """
     raw = scenario.read_bytes()
     doc = tomllib.loads(raw.decode())
@@ -148,78 +166,83 @@ def write_recording(
     obstacles = doc.get("obstacles", [])
     formation = doc.get("automaton", {}).get("initial") or next(iter(doc.get("formations", {"square": 0})))
     coupling = doc["coupling"].get("switching", {}).get("initial") or doc["coupling"]["switching"]["sequence"][0]
+    types = Types(schemas)
 
     f = open(out, "wb")
     w = Writer(f, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-    w.start(profile="", library="hmas synthetic test recording")
+    w.start(profile="hmas", library="hmas synthetic test recording")
     w.add_attachment(0, 0, "scenario.toml", "application/toml", raw if attachment is None else attachment)
-    w.add_metadata(
-        "hmas",
-        metadata if metadata is not None else {"version": "0.0.0-test", "scenario_sha256": hashlib.sha256(raw).hexdigest()},
-    )
+    if metadata is None:
+        metadata = {
+            "version": "0.0.0-test",
+            "encoding": "protobuf",
+            "name": doc["name"],
+            "scenario_sha256": hashlib.sha256(raw).hexdigest(),
+            "scenario": raw.decode(),
+            "record_every": "1",
+            "scene_hz": "50",
+        }
+    w.add_metadata("hmas", metadata)
     override = schema_override or {}
+    channels = channel_override or {}
     ids = {}
-    for topic, name in [
-        ("/hmas/state", "hmas.State"),
-        ("/hmas/metrics", "hmas.Metrics"),
-        ("/hmas/events", "hmas.Event"),
-        ("/foxglove/scene", "foxglove.SceneUpdate"),
-    ]:
-        sid = w.register_schema(name, "jsonschema", override.get(name, schema_bytes(name)))
-        ids[topic] = w.register_channel(topic, "json", sid)
+    for topic, name in CHANNELS:
+        ch = channels.get(topic, {})
+        sid = w.register_schema(
+            ch.get("schema_name", name), ch.get("schema_encoding", "protobuf"), override.get(name, schemas[name])
+        )
+        ids[topic] = w.register_channel(topic, ch.get("message_encoding", "protobuf"), sid)
+    sequences = {topic: 0 for topic in ids}
+    last: dict[str, ProtoMessage] = {}
+    taken: list[str] = []
 
-    def put(topic: str, msg: dict[str, Any], ns: int) -> None:
+    def put(topic: str, msg: ProtoMessage, ns: int) -> None:
         if hook is not None:
             msg = hook(topic, msg)
             if msg is None:
                 return
-        data = json.dumps(msg, separators=(",", ":")).encode()
-        w.add_message(ids[topic], ns, data, ns)
+        if isinstance(msg, bytes):
+            data = msg
+        else:
+            data = msg.SerializeToString()
+            last[topic] = msg
+            if topic == "/hmas/events" and msg.outcome == "taken":
+                taken.append(f"{msg.event} at tick {msg.tick} ({getattr(msg, 'from')} -> {msg.to})")
+        w.add_message(ids[topic], ns, data, ns, sequences[topic])
+        sequences[topic] += 1
 
-    zero = [0.0] * dim
     for tick in range(ticks + 1):
         t = tick * dt
         ns = round(t * 1e9)
-        state = {
-            "tick": tick,
-            "t": t,
-            "formation": formation,
-            "coupling": coupling,
-            "agents": [{"id": i, "x": p, "u": zero, "w": zero} for i, p in enumerate(positions, 1)],
-        }
+        state = types.state(tick=tick, t=t, formation=formation, coupling=coupling)
+        for i, p in enumerate(positions, 1):
+            state.agents.add(id=i, x=p, u=[0.0] * dim, w=[0.0] * dim)
         put("/hmas/state", state, ns + log_time_offset)
-        put(
-            "/hmas/metrics",
-            {
-                "tick": tick,
-                "t": t,
-                "phi": 0.5,
-                "e": -0.01,
-                "e_abs": 0.01,
-                "min_clearance": 1.0 if obstacles else None,
-                "min_separation": 0.5 if len(positions) > 1 else None,
-                "penetrations": 0,
-            },
-            ns,
-        )
+        metrics = types.metrics(tick=tick, t=t, phi=0.5, e=-0.01, e_abs=0.01, penetrations=0)
+        if obstacles:
+            metrics.min_clearance = 1.0
+        if len(positions) > 1:
+            metrics.min_separation = 0.5
+        put("/hmas/metrics", metrics, ns)
         if tick == ticks // 2:
-            put(
-                "/hmas/events",
-                {
-                    "tick": tick,
-                    "t": t,
-                    "event": "transform1",
-                    "from": formation,
-                    "to": "",
-                    "cause": "time",
-                    "outcome": "refused",
-                    "reason": f"no edge from `{formation}` on `transform1`",
-                },
-                ns,
+            event = types.event(
+                tick=tick,
+                t=t,
+                event="transform1",
+                to="",
+                cause="time",
+                outcome="refused",
+                reason=f"no edge from `{formation}` on `transform1`",
             )
+            setattr(event, "from", formation)
+            put("/hmas/events", event, ns)
         if tick % 10 == 0:
-            put("/foxglove/scene", scene(ns, positions, obstacles), ns)
+            put("/foxglove/scene", scene(types, ns, positions, obstacles), ns)
     if finish:
+        if closing is True:
+            closing = run_metadata(last.get("/hmas/state"), last.get("/hmas/metrics"), taken)
+        if closing:
+            w.add_metadata("hmas.run", closing)
         w.finish()
     else:
         # What SIGKILL leaves: the chunks written so far, no summary, no footer; the last one

@@ -14,7 +14,6 @@ at `--speed 1` it lives 8 s of wall-clock time after its start barrier, ample fo
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import signal
@@ -26,10 +25,11 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from check_recording import REPO  # noqa: E402
+from check_recording import REPO, check_recording, to_dict  # noqa: E402
 from hmas_client import DEFAULT_BASE, RunClient, shm_leftovers  # noqa: E402
 
 # The binary scripts/test builds (cargo build --workspace --bins), or $HMAS_BIN, as in
@@ -123,8 +123,10 @@ class Launched:
 
 
 def topic(path: Path, name: str) -> list[dict]:
+    """The messages on `name`, decoded from the file's own schema (check_recording.to_dict)."""
     with open(path, "rb") as f:
-        return [json.loads(m.data) for _s, _c, m in make_reader(f).iter_messages(topics=[name])]
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        return [to_dict(v) for _s, _c, _m, v in reader.iter_decoded_messages(topics=[name])]
 
 
 def test_python_client_reads_state_and_triggers_an_event(tmp_path: Path) -> None:
@@ -151,7 +153,11 @@ def test_python_client_reads_state_and_triggers_an_event(tmp_path: Path) -> None
     finally:
         run.stop()
 
-    # The states the client saw are the recorded ones, bit for bit (JSON floats round-trip;
+    # The recording of `hmas run` (with its /hmas/latency channel) passes the checks too.
+    report = check_recording(out, SCENARIO, expect_complete=True)
+    assert report.schemas.get("/hmas/latency") == "hmas.Latency", report.schemas
+
+    # The states the client saw are the recorded ones, bit for bit (protobuf doubles;
     # a real-time recorder may drop a tick, so compare the sampled ticks it has, at least
     # one). The scenario is 2D: the wire's z is 0.
     recorded = {s["tick"]: s for s in topic(out, "/hmas/state")}

@@ -1,18 +1,24 @@
 """Recordings made by the real `hmas`, read with the official Python MCAP reader.
 
 Each test runs the binary (target/debug/hmas under the repository root, or $HMAS_BIN) and
-checks its output with check_recording.py: every channel read, every message validated
-against the vendored Foxglove schemas and our hmas.* schemas, the scenario attached byte for
-byte. The CLI these tests drive:
+checks its output with check_recording.py: every channel read, every protobuf message decoded
+from the FileDescriptorSet the file carries (mcap_protobuf's DecoderFactory), the schemas held
+to recorder/proto/hmas.proto and Foxglove's SceneUpdate, the scenario attached byte for byte.
+The CLI these tests drive:
 
-    hmas sim SCENARIO --out FILE [--record-every K]
+    hmas sim SCENARIO --out FILE [--record-every K] [--json]
     hmas recover BROKEN -o FIXED
     hmas replay verify FILE
+    hmas replay cat FILE [--topics T,...] [--from S] [--to S]
+    hmas replay info FILE --json
     hmas replay export FILE --csv -o DIR
+
+The tampering tests of `replay verify` are in test_tampering.py.
 """
 
 from __future__ import annotations
 
+import csv
 import json
 import os
 import re
@@ -24,10 +30,10 @@ from pathlib import Path
 
 import pytest
 from mcap.reader import make_reader
-from mcap.writer import CompressionType, Writer
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from check_recording import REPO, CheckError, Report, check_recording, load_schema  # noqa: E402
+import recording_io  # noqa: E402
+from check_recording import REPO, CheckError, Report, check_recording  # noqa: E402
 
 # The binary scripts/test builds (cargo build --workspace --bins), or $HMAS_BIN.
 _TARGET = Path(os.environ.get("CARGO_TARGET_DIR", "target"))
@@ -75,8 +81,10 @@ def messages(path: Path, topics=None) -> list[tuple[str, int, int, bytes]]:
         ]
 
 
-def long_scenario(tmp: Path, duration: float = 3000.0) -> Path:
-    """paper-fig3 with a duration long enough to be still running when the signal comes."""
+def long_scenario(tmp: Path, duration: float = 600.0) -> Path:
+    """paper-fig3 with a duration long enough to be still running when the signal comes (600 s
+    of simulated time, some seconds of wall-clock time), and short enough for `replay verify`
+    of the stopped run, which re-simulates the rest of the horizon, to take seconds."""
     text = FIG3.read_text(encoding="utf-8")
     text, n = re.subn(r"(?m)^duration\s*=.*$", f"duration = {duration}", text, count=1)
     assert n == 1, "paper-fig3.toml has no top-level `duration = …` line"
@@ -202,11 +210,22 @@ def test_record_every_thins_state_only(tmp_path):
 # --- (ii) SIGKILL, then `hmas recover` -----------------------------------------------------
 
 
-def test_sigkill_then_recover(tmp_path):
-    proc, broken, scenario, log = start_long_run(tmp_path, "k")
+@pytest.fixture(scope="module")
+def killed(tmp_path_factory):
+    """A long run killed (SIGKILL) while writing, and `hmas recover`'s output for it:
+    (broken file, recovered file, scenario, what recover said)."""
+    tmp = tmp_path_factory.mktemp("killed")
+    proc, broken, scenario, log = start_long_run(tmp, "k")
     proc.send_signal(signal.SIGKILL)
     proc.wait(timeout=30)
     assert proc.returncode == -signal.SIGKILL
+    fixed = tmp / "fixed.mcap"
+    said = ok(hmas("recover", broken, "-o", fixed))
+    return broken, fixed, scenario, said.stdout + said.stderr
+
+
+def test_sigkill_then_recover(killed):
+    broken, fixed, scenario, said = killed
 
     # As the writer left it, the file does not read completely.
     with pytest.raises(CheckError) as cut:
@@ -219,9 +238,6 @@ def test_sigkill_then_recover(tmp_path):
             summary = None
     assert summary is None, "a writer killed mid-run cannot have written the summary section"
 
-    fixed = tmp_path / "fixed.mcap"
-    proc = ok(hmas("recover", broken, "-o", fixed))
-    said = proc.stdout + proc.stderr
     kept = [int(n) for n in re.findall(r"(\d+)\s+messages?\b", said)]
     assert kept, f"`hmas recover` should say how many messages it kept; it said:\n{said}"
 
@@ -232,6 +248,30 @@ def test_sigkill_then_recover(tmp_path):
     assert report.attachment == scenario.read_bytes()
     assert_consecutive(report.state_ticks)
     assert report.state_ticks[0] == 0
+    # The closing record is rebuilt from the messages (check_recording holds it to them).
+    assert report.run_metadata is not None and report.run_metadata.get("recovered") == "true"
+    assert report.run_metadata["last_tick"] == str(report.state_ticks[-1])
+
+
+def test_recovered_file_verifies(killed):
+    """Chunks hold whole ticks, so a file cut after any chunk ends on a tick: what a killed
+    run left verifies as the first part of the run."""
+    _broken, fixed, _scenario, _said = killed
+    proc = hmas("replay", "verify", fixed)
+    assert proc.returncode == 0, proc.stderr
+    assert "the recording stops at tick" in proc.stdout, proc.stdout
+
+
+def test_recovered_chunks_stay_bounded(killed):
+    """The writer closes chunks at 1 MiB of messages; a recovered file keeps that bound (one
+    chunk of every message would pass `replay verify`'s 64 MiB limit on a long run)."""
+    broken, fixed, _scenario, _said = killed
+    with open(fixed, "rb") as f:
+        summary = make_reader(f).get_summary()
+    largest = max(c.uncompressed_size for c in summary.chunk_indexes)
+    assert len(summary.chunk_indexes) > 1 and largest <= 4 << 20, (
+        f"{len(summary.chunk_indexes)} chunk(s), the largest {largest} bytes uncompressed"
+    )
 
 
 # --- (iii) SIGINT and SIGTERM finish the file ----------------------------------------------
@@ -243,7 +283,7 @@ def test_signal_finishes_the_file(tmp_path, sig):
 
     The process must exit by itself (exit code >= 0: it caught the signal), not die of it
     (a negative return code here); the code it chooses is not checked (0, or 128 + signal
-    number by convention, are both fine).
+    number by convention, are both fine). What it holds verifies against a re-simulation.
     """
     proc, out, scenario, log = start_long_run(tmp_path, sig.name.lower())
     proc.send_signal(sig)
@@ -260,43 +300,12 @@ def test_signal_finishes_the_file(tmp_path, sig):
     print(f"{sig.name}: exit {proc.returncode}; {report.summary_line()}")
     assert_consecutive(report.state_ticks)
     assert report.state_ticks[0] == 0
+    assert report.run_metadata["last_tick"] == str(report.state_ticks[-1])
+    said = ok(hmas("replay", "verify", out)).stdout
+    assert f"ticks 0 to {report.state_ticks[-1]}" in said, said
 
 
 # --- (iv) replay verify --------------------------------------------------------------------
-
-
-def rewrite(src: Path, dst: Path, alter=None) -> None:
-    """Copy a recording with mcap's Python writer, message for message.
-
-    alter(topic, message bytes) returns the bytes to write instead, or None to keep them.
-    Header, schemas, channels, attachments, metadata, times and sequences are copied as read.
-    """
-    with open(src, "rb") as f, open(dst, "wb") as g:
-        reader = make_reader(f)
-        header = reader.get_header()
-        summary = reader.get_summary()
-        assert summary is not None
-        w = Writer(g, compression=CompressionType.ZSTD)
-        w.start(profile=header.profile, library=header.library)
-        schema_ids = {
-            sid: w.register_schema(s.name, s.encoding, s.data) for sid, s in sorted(summary.schemas.items())
-        }
-        channel_ids = {
-            cid: w.register_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0), c.metadata)
-            for cid, c in sorted(summary.channels.items())
-        }
-        for a in reader.iter_attachments():
-            w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, a.data)
-        for m in reader.iter_metadata():
-            w.add_metadata(m.name, m.metadata)
-        for _s, ch, m in reader.iter_messages(log_time_order=False):
-            data = m.data
-            if alter is not None:
-                changed = alter(ch.topic, data)
-                if changed is not None:
-                    data = changed
-            w.add_message(channel_ids[ch.id], m.log_time, data, m.publish_time, m.sequence)
-        w.finish()
 
 
 def same_records(a: Path, b: Path) -> bool:
@@ -311,7 +320,7 @@ def same_records(a: Path, b: Path) -> bool:
                 sorted((x.name, x.encoding, x.data) for x in s.schemas.values()),
                 sorted((c.topic, c.message_encoding, tuple(sorted(c.metadata.items()))) for c in s.channels.values()),
                 [(x.name, x.media_type, x.create_time, x.log_time, x.data) for x in r.iter_attachments()],
-                [(m.name, m.metadata) for m in r.iter_metadata()],
+                sorted((m.name, tuple(sorted(m.metadata.items()))) for m in r.iter_metadata()),
             )
 
     return records(a) == records(b)
@@ -322,75 +331,115 @@ def test_replay_verify(runs, tmp_path):
     ok(hmas("replay", "verify", run))
 
     # Control: the Python rewrite alone does not upset verify.
-    same = tmp_path / "same.mcap"
-    rewrite(run, same)
-    assert messages(same) == messages(run)
+    contents = recording_io.read(run)
+    original = recording_io.messages_of(run)
+    same = recording_io.write(contents, tmp_path / "same.mcap")
+    assert recording_io.messages_of(same) == original
     assert same_records(same, run)
     ok(hmas("replay", "verify", same))
 
     # One value altered: agent 2's x[0] at tick 1234 (or the first recorded tick after it).
-    ticks = [json.loads(d)["tick"] for _t, _l, _p, d in messages(run, ["/hmas/state"])]
-    target = next(t for t in ticks if t >= 1234)
-    changed = []
-
-    def alter(topic: str, data: bytes) -> bytes | None:
-        if topic != "/hmas/state":
-            return None
-        msg = json.loads(data)
-        if msg["tick"] != target:
-            return None
-        agent = next(a for a in msg["agents"] if a["id"] == 2)
-        before = agent["x"][0]
-        agent["x"][0] = before + 1e-9
-        assert agent["x"][0] != before
-        changed.append((before, agent["x"][0]))
-        return json.dumps(msg, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
-
-    altered = tmp_path / "altered.mcap"
-    rewrite(run, altered, alter)
-    assert len(changed) == 1, f"expected exactly one state message at tick {target}"
-    diff = [(a, b) for a, b in zip(messages(run), messages(altered)) if a != b]
+    states = [m for m in contents.messages if m.topic == "/hmas/state"]
+    target = next(i for i, m in enumerate(states) if contents.decode(m).tick >= 1234)
+    msg = contents.decode(states[target])
+    tick = msg.tick
+    agent = next(a for a in msg.agents if a.id == 2)
+    before = agent.x[0]
+    agent.x[0] = before + 1e-9
+    assert agent.x[0] != before
+    altered_msg = states[target]
+    messages = [
+        recording_io.Stored(m.topic, m.sequence, m.log_time, m.publish_time, msg.SerializeToString())
+        if m is altered_msg
+        else m
+        for m in contents.messages
+    ]
+    altered = recording_io.write(contents.replace(messages=messages), tmp_path / "altered.mcap")
+    diff = [(a, b) for a, b in zip(original, recording_io.messages_of(altered)) if a != b]
     assert len(diff) == 1 and diff[0][0][0] == "/hmas/state", "exactly one state message must differ"
     # Still a valid recording: only the value is wrong (the rest is copied as read).
-    _schema, validator = load_schema("hmas.State")
-    validator.validate(json.loads(diff[0][1][3]))
     assert same_records(run, altered)
+    check_recording(altered, FIG3, expect_complete=True)
 
     proc = hmas("replay", "verify", altered)
     said = proc.stdout + proc.stderr
-    assert proc.returncode != 0, f"replay verify passed a recording with tick {target} altered:\n{said}"
-    assert re.search(rf"\btick\D{{0,3}}{target}\b", said, re.I), f"verify should name tick {target}:\n{said}"
+    assert proc.returncode != 0, f"replay verify passed a recording with tick {tick} altered:\n{said}"
+    assert re.search(rf"\btick\D{{0,3}}{tick}\b", said, re.I), f"verify should name tick {tick}:\n{said}"
     assert re.search(r"\bagent\D{0,3}2\b", said, re.I), f"verify should name agent 2:\n{said}"
 
 
-# --- (v) replay export --csv (provisional) -------------------------------------------------
-# PROVISIONAL: written before `hmas replay export` existed. It assumes the files
-# states.csv and metrics.csv in the -o directory, a header row whose first columns are
-# `tick,t`, metrics.csv with a column per hmas.Metrics field and a row per metrics message,
-# and states.csv with a row per state message or per (state message, agent). Adjust it to the
-# CLI as shipped if that differs in a reasonable way.
+# --- (v) replay cat, info and export -------------------------------------------------------
 
 
-@pytest.mark.provisional
+def test_replay_cat_and_info(runs, reports):
+    """`replay cat` decodes with the file's schemas as the Python reader does; `replay info`
+    reads the same counts and closing record from the summary."""
+    run = runs("paper-fig1")
+    report = reports("paper-fig1")
+    lines = ok(hmas("replay", "cat", run, "--topics", "/hmas/events,/hmas/metrics", "--from", "5", "--to", "5.002"))
+    rows = [json.loads(line) for line in lines.stdout.splitlines()]
+    assert {r["topic"] for r in rows} == {"/hmas/events", "/hmas/metrics"}
+    assert all(r["log_time"] == r["publish_time"] and 5_000_000_000 <= r["log_time"] <= 5_002_000_000 for r in rows)
+    assert [r["data"]["tick"] for r in rows if r["topic"] == "/hmas/metrics"] == [5000, 5001, 5002]
+    assert [r["data"]["tick"] for r in rows if r["topic"] == "/hmas/events"] == [
+        e["tick"] for e in report.events if 5000 <= e["tick"] <= 5002
+    ]
+    # The events, all of them: the same values as the Python decoder's.
+    events = [json.loads(line) for line in ok(hmas("replay", "cat", run, "--topics", "/hmas/events")).stdout.splitlines()]
+    assert [e["data"] for e in events] == report.events
+    assert [e["sequence"] for e in events] == list(range(len(report.events)))
+    # The last state, absent optional fields left out of the metrics (fig1 has no obstacle).
+    last = report.last_state["t"]
+    tail = [json.loads(line) for line in ok(hmas("replay", "cat", run, "--from", str(last))).stdout.splitlines()]
+    state = next(r for r in tail if r["topic"] == "/hmas/state")
+    assert state["data"] == report.last_state
+    metrics = next(r for r in tail if r["topic"] == "/hmas/metrics")["data"]
+    assert "min_clearance" not in metrics and report.last_metrics["min_clearance"] is None
+    assert metrics == {k: v for k, v in report.last_metrics.items() if v is not None}
+
+    info = json.loads(ok(hmas("replay", "info", run, "--json")).stdout)
+    assert {t: c["messages"] for t, c in info["channels"].items()} == report.counts
+    assert {t: c["schema"] for t, c in info["channels"].items()} == report.schemas
+    assert info["hmas"] == {k: v for k, v in report.metadata.items() if k != "scenario"}
+    assert info["run"]["last_tick"] == report.run_metadata["last_tick"]
+    assert info["run"]["final_metrics"] == report.last_metrics
+    assert info["time_range_ns"] == list(report.log_range)
+
+
 def test_replay_export_csv(runs, reports, tmp_path):
-    run = runs("paper-fig3")
-    report = reports("paper-fig3")
+    run = runs("paper-fig1")
+    report = reports("paper-fig1")
     out = tmp_path / "csv"
     out.mkdir()
     ok(hmas("replay", "export", run, "--csv", "-o", out))
-    states = (out / "states.csv").read_text(encoding="utf-8").splitlines()
-    metrics = (out / "metrics.csv").read_text(encoding="utf-8").splitlines()
 
-    m_head = metrics[0].split(",")
-    assert m_head[:2] == ["tick", "t"], m_head
-    for col in ("phi", "e", "e_abs", "min_clearance", "min_separation", "penetrations"):
-        assert col in m_head, f"metrics.csv has no column {col}: {m_head}"
-    assert len(metrics) - 1 == report.counts["/hmas/metrics"]
+    def table(name: str) -> tuple[list[str], list[dict[str, str]]]:
+        with open(out / name, newline="", encoding="utf-8") as f:
+            rows = list(csv.reader(f))
+        return rows[0], [dict(zip(rows[0], r)) for r in rows[1:]]
 
-    s_head = states[0].split(",")
-    assert s_head[:2] == ["tick", "t"], s_head
-    n_states = report.counts["/hmas/state"]
+    # One row per metrics message, a column per hmas.Metrics field; absent is empty.
+    head, metrics = table("metrics.csv")
+    assert head == ["tick", "t", "phi", "e", "e_abs", "min_clearance", "min_separation", "penetrations"]
+    assert len(metrics) == report.counts["/hmas/metrics"]
+    last = metrics[-1]
+    assert last["min_clearance"] == "" and report.last_metrics["min_clearance"] is None
+    for key in ("tick", "penetrations"):
+        assert int(last[key]) == report.last_metrics[key]
+    for key in ("t", "phi", "e", "e_abs", "min_separation"):
+        assert float(last[key]) == report.last_metrics[key], key
+
+    # One row per (state message, agent), the agent's vectors one column per component.
+    head, states = table("states.csv")
+    assert head == ["tick", "t", "formation", "coupling", "agent", "x_x", "x_y", "u_x", "u_y", "w_x", "w_y"], head
     n_agents = len(report.last_state["agents"])
-    assert len(states) - 1 in (n_states, n_states * n_agents), (len(states) - 1, n_states, n_agents)
-    # The last row holds the final state's tick.
-    assert states[-1].split(",")[0] == str(report.last_state["tick"])
+    assert len(states) == report.counts["/hmas/state"] * n_agents
+    for row, agent in zip(states[-n_agents:], report.last_state["agents"]):
+        assert int(row["tick"]) == report.last_state["tick"] and int(row["agent"]) == agent["id"]
+        assert row["formation"] == report.last_state["formation"]
+        assert [float(row["x_x"]), float(row["x_y"])] == agent["x"]
+
+    # One row per event, every field as decoded.
+    head, events = table("events.csv")
+    assert head == ["tick", "t", "event", "from", "to", "cause", "outcome", "reason"]
+    assert [{**r, "tick": int(r["tick"]), "t": float(r["t"])} for r in events] == report.events

@@ -41,3 +41,21 @@ pub fn hmas(args: &[&str]) -> Output {
         .output()
         .expect("hmas starts")
 }
+
+/// One recorded message: sequence, log time, publish time and body.
+pub type Recorded = (u32, u64, u64, Vec<u8>);
+
+/// Every message on `topic` of the recording `path`, in file order (every CRC checked).
+pub fn recorded(path: &std::path::Path, topic: &str) -> Vec<Recorded> {
+    let rec = hmas_recorder::Recording::open(path).expect("the recording opens");
+    let mut out = Vec::new();
+    rec.scan(|m| {
+        if m.channel.topic == topic {
+            let h = m.header;
+            out.push((h.sequence, h.log_time, h.publish_time, m.data.to_vec()));
+        }
+        Ok(())
+    })
+    .expect("the recording reads");
+    out
+}

@@ -62,7 +62,9 @@ fn record_every_decimates_state_but_never_metrics_or_events() {
     );
     let v = hmas(&["replay", "verify", tenth.to_str().unwrap()]);
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
-    assert!(String::from_utf8_lossy(&v.stdout).contains("verified 2401 recorded states"));
+    let said = String::from_utf8_lossy(&v.stdout);
+    assert!(said.contains("/hmas/state 2401"), "{said}");
+    assert!(said.contains("/hmas/metrics 24001"), "{said}");
 }
 
 #[test]
@@ -158,11 +160,16 @@ fn broken_inputs_give_clear_errors_in_every_reader() {
             }
         }
     }
-    let o = hmas(&[
-        "recover",
-        empty.to_str().unwrap(),
-        "-o",
-        dir.join("x.mcap").to_str().unwrap(),
-    ]);
-    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("not an MCAP file"));
+    for (file, why) in [(&empty, "the file is empty"), (&text, "not an MCAP file")] {
+        let fixed = dir.join("x.mcap");
+        let o = hmas(&[
+            "recover",
+            file.to_str().unwrap(),
+            "-o",
+            fixed.to_str().unwrap(),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(why), "{err}");
+        assert!(err.contains("nothing to recover"), "{err}");
+    }
 }

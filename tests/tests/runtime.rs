@@ -3,8 +3,7 @@
 //! killed agent or a Ctrl-C stops the run cleanly, and nothing of a run is left behind — no
 //! shared memory, no run directory, no process.
 
-use hmas_recorder::Recording;
-use hmas_tests::{hmas, hmas_bin, scenario};
+use hmas_tests::{hmas, hmas_bin, recorded, scenario};
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -124,21 +123,21 @@ fn sim_recording(name: &str, dir: &Path) -> PathBuf {
 /// Every deterministic channel of `run` equals that of `sim`, record for record; the run
 /// also has one latency figure per tick.
 fn assert_same_recording(sim: &Path, run: &Path) {
-    let (a, b) = (Recording::open(sim).unwrap(), Recording::open(run).unwrap());
     for topic in DETERMINISTIC {
-        let (x, y) = (a.raw(topic).unwrap(), b.raw(topic).unwrap());
+        let (x, y) = (recorded(sim, topic), recorded(run, topic));
         assert_eq!(x.len(), y.len(), "{topic}: message counts differ");
         if let Some(i) = (0..x.len()).find(|&i| x[i] != y[i]) {
             panic!(
-                "{topic}: message {i} differs:\nsim {}\nrun {}",
-                String::from_utf8_lossy(&x[i].data),
-                String::from_utf8_lossy(&y[i].data)
+                "{topic}: message {i} differs:\nsim {:?}\nrun {:?}",
+                x[i], y[i]
             );
         }
     }
-    let states = a.raw("/hmas/state").unwrap().len();
-    assert_eq!(b.raw("/hmas/latency").unwrap().len(), states);
-    assert!(a.raw("/hmas/latency").unwrap().is_empty());
+    let states = recorded(sim, "/hmas/state").len();
+    assert_eq!(recorded(run, "/hmas/latency").len(), states);
+    assert!(recorded(sim, "/hmas/latency").is_empty());
+    let v = hmas(&["replay", "verify", run.to_str().unwrap()]);
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
 }
 
 fn run_and_compare(name: &str, wait: &str) {
@@ -249,13 +248,17 @@ fn ctrl_c_finishes_the_recording_and_leaves_nothing() {
     let (status, text) = run.finish();
     assert_eq!(status.code(), Some(130), "{text}");
     assert!(text.contains("SIGINT"), "{text}");
-    let rec = Recording::open(&out).unwrap();
-    let states = rec.raw("/hmas/state").unwrap();
+    let states = recorded(&out, "/hmas/state");
     assert!(
         !states.is_empty() && states.len() < 30_001,
         "{}",
         states.len()
     );
+    // What the interrupted run recorded is a verified first part of the run.
+    let v = hmas(&["replay", "verify", out.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&v.stdout);
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    assert!(said.contains("the recording stops at tick"), "{said}");
     assert_finished_and_nothing_left(&out, &id);
 }
 

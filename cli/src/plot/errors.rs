@@ -5,7 +5,7 @@
 use super::style::{self, DARK, EVENT, GRID_BOLD, GRID_LIGHT};
 use super::{DrawResult, Figure};
 use hmas_model::Model;
-use hmas_recorder::read::{EventMsg, MetricsMsg};
+use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg};
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;

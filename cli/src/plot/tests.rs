@@ -2,7 +2,7 @@
 //! descriptions and legends, the PNGs are PNGs of the figure's size.
 
 use super::*;
-use hmas_recorder::read::AgentMsg;
+use hmas_recorder::proto::Agent as AgentMsg;
 
 const SCENARIO: &str = r#"
 name = "tiny"

@@ -10,7 +10,7 @@ use super::style::{self, DARK, EVENT, GRID_BOLD, GRID_LIGHT};
 use super::{DrawResult, Figure};
 use hmas_model::obstacle::{Motion, Shape};
 use hmas_model::Model;
-use hmas_recorder::read::{EventMsg, StateMsg};
+use hmas_recorder::proto::{Event as EventMsg, State as StateMsg};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
@@ -152,7 +152,10 @@ impl Trajectories {
                 if !x.iter().all(|c| c.is_finite()) {
                     continue;
                 }
-                if let Some(track) = a.id.checked_sub(1).and_then(|i| tracks.get_mut(i)) {
+                if let Some(track) = (a.id as usize)
+                    .checked_sub(1)
+                    .and_then(|i| tracks.get_mut(i))
+                {
                     track.push((s.t, x));
                 }
             }
@@ -993,7 +996,7 @@ fn snapshots(model: &Model, states: &[StateMsg], events: &[EventMsg]) -> Vec<Sna
             let mut x = vec![None; n];
             for a in &s.agents {
                 let p = p3(&a.x);
-                if let Some(slot) = a.id.checked_sub(1).and_then(|i| x.get_mut(i)) {
+                if let Some(slot) = (a.id as usize).checked_sub(1).and_then(|i| x.get_mut(i)) {
                     *slot = p.iter().all(|c| c.is_finite()).then_some(p);
                 }
             }
