@@ -132,6 +132,7 @@ pub fn run(
                 .map_err(|e| BusError::ice("notify control.ready", e))?;
         }
         on_tick(c.tick);
+        hmas_bus::liveness::progress(c.tick);
         if task.is_last(c.tick) {
             return Ok(());
         }

@@ -6,6 +6,7 @@
 //! * [`run`] — a run id, the run's own iceoryx2 prefix and root path, cleanup of dead runs;
 //! * [`services`] — the services of ARCHITECTURE.md, with limits sized from N;
 //! * [`wait`] — the `--wait block|spin-then-block|yield|spin` strategies;
+//! * [`liveness`] — the beats by which the supervisor knows which process stopped;
 //! * [`pingpong`] — a two-process round trip, the floor of the loop latency;
 //! * [`process`] — what every run process shares: arguments, scenario, exit codes.
 //!
@@ -20,6 +21,7 @@
 //! ```
 
 pub mod frames;
+pub mod liveness;
 pub mod pingpong;
 pub mod process;
 pub mod run;

@@ -119,8 +119,9 @@ impl Common {
         Duration::from_millis(self.timeout_ms)
     }
 
-    /// Installs the termination flag, joins the run and opens its bus as node `name`, with the
-    /// limits of `agents` agents in this mode.
+    /// Installs the termination flag, joins the run, starts beating to its supervisor
+    /// ([`crate::liveness`]) and opens its bus as node `name`, with the limits of `agents`
+    /// agents in this mode.
     /// The process also asks for SIGTERM when its parent (`hmas run`) dies, so a killed
     /// launcher leaves no process behind.
     pub fn connect(&self, name: &str, agents: usize) -> Result<(Run, Bus), BusError> {
@@ -128,6 +129,7 @@ impl Common {
         nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
             .map_err(|e| BusError::io(Path::new("prctl(PR_SET_PDEATHSIG)"), e.into()))?;
         let run = Run::join(&self.base, &self.run)?;
+        crate::liveness::start(run.root(), name);
         let bus = Bus::new(&run, name, self.mode.limits(agents))?;
         Ok((run, bus))
     }

@@ -20,6 +20,7 @@
 use core::time::Duration;
 
 use iceoryx2::node::Node;
+use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::{AllocationStrategy, ServiceName};
 
@@ -121,12 +122,13 @@ pub struct Limits {
     /// Processes beyond the run's own (CLI, Python clients, `hmas event`, …) that may attach
     /// at once, each with one port per service.
     pub observers: usize,
-    /// `false` (lockstep): a full subscriber buffer makes the publisher wait, at most
-    /// [`Limits::backpressure_timeout`], then that subscriber misses the sample; `true` (real
-    /// time): the oldest sample in a full buffer is overwritten.
+    /// `false` (lockstep): a full subscriber buffer makes the publisher wait until the
+    /// subscriber reads, the run is stopped or [`Limits::backpressure_timeout`] has passed;
+    /// `true` (real time): the oldest sample in a full buffer is overwritten.
     pub safe_overflow: bool,
-    /// The bound of the back-pressure wait when `safe_overflow` is off: a subscriber that was
-    /// killed (and whose buffer therefore never drains) cannot block a publisher forever.
+    /// The bound of the back-pressure wait when `safe_overflow` is off, for a process with no
+    /// supervisor to stop it: under `hmas run` the supervisor decides long before (a silent
+    /// subscriber is a fault, handled by the run's policy), so nothing is dropped.
     pub backpressure_timeout: Duration,
     /// Buffer of a `state` subscriber (the recorder's; agents need 1–2).
     pub state_buffer: usize,
@@ -150,7 +152,7 @@ impl Limits {
             agents: n,
             observers: Self::DEFAULT_OBSERVERS,
             safe_overflow: false,
-            backpressure_timeout: Duration::from_secs(2),
+            backpressure_timeout: Duration::from_secs(24 * 3600),
             state_buffer: 8,
             control_buffer: 10 * n + 2,
             mode_buffer: 8,
@@ -233,9 +235,14 @@ macro_rules! pubsub {
     };
 }
 
-/// Back-pressure: retry for at most `bound`, then drop the sample for that one subscriber.
+/// Back-pressure (lockstep): wait for the subscriber — the sample is never dropped while the
+/// run goes on — beating meanwhile, so the supervisor sees this process waiting and the
+/// subscriber, if it is a run process, silent. Only a termination request (the run is being
+/// stopped: the subscriber may be dead, and its buffer never drains) or `bound` (a process run
+/// by hand, with no supervisor) gives up on that one subscriber.
 fn bounded(info: &BackpressureInfo, bound: Duration) -> BackpressureAction {
-    if info.elapsed_time < bound {
+    crate::liveness::waiting();
+    if info.elapsed_time < bound && !crate::wait::termination_requested() {
         BackpressureAction::Retry
     } else {
         BackpressureAction::DiscardData
@@ -476,9 +483,10 @@ impl Bus {
                     }
                 )));
             };
-            hello
-                .timed_wait(|_| {}, left.min(crate::wait::STOP_SLICE))
-                .map_err(|e| BusError::ice("wait hello", e))?;
+            match hello.timed_wait(|_| {}, left.min(crate::wait::STOP_SLICE)) {
+                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+                Err(e) => return Err(BusError::ice("wait hello", e)),
+            }
         }
     }
 }

@@ -16,6 +16,9 @@
 //! All processes of one run use one strategy, so a sender can use `may_block` of its own
 //! strategy to decide.
 //!
+//! A wait that a signal interrupts (SIGCONT after SIGSTOP, say) is not an error: it polls and
+//! waits again.
+//!
 //! SIGINT and SIGTERM: iceoryx2's own handler is off (it would be installed only on a
 //! process's first blocking wait, so a spinning process would die by the default action). A
 //! process calls [`handle_termination`] once; from then on a signal only sets a flag, every
@@ -32,6 +35,7 @@ use std::time::Instant;
 
 use crate::services::Listener;
 use crate::BusError;
+use iceoryx2::port::listener::ListenerWaitError;
 
 /// The longest a blocking wait sleeps before it looks at the termination flag again.
 pub const STOP_SLICE: Duration = Duration::from_millis(10);
@@ -58,8 +62,10 @@ pub fn termination_requested() -> bool {
     STOP.get().is_some_and(|f| f.load(Ordering::Relaxed))
 }
 
-/// [`BusError::Interrupted`] once a termination was requested.
+/// [`BusError::Interrupted`] once a termination was requested; called between polls, so it
+/// also beats ([`crate::liveness::waiting`]).
 pub(crate) fn check_stop() -> Result<(), BusError> {
+    crate::liveness::waiting();
     if termination_requested() {
         Err(BusError::Interrupted)
     } else {
@@ -172,9 +178,11 @@ fn block<T>(
         else {
             return Err(BusError::Timeout(timeout, what));
         };
-        listener
-            .timed_wait(|_| {}, left.min(STOP_SLICE))
-            .map_err(|e| BusError::ice(what, e))?;
+        match listener.timed_wait(|_| {}, left.min(STOP_SLICE)) {
+            // A signal (SIGCONT after SIGSTOP, SIGCHLD, …) woke the wait: look again.
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
+            Err(e) => return Err(BusError::ice(what, e)),
+        }
     }
 }
 

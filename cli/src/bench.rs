@@ -260,7 +260,10 @@ fn measure(
         speed: model.dt / PERIOD.as_secs_f64(),
         deadline_us: None,
         timeout_ms: 10_000,
-        on_agent_loss: "stop".into(),
+        on_fault: crate::launch::FaultPolicy::Stop,
+        // The sweep oversubscribes the CPUs on purpose (64 spinning agents on 2): a process
+        // may wait its turn far longer than the default bound, and that is what is measured.
+        liveness_ms: Some(10_000),
         base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
         stats: false,
         quiet: true,

@@ -43,9 +43,16 @@ pub struct Options {
     /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1.
     #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
     pub cpus: Placement,
-    /// When an agent process dies: stop the run (the only policy so far).
-    #[arg(long, default_value = "stop", value_parser = ["stop"])]
-    pub on_agent_loss: String,
+    /// When a process stops making progress (silent for longer than --liveness-ms: stopped,
+    /// hung): `stop` ends the run (finishes the file, exits 1 naming it); `hold` (lockstep)
+    /// waits for it, saying so, and the run goes on when it does. A process that dies always
+    /// stops the run.
+    #[arg(long, default_value = "stop", value_name = "POLICY")]
+    pub on_fault: FaultPolicy,
+    /// How long a process may go without a sign of life before it is a fault, ms (default:
+    /// 100 in lockstep; in real time the larger of 100 and five periods).
+    #[arg(long, value_name = "MS")]
+    pub liveness_ms: Option<u64>,
     /// Real time: simulated seconds per wall-clock second.
     #[arg(long, default_value_t = 1.0)]
     pub speed: f64,
@@ -53,7 +60,7 @@ pub struct Options {
     /// period).
     #[arg(long, value_name = "US")]
     pub deadline_us: Option<u64>,
-    /// How long a process waits for a peer before it gives up, ms.
+    /// How long a process may take to start (from its launch to its first sign of life), ms.
     #[arg(long, default_value_t = 10_000, value_name = "MS")]
     pub timeout_ms: u64,
     /// After the run, print the loop latency summary as one JSON object on stdout:
@@ -69,6 +76,15 @@ pub struct Options {
     /// Stop the run (cleanly, like SIGTERM) after this long; not an error.
     #[arg(skip)]
     pub time_limit: Option<Duration>,
+}
+
+/// What `hmas run` does when a process stops making progress.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum FaultPolicy {
+    /// Stop the run: finish the recording, exit non-zero naming the process.
+    Stop,
+    /// Lockstep: wait for the process, saying so; the run goes on when it does.
+    Hold,
 }
 
 /// What a run gave.
@@ -108,6 +124,54 @@ enum Stop {
     Signal(i32),
     Died(String, u32, ExitStatus),
     TimeLimit,
+    Fault(Fault),
+}
+
+/// A process that stopped making progress.
+struct Fault {
+    name: String,
+    pid: u32,
+    /// Its last beat (none: it never started).
+    seen: Option<hmas_bus::liveness::Seen>,
+    /// What the kernel says it is doing.
+    state: &'static str,
+}
+
+impl Fault {
+    /// The fault in words: who, since when, at which tick, in which state.
+    fn describe(&self) -> String {
+        match &self.seen {
+            None => format!(
+                "{} (pid {}) did not start: no sign of life since it was launched ({})",
+                self.name, self.pid, self.state
+            ),
+            Some(s) => format!(
+                "{} (pid {}) stopped making progress after tick {}: no sign of life for {} ms ({})",
+                self.name,
+                self.pid,
+                s.beat.tick,
+                s.ago.as_millis(),
+                self.state
+            ),
+        }
+    }
+}
+
+/// What the kernel says process `pid` is doing (`/proc/<pid>/stat`), in words.
+fn kernel_state(pid: u32) -> &'static str {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let state = stat
+        .rsplit_once(')')
+        .and_then(|(_, rest)| rest.trim_start().chars().next());
+    match state {
+        Some('T') => "it is stopped: SIGSTOP, or a debugger",
+        Some('t') => "it is stopped by a debugger",
+        Some('R') => "it is running, but not through its loop",
+        Some('S') => "it sleeps in the kernel",
+        Some('D') => "it waits in the kernel, uninterruptibly",
+        Some('Z') | Some('X') => "it has exited",
+        _ => "its state is unknown",
+    }
 }
 
 fn signal_name(sig: i32) -> String {
@@ -193,12 +257,24 @@ pub fn execute(opts: &Options) -> Result<Outcome> {
             }
         }
     });
+    let mut watching = Watching {
+        watch: hmas_bus::liveness::Watch::bind(run.root())
+            .with_context(|| format!("cannot listen in {}", run.root().display()))?,
+        bound: liveness_bound(opts, model.dt),
+        startup: Duration::from_millis(opts.timeout_ms),
+        started: Instant::now(),
+        policy: opts.on_fault,
+        quiet: opts.quiet,
+        holding: None,
+    };
     let started = Instant::now();
     let spawned = spawn_all(&bins, opts, &run, n);
     let result = spawned.map(|mut procs| {
-        let stop = supervise(&mut procs, &rx, opts.time_limit.map(|d| started + d));
+        let limit = opts.time_limit.map(|d| started + d);
+        let stop = supervise(&mut procs, &rx, limit, &mut watching);
         (procs, stop)
     });
+    drop(watching);
     handle.close();
     let _ = forwarder.join();
     let (procs, stop) = result?;
@@ -268,7 +344,7 @@ fn spawn_all(bins: &Bins, opts: &Options, run: &Run, n: usize) -> Result<Vec<Pro
             .arg("--mode")
             .arg(opts.mode.to_string())
             .arg("--timeout-ms")
-            .arg(opts.timeout_ms.to_string());
+            .arg(CHILD_TIMEOUT_MS.to_string());
         // Their own process group: a terminal's Ctrl-C reaches `hmas run` only.
         c.process_group(0);
         c
@@ -328,11 +404,95 @@ fn terminate(procs: &mut [Proc], sig: nix::sys::signal::Signal) {
 /// How long the children get to end after SIGTERM before SIGKILL.
 const GRACE: Duration = Duration::from_secs(5);
 
-/// Waits until every child has ended; stops them all as soon as one fails or a signal comes.
+/// The children's own wait timeout: a day. The supervisor watches them (a silent process is a
+/// fault within --liveness-ms, a child that never starts one after --timeout-ms), so a child
+/// must not give up on a peer the supervisor is holding for.
+const CHILD_TIMEOUT_MS: u64 = 24 * 3600 * 1000;
+
+/// How often the supervisor looks at its children.
+const LOOK: Duration = Duration::from_millis(10);
+
+/// The liveness bound of `opts`: `--liveness-ms`, or 100 ms in lockstep and the larger of
+/// 100 ms and five periods in real time.
+fn liveness_bound(opts: &Options, dt: f64) -> Duration {
+    let floor = Duration::from_millis(100);
+    match (opts.liveness_ms, opts.mode) {
+        (Some(ms), _) => Duration::from_millis(ms),
+        (None, LoopMode::Lockstep) => floor,
+        (None, LoopMode::Realtime) => floor.max(Duration::from_secs_f64(5.0 * dt / opts.speed)),
+    }
+}
+
+/// How the supervisor watches the children.
+struct Watching {
+    watch: hmas_bus::liveness::Watch,
+    bound: Duration,
+    startup: Duration,
+    started: Instant,
+    policy: FaultPolicy,
+    quiet: bool,
+    /// The process held for (policy hold), and since when.
+    holding: Option<(String, Instant)>,
+}
+
+impl Watching {
+    /// The first child that stopped making progress, if one did.
+    fn fault(&mut self, procs: &[Proc]) -> Option<Fault> {
+        self.watch.collect();
+        procs.iter().filter(|p| p.status.is_none()).find_map(|p| {
+            let seen = self.watch.seen(&p.name);
+            let late = match &seen {
+                None => self.started.elapsed() > self.startup,
+                Some(s) => s.ago > self.bound,
+            };
+            late.then(|| Fault {
+                name: p.name.clone(),
+                pid: p.child.id(),
+                seen,
+                state: kernel_state(p.child.id()),
+            })
+        })
+    }
+
+    /// Looks at the children: a fault to stop the run for, under the policy (hold: says so
+    /// once, and again when the process is back).
+    fn look(&mut self, procs: &[Proc]) -> Option<Stop> {
+        let fault = self.fault(procs);
+        if self.policy == FaultPolicy::Stop || fault.as_ref().is_some_and(|f| f.seen.is_none()) {
+            return fault.map(Stop::Fault);
+        }
+        match (&self.holding, fault) {
+            (None, Some(f)) => {
+                if !self.quiet {
+                    eprintln!(
+                        "hmas: {}; holding the run for it (--on-fault hold)",
+                        f.describe()
+                    );
+                }
+                self.holding = Some((f.name, Instant::now()));
+            }
+            (Some((name, since)), None) => {
+                if !self.quiet {
+                    eprintln!(
+                        "hmas: {name} is making progress again; the run goes on after {:.1} s held",
+                        since.elapsed().as_secs_f64()
+                    );
+                }
+                self.holding = None;
+            }
+            _ => {}
+        }
+        None
+    }
+}
+
+/// Waits until every child has ended; stops them all as soon as one fails, stops making
+/// progress (under the stop policy) or a signal comes.
 fn supervise(
     procs: &mut [Proc],
     signals: &crossbeam::channel::Receiver<i32>,
     limit: Option<Instant>,
+    watching: &mut Watching,
 ) -> Option<Stop> {
     use nix::sys::signal::Signal;
     let mut stop: Option<Stop> = None;
@@ -352,17 +512,19 @@ fn supervise(
         if procs.iter().all(|p| p.status.is_some()) {
             return stop;
         }
+        if stop.is_none() {
+            stop = watching.look(procs);
+        }
         if stop.is_none() && limit.is_some_and(|t| Instant::now() >= t) {
             stop = Some(Stop::TimeLimit);
         }
         if stop.is_some() && kill_at.is_none() {
             terminate(procs, Signal::SIGTERM);
+            // A stopped process acts on SIGTERM only once it runs again.
+            terminate(procs, Signal::SIGCONT);
             kill_at = Some(Instant::now() + GRACE);
         }
-        let wait = kill_at.or(limit).map_or(Duration::from_secs(1), |t| {
-            t.saturating_duration_since(Instant::now())
-        });
-        match signals.recv_timeout(wait) {
+        match signals.recv_timeout(LOOK) {
             Ok(sig) if sig == SIGINT || sig == SIGTERM => {
                 if stop.is_none() {
                     stop = Some(Stop::Signal(sig));
@@ -371,8 +533,7 @@ fn supervise(
                     terminate(procs, Signal::SIGKILL);
                 }
             }
-            Ok(_) => {}
-            Err(_) => {
+            _ => {
                 if kill_at.is_some_and(|t| Instant::now() >= t) {
                     terminate(procs, Signal::SIGKILL);
                 }
@@ -395,7 +556,7 @@ fn report(
     let recording = opts
         .out
         .as_deref()
-        .map(|o| format!("; {} is finished", o.display()))
+        .map(|o| format!("; {}", recording_state(o)))
         .unwrap_or_default();
     let diverged = procs.iter().any(|p| {
         p.name == "plant" && p.status.and_then(|s| s.code()) == Some(EXIT_DIVERGED as i32)
@@ -447,6 +608,41 @@ fn report(
                 describe(&status)
             );
             ExitCode::from(1)
+        }
+        Some(Stop::Fault(f)) => {
+            eprintln!(
+                "hmas: {}; stopped the run (--on-fault stop){recording}",
+                f.describe()
+            );
+            ExitCode::from(1)
+        }
+    }
+}
+
+/// The recording `out` after the run, in words: finished (it opens as it is), or recovered
+/// here (a recorder that died leaves a file without its summary: `hmas recover` runs on it in
+/// place), or what is wrong with it.
+fn recording_state(out: &Path) -> String {
+    if hmas_recorder::read::info(out).is_ok() {
+        return format!("{} is finished", out.display());
+    }
+    let fixed = out.with_extension("recovering.mcap");
+    let recovered = hmas_recorder::recover(out, &fixed).and_then(|_| {
+        std::fs::rename(&fixed, out).map_err(|cause| hmas_recorder::Error::Io {
+            path: out.display().to_string(),
+            cause,
+        })?;
+        hmas_recorder::read::info(out)
+    });
+    match recovered {
+        Ok(info) => format!(
+            "{} was not finished by the recorder and is recovered: it holds ticks 0 to {}",
+            out.display(),
+            info.run.get("last_tick").map_or("?", String::as_str)
+        ),
+        Err(e) => {
+            let _ = std::fs::remove_file(&fixed);
+            format!("{} could not be recovered: {e}", out.display())
         }
     }
 }

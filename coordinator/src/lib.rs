@@ -151,5 +151,6 @@ pub fn run(common: &Common, loaded: &Loaded, on_tick: &mut dyn FnMut(u64)) -> Re
         }
         labels.clear();
         on_tick(header.tick);
+        hmas_bus::liveness::progress(header.tick);
     }
 }

@@ -401,6 +401,7 @@ pub fn run(
         loop_ns = now_ns().saturating_sub(t0);
         meter.tick(loop_ns);
         on_tick(task.tick());
+        hmas_bus::liveness::progress(task.tick());
         if task.at_horizon() {
             break Ok(End::Horizon);
         }

@@ -263,6 +263,7 @@ pub fn run(
             Ok::<_, hmas_bus::iceoryx2::port::ReceiveError>(())
         };
         let header = *sample.user_header();
+        hmas_bus::liveness::progress(header.tick);
         let lockstep = common.mode == hmas_bus::process::LoopMode::Lockstep;
         let drained = drain(&mut task)
             .map_err(|e| format!("receiving: {e}"))

@@ -226,9 +226,14 @@ fn claimed_last_tick(contents: &Contents) -> std::result::Result<u64, String> {
     let run = contents
         .metadata(RUN_METADATA)
         .ok_or("has no closing record `hmas.run`")?;
-    run.get("last_tick")
-        .and_then(|t| t.parse().ok())
-        .ok_or_else(|| "the closing record `hmas.run` has no whole-number last_tick".into())
+    match run.get("last_tick").map(String::as_str) {
+        Some("none") => Err(format!(
+            "holds no message on {TOPIC_STATE}: nothing to verify"
+        )),
+        t => t
+            .and_then(|t| t.parse().ok())
+            .ok_or_else(|| "the closing record `hmas.run` has no whole-number last_tick".into()),
+    }
 }
 
 /// The closing record `hmas.run` against the messages.

@@ -158,16 +158,21 @@ impl RunLog {
         self.last_state = Some((tick, t));
     }
 
-    /// The record's key/value pairs: `final_metrics` is the last metrics message as JSON.
+    /// The record's key/value pairs: `final_metrics` is the last metrics message as JSON;
+    /// `last_tick` and `t_end` are `none` in a recording that holds no state.
     pub(crate) fn metadata(&self) -> BTreeMap<String, String> {
-        let (ticks, t_end) = self.last_state.unwrap_or((0, 0.0));
+        let (ticks, t_end) = self
+            .last_state
+            .map_or(("none".into(), "none".into()), |(k, t)| {
+                (k.to_string(), t.to_string())
+            });
         let last = proto::Metrics::decode(&self.last_metrics[..]).ok();
         let final_metrics = last.map_or(String::new(), |m| {
             serde_json::to_string(&m).unwrap_or_default()
         });
         BTreeMap::from([
-            ("last_tick".to_string(), ticks.to_string()),
-            ("t_end".to_string(), t_end.to_string()),
+            ("last_tick".to_string(), ticks),
+            ("t_end".to_string(), t_end),
             ("final_metrics".to_string(), final_metrics),
             ("events_taken".to_string(), self.taken.join("; ")),
         ])

@@ -1,0 +1,232 @@
+//! Liveness: every process of a run tells the supervisor (`hmas run`) that it is alive and
+//! where it is — a datagram on `<run root>/supervisor.sock` at most every [`BEAT`] with its
+//! tick and whether it is working or waiting for a peer. A process that stops (SIGSTOP, a
+//! debugger, a loop that never ends) falls silent, so the supervisor knows within a bound it
+//! sets which process it is, instead of learning of it from whichever peer times out first.
+//!
+//! The beats cost a clock reading per tick and a `send` per [`BEAT`]; a process beats from its
+//! loop ([`progress`]) and from every wait ([`waiting`], called by the wait strategies and the
+//! back-pressure handler), so a process blocked on a peer keeps beating. Nothing here blocks:
+//! a supervisor that does not read (or is gone) costs the beats only.
+
+use std::os::unix::net::UnixDatagram;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Mutex, OnceLock};
+use std::time::{Duration, Instant};
+
+/// The most time between two beats of a live process.
+pub const BEAT: Duration = Duration::from_millis(10);
+
+/// The supervisor's socket in a run's root.
+pub const SOCKET: &str = "supervisor.sock";
+
+/// What a process was doing when it beat.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Phase {
+    /// Computing a tick.
+    Working,
+    /// Waiting for a peer's output.
+    Waiting,
+}
+
+/// One beat as the supervisor reads it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Beat {
+    /// The process (its node name: `plant`, `agent-2`, …).
+    pub name: String,
+    /// The last tick it finished.
+    pub tick: u64,
+    /// What it was doing.
+    pub phase: Phase,
+}
+
+impl Beat {
+    /// The datagram: tick (8 bytes, little-endian), phase (1 byte), name.
+    fn encode(&self) -> Vec<u8> {
+        let mut b = self.tick.to_le_bytes().to_vec();
+        b.push(u8::from(self.phase == Phase::Waiting));
+        b.extend_from_slice(self.name.as_bytes());
+        b
+    }
+
+    /// The beat in datagram `b`, if it is one.
+    fn decode(b: &[u8]) -> Option<Self> {
+        let tick = u64::from_le_bytes(b.get(..8)?.try_into().ok()?);
+        let phase = match b.get(8)? {
+            0 => Phase::Working,
+            1 => Phase::Waiting,
+            _ => return None,
+        };
+        let name = std::str::from_utf8(b.get(9..)?).ok()?.to_string();
+        Some(Beat { name, tick, phase })
+    }
+}
+
+/// This process's sending side, once [`start`] ran.
+struct Beater {
+    socket: UnixDatagram,
+    to: PathBuf,
+    /// The datagram, its name in place: a beat writes tick and phase and sends it, allocating
+    /// nothing (the process loops allocate nothing per tick).
+    datagram: Vec<u8>,
+}
+
+static BEATER: OnceLock<Mutex<Beater>> = OnceLock::new();
+static TICK: AtomicU64 = AtomicU64::new(0);
+/// Nanoseconds since [`EPOCH`] of the last beat: read without the lock on every call.
+static LAST: AtomicU64 = AtomicU64::new(0);
+static EPOCH: OnceLock<Instant> = OnceLock::new();
+
+/// Makes this process beat as `name` to the supervisor of the run whose root is `root` (once;
+/// later calls do nothing), from its first wait or tick on: until then the process is starting
+/// (opening ports, files), which the supervisor bounds by its start-up time, not by the
+/// liveness bound. A run without a supervisor (a process started by hand) still works.
+pub fn start(root: &Path, name: &str) {
+    let Ok(socket) = UnixDatagram::unbound() else {
+        return;
+    };
+    let _ = socket.set_nonblocking(true);
+    let _ = EPOCH.set(Instant::now());
+    let _ = BEATER.set(Mutex::new(Beater {
+        socket,
+        to: root.join(SOCKET),
+        datagram: Beat {
+            name: name.to_string(),
+            tick: 0,
+            phase: Phase::Working,
+        }
+        .encode(),
+    }));
+}
+
+/// Notes that this process finished tick `tick`, and beats if one is due.
+pub fn progress(tick: u64) {
+    TICK.store(tick, Ordering::Relaxed);
+    beat_if_due(Phase::Working);
+}
+
+/// Beats, if one is due, as a process waiting for a peer.
+pub fn waiting() {
+    beat_if_due(Phase::Waiting);
+}
+
+fn beat_if_due(phase: Phase) {
+    let Some(epoch) = EPOCH.get() else {
+        return;
+    };
+    let now = epoch.elapsed().as_nanos() as u64;
+    if now.saturating_sub(LAST.load(Ordering::Relaxed)) >= BEAT.as_nanos() as u64 {
+        LAST.store(now, Ordering::Relaxed);
+        beat(phase);
+    }
+}
+
+/// Sends one beat now.
+fn beat(phase: Phase) {
+    let Some(b) = BEATER.get() else {
+        return;
+    };
+    let Ok(mut b) = b.lock() else {
+        return;
+    };
+    let b = &mut *b;
+    b.datagram[..8].copy_from_slice(&TICK.load(Ordering::Relaxed).to_le_bytes());
+    b.datagram[8] = u8::from(phase == Phase::Waiting);
+    let _ = b.socket.send_to(&b.datagram, &b.to);
+}
+
+/// The supervisor's side: the socket the beats arrive on, and the last beat of each process.
+pub struct Watch {
+    socket: UnixDatagram,
+    path: PathBuf,
+    seen: std::collections::BTreeMap<String, (Instant, Beat)>,
+}
+
+/// What the supervisor knows of one process.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Seen {
+    /// Its last beat.
+    pub beat: Beat,
+    /// How long ago that was.
+    pub ago: Duration,
+}
+
+impl Watch {
+    /// Binds `<root>/supervisor.sock` (readable and writable by the run's user only, as the
+    /// root is).
+    pub fn bind(root: &Path) -> std::io::Result<Self> {
+        let path = root.join(SOCKET);
+        let _ = std::fs::remove_file(&path);
+        let socket = UnixDatagram::bind(&path)?;
+        socket.set_nonblocking(true)?;
+        Ok(Watch {
+            socket,
+            path,
+            seen: std::collections::BTreeMap::new(),
+        })
+    }
+
+    /// Reads every beat that arrived.
+    pub fn collect(&mut self) {
+        let mut buf = [0u8; 256];
+        while let Ok(n) = self.socket.recv(&mut buf) {
+            if let Some(beat) = Beat::decode(&buf[..n]) {
+                self.seen.insert(beat.name.clone(), (Instant::now(), beat));
+            }
+        }
+    }
+
+    /// What is known of `name`, if it ever beat.
+    pub fn seen(&self, name: &str) -> Option<Seen> {
+        self.seen.get(name).map(|(at, beat)| Seen {
+            beat: beat.clone(),
+            ago: at.elapsed(),
+        })
+    }
+}
+
+impl Drop for Watch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_beat_reads_back() {
+        for phase in [Phase::Working, Phase::Waiting] {
+            let b = Beat {
+                name: "agent-12".into(),
+                tick: 1 << 40,
+                phase,
+            };
+            assert_eq!(Beat::decode(&b.encode()), Some(b));
+        }
+        assert_eq!(Beat::decode(b"short"), None);
+        assert_eq!(Beat::decode(&[0, 0, 0, 0, 0, 0, 0, 0, 7]), None);
+    }
+
+    #[test]
+    fn the_watch_sees_who_beats_and_when() {
+        let dir = std::env::temp_dir().join(format!("hmas-liveness-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let mut w = Watch::bind(&dir).unwrap();
+        start(&dir, "plant");
+        progress(41);
+        std::thread::sleep(BEAT);
+        progress(42);
+        std::thread::sleep(Duration::from_millis(2));
+        w.collect();
+        let s = w.seen("plant").unwrap();
+        assert_eq!((s.beat.tick, s.beat.phase), (42, Phase::Working));
+        assert!(s.ago < Duration::from_secs(1));
+        assert_eq!(w.seen("agent-0"), None);
+        drop(w);
+        assert!(!dir.join(SOCKET).exists());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
