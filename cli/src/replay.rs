@@ -342,12 +342,21 @@ fn verify(file: &Path) -> Result<ExitCode> {
         .iter()
         .map(|(topic, n)| format!("{topic} {n}"))
         .collect();
-    let mut lines = vec![format!(
-        "{}: verified {total} messages bit for bit against a re-simulation of the attached scenario ({}), ticks 0 to {}",
-        file.display(),
-        per.join(", "),
-        v.last_tick
-    )];
+    let mut lines = vec![if v.reproducible {
+        format!(
+            "{}: verified {total} messages bit for bit against a re-simulation of the attached scenario ({}), ticks 0 to {}",
+            file.display(),
+            per.join(", "),
+            v.last_tick
+        )
+    } else {
+        format!(
+            "{}: a real-time run, which no re-simulation reproduces (late controls were replaced by the agents' previous ones): checked the ticks and times of {total} messages in order ({}), ticks 0 to {}, and the file's summary, metadata and closing record",
+            file.display(),
+            per.join(", "),
+            v.last_tick
+        )
+    }];
     if v.partial {
         lines.push(format!(
             "the recording stops at tick {} of {} (a stopped run or a recovered file): what it holds is verified, nothing after it",

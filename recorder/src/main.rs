@@ -24,7 +24,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let opts = RecordOptions {
         record_every: args.record_every,
-        latency: true,
+        run: Some(args.common.mode),
         ..RecordOptions::default()
     };
     let result = process::load(&args.common.scenario).and_then(|l| {

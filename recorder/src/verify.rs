@@ -28,6 +28,10 @@ pub struct Verified {
     /// Whether the recording stops before the run's end (a stopped run, a recovered file):
     /// then what it holds is verified, and nothing after it.
     pub partial: bool,
+    /// Whether the run can be reproduced: not a real-time run, whose late controls were
+    /// replaced by the wall clock. Then [`Verified::compared`] counts the messages whose ticks
+    /// and times were checked in order, not re-simulated.
+    pub reproducible: bool,
 }
 
 /// Checks `rec` as the module says; a difference is [`Error::Differs`].
@@ -60,6 +64,10 @@ pub fn verify(rec: &Recording) -> Result<Verified> {
     }
     check_schemas(&contents).map_err(differs)?;
     let claimed = claimed_last_tick(&contents).map_err(differs)?;
+    let mode = contents.metadata(METADATA).and_then(|m| m.get("mode"));
+    if mode.is_some_and(|m| m == "realtime") {
+        return in_order(rec, &contents, &model).map_err(differs);
+    }
     let mut expected = Expected::new(&model, &opts, external);
     let mut check = Check::default();
     rec.scan(|m| check.message(&m, &mut expected).map_err(differs))?;
@@ -74,6 +82,67 @@ pub fn verify(rec: &Recording) -> Result<Verified> {
         last_tick,
         horizon: model.ticks,
         partial,
+        reproducible: true,
+    })
+}
+
+/// A recording of a real-time run: its ticks and times in order on every channel, and the
+/// closing record against the messages — what can be checked without re-simulating.
+fn in_order(
+    rec: &Recording,
+    contents: &Contents,
+    model: &Model,
+) -> std::result::Result<Verified, String> {
+    let mut log = RunLog::default();
+    let mut last: BTreeMap<String, u64> = BTreeMap::new();
+    let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    rec.scan(|m| {
+        log.observe_message(&m);
+        let topic = &m.channel.topic;
+        *counts.entry(topic.clone()).or_insert(0) += 1;
+        let tick = match topic.as_str() {
+            TOPIC_LATENCY => decode::<proto::Latency>(&m).map(|l| l.tick),
+            // The scene has no tick field: the tick of its log time.
+            TOPIC_SCENE => Ok((m.header.log_time as f64 * 1e-9 / model.dt).round() as u64),
+            _ => recorded_tick(&m).ok_or_else(|| format!("{topic}: a message without a tick")),
+        };
+        let check = tick.and_then(|tick| {
+            let before = last.insert(topic.clone(), tick);
+            let events = topic == TOPIC_EVENTS;
+            if before.is_some_and(|b| if events { tick < b } else { tick <= b }) {
+                return Err(format!(
+                    "{topic}: tick {tick} follows tick {} (repeated or out of order)",
+                    before.unwrap_or_default()
+                ));
+            }
+            let want = crate::nanos(model.time(tick));
+            if m.header.log_time != want || m.header.publish_time != want {
+                return Err(format!(
+                    "{topic}: tick {tick}: log time {} ns and publish time {} ns, expected {want} ns",
+                    m.header.log_time, m.header.publish_time
+                ));
+            }
+            Ok(())
+        });
+        check.map_err(|what| Error::Differs {
+            path: rec.path().to_string(),
+            what,
+        })
+    })
+    .map_err(|e| match e {
+        Error::Differs { what, .. } => what,
+        e => e.to_string(),
+    })?;
+    check_run_log(contents, &log)?;
+    let last_tick = log
+        .last_state()
+        .ok_or_else(|| format!("holds no message on {TOPIC_STATE}"))?;
+    Ok(Verified {
+        compared: counts,
+        last_tick,
+        horizon: model.ticks,
+        partial: last_tick < model.ticks,
+        reproducible: false,
     })
 }
 

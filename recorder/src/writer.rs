@@ -8,6 +8,7 @@ use crate::encode::{Encoded, Encoder, SceneStage, Topic};
 use crate::mcap_out::McapOut;
 use crate::schemas::*;
 use crate::{nanos, proto, Error, Result};
+use hmas_bus::process::LoopMode;
 use hmas_model::sim::TickView;
 use hmas_model::Model;
 use prost::Message;
@@ -27,8 +28,9 @@ pub struct RecordOptions {
     pub chunk_seconds: f64,
     /// At most this many scene updates per simulated second (Foxglove draws at screen rate).
     pub scene_hz: f64,
-    /// Whether the recording has the channel `/hmas/latency` (a run of processes: `hmas run`).
-    pub latency: bool,
+    /// The loop of the processes recorded (`hmas run`), or none (`hmas sim`): a run of
+    /// processes has the channel `/hmas/latency`, and a real-time one is not reproducible.
+    pub run: Option<LoopMode>,
 }
 
 impl Default for RecordOptions {
@@ -38,7 +40,7 @@ impl Default for RecordOptions {
             chunk_bytes: 1 << 20,
             chunk_seconds: 1.0,
             scene_hz: 50.0,
-            latency: false,
+            run: None,
         }
     }
 }
@@ -234,7 +236,11 @@ impl<W: Write + Seek> Recorder<W> {
             metrics: channel(TOPIC_METRICS)?,
             events: channel(TOPIC_EVENTS)?,
             scene: channel(TOPIC_SCENE)?,
-            latency: opts.latency.then(|| channel(TOPIC_LATENCY)).transpose()?,
+            latency: opts
+                .run
+                .is_some()
+                .then(|| channel(TOPIC_LATENCY))
+                .transpose()?,
         };
         let sink = Sink {
             out,
@@ -273,8 +279,8 @@ impl<W: Write + Seek> Recorder<W> {
         self.sink.write(&self.scratch, None)
     }
 
-    /// Records the loop figures of one tick on `/hmas/latency` (a recording made with
-    /// [`RecordOptions::latency`]).
+    /// Records the loop figures of one tick on `/hmas/latency` (a recording of a run of
+    /// processes, [`RecordOptions::run`]).
     pub fn latency(&mut self, l: &Latency) -> Result<()> {
         self.scratch.clear();
         self.encoder.latency(l, &mut self.scratch);
@@ -395,6 +401,10 @@ fn metadata(model: &Model, scenario: &str, opts: &RecordOptions) -> BTreeMap<Str
         ("scenario".to_string(), scenario.to_string()),
         ("record_every".to_string(), opts.record_every.to_string()),
         ("scene_hz".to_string(), opts.scene_hz.to_string()),
+        (
+            "mode".to_string(),
+            opts.run.map_or("sim".to_string(), |m| m.to_string()),
+        ),
     ])
 }
 

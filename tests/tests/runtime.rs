@@ -3,11 +3,8 @@
 //! killed agent or a Ctrl-C stops the run cleanly, and nothing of a run is left behind — no
 //! shared memory, no run directory, no process.
 
-use hmas_tests::{hmas, hmas_bin, recorded, scenario};
-use std::io::{BufRead, BufReader};
+use hmas_tests::{assert_nothing_left, hmas, recorded, scenario, Running};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 /// The channels two runs of one scenario must write identically (SPEC §7: all but latency).
@@ -22,90 +19,6 @@ fn out_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hmas-runtime-{tag}-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
     d
-}
-
-/// A live `hmas run`, its run id read from its first line, the rest of stderr collected.
-struct Running {
-    child: Child,
-    id: String,
-    lines: mpsc::Receiver<String>,
-}
-
-impl Running {
-    fn start(args: &[&str]) -> Running {
-        let mut child = Command::new(hmas_bin())
-            .arg("run")
-            .args(args)
-            .stderr(Stdio::piped())
-            .stdout(Stdio::null())
-            .spawn()
-            .unwrap();
-        let (tx, lines) = mpsc::channel();
-        let stderr = child.stderr.take().unwrap();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
-        let first = lines
-            .recv_timeout(Duration::from_secs(30))
-            .expect("hmas run prints its run id first");
-        let id = first
-            .strip_prefix("hmas: run ")
-            .and_then(|r| r.split_whitespace().next())
-            .unwrap_or_else(|| panic!("no run id in `{first}`"))
-            .to_owned();
-        Running { child, id, lines }
-    }
-
-    /// Waits for the end; the exit status and everything printed after the first line.
-    fn finish(mut self) -> (ExitStatus, String) {
-        let status = self.child.wait().unwrap();
-        let text: Vec<String> = self.lines.iter().collect();
-        (status, text.join("\n"))
-    }
-
-    /// The pid of the process of this run whose command line holds every one of `words`.
-    fn pid_of(&self, words: &[&str]) -> Option<i32> {
-        processes_of(&self.id)
-            .into_iter()
-            .find(|(_, cmd)| words.iter().all(|w| cmd.contains(w)))
-            .map(|(pid, _)| pid)
-    }
-}
-
-/// Processes whose command line mentions run `id`: pid and command line.
-fn processes_of(id: &str) -> Vec<(i32, String)> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir("/proc").unwrap().flatten() {
-        let Ok(pid) = e.file_name().to_string_lossy().parse::<i32>() else {
-            continue;
-        };
-        let Ok(cmd) = std::fs::read(e.path().join("cmdline")) else {
-            continue;
-        };
-        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
-        if cmd.contains(id) {
-            out.push((pid, cmd));
-        }
-    }
-    out
-}
-
-/// Nothing of run `id` is left: no shared memory, no run directory, no process.
-fn assert_nothing_left(id: &str) {
-    let prefix = format!("hmas_{id}_");
-    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| n.starts_with(&prefix))
-        .collect();
-    assert!(shm.is_empty(), "run {id} left in /dev/shm: {shm:?}");
-    let root = Path::new("/tmp/hmas").join(id);
-    assert!(!root.exists(), "run {id} left {}", root.display());
-    let procs = processes_of(id);
-    assert!(procs.is_empty(), "run {id} left processes: {procs:?}");
 }
 
 fn sim_recording(name: &str, dir: &Path) -> PathBuf {
