@@ -159,6 +159,7 @@ impl Watch {
         let path = root.join(SOCKET);
         let _ = std::fs::remove_file(&path);
         let socket = UnixDatagram::bind(&path)?;
+        std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o600))?;
         socket.set_nonblocking(true)?;
         Ok(Watch {
             socket,

@@ -55,6 +55,46 @@ pub const SHM_DIR: &str = "/dev/shm";
 /// `<pid> <start time in clock ticks since boot>\n` (the start time tells a reused pid apart).
 pub const OWNER_FILE: &str = "owner";
 
+/// Makes `base`, the directory every user's runs live under, if it is not there: like `/tmp`,
+/// writable by all with the sticky bit (mode 1777), so that each user can make runs in it and
+/// only remove their own. The runs themselves are private ([`private_dir`]).
+fn shared_base(base: &Path) -> Result<(), BusError> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let shared = fs::Permissions::from_mode(0o1777);
+    match fs::metadata(base) {
+        // An older hmas made it 0755: open it up if it is ours (best effort).
+        Ok(m) if m.is_dir() => {
+            if m.uid() == nix::unistd::geteuid().as_raw() && m.mode() & 0o7777 != 0o1777 {
+                let _ = fs::set_permissions(base, shared);
+            }
+            Ok(())
+        }
+        _ => {
+            fs::create_dir_all(base).map_err(|e| BusError::io(base, e))?;
+            fs::set_permissions(base, shared).map_err(|e| BusError::io(base, e))
+        }
+    }
+}
+
+/// Creates the directory `path` readable, writable and searchable by its owner only (0700).
+pub fn private_dir(path: &Path) -> std::io::Result<()> {
+    use std::os::unix::fs::DirBuilderExt;
+    fs::DirBuilder::new().mode(0o700).create(path)
+}
+
+/// Writes `bytes` to `path` (replacing it), readable and writable by its owner only (0600).
+pub fn write_private(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    use std::os::unix::fs::OpenOptionsExt;
+    fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(path)?
+        .write_all(bytes)
+}
+
 /// One run: its id, its iceoryx2 configuration (prefix and root path) and, for the process
 /// that created it, the duty to remove its root path when it ends.
 #[derive(Debug)]
@@ -74,18 +114,27 @@ impl Run {
     pub fn create(base: &Path) -> Result<Run, BusError> {
         let id = new_id();
         let mut run = Self::with_id(base, &id)?;
-        fs::create_dir_all(&run.root).map_err(|e| BusError::io(&run.root, e))?;
+        shared_base(base)?;
+        private_dir(&run.root).map_err(|e| BusError::io(&run.root, e))?;
         let owner = format!(
             "{} {}\n",
             std::process::id(),
             start_time(std::process::id()).unwrap_or(0)
         );
         let tmp = run.root.join(".owner.tmp");
-        fs::write(&tmp, owner).map_err(|e| BusError::io(&tmp, e))?;
+        write_private(&tmp, owner.as_bytes()).map_err(|e| BusError::io(&tmp, e))?;
         let dst = run.root.join(OWNER_FILE);
         fs::rename(&tmp, &dst).map_err(|e| BusError::io(&dst, e))?;
         run.owner = true;
         Ok(run)
+    }
+
+    /// The uid of the user this run belongs to, if that is not the user this process runs as
+    /// (the run's files are closed to this process then).
+    pub fn foreign_owner(&self) -> Option<u32> {
+        use std::os::unix::fs::MetadataExt;
+        let uid = fs::symlink_metadata(&self.root).ok()?.uid();
+        (uid != nix::unistd::geteuid().as_raw()).then_some(uid)
     }
 
     /// Joins the existing run `id` under `base` (a process started by the run's launcher,
@@ -248,6 +297,13 @@ fn start_time(pid: u32) -> Option<u64> {
 }
 
 /// Whether the process that created run `id` (rooted at `root`) still lives.
+/// Whether `path` belongs to the user this process runs as: another user's runs are theirs
+/// to list and to clean (and their directories are closed to us anyway).
+fn ours(path: &Path) -> bool {
+    use std::os::unix::fs::MetadataExt;
+    fs::symlink_metadata(path).is_ok_and(|m| m.uid() == nix::unistd::geteuid().as_raw())
+}
+
 fn creator_alive(id: &str, root: &Path) -> bool {
     let Some(pid) = parse_id(id) else {
         return false;
@@ -302,7 +358,8 @@ fn remove_dead_nodes(config: &Config) -> Result<(usize, usize), BusError> {
     Ok((removed, alive))
 }
 
-/// The ids of the live runs under `base` (their creator process still runs), sorted.
+/// The ids of the live runs under `base` that belong to this user (their creator process
+/// still runs), sorted.
 pub fn live_runs(base: &Path) -> Vec<String> {
     let Ok(rd) = fs::read_dir(base) else {
         return Vec::new();
@@ -311,7 +368,10 @@ pub fn live_runs(base: &Path) -> Vec<String> {
         .filter_map(|e| e.ok())
         .filter(|e| e.path().is_dir())
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|id| parse_id(id).is_some() && creator_alive(id, &base.join(id)))
+        .filter(|id| {
+            let root = base.join(id);
+            parse_id(id).is_some() && ours(&root) && creator_alive(id, &root)
+        })
         .collect();
     ids.sort();
     ids
@@ -347,6 +407,9 @@ pub fn cleanup_stale(base: &Path) -> Result<Cleanup, BusError> {
                 continue;
             }
             seen.insert(id.clone());
+            if !ours(&entry.path()) {
+                continue;
+            }
             let root = entry.path();
             let config = config_for(&root, &prefix_of(&id))?;
             let (removed, alive) = remove_dead_nodes(&config).unwrap_or((0, 1));
@@ -373,7 +436,7 @@ pub fn cleanup_stale(base: &Path) -> Result<Cleanup, BusError> {
         let Some(id) = name["hmas_".len()..].split('_').next() else {
             continue;
         };
-        if parse_id(id).is_some() && !seen.contains(id) {
+        if parse_id(id).is_some() && !seen.contains(id) && ours(&p) {
             orphans.entry(id.to_owned()).or_default().push(p);
         }
     }

@@ -438,8 +438,11 @@ impl Bus {
     /// plant on `hello`.
     pub fn announce(&self) -> Result<(), BusError> {
         let file = self.ready.join(self.node.name().as_str());
-        std::fs::create_dir_all(&self.ready)
-            .and_then(|_| std::fs::write(&file, b""))
+        let made = match crate::run::private_dir(&self.ready) {
+            Err(e) if e.kind() != std::io::ErrorKind::AlreadyExists => Err(e),
+            _ => Ok(()),
+        };
+        made.and_then(|()| crate::run::write_private(&file, b""))
             .map_err(|e| BusError::io(&file, e))?;
         self.notifier(Ready::Hello)?
             .notify()

@@ -327,7 +327,8 @@ fn write_info(run: &Run, opts: &Options, n: usize) -> Result<()> {
             .unwrap_or_default()
     );
     let path = run.root().join(INFO_FILE);
-    std::fs::write(&path, info).with_context(|| format!("cannot write {}", path.display()))
+    hmas_bus::run::write_private(&path, info.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
 }
 
 fn spawn_all(bins: &Bins, opts: &Options, run: &Run, n: usize) -> Result<Vec<Proc>> {

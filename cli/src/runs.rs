@@ -82,6 +82,11 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
     }
     let id = pick_run(base, run)?;
     let run = Run::join(base, &id)?;
+    if let Some(uid) = run.foreign_owner() {
+        bail!(
+            "run {id} belongs to another user (uid {uid}): only the user who started a run can send it events"
+        );
+    }
     let i = info(base, &id);
     let agents: usize = i
         .get("agents")

@@ -430,7 +430,7 @@ pub fn run(
     }
     let _ = publish(&states, last, task.x()).and_then(|_| notify());
     let stats = serde_json::to_string(&meter.stats(&task)).unwrap_or_default();
-    let _ = std::fs::write(run_dir.join(STATS_FILE), stats);
+    let _ = hmas_bus::run::write_private(&run_dir.join(STATS_FILE), stats.as_bytes());
     result
 }
 
