@@ -101,8 +101,10 @@ pub struct Loaded {
 
 /// Loads the scenario file `path`; errors name the file.
 pub fn load(path: &Path) -> Result<Loaded, String> {
-    let text = std::fs::read_to_string(path)
+    let bytes = std::fs::read(path)
         .map_err(|e| format!("cannot read scenario file {}: {e}", path.display()))?;
+    let text = hmas_model::error::text(bytes)
+        .map_err(|e| e.in_file(&path.display().to_string()).to_string())?;
     let model = Model::load(&text, &path.display().to_string()).map_err(|e| e.to_string())?;
     let hash = hmas_model::model::scenario_hash(&text);
     Ok(Loaded { model, text, hash })

@@ -246,9 +246,24 @@ impl Drop for Run {
     }
 }
 
+/// Sets iceoryx2's process-wide configuration to its defaults, quietly: hmas gives every node
+/// its own configuration, but iceoryx2 0.10 still reads the global one in places (cleaning a
+/// dead node), and the first read warns "No config file was loaded" on stderr. The log level
+/// goes back to iceoryx2's default, `Info`, which hmas never changes.
+fn quiet_global_config() {
+    use iceoryx2::prelude::{set_log_level, LogLevel};
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        set_log_level(LogLevel::Error);
+        let _ = Config::global_config();
+        set_log_level(LogLevel::Info);
+    });
+}
+
 /// The iceoryx2 configuration of a run: [`Config::default`] (no config file is read) with the
 /// given root path and prefix.
 fn config_for(root: &Path, prefix: &str) -> Result<Config, BusError> {
+    quiet_global_config();
     let mut config = Config::default();
     let mut root_str = root.to_string_lossy().into_owned();
     if !root_str.ends_with('/') {

@@ -2,15 +2,52 @@
 
 use crate::load;
 use crate::sim::simulate;
-use anyhow::Result;
+use anyhow::{anyhow, bail, Result};
 use hmas_model::lmi::{certificate, lmi_14, Certificate};
 use hmas_model::stability::dt_bound;
+use hmas_model::Model;
 use std::path::Path;
 
-/// Runs `hmas check FILE`.
+/// Runs `hmas check FILE`: a scenario, or a sweep file (its base checked in full, every
+/// point of its grid validated).
 pub fn run(path: &Path) -> Result<()> {
-    let model = load::scenario(path)?;
+    match load::input(path)? {
+        load::Input::Scenario(model, _) => check(path, &model),
+        load::Input::Sweep {
+            base, rho, delta, ..
+        } => {
+            println!(
+                "{}: a sweep of {} × {} = {} points (ρ × δ); every point is a valid scenario",
+                path.display(),
+                rho.len(),
+                delta.len(),
+                rho.len() * delta.len()
+            );
+            for r in &rho {
+                for d in &delta {
+                    base.with_avoidance(*r, *d)
+                        .map_err(|e| anyhow!(e.in_file(&path.display().to_string())))?;
+                }
+            }
+            println!("its base, {}:", base.name);
+            check(path, &base)
+        }
+    }
+}
+
+/// Checks one scenario: what `hmas check` prints for it. A scenario whose run leaves the
+/// finite numbers is an error, as it is for `hmas sim`.
+fn check(path: &Path, model: &Model) -> Result<()> {
     let n = model.agents();
+    let summary = simulate(model, true);
+    if let Some(k) = summary.diverged_at {
+        bail!(
+            "{}: the state would leave the finite numbers at tick {k} (t = {} s): the scenario \
+             diverges, so it is not valid to run (hmas sim stops there too)",
+            path.display(),
+            model.time(k)
+        );
+    }
     println!(
         "{}: valid — {} agents in {}D, dt = {}, {} ticks, {} formations, {} edges",
         path.display(),
@@ -30,12 +67,11 @@ pub fn run(path: &Path) -> Result<()> {
     println!(
         "dt bound: dt = {} < largest stable dt = {:.6e}",
         model.dt,
-        dt_bound(&model)
+        dt_bound(model)
     );
-    let summary = simulate(&model, true);
     let (phi_bar, gamma) = (summary.phi_bar.min(model.law.phi0()), summary.gamma);
     println!("measured on a full run: φ̄ = {phi_bar:.6e}, γ_T = {gamma:.6}");
-    let lmi = lmi_14(&model, phi_bar, gamma);
+    let lmi = lmi_14(model, phi_bar, gamma);
     let worst = lmi.pairs.iter().max_by(|a, b| a.2.total_cmp(&b.2));
     let at = worst.map_or(String::new(), |(i, j, _)| {
         format!(" (pair {}–{})", i + 1, j + 1)
@@ -51,7 +87,7 @@ pub fn run(path: &Path) -> Result<()> {
             lmi.max_eigenvalue, lmi.reason
         );
     }
-    match certificate(&model, phi_bar) {
+    match certificate(model, phi_bar) {
         Certificate::Gamma { gamma_star, mu } => {
             println!("certificate: γ* = {gamma_star:.6} (μ = {mu:.6}); measured γ_T = {gamma:.6} ≤ γ*: {}", gamma <= gamma_star)
         }

@@ -211,6 +211,7 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
 pub fn execute(opts: &Options) -> Result<Outcome> {
     let loaded = hmas_bus::process::load(&opts.scenario).map_err(anyhow::Error::msg)?;
     let model = &loaded.model;
+    crate::load::within_limit(model, &opts.scenario.display().to_string())?;
     for w in model.warnings() {
         say!(opts, "hmas: warning: {w}");
     }

@@ -1,6 +1,6 @@
 //! Reading scenario and sweep files from disk, with errors that name the file.
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use hmas_model::model::parse;
 use hmas_model::scenario::SweepFile;
 use hmas_model::Model;
@@ -23,16 +23,34 @@ pub enum Input {
     },
 }
 
-/// Reads a file as text, naming it when that fails.
-pub fn read(path: &Path) -> Result<String> {
-    std::fs::read_to_string(path)
-        .with_context(|| format!("cannot read scenario file {}", path.display()))
+/// The most ticks a scenario may ask for (`hmas --max-ticks`): a `dt` of 1e-9 or a
+/// `duration` of 1e6 asks for 10⁹–10¹⁰ ticks, minutes to hours of work, by a slip of a digit.
+pub static MAX_TICKS: std::sync::OnceLock<u64> = std::sync::OnceLock::new();
+
+/// The default of [`MAX_TICKS`]: 10⁸ ticks, about a minute of `hmas sim` for four agents.
+pub const DEFAULT_MAX_TICKS: u64 = 100_000_000;
+
+/// Refuses `model` (from `file`) if it asks for more ticks than [`MAX_TICKS`].
+pub fn within_limit(model: &Model, file: &str) -> Result<()> {
+    let max = *MAX_TICKS.get().unwrap_or(&DEFAULT_MAX_TICKS);
+    if model.ticks > max {
+        bail!(
+            "{file}: `duration` / `dt` = {} ticks, more than the limit of {max}: lengthen \
+             `dt` (it is {:e} s), shorten `duration` (it is {:.3} s), or raise the limit with \
+             `hmas --max-ticks N`",
+            model.ticks,
+            model.dt,
+            model.time(model.ticks)
+        );
+    }
+    Ok(())
 }
 
-/// Loads one scenario file.
-pub fn scenario(path: &Path) -> Result<Model> {
-    let text = read(path)?;
-    Model::load(&text, &path.display().to_string()).map_err(|e| anyhow!(e))
+/// Reads a file as text, naming it when that fails.
+pub fn read(path: &Path) -> Result<String> {
+    let bytes = std::fs::read(path)
+        .with_context(|| format!("cannot read scenario file {}", path.display()))?;
+    hmas_model::error::text(bytes).map_err(|e| anyhow!(e.in_file(&path.display().to_string())))
 }
 
 /// The scenario text `base` with `avoidance.rho` and `avoidance.delta` set: one sweep point,
@@ -59,6 +77,7 @@ pub fn input(path: &Path) -> Result<Input> {
         .is_ok_and(|t| t.contains_key("sweep"));
     if !is_sweep {
         let model = Model::load(&text, &file).map_err(|e| anyhow!(e))?;
+        within_limit(&model, &file)?;
         return Ok(Input::Scenario(model, text));
     }
     let sweep = parse::<SweepFile>(&text)
@@ -66,7 +85,9 @@ pub fn input(path: &Path) -> Result<Input> {
         .sweep;
     let base_path: PathBuf = path.parent().unwrap_or(Path::new(".")).join(&sweep.base);
     let base_text = read(&base_path).with_context(|| format!("{file}: field `sweep.base`"))?;
-    let base = Model::load(&base_text, &base_path.display().to_string()).map_err(|e| anyhow!(e))?;
+    let base_file = base_path.display().to_string();
+    let base = Model::load(&base_text, &base_file).map_err(|e| anyhow!(e))?;
+    within_limit(&base, &base_file)?;
     for (field, values) in [("sweep.rho", &sweep.rho), ("sweep.delta", &sweep.delta)] {
         if values.is_empty() {
             return Err(anyhow!(

@@ -24,6 +24,10 @@ use std::process::ExitCode;
 #[derive(Parser)]
 #[command(name = "hmas", version)]
 struct Cli {
+    /// The most ticks a scenario may ask for (`duration` / `dt`); more is refused with an
+    /// error before anything runs.
+    #[arg(long, global = true, value_name = "N", default_value_t = load::DEFAULT_MAX_TICKS)]
+    max_ticks: u64,
     #[command(subcommand)]
     command: Command,
 }
@@ -122,8 +126,23 @@ enum Command {
     },
 }
 
+/// A reader that went away (`hmas check … | head -1`) ends the output quietly, as Unix tools
+/// do: `println!` to a closed pipe panics, and this hook turns that one panic into an exit.
+fn quiet_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let msg = info.to_string();
+        if msg.contains("failed printing to stdout") && msg.contains("Broken pipe") {
+            std::process::exit(0);
+        }
+        default(info)
+    }));
+}
+
 fn main() -> ExitCode {
+    quiet_on_broken_pipe();
     let cli = Cli::parse();
+    let _ = load::MAX_TICKS.set(cli.max_ticks);
     let result = match cli.command {
         Command::Sim {
             scenario,

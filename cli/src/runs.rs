@@ -87,6 +87,9 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
             "run {id} belongs to another user (uid {uid}): only the user who started a run can send it events"
         );
     }
+    if !live_runs(base).contains(&id) {
+        bail!("run {id} is not live: the `hmas run` that started it has ended (see `hmas ps`)");
+    }
     let i = info(base, &id);
     let agents: usize = i
         .get("agents")

@@ -45,13 +45,74 @@ impl fmt::Display for ScenarioError {
             write!(f, ": field `{}`", self.field)?;
         }
         if !self.value.is_empty() {
-            write!(f, " = {}", self.value)?;
+            write!(f, " = {}", compact(&self.value))?;
         }
-        write!(f, ": {}", self.expected)
+        write!(f, ": {}", compact(&self.expected))
     }
+}
+
+/// `text` with every number written out in more than 20 characters (an `f64` such as 1e300
+/// formatted with `{}` has 301 digits) in its short scientific form.
+fn compact(text: &str) -> String {
+    let is_num = |c: char| c.is_ascii_digit() || c == '.' || c == '-';
+    let mut out = String::with_capacity(text.len());
+    let mut rest = text;
+    while let Some(start) = rest.find(is_num) {
+        out.push_str(&rest[..start]);
+        let len = rest[start..]
+            .find(|c| !is_num(c))
+            .unwrap_or(rest.len() - start);
+        let token = &rest[start..start + len];
+        match token.parse::<f64>() {
+            Ok(v) if token.len() > 20 => out.push_str(&format!("{v:e}")),
+            _ => out.push_str(token),
+        }
+        rest = &rest[start + len..];
+    }
+    out.push_str(rest);
+    out
 }
 
 impl std::error::Error for ScenarioError {}
 
+/// The bytes of a scenario file as text; not UTF-8 is an error that says where.
+pub fn text(bytes: Vec<u8>) -> Result<String> {
+    String::from_utf8(bytes).map_err(|e| {
+        let at = e.utf8_error().valid_up_to();
+        let before = &e.as_bytes()[..at];
+        let line = before.iter().filter(|&&b| b == b'\n').count() + 1;
+        let column = at
+            - before
+                .iter()
+                .rposition(|&b| b == b'\n')
+                .map_or(0, |p| p + 1)
+            + 1;
+        ScenarioError::at(
+            "",
+            "",
+            format!(
+                "is not UTF-8 text: byte {at} (line {line}, column {column}) is not valid UTF-8"
+            ),
+        )
+    })
+}
+
 /// Shorthand for results of loading.
 pub type Result<T> = std::result::Result<T, ScenarioError>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn long_numbers_print_short() {
+        let e = ScenarioError::at("dt", 1e300, format!("below {} s", 1e-300)).in_file("a.toml");
+        let text = e.to_string();
+        assert_eq!(text, "a.toml: field `dt` = 1e300: below 1e-300 s");
+        let plain = ScenarioError::at("agents[2].c", -1.5, "1.0 or more, not 12345").in_file("b");
+        assert_eq!(
+            plain.to_string(),
+            "b: field `agents[2].c` = -1.5: 1.0 or more, not 12345"
+        );
+    }
+}

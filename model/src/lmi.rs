@@ -70,15 +70,28 @@ pub fn lmi_14(model: &Model, phi_bar: f64, gamma: f64) -> Lmi14 {
         }
     }
     let max_eigenvalue = pairs.iter().map(|p| p.2).fold(f64::NEG_INFINITY, f64::max);
-    let holds = max_eigenvalue < 0.0;
-    let reason = if holds {
+    let finite = pairs.iter().all(|p| p.2.is_finite());
+    let holds = !pairs.is_empty() && finite && max_eigenvalue < 0.0;
+    let never = "its middle block [[−π, (π+χ)/2], [(π+χ)/2, −χ]] with (15) has determinant \
+                 −J_ij²/4 ≤ 0, so (14) is never negative definite (largest eigenvalue 0 when \
+                 J_ij = 0, positive otherwise)";
+    let reason = if pairs.is_empty() {
+        "there is no pair of agents, so (14) has no block to evaluate".to_string()
+    } else if !finite {
+        format!("its eigenvalues are not finite (φ̄ = {phi_bar}, γ = {gamma}): nothing to conclude")
+    } else if holds {
         "every pair's matrix is negative definite".to_string()
     } else {
-        "its middle block [[−π, (π+χ)/2], [(π+χ)/2, −χ]] with (15) has determinant −J_ij²/4 ≤ 0, \
-         so (14) is never negative definite (largest eigenvalue 0 when J_ij = 0, positive otherwise); \
-         with relative-position coupling V̇ has the cross term −J_ij e_ijᵀΔ_ij and the formation \
-         settles at an offset, so (DF1) fails (SPEC §5)"
-            .to_string()
+        match model.coupling.variant {
+            CouplingVariant::RelativePosition => format!(
+                "{never}; with relative-position coupling V̇ has the cross term −J_ij e_ijᵀΔ_ij and \
+                 the formation settles at an offset, so (DF1) fails (SPEC §5)"
+            ),
+            CouplingVariant::FormationError => format!(
+                "{never}; with formation-error coupling (DF1) holds, but (14) still cannot: the \
+                 certificate γ* is the bound that applies (SPEC §5)"
+            ),
+        }
     };
     Lmi14 {
         pairs,

@@ -243,11 +243,39 @@ fn toml_error(text: &str, path: String, e: toml::de::Error) -> ScenarioError {
         format!(" at line {line}, column {col}")
     });
     let msg = e.message().trim_end().to_string();
+    let path = match (path.is_empty(), e.span()) {
+        (true, Some(span)) => key_at(text, span.start).unwrap_or_default(),
+        _ => path,
+    };
     ScenarioError::at(
         path,
         "",
         format!("{msg}{at} (see README, \"Scenario files\")"),
     )
+}
+
+/// The key whose line holds byte `at` of `text` (`table.key`, from the table header above
+/// it), for a syntax error that the parser places but does not name.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    let at = (0..=at.min(text.len()))
+        .rev()
+        .find(|&i| text.is_char_boundary(i))?;
+    let start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let line = text[start..].lines().next()?;
+    let key = line.split_once('=')?.0.trim();
+    if key.is_empty() || key.starts_with('[') {
+        return None;
+    }
+    let table = text[..start]
+        .lines()
+        .rev()
+        .map(str::trim)
+        .find(|l| l.starts_with('['))
+        .map(|l| l.trim_matches(|c| c == '[' || c == ']').trim().to_string());
+    Some(match table {
+        Some(t) if !t.is_empty() => format!("{t}.{key}"),
+        _ => key.to_string(),
+    })
 }
 
 fn check_dim(dim: usize) -> Result<usize> {
