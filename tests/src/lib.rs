@@ -149,3 +149,22 @@ pub fn assert_nothing_left(id: &str) {
     let procs = processes_of(id);
     assert!(procs.is_empty(), "run {id} left processes: {procs:?}");
 }
+
+/// A small deterministic generator (xorshift64*), so that every run of a fuzz test makes the
+/// same cases.
+pub struct Rng(pub u64);
+
+impl Rng {
+    /// The next 64 random bits.
+    pub fn bits(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
+    }
+
+    /// A number below `n` (0 when `n` is 0).
+    pub fn below(&mut self, n: usize) -> usize {
+        (self.bits() % n.max(1) as u64) as usize
+    }
+}

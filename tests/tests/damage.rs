@@ -5,7 +5,7 @@
 //! longer run is in RELIABILITY.md. Inputs that once failed are kept in
 //! `tests/data/damage-regressions.txt` and always run.
 
-use hmas_tests::{hmas, root, scenario};
+use hmas_tests::{hmas, root, scenario, Rng};
 use std::path::{Path, PathBuf};
 
 /// One way to damage a file.
@@ -53,36 +53,24 @@ impl Damage {
     }
 }
 
-/// A small deterministic generator (xorshift64*), so every run damages the same places.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-
-    /// A damage somewhere in a file of `len` bytes; a third of them in its last 4 KiB
-    /// (summary, footer), where random places rarely fall.
-    fn damage(&mut self, len: usize) -> Damage {
-        let tail = len.saturating_sub(4096);
-        let at = match self.next() % 3 {
-            0 => tail + (self.next() as usize) % (len - tail),
-            _ => (self.next() as usize) % len,
-        };
-        match self.next() % 3 {
-            0 => Damage::Flip {
-                at,
-                bit: (self.next() % 8) as u8,
-            },
-            1 => Damage::Zero {
-                at,
-                len: 1 + (self.next() as usize) % 4096,
-            },
-            _ => Damage::Truncate { len: at },
-        }
+/// A damage somewhere in a file of `len` bytes; a third of them in its last 4 KiB (summary,
+/// footer), where random places rarely fall.
+fn damage(r: &mut Rng, len: usize) -> Damage {
+    let tail = len.saturating_sub(4096);
+    let at = match r.bits() % 3 {
+        0 => tail + (r.bits() as usize) % (len - tail),
+        _ => (r.bits() as usize) % len,
+    };
+    match r.bits() % 3 {
+        0 => Damage::Flip {
+            at,
+            bit: (r.bits() % 8) as u8,
+        },
+        1 => Damage::Zero {
+            at,
+            len: 1 + (r.bits() as usize) % 4096,
+        },
+        _ => Damage::Truncate { len: at },
     }
 }
 
@@ -167,7 +155,7 @@ fn damaged_recordings_give_one_error_line_never_a_signal() {
         .unwrap_or(40);
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
     let len = good(&temp_dir("len")).len();
-    run_cases("random", (0..n).map(|_| rng.damage(len)));
+    run_cases("random", (0..n).map(|_| damage(&mut rng, len)));
 }
 
 #[test]

@@ -6,26 +6,10 @@
 //! (each gets 60 s) — and the two agree on whether the file is valid. Bounded here
 //! (`HMAS_SCENARIO_CASES`, default 40); the longer run is in RELIABILITY.md.
 
-use hmas_tests::{hmas_bin, root};
+use hmas_tests::{hmas_bin, root, Rng};
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
-
-/// A small deterministic generator (xorshift64*).
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 ^= self.0 >> 12;
-        self.0 ^= self.0 << 25;
-        self.0 ^= self.0 >> 27;
-        self.0.wrapping_mul(0x2545_f491_4f6c_dd1d)
-    }
-
-    fn below(&mut self, n: usize) -> usize {
-        (self.next() % n.max(1) as u64) as usize
-    }
-}
 
 /// Values a field may be given in place of its own.
 fn hostile(r: &mut Rng) -> toml::Value {
