@@ -116,8 +116,19 @@ pub fn run(
     bus.announce()?;
     let (wait, timeout) = (common.wait, common.timeout());
     let notify = wait.may_block();
+    let realtime = common.mode == hmas_bus::process::LoopMode::Realtime;
     loop {
-        let sample = wait.wait_for(&state_ready, timeout, "state", || states.receive())?;
+        let mut sample = wait.wait_for(&state_ready, timeout, "state", || states.receive())?;
+        // In real time only the newest state is worth answering: an agent that joined late
+        // (started again, or the state's history) or was descheduled catches up at once.
+        if realtime {
+            while let Some(newer) = states
+                .receive()
+                .map_err(|e| BusError::ice("receive state", e))?
+            {
+                sample = newer;
+            }
+        }
         let woke_ns = now_ns();
         let Some(mut c) = task.process(sample.user_header(), sample.payload())? else {
             return Ok(());

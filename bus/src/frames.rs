@@ -280,12 +280,13 @@ pub struct Mode {
     pub coupling: u32,
 }
 
-/// [`Outcome`] on the wire: `0` taken, `1` refused, `2` deferred.
+/// [`Outcome`] on the wire: `0` taken, `1` refused, `2` deferred, `3` noted.
 pub fn outcome_code(o: Outcome) -> u8 {
     match o {
         Outcome::Taken => 0,
         Outcome::Refused => 1,
         Outcome::Deferred => 2,
+        Outcome::Noted => 3,
     }
 }
 
@@ -295,16 +296,18 @@ pub fn outcome_from_code(c: u8) -> Option<Outcome> {
         0 => Outcome::Taken,
         1 => Outcome::Refused,
         2 => Outcome::Deferred,
+        3 => Outcome::Noted,
         _ => return None,
     })
 }
 
-/// [`Cause`] on the wire: `0` time, `1` guard, `2` external.
+/// [`Cause`] on the wire: `0` time, `1` guard, `2` external, `3` fault.
 pub fn cause_code(c: Cause) -> u8 {
     match c {
         Cause::Time => 0,
         Cause::Guard => 1,
         Cause::External => 2,
+        Cause::Fault => 3,
     }
 }
 
@@ -314,6 +317,7 @@ pub fn cause_from_code(c: u8) -> Option<Cause> {
         0 => Cause::Time,
         1 => Cause::Guard,
         2 => Cause::External,
+        3 => Cause::Fault,
         _ => return None,
     })
 }
@@ -684,10 +688,15 @@ mod tests {
             (r.outcome(), r.reason()),
             (Some(Outcome::Deferred), "dwell")
         );
-        for o in [Outcome::Taken, Outcome::Refused, Outcome::Deferred] {
+        for o in [
+            Outcome::Taken,
+            Outcome::Refused,
+            Outcome::Deferred,
+            Outcome::Noted,
+        ] {
             assert_eq!(outcome_from_code(outcome_code(o)), Some(o));
         }
-        for c in [Cause::Time, Cause::Guard, Cause::External] {
+        for c in [Cause::Time, Cause::Guard, Cause::External, Cause::Fault] {
             assert_eq!(cause_from_code(cause_code(c)), Some(c));
         }
     }

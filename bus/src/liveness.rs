@@ -178,6 +178,13 @@ impl Watch {
         }
     }
 
+    /// Forgets `name` (a process started again in its place), and every beat its predecessor
+    /// sent before it ended.
+    pub fn forget(&mut self, name: &str) {
+        self.collect();
+        self.seen.remove(name);
+    }
+
     /// What is known of `name`, if it ever beat.
     pub fn seen(&self, name: &str) -> Option<Seen> {
         self.seen.get(name).map(|(at, beat)| Seen {

@@ -207,6 +207,12 @@ impl Run {
             .map_err(|e| BusError::ice("node", e))
     }
 
+    /// Releases what the run's dead iceoryx2 nodes hold (a killed process's ports, so that a
+    /// process started in its place finds room in every service); how many were released.
+    pub fn release_dead_nodes(&self) -> Result<usize, BusError> {
+        remove_dead_nodes(&self.config).map(|(removed, _)| removed)
+    }
+
     /// The names under [`SHM_DIR`] that carry this run's prefix (what the run still holds in
     /// shared memory; empty once every node of the run is gone).
     pub fn shm_leftovers(&self) -> Vec<PathBuf> {

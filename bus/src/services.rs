@@ -6,7 +6,7 @@
 //! | `state` | pub-sub, slice `[AgentState]` + user header [`StateHeader`] | all N states | plant → agents, coordinator, recorder, observers |
 //! | `control` | pub-sub [`Control`] | one agent's control | each agent → plant, recorder |
 //! | `mode` | pub-sub [`Mode`] | the mode in force from a tick on | coordinator → agents, plant, recorder |
-//! | `events` | pub-sub [`EventFrame`] | what the automaton did | coordinator → recorder, observers |
+//! | `events` | pub-sub [`EventFrame`] | what the automaton did; faults and what the supervisor did | coordinator, `hmas run` → recorder, observers |
 //! | `trigger` | request-response [`TriggerRequest`] → [`TriggerReply`] | an event label in, the outcome out | any client → coordinator |
 //! | `state.ready`, `control.ready`, `mode.ready`, `events.ready` | event | wake-ups after a publish | as the service of the same stem |
 //! | `hello` | event | "my ports are up" (and a file in `<run root>/ready`) | every run process → plant (the start barrier, [`Bus::await_peers`]) |
@@ -347,7 +347,18 @@ impl Bus {
         publishers: |_: &Limits| 2, history: 1, buffer: mode_buffer);
     pubsub!(events_service, events_publisher, events_subscriber, names::EVENTS, EventFrame,
         EventsPublisher, EventsSubscriber,
-        publishers: |_: &Limits| 2, history: 0, buffer: events_buffer);
+        publishers: |_: &Limits| 3, history: 0, buffer: events_buffer);
+
+    /// An `events` publisher that never waits for a subscriber: the supervisor's, which
+    /// reports faults on `events` while it may be holding the run for a stalled recorder (a
+    /// full buffer drops its event rather than stall the supervisor).
+    pub fn fault_publisher(&self) -> Result<EventsPublisher, BusError> {
+        self.events_service()?
+            .publisher_builder()
+            .set_backpressure_handler(|_: &BackpressureInfo| BackpressureAction::DiscardData)
+            .create()
+            .map_err(|e| BusError::ice(format!("publisher {}", names::EVENTS), e))
+    }
 
     fn trigger_service(
         &self,

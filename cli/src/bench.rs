@@ -260,7 +260,7 @@ fn measure(
         speed: model.dt / PERIOD.as_secs_f64(),
         deadline_us: None,
         timeout_ms: 10_000,
-        on_fault: crate::launch::FaultPolicy::Stop,
+        on_fault: crate::launch::FaultPolicies::STOP,
         // The sweep oversubscribes the CPUs on purpose (64 spinning agents on 2): a process
         // may wait its turn far longer than the default bound, and that is what is measured.
         liveness_ms: Some(10_000),

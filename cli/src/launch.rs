@@ -43,14 +43,19 @@ pub struct Options {
     /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1.
     #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
     pub cpus: Placement,
-    /// When a process stops making progress (silent for longer than --liveness-ms: stopped,
-    /// hung): `stop` ends the run (finishes the file, exits 1 naming it); `hold` (lockstep)
-    /// waits for it, saying so, and the run goes on when it does. A process that dies always
-    /// stops the run.
+    /// What to do when a process stops making progress (silent for longer than
+    /// --liveness-ms: stopped, hung) or dies: `stop` ends the run (finishes the file, exits 1
+    /// naming it); `hold` waits for a silent process, saying so, and the run goes on when it
+    /// does; `restart` (agents, real time) starts a dead or silent agent again, which rejoins
+    /// at the current state (the ticks it missed count as misses). Per role:
+    /// `hold,agent=restart`, `recorder=hold`; roles: plant, coordinator, recorder, agent. A
+    /// bare `restart` is `agent=restart`. A death stops the run unless it is restarted. Every
+    /// action is an event (cause fault) in the recording.
     #[arg(long, default_value = "stop", value_name = "POLICY")]
-    pub on_fault: FaultPolicy,
+    pub on_fault: FaultPolicies,
     /// How long a process may go without a sign of life before it is a fault, ms (default:
-    /// 100 in lockstep; in real time the larger of 100 and five periods).
+    /// 100 in lockstep; in real time the larger of 100 and five periods). A runnable process
+    /// (waiting for a CPU, most likely) gets ten times as long.
     #[arg(long, value_name = "MS")]
     pub liveness_ms: Option<u64>,
     /// Real time: simulated seconds per wall-clock second.
@@ -78,13 +83,106 @@ pub struct Options {
     pub time_limit: Option<Duration>,
 }
 
-/// What `hmas run` does when a process stops making progress.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+/// What `hmas run` does about a fault of one process.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum FaultPolicy {
     /// Stop the run: finish the recording, exit non-zero naming the process.
     Stop,
-    /// Lockstep: wait for the process, saying so; the run goes on when it does.
+    /// Wait for a silent process, saying so; the run goes on when it does.
     Hold,
+    /// Start the process again (agents in real time); it rejoins at the current state.
+    Restart,
+}
+
+impl FaultPolicy {
+    fn parse(s: &str) -> Result<Self, String> {
+        match s {
+            "stop" => Ok(Self::Stop),
+            "hold" => Ok(Self::Hold),
+            "restart" => Ok(Self::Restart),
+            _ => Err(format!(
+                "unknown policy `{s}`: expected stop, hold or restart"
+            )),
+        }
+    }
+}
+
+/// The roles a policy is given to.
+const ROLES: [&str; 4] = ["plant", "coordinator", "recorder", "agent"];
+
+/// `--on-fault`: a policy per role.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct FaultPolicies {
+    /// Per role, in the order of [`ROLES`].
+    by_role: [FaultPolicy; 4],
+}
+
+impl FaultPolicies {
+    /// Every role stops the run.
+    pub const STOP: Self = Self {
+        by_role: [FaultPolicy::Stop; 4],
+    };
+
+    /// The policy for the process named `name` (`plant`, `agent-3`, …).
+    fn of(&self, name: &str) -> FaultPolicy {
+        let role = name.split('-').next().unwrap_or(name);
+        ROLES
+            .iter()
+            .position(|r| *r == role)
+            .map_or(FaultPolicy::Stop, |i| self.by_role[i])
+    }
+
+    /// Whether any role restarts.
+    fn restarts(&self) -> bool {
+        self.by_role.contains(&FaultPolicy::Restart)
+    }
+}
+
+impl std::str::FromStr for FaultPolicies {
+    type Err = String;
+
+    /// `POLICY` (every role), `ROLE=POLICY`, or a comma-separated list of them, later items
+    /// winning; `restart` alone is `agent=restart`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let mut p = Self::STOP;
+        for item in s.split(',').map(str::trim) {
+            match item.split_once('=') {
+                None if item == "restart" => p.by_role[3] = FaultPolicy::Restart,
+                None => p.by_role = [FaultPolicy::parse(item)?; 4],
+                Some((role, policy)) => {
+                    let i = ROLES
+                        .iter()
+                        .position(|r| *r == role.trim())
+                        .ok_or_else(|| {
+                            format!(
+                                "unknown role `{role}` in `{item}`: expected {}",
+                                ROLES.join(", ")
+                            )
+                        })?;
+                    let policy = FaultPolicy::parse(policy.trim())?;
+                    if policy == FaultPolicy::Restart && i != 3 {
+                        return Err(format!(
+                            "`{item}`: only agents restart (a new {role} would not have the \
+                             run's state)"
+                        ));
+                    }
+                    p.by_role[i] = policy;
+                }
+            }
+        }
+        Ok(p)
+    }
+}
+
+impl std::fmt::Display for FaultPolicies {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let items: Vec<String> = ROLES
+            .iter()
+            .zip(self.by_role)
+            .map(|(r, p)| format!("{r}={}", format!("{p:?}").to_lowercase()))
+            .collect();
+        f.write_str(&items.join(","))
+    }
 }
 
 /// What a run gave.
@@ -117,6 +215,10 @@ struct Proc {
     name: String,
     child: Child,
     status: Option<ExitStatus>,
+    /// When it was launched: its startup grace runs from here.
+    launched: Instant,
+    /// How often it was started again (`--on-fault restart`).
+    restarts: u32,
 }
 
 /// Why a run stopped before its end.
@@ -133,7 +235,7 @@ struct Fault {
     pid: u32,
     /// Its last beat (none: it never started).
     seen: Option<hmas_bus::liveness::Seen>,
-    /// What the kernel says it is doing.
+    /// What the kernel says it is doing, in words.
     state: &'static str,
 }
 
@@ -157,12 +259,15 @@ impl Fault {
     }
 }
 
-/// What the kernel says process `pid` is doing (`/proc/<pid>/stat`), in words.
-fn kernel_state(pid: u32) -> &'static str {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let state = stat
-        .rsplit_once(')')
-        .and_then(|(_, rest)| rest.trim_start().chars().next());
+/// What the kernel says process `pid` is doing: the state letter of `/proc/<pid>/stat`.
+fn kernel_state(pid: u32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let (_, rest) = stat.rsplit_once(')')?;
+    rest.trim_start().chars().next()
+}
+
+/// A [`kernel_state`] in words.
+fn in_words(state: Option<char>) -> &'static str {
     match state {
         Some('T') => "it is stopped: SIGSTOP, or a debugger",
         Some('t') => "it is stopped by a debugger",
@@ -173,6 +278,12 @@ fn kernel_state(pid: u32) -> &'static str {
         _ => "its state is unknown",
     }
 }
+
+/// How many liveness bounds a runnable process (kernel state `R`) may go silent: it wants a
+/// CPU and most likely waits for one on a busy machine (seen: 118 ms on two CPUs running seven
+/// runs at once), so it is a fault only after this much longer; a loop that never ends is still
+/// found, later.
+const RUNNABLE_GRACE: u32 = 10;
 
 fn signal_name(sig: i32) -> String {
     nix::sys::signal::Signal::try_from(sig)
@@ -219,6 +330,13 @@ pub fn execute(opts: &Options) -> Result<Outcome> {
     if opts.mode == LoopMode::Realtime && !(opts.speed.is_finite() && opts.speed > 0.0) {
         bail!("--speed {}: must be a positive number", opts.speed);
     }
+    if opts.mode == LoopMode::Lockstep && opts.on_fault.restarts() {
+        bail!(
+            "--on-fault {}: restart is for real time (--mode realtime); in lockstep every tick \
+             waits for every agent, so use hold",
+            opts.on_fault
+        );
+    }
     if let Some(dir) = opts.out.as_deref().and_then(Path::parent) {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir)
@@ -263,13 +381,17 @@ pub fn execute(opts: &Options) -> Result<Outcome> {
             .with_context(|| format!("cannot listen in {}", run.root().display()))?,
         bound: liveness_bound(opts, model.dt),
         startup: Duration::from_millis(opts.timeout_ms),
-        started: Instant::now(),
-        policy: opts.on_fault,
-        quiet: opts.quiet,
         holding: None,
+        faults: Faults::open(&run, opts, n)?,
+        launch: Launch {
+            bins: &bins,
+            opts,
+            run: &run,
+            n,
+        },
     };
     let started = Instant::now();
-    let spawned = spawn_all(&bins, opts, &run, n);
+    let spawned = watching.launch.all();
     let result = spawned.map(|mut procs| {
         let limit = opts.time_limit.map(|d| started + d);
         let stop = supervise(&mut procs, &rx, limit, &mut watching);
@@ -332,11 +454,37 @@ fn write_info(run: &Run, opts: &Options, n: usize) -> Result<()> {
         .with_context(|| format!("cannot write {}", path.display()))
 }
 
-fn spawn_all(bins: &Bins, opts: &Options, run: &Run, n: usize) -> Result<Vec<Proc>> {
-    let common = |bin: &Path| {
+/// How to start the processes of a run (and one of them again).
+struct Launch<'a> {
+    bins: &'a Bins,
+    opts: &'a Options,
+    run: &'a Run,
+    n: usize,
+}
+
+impl Launch<'_> {
+    /// The processes of the run, in launch order: plant, coordinator, recorder, agents.
+    fn names(&self) -> Vec<String> {
+        let mut names = vec!["plant".to_string(), "coordinator".to_string()];
+        if self.opts.out.is_some() {
+            names.push("recorder".into());
+        }
+        names.extend((0..self.n).map(|i| format!("agent-{i}")));
+        names
+    }
+
+    /// The command line of process `name`.
+    fn command(&self, name: &str) -> Command {
+        let (opts, bins) = (self.opts, self.bins);
+        let bin = match name {
+            "plant" => &bins.plant,
+            "coordinator" => &bins.coordinator,
+            "recorder" => &bins.recorder,
+            _ => &bins.agent,
+        };
         let mut c = Command::new(bin);
         c.arg("--run")
-            .arg(run.id())
+            .arg(self.run.id())
             .arg("--base")
             .arg(&opts.base)
             .arg("--scenario")
@@ -349,51 +497,70 @@ fn spawn_all(bins: &Bins, opts: &Options, run: &Run, n: usize) -> Result<Vec<Pro
             .arg(CHILD_TIMEOUT_MS.to_string());
         // Their own process group: a terminal's Ctrl-C reaches `hmas run` only.
         c.process_group(0);
-        c
-    };
-    let mut jobs: Vec<(String, Command)> = Vec::new();
-    let readers = n + 1 + usize::from(opts.out.is_some());
-    let mut plant = common(&bins.plant);
-    plant.arg("--readers").arg(readers.to_string());
-    plant.arg("--speed").arg(opts.speed.to_string());
-    if let Some(d) = opts.deadline_us {
-        plant.arg("--deadline-us").arg(d.to_string());
-    }
-    jobs.push(("plant".into(), plant));
-    jobs.push(("coordinator".into(), common(&bins.coordinator)));
-    if let Some(out) = &opts.out {
-        let mut rec = common(&bins.recorder);
-        rec.arg("--out")
-            .arg(out)
-            .arg("--record-every")
-            .arg(opts.record_every.to_string());
-        jobs.push(("recorder".into(), rec));
-    }
-    for i in 0..n {
-        let mut a = common(&bins.agent);
-        a.arg("--index").arg(i.to_string());
-        jobs.push((format!("agent-{i}"), a));
-    }
-    let mut procs: Vec<Proc> = Vec::with_capacity(jobs.len());
-    for (j, (name, mut cmd)) in jobs.into_iter().enumerate() {
-        let child = match cmd.spawn() {
-            Ok(c) => c,
-            Err(e) => {
-                terminate(&mut procs, nix::sys::signal::Signal::SIGKILL);
-                for p in &mut procs {
-                    let _ = p.child.wait();
+        match (name, &opts.out) {
+            ("plant", _) => {
+                let readers = self.n + 1 + usize::from(opts.out.is_some());
+                c.arg("--readers").arg(readers.to_string());
+                c.arg("--speed").arg(opts.speed.to_string());
+                if let Some(d) = opts.deadline_us {
+                    c.arg("--deadline-us").arg(d.to_string());
                 }
-                bail!("cannot start {name}: {e}");
             }
-        };
-        opts.cpus.pin(child.id(), &name, j)?;
-        procs.push(Proc {
-            name,
+            ("recorder", Some(out)) => {
+                c.arg("--out")
+                    .arg(out)
+                    .arg("--record-every")
+                    .arg(opts.record_every.to_string());
+            }
+            (agent, _) => {
+                if let Some(i) = agent.strip_prefix("agent-") {
+                    c.arg("--index").arg(i);
+                }
+            }
+        }
+        c
+    }
+
+    /// Starts process `name`, the `j`-th of the run (for its CPU placement).
+    fn one(&self, name: &str, j: usize) -> Result<Proc> {
+        let child = self
+            .command(name)
+            .spawn()
+            .with_context(|| format!("cannot start {name}"))?;
+        let proc = Proc {
+            name: name.to_string(),
             child,
             status: None,
-        });
+            launched: Instant::now(),
+            restarts: 0,
+        };
+        if let Err(e) = self.opts.cpus.pin(proc.child.id(), name, j) {
+            let mut proc = proc;
+            let _ = proc.child.kill();
+            let _ = proc.child.wait();
+            return Err(e);
+        }
+        Ok(proc)
     }
-    Ok(procs)
+
+    /// Starts every process; if one cannot start, kills those started.
+    fn all(&self) -> Result<Vec<Proc>> {
+        let names = self.names();
+        let mut procs: Vec<Proc> = Vec::with_capacity(names.len());
+        for (j, name) in names.iter().enumerate() {
+            match self.one(name, j) {
+                Ok(p) => procs.push(p),
+                Err(e) => {
+                    terminate(&mut procs, nix::sys::signal::Signal::SIGKILL);
+                    for p in &mut procs {
+                        let _ = p.child.wait();
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        Ok(procs)
+    }
 }
 
 fn terminate(procs: &mut [Proc], sig: nix::sys::signal::Signal) {
@@ -425,71 +592,198 @@ fn liveness_bound(opts: &Options, dt: f64) -> Duration {
     }
 }
 
-/// How the supervisor watches the children.
-struct Watching {
-    watch: hmas_bus::liveness::Watch,
-    bound: Duration,
-    startup: Duration,
-    started: Instant,
-    policy: FaultPolicy,
+/// How often one agent is started again before its faults stop the run.
+const MAX_RESTARTS: u32 = 5;
+
+/// The supervisor's reports on `events` (cause fault), which the recorder records.
+struct Faults {
+    /// Its node; the publisher lives as long as it does.
+    _bus: hmas_bus::services::Bus,
+    publisher: hmas_bus::services::EventsPublisher,
     quiet: bool,
-    /// The process held for (policy hold), and since when.
-    holding: Option<(String, Instant)>,
 }
 
-impl Watching {
-    /// The first child that stopped making progress, if one did.
-    fn fault(&mut self, procs: &[Proc]) -> Option<Fault> {
-        self.watch.collect();
-        procs.iter().filter(|p| p.status.is_none()).find_map(|p| {
-            let seen = self.watch.seen(&p.name);
-            let late = match &seen {
-                None => self.started.elapsed() > self.startup,
-                Some(s) => s.ago > self.bound,
-            };
-            late.then(|| Fault {
-                name: p.name.clone(),
-                pid: p.child.id(),
-                seen,
-                state: kernel_state(p.child.id()),
-            })
+impl Faults {
+    /// Joins the run's bus as `hmas-run` to report faults.
+    fn open(run: &Run, opts: &Options, n: usize) -> Result<Self> {
+        let bus = hmas_bus::services::Bus::new(run, "hmas-run", opts.mode.limits(n))?;
+        let publisher = bus.fault_publisher()?;
+        Ok(Self {
+            _bus: bus,
+            publisher,
+            quiet: opts.quiet,
         })
     }
 
-    /// Looks at the children: a fault to stop the run for, under the policy (hold: says so
-    /// once, and again when the process is back).
-    fn look(&mut self, procs: &[Proc]) -> Option<Stop> {
-        let fault = self.fault(procs);
-        if self.policy == FaultPolicy::Stop || fault.as_ref().is_some_and(|f| f.seen.is_none()) {
-            return fault.map(Stop::Fault);
+    /// Reports `action` (stop, hold, resume, restart) with `what` as its reason, and says it
+    /// on stderr unless quiet (a stop the final report says); `tick`: the last tick of the
+    /// process concerned.
+    fn note(&self, action: &str, tick: u64, what: &str) {
+        use hmas_model::automaton::{Cause, Outcome};
+        if !self.quiet && action != "stop" {
+            eprintln!("hmas: {what}");
         }
-        match (&self.holding, fault) {
-            (None, Some(f)) => {
-                if !self.quiet {
-                    eprintln!(
-                        "hmas: {}; holding the run for it (--on-fault hold)",
-                        f.describe()
-                    );
-                }
-                self.holding = Some((f.name, Instant::now()));
-            }
-            (Some((name, since)), None) => {
-                if !self.quiet {
-                    eprintln!(
-                        "hmas: {name} is making progress again; the run goes on after {:.1} s held",
-                        since.elapsed().as_secs_f64()
-                    );
-                }
-                self.holding = None;
-            }
-            _ => {}
-        }
-        None
+        let frame = hmas_bus::frames::EventFrame::new(
+            tick,
+            0.0,
+            action,
+            "",
+            "",
+            Cause::Fault,
+            Outcome::Noted,
+            what,
+        );
+        // A recording without the report is the lesser loss than a supervisor that stalls.
+        let _ = self.publisher.send_copy(frame);
     }
 }
 
-/// Waits until every child has ended; stops them all as soon as one fails, stops making
-/// progress (under the stop policy) or a signal comes.
+/// How the supervisor watches the children.
+struct Watching<'a> {
+    watch: hmas_bus::liveness::Watch,
+    bound: Duration,
+    startup: Duration,
+    /// The process held for (policy hold), and since when.
+    holding: Option<(String, Instant)>,
+    faults: Faults,
+    launch: Launch<'a>,
+}
+
+impl Watching<'_> {
+    /// The first child that stopped making progress, if one did: its index and the fault.
+    fn fault(&mut self, procs: &[Proc]) -> Option<(usize, Fault)> {
+        self.watch.collect();
+        procs.iter().enumerate().find_map(|(j, p)| {
+            if p.status.is_some() {
+                return None;
+            }
+            let seen = self.watch.seen(&p.name);
+            let late = match &seen {
+                None => p.launched.elapsed() > self.startup,
+                Some(s) => s.ago > self.bound,
+            };
+            if !late {
+                return None;
+            }
+            let state = kernel_state(p.child.id());
+            let starved = state == Some('R')
+                && seen
+                    .as_ref()
+                    .is_some_and(|s| s.ago <= self.bound * RUNNABLE_GRACE);
+            let f = Fault {
+                name: p.name.clone(),
+                pid: p.child.id(),
+                seen,
+                state: in_words(state),
+            };
+            (!starved).then_some((j, f))
+        })
+    }
+
+    /// Looks at the children and acts on a fault by its process's policy: a fault to stop the
+    /// run for, if there is one.
+    fn look(&mut self, procs: &mut [Proc]) -> Option<Stop> {
+        let Some((j, f)) = self.fault(procs) else {
+            if let Some((name, since)) = self.holding.take() {
+                let what = format!(
+                    "{name} is making progress again; the run goes on after {:.1} s held",
+                    since.elapsed().as_secs_f64()
+                );
+                self.faults.note("resume", self.tick_of(&name), &what);
+            }
+            return None;
+        };
+        let tick = f.seen.as_ref().map_or(0, |s| s.beat.tick);
+        let policy = self.launch.opts.on_fault.of(&f.name);
+        match policy {
+            // One that never started will not start by waiting or starting it again.
+            _ if f.seen.is_none() => return self.stop(f, tick),
+            FaultPolicy::Stop => return self.stop(f, tick),
+            FaultPolicy::Hold if self.holding.is_none() => {
+                let what = format!("{}; holding the run for it (--on-fault hold)", f.describe());
+                self.faults.note("hold", tick, &what);
+                self.holding = Some((f.name, Instant::now()));
+            }
+            FaultPolicy::Hold => {}
+            FaultPolicy::Restart => {
+                let why = f.describe();
+                if let Err(e) = self.restart(&mut procs[j], &why, tick) {
+                    self.faults.note("stop", tick, &e);
+                    return Some(Stop::Fault(f));
+                }
+            }
+        }
+        None
+    }
+
+    /// Reports the stop for fault `f`.
+    fn stop(&self, f: Fault, tick: u64) -> Option<Stop> {
+        let what = format!("{}; stopping the run (--on-fault stop)", f.describe());
+        self.faults.note("stop", tick, &what);
+        Some(Stop::Fault(f))
+    }
+
+    /// The last tick `name` beat with.
+    fn tick_of(&self, name: &str) -> u64 {
+        self.watch.seen(name).map_or(0, |s| s.beat.tick)
+    }
+
+    /// A child ended with `status`: whether the run goes on without stopping (it ended well,
+    /// or it was started again), else the stop.
+    fn ended(&mut self, procs: &mut [Proc], j: usize, status: ExitStatus) -> Option<Stop> {
+        let p = &procs[j];
+        let expected =
+            status.success() || (p.name == "plant" && status.code() == Some(EXIT_DIVERGED as i32));
+        if expected {
+            return None;
+        }
+        let (pid, tick) = (p.child.id(), self.tick_of(&p.name));
+        let why = format!("{} (pid {pid}) {}", p.name, describe(&status));
+        if self.launch.opts.on_fault.of(&p.name) == FaultPolicy::Restart {
+            match self.restart(&mut procs[j], &why, tick) {
+                Ok(()) => return None,
+                Err(e) => self.faults.note("stop", tick, &e),
+            }
+        } else {
+            self.faults
+                .note("stop", tick, &format!("{why}; stopping the run"));
+        }
+        Some(Stop::Died(procs[j].name.clone(), pid, status))
+    }
+
+    /// Starts `p` again (`why`: its fault), killing it first if it still runs; the reason to
+    /// stop the run instead, if it cannot be.
+    fn restart(&mut self, p: &mut Proc, why: &str, tick: u64) -> Result<(), String> {
+        if p.restarts >= MAX_RESTARTS {
+            return Err(format!(
+                "{why}; it was started again {MAX_RESTARTS} times already: stopping the run"
+            ));
+        }
+        if p.status.is_none() {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+        }
+        // The dead process's ports, so that its successor finds room in every service.
+        let _ = self.launch.run.release_dead_nodes();
+        let j = self.launch.names().iter().position(|n| *n == p.name);
+        let fresh = self
+            .launch
+            .one(&p.name, j.unwrap_or(0))
+            .map_err(|e| format!("{why}; {e:#}: stopping the run"))?;
+        let restarts = p.restarts + 1;
+        *p = Proc { restarts, ..fresh };
+        self.watch.forget(&p.name);
+        let what = format!(
+            "{why}; started it again as pid {} (--on-fault restart, {restarts} of {MAX_RESTARTS})",
+            p.child.id()
+        );
+        self.faults.note("restart", tick, &what);
+        Ok(())
+    }
+}
+
+/// Waits until every child has ended; stops them all as soon as one fails (unless it is
+/// started again), stops making progress (by its policy) or a signal comes.
 fn supervise(
     procs: &mut [Proc],
     signals: &crossbeam::channel::Receiver<i32>,
@@ -500,15 +794,14 @@ fn supervise(
     let mut stop: Option<Stop> = None;
     let mut kill_at: Option<Instant> = None;
     loop {
-        for p in procs.iter_mut().filter(|p| p.status.is_none()) {
-            let Ok(Some(status)) = p.child.try_wait() else {
+        for j in 0..procs.len() {
+            let p = &mut procs[j];
+            let Ok(Some(status)) = p.status.map_or_else(|| p.child.try_wait(), |_| Ok(None)) else {
                 continue;
             };
             p.status = Some(status);
-            let expected = status.success()
-                || (p.name == "plant" && status.code() == Some(EXIT_DIVERGED as i32));
-            if stop.is_none() && !expected {
-                stop = Some(Stop::Died(p.name.clone(), p.child.id(), status));
+            if stop.is_none() {
+                stop = watching.ended(procs, j, status);
             }
         }
         if procs.iter().all(|p| p.status.is_some()) {
@@ -645,6 +938,31 @@ fn recording_state(out: &Path) -> String {
         Err(e) => {
             let _ = std::fs::remove_file(&fixed);
             format!("{} could not be recovered: {e}", out.display())
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn policies_parse_per_role() {
+        let p: FaultPolicies = "hold,agent=restart".parse().unwrap();
+        assert_eq!(p.of("plant"), FaultPolicy::Hold);
+        assert_eq!(p.of("recorder"), FaultPolicy::Hold);
+        assert_eq!(p.of("agent-3"), FaultPolicy::Restart);
+        let bare: FaultPolicies = "restart".parse().unwrap();
+        assert_eq!(bare.of("coordinator"), FaultPolicy::Stop);
+        assert_eq!(bare.of("agent-0"), FaultPolicy::Restart);
+        assert_eq!(
+            bare.to_string(),
+            "plant=stop,coordinator=stop,recorder=stop,agent=restart"
+        );
+        let later: FaultPolicies = "recorder=hold,stop".parse().unwrap();
+        assert_eq!(later, FaultPolicies::STOP);
+        for bad in ["coordinator=restart", "pause", "robot=hold", "agent="] {
+            assert!(bad.parse::<FaultPolicies>().is_err(), "{bad}");
         }
     }
 }

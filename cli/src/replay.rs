@@ -357,6 +357,12 @@ fn verify(file: &Path) -> Result<ExitCode> {
             v.last_tick
         )
     }];
+    if v.faults > 0 && v.reproducible {
+        lines.push(format!(
+            "and {} fault event(s) of the run's supervisor (cause fault: no re-simulation has them), each checked in its place",
+            v.faults
+        ));
+    }
     if v.partial {
         lines.push(format!(
             "the recording stops at tick {} of {} (a stopped run or a recovered file): what it holds is verified, nothing after it",

@@ -135,7 +135,8 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
         Some(Outcome::Taken) => ("taken", ExitCode::SUCCESS),
         Some(Outcome::Deferred) => ("deferred", ExitCode::SUCCESS),
         Some(Outcome::Refused) => ("refused", ExitCode::FAILURE),
-        None => ("unknown outcome", ExitCode::FAILURE),
+        // The coordinator never answers a request with a fault's outcome.
+        Some(Outcome::Noted) | None => ("unknown outcome", ExitCode::FAILURE),
     };
     println!("{label}: {word} at tick {}: {}", reply.tick, reply.reason());
     Ok(code)

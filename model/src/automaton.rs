@@ -92,6 +92,10 @@ pub enum Cause {
     Guard,
     /// The command line or another client.
     External,
+    /// The runtime, not the automaton: a process of a multi-process run stopped making
+    /// progress or died, and the supervisor acted on it (the label says how: `stop`, `hold`,
+    /// `resume`, `restart`). Never raised by [`step`]; its outcome is [`Outcome::Noted`].
+    Fault,
 }
 
 /// What the automaton did with an event.
@@ -104,6 +108,8 @@ pub enum Outcome {
     Refused,
     /// Within the dwell time of the previous switch; retried later.
     Deferred,
+    /// Not a decision of the automaton: a [`Cause::Fault`] event, recorded as it happened.
+    Noted,
 }
 
 /// One thing the automaton did, as recorded and printed.
@@ -128,23 +134,27 @@ pub struct EventRecord {
 }
 
 impl Cause {
-    /// The name a recording and `hmas sim --json` give it: `time`, `guard` or `external`.
+    /// The name a recording and `hmas sim --json` give it: `time`, `guard`, `external` or
+    /// `fault`.
     pub fn as_str(self) -> &'static str {
         match self {
             Cause::Time => "time",
             Cause::Guard => "guard",
             Cause::External => "external",
+            Cause::Fault => "fault",
         }
     }
 }
 
 impl Outcome {
-    /// The name a recording and `hmas sim --json` give it: `taken`, `refused` or `deferred`.
+    /// The name a recording and `hmas sim --json` give it: `taken`, `refused`, `deferred` or
+    /// `noted`.
     pub fn as_str(self) -> &'static str {
         match self {
             Outcome::Taken => "taken",
             Outcome::Refused => "refused",
             Outcome::Deferred => "deferred",
+            Outcome::Noted => "noted",
         }
     }
 }

@@ -8,6 +8,7 @@ use crate::messages::{self, State};
 use crate::scene::Scene;
 use crate::writer::{Latency, RecordOptions};
 use crate::{nanos, proto};
+use hmas_model::automaton::EventRecord;
 use hmas_model::sim::TickView;
 use hmas_model::{Model, Vec3};
 use std::ops::Range;
@@ -55,6 +56,11 @@ pub struct Encoded {
 }
 
 impl Encoded {
+    /// Whether it holds no message.
+    pub fn is_empty(&self) -> bool {
+        self.messages.is_empty()
+    }
+
     /// Forgets the messages, keeping the memory.
     pub fn clear(&mut self) {
         self.bytes.clear();
@@ -189,6 +195,18 @@ impl Encoder {
                     }
                 }),
             }
+        }
+    }
+
+    /// Appends events outside a tick's messages to `out`, each at its own tick: the faults a
+    /// stopped run still had to record after its last complete tick.
+    pub fn events(&self, events: &[EventRecord], out: &mut Encoded) {
+        for e in events {
+            out.push_proto(
+                Topic::Events,
+                (e.tick, e.t, nanos(e.t)),
+                &messages::event(e),
+            );
         }
     }
 

@@ -17,7 +17,7 @@ use hmas_bus::frames::{positions, AgentState, Control, EventFrame, StateHeader};
 use hmas_bus::process::{Common, Loaded};
 use hmas_bus::services::Ready;
 use hmas_bus::BusError;
-use hmas_model::automaton::{EventRecord, ModeState};
+use hmas_model::automaton::{Cause, EventRecord, ModeState};
 use hmas_model::metrics::tick_metrics;
 use hmas_model::sim::{AgentControl, TickView};
 use hmas_model::{Model, Vec3};
@@ -56,6 +56,10 @@ pub struct LiveTask<'m> {
     ring: Vec<Slot>,
     last: Vec<AgentControl>,
     events: VecDeque<EventRecord>,
+    /// Faults the supervisor reported, for the next tick completed.
+    faults: Vec<EventRecord>,
+    /// The last tick shown: its tick, time and formation.
+    shown: (u64, f64, usize),
     pending: Option<Pending>,
     mode: ModeState,
     dropped: u64,
@@ -75,6 +79,8 @@ impl<'m> LiveTask<'m> {
             ring: vec![slot; RING],
             last: vec![AgentControl::default(); n],
             events: VecDeque::new(),
+            faults: Vec::new(),
+            shown: (0, 0.0, 0),
             pending: None,
             mode: ModeState::initial(model),
             dropped: 0,
@@ -103,10 +109,11 @@ impl<'m> LiveTask<'m> {
         }
     }
 
-    /// Takes one event frame.
+    /// Takes one event frame. A fault (the supervisor's, [`Cause::Fault`]) carries no tick of
+    /// the run: it is recorded with the next tick completed.
     pub fn event(&mut self, e: &EventFrame) {
         if let (Some(cause), Some(outcome)) = (e.cause(), e.outcome()) {
-            self.events.push_back(EventRecord {
+            let record = EventRecord {
                 tick: e.tick,
                 t: e.t,
                 event: e.label().to_owned(),
@@ -115,8 +122,32 @@ impl<'m> LiveTask<'m> {
                 cause,
                 outcome,
                 reason: e.reason().to_owned(),
-            });
+            };
+            match cause {
+                Cause::Fault => self.faults.push(record),
+                _ => self.events.push_back(record),
+            }
         }
+    }
+
+    /// The faults received since the last tick shown, stamped with `(tick, t, formation)`.
+    fn faults_at(&mut self, (tick, t, formation): (u64, f64, usize)) -> Vec<EventRecord> {
+        let from = self.model.formations.get(formation).map(|f| &f.name);
+        self.faults
+            .drain(..)
+            .map(|f| EventRecord {
+                tick,
+                t,
+                from: from.cloned().unwrap_or_default(),
+                ..f
+            })
+            .collect()
+    }
+
+    /// The faults no tick was left to carry (the run stopped): stamped with the last tick
+    /// shown.
+    pub fn leftover_faults(&mut self) -> Vec<EventRecord> {
+        self.faults_at(self.shown)
     }
 
     /// Whether the tick that State `next` completes still lacks a control that will come: in
@@ -190,7 +221,9 @@ impl<'m> LiveTask<'m> {
             self.events.pop_front();
         }
         let n = self.events.iter().take_while(|e| e.tick == h.tick).count();
-        let events: Vec<EventRecord> = self.events.drain(..n).collect();
+        let mut events: Vec<EventRecord> = self.events.drain(..n).collect();
+        self.shown = (h.tick, h.t, h.formation as usize);
+        events.extend(self.faults_at(self.shown));
         (self.mode.formation, self.mode.coupling) = (h.formation as usize, h.coupling as usize);
         let m = self.model;
         let view = TickView {
@@ -298,6 +331,11 @@ pub fn run(
             break;
         }
     }
+    // The faults that came with the stop (the supervisor reports, then stops the run).
+    while let Ok(Some(e)) = events.receive() {
+        task.event(&e);
+    }
+    rec.events(&task.leftover_faults());
     let written = rec.finish().map_err(|e| e.to_string())?;
     match failed {
         Some(e) => Err(format!("{e} ({} is finished)", out.display())),

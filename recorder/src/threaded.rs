@@ -11,6 +11,7 @@ use crate::encode::{Encoded, Encoder};
 use crate::writer::{Latency, Recorder, Written};
 use crate::{Error, Result};
 use crossbeam::channel::{bounded, Receiver, Sender};
+use hmas_model::automaton::EventRecord;
 use hmas_model::sim::TickView;
 use std::io::{Seek, Write};
 use std::thread::JoinHandle;
@@ -74,6 +75,11 @@ impl Background {
         Ok(())
     }
 
+    /// Queues events outside any tick (see [`Encoder::events`]) for the writer.
+    pub fn events(&mut self, events: &[EventRecord]) {
+        self.encoder.events(events, &mut self.filling.0);
+    }
+
     /// Sends the batch being filled and starts another (a spent one when there is one).
     fn hand_over(&mut self) -> Result<()> {
         let mut next = self.spent.try_recv().unwrap_or_default();
@@ -92,7 +98,7 @@ impl Background {
 
     /// Hands over what is left, waits for the writer to drain the queue and finish the file.
     pub fn finish(mut self) -> Result<Written> {
-        if self.filling.1 > 0 {
+        if !self.filling.0.is_empty() {
             self.hand_over()?;
         }
         drop(self.to_writer.take());

@@ -21,6 +21,9 @@ use std::collections::{BTreeMap, VecDeque};
 pub struct Verified {
     /// Messages compared bit for bit, per topic.
     pub compared: BTreeMap<String, u64>,
+    /// Fault events (cause `fault`: what `hmas run`'s supervisor did), checked in their place
+    /// but not re-simulated.
+    pub faults: u64,
     /// The last tick the recording holds.
     pub last_tick: u64,
     /// The scenario's horizon in ticks.
@@ -79,6 +82,7 @@ pub fn verify(rec: &Recording) -> Result<Verified> {
         .ok_or_else(|| differs(format!("holds no message on {TOPIC_STATE}")))?;
     Ok(Verified {
         compared: check.compared,
+        faults: check.faults,
         last_tick,
         horizon: model.ticks,
         partial,
@@ -96,10 +100,16 @@ fn in_order(
     let mut log = RunLog::default();
     let mut last: BTreeMap<String, u64> = BTreeMap::new();
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
+    let mut faults = 0;
     rec.scan(|m| {
         log.observe_message(&m);
         let topic = &m.channel.topic;
         *counts.entry(topic.clone()).or_insert(0) += 1;
+        if topic == TOPIC_EVENTS
+            && decode::<proto::Event>(&m).is_ok_and(|e| e.cause == "fault")
+        {
+            faults += 1;
+        }
         let tick = match topic.as_str() {
             TOPIC_LATENCY => decode::<proto::Latency>(&m).map(|l| l.tick),
             // The scene has no tick field: the tick of its log time.
@@ -139,6 +149,7 @@ fn in_order(
         .ok_or_else(|| format!("holds no message on {TOPIC_STATE}"))?;
     Ok(Verified {
         compared: counts,
+        faults,
         last_tick,
         horizon: model.ticks,
         partial: last_tick < model.ticks,
@@ -332,6 +343,7 @@ struct Want {
 
 /// The re-simulation, encoded with the writer's encoder into one queue per channel.
 struct Expected<'m> {
+    model: &'m Model,
     sim: Simulation<'m>,
     encoder: Encoder,
     scratch: Encoded,
@@ -343,6 +355,7 @@ struct Expected<'m> {
 impl<'m> Expected<'m> {
     fn new(model: &'m Model, opts: &RecordOptions, external: BTreeMap<u64, Vec<String>>) -> Self {
         Expected {
+            model,
             sim: Simulation::new(model),
             encoder: Encoder::new(model, opts),
             scratch: Encoded::default(),
@@ -424,6 +437,8 @@ fn topic(t: Topic) -> &'static str {
 #[derive(Default)]
 struct Check {
     compared: BTreeMap<String, u64>,
+    /// Fault events seen (`hmas run`'s supervisor; not re-simulated).
+    faults: u64,
     latency_tick: Option<u64>,
     log: RunLog,
     decoder: Decoder,
@@ -442,6 +457,10 @@ impl Check {
             TOPIC_LATENCY => return self.latency(m),
             other => return Err(format!("holds a channel hmas does not write: {other}")),
         };
+        if t == TOPIC_EVENTS && decode::<proto::Event>(m)?.cause == "fault" {
+            return self.fault(m, expected.model);
+        }
+        let faults = if t == TOPIC_EVENTS { self.faults } else { 0 };
         let n = self.compared.entry(t.to_string()).or_insert(0);
         let Some(want) = expected.next(t) else {
             return Err(format!(
@@ -466,10 +485,11 @@ impl Check {
                 )
             });
         }
-        if u64::from(m.header.sequence) != *n {
+        if u64::from(m.header.sequence) != *n + faults {
             return Err(format!(
-                "{t}: tick {tick}: the message's sequence number is {}, expected {n}",
-                m.header.sequence
+                "{t}: tick {tick}: the message's sequence number is {}, expected {}",
+                m.header.sequence,
+                *n + faults
             ));
         }
         let h = &m.header;
@@ -499,6 +519,42 @@ impl Check {
                 "{t}: tick {tick}: the message's bytes differ from the re-simulation's, though every field is equal"
             ),
         })
+    }
+
+    /// A fault event: not re-simulated (the supervisor's, not the automaton's), but in its
+    /// place in the sequence, at its tick's time, a tick the recording holds, noted.
+    fn fault(&mut self, m: &Stored, model: &Model) -> std::result::Result<(), String> {
+        let e: proto::Event = decode(m)?;
+        let seq = self.compared.get(TOPIC_EVENTS).copied().unwrap_or(0) + self.faults;
+        let want = crate::nanos(model.time(e.tick));
+        let problem = if u64::from(m.header.sequence) != seq {
+            Some(format!(
+                "its sequence number is {}, expected {seq}",
+                m.header.sequence
+            ))
+        } else if m.header.log_time != want || m.header.publish_time != want {
+            Some(format!(
+                "log time {} ns and publish time {} ns, expected {want} ns",
+                m.header.log_time, m.header.publish_time
+            ))
+        } else if self.log.last_state().is_none_or(|last| e.tick > last) {
+            Some("it is not of a tick the recording holds a state of".to_string())
+        } else if e.outcome != "noted" {
+            Some(format!(
+                "its outcome is {:?}, expected \"noted\"",
+                e.outcome
+            ))
+        } else {
+            None
+        };
+        if let Some(p) = problem {
+            return Err(format!(
+                "{TOPIC_EVENTS}: tick {}: fault event {:?}: {p}",
+                e.tick, e.event
+            ));
+        }
+        self.faults += 1;
+        Ok(())
     }
 
     /// A latency message: not deterministic, but one per tick at most, in order.

@@ -60,7 +60,9 @@ const ATTACHMENT = "scenario.toml";
 const METADATA = "hmas";
 const METADATA_KEYS = ["version", "name", "scenario_sha256", "scenario", "record_every", "scene_hz"];
 const EVENT_CAUSES = new Set(["time", "guard", "external", "fault"]);
-const EVENT_OUTCOMES = new Set(["taken", "refused", "deferred"]);
+const EVENT_OUTCOMES = new Set(["taken", "refused", "deferred", "noted"]);
+// What the supervisor of `hmas run` does about a fault (cause fault, outcome noted).
+const FAULT_ACTIONS = new Set(["stop", "hold", "resume", "restart"]);
 const MAX_PROBLEMS = 40;
 const STREAM_PIECE = 256 * 1024; // bytes handed to the stream reader at a time
 
@@ -333,6 +335,8 @@ class TopicChecks {
     if (!EVENT_CAUSES.has(value.cause)) p.add(`${where}: cause ${JSON.stringify(value.cause)}`);
     if (!EVENT_OUTCOMES.has(value.outcome)) p.add(`${where}: outcome ${JSON.stringify(value.outcome)}`);
     if (value.outcome === "refused" && value.to !== "") p.add(`${where}: refused, yet to = ${JSON.stringify(value.to)}`);
+    if ((value.cause === "fault") !== (value.outcome === "noted")) p.add(`${where}: cause ${value.cause} with outcome ${value.outcome}`);
+    if (value.cause === "fault" && (!FAULT_ACTIONS.has(value.event) || value.to !== "")) p.add(`${where}: fault event ${JSON.stringify(value.event)} to ${JSON.stringify(value.to)}`);
   }
 }
 

@@ -34,8 +34,9 @@ What is checked:
   its `dim`, and formation/coupling names are the scenario's. Metrics: `min_clearance` is
   absent (proto3 `optional`, HasField false) exactly when the scenario has no obstacle,
   `min_separation` exactly with one agent. Events: cause in {time, guard, external, fault},
-  outcome in {taken, refused, deferred}, `from`/`to` formations of the scenario, `to` empty
-  when refused. Scene: every entity's timestamp is the message's log time. Latency: ticks
+  outcome in {taken, refused, deferred, noted}, noted exactly for cause fault (whose label is
+  stop, hold, resume or restart and whose `to` is empty), `from`/`to` formations of the
+  scenario, `to` empty when refused. Scene: every entity's timestamp is the message's log time. Latency: ticks
   strictly increase.
 * With --expect-complete, the file is also whole: it has a summary section
   (`get_summary()` is not None) whose statistics (message, channel, schema, chunk,
@@ -107,7 +108,9 @@ FINITE = ("/hmas/state", "/hmas/metrics")
 SCENE_FILE = "foxglove/SceneUpdate.proto"
 
 EVENT_CAUSES = {"time", "guard", "external", "fault"}
-EVENT_OUTCOMES = {"taken", "refused", "deferred"}
+EVENT_OUTCOMES = {"taken", "refused", "deferred", "noted"}
+# What the supervisor of `hmas run` does about a fault (cause fault, outcome noted).
+FAULT_ACTIONS = {"stop", "hold", "resume", "restart"}
 
 ATTACHMENT_NAME = "scenario.toml"
 METADATA_NAME = "hmas"
@@ -769,6 +772,10 @@ def _check_event(where: str, value, scenario: Scenario, problems: _Problems) -> 
         problems.add(f"{where}: outcome {value.outcome!r} is not one of {sorted(EVENT_OUTCOMES)}")
     if value.outcome == "refused" and value.to:
         problems.add(f"{where}: a refused event has `to` {value.to!r} (expected empty)")
+    if (value.cause == "fault") != (value.outcome == "noted"):
+        problems.add(f"{where}: cause {value.cause!r} with outcome {value.outcome!r} (noted is the outcome of a fault, and only of one)")
+    if value.cause == "fault" and (value.event not in FAULT_ACTIONS or value.to):
+        problems.add(f"{where}: a fault event {value.event!r} to {value.to!r} (expected one of {sorted(FAULT_ACTIONS)}, to empty)")
     if not value.event:
         problems.add(f"{where}: the event has no label")
     if scenario.formations is not None:

@@ -300,7 +300,18 @@ def test_event_cause_and_outcome(tmp_path, schemas):
 
     text = problems(write_recording(tmp_path / "x.mcap", FIG3, schemas, ticks=30, hook=bad))
     assert "tick 15: cause 'timer' is not one of ['external', 'fault', 'guard', 'time']" in text
-    assert "tick 15: outcome 'ignored' is not one of ['deferred', 'refused', 'taken']" in text
+    assert "tick 15: outcome 'ignored' is not one of ['deferred', 'noted', 'refused', 'taken']" in text
+
+
+def test_fault_events_are_noted(tmp_path, schemas):
+    def bad(topic, msg):
+        if topic == "/hmas/events":
+            msg.cause = "fault"
+        return msg
+
+    text = problems(write_recording(tmp_path / "x.mcap", FIG3, schemas, ticks=30, hook=bad))
+    assert "tick 15: cause 'fault' with outcome 'refused'" in text
+    assert "tick 15: a fault event 'transform1' to ''" in text
 
 
 def test_wrong_dimension_and_ids(tmp_path, schemas):

@@ -196,3 +196,41 @@ def test_python_client_reads_state_and_triggers_an_event(tmp_path: Path) -> None
     # 5. nothing of the run is left.
     assert shm_leftovers(run_id) == [], shm_leftovers(run_id)
     assert not root.exists(), sorted(p.name for p in root.rglob("*"))
+
+
+def _pid_of_agent(run_id: str, index: int) -> int | None:
+    """The pid of agent `index` of run `run_id`, from the processes' command lines."""
+    for p in Path("/proc").iterdir():
+        try:
+            cmd = (p / "cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        words = [w.decode(errors="replace") for w in cmd]
+        if run_id in words and any(w.endswith("hmas-agent") for w in words) and words[words.index("--index") + 1 :][:1] == [str(index)]:
+            return int(p.name)
+    return None
+
+
+def test_a_restarted_agent_is_an_event_the_official_reader_decodes(tmp_path: Path) -> None:
+    """SIGKILL of an agent in real time under --on-fault restart: the run goes on with a new
+    agent process, and the recording holds the restart as an event (cause fault, outcome noted)
+    that the official reader and its protobuf decoder read like any other."""
+    out = tmp_path / "restart.mcap"
+    run = Launched("run", SCENARIO, "--mode", "realtime", "--speed", "4", "--out", out, "--on-fault", "restart")
+    try:
+        run_id = run.run_id(START_TIMEOUT)
+        deadline = time.monotonic() + START_TIMEOUT
+        while not (out.exists() and out.stat().st_size > 100_000):
+            assert time.monotonic() < deadline, run.output()
+            time.sleep(0.02)
+        victim = _pid_of_agent(run_id, 1)
+        assert victim is not None, run.output()
+        os.kill(victim, signal.SIGKILL)
+        assert run.wait(START_TIMEOUT) == 0, run.output()
+    finally:
+        run.stop()
+    assert "started it again as pid" in run.output(), run.output()
+    check_recording(out, SCENARIO, expect_complete=True)
+    faults = [e for e in topic(out, "/hmas/events") if e["cause"] == "fault"]
+    assert [(e["event"], e["outcome"], e["to"]) for e in faults] == [("restart", "noted", "")], faults
+    assert faults[0]["reason"].startswith(f"agent-1 (pid {victim}) was killed by SIGKILL"), faults

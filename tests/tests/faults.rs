@@ -3,6 +3,7 @@
 //! case checks the exit status, the message naming the right process, detection within a loose
 //! bound (the measured figures are in RELIABILITY.md), what the recording holds (`replay
 //! verify` on it) and that nothing is left: no shared memory, no run directory, no process.
+//! Every fault and what was done about it is an event (cause fault) in the recording.
 //! The cases run one after another (a lock), so one run's load does not delay another's beats.
 
 use hmas_tests::{assert_nothing_left, hmas, scenario, Running};
@@ -74,6 +75,35 @@ fn verify(out: &Path) -> String {
     said
 }
 
+/// The messages on `topic` of `out` as `replay cat` prints them (their `data`).
+fn cat(out: &Path, topic: &str) -> Vec<serde_json::Value> {
+    let c = hmas(&["replay", "cat", out.to_str().unwrap(), "--topics", topic]);
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    String::from_utf8_lossy(&c.stdout)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["data"].clone())
+        .collect()
+}
+
+/// The fault events of `out` (cause fault): action and reason; every one noted, from a
+/// formation of the run, to none.
+fn faults(out: &Path) -> Vec<(String, String)> {
+    cat(out, "/hmas/events")
+        .into_iter()
+        .filter(|e| e["cause"] == "fault")
+        .map(|e| {
+            assert_eq!(e["outcome"], "noted", "{e}");
+            assert_eq!(
+                (&e["from"], &e["to"]),
+                (&"square".into(), &"".into()),
+                "{e}"
+            );
+            let text = |k: &str| e[k].as_str().unwrap().to_string();
+            (text("event"), text("reason"))
+        })
+        .collect()
+}
+
 /// Runs the scenario with `args`, sends `signal` to `role` once it runs, and `SIGCONT` after
 /// `cont` if given; returns the exit code, the stderr after the first line, how long after
 /// the signal the run ended, and the recording.
@@ -125,6 +155,11 @@ fn stopped_is_named(role: &str, mode: &str) {
     assert!(took < DETECTED_WITHIN, "{took:?}: {text}");
     let said = verify(&out);
     assert!(said.contains("the recording stops at tick"), "{said}");
+    let f = faults(&out);
+    assert!(
+        matches!(&f[..], [(stop, why)] if stop == "stop" && why.starts_with(&format!("{role} (pid ")) && why.contains("stopped making progress")),
+        "{f:?}"
+    );
 }
 
 #[test]
@@ -182,7 +217,14 @@ fn held_and_resumed(role: &str, mode: &str) {
     assert!(!said.contains("stops at tick"), "{said}");
     if mode == "lockstep" {
         assert!(said.contains("/hmas/state 8001"), "{said}");
+        assert!(said.contains("and 2 fault event(s)"), "{said}");
     }
+    let f = faults(&out);
+    assert!(
+        matches!(&f[..], [(hold, a), (resume, b)] if hold == "hold" && resume == "resume"
+            && a.starts_with(&format!("{role} (pid ")) && b.starts_with(&format!("{role} is making progress again"))),
+        "{f:?}"
+    );
 }
 
 #[test]
@@ -221,6 +263,16 @@ fn killed_is_named(role: &str) {
     assert!(took < DETECTED_WITHIN, "{took:?}: {text}");
     let said = verify(&out);
     assert!(said.contains("the recording stops at tick"), "{said}");
+    // A killed recorder records nothing more; any other death is in the recording.
+    let f = faults(&out);
+    if role == "recorder" {
+        assert!(f.is_empty(), "{f:?}");
+    } else {
+        assert!(
+            matches!(&f[..], [(stop, why)] if stop == "stop" && why.contains("was killed by SIGKILL")),
+            "{f:?}"
+        );
+    }
 }
 
 #[test]
@@ -236,4 +288,84 @@ fn a_killed_plant_is_named() {
 #[test]
 fn a_killed_coordinator_is_named() {
     killed_is_named("coordinator");
+}
+
+/// An agent killed (SIGKILL) or stopped (SIGSTOP) in real time under `--on-fault restart`: it
+/// is started again, says so, and rejoins — the run ends well, the recording holds the
+/// restart, the gap shows as misses, and once back the agent answers again (far fewer misses
+/// than ticks after the restart, which a missing agent would miss every one of).
+fn restarted_in_real_time(signal: Signal) {
+    let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
+    let (code, text, _took, out) = inject(
+        &format!("restart-{signal}"),
+        "agent-1",
+        signal,
+        None,
+        &[
+            "--mode",
+            "realtime",
+            "--speed",
+            "2",
+            "--on-fault",
+            "restart",
+        ],
+    );
+    assert_eq!(code, Some(0), "{text}");
+    assert!(text.contains("started it again as pid"), "{text}");
+    let said = verify(&out);
+    assert!(said.contains("a real-time run"), "{said}");
+    let f = faults(&out);
+    let [(restart, why)] = &f[..] else {
+        panic!("{f:?}")
+    };
+    assert_eq!(restart, "restart");
+    assert!(why.starts_with("agent-1 (pid "), "{why}");
+    let at = cat(&out, "/hmas/events")
+        .iter()
+        .find(|e| e["cause"] == "fault")
+        .map(|e| e["tick"].as_u64().unwrap())
+        .unwrap();
+    let latency = cat(&out, "/hmas/latency");
+    let misses = |e: &serde_json::Value| e["misses"].as_u64().unwrap_or(0);
+    let before = latency
+        .iter()
+        .find(|l| l["tick"].as_u64() >= Some(at))
+        .map(misses)
+        .unwrap();
+    let last = latency.last().unwrap();
+    let after_ticks = last["tick"].as_u64().unwrap() - at;
+    assert!(before > 0, "the gap before tick {at} shows no miss");
+    assert!(
+        (misses(last) - before) * 2 < after_ticks,
+        "{} misses in the {after_ticks} ticks after the restart at tick {at}: the agent did not rejoin",
+        misses(last) - before
+    );
+}
+
+#[test]
+fn a_killed_agent_is_restarted_in_real_time() {
+    restarted_in_real_time(Signal::SIGKILL);
+}
+
+#[test]
+fn a_stopped_agent_is_restarted_in_real_time() {
+    restarted_in_real_time(Signal::SIGSTOP);
+}
+
+/// Policies a run cannot have are refused before anything starts, saying why.
+#[test]
+fn impossible_policies_are_refused() {
+    let file = scenario("paper-fig3.toml");
+    let file = file.to_str().unwrap();
+    for (policy, why) in [
+        ("plant=restart", "only agents restart"),
+        ("restart", "restart is for real time"),
+        ("agent=pause", "unknown policy `pause`"),
+        ("robot=stop", "unknown role `robot`"),
+    ] {
+        let r = hmas(&["run", file, "--on-fault", policy]);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert!(!r.status.success() && err.contains(why), "{policy}: {err}");
+        assert!(!err.contains("hmas: run "), "{policy} started a run: {err}");
+    }
 }
