@@ -2,7 +2,7 @@
 //!
 //! The runtime (agent, plant and coordinator processes over iceoryx2) is only worth its
 //! complexity if it beats what one would write without it. This crate builds that "without":
-//! the same lockstep protocol (ARCHITECTURE.md, "One tick, lockstep") and the same pure model
+//! the same lockstep protocol (docs/architecture.md, "One tick") and the same pure model
 //! steps, over two ordinary transports:
 //!
 //! * [`threads()`] — the agent and plant loops as threads of one process over crossbeam channels

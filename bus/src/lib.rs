@@ -4,7 +4,7 @@
 //!
 //! * [`frames`] — the `#[repr(C)]`, `ZeroCopySend` payloads with their documented layouts;
 //! * [`run`] — a run id, the run's own iceoryx2 prefix and root path, cleanup of dead runs;
-//! * [`services`] — the services of ARCHITECTURE.md, with limits sized from N;
+//! * [`services`] — the services of docs/architecture.md, with limits sized from N;
 //! * [`wait`] — the `--wait block|spin-then-block|yield|spin` strategies;
 //! * [`liveness`] — the beats by which the supervisor knows which process stopped;
 //! * [`pingpong`] — a two-process round trip, the floor of the loop latency;

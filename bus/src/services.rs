@@ -1,4 +1,4 @@
-//! The services of a run (ARCHITECTURE.md, "Services"), opened or created under the run's
+//! The services of a run (docs/architecture.md, "Services"), opened or created under the run's
 //! iceoryx2 configuration with limits sized from the number of agents N.
 //!
 //! | service name | pattern | payload | from → to |

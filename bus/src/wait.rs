@@ -1,9 +1,10 @@
 //! Wait strategies, chosen by the user (`--wait block|spin-then-block|yield|spin`).
 //!
 //! On this 2-vCPU machine the wait strategy and the CPU placement decide the loop latency
-//! (ARCHITECTURE.md, measured facts): a blocking wake-up across cores costs ~70 µs because an
-//! idle vCPU halts, busy-polling costs a core per process but ~1 µs, and busy-polling two
-//! processes on one core is catastrophic (ms). So the strategy is the user's choice.
+//! (docs/architecture.md, "Measured facts about this machine"): a blocking wake-up across
+//! cores costs ~70 µs because an idle vCPU halts, busy-polling costs a core per process but
+//! ~1 µs, and busy-polling two processes on one core is catastrophic (ms). So the strategy is
+//! the user's choice.
 //!
 //! Every strategy waits for the same condition, "the poll closure yields a value (typically
 //! `subscriber.receive()` returned a sample) or, while blocking, a notification arrived on the

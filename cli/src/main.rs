@@ -40,7 +40,7 @@ enum Command {
     /// (13)), the least clearance and separation, penetrations, φ̄ and every event with its
     /// tick and outcome. A sweep file (`[sweep] base = …, rho = […], delta = […]`) runs every
     /// grid point on all cores and prints the γ_T table. With `--out`, the run is recorded as
-    /// MCAP (SPEC §7); Ctrl-C or SIGTERM stops the run and still finishes the file.
+    /// MCAP (docs/recording.md); Ctrl-C or SIGTERM stops the run and still finishes the file.
     Sim {
         /// The scenario or sweep file (TOML).
         scenario: PathBuf,

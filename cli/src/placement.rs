@@ -1,5 +1,5 @@
 //! `--cpus`: where the processes of a run may run. On this 2-vCPU machine the placement
-//! decides the loop latency as much as the wait strategy does (ARCHITECTURE.md), so it is the
+//! decides the loop latency as much as the wait strategy does (docs/architecture.md), so it is the
 //! user's choice: unpinned, one CPU list for all, spread one per CPU in turn, or the hub
 //! (plant, coordinator, recorder) on the first CPU and the agents on the others.
 

@@ -1,7 +1,8 @@
 //! The hybrid automaton `(Q, Σ, E, q0)` of (1) as a pure step function: given the mode, the
 //! state at tick k and the events raised from outside, it returns the mode in force at k + 1
-//! and a record of every event taken, refused or deferred (SPEC §3). The coordinator process
-//! and the in-process simulator both call [`step`]; nothing here keeps hidden state.
+//! and a record of every event taken, refused or deferred (docs/model.md, "Formations and the
+//! hybrid automaton"). The coordinator process and the in-process simulator both call
+//! [`step`]; nothing here keeps hidden state.
 
 use crate::model::Model;
 use crate::obstacle::Shape;

@@ -1,6 +1,7 @@
-//! Formations `Δ^q` (SPEC §3): offsets, groups and the paths the groups follow. Every
-//! formation is stored as offsets `p_i` (`Δ_ij = p_j − p_i`), which is what explicit pairs
-//! reduce to once their consistency is checked, and which lets the law use `y_i = x_i − p_i`.
+//! Formations `Δ^q` (docs/model.md, "Formations"): offsets, groups and the paths the groups
+//! follow. Every formation is stored as offsets `p_i` (`Δ_ij = p_j − p_i`), which is what
+//! explicit pairs reduce to once their consistency is checked, and which lets the law use
+//! `y_i = x_i − p_i`.
 
 use crate::Vec3;
 

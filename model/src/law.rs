@@ -71,7 +71,7 @@ impl Law {
     }
 
     /// φ(s), s = ‖e_ij‖², as in (4) (the sign of the last exponent is (4)'s, not the
-    /// misprinted (6)'s: see SPEC §2 erratum):
+    /// misprinted (6)'s: see docs/model.md, "Errata"):
     ///
     /// `φ(s) = 2[(S_a/L_a²)e^{−s/L_a²} − (S_r/L_r²)e^{−s/L_r²} + S_r(1/L_r² + 1/L_a²)e^{−(1/L_r²+1/L_a²)s}]`
     ///
@@ -90,7 +90,8 @@ impl Law {
         self.k_a * ea - self.k_r * er + self.k_c * (ea * er)
     }
 
-    /// φ(0) = 2(S_a + S_r)/L_a², the largest gain of the law per neighbour (SPEC §1).
+    /// φ(0) = 2(S_a + S_r)/L_a², the largest gain of the law per neighbour (docs/model.md,
+    /// "Stability of the sampled loop").
     pub fn phi0(&self) -> f64 {
         self.phi(0.0)
     }

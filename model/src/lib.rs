@@ -1,7 +1,7 @@
 //! hmas-model — the paper's model, pure and I/O-free.
 //!
 //! Xue, Yao, Wang, "H∞ Formation Control and Obstacle Avoidance for Hybrid Multi-Agent
-//! Systems" (2013), as distilled in `SPEC.md`: a scenario file becomes a validated
+//! Systems" (2013), as stated in `docs/model.md`: a scenario file becomes a validated
 //! [`Model`](model::Model); the formation law, obstacle fields, coupling, path, automaton and
 //! metrics are pure functions of it; [`Simulation`](sim::Simulation) runs them in one process
 //! in exactly the order the multi-process runtime does, so that both agree bit for bit.

@@ -1,4 +1,5 @@
-//! The paper's LMI (14), evaluated faithfully, and the certificate that does hold (SPEC §5).
+//! The paper's LMI (14), evaluated faithfully, and the certificate that does hold
+//! (docs/model.md, "LMI (14) and the certificate γ*").
 //! (14) as printed can never hold: its middle block has determinant −J_ij²/4 ≤ 0. This module
 //! says so with numbers, and offers γ* for formation-error coupling with a centroid path.
 
@@ -85,11 +86,11 @@ pub fn lmi_14(model: &Model, phi_bar: f64, gamma: f64) -> Lmi14 {
         match model.coupling.variant {
             CouplingVariant::RelativePosition => format!(
                 "{never}; with relative-position coupling V̇ has the cross term −J_ij e_ijᵀΔ_ij and \
-                 the formation settles at an offset, so (DF1) fails (SPEC §5)"
+                 the formation settles at an offset, so (DF1) fails (docs/model.md, Errata)"
             ),
             CouplingVariant::FormationError => format!(
                 "{never}; with formation-error coupling (DF1) holds, but (14) still cannot: the \
-                 certificate γ* is the bound that applies (SPEC §5)"
+                 certificate γ* is the bound that applies (docs/model.md, Errata)"
             ),
         }
     };
@@ -101,7 +102,7 @@ pub fn lmi_14(model: &Model, phi_bar: f64, gamma: f64) -> Lmi14 {
     }
 }
 
-/// The certificate of SPEC §5: `γ* = max(1, N c² / (4(μ − 1)))` with
+/// The certificate of docs/model.md: `γ* = max(1, N c² / (4(μ − 1)))` with
 /// `μ = min over coupling matrices of λ₂(L_J) + N φ̄`, when `μ > 1`.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Certificate {

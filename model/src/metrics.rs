@@ -1,5 +1,5 @@
-//! Metrics of SPEC §5: the disagreement Φ (12), the formation error e (40) and its absolute
-//! twin, safety figures per tick, and the run totals that make the H∞ index γ_T (13).
+//! Metrics of docs/model.md: the disagreement Φ (12), the formation error e (40) and its
+//! absolute twin, safety figures per tick, and the run totals that make the H∞ index γ_T (13).
 
 use crate::formation::Formation;
 use crate::model::Model;
@@ -67,7 +67,7 @@ pub fn tick_metrics(model: &Model, q: &Formation, x: &[Vec3], t: f64) -> TickMet
     }
 }
 
-/// Totals over a run: the integrals of γ_T (left Riemann sums over the ticks, SPEC §1) and
+/// Totals over a run: the integrals of γ_T (left Riemann sums over the ticks, docs/model.md) and
 /// the extremes of the safety figures.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RunTotals {

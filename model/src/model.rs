@@ -1,4 +1,4 @@
-//! A validated model: what a scenario file means once every check of SPEC §1–4 has passed.
+//! A validated model: what a scenario file means once every check of docs/model.md has passed.
 //! [`Model::load`] is the only way in; every error names the file, the field, the value and
 //! what would be valid.
 
@@ -14,7 +14,7 @@ use crate::scenario::*;
 use crate::Vec3;
 use std::collections::{BTreeMap, HashSet};
 
-/// Tolerance of the checks on J and Δ (SPEC §1, §3).
+/// Tolerance of the checks on J and Δ (docs/model.md, "The coupling J(t)", "Formations").
 const TOL: f64 = 1e-9;
 
 /// Obstacle avoidance parameters, validated.
@@ -181,7 +181,7 @@ impl Model {
     }
 
     /// Warnings that do not stop a run: formation switches asking the law to act on errors far
-    /// beyond its reach `L_a` (SPEC §6, "Reconfiguration needs reach").
+    /// beyond its reach `L_a` (docs/model.md, "Errata": "Reconfiguration needs reach").
     pub fn warnings(&self) -> Vec<String> {
         let reach = 2.0 * self.law.l_a;
         self.automaton
@@ -305,7 +305,7 @@ fn non_negative(field: &str, v: f64) -> Result<f64> {
     }
 }
 
-/// Seconds to whole ticks, `round(T / dt)` (SPEC §1).
+/// Seconds to whole ticks, `round(T / dt)` (docs/model.md, "Conventions").
 fn to_ticks(field: &str, seconds: f64, dt: f64) -> Result<u64> {
     let k = (seconds / dt).round();
     if !(k.is_finite() && (0.0..1e12).contains(&k)) {
@@ -855,7 +855,7 @@ fn number(field: &str, v: &Number) -> Result<f64> {
 }
 
 /// Explicit pairs as in (37) → offsets, after checking `Δ_ij = −Δ_ji` and every triangle
-/// `Δ_ij + Δ_jk = Δ_ik` within each group (SPEC §3).
+/// `Δ_ij + Δ_jk = Δ_ik` within each group (docs/model.md, "Formations").
 fn offsets_from_pairs(
     field: &str,
     pairs: &[PairSpec],

@@ -44,7 +44,7 @@ pub struct ScenarioFile {
     pub automaton: AutomatonSpec,
 }
 
-/// Where the path `f(t, ·)` is evaluated (SPEC §1, "Argument of f").
+/// Where the path `f(t, ·)` is evaluated (docs/model.md, "The path f").
 #[derive(Debug, Deserialize, Clone, Copy, Default, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
 pub enum FArgument {
@@ -124,7 +124,7 @@ pub struct CouplingSpec {
     pub range: Option<f64>,
 }
 
-/// The coupling variant (SPEC §1).
+/// The coupling variant (docs/model.md, "The coupling J(t)").
 #[derive(Debug, Deserialize, Clone, Copy, Default, PartialEq, Eq)]
 #[serde(rename_all = "kebab-case")]
 pub enum CouplingVariant {

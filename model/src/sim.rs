@@ -3,7 +3,7 @@
 //! at once), the coordinator step ([`coordinator_step`]) and the plant step ([`plant_step`]).
 //! Tick k: every control is computed from State(k) and Mode(k); the coordinator decides
 //! Mode(k+1) from State(k); the plant integrates `[t_k, t_k + dt)` with the controls held
-//! (SPEC §1, ARCHITECTURE "One tick").
+//! (docs/model.md, "The sampled loop and its time"; docs/architecture.md, "One tick").
 
 use crate::automaton::{EventRecord, ModeState};
 use crate::coupling::{CouplingMatrix, CouplingVariant};

@@ -1,6 +1,7 @@
-//! The stability bound of the sampled loop (SPEC §1): the control is held over a tick, so the
-//! formation and coupling terms act like forward Euler with gain up to φ(0) per neighbour, and
-//! the loop is stable only while `dt < 2 / λ_max(φ(0) L_q + L_J)`.
+//! The stability bound of the sampled loop (docs/model.md, "Stability of the sampled loop"):
+//! the control is held over a tick, so the formation and coupling terms act like forward Euler
+//! with gain up to φ(0) per neighbour, and the loop is stable only while
+//! `dt < 2 / λ_max(φ(0) L_q + L_J)`.
 
 use crate::model::Model;
 use nalgebra::DMatrix;

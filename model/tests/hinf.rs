@@ -1,4 +1,4 @@
-//! The H∞ side of SPEC §5: LMI (14) as printed never holds, and the certificate γ* that does
+//! The H∞ side of docs/model.md: LMI (14) as printed never holds, and the certificate γ* that does
 //! hold bounds the measured γ_T on random scenarios.
 
 use hmas_model::lmi::{certificate, matrix_14, Certificate};

@@ -2,7 +2,7 @@
 //! scene's inputs) and hands them over a bounded crossbeam channel in batches; making the
 //! scene, writing MCAP and compressing happen on the other core, so each core does about half
 //! of the work.
-//! Batches, because a cross-core wake-up costs tens of µs on this machine (ARCHITECTURE.md):
+//! Batches, because a cross-core wake-up costs tens of µs on this machine (docs/architecture.md):
 //! handing over every tick alone made the pair slower than one thread. When the writer falls
 //! behind, the channel fills and the run waits (bounded back-pressure: nothing is dropped).
 //! Spent batches come back through a second channel, so no tick allocates once warm.

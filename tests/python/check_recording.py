@@ -1,5 +1,6 @@
 #!/usr/bin/env python3
-"""Check an hmas recording (MCAP with protobuf messages, SPEC §7) with the official Python readers.
+"""Check an hmas recording (MCAP with protobuf messages, docs/recording.md) with the official
+Python readers.
 
     check_recording.py FILE.mcap --scenario SCENARIO.toml [--expect-complete]
 
@@ -88,7 +89,7 @@ REPO = Path(__file__).resolve().parents[2]
 PROTO_FILE = REPO / "recorder" / "proto" / "hmas.proto"
 
 ENCODING = "protobuf"
-# Topic -> schema name, for the channels every recording must have (SPEC §7).
+# Topic -> schema name, for the channels every recording must have (docs/recording.md).
 REQUIRED_CHANNELS = {
     "/hmas/state": "hmas.State",
     "/hmas/metrics": "hmas.Metrics",
@@ -118,7 +119,7 @@ MAX_PROBLEMS = 25
 
 
 class CheckError(Exception):
-    """The recording breaks SPEC §7; `problems` lists what was found."""
+    """The recording breaks docs/recording.md; `problems` lists what was found."""
 
     def __init__(self, path: Path, problems: list[str]):
         self.path = path
@@ -593,7 +594,7 @@ class _Messages:
 
 
 def check_recording(path: str | Path, scenario_path: str | Path, expect_complete: bool = False) -> Report:
-    """Check one recording against SPEC §7; return a Report or raise CheckError."""
+    """Check one recording against docs/recording.md; return a Report or raise CheckError."""
     path = Path(path)
     scenario = Scenario.load(Path(scenario_path))
     problems = _Problems()

@@ -1,4 +1,4 @@
-"""A small recording in the shape of SPEC §7, written with mcap's Python writer.
+"""A small recording in the shape of docs/recording.md, written with mcap's Python writer.
 
 It lets the checker be tested on recordings that `hmas` would never write: the agents just
 sit at their initial positions. The protobuf messages are built from the FileDescriptorSets

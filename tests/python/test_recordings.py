@@ -40,7 +40,7 @@ _TARGET = Path(os.environ.get("CARGO_TARGET_DIR", "target"))
 BIN = Path(os.environ.get("HMAS_BIN") or (REPO / _TARGET / "debug" / "hmas"))
 SCENARIOS = REPO / "scenarios"
 FIG3 = SCENARIOS / "paper-fig3.toml"
-# Topics whose bytes two runs of one scenario must reproduce (SPEC §7: all but latency).
+# Topics whose bytes two runs of one scenario must reproduce (docs/recording.md: all but latency).
 DETERMINISTIC = ("/hmas/state", "/hmas/metrics", "/hmas/events", "/foxglove/scene")
 # How long the long runs get before a signal, once their file has appeared.
 RUN_FOR = 0.5

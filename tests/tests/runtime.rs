@@ -7,7 +7,8 @@ use hmas_tests::{assert_nothing_left, hmas, recorded, scenario, Running};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-/// The channels two runs of one scenario must write identically (SPEC §7: all but latency).
+/// The channels two runs of one scenario must write identically (docs/recording.md: all but
+/// latency).
 const DETERMINISTIC: [&str; 4] = [
     "/hmas/state",
     "/hmas/metrics",

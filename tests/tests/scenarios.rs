@@ -1,4 +1,4 @@
-//! Every shipped scenario meets its "must hold" of SPEC §6.
+//! Every shipped scenario meets what docs/model.md, "The scenarios of Section 5", says it shows.
 
 use hmas_model::automaton::Outcome;
 use hmas_model::sim::{Summary, TickView};
@@ -50,8 +50,8 @@ fn fig3_avoids_both_obstacles_and_keeps_the_square() {
     assert_eq!(s.penetrations, 0);
     assert!(s.min_clearance > 0.25, "clearance {}", s.min_clearance);
     assert!(worst_e < 0.02, "|e| after 5 s reaches {worst_e}");
-    // The paper's own observation (SPEC §5): with relative-position coupling the square
-    // settles at a small offset, e ≈ −0.011, not at 0.
+    // The paper's own observation (docs/model.md, "Errata"): with relative-position coupling
+    // the square settles at a small offset, e ≈ −0.011, not at 0.
     assert!(
         worst_e > 0.005,
         "the (DF1) offset should be visible: {worst_e}"

@@ -116,7 +116,7 @@ impl Seen {
     }
 }
 
-/// The segment `p0 → p1` seen from `x`, in the notation of SPEC §4.
+/// The segment `p0 → p1` seen from `x`, in the notation of docs/model.md, "Obstacle avoidance".
 struct Edge {
     /// Unit direction `û`.
     u: Vec3,
@@ -177,7 +177,7 @@ impl Edge {
 
     /// `∫ (x − β)/‖x − β‖³ ds` over the segment, or `None` when `x` lies on it.
     ///
-    /// SPEC §4's `h⊥ (a/r0 − b/r1)/h² + û (1/r1 − 1/r0)`, rewritten without cancellation:
+    /// docs/model.md's `h⊥ (a/r0 − b/r1)/h² + û (1/r1 − 1/r0)`, rewritten without cancellation:
     /// `1/r1 − 1/r0 = L(a+b)/(r0 r1 (r0+r1))`, and beyond an end (a, b of one sign)
     /// `(a/r0 − b/r1)/h² = L(a+b)/(r0 r1 (a r1 + b r0))`, bounded as h → 0, so that on the
     /// edge's line outside the segment the `h⊥` term vanishes in the limit.
