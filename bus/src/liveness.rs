@@ -18,9 +18,6 @@ use std::time::{Duration, Instant};
 /// The most time between two beats of a live process.
 pub const BEAT: Duration = Duration::from_millis(10);
 
-/// The supervisor's socket in a run's root.
-pub const SOCKET: &str = "supervisor.sock";
-
 /// What a process was doing when it beat.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Phase {
@@ -90,7 +87,7 @@ pub fn start(root: &Path, name: &str) {
     let _ = EPOCH.set(Instant::now());
     let _ = BEATER.set(Mutex::new(Beater {
         socket,
-        to: root.join(SOCKET),
+        to: hmas_runtime::RunDir::new(root).socket(),
         datagram: Beat {
             name: name.to_string(),
             tick: 0,
@@ -156,7 +153,7 @@ impl Watch {
     /// Binds `<root>/supervisor.sock` (readable and writable by the run's user only, as the
     /// root is).
     pub fn bind(root: &Path) -> std::io::Result<Self> {
-        let path = root.join(SOCKET);
+        let path = hmas_runtime::RunDir::new(root).socket();
         let _ = std::fs::remove_file(&path);
         let socket = UnixDatagram::bind(&path)?;
         std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o600))?;
@@ -234,7 +231,7 @@ mod tests {
         assert!(s.ago < Duration::from_secs(1));
         assert_eq!(w.seen("agent-0"), None);
         drop(w);
-        assert!(!dir.join(SOCKET).exists());
+        assert!(!hmas_runtime::RunDir::new(&dir).socket().exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

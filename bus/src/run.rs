@@ -44,16 +44,14 @@ use iceoryx2::prelude::{
 };
 
 use crate::BusError;
+use hmas_runtime::run_dir::{private_dir, write_private};
+use hmas_runtime::RunDir;
 
 /// The default base directory of the per-run root paths.
 pub const DEFAULT_BASE: &str = "/tmp/hmas";
 
 /// Where POSIX shared memory lives on Linux.
 pub const SHM_DIR: &str = "/dev/shm";
-
-/// The file in a run's root path that names the process that created the run:
-/// `<pid> <start time in clock ticks since boot>\n` (the start time tells a reused pid apart).
-pub const OWNER_FILE: &str = "owner";
 
 /// Makes `base`, the directory every user's runs live under, if it is not there: like `/tmp`,
 /// writable by all with the sticky bit (mode 1777), so that each user can make runs in it and
@@ -76,54 +74,36 @@ fn shared_base(base: &Path) -> Result<(), BusError> {
     }
 }
 
-/// Creates the directory `path` readable, writable and searchable by its owner only (0700).
-pub fn private_dir(path: &Path) -> std::io::Result<()> {
-    use std::os::unix::fs::DirBuilderExt;
-    fs::DirBuilder::new().mode(0o700).create(path)
-}
-
-/// Writes `bytes` to `path` (replacing it), readable and writable by its owner only (0600).
-pub fn write_private(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    use std::os::unix::fs::OpenOptionsExt;
-    fs::OpenOptions::new()
-        .write(true)
-        .create(true)
-        .truncate(true)
-        .mode(0o600)
-        .open(path)?
-        .write_all(bytes)
-}
-
 /// One run: its id, its iceoryx2 configuration (prefix and root path) and, for the process
 /// that created it, the duty to remove its root path when it ends.
 #[derive(Debug)]
 pub struct Run {
     id: String,
     base: PathBuf,
-    root: PathBuf,
+    dir: RunDir,
     config: Config,
     owner: bool,
 }
 
 impl Run {
     /// Creates a new run under `base` (usually [`DEFAULT_BASE`]): a fresh id, the directory
-    /// `<base>/<id>/` with its [`OWNER_FILE`]. The returned run removes that directory when
+    /// `<base>/<id>/` with its owner file ([`RunDir::OWNER`]). The returned run removes that directory when
     /// dropped (drop every iceoryx2 node of the run first). Call [`cleanup_stale`] before,
     /// to remove what dead runs left.
     pub fn create(base: &Path) -> Result<Run, BusError> {
         let id = new_id();
         let mut run = Self::with_id(base, &id)?;
         shared_base(base)?;
-        private_dir(&run.root).map_err(|e| BusError::io(&run.root, e))?;
+        let root = run.root().to_owned();
+        private_dir(&root).map_err(|e| BusError::io(&root, e))?;
         let owner = format!(
             "{} {}\n",
             std::process::id(),
             start_time(std::process::id()).unwrap_or(0)
         );
-        let tmp = run.root.join(".owner.tmp");
+        let tmp = root.join(".owner.tmp");
         write_private(&tmp, owner.as_bytes()).map_err(|e| BusError::io(&tmp, e))?;
-        let dst = run.root.join(OWNER_FILE);
+        let dst = run.dir.owner();
         fs::rename(&tmp, &dst).map_err(|e| BusError::io(&dst, e))?;
         run.owner = true;
         Ok(run)
@@ -133,7 +113,7 @@ impl Run {
     /// (the run's files are closed to this process then).
     pub fn foreign_owner(&self) -> Option<u32> {
         use std::os::unix::fs::MetadataExt;
-        let uid = fs::symlink_metadata(&self.root).ok()?.uid();
+        let uid = fs::symlink_metadata(self.root()).ok()?.uid();
         (uid != nix::unistd::geteuid().as_raw()).then_some(uid)
     }
 
@@ -141,10 +121,10 @@ impl Run {
     /// which passes it the id). The run's directory is left in place when dropped.
     pub fn join(base: &Path, id: &str) -> Result<Run, BusError> {
         let run = Self::with_id(base, id)?;
-        if !run.root.is_dir() {
+        if !run.root().is_dir() {
             return Err(BusError::NoSuchRun {
                 id: id.to_owned(),
-                root: run.root.clone(),
+                root: run.root().to_owned(),
             });
         }
         Ok(run)
@@ -159,7 +139,7 @@ impl Run {
         Ok(Run {
             id: id.to_owned(),
             base: base.to_owned(),
-            root,
+            dir: RunDir::new(root),
             config,
             owner: false,
         })
@@ -182,7 +162,12 @@ impl Run {
 
     /// The run's iceoryx2 root path, `<base>/<id>`.
     pub fn root(&self) -> &Path {
-        &self.root
+        self.dir.root()
+    }
+
+    /// The run's directory (the same path) and the files hmas keeps in it.
+    pub fn dir(&self) -> &RunDir {
+        &self.dir
     }
 
     /// The run's iceoryx2 configuration: the defaults, with the run's prefix and root path.
@@ -227,8 +212,8 @@ impl Run {
     pub fn close(mut self) -> Vec<PathBuf> {
         self.remove();
         let mut left = self.shm_leftovers();
-        if self.root.exists() {
-            left.push(self.root.clone());
+        if self.root().exists() {
+            left.push(self.root().to_owned());
         }
         left
     }
@@ -237,7 +222,7 @@ impl Run {
     fn remove(&mut self) {
         if std::mem::take(&mut self.owner) {
             let _ = remove_dead_nodes(&self.config);
-            let _ = fs::remove_dir_all(&self.root);
+            let _ = fs::remove_dir_all(self.root());
             for p in self.shm_leftovers() {
                 let _ = fs::remove_file(p);
             }
@@ -332,7 +317,7 @@ fn creator_alive(id: &str, root: &Path) -> bool {
     let Some(now) = start_time(pid) else {
         return false;
     };
-    match fs::read_to_string(root.join(OWNER_FILE)) {
+    match fs::read_to_string(RunDir::new(root).owner()) {
         Ok(s) => {
             let mut it = s.split_whitespace();
             let same_pid = it.next().and_then(|p| p.parse::<u32>().ok()) == Some(pid);

@@ -18,6 +18,7 @@
 //! less, but must set `enable_safe_overflow` as [`Limits::safe_overflow`] says.
 
 use core::time::Duration;
+use hmas_runtime::RunDir;
 
 use iceoryx2::node::Node;
 use iceoryx2::port::listener::ListenerWaitError;
@@ -185,8 +186,9 @@ impl Limits {
 /// keep the `Bus` for the life of the process.
 pub struct Bus {
     node: Node<Service>,
-    /// `<run root>/ready`: one empty file per process whose ports are up, named as its node.
-    ready: std::path::PathBuf,
+    /// The run's directory: its `ready/` holds one empty file per process whose ports are up,
+    /// named as its node.
+    dir: hmas_runtime::RunDir,
     limits: Limits,
 }
 
@@ -254,7 +256,7 @@ impl Bus {
     pub fn new(run: &Run, name: &str, limits: Limits) -> Result<Self, BusError> {
         Ok(Self {
             node: run.node(name)?,
-            ready: run.root().join("ready"),
+            dir: run.dir().clone(),
             limits,
         })
     }
@@ -448,13 +450,10 @@ impl Bus {
     /// them): leaves a file named after the process in `<run root>/ready`, then wakes the
     /// plant on `hello`.
     pub fn announce(&self) -> Result<(), BusError> {
-        let file = self.ready.join(self.node.name().as_str());
-        let made = match crate::run::private_dir(&self.ready) {
-            Err(e) if e.kind() != std::io::ErrorKind::AlreadyExists => Err(e),
-            _ => Ok(()),
-        };
-        made.and_then(|()| crate::run::write_private(&file, b""))
-            .map_err(|e| BusError::io(&file, e))?;
+        let name = self.node.name().as_str();
+        self.dir
+            .announce(name)
+            .map_err(|e| BusError::io(&self.dir.root().join(RunDir::READY).join(name), e))?;
         self.notifier(Ready::Hello)?
             .notify()
             .map_err(|e| BusError::ice("notify hello", e))?;
@@ -471,13 +470,7 @@ impl Bus {
         let hello = self.listener(Ready::Hello)?;
         let start = std::time::Instant::now();
         loop {
-            let mut ready: Vec<String> = std::fs::read_dir(&self.ready)
-                .map(|d| {
-                    d.filter_map(|e| e.ok())
-                        .map(|e| e.file_name().to_string_lossy().into_owned())
-                        .collect()
-                })
-                .unwrap_or_default();
+            let ready = self.dir.announced();
             if ready.len() >= readers {
                 return Ok(());
             }
@@ -486,7 +479,6 @@ impl Bus {
                 .checked_sub(start.elapsed())
                 .filter(|d| !d.is_zero());
             let Some(left) = left else {
-                ready.sort();
                 return Err(BusError::Startup(format!(
                     "after {timeout:?}: {} of {readers} processes have their ports up ({})",
                     ready.len(),

@@ -21,7 +21,8 @@ use hmas_bus::pingpong;
 use hmas_bus::process::LoopMode;
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
-use hmas_plant::{percentiles, LoopStats, Percentiles};
+use hmas_runtime::stats::percentiles;
+use hmas_runtime::{LoopStats, Percentiles};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -173,9 +174,6 @@ const PERIOD: Duration = Duration::from_millis(1);
 /// Ticks of the pilot run that sizes a baseline to the budget.
 const PILOT: u64 = 50;
 
-/// Warm-up ticks left out of every percentile.
-const WARMUP: u64 = hmas_plant::WARMUP;
-
 /// Runs `hmas bench`.
 pub fn run(args: &Args) -> Result<ExitCode> {
     let interrupt = crate::interrupt::Interrupt::listen()?;
@@ -244,7 +242,7 @@ fn measure(
     ticks: u64,
 ) -> Result<Option<Row>> {
     // The horizon's state is a tick too: ticks + WARMUP states in all, `ticks` measured.
-    let (text, model) = scenario::generate(n, ticks + WARMUP - 1)?;
+    let (text, model) = scenario::generate(n, ticks + hmas_runtime::stats::WARMUP - 1)?;
     let dir = std::env::temp_dir().join(format!("hmas-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let file = dir.join(format!("bench-{n}.toml"));
@@ -342,7 +340,7 @@ fn baselines(
     let place = move |role: &str| owned.cpus_of_role(role);
     let settings = |ticks: u64| hmas_bench::Settings {
         ticks,
-        warmup: WARMUP.min(ticks / 2),
+        warmup: hmas_runtime::stats::WARMUP.min(ticks / 2),
         wait,
         timeout: Duration::from_secs(10),
     };

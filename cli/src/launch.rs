@@ -191,7 +191,7 @@ pub struct Outcome {
     /// The exit code `hmas run` reports.
     pub code: ExitCode,
     /// The plant's figures (none if the plant never ran).
-    pub stats: Option<hmas_plant::LoopStats>,
+    pub stats: Option<hmas_runtime::LoopStats>,
     /// A signal to `hmas` stopped the run.
     pub interrupted: bool,
     /// The time limit stopped the run.
@@ -206,9 +206,6 @@ macro_rules! say {
         }
     };
 }
-
-/// The file in a run's root that says what the run is (read by `hmas ps` and `hmas event`).
-pub const INFO_FILE: &str = "info";
 
 /// One child process.
 struct Proc {
@@ -402,7 +399,7 @@ pub fn execute(opts: &Options) -> Result<Outcome> {
     let _ = forwarder.join();
     let (procs, stop) = result?;
     let elapsed = started.elapsed();
-    let stats = hmas_plant::read_stats(run.root());
+    let stats = run.dir().stats();
     let leftovers = run.close();
     if let (true, Some(s)) = (opts.stats, &stats) {
         let row = crate::bench::row(opts, n, s, false, None);
@@ -439,19 +436,19 @@ impl Bins {
 }
 
 fn write_info(run: &Run, opts: &Options, n: usize) -> Result<()> {
-    let info = format!(
-        "scenario={}\nagents={n}\nmode={}\nwait={}\nout={}\n",
-        opts.scenario.display(),
-        opts.mode,
-        opts.wait,
-        opts.out
-            .as_deref()
-            .map(|p| p.display().to_string())
-            .unwrap_or_default()
-    );
-    let path = run.root().join(INFO_FILE);
-    hmas_bus::run::write_private(&path, info.as_bytes())
-        .with_context(|| format!("cannot write {}", path.display()))
+    let info = hmas_runtime::RunInfo {
+        scenario: Some(opts.scenario.display().to_string()),
+        agents: Some(n),
+        mode: Some(opts.mode.to_string()),
+        wait: Some(opts.wait.to_string()),
+        out: opts.out.as_deref().map(|p| p.display().to_string()),
+    };
+    run.dir().write_info(&info).with_context(|| {
+        format!(
+            "cannot write {}",
+            run.root().join(hmas_runtime::RunDir::INFO).display()
+        )
+    })
 }
 
 /// How to start the processes of a run (and one of them again).
@@ -842,7 +839,7 @@ fn report(
     procs: &[Proc],
     stop: Option<Stop>,
     elapsed: Duration,
-    stats: Option<hmas_plant::LoopStats>,
+    stats: Option<hmas_runtime::LoopStats>,
     leftovers: Vec<PathBuf>,
 ) -> ExitCode {
     for p in &leftovers {

@@ -2,26 +2,20 @@
 //! A run says what it is in the `info` file `hmas run` writes into its root; `hmas event`
 //! needs it for the run's service limits (N and the mode).
 
-use crate::launch::INFO_FILE;
 use anyhow::{anyhow, bail, Result};
 use hmas_bus::frames::{TriggerRequest, LABEL_CAP};
 use hmas_bus::process::LoopMode;
 use hmas_bus::run::{live_runs, Run};
 use hmas_bus::services::Bus;
 use hmas_model::automaton::Outcome;
-use std::collections::BTreeMap;
+use hmas_runtime::{RunDir, RunInfo};
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-/// The `key=value` lines of a run's info file.
-fn info(base: &Path, id: &str) -> BTreeMap<String, String> {
-    std::fs::read_to_string(base.join(id).join(INFO_FILE))
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| l.split_once('='))
-        .map(|(k, v)| (k.to_owned(), v.to_owned()))
-        .collect()
+/// What run `id` under `base` says it is.
+fn info(base: &Path, id: &str) -> RunInfo {
+    RunDir::new(base.join(id)).info()
 }
 
 /// `hmas ps`: one line per live run.
@@ -37,15 +31,14 @@ pub fn ps(base: &Path) -> Result<ExitCode> {
     );
     for id in ids {
         let i = info(base, &id);
-        let get = |k: &str| i.get(k).map(String::as_str).unwrap_or("?");
-        let out = i.get("out").filter(|o| !o.is_empty());
+        let get = |v: &Option<String>| v.clone().unwrap_or_else(|| "?".into());
         println!(
             "{id:<20} {:>6} {:<9} {:<16} {}{}",
-            get("agents"),
-            get("mode"),
-            get("wait"),
-            get("scenario"),
-            out.map(|o| format!("  ({o})")).unwrap_or_default()
+            i.agents.map_or("?".into(), |n| n.to_string()),
+            get(&i.mode),
+            get(&i.wait),
+            get(&i.scenario),
+            i.out.map(|o| format!("  ({o})")).unwrap_or_default()
         );
     }
     Ok(ExitCode::SUCCESS)
@@ -91,12 +84,11 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
         bail!("run {id} is not live: the `hmas run` that started it has ended (see `hmas ps`)");
     }
     let i = info(base, &id);
-    let agents: usize = i
-        .get("agents")
-        .and_then(|a| a.parse().ok())
+    let agents = i
+        .agents
         .ok_or_else(|| anyhow!("run {id}: its info file does not say how many agents it has"))?;
     let mode: LoopMode = i
-        .get("mode")
+        .mode
         .and_then(|m| m.parse().ok())
         .unwrap_or(LoopMode::Lockstep);
     let bus = Bus::new(

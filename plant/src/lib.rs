@@ -20,6 +20,8 @@ use hmas_bus::BusError;
 use hmas_model::automaton::ModeState;
 use hmas_model::sim::{plant_step, AgentControl};
 use hmas_model::{Model, Vec3};
+use hmas_runtime::stats::{percentiles, WARMUP};
+use hmas_runtime::LoopStats;
 
 /// What the plant did with one control frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -188,69 +190,11 @@ pub struct Pacing {
     pub deadline: Duration,
 }
 
-/// The file in the run's root where the plant leaves its [`LoopStats`] for `hmas run`.
-pub const STATS_FILE: &str = "plant-stats.json";
-
-/// Latency percentiles, µs.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct Percentiles {
-    /// Median.
-    pub p50: f64,
-    /// 90th percentile.
-    pub p90: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// 99.9th percentile.
-    pub p999: f64,
-    /// The slowest.
-    pub max: f64,
-}
-
-/// The plant's figures of one run.
-#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
-pub struct LoopStats {
-    /// Ticks run (each with its controls collected).
-    pub ticks: u64,
-    /// Ticks in the percentiles: all but the first [`WARMUP`] (when the run is long enough).
-    pub measured: u64,
-    /// Wall-clock seconds from State(0) to the end.
-    pub seconds: f64,
-    /// Controls replaced by the agent's previous one.
-    pub missed: u32,
-    /// Ticks whose deadline passed before every control was in (real time).
-    pub late: u32,
-    /// Controls rejected.
-    pub rejected: u32,
-    /// The loop latency of a tick: State(k) published → every Control(k) held.
-    pub loop_us: Percentiles,
-    /// Per control, all agents together: State(k) published → the agent has it.
-    pub wake_us: Percentiles,
-    /// Per control, all agents together: the agent has State(k) → it sends Control(k)
-    /// (computing the control and publishing it).
-    pub reply_us: Percentiles,
-}
-
-/// Ticks at the start of a run left out of the percentiles (page faults, caches, first
-/// wake-ups).
-pub const WARMUP: u64 = 100;
-
 type Histogram = hdrhistogram::Histogram<u64>;
 
 /// A histogram of ns from 1 ns to 1 h, 3 significant digits.
 fn histogram() -> Histogram {
     Histogram::new_with_bounds(1, 3_600_000_000_000, 3).expect("static bounds are valid")
-}
-
-/// The percentiles of a histogram of ns, in µs.
-pub fn percentiles(h: &hdrhistogram::Histogram<u64>) -> Percentiles {
-    let q = |p: f64| h.value_at_quantile(p) as f64 / 1e3;
-    Percentiles {
-        p50: q(0.5),
-        p90: q(0.9),
-        p99: q(0.99),
-        p999: q(0.999),
-        max: h.max() as f64 / 1e3,
-    }
 }
 
 /// Collects the loop latency of every tick and the agents' wake-up and reply times.
@@ -309,12 +253,6 @@ impl Meter {
     }
 }
 
-/// Reads the stats the plant of the run rooted at `root` left (`None` when it left none).
-pub fn read_stats(root: &std::path::Path) -> Option<LoopStats> {
-    let text = std::fs::read_to_string(root.join(STATS_FILE)).ok()?;
-    serde_json::from_str(&text).ok()
-}
-
 /// How the plant's run ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum End {
@@ -348,7 +286,7 @@ pub fn run(
     let model = &loaded.model;
     let mut task = PlantTask::new(model, loaded.hash);
     let (joined, bus) = common.connect("plant", model.agents())?;
-    let run_dir = joined.root().to_owned();
+    let run_dir = joined.dir().clone();
     let states = bus.state_publisher()?;
     let state_ready = bus.notifier(Ready::State)?;
     let controls = bus.control_subscriber()?;
@@ -429,8 +367,7 @@ pub fn run(
         last.status = hmas_bus::frames::STATUS_ABORTED;
     }
     let _ = publish(&states, last, task.x()).and_then(|_| notify());
-    let stats = serde_json::to_string(&meter.stats(&task)).unwrap_or_default();
-    let _ = hmas_bus::run::write_private(&run_dir.join(STATS_FILE), stats.as_bytes());
+    let _ = run_dir.write_stats(&meter.stats(&task));
     result
 }
 

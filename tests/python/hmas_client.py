@@ -51,7 +51,7 @@ import iceoryx2 as iox2
 DEFAULT_BASE = Path("/tmp/hmas")
 # Where POSIX shared memory lives on Linux.
 SHM_DIR = Path("/dev/shm")
-# The file in a run's root that says what the run is (cli/src/launch.rs INFO_FILE).
+# The file in a run's root that says what the run is (hmas_runtime::RunDir::INFO).
 INFO_FILE = "info"
 
 # Byte capacities of the text fields (frames.rs LABEL_CAP, REASON_CAP).

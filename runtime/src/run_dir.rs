@@ -1,0 +1,209 @@
+//! A run's directory, `<base>/<id>/`, and every file hmas keeps in it, named in one place. The
+//! run's processes and its supervisor write them; `hmas ps`, `hmas event` and the Python
+//! client read them without joining the run's bus. Every directory is its user's alone (0700)
+//! and every file too (0600), so another user can neither read nor write a run.
+//!
+//! | name | written by | holds |
+//! | --- | --- | --- |
+//! | `owner` | the run's creator | `<pid> <start time>`: whose run it is, alive or not |
+//! | `info` | `hmas run` | what it runs ([`RunInfo`]) |
+//! | `ready/<process>` | each process, once its ports are up | nothing: the start barrier counts them |
+//! | `supervisor.sock` | `hmas run` | the socket the processes beat to |
+//! | `plant-stats.json` | the plant, at its end | its [`LoopStats`] |
+
+use crate::stats::LoopStats;
+use std::fs;
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+
+/// Creates the directory `path` readable, writable and searchable by its owner only (0700).
+pub fn private_dir(path: &Path) -> io::Result<()> {
+    use std::os::unix::fs::DirBuilderExt;
+    fs::DirBuilder::new().mode(0o700).create(path)
+}
+
+/// Writes `bytes` to `path` (replacing it), readable and writable by its owner only (0600).
+pub fn write_private(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    use std::os::unix::fs::OpenOptionsExt;
+    fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(path)?
+        .write_all(bytes)
+}
+
+/// The directory of one run: its path, and the paths and contents of the files in it.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RunDir {
+    root: PathBuf,
+}
+
+impl RunDir {
+    /// The file naming the process that created the run.
+    pub const OWNER: &'static str = "owner";
+    /// The file saying what the run is.
+    pub const INFO: &'static str = "info";
+    /// The directory of the processes whose ports are up.
+    pub const READY: &'static str = "ready";
+    /// The supervisor's socket.
+    pub const SOCKET: &'static str = "supervisor.sock";
+    /// The plant's figures.
+    pub const STATS: &'static str = "plant-stats.json";
+
+    /// The run directory at `root` (it need not exist yet).
+    pub fn new(root: impl Into<PathBuf>) -> Self {
+        Self { root: root.into() }
+    }
+
+    /// Its path.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// The path of the owner file.
+    pub fn owner(&self) -> PathBuf {
+        self.root.join(Self::OWNER)
+    }
+
+    /// The path of the supervisor's socket.
+    pub fn socket(&self) -> PathBuf {
+        self.root.join(Self::SOCKET)
+    }
+
+    /// Says that the process `name` has its ports up: an empty file in `ready/`.
+    pub fn announce(&self, name: &str) -> io::Result<PathBuf> {
+        let dir = self.root.join(Self::READY);
+        match private_dir(&dir) {
+            Err(e) if e.kind() != io::ErrorKind::AlreadyExists => return Err(e),
+            _ => {}
+        }
+        let file = dir.join(name);
+        write_private(&file, b"")?;
+        Ok(file)
+    }
+
+    /// The processes that have said their ports are up, sorted.
+    pub fn announced(&self) -> Vec<String> {
+        let mut names: Vec<String> = fs::read_dir(self.root.join(Self::READY))
+            .map(|d| {
+                d.filter_map(|e| e.ok())
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .collect()
+            })
+            .unwrap_or_default();
+        names.sort();
+        names
+    }
+
+    /// Writes what the run is.
+    pub fn write_info(&self, info: &RunInfo) -> io::Result<()> {
+        write_private(&self.root.join(Self::INFO), info.to_text().as_bytes())
+    }
+
+    /// What the run is, as far as its info file says (nothing when it has none yet).
+    pub fn info(&self) -> RunInfo {
+        RunInfo::parse(&fs::read_to_string(self.root.join(Self::INFO)).unwrap_or_default())
+    }
+
+    /// Leaves the plant's figures.
+    pub fn write_stats(&self, stats: &LoopStats) -> io::Result<()> {
+        let text = serde_json::to_string(stats).map_err(io::Error::other)?;
+        write_private(&self.root.join(Self::STATS), text.as_bytes())
+    }
+
+    /// The figures the plant left, if it left them.
+    pub fn stats(&self) -> Option<LoopStats> {
+        let text = fs::read_to_string(self.root.join(Self::STATS)).ok()?;
+        serde_json::from_str(&text).ok()
+    }
+}
+
+/// What a run is, as its info file says: `key=value` lines (`scenario`, `agents`, `mode`,
+/// `wait`, `out`), read by `hmas ps`, `hmas event` and the Python client. A key the file
+/// lacks is `None`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct RunInfo {
+    /// The scenario file.
+    pub scenario: Option<String>,
+    /// N.
+    pub agents: Option<usize>,
+    /// `lockstep` or `realtime`.
+    pub mode: Option<String>,
+    /// The wait strategy.
+    pub wait: Option<String>,
+    /// The recording, if the run records.
+    pub out: Option<String>,
+}
+
+impl RunInfo {
+    /// The file's text.
+    fn to_text(&self) -> String {
+        let s = |v: &Option<String>| v.clone().unwrap_or_default();
+        format!(
+            "scenario={}\nagents={}\nmode={}\nwait={}\nout={}\n",
+            s(&self.scenario),
+            self.agents.map(|n| n.to_string()).unwrap_or_default(),
+            s(&self.mode),
+            s(&self.wait),
+            s(&self.out)
+        )
+    }
+
+    /// The info in `text`; empty values are absent.
+    fn parse(text: &str) -> Self {
+        let mut info = Self::default();
+        for (key, value) in text.lines().filter_map(|l| l.split_once('=')) {
+            let value = (!value.is_empty()).then(|| value.to_string());
+            match key {
+                "scenario" => info.scenario = value,
+                "agents" => info.agents = value.and_then(|v| v.parse().ok()),
+                "mode" => info.mode = value,
+                "wait" => info.wait = value,
+                "out" => info.out = value,
+                _ => {}
+            }
+        }
+        info
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn info_reads_back_what_was_written() {
+        let dir = std::env::temp_dir().join(format!("hmas-run-dir-{}", std::process::id()));
+        let _ = fs::remove_dir_all(&dir);
+        private_dir(&dir).unwrap();
+        let run = RunDir::new(&dir);
+        let info = RunInfo {
+            scenario: Some("scenarios/paper-fig3.toml".into()),
+            agents: Some(4),
+            mode: Some("lockstep".into()),
+            wait: Some("block".into()),
+            out: None,
+        };
+        run.write_info(&info).unwrap();
+        assert_eq!(run.info(), info);
+        assert_eq!(run.announced(), Vec::<String>::new());
+        run.announce("plant").unwrap();
+        run.announce("agent-0").unwrap();
+        assert_eq!(run.announced(), ["agent-0", "plant"]);
+        assert_eq!(run.stats(), None);
+        let stats = LoopStats {
+            ticks: 7,
+            ..LoopStats::default()
+        };
+        run.write_stats(&stats).unwrap();
+        assert_eq!(run.stats(), Some(stats));
+        use std::os::unix::fs::PermissionsExt;
+        for f in [RunDir::INFO, RunDir::STATS, "ready/plant"] {
+            let mode = fs::metadata(dir.join(f)).unwrap().permissions().mode() & 0o777;
+            assert_eq!(mode, 0o600, "{f}");
+        }
+        fs::remove_dir_all(&dir).unwrap();
+    }
+}
