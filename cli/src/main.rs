@@ -1,5 +1,5 @@
 //! `hmas`: the command line of hmas. Thin on purpose: it parses arguments, reads files and
-//! prints; the model and recorder crates do the work.
+//! prints; the model, recorder and plot crates do the work.
 
 mod bench;
 mod check;
@@ -7,7 +7,6 @@ mod interrupt;
 mod launch;
 mod load;
 mod placement;
-mod plot;
 mod progress;
 mod recover;
 mod replay;

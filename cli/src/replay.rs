@@ -300,37 +300,11 @@ fn plot(file: &Path, output: Option<PathBuf>) -> Result<ExitCode> {
     let dir = output.unwrap_or_else(|| file.with_file_name(format!("{stem}-plots")));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let written = if file.extension().is_some_and(|e| e == "json") {
-        let text = std::fs::read_to_string(file)
-            .with_context(|| format!("cannot read {}", file.display()))?;
-        let points = sweep_points(file, &text)?;
-        crate::plot::plot_sweep(&stem, &points, &dir)?
+        hmas_plot::plot_sweep_table(file, &dir)?
     } else {
-        let rec = Recording::open(file)?;
-        let model = attached_model(&rec)?;
-        let run = rec.run()?;
-        crate::plot::plot_run(&model, &run.states, &run.metrics, &run.events, &dir)?
+        hmas_plot::plot_recording(file, &dir)?
     };
     print_lines(written.iter().map(|p| format!("wrote {}", p.display())))
-}
-
-/// The (ρ, δ, γ_T) points of a sweep table written by `hmas sim SWEEP --out DIR`.
-fn sweep_points(file: &Path, text: &str) -> Result<Vec<(f64, f64, f64)>> {
-    let v: serde_json::Value =
-        serde_json::from_str(text).with_context(|| format!("{}: not JSON", file.display()))?;
-    let rows = v
-        .as_array()
-        .ok_or_else(|| anyhow!("{}: expected the array of a sweep table", file.display()))?;
-    rows.iter()
-        .enumerate()
-        .map(|(k, p)| {
-            let num = |key: &str| {
-                p[key].as_f64().ok_or_else(|| {
-                    anyhow!("{}: entry {} has no number `{key}`", file.display(), k + 1)
-                })
-            };
-            Ok((num("rho")?, num("delta")?, num("gamma")?))
-        })
-        .collect()
 }
 
 fn verify(file: &Path) -> Result<ExitCode> {

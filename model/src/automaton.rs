@@ -4,7 +4,6 @@
 //! and the in-process simulator both call [`step`]; nothing here keeps hidden state.
 
 use crate::model::Model;
-use crate::obstacle::Shape;
 use crate::Vec3;
 use serde::Serialize;
 
@@ -341,7 +340,9 @@ fn gap(model: &Model, a: usize, b: usize, t: f64) -> f64 {
     let one_way = |from: usize, to: usize| {
         let o = &model.obstacles[from];
         let shift = o.motion.offset(t);
-        vertices(&o.shape)
+        o.shape
+            .outline()
+            .vertices()
             .iter()
             .map(|v| model.obstacles[to].distance(&(v + shift), t))
             .fold(f64::INFINITY, f64::min)
@@ -353,7 +354,7 @@ fn gap(model: &Model, a: usize, b: usize, t: f64) -> f64 {
 fn middle(model: &Model, a: usize, b: usize, t: f64) -> Vec3 {
     let centre = |o: usize| {
         let o = &model.obstacles[o];
-        let v = vertices(&o.shape);
+        let v = o.shape.outline().vertices();
         v.iter().sum::<Vec3>() / v.len() as f64 + o.motion.offset(t)
     };
     (centre(a) + centre(b)) / 2.0
@@ -372,13 +373,4 @@ fn heading(model: &Model, formation: usize, k: u64, x: &[Vec3]) -> Vec3 {
         })
         .sum();
     sum / x.len() as f64
-}
-
-/// The corner points of a shape (the point itself for a point obstacle).
-fn vertices(shape: &Shape) -> &[Vec3] {
-    match shape {
-        Shape::Point(p) => std::slice::from_ref(p),
-        Shape::Polygon(v) => v,
-        Shape::Polyhedron { vertices, .. } => vertices,
-    }
 }

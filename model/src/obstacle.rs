@@ -37,6 +37,66 @@ pub enum Shape {
     },
 }
 
+/// The outline of a [`Shape`]: what the obstacle's boundary is made of, for the code that
+/// needs its geometry rather than its field — the corner points of the automaton's corridor
+/// guards, the spheres, line loops and triangles of the recording's scene, the stars and hulls
+/// of the plots. [`Shape::outline`] is the one match from shapes to outlines: a new kind of
+/// shape adds its arm there (and its distance and field in [`Obstacle`]), not one in each of
+/// those callers.
+///
+/// In the paper's terms: a point obstacle is its mass point `s_l` (34); for a polygon or a
+/// polyhedron the field (36) integrates `(x − β)/‖x − β‖³` over the boundary, β running over
+/// the polygon's edges or the polyhedron's faces, which the vertices (and faces) below span.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Outline<'a> {
+    /// A point obstacle: the mass point `s_l` (34).
+    Point(&'a Vec3),
+    /// A convex polygon in the plane z = 0: its vertices, counter-clockwise; the boundary of
+    /// (36) is the closed loop of edges through them.
+    Polygon(&'a [Vec3]),
+    /// A convex polyhedron: the boundary of (36) is its faces.
+    Polyhedron {
+        /// Corner points.
+        vertices: &'a [Vec3],
+        /// Faces as 0-based vertex index loops, counter-clockwise seen from outside.
+        faces: &'a [Vec<usize>],
+    },
+}
+
+impl Shape {
+    /// The shape's outline at its reference position (time 0; shift it by
+    /// [`Motion::offset`] for time t).
+    pub fn outline(&self) -> Outline<'_> {
+        match self {
+            Shape::Point(s) => Outline::Point(s),
+            Shape::Polygon(v) => Outline::Polygon(v),
+            Shape::Polyhedron { vertices, faces } => Outline::Polyhedron { vertices, faces },
+        }
+    }
+}
+
+impl<'a> Outline<'a> {
+    /// The corner points: the point itself for a point obstacle, else the vertices.
+    pub fn vertices(&self) -> &'a [Vec3] {
+        match *self {
+            Outline::Point(s) => std::slice::from_ref(s),
+            Outline::Polygon(v) | Outline::Polyhedron { vertices: v, .. } => v,
+        }
+    }
+
+    /// The faces of a polyhedron as triangles, each face fanned out from its first vertex
+    /// (vertex indices, counter-clockwise seen from outside); none for a point or a polygon.
+    pub fn triangles(&self) -> impl Iterator<Item = [usize; 3]> + 'a {
+        let faces: &'a [Vec<usize>] = match *self {
+            Outline::Polyhedron { faces, .. } => faces,
+            Outline::Point(_) | Outline::Polygon(_) => &[],
+        };
+        faces
+            .iter()
+            .flat_map(|f| (1..f.len() - 1).map(move |k| [f[0], f[k], f[k + 1]]))
+    }
+}
+
 /// How an obstacle moves: `β_l(t) = β_l(0) + offset(t)`.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Motion {

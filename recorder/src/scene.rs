@@ -9,7 +9,7 @@
 //! second — cost as much as the state channel (BENCHMARKS.md). The tests hold the bytes to
 //! prost's encoding of Foxglove's own types, built the plain way (`reference.rs`).
 
-use hmas_model::obstacle::Shape;
+use hmas_model::obstacle::Outline;
 use hmas_model::{Model, Vec3};
 use std::collections::VecDeque;
 
@@ -261,25 +261,23 @@ fn edges<'a>(
 /// `SceneEntity` are numbered.
 fn obstacles(e: &mut Pb, model: &Model, t: f64) {
     for o in &model.obstacles {
-        if let Shape::Point(p) = &o.shape {
+        if let Outline::Point(p) = o.shape.outline() {
             e.sphere(p + o.motion.offset(t), 0.1, RED);
         }
     }
     for o in &model.obstacles {
-        if let Shape::Polygon(v) = &o.shape {
+        if let Outline::Polygon(v) = o.shape.outline() {
             let shift = o.motion.offset(t);
             e.line(LINE_LOOP, v.iter().map(|p| p + shift), 0.03, RED);
         }
     }
     for o in &model.obstacles {
-        if let Shape::Polyhedron { vertices, faces } = &o.shape {
+        let outline = o.shape.outline();
+        if let Outline::Polyhedron { vertices, .. } = outline {
             let shift = o.motion.offset(t);
             e.message(12, |tri| {
                 tri.pose(1, Vec3::zeros());
-                let corners = faces
-                    .iter()
-                    .flat_map(|f| (1..f.len() - 1).flat_map(move |k| [f[0], f[k], f[k + 1]]));
-                for i in corners {
+                for i in outline.triangles().flatten() {
                     tri.xyz(2, vertices[i] + shift);
                 }
                 tri.color(3, RED_FACES);

@@ -86,6 +86,6 @@ pub fn write(dir: &Path, rows: &[Row]) -> Result<()> {
             )
         })
         .collect();
-    crate::plot::plot_latency(&points, dir)?;
+    hmas_plot::plot_latency(&points, dir)?;
     Ok(())
 }

@@ -787,3 +787,30 @@ fn avoidance_weighs_obstacles_within_delta() {
     assert!((both - (near.field(&x, 0.0) + cube.field(&x, 0.0)) * 0.5).norm() <= 1e-15);
     assert_eq!(avoidance(&[near], &x, 0.0, 0.5, 1.5), Vec3::zeros());
 }
+
+/// The outline of each kind of shape: a point is its own one corner, a polygon its vertices
+/// without triangles, a cuboid its eight corners and two triangles per face, fanned out from
+/// each face's first vertex.
+#[test]
+fn outlines_give_corners_and_triangles() {
+    let p = Shape::Point(v2(1.0, 2.0));
+    assert_eq!(p.outline(), Outline::Point(&v2(1.0, 2.0)));
+    assert_eq!(p.outline().vertices(), &[v2(1.0, 2.0)]);
+    assert_eq!(p.outline().triangles().count(), 0);
+    let polygon = hexagon();
+    let Shape::Polygon(v) = &polygon else {
+        unreachable!()
+    };
+    assert_eq!(polygon.outline().vertices(), v.as_slice());
+    assert_eq!(polygon.outline().triangles().count(), 0);
+    let cube = slab();
+    let Shape::Polyhedron { vertices, faces } = &cube else {
+        unreachable!()
+    };
+    let outline = cube.outline();
+    assert_eq!(outline.vertices(), vertices.as_slice());
+    let triangles: Vec<[usize; 3]> = outline.triangles().collect();
+    assert_eq!(triangles.len(), 12);
+    assert_eq!(triangles[0], [faces[0][0], faces[0][1], faces[0][2]]);
+    assert_eq!(triangles[1], [faces[0][0], faces[0][2], faces[0][3]]);
+}

@@ -22,6 +22,7 @@ pub struct Latency {
     y: std::ops::Range<f64>,
 }
 
+/// The distinct strings of `v`, in order of first appearance.
 fn distinct(v: impl Iterator<Item = String>) -> Vec<String> {
     let mut out: Vec<String> = Vec::new();
     for s in v {
@@ -55,6 +56,7 @@ impl Latency {
         }
     }
 
+    /// The panel of placement `place`: p50 and p99 against N, a line pair per wait strategy.
     fn panel<DB: DrawingBackend>(
         &self,
         area: &DrawingArea<DB, Shift>,
@@ -111,12 +113,14 @@ impl Latency {
 }
 
 impl Figure for Latency {
+    /// Panels two to a row under the title.
     fn size(&self) -> (u32, u32) {
         let cols = self.placements.len().clamp(1, 2) as u32;
         let rows = self.placements.len().div_ceil(2).max(1) as u32;
         (cols * PANEL_W, rows * PANEL_H + TITLE_H)
     }
 
+    /// The title and a panel per placement.
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
         let body = style::titled(root, "hmas bench: lockstep loop latency against N", TITLE_H)?;
         let cols = self.placements.len().clamp(1, 2);

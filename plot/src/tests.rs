@@ -115,9 +115,9 @@ fn check(
     assert_eq!(png_size(&bytes), size, "{stem}.png");
 }
 
-#[test]
-fn plots_a_tiny_run() {
-    let model = Model::load(SCENARIO, "tiny.toml").unwrap();
+/// The states and metrics of the tiny run: 1 s in ticks of 10 ms, the triangle flattening to
+/// a line halfway, e(t) decaying to just below zero.
+fn tiny_run() -> (Vec<StateMsg>, Vec<MetricsMsg>) {
     let mut states = Vec::new();
     let mut metrics = Vec::new();
     for k in 0..=100u64 {
@@ -153,7 +153,12 @@ fn plots_a_tiny_run() {
             penetrations: 0,
         });
     }
-    let events = vec![EventMsg {
+    (states, metrics)
+}
+
+/// The tiny run's one event: `flatten`, taken at tick 49.
+fn flatten() -> EventMsg {
+    EventMsg {
         tick: 49,
         t: 0.49,
         event: "flatten".to_string(),
@@ -162,7 +167,15 @@ fn plots_a_tiny_run() {
         cause: "external".to_string(),
         outcome: "taken".to_string(),
         reason: "edge".to_string(),
-    }];
+    }
+}
+
+/// Both figures of a planar run with a point and a polygon obstacle and a taken switch.
+#[test]
+fn plots_a_tiny_run() {
+    let model = Model::load(SCENARIO, "tiny.toml").unwrap();
+    let (states, metrics) = tiny_run();
+    let events = vec![flatten()];
     let dir = scratch("run");
     let written = plot_run(&model, &states, &metrics, &events, &dir).unwrap();
     assert_eq!(written.len(), 4);
@@ -212,6 +225,7 @@ fn plots_a_tiny_run() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// The two projections of a 3D run past a box, with a moving point obstacle.
 #[test]
 fn plots_a_3d_run_with_a_moving_obstacle() {
     let text = SCENARIO
@@ -257,6 +271,7 @@ fn plots_a_3d_run_with_a_moving_obstacle() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// γ_T of a 3 × 3 sweep, one point without a finite γ_T.
 #[test]
 fn plots_a_sweep() {
     let mut points = Vec::new();
@@ -280,6 +295,7 @@ fn plots_a_sweep() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A run without messages, a state of an unknown formation with a NaN, an empty sweep.
 #[test]
 fn plots_an_empty_run_and_sweep() {
     let model = Model::load(SCENARIO, "tiny.toml").unwrap();
@@ -301,5 +317,52 @@ fn plots_an_empty_run_and_sweep() {
     plot_run(&model, &broken, &[], &[], &dir).unwrap();
     let written = plot_sweep("empty", &[], &dir).unwrap();
     assert_eq!(written.len(), 2);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A recording of the tiny scenario and a sweep table, read from their files: the figures of
+/// each, and one line naming the file for a table that is no sweep table.
+#[test]
+fn plots_a_recording_and_a_sweep_table() {
+    let dir = scratch("files");
+    std::fs::create_dir_all(&dir).unwrap();
+    let model = Model::load(SCENARIO, "tiny.toml").unwrap();
+    let file = dir.join("tiny.mcap");
+    let opts = hmas_recorder::RecordOptions::default();
+    let mut rec = hmas_recorder::Recorder::create(&file, &model, SCENARIO, opts).unwrap();
+    hmas_model::Simulation::new(&model).run(|tick| rec.tick(tick).unwrap());
+    rec.finish().unwrap();
+    let written = plot_recording(&file, &dir.join("run")).unwrap();
+    assert_eq!(written.len(), 4);
+    let text = std::fs::read_to_string(dir.join("run/trajectories.svg")).unwrap();
+    assert!(svg_texts(&text)
+        .iter()
+        .any(|t| t.starts_with("tiny: trajectories")));
+
+    let table = dir.join("sweep.json");
+    std::fs::write(
+        &table,
+        r#"[{"rho": 0.5, "delta": 1.0, "gamma": 0.1, "file": null}]"#,
+    )
+    .unwrap();
+    let written = plot_sweep_table(&table, &dir.join("sweep")).unwrap();
+    assert_eq!(written.len(), 2);
+    let text = std::fs::read_to_string(dir.join("sweep/gamma.svg")).unwrap();
+    assert!(svg_texts(&text)
+        .iter()
+        .any(|t| t.starts_with("sweep: H∞ index")));
+    for (content, why) in [
+        ("{", "not JSON"),
+        (r#"{"rho": 0.5}"#, "expected the array of a sweep table"),
+        (
+            r#"[{"rho": 0.5, "delta": 1.0}]"#,
+            "entry 1 has no number `gamma`",
+        ),
+    ] {
+        std::fs::write(&table, content).unwrap();
+        let err = plot_sweep_table(&table, &dir.join("sweep")).unwrap_err();
+        assert_eq!(format!("{err}"), format!("{}: {why}", table.display()));
+    }
+    assert!(plot_recording(&dir.join("missing.mcap"), &dir).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }

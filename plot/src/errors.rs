@@ -7,12 +7,16 @@ use super::{DrawResult, Figure};
 use hmas_model::Model;
 use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg};
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::iter::once;
 use std::ops::Range;
+
+/// A panel's chart: t across, `YC` up.
+type Chart<'a, DB, YC> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, YC>>;
 
 const WIDTH: u32 = 1200;
 const TITLE_H: u32 = 56;
@@ -182,12 +186,14 @@ impl Errors {
         (y.start..raised, position)
     }
 
+    /// Draws the panel `spec` on `area` over the y axis `y` (the range `y_range`, logarithmic
+    /// if `log`): axes and grid, the events, the series, and the legend at `position`.
     fn draw_panel<DB, Y>(
         &self,
         area: &DrawingArea<DB, Shift>,
         spec: &Spec,
         y: Y,
-        y_range: Range<f64>,
+        y_range: &Range<f64>,
         log: bool,
         position: SeriesLabelPosition,
     ) -> DrawResult<DB>
@@ -196,29 +202,33 @@ impl Errors {
         Y: AsRangedCoord<Value = f64>,
         Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
-        let mut chart = ChartBuilder::on(area)
-            .caption(&spec.caption, style::font(style::NOTE + 2.0).color(&DARK))
-            .margin(MARGIN)
-            .margin_right(MARGIN + 14)
-            .x_label_area_size(X_LABEL)
-            .y_label_area_size(Y_LABEL)
-            .build_cartesian_2d(spec.t.clone(), y)?;
-        let fx = style::ticks(&spec.t);
-        let linear = style::ticks(&y_range);
-        let fy: &dyn Fn(&f64) -> String = if log { &style::log_ticks } else { &linear };
+        let mut chart = chart(area, spec, y, y_range, log)?;
+        let shown = self.draw_events(&mut chart, spec, y_range)?;
+        draw_series(&mut chart, spec, shown > 0)?;
         chart
-            .configure_mesh()
-            .x_label_formatter(&fx)
-            .y_label_formatter(fy)
-            .x_desc("t [s]")
-            .y_desc(spec.y_desc)
-            .label_style(style::font(style::TICK))
-            .axis_desc_style(style::font(style::DESC))
-            .bold_line_style(GRID_BOLD)
-            .light_line_style(GRID_LIGHT)
-            .max_light_lines(4)
+            .configure_series_labels()
+            .position(position)
+            .margin(10)
+            .legend_area_size(32)
+            .label_font(style::font(style::TICK))
+            .background_style(WHITE.mix(0.9))
+            .border_style(DARK)
             .draw()?;
-        let (plot_w, _) = chart.plotting_area().dim_in_pixel();
+        Ok(())
+    }
+
+    /// Draws y = 0 if `spec` asks for it, a dashed line at each taken event within its time
+    /// range and, if it labels them, their labels; returns how many events it shows.
+    fn draw_events<DB, YC>(
+        &self,
+        chart: &mut Chart<DB, YC>,
+        spec: &Spec,
+        y_range: &Range<f64>,
+    ) -> DrawResult<DB, usize>
+    where
+        DB: DrawingBackend,
+        YC: Ranged<ValueType = f64>,
+    {
         if spec.zero {
             chart.draw_series(once(DashedPathElement::new(
                 vec![(spec.t.start, 0.0), (spec.t.end, 0.0)],
@@ -247,66 +257,12 @@ impl Errors {
                 EmptyElement::at((t, y_range.end)) + Text::new(label, (6, 6 + 22 * row), font),
             ))?;
         }
-        let column = (spec.t.end - spec.t.start) / (plot_w.max(1) as f64 * 1.5);
-        let points = style::thin_series(&spec.points, column);
-        let colour = spec.colour;
-        chart
-            .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
-            .label(spec.label)
-            .legend(move |(x, y)| {
-                PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3))
-            });
-        if shown > 0 {
-            // An empty series, so that the events come second in the legend.
-            chart
-                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
-                .label("taken event")
-                .legend(|(x, y)| {
-                    DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 3, EVENT.stroke_width(2))
-                });
-        }
-        chart
-            .configure_series_labels()
-            .position(position)
-            .margin(10)
-            .legend_area_size(32)
-            .label_font(style::font(style::TICK))
-            .background_style(WHITE.mix(0.9))
-            .border_style(DARK)
-            .draw()?;
-        Ok(())
-    }
-}
-
-/// `lo..hi` of `values`, or 0..1 without any.
-fn extent(values: impl Iterator<Item = f64>) -> (f64, f64) {
-    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
-        (lo.min(v), hi.max(v))
-    });
-    if lo.is_finite() {
-        (lo, hi)
-    } else {
-        (0.0, 1.0)
-    }
-}
-
-impl Figure for Errors {
-    fn size(&self) -> (u32, u32) {
-        (
-            WIDTH,
-            TITLE_H + 3 * PANEL_H + NOTE_H * self.notes.len() as u32 + 8,
-        )
+        Ok(shown)
     }
 
-    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
-        let rest = style::titled(root, &self.title, TITLE_H)?;
-        let (full, rest) = rest.split_vertically(PANEL_H);
-        let (zoom, rest) = rest.split_vertically(PANEL_H);
-        let (phi, notes) = rest.split_vertically(PANEL_H);
-
-        // e(t), whole run.
+    /// e(t) over the whole run, with its y range.
+    fn whole_e(&self) -> (Spec<'static>, Range<f64>) {
         let (lo, hi) = extent(self.e.iter().map(|p| p.1));
-        let y = style::padded(lo.min(0.0), hi.max(0.0), 0.06);
         let spec = Spec {
             caption: "e(t), whole run".to_string(),
             t: self.t.clone(),
@@ -317,10 +273,11 @@ impl Figure for Errors {
             event_labels: true,
             zero: true,
         };
-        let (y, position) = self.fit_legend(&spec, y, false);
-        self.draw_panel(&full, &spec, y.clone(), y, false, position)?;
+        (spec, style::padded(lo.min(0.0), hi.max(0.0), 0.06))
+    }
 
-        // e(t), zoomed on the settled part: its own range, with 0 in view.
+    /// e(t), zoomed on the settled part, with its own y range (0 in view).
+    fn settled_e(&self) -> (Spec<'static>, Range<f64>) {
         let tail: Vec<(f64, f64)> = self
             .e
             .iter()
@@ -328,7 +285,6 @@ impl Figure for Errors {
             .filter(|p| p.0 >= self.zoom_from)
             .collect();
         let (lo, hi) = extent(tail.iter().map(|p| p.1));
-        let y = style::padded(lo.min(0.0), hi.max(0.0), 0.08);
         let spec = Spec {
             caption: format!("e(t), zoomed: t ≥ {} s", style::time(self.zoom_from)),
             t: self.zoom_from..self.t.end,
@@ -339,10 +295,12 @@ impl Figure for Errors {
             event_labels: false,
             zero: true,
         };
-        let (y, position) = self.fit_legend(&spec, y, false);
-        self.draw_panel(&zoom, &spec, y.clone(), y, false, position)?;
+        (spec, style::padded(lo.min(0.0), hi.max(0.0), 0.08))
+    }
 
-        // Φ(t), whole run.
+    /// Draws Φ(t) over the whole run on `area`: on a log axis above its floor (zeros drawn at
+    /// it) when it spans many decades, else on a linear one.
+    fn draw_phi<DB: DrawingBackend>(&self, area: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
         let mut spec = Spec {
             caption: "Φ(t), whole run".to_string(),
             t: self.t.clone(),
@@ -358,16 +316,121 @@ impl Figure for Errors {
                 spec.points.iter_mut().for_each(|p| p.1 = p.1.max(floor));
                 let (_, hi) = extent(spec.points.iter().map(|p| p.1));
                 let (y, position) = self.fit_legend(&spec, (floor / 1.5)..(hi * 2.0), true);
-                self.draw_panel(&phi, &spec, y.clone().log_scale(), y, true, position)?;
+                self.draw_panel(area, &spec, y.clone().log_scale(), &y, true, position)
             }
             None => {
                 let (lo, hi) = extent(self.phi.iter().map(|p| p.1));
                 let (y, position) =
                     self.fit_legend(&spec, style::padded(lo.min(0.0), hi, 0.06), false);
-                self.draw_panel(&phi, &spec, y.clone(), y, false, position)?;
+                self.draw_panel(area, &spec, y.clone(), &y, false, position)
             }
         }
+    }
+}
 
+/// The chart of panel `spec` on `area` over the y axis `y` (the range `y_range`, with
+/// logarithmic tick labels if `log`), its axes, ticks and grid drawn.
+fn chart<'a, DB, Y>(
+    area: &'a DrawingArea<DB, Shift>,
+    spec: &Spec,
+    y: Y,
+    y_range: &Range<f64>,
+    log: bool,
+) -> DrawResult<DB, Chart<'a, DB, Y::CoordDescType>>
+where
+    DB: DrawingBackend,
+    Y: AsRangedCoord<Value = f64>,
+    Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    let mut chart = ChartBuilder::on(area)
+        .caption(&spec.caption, style::font(style::NOTE + 2.0).color(&DARK))
+        .margin(MARGIN)
+        .margin_right(MARGIN + 14)
+        .x_label_area_size(X_LABEL)
+        .y_label_area_size(Y_LABEL)
+        .build_cartesian_2d(spec.t.clone(), y)?;
+    let fx = style::ticks(&spec.t);
+    let linear = style::ticks(y_range);
+    let fy: &dyn Fn(&f64) -> String = if log { &style::log_ticks } else { &linear };
+    chart
+        .configure_mesh()
+        .x_label_formatter(&fx)
+        .y_label_formatter(fy)
+        .x_desc("t [s]")
+        .y_desc(spec.y_desc)
+        .label_style(style::font(style::TICK))
+        .axis_desc_style(style::font(style::DESC))
+        .bold_line_style(GRID_BOLD)
+        .light_line_style(GRID_LIGHT)
+        .max_light_lines(4)
+        .draw()?;
+    Ok(chart)
+}
+
+/// Draws the series of `spec`, thinned to what the plot's columns show, with its legend
+/// entry, and a legend entry for the taken events if `events` are shown.
+fn draw_series<'a, DB, YC>(
+    chart: &mut Chart<'a, DB, YC>,
+    spec: &Spec,
+    events: bool,
+) -> DrawResult<DB>
+where
+    DB: DrawingBackend + 'a,
+    YC: Ranged<ValueType = f64>,
+{
+    let (plot_w, _) = chart.plotting_area().dim_in_pixel();
+    let column = (spec.t.end - spec.t.start) / (plot_w.max(1) as f64 * 1.5);
+    let points = style::thin_series(&spec.points, column);
+    let colour = spec.colour;
+    chart
+        .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
+        .label(spec.label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3)));
+    if events {
+        // An empty series, so that the events come second in the legend.
+        chart
+            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
+            .label("taken event")
+            .legend(|(x, y)| {
+                DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 3, EVENT.stroke_width(2))
+            });
+    }
+    Ok(())
+}
+
+/// `lo..hi` of `values`, or 0..1 without any.
+fn extent(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let (lo, hi) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| {
+        (lo.min(v), hi.max(v))
+    });
+    if lo.is_finite() {
+        (lo, hi)
+    } else {
+        (0.0, 1.0)
+    }
+}
+
+impl Figure for Errors {
+    /// Three panels stacked under the title, the notes below.
+    fn size(&self) -> (u32, u32) {
+        (
+            WIDTH,
+            TITLE_H + 3 * PANEL_H + NOTE_H * self.notes.len() as u32 + 8,
+        )
+    }
+
+    /// The title, e(t) whole and zoomed, Φ(t), and the notes.
+    fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
+        let rest = style::titled(root, &self.title, TITLE_H)?;
+        let (full, rest) = rest.split_vertically(PANEL_H);
+        let (zoom, rest) = rest.split_vertically(PANEL_H);
+        let (phi, notes) = rest.split_vertically(PANEL_H);
+
+        for (area, (spec, y)) in [(&full, self.whole_e()), (&zoom, self.settled_e())] {
+            let (y, position) = self.fit_legend(&spec, y, false);
+            self.draw_panel(area, &spec, y.clone(), &y, false, position)?;
+        }
+        self.draw_phi(&phi)?;
         style::notes(&notes, &self.notes, (MARGIN, 4, NOTE_H))
     }
 }

@@ -4,6 +4,7 @@
 use super::style::{self, DARK, GRID_BOLD, GRID_LIGHT};
 use super::{DrawResult, Figure};
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
+use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::ops::Range;
@@ -15,6 +16,9 @@ const NOTE_H: u32 = 28;
 const MARGIN: u32 = 18;
 const X_LABEL: u32 = 66;
 const Y_LABEL: u32 = 100;
+
+/// A panel's chart: δ or ρ across, `YC` up.
+type Chart<'a, DB, YC> = ChartContext<'a, DB, Cartesian2d<RangedCoordf64, YC>>;
 
 /// One coordinate of a sweep point (ρ, δ, γ_T).
 type Coordinate = fn(&(f64, f64, f64)) -> f64;
@@ -157,11 +161,13 @@ impl Gamma {
         widest + 80.0
     }
 
+    /// The legend's height in pixels, about: a row per line and the frame.
     fn legend_height(&self, against_delta: bool) -> f64 {
         distinct(self.points.iter().map(Self::axes(against_delta).1)).len() as f64 * 25.0 + 30.0
     }
 
-    /// One panel: γ_T against δ with one line per ρ (`against_delta`), or the other way round.
+    /// One panel: γ_T against δ with one line per ρ (`against_delta`), or the other way round,
+    /// over the y axis `y` (the range `y_range`), the legend at `position`.
     fn panel<DB, Y>(
         &self,
         area: &DrawingArea<DB, Shift>,
@@ -175,12 +181,35 @@ impl Gamma {
         Y: AsRangedCoord<Value = f64>,
         Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
-        let (x_of, line_of) = Self::axes(against_delta);
-        let (x_name, line_name) = if against_delta {
-            ("δ", "ρ")
-        } else {
-            ("ρ", "δ")
-        };
+        let mut chart = self.chart(area, y, y_range, against_delta)?;
+        self.draw_lines(&mut chart, against_delta)?;
+        chart
+            .configure_series_labels()
+            .position(position)
+            .margin(10)
+            .legend_area_size(34)
+            .label_font(style::font(style::TICK))
+            .background_style(WHITE.mix(0.9))
+            .border_style(DARK)
+            .draw()?;
+        Ok(())
+    }
+
+    /// The chart of a panel (`against_delta` or against ρ) on `area` over the y axis `y` (the
+    /// range `y_range`), its caption, axes, ticks and grid drawn.
+    fn chart<'a, DB, Y>(
+        &self,
+        area: &'a DrawingArea<DB, Shift>,
+        y: Y,
+        y_range: &Range<f64>,
+        against_delta: bool,
+    ) -> DrawResult<DB, Chart<'a, DB, Y::CoordDescType>>
+    where
+        DB: DrawingBackend,
+        Y: AsRangedCoord<Value = f64>,
+        Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    {
+        let (x_name, line_name) = names(against_delta);
         let x = self.x_range(against_delta);
         let mut chart = ChartBuilder::on(area)
             .caption(
@@ -207,6 +236,22 @@ impl Gamma {
             .light_line_style(GRID_LIGHT)
             .max_light_lines(4)
             .draw()?;
+        Ok(chart)
+    }
+
+    /// Draws a panel's lines (one per ρ if `against_delta`, else one per δ), a colour each
+    /// from the ramp, with markers at the grid points and their legend entries.
+    fn draw_lines<'a, DB, YC>(
+        &self,
+        chart: &mut Chart<'a, DB, YC>,
+        against_delta: bool,
+    ) -> DrawResult<DB>
+    where
+        DB: DrawingBackend + 'a,
+        YC: Ranged<ValueType = f64>,
+    {
+        let (x_of, line_of) = Self::axes(against_delta);
+        let (_, line_name) = names(against_delta);
         let lines = distinct(self.points.iter().map(line_of));
         for (k, &value) in lines.iter().enumerate() {
             let colour = style::ramp(k, lines.len());
@@ -227,20 +272,22 @@ impl Gamma {
                 });
             chart.draw_series(pts.iter().map(|&p| Circle::new(p, 5, colour.filled())))?;
         }
-        chart
-            .configure_series_labels()
-            .position(position)
-            .margin(10)
-            .legend_area_size(34)
-            .label_font(style::font(style::TICK))
-            .background_style(WHITE.mix(0.9))
-            .border_style(DARK)
-            .draw()?;
         Ok(())
     }
 }
 
+/// The names of a panel's x axis and of what its lines are for: δ and ρ (`against_delta`),
+/// or ρ and δ.
+fn names(against_delta: bool) -> (&'static str, &'static str) {
+    if against_delta {
+        ("δ", "ρ")
+    } else {
+        ("ρ", "δ")
+    }
+}
+
 impl Figure for Gamma {
+    /// Two panels side by side, the title above and the notes below.
     fn size(&self) -> (u32, u32) {
         (
             2 * PANEL_W,
@@ -248,6 +295,7 @@ impl Figure for Gamma {
         )
     }
 
+    /// The title, both panels on one y range, and the notes.
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult<DB> {
         let rest = style::titled(root, &self.title, TITLE_H)?;
         let (body, notes) = rest.split_vertically(PANEL_H);

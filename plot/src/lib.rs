@@ -1,4 +1,12 @@
-//! Plots behind `hmas replay plot`: the figures of the paper, from a recording, as SVG and PNG.
+//! hmas-plot — the figures of hmas, as SVG and PNG: the paper's figures from a recording or a
+//! sweep table (`hmas replay plot`), and the loop latency of `hmas bench --sweep`.
+//!
+//! It is a crate of its own so that the command stays what it claims to be — argument parsing
+//! and printing — and the figures are a library with one input: recordings read through
+//! hmas-recorder's typed reader ([`Recording`] and its [`run`](Recording::run)), never by
+//! looking at MCAP itself. Two commands draw (`replay plot` and `bench`), the drawing stack
+//! (plotters, resvg, an embedded font) is linked into this crate alone, and the ~2.5k lines of
+//! layout compile and are tested apart from the command's.
 //!
 //! * `trajectories.{svg,png}` — the agents' paths in the x–y plane (3D runs: the x–y and x–z
 //!   projections; a planar run too long to draw to scale: also its first part, to scale, as in
@@ -25,9 +33,58 @@ mod trajectories;
 use anyhow::{anyhow, Context, Result};
 use hmas_model::Model;
 use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg, State as StateMsg};
+use hmas_recorder::schemas::ATTACHMENT;
+use hmas_recorder::Recording;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};
+
+pub use latency::Point as LatencyPoint;
+
+/// Writes trajectories.{svg,png} and errors.{svg,png} of the recording `file` into `dir`
+/// (created if missing): the model from the scenario attached to it, the states, metrics and
+/// events from its messages. Returns the paths written.
+pub fn plot_recording(file: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    let rec = Recording::open(file)?;
+    let text = rec.scenario()?;
+    let model = Model::load(&text, &format!("{} (attached {ATTACHMENT})", rec.path()))
+        .map_err(|e| anyhow!(e))?;
+    let run = rec.run()?;
+    plot_run(&model, &run.states, &run.metrics, &run.events, dir)
+}
+
+/// Writes gamma.{svg,png} of the sweep table `file` (the `sweep.json` of
+/// `hmas sim SWEEP --out DIR`) into `dir` (created if missing), named by the file's stem;
+/// returns the paths written.
+pub fn plot_sweep_table(file: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    let text =
+        std::fs::read_to_string(file).with_context(|| format!("cannot read {}", file.display()))?;
+    let points = sweep_points(file, &text)?;
+    let name = file
+        .file_stem()
+        .map_or("sweep".into(), |s| s.to_string_lossy().into_owned());
+    plot_sweep(&name, &points, dir)
+}
+
+/// The (ρ, δ, γ_T) points of the sweep table `text`, read from `file`.
+fn sweep_points(file: &Path, text: &str) -> Result<Vec<(f64, f64, f64)>> {
+    let v: serde_json::Value =
+        serde_json::from_str(text).with_context(|| format!("{}: not JSON", file.display()))?;
+    let rows = v
+        .as_array()
+        .ok_or_else(|| anyhow!("{}: expected the array of a sweep table", file.display()))?;
+    rows.iter()
+        .enumerate()
+        .map(|(k, p)| {
+            let num = |key: &str| {
+                p[key].as_f64().ok_or_else(|| {
+                    anyhow!("{}: entry {} has no number `{key}`", file.display(), k + 1)
+                })
+            };
+            Ok((num("rho")?, num("delta")?, num("gamma")?))
+        })
+        .collect()
+}
 
 /// Writes trajectories.{svg,png} and errors.{svg,png} into `dir` (created if missing); returns
 /// the paths written.
@@ -62,19 +119,20 @@ pub fn plot_sweep(name: &str, points: &[(f64, f64, f64)], dir: &Path) -> Result<
 
 /// Writes latency.{svg,png} into `dir` (created if missing): `hmas bench --sweep`'s loop
 /// latency against N, per wait strategy and placement; returns the paths written.
-pub fn plot_latency(points: &[latency::Point], dir: &Path) -> Result<Vec<PathBuf>> {
+pub fn plot_latency(points: &[LatencyPoint], dir: &Path) -> Result<Vec<PathBuf>> {
     create(dir)?;
     write_figure(&latency::Latency::new(points), dir, "latency")
 }
 
+/// Creates the plot directory `dir` if it is missing.
 fn create(dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir)
         .with_context(|| format!("cannot create the plot directory {}", dir.display()))
 }
 
-/// What drawing on a plotters backend returns.
-type DrawResult<DB> =
-    std::result::Result<(), DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
+/// What drawing on a plotters backend returns: nothing, or a `T` (a chart, an area).
+type DrawResult<DB, T = ()> =
+    std::result::Result<T, DrawingAreaErrorKind<<DB as DrawingBackend>::ErrorType>>;
 
 /// A figure that draws the same on any plotters backend.
 trait Figure {
