@@ -10,7 +10,7 @@
 
 use std::time::Duration;
 
-use hmas_bus::frames::now_ns;
+use hmas_runtime::msg::now_ns;
 use nix::sched::{sched_setaffinity, CpuSet};
 use nix::unistd::Pid;
 

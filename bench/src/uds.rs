@@ -34,9 +34,10 @@ use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use hmas_bus::process::{hex, Loaded};
+use hmas_bus::process::Loaded;
 use hmas_model::automaton::ModeState;
 use hmas_model::sim::{coordinator_step, plant_step, AgentControl};
+use hmas_runtime::agent::hex;
 use nix::poll::{PollFd, PollFlags, PollTimeout};
 use nix::sched::CpuSet;
 

@@ -21,6 +21,7 @@
 //! ```
 
 pub mod frames;
+pub mod link;
 pub mod liveness;
 pub mod pingpong;
 pub mod process;

@@ -9,11 +9,12 @@ use std::time::Instant;
 
 use iceoryx2::prelude::ServiceName;
 
-use crate::frames::Control;
+use crate::frames::ControlWire;
 use crate::run::Run;
 use crate::services::{Listener, Notifier, Service};
 use crate::wait::WaitStrategy;
 use crate::BusError;
+use hmas_runtime::msg::Control;
 
 /// `bench.ping`: ping → pong.
 pub const PING: &str = "bench.ping";
@@ -102,8 +103,8 @@ impl core::fmt::Display for Stats {
     }
 }
 
-type Pub = iceoryx2::port::publisher::Publisher<Service, Control, ()>;
-type Sub = iceoryx2::port::subscriber::Subscriber<Service, Control, ()>;
+type Pub = iceoryx2::port::publisher::Publisher<Service, ControlWire, ()>;
+type Sub = iceoryx2::port::subscriber::Subscriber<Service, ControlWire, ()>;
 
 struct Ends {
     // Field order = drop order: ports before the node.
@@ -123,7 +124,7 @@ fn ends(run: &Run, me: &str, send: &str, recv: &str, wait: WaitStrategy) -> Resu
     let node = run.node(me)?;
     let pubsub = |s: &str| {
         node.service_builder(&name(s)?)
-            .publish_subscribe::<Control>()
+            .publish_subscribe::<ControlWire>()
             .max_publishers(1)
             .max_subscribers(1)
             .max_nodes(2)
@@ -174,7 +175,7 @@ impl Ends {
             ..Control::default()
         };
         self.tx
-            .send_copy(frame)
+            .send_copy(ControlWire::new(&frame))
             .map_err(|e| BusError::ice("send", e))?;
         if self.wait.may_block() {
             self.notifier
@@ -188,7 +189,7 @@ impl Ends {
     fn recv(&self, timeout: Duration) -> Result<u64, BusError> {
         self.wait
             .wait_for(&self.listener, timeout, "ping-pong peer", || {
-                self.rx.receive().map(|s| s.map(|s| s.payload().tick))
+                self.rx.receive().map(|s| s.map(|s| s.payload().get().tick))
             })
     }
 }

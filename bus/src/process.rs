@@ -3,8 +3,6 @@
 //! codes the launcher reads. The process crates (`hmas-agent`, `hmas-plant`,
 //! `hmas-coordinator`, `hmas-recorder`) keep only their own loop.
 
-use core::fmt;
-use core::str::FromStr;
 use core::time::Duration;
 use std::path::{Path, PathBuf};
 
@@ -24,45 +22,7 @@ pub const EXIT_DIVERGED: u8 = 3;
 /// Exit code of a process that was asked to stop (SIGINT or SIGTERM) and did.
 pub const EXIT_STOPPED: u8 = 4;
 
-/// How the plant paces the ticks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum LoopMode {
-    /// The barrier: tick k + 1 starts when every control of tick k is in. Deterministic.
-    Lockstep,
-    /// A wall-clock period per tick with a deadline for the controls.
-    Realtime,
-}
-
-impl LoopMode {
-    /// The service limits of a run of `agents` agents in this mode.
-    pub fn limits(self, agents: usize) -> Limits {
-        match self {
-            Self::Lockstep => Limits::for_agents(agents),
-            Self::Realtime => Limits::real_time(agents),
-        }
-    }
-}
-
-impl fmt::Display for LoopMode {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(match self {
-            Self::Lockstep => "lockstep",
-            Self::Realtime => "realtime",
-        })
-    }
-}
-
-impl FromStr for LoopMode {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "lockstep" => Ok(Self::Lockstep),
-            "realtime" => Ok(Self::Realtime),
-            _ => Err(format!("unknown mode `{s}`: expected lockstep or realtime")),
-        }
-    }
-}
+pub use hmas_runtime::LoopMode;
 
 /// The arguments every run process takes (`hmas run` passes them; run a process by hand with
 /// the id `hmas run` printed only to debug it).
@@ -110,15 +70,18 @@ pub fn load(path: &Path) -> Result<Loaded, String> {
     Ok(Loaded { model, text, hash })
 }
 
-/// The hash as hex, for messages.
-pub fn hex(hash: &[u8; 32]) -> String {
-    hash.iter().map(|b| format!("{b:02x}")).collect()
-}
-
 impl Common {
     /// The wait timeout.
     pub fn timeout(&self) -> Duration {
         Duration::from_millis(self.timeout_ms)
+    }
+
+    /// How this process's link waits.
+    pub fn waiting(&self) -> crate::link::Waiting {
+        crate::link::Waiting {
+            strategy: self.wait,
+            timeout: self.timeout(),
+        }
     }
 
     /// Installs the termination flag, joins the run, starts beating to its supervisor
@@ -132,7 +95,7 @@ impl Common {
             .map_err(|e| BusError::io(Path::new("prctl(PR_SET_PDEATHSIG)"), e.into()))?;
         let run = Run::join(&self.base, &self.run)?;
         crate::liveness::start(run.root(), name);
-        let bus = Bus::new(&run, name, self.mode.limits(agents))?;
+        let bus = Bus::new(&run, name, Limits::of(self.mode, agents))?;
         Ok((run, bus))
     }
 }

@@ -26,7 +26,9 @@ use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::{AllocationStrategy, ServiceName};
 
 use crate::frames::{
-    AgentState, Control, EventFrame, Mode, StateHeader, TriggerReply, TriggerRequest,
+    AgentState, ControlWire as Control, EventWire as EventFrame, ModeWire as Mode,
+    StateHeaderWire as StateHeader, TriggerReplyWire as TriggerReply,
+    TriggerRequestWire as TriggerRequest,
 };
 use crate::run::Run;
 use crate::BusError;
@@ -158,6 +160,14 @@ impl Limits {
             control_buffer: 10 * n + 2,
             mode_buffer: 8,
             events_buffer: 64,
+        }
+    }
+
+    /// The limits of a run of `n` agents in `mode`.
+    pub fn of(mode: hmas_runtime::LoopMode, n: usize) -> Self {
+        match mode {
+            hmas_runtime::LoopMode::Lockstep => Self::for_agents(n),
+            hmas_runtime::LoopMode::Realtime => Self::real_time(n),
         }
     }
 

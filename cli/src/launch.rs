@@ -603,7 +603,11 @@ struct Faults {
 impl Faults {
     /// Joins the run's bus as `hmas-run` to report faults.
     fn open(run: &Run, opts: &Options, n: usize) -> Result<Self> {
-        let bus = hmas_bus::services::Bus::new(run, "hmas-run", opts.mode.limits(n))?;
+        let bus = hmas_bus::services::Bus::new(
+            run,
+            "hmas-run",
+            hmas_bus::services::Limits::of(opts.mode, n),
+        )?;
         let publisher = bus.fault_publisher()?;
         Ok(Self {
             _bus: bus,
@@ -620,7 +624,7 @@ impl Faults {
         if !self.quiet && action != "stop" {
             eprintln!("hmas: {what}");
         }
-        let frame = hmas_bus::frames::EventFrame::new(
+        let frame = hmas_runtime::msg::EventFrame::new(
             tick,
             0.0,
             action,
@@ -631,7 +635,9 @@ impl Faults {
             what,
         );
         // A recording without the report is the lesser loss than a supervisor that stalls.
-        let _ = self.publisher.send_copy(frame);
+        let _ = self
+            .publisher
+            .send_copy(hmas_bus::frames::EventWire::new(&frame));
     }
 }
 

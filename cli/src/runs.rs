@@ -3,11 +3,12 @@
 //! needs it for the run's service limits (N and the mode).
 
 use anyhow::{anyhow, bail, Result};
-use hmas_bus::frames::{TriggerRequest, LABEL_CAP};
+use hmas_bus::frames::TriggerRequestWire;
 use hmas_bus::process::LoopMode;
 use hmas_bus::run::{live_runs, Run};
 use hmas_bus::services::Bus;
 use hmas_model::automaton::Outcome;
+use hmas_runtime::msg::{TriggerRequest, LABEL_CAP};
 use hmas_runtime::{RunDir, RunInfo};
 use std::path::Path;
 use std::process::ExitCode;
@@ -94,7 +95,7 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
     let bus = Bus::new(
         &run,
         &format!("event-{}", std::process::id()),
-        mode.limits(agents),
+        hmas_bus::services::Limits::of(mode, agents),
     )?;
     let client = bus.trigger_client()?;
     let start = Instant::now();
@@ -106,14 +107,14 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
         std::thread::sleep(Duration::from_millis(1));
     }
     let pending = client
-        .send_copy(TriggerRequest::new(label))
+        .send_copy(TriggerRequestWire::new(&TriggerRequest::new(label)))
         .map_err(|e| anyhow!("run {id}: cannot send the event: {e}"))?;
     let reply = loop {
         if let Some(r) = pending
             .receive()
             .map_err(|e| anyhow!("run {id}: receiving the reply: {e}"))?
         {
-            break *r.payload();
+            break *r.payload().get();
         }
         if start.elapsed() > timeout {
             bail!(

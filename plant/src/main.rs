@@ -3,7 +3,7 @@
 use clap::Parser;
 use core::time::Duration;
 use hmas_bus::process::{self, Common, EXIT_DIVERGED};
-use hmas_plant::{End, Pacing};
+use hmas_runtime::plant::{End, Pacing};
 use std::process::ExitCode;
 
 /// The plant of an hmas run: owns the state, paces the ticks, integrates. Started by

@@ -13,14 +13,14 @@
 use crate::nanos;
 use crate::threaded::Background;
 use crate::writer::{Latency, RecordOptions, Recorder, Written};
-use hmas_bus::frames::{positions, AgentState, Control, EventFrame, StateHeader};
 use hmas_bus::process::{Common, Loaded};
-use hmas_bus::services::Ready;
-use hmas_bus::BusError;
 use hmas_model::automaton::{Cause, EventRecord, ModeState};
 use hmas_model::metrics::tick_metrics;
 use hmas_model::sim::{AgentControl, TickView};
 use hmas_model::{Model, Vec3};
+use hmas_runtime::msg::{Control, EventFrame, StateHeader};
+use hmas_runtime::ports::ObserverPorts;
+use hmas_runtime::LinkError;
 use std::collections::VecDeque;
 use std::path::Path;
 
@@ -169,7 +169,7 @@ impl<'m> LiveTask<'m> {
     pub fn state(
         &mut self,
         header: &StateHeader,
-        states: &[AgentState],
+        x: &[Vec3],
         mut out: impl FnMut(&TickView, Latency),
     ) -> bool {
         if let Some(p) = self.pending.take() {
@@ -184,12 +184,12 @@ impl<'m> LiveTask<'m> {
             Some(p) => {
                 p.header = *header;
                 p.x.clear();
-                p.x.extend_from_slice(positions(states));
+                p.x.extend_from_slice(x);
             }
             None => {
                 self.pending = Some(Pending {
                     header: *header,
-                    x: positions(states).to_vec(),
+                    x: x.to_vec(),
                 })
             }
         }
@@ -259,86 +259,85 @@ pub fn run(
     opts: RecordOptions,
 ) -> Result<Written, String> {
     let model = &loaded.model;
-    let (_run, bus) = common
-        .connect("recorder", model.agents())
-        .map_err(|e| e.to_string())?;
-    let ports = (|| {
-        let controls = bus.control_subscriber()?;
-        let events = bus.events_subscriber()?;
-        let state_ready = bus.listener(Ready::State)?;
-        let states = bus.state_subscriber()?;
-        Ok::<_, BusError>((controls, events, state_ready, states))
-    })()
-    .map_err(|e| e.to_string())?;
-    let (controls, events, state_ready, states) = ports;
+    let open = || {
+        let (_run, bus) = common.connect("recorder", model.agents())?;
+        hmas_bus::link::ObserverLink::open(bus, common.waiting())
+    };
+    let mut link = open().map_err(|e| e.to_string())?;
     let rec = Recorder::create(out, model, &loaded.text, opts).map_err(|e| e.to_string())?;
     let mut rec = Background::spawn(rec, QUEUE);
-    bus.announce().map_err(|e| e.to_string())?;
-    let mut task = LiveTask::new(model);
-    let mut failed: Option<String> = None;
-    let (wait, timeout) = (common.wait, common.timeout());
-    loop {
-        let sample = match wait.wait_for(&state_ready, timeout, "state", || states.receive()) {
-            Ok(s) => s,
-            Err(BusError::Interrupted) => break,
-            Err(e) => {
-                failed = Some(e.to_string());
-                break;
-            }
-        };
-        let drain = |task: &mut LiveTask| {
-            while let Some(c) = controls.receive()? {
-                task.control(&c);
-            }
-            while let Some(e) = events.receive()? {
-                task.event(&e);
-            }
-            Ok::<_, hmas_bus::iceoryx2::port::ReceiveError>(())
-        };
-        let header = *sample.user_header();
-        hmas_bus::liveness::progress(header.tick);
-        let lockstep = common.mode == hmas_bus::process::LoopMode::Lockstep;
-        let drained = drain(&mut task)
-            .map_err(|e| format!("receiving: {e}"))
-            .and_then(|()| {
-                // Rare: a control still on its way (see `awaiting_controls`); it comes within
-                // microseconds, so poll for it, yielding.
-                let start = std::time::Instant::now();
-                while lockstep && task.awaiting_controls(&header) {
-                    if start.elapsed() > timeout || hmas_bus::wait::termination_requested() {
-                        return Err("a control the plant held never reached the recorder".into());
-                    }
-                    std::thread::yield_now();
-                    drain(&mut task).map_err(|e| format!("receiving: {e}"))?;
-                }
-                Ok(())
-            });
-        if let Err(e) = drained {
-            failed = Some(e);
-            break;
-        }
-        let mut write_err = None;
-        let done = task.state(sample.user_header(), sample.payload(), |v, l| {
-            if write_err.is_none() {
-                write_err = rec.tick_with(v, Some(l)).err();
-            }
-        });
-        if let Some(e) = write_err {
-            failed = Some(e.to_string());
-            break;
-        }
-        if done {
-            break;
-        }
-    }
-    // The faults that came with the stop (the supervisor reports, then stops the run).
-    while let Ok(Some(e)) = events.receive() {
-        task.event(&e);
-    }
-    rec.events(&task.leftover_faults());
+    let lockstep = common.mode == hmas_bus::process::LoopMode::Lockstep;
+    let failed = record(&mut link, model, &mut rec, lockstep, common.timeout()).err();
     let written = rec.finish().map_err(|e| e.to_string())?;
     match failed {
         Some(e) => Err(format!("{e} ({} is finished)", out.display())),
         None => Ok(written),
     }
+}
+
+/// Records every tick the run shows `ports` into `rec` until the run stops (or is being
+/// stopped: then what came is recorded, the faults reported with the stop included).
+/// `lockstep`: a tick's controls all come (waited for up to `timeout`).
+fn record(
+    ports: &mut impl ObserverPorts,
+    model: &Model,
+    rec: &mut Background,
+    lockstep: bool,
+    timeout: std::time::Duration,
+) -> Result<(), String> {
+    let mut task = LiveTask::new(model);
+    // The state's positions, copied out of the port's view (no allocation once warm), so that
+    // the controls can be drained while the state waits to be shown.
+    let mut x: Vec<Vec3> = Vec::with_capacity(model.agents());
+    let result = (|| loop {
+        let got = ports.state(|(header, view)| {
+            x.clear();
+            x.extend_from_slice(view);
+            *header
+        });
+        let header = match got {
+            Ok(h) => h,
+            Err(LinkError::Interrupted) => return Ok(()),
+            Err(e) => return Err(e.to_string()),
+        };
+        hmas_bus::liveness::progress(header.tick);
+        drain(ports, &mut task)?;
+        // Rare: a control still on its way (see `awaiting_controls`); it comes within
+        // microseconds, so poll for it, yielding.
+        let start = std::time::Instant::now();
+        while lockstep && task.awaiting_controls(&header) {
+            if start.elapsed() > timeout || hmas_bus::wait::termination_requested() {
+                return Err("a control the plant held never reached the recorder".to_string());
+            }
+            std::thread::yield_now();
+            drain(ports, &mut task)?;
+        }
+        let mut write_err = None;
+        let end = task.state(&header, &x, |v, l| {
+            if write_err.is_none() {
+                write_err = rec.tick_with(v, Some(l)).err();
+            }
+        });
+        if let Some(e) = write_err {
+            return Err(e.to_string());
+        }
+        if end {
+            return Ok(());
+        }
+    })();
+    // The faults that came with the stop (the supervisor reports, then stops the run).
+    let _ = drain(ports, &mut task);
+    rec.events(&task.leftover_faults());
+    result
+}
+
+/// Hands every control and event that came to `task`.
+fn drain(ports: &mut impl ObserverPorts, task: &mut LiveTask) -> Result<(), String> {
+    let task = std::cell::RefCell::new(task);
+    ports
+        .drain(
+            |c| task.borrow_mut().control(c),
+            |e| task.borrow_mut().event(e),
+        )
+        .map_err(|e| format!("receiving: {e}"))
 }

@@ -8,8 +8,16 @@
 //! protocol's messages, the port traits and the tasks come next); today it holds the parts
 //! that were spread over the bus, the plant and the CLI.
 
+pub mod agent;
+pub mod coordinator;
+pub mod mode;
+pub mod msg;
+pub mod plant;
+pub mod ports;
 pub mod run_dir;
 pub mod stats;
 
+pub use mode::LoopMode;
+pub use ports::LinkError;
 pub use run_dir::{RunDir, RunInfo};
 pub use stats::{LoopStats, Percentiles};

@@ -11,7 +11,7 @@
 use hmas_bus::process::{Common, LoopMode};
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
-use hmas_plant::Pacing;
+use hmas_runtime::plant::Pacing;
 use hmas_tests::scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};

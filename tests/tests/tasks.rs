@@ -3,15 +3,15 @@
 //! assembly together reproduce the reference simulator bit for bit, events included; and each
 //! task's refusals (foreign scenario, bad controls, late requests) behave as documented.
 
-use hmas_agent::{AgentError, AgentTask};
-use hmas_bus::frames::{AgentState, Control};
-use hmas_coordinator::{event_frame, reply, CoordinatorTask};
 use hmas_model::automaton::{Cause, EventRecord, Outcome};
 use hmas_model::metrics::TickMetrics;
 use hmas_model::sim::{AgentControl, TickView};
 use hmas_model::{Model, Simulation, Vec3};
-use hmas_plant::{Accept, PlantTask, Stepped};
 use hmas_recorder::live::LiveTask;
+use hmas_runtime::agent::{AgentError, AgentTask};
+use hmas_runtime::coordinator::{reply, CoordinatorTask};
+use hmas_runtime::msg::{Control, EventFrame};
+use hmas_runtime::plant::{Accept, PlantTask, Stepped};
 use hmas_tests::scenario;
 
 fn model(name: &str) -> (Model, [u8; 32]) {
@@ -44,8 +44,9 @@ fn seen(v: &TickView) -> Seen {
     }
 }
 
-fn frames(x: &[Vec3]) -> Vec<AgentState> {
-    x.iter().map(AgentState::new).collect()
+/// A state's positions, owned (as a link hands them over, in place).
+fn frames(x: &[Vec3]) -> Vec<Vec3> {
+    x.to_vec()
 }
 
 /// Runs the tasks as the processes would, returning what the recorder's assembly saw.
@@ -73,7 +74,7 @@ fn run_tasks(m: &Model, hash: [u8; 32]) -> Vec<Seen> {
         assert!(coordinator.decides(header.tick));
         let (records, mode) = coordinator.process(&header, &states, &[]);
         for r in &records {
-            live.event(&event_frame(r));
+            live.event(&EventFrame::of(r));
         }
         assert_eq!(plant.step(mode), Stepped::Next);
     }
@@ -109,6 +110,7 @@ fn an_agent_refuses_a_plant_of_another_scenario() {
     assert!(e.to_string().contains("another scenario"), "{e}");
     assert!(AgentTask::new(&m, 4, hash)
         .unwrap_err()
+        .to_string()
         .contains("--index 4"));
     // A stopped frame ends the agent; a slice of the wrong size is an error.
     let stopped = PlantTask::new(&m, hash).header(true, 0);
@@ -201,7 +203,7 @@ fn the_recorder_waits_for_a_control_that_comes_after_the_next_state() {
     assert!(live.awaiting_controls(&next));
     // A run cut off mid-tick: nothing more will come, nothing is waited for.
     let mut aborted = next;
-    aborted.status = hmas_bus::frames::STATUS_ABORTED;
+    aborted.status = hmas_runtime::msg::STATUS_ABORTED;
     assert!(!live.awaiting_controls(&aborted));
     live.control(&controls[0]);
     assert!(!live.awaiting_controls(&next));

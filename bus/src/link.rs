@@ -1,0 +1,336 @@
+//! iceoryx2 as a link: the port traits of [`hmas_runtime::ports`] over this crate's services,
+//! zero-copy (a state is read in place in shared memory, a control is written straight into
+//! its sample), waiting as the run's [`WaitStrategy`] says. One type per role; each opens its
+//! ports from a process's [`Bus`] and announces the process when they are up.
+
+use crate::frames::{
+    positions, positions_mut, ControlWire, EventWire, ModeWire, StateHeaderWire, TriggerReplyWire,
+};
+use crate::services::{
+    Bus, ControlPublisher, ControlSubscriber, EventsPublisher, EventsSubscriber, Listener,
+    ModePublisher, ModeSubscriber, Notifier, Ready, Service, StatePublisher, StateSubscriber,
+    TriggerServer,
+};
+use crate::wait::WaitStrategy;
+use crate::BusError;
+use core::time::Duration;
+use hmas_model::automaton::EventRecord;
+use hmas_model::Vec3;
+use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply};
+use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, StateView};
+use hmas_runtime::LinkError;
+
+impl From<BusError> for LinkError {
+    fn from(e: BusError) -> Self {
+        match e {
+            BusError::Timeout(after, what) => LinkError::Timeout { after, what },
+            BusError::Interrupted => LinkError::Interrupted,
+            BusError::Startup(s) => LinkError::Startup(s),
+            e => LinkError::Transport(Box::new(e)),
+        }
+    }
+}
+
+/// How a link waits: the strategy, and how long before a peer counts as gone.
+#[derive(Clone, Copy, Debug)]
+pub struct Waiting {
+    /// Block, spin, …
+    pub strategy: WaitStrategy,
+    /// The bound of every wait but the plant's real-time deadline.
+    pub timeout: Duration,
+}
+
+/// Notifies `n` when the strategy may block (a reader that never blocks polls instead).
+fn notify(w: &Waiting, n: &Notifier, what: &'static str) -> Result<(), LinkError> {
+    if w.strategy.may_block() {
+        n.notify().map_err(|e| BusError::ice(what, e))?;
+    }
+    Ok(())
+}
+
+/// Waits for the next `state` sample and hands it to `f`; with `newest`, the newest of those
+/// that came.
+fn with_state<R>(
+    w: &Waiting,
+    ready: &Listener,
+    states: &StateSubscriber,
+    newest: bool,
+    f: impl FnOnce(StateView) -> R,
+) -> Result<R, LinkError> {
+    let mut sample = w
+        .strategy
+        .wait_for(ready, w.timeout, "state", || states.receive())?;
+    if newest {
+        while let Some(newer) = states
+            .receive()
+            .map_err(|e| BusError::ice("receive state", e))?
+        {
+            sample = newer;
+        }
+    }
+    Ok(f((sample.user_header().get(), positions(sample.payload()))))
+}
+
+/// An agent's ports on iceoryx2.
+pub struct AgentLink {
+    control: ControlPublisher,
+    control_ready: Notifier,
+    state_ready: Listener,
+    states: StateSubscriber,
+    waiting: Waiting,
+    _bus: Bus,
+}
+
+impl AgentLink {
+    /// Opens an agent's ports on `bus` and announces it.
+    pub fn open(bus: Bus, waiting: Waiting) -> Result<Self, BusError> {
+        let link = Self {
+            control: bus.control_publisher()?,
+            control_ready: bus.notifier(Ready::Control)?,
+            state_ready: bus.listener(Ready::State)?,
+            states: bus.state_subscriber()?,
+            waiting,
+            _bus: bus,
+        };
+        link._bus.announce()?;
+        Ok(link)
+    }
+}
+
+impl AgentPorts for AgentLink {
+    fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
+        with_state(&self.waiting, &self.state_ready, &self.states, newest, f)
+    }
+
+    fn control(&mut self, c: &Control) -> Result<(), LinkError> {
+        self.control
+            .send_copy(ControlWire::new(c))
+            .map_err(|e| BusError::ice("send control", e))?;
+        notify(&self.waiting, &self.control_ready, "notify control.ready")
+    }
+}
+
+/// The plant's ports on iceoryx2.
+pub struct PlantLink {
+    states: StatePublisher,
+    state_ready: Notifier,
+    controls: ControlSubscriber,
+    control_ready: Listener,
+    modes: ModeSubscriber,
+    mode_ready: Listener,
+    waiting: Waiting,
+    bus: Bus,
+}
+
+impl PlantLink {
+    /// Opens the plant's ports on `bus` (the plant is the start barrier: it announces nobody).
+    pub fn open(bus: Bus, waiting: Waiting) -> Result<Self, BusError> {
+        Ok(Self {
+            states: bus.state_publisher()?,
+            state_ready: bus.notifier(Ready::State)?,
+            controls: bus.control_subscriber()?,
+            control_ready: bus.listener(Ready::Control)?,
+            modes: bus.mode_subscriber()?,
+            mode_ready: bus.listener(Ready::Mode)?,
+            waiting,
+            bus,
+        })
+    }
+}
+
+impl PlantPorts for PlantLink {
+    fn await_peers(&mut self, readers: usize) -> Result<(), LinkError> {
+        Ok(self.bus.await_peers(readers, self.waiting.timeout)?)
+    }
+
+    fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
+        let mut sample = self
+            .states
+            .loan_slice(x.len())
+            .map_err(|e| BusError::ice("loan state", e))?;
+        *sample.user_header_mut() = StateHeaderWire::new(header);
+        positions_mut(sample.payload_mut()).copy_from_slice(x);
+        sample.send().map_err(|e| BusError::ice("send state", e))?;
+        notify(&self.waiting, &self.state_ready, "notify state.ready")
+    }
+
+    fn controls(
+        &mut self,
+        bound: Duration,
+        mut take: impl FnMut(&Control) -> bool,
+    ) -> Result<(), LinkError> {
+        let controls = &self.controls;
+        let mut complete = false;
+        Ok(self
+            .waiting
+            .strategy
+            .wait_for(&self.control_ready, bound, "controls", || {
+                while let Some(c) = controls.receive()? {
+                    complete = take(c.payload().get());
+                }
+                Ok::<_, iceoryx2::port::ReceiveError>(complete.then_some(()))
+            })?)
+    }
+
+    fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
+        let modes = &self.modes;
+        Ok(self.waiting.strategy.wait_for(
+            &self.mode_ready,
+            self.waiting.timeout,
+            "mode",
+            || {
+                while let Some(m) = modes.receive()? {
+                    if m.payload().get().effective_tick == effective_tick {
+                        return Ok(Some(*m.payload().get()));
+                    }
+                }
+                Ok::<_, iceoryx2::port::ReceiveError>(None)
+            },
+        )?)
+    }
+}
+
+/// A `trigger` request waiting for its reply.
+type Request = iceoryx2::active_request::ActiveRequest<
+    Service,
+    crate::frames::TriggerRequestWire,
+    (),
+    TriggerReplyWire,
+    (),
+>;
+
+/// The coordinator's ports on iceoryx2.
+pub struct CoordinatorLink {
+    mode: ModePublisher,
+    mode_ready: Notifier,
+    events: EventsPublisher,
+    events_ready: Notifier,
+    server: TriggerServer,
+    state_ready: Listener,
+    states: StateSubscriber,
+    requests: Vec<Request>,
+    labels: Vec<String>,
+    waiting: Waiting,
+    _bus: Bus,
+}
+
+impl CoordinatorLink {
+    /// Opens the coordinator's ports on `bus` and announces it.
+    pub fn open(bus: Bus, waiting: Waiting) -> Result<Self, BusError> {
+        let link = Self {
+            mode: bus.mode_publisher()?,
+            mode_ready: bus.notifier(Ready::Mode)?,
+            events: bus.events_publisher()?,
+            events_ready: bus.notifier(Ready::Events)?,
+            server: bus.trigger_server()?,
+            state_ready: bus.listener(Ready::State)?,
+            states: bus.state_subscriber()?,
+            requests: Vec::new(),
+            labels: Vec::new(),
+            waiting,
+            _bus: bus,
+        };
+        link._bus.announce()?;
+        Ok(link)
+    }
+}
+
+impl CoordinatorPorts for CoordinatorLink {
+    fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
+        let (server, requests, labels) = (&self.server, &mut self.requests, &mut self.labels);
+        with_state(
+            &self.waiting,
+            &self.state_ready,
+            &self.states,
+            false,
+            |view| {
+                while let Some(req) = server
+                    .receive()
+                    .map_err(|e| BusError::ice("receive trigger", e))?
+                {
+                    labels.push(req.payload().get().label().to_owned());
+                    requests.push(req);
+                }
+                Ok::<_, LinkError>(f(view, labels))
+            },
+        )?
+    }
+
+    fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
+        for r in records {
+            self.events
+                .send_copy(EventWire::new(&EventFrame::of(r)))
+                .map_err(|e| BusError::ice("send event", e))?;
+        }
+        if records.is_empty() {
+            return Ok(());
+        }
+        notify(&self.waiting, &self.events_ready, "notify events.ready")
+    }
+
+    fn mode(&mut self, mode: &Mode) -> Result<(), LinkError> {
+        self.mode
+            .send_copy(ModeWire::new(mode))
+            .map_err(|e| BusError::ice("send mode", e))?;
+        notify(&self.waiting, &self.mode_ready, "notify mode.ready")
+    }
+
+    fn reply(
+        &mut self,
+        mut reply: impl FnMut(usize, &[String]) -> TriggerReply,
+    ) -> Result<(), LinkError> {
+        for (i, req) in self.requests.drain(..).enumerate() {
+            // A client that left before the reply is no error of the run.
+            let _ = req.send_copy(TriggerReplyWire::new(&reply(i, &self.labels)));
+        }
+        self.labels.clear();
+        Ok(())
+    }
+}
+
+/// An observer's ports on iceoryx2 (the recorder).
+pub struct ObserverLink {
+    controls: ControlSubscriber,
+    events: EventsSubscriber,
+    state_ready: Listener,
+    states: StateSubscriber,
+    waiting: Waiting,
+    _bus: Bus,
+}
+
+impl ObserverLink {
+    /// Opens an observer's ports on `bus` and announces it.
+    pub fn open(bus: Bus, waiting: Waiting) -> Result<Self, BusError> {
+        let link = Self {
+            controls: bus.control_subscriber()?,
+            events: bus.events_subscriber()?,
+            state_ready: bus.listener(Ready::State)?,
+            states: bus.state_subscriber()?,
+            waiting,
+            _bus: bus,
+        };
+        link._bus.announce()?;
+        Ok(link)
+    }
+}
+
+impl ObserverPorts for ObserverLink {
+    fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
+        with_state(&self.waiting, &self.state_ready, &self.states, false, f)
+    }
+
+    fn drain(
+        &mut self,
+        mut control: impl FnMut(&Control),
+        mut event: impl FnMut(&EventFrame),
+    ) -> Result<(), LinkError> {
+        let received = |e| BusError::ice("receive", e);
+        while let Some(c) = self.controls.receive().map_err(received)? {
+            control(c.payload().get());
+        }
+        while let Some(e) = self.events.receive().map_err(received)? {
+            event(e.payload().get());
+        }
+        Ok(())
+    }
+}

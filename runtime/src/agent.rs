@@ -1,0 +1,126 @@
+//! Agent i: on State(k) it computes its control with [`hmas_model::sim::agent_control`] — the
+//! very function the reference simulator calls — reading the positions in place, and sends
+//! Control(k). [`AgentTask`] is one state in, one control out, with no transport; [`run`] is
+//! its loop over any [`AgentPorts`].
+
+use crate::msg::{now_ns, Control, StateHeader};
+use crate::ports::{AgentPorts, LinkError};
+use hmas_model::sim::agent_control;
+use hmas_model::{Model, Vec3};
+
+/// Why an agent stopped short of the horizon.
+#[derive(Debug, thiserror::Error)]
+pub enum AgentError {
+    /// The index is not one of the scenario's agents.
+    #[error("--index {index}: the scenario has {agents} agents (0 to {})", agents - 1)]
+    NoSuchAgent {
+        /// The index asked for.
+        index: usize,
+        /// N.
+        agents: usize,
+    },
+    /// The plant runs another scenario.
+    #[error(
+        "the plant runs another scenario (sha256 {plant}) than this agent loaded (sha256 {own}): \
+         refusing to run"
+    )]
+    OtherScenario {
+        /// The plant's hash, hex.
+        plant: String,
+        /// This agent's, hex.
+        own: String,
+    },
+    /// A state that does not hold N agents.
+    #[error("a state of {got} agents, the scenario has {want}")]
+    WrongSize {
+        /// Agents in the state.
+        got: usize,
+        /// N.
+        want: usize,
+    },
+    /// The link failed.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+}
+
+/// A hash as hex, for messages.
+pub fn hex(hash: &[u8; 32]) -> String {
+    hash.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// Agent i, free of any transport.
+#[derive(Debug)]
+pub struct AgentTask<'m> {
+    model: &'m Model,
+    index: usize,
+    hash: [u8; 32],
+}
+
+impl<'m> AgentTask<'m> {
+    /// Agent `index` (0-based) of `model`, whose scenario text hashes to `hash`.
+    pub fn new(model: &'m Model, index: usize, hash: [u8; 32]) -> Result<Self, AgentError> {
+        if index >= model.agents() {
+            return Err(AgentError::NoSuchAgent {
+                index,
+                agents: model.agents(),
+            });
+        }
+        Ok(Self { model, index, hash })
+    }
+
+    /// The control for one state: `None` when the state says the run is over.
+    pub fn process(&self, header: &StateHeader, x: &[Vec3]) -> Result<Option<Control>, AgentError> {
+        if header.scenario_hash != self.hash {
+            return Err(AgentError::OtherScenario {
+                plant: hex(&header.scenario_hash),
+                own: hex(&self.hash),
+            });
+        }
+        if header.stopped() {
+            return Ok(None);
+        }
+        if x.len() != self.model.agents() {
+            return Err(AgentError::WrongSize {
+                got: x.len(),
+                want: self.model.agents(),
+            });
+        }
+        let c = agent_control(
+            self.model,
+            self.index,
+            x,
+            header.t,
+            header.formation as usize,
+            header.coupling as usize,
+        );
+        Ok(Some(Control::new(header.tick, self.index as u32, &c)))
+    }
+
+    /// Whether `tick` is the last one (the horizon): the agent ends after its control.
+    pub fn is_last(&self, tick: u64) -> bool {
+        tick >= self.model.ticks
+    }
+}
+
+/// The agent's loop: answers every state until the horizon or the end of the run; `newest`
+/// (real time) answers the newest state that came; `on_tick` sees each tick answered.
+pub fn run(
+    ports: &mut impl AgentPorts,
+    task: &AgentTask,
+    newest: bool,
+    on_tick: &mut dyn FnMut(u64),
+) -> Result<(), AgentError> {
+    loop {
+        let answer = ports.state(newest, |(h, x)| (now_ns(), task.process(h, x)))?;
+        let (woke_ns, control) = answer;
+        let Some(mut c) = control? else {
+            return Ok(());
+        };
+        (c.woke_ns, c.sent_ns) = (woke_ns, now_ns());
+        ports.control(&c)?;
+        on_tick(c.tick);
+        if task.is_last(c.tick) {
+            return Ok(());
+        }
+    }
+}

@@ -1,0 +1,34 @@
+//! How a run paces its ticks.
+
+use core::fmt;
+use core::str::FromStr;
+
+/// How the plant paces the ticks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum LoopMode {
+    /// The barrier: tick k + 1 starts when every control of tick k is in. Deterministic.
+    Lockstep,
+    /// A wall-clock period per tick with a deadline for the controls.
+    Realtime,
+}
+
+impl fmt::Display for LoopMode {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Lockstep => "lockstep",
+            Self::Realtime => "realtime",
+        })
+    }
+}
+
+impl FromStr for LoopMode {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "lockstep" => Ok(Self::Lockstep),
+            "realtime" => Ok(Self::Realtime),
+            _ => Err(format!("unknown mode `{s}`: expected lockstep or realtime")),
+        }
+    }
+}

@@ -1,0 +1,331 @@
+//! The plant: owns the state x, publishes State(k) (with Mode(k) in its header), collects
+//! every agent's Control(k), integrates `[t_k, t_k + dt)` with
+//! [`hmas_model::sim::plant_step`] — the simulator's own step — and paces the run: a barrier
+//! in lockstep, a wall-clock period with a deadline in real time (a missed control is
+//! replaced by that agent's previous one and counted). A control that is not finite, is for
+//! another tick or comes from an unknown agent is rejected and counted; the counts travel in
+//! the next state's header to the recorder. [`PlantTask`] is the plant with no transport;
+//! [`run`] is its loop over any [`PlantPorts`], measuring every tick.
+
+use crate::mode::LoopMode;
+use crate::msg::{
+    now_ns, Control, Mode, StateHeader, STATUS_ABORTED, STATUS_RUNNING, STATUS_STOPPED,
+};
+use crate::ports::{LinkError, PlantPorts};
+use crate::stats::{percentiles, LoopStats, WARMUP};
+use core::time::Duration;
+use hmas_model::automaton::ModeState;
+use hmas_model::sim::{plant_step, AgentControl};
+use hmas_model::{Model, Vec3};
+use std::time::Instant;
+
+/// What the plant did with one control frame.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Accept {
+    /// Held for this tick.
+    Held,
+    /// A second control of one agent for one tick: the first one counts.
+    Duplicate,
+    /// Rejected (counted): not finite, another tick, or an unknown agent.
+    Rejected,
+}
+
+/// How one tick of the plant ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Stepped {
+    /// State(k + 1) is ready.
+    Next,
+    /// State(k + 1) would not be finite (the tick of that state): the run ends at k.
+    Diverged(u64),
+}
+
+/// The plant, free of any transport.
+#[derive(Debug)]
+pub struct PlantTask<'m> {
+    model: &'m Model,
+    hash: [u8; 32],
+    k: u64,
+    x: Vec<Vec3>,
+    next: Vec<Vec3>,
+    mode: Mode,
+    controls: Vec<AgentControl>,
+    held: Vec<bool>,
+    waiting: usize,
+    missed: u32,
+    late: u32,
+    rejected: u32,
+}
+
+impl<'m> PlantTask<'m> {
+    /// The plant of `model` (scenario hash `hash`) at tick 0, in the initial mode.
+    pub fn new(model: &'m Model, hash: [u8; 32]) -> Self {
+        let n = model.agents();
+        let m0 = ModeState::initial(model);
+        Self {
+            model,
+            hash,
+            k: 0,
+            x: model.x0.clone(),
+            next: model.x0.clone(),
+            mode: Mode {
+                effective_tick: 0,
+                formation: m0.formation as u32,
+                coupling: m0.coupling as u32,
+            },
+            controls: vec![AgentControl::default(); n],
+            held: vec![false; n],
+            waiting: n,
+            missed: 0,
+            late: 0,
+            rejected: 0,
+        }
+    }
+
+    /// The current tick k.
+    pub fn tick(&self) -> u64 {
+        self.k
+    }
+
+    /// Whether k is the horizon: its controls are collected (for the recording), not applied.
+    pub fn at_horizon(&self) -> bool {
+        self.k >= self.model.ticks
+    }
+
+    /// State(k).
+    pub fn x(&self) -> &[Vec3] {
+        &self.x
+    }
+
+    /// The header of State(k) (or, `stopped`, of the frame that ends the run), carrying the
+    /// loop time `loop_ns` of the tick before.
+    pub fn header(&self, stopped: bool, loop_ns: u64) -> StateHeader {
+        StateHeader {
+            tick: self.k,
+            t: self.model.time(self.k),
+            formation: self.mode.formation,
+            coupling: self.mode.coupling,
+            status: if stopped {
+                STATUS_STOPPED
+            } else {
+                STATUS_RUNNING
+            },
+            missed: self.missed,
+            rejected: self.rejected,
+            _pad: 0,
+            loop_ns,
+            published_ns: 0,
+            scenario_hash: self.hash,
+        }
+    }
+
+    /// Takes one control frame for tick k.
+    pub fn accept(&mut self, c: &Control) -> Accept {
+        let i = c.agent as usize;
+        let finite = [c.coupling, c.u, c.w]
+            .iter()
+            .flatten()
+            .all(|v| v.is_finite())
+            && !c.phi_min.is_nan();
+        if c.tick != self.k || i >= self.held.len() || !finite {
+            self.rejected += 1;
+            return Accept::Rejected;
+        }
+        if self.held[i] {
+            return Accept::Duplicate;
+        }
+        self.held[i] = true;
+        self.waiting -= 1;
+        self.controls[i] = c.agent_control();
+        Accept::Held
+    }
+
+    /// Whether every agent's control for tick k is held.
+    pub fn complete(&self) -> bool {
+        self.waiting == 0
+    }
+
+    /// The deadline passed: every agent whose control is missing keeps its previous one
+    /// (counted as missed, and the tick as late).
+    pub fn fill_missing(&mut self) {
+        self.missed += self.waiting as u32;
+        self.late += u32::from(self.waiting > 0);
+        self.waiting = 0;
+    }
+
+    /// Integrates tick k with the held controls and moves to k + 1 in `next` (Mode(k + 1)).
+    pub fn step(&mut self, next: Mode) -> Stepped {
+        let f = self.mode.formation as usize;
+        plant_step(
+            self.model,
+            &self.x,
+            self.k,
+            f,
+            &self.controls,
+            &mut self.next,
+        );
+        if self.next.iter().any(|p| !p.iter().all(|c| c.is_finite())) {
+            return Stepped::Diverged(self.k + 1);
+        }
+        std::mem::swap(&mut self.x, &mut self.next);
+        self.k += 1;
+        self.mode = next;
+        self.held.fill(false);
+        self.waiting = self.held.len();
+        Stepped::Next
+    }
+}
+
+/// How the plant paces the run.
+#[derive(Clone, Copy, Debug)]
+pub struct Pacing {
+    /// lockstep or real time.
+    pub mode: LoopMode,
+    /// Real time: the wall-clock period of one tick.
+    pub period: Duration,
+    /// Real time: how long after the state the controls may come.
+    pub deadline: Duration,
+}
+
+type Histogram = hdrhistogram::Histogram<u64>;
+
+/// A histogram of ns from 1 ns to 1 h, 3 significant digits.
+fn histogram() -> Histogram {
+    Histogram::new_with_bounds(1, 3_600_000_000_000, 3).expect("static bounds are valid")
+}
+
+/// Collects the loop latency of every tick and the agents' wake-up and reply times.
+struct Meter {
+    tick: Histogram,
+    wake: Histogram,
+    reply: Histogram,
+    ticks: u64,
+    start: Instant,
+}
+
+impl Meter {
+    fn new() -> Self {
+        Self {
+            tick: histogram(),
+            wake: histogram(),
+            reply: histogram(),
+            ticks: 0,
+            start: Instant::now(),
+        }
+    }
+
+    fn measuring(&self) -> bool {
+        self.ticks >= WARMUP
+    }
+
+    /// A control held for the state published at `published_ns`.
+    fn control(&mut self, c: &Control, published_ns: u64) {
+        if self.measuring() && c.woke_ns != 0 {
+            self.wake
+                .saturating_record(c.woke_ns.saturating_sub(published_ns).max(1));
+            self.reply
+                .saturating_record(c.sent_ns.saturating_sub(c.woke_ns).max(1));
+        }
+    }
+
+    fn tick(&mut self, loop_ns: u64) {
+        if self.measuring() {
+            self.tick.saturating_record(loop_ns.max(1));
+        }
+        self.ticks += 1;
+    }
+
+    fn stats(&self, task: &PlantTask) -> LoopStats {
+        LoopStats {
+            ticks: self.ticks,
+            measured: self.tick.len(),
+            seconds: self.start.elapsed().as_secs_f64(),
+            missed: task.missed,
+            late: task.late,
+            rejected: task.rejected,
+            loop_us: percentiles(&self.tick),
+            wake_us: percentiles(&self.wake),
+            reply_us: percentiles(&self.reply),
+        }
+    }
+}
+
+/// How the plant's run ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum End {
+    /// The horizon.
+    Horizon,
+    /// The state would have left the finite numbers at this tick.
+    Diverged(u64),
+}
+
+/// The plant's loop: waits for its `readers` at the start barrier, then runs to the horizon, a
+/// divergence or a stop; it ends every run with a stopped frame, so the others end too (an
+/// aborted one when the run failed). `on_tick` sees each tick whose controls are in. Returns
+/// how the run ended, and the loop's figures either way.
+pub fn run(
+    ports: &mut impl PlantPorts,
+    task: &mut PlantTask,
+    readers: usize,
+    pacing: Pacing,
+    timeout: Duration,
+    on_tick: &mut dyn FnMut(u64),
+) -> (Result<End, LinkError>, LoopStats) {
+    if let Err(e) = ports.await_peers(readers) {
+        return (Err(e), LoopStats::default());
+    }
+    let mut meter = Meter::new();
+    let start = Instant::now();
+    let mut loop_ns = 0;
+    let result = loop {
+        if pacing.mode == LoopMode::Realtime {
+            let due = start + pacing.period.mul_f64(task.tick() as f64);
+            if let Some(d) = due.checked_duration_since(Instant::now()) {
+                std::thread::sleep(d);
+            }
+        }
+        let t0 = now_ns();
+        let mut header = task.header(false, loop_ns);
+        header.published_ns = t0;
+        if let Err(e) = ports.publish(&header, task.x()) {
+            break Err(e);
+        }
+        let bound = match pacing.mode {
+            LoopMode::Lockstep => timeout,
+            LoopMode::Realtime => pacing.deadline,
+        };
+        let got = ports.controls(bound, |c| {
+            if task.accept(c) == Accept::Held {
+                meter.control(c, t0);
+            }
+            task.complete()
+        });
+        match got {
+            Ok(()) => {}
+            Err(LinkError::Timeout { .. }) if pacing.mode == LoopMode::Realtime => {
+                task.fill_missing()
+            }
+            Err(e) => break Err(e),
+        }
+        loop_ns = now_ns().saturating_sub(t0);
+        meter.tick(loop_ns);
+        on_tick(task.tick());
+        if task.at_horizon() {
+            break Ok(End::Horizon);
+        }
+        let mode = match ports.mode(task.tick() + 1) {
+            Ok(m) => m,
+            Err(e) => break Err(e),
+        };
+        if let Stepped::Diverged(at) = task.step(mode) {
+            break Ok(End::Diverged(at));
+        }
+    };
+    // Whatever ended the run, a stopped frame lets the others end now rather than time out.
+    let mut last = task.header(true, loop_ns);
+    last.tick += 1;
+    if result.is_err() {
+        last.status = STATUS_ABORTED;
+    }
+    let _ = ports.publish(&last, task.x());
+    (result, meter.stats(task))
+}
