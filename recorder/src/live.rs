@@ -277,7 +277,6 @@ pub fn run(
 
 /// Records every tick the run shows `ports` into `rec` until the run stops (or is being
 /// stopped: then what came is recorded, the faults reported with the stop included).
-/// `lockstep`: a tick's controls all come (waited for up to `timeout`).
 fn record(
     ports: &mut impl ObserverPorts,
     model: &Model,
@@ -285,6 +284,23 @@ fn record(
     lockstep: bool,
     timeout: std::time::Duration,
 ) -> Result<(), String> {
+    let (result, faults) = observe(ports, model, lockstep, timeout, |v, l| {
+        rec.tick_with(v, Some(l)).map_err(|e| e.to_string())
+    });
+    rec.events(&faults);
+    result
+}
+
+/// Shows every tick the run shows `ports` to `out`, as the simulator shows it, until the run
+/// stops, is being stopped, or `out` fails; then the faults no tick was left to carry.
+/// `lockstep`: every control of a tick comes (waited for up to `timeout`).
+pub fn observe(
+    ports: &mut impl ObserverPorts,
+    model: &Model,
+    lockstep: bool,
+    timeout: std::time::Duration,
+    mut out: impl FnMut(&TickView, Latency) -> Result<(), String>,
+) -> (Result<(), String>, Vec<EventRecord>) {
     let mut task = LiveTask::new(model);
     // The state's positions, copied out of the port's view (no allocation once warm), so that
     // the controls can be drained while the state waits to be shown.
@@ -312,14 +328,14 @@ fn record(
             std::thread::yield_now();
             drain(ports, &mut task)?;
         }
-        let mut write_err = None;
+        let mut failed = None;
         let end = task.state(&header, &x, |v, l| {
-            if write_err.is_none() {
-                write_err = rec.tick_with(v, Some(l)).err();
+            if failed.is_none() {
+                failed = out(v, l).err();
             }
         });
-        if let Some(e) = write_err {
-            return Err(e.to_string());
+        if let Some(e) = failed {
+            return Err(e);
         }
         if end {
             return Ok(());
@@ -327,8 +343,7 @@ fn record(
     })();
     // The faults that came with the stop (the supervisor reports, then stops the run).
     let _ = drain(ports, &mut task);
-    rec.events(&task.leftover_faults());
-    result
+    (result, task.leftover_faults())
 }
 
 /// Hands every control and event that came to `task`.

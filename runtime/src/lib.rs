@@ -16,6 +16,7 @@ pub mod plant;
 pub mod ports;
 pub mod run_dir;
 pub mod stats;
+pub mod threads;
 
 pub use mode::LoopMode;
 pub use ports::LinkError;

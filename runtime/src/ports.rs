@@ -23,6 +23,12 @@ pub enum LinkError {
     /// The run is being stopped (a termination request reached the wait).
     #[error("interrupted by a termination request")]
     Interrupted,
+    /// The peer at the other end is gone (its end of the link was dropped).
+    #[error("the peer sending {what} is gone")]
+    PeerGone {
+        /// What it sent.
+        what: &'static str,
+    },
     /// The run's processes did not all come up.
     #[error("the run did not start: {0}")]
     Startup(String),

@@ -168,3 +168,36 @@ impl Rng {
         (self.bits() % n.max(1) as u64) as usize
     }
 }
+
+/// One tick as an observer saw it, owned: what a run over any link must show exactly as
+/// `Simulation` does.
+#[derive(Debug, PartialEq)]
+pub struct Seen {
+    /// The tick.
+    pub k: u64,
+    /// Its time.
+    pub t: f64,
+    /// The positions.
+    pub x: Vec<hmas_model::Vec3>,
+    /// The controls.
+    pub controls: Vec<hmas_model::sim::AgentControl>,
+    /// Formation and coupling.
+    pub mode: (usize, usize),
+    /// The metrics.
+    pub metrics: hmas_model::metrics::TickMetrics,
+    /// What the automaton did.
+    pub events: Vec<hmas_model::automaton::EventRecord>,
+}
+
+/// Tick `v`, owned.
+pub fn seen(v: &hmas_model::sim::TickView) -> Seen {
+    Seen {
+        k: v.k,
+        t: v.t,
+        x: v.x.to_vec(),
+        controls: v.controls.to_vec(),
+        mode: (v.mode.formation, v.mode.coupling),
+        metrics: v.metrics,
+        events: v.events.to_vec(),
+    }
+}

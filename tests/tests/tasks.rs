@@ -4,44 +4,19 @@
 //! task's refusals (foreign scenario, bad controls, late requests) behave as documented.
 
 use hmas_model::automaton::{Cause, EventRecord, Outcome};
-use hmas_model::metrics::TickMetrics;
-use hmas_model::sim::{AgentControl, TickView};
+use hmas_model::sim::AgentControl;
 use hmas_model::{Model, Simulation, Vec3};
 use hmas_recorder::live::LiveTask;
 use hmas_runtime::agent::{AgentError, AgentTask};
 use hmas_runtime::coordinator::{reply, CoordinatorTask};
 use hmas_runtime::msg::{Control, EventFrame};
 use hmas_runtime::plant::{Accept, PlantTask, Stepped};
-use hmas_tests::scenario;
+use hmas_tests::{scenario, seen, Seen};
 
 fn model(name: &str) -> (Model, [u8; 32]) {
     let text = std::fs::read_to_string(scenario(name)).unwrap();
     let hash = hmas_model::model::scenario_hash(&text);
     (Model::load(&text, name).unwrap(), hash)
-}
-
-/// One tick as an observer saw it, owned.
-#[derive(Debug, PartialEq)]
-struct Seen {
-    k: u64,
-    t: f64,
-    x: Vec<Vec3>,
-    controls: Vec<AgentControl>,
-    mode: (usize, usize),
-    metrics: TickMetrics,
-    events: Vec<EventRecord>,
-}
-
-fn seen(v: &TickView) -> Seen {
-    Seen {
-        k: v.k,
-        t: v.t,
-        x: v.x.to_vec(),
-        controls: v.controls.to_vec(),
-        mode: (v.mode.formation, v.mode.coupling),
-        metrics: v.metrics,
-        events: v.events.to_vec(),
-    }
 }
 
 /// A state's positions, owned (as a link hands them over, in place).
