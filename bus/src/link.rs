@@ -48,35 +48,49 @@ fn notify(w: &Waiting, n: &Notifier, what: &'static str) -> Result<(), LinkError
     Ok(())
 }
 
-/// Waits for the next `state` sample and hands it to `f`; with `newest`, the newest of those
-/// that came.
-fn with_state<R>(
-    w: &Waiting,
-    ready: &Listener,
-    states: &StateSubscriber,
-    newest: bool,
-    f: impl FnOnce(StateView) -> R,
-) -> Result<R, LinkError> {
-    let mut sample = w
-        .strategy
-        .wait_for(ready, w.timeout, "state", || states.receive())?;
-    if newest {
-        while let Some(newer) = states
-            .receive()
-            .map_err(|e| BusError::ice("receive state", e))?
-        {
-            sample = newer;
-        }
+/// The reading side of `state`: the subscriber and its wake-up.
+struct StateReader {
+    ready: Listener,
+    states: StateSubscriber,
+}
+
+impl StateReader {
+    fn open(bus: &Bus) -> Result<Self, BusError> {
+        Ok(Self {
+            ready: bus.listener(Ready::State)?,
+            states: bus.state_subscriber()?,
+        })
     }
-    Ok(f((sample.user_header().get(), positions(sample.payload()))))
+
+    /// Waits for the next sample and hands it to `f`; with `newest`, the newest of those
+    /// that came.
+    fn next<R>(
+        &self,
+        w: &Waiting,
+        newest: bool,
+        f: impl FnOnce(StateView) -> R,
+    ) -> Result<R, LinkError> {
+        let states = &self.states;
+        let mut sample = w
+            .strategy
+            .wait_for(&self.ready, w.timeout, "state", || states.receive())?;
+        if newest {
+            while let Some(newer) = states
+                .receive()
+                .map_err(|e| BusError::ice("receive state", e))?
+            {
+                sample = newer;
+            }
+        }
+        Ok(f((sample.user_header().get(), positions(sample.payload()))))
+    }
 }
 
 /// An agent's ports on iceoryx2.
 pub struct AgentLink {
     control: ControlPublisher,
     control_ready: Notifier,
-    state_ready: Listener,
-    states: StateSubscriber,
+    state: StateReader,
     waiting: Waiting,
     _bus: Bus,
 }
@@ -87,8 +101,7 @@ impl AgentLink {
         let link = Self {
             control: bus.control_publisher()?,
             control_ready: bus.notifier(Ready::Control)?,
-            state_ready: bus.listener(Ready::State)?,
-            states: bus.state_subscriber()?,
+            state: StateReader::open(&bus)?,
             waiting,
             _bus: bus,
         };
@@ -99,7 +112,7 @@ impl AgentLink {
 
 impl AgentPorts for AgentLink {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        with_state(&self.waiting, &self.state_ready, &self.states, newest, f)
+        self.state.next(&self.waiting, newest, f)
     }
 
     fn control(&mut self, c: &Control) -> Result<(), LinkError> {
@@ -206,8 +219,7 @@ pub struct CoordinatorLink {
     events: EventsPublisher,
     events_ready: Notifier,
     server: TriggerServer,
-    state_ready: Listener,
-    states: StateSubscriber,
+    state: StateReader,
     requests: Vec<Request>,
     labels: Vec<String>,
     waiting: Waiting,
@@ -223,8 +235,7 @@ impl CoordinatorLink {
             events: bus.events_publisher()?,
             events_ready: bus.notifier(Ready::Events)?,
             server: bus.trigger_server()?,
-            state_ready: bus.listener(Ready::State)?,
-            states: bus.state_subscriber()?,
+            state: StateReader::open(&bus)?,
             requests: Vec::new(),
             labels: Vec::new(),
             waiting,
@@ -238,22 +249,16 @@ impl CoordinatorLink {
 impl CoordinatorPorts for CoordinatorLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
         let (server, requests, labels) = (&self.server, &mut self.requests, &mut self.labels);
-        with_state(
-            &self.waiting,
-            &self.state_ready,
-            &self.states,
-            false,
-            |view| {
-                while let Some(req) = server
-                    .receive()
-                    .map_err(|e| BusError::ice("receive trigger", e))?
-                {
-                    labels.push(req.payload().get().label().to_owned());
-                    requests.push(req);
-                }
-                Ok::<_, LinkError>(f(view, labels))
-            },
-        )?
+        self.state.next(&self.waiting, false, |view| {
+            while let Some(req) = server
+                .receive()
+                .map_err(|e| BusError::ice("receive trigger", e))?
+            {
+                labels.push(req.payload().get().label().to_owned());
+                requests.push(req);
+            }
+            Ok::<_, LinkError>(f(view, labels))
+        })?
     }
 
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
@@ -292,8 +297,7 @@ impl CoordinatorPorts for CoordinatorLink {
 pub struct ObserverLink {
     controls: ControlSubscriber,
     events: EventsSubscriber,
-    state_ready: Listener,
-    states: StateSubscriber,
+    state: StateReader,
     waiting: Waiting,
     _bus: Bus,
 }
@@ -304,8 +308,7 @@ impl ObserverLink {
         let link = Self {
             controls: bus.control_subscriber()?,
             events: bus.events_subscriber()?,
-            state_ready: bus.listener(Ready::State)?,
-            states: bus.state_subscriber()?,
+            state: StateReader::open(&bus)?,
             waiting,
             _bus: bus,
         };
@@ -316,7 +319,7 @@ impl ObserverLink {
 
 impl ObserverPorts for ObserverLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        with_state(&self.waiting, &self.state_ready, &self.states, false, f)
+        self.state.next(&self.waiting, false, f)
     }
 
     fn drain(
