@@ -22,8 +22,10 @@ pub fn run(
     };
     let mut link = open().map_err(LinkError::from)?;
     let newest = common.mode == LoopMode::Realtime;
-    hmas_runtime::agent::run(&mut link, &task, newest, &mut |k| {
+    let end = hmas_runtime::agent::run(&mut link, &task, newest, &mut |k| {
         on_tick(k);
         hmas_bus::liveness::progress(k);
-    })
+    });
+    hmas_bus::liveness::done();
+    end
 }

@@ -5,6 +5,7 @@
 
 use crate::frames::{
     positions, positions_mut, ControlWire, EventWire, ModeWire, StateHeaderWire, TriggerReplyWire,
+    TriggerRequestWire,
 };
 use crate::services::{
     Bus, ControlPublisher, ControlSubscriber, EventsPublisher, EventsSubscriber, Listener,
@@ -16,7 +17,7 @@ use crate::BusError;
 use core::time::Duration;
 use hmas_model::automaton::EventRecord;
 use hmas_model::Vec3;
-use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply};
+use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply, TriggerRequest};
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, StateView};
 use hmas_runtime::LinkError;
 
@@ -204,13 +205,8 @@ impl PlantPorts for PlantLink {
 }
 
 /// A `trigger` request waiting for its reply.
-type Request = iceoryx2::active_request::ActiveRequest<
-    Service,
-    crate::frames::TriggerRequestWire,
-    (),
-    TriggerReplyWire,
-    (),
->;
+type Request =
+    iceoryx2::active_request::ActiveRequest<Service, TriggerRequestWire, (), TriggerReplyWire, ()>;
 
 /// The coordinator's ports on iceoryx2.
 pub struct CoordinatorLink {
@@ -335,5 +331,62 @@ impl ObserverPorts for ObserverLink {
             event(e.payload().get());
         }
         Ok(())
+    }
+}
+
+/// Raises the event `label` in the run `bus` belongs to, as a client (what `hmas event` does):
+/// waits for the coordinator to be up, asks, and waits for its answer, all within `timeout`.
+pub fn raise(bus: &Bus, label: &str, timeout: Duration) -> Result<TriggerReply, LinkError> {
+    let client = bus.trigger_client()?;
+    let start = std::time::Instant::now();
+    let late = |what| LinkError::Timeout {
+        after: timeout,
+        what,
+    };
+    // A run just started may not have its coordinator up yet; a one-off request from the
+    // command line: a short sleep between looks is plenty.
+    while bus.trigger_servers()? == 0 {
+        if start.elapsed() > timeout {
+            return Err(late("the coordinator to come up"));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+    let request = TriggerRequestWire::new(&TriggerRequest::new(label));
+    let pending = client
+        .send_copy(request)
+        .map_err(|e| BusError::ice("send trigger", e))?;
+    loop {
+        if let Some(r) = pending
+            .receive()
+            .map_err(|e| BusError::ice("receive the reply", e))?
+        {
+            return Ok(*r.payload().get());
+        }
+        if start.elapsed() > timeout {
+            return Err(late("the coordinator's reply (is the run stalled?)"));
+        }
+        std::thread::sleep(Duration::from_millis(1));
+    }
+}
+
+/// Reports on `events` that never wait for a reader: the supervisor's, which may be holding
+/// the run for a stalled recorder (a full buffer drops the report rather than stall it).
+pub struct Reports {
+    publisher: EventsPublisher,
+    _bus: Bus,
+}
+
+impl Reports {
+    /// Opens the reporting port on `bus`.
+    pub fn open(bus: Bus) -> Result<Self, BusError> {
+        Ok(Self {
+            publisher: bus.fault_publisher()?,
+            _bus: bus,
+        })
+    }
+
+    /// Publishes `e`; whether a reader took it is not waited for.
+    pub fn report(&self, e: &EventFrame) {
+        let _ = self.publisher.send_copy(EventWire::new(e));
     }
 }

@@ -25,6 +25,20 @@ pub enum Phase {
     Working,
     /// Waiting for a peer's output.
     Waiting,
+    /// Done with the run, ending (finishing files, releasing its ports): the supervisor waits
+    /// for its exit rather than for beats.
+    Done,
+}
+
+impl Phase {
+    /// The byte on the wire.
+    fn code(self) -> u8 {
+        match self {
+            Self::Working => 0,
+            Self::Waiting => 1,
+            Self::Done => 2,
+        }
+    }
 }
 
 /// One beat as the supervisor reads it.
@@ -42,7 +56,7 @@ impl Beat {
     /// The datagram: tick (8 bytes, little-endian), phase (1 byte), name.
     fn encode(&self) -> Vec<u8> {
         let mut b = self.tick.to_le_bytes().to_vec();
-        b.push(u8::from(self.phase == Phase::Waiting));
+        b.push(self.phase.code());
         b.extend_from_slice(self.name.as_bytes());
         b
     }
@@ -53,6 +67,7 @@ impl Beat {
         let phase = match b.get(8)? {
             0 => Phase::Working,
             1 => Phase::Waiting,
+            2 => Phase::Done,
             _ => return None,
         };
         let name = std::str::from_utf8(b.get(9..)?).ok()?.to_string();
@@ -108,6 +123,12 @@ pub fn waiting() {
     beat_if_due(Phase::Waiting);
 }
 
+/// Says, now, that this process is done with the run and ending: from here on it is not
+/// expected to beat (its last files, its exit may take a while on a busy disk).
+pub fn done() {
+    beat(Phase::Done);
+}
+
 fn beat_if_due(phase: Phase) {
     let Some(epoch) = EPOCH.get() else {
         return;
@@ -129,7 +150,7 @@ fn beat(phase: Phase) {
     };
     let b = &mut *b;
     b.datagram[..8].copy_from_slice(&TICK.load(Ordering::Relaxed).to_le_bytes());
-    b.datagram[8] = u8::from(phase == Phase::Waiting);
+    b.datagram[8] = phase.code();
     let _ = b.socket.send_to(&b.datagram, &b.to);
 }
 
@@ -203,7 +224,7 @@ mod tests {
 
     #[test]
     fn a_beat_reads_back() {
-        for phase in [Phase::Working, Phase::Waiting] {
+        for phase in [Phase::Working, Phase::Waiting, Phase::Done] {
             let b = Beat {
                 name: "agent-12".into(),
                 tick: 1 << 40,

@@ -11,6 +11,7 @@
 
 use crate::placement::Placement;
 use anyhow::{bail, Context, Result};
+use hmas_bus::liveness::Phase;
 use hmas_bus::process::{LoopMode, EXIT_DIVERGED};
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
@@ -244,6 +245,14 @@ impl Fault {
                 "{} (pid {}) did not start: no sign of life since it was launched ({})",
                 self.name, self.pid, self.state
             ),
+            Some(s) if s.beat.phase == Phase::Done => format!(
+                "{} (pid {}) said it was done after tick {} but has not exited for {} s ({})",
+                self.name,
+                self.pid,
+                s.beat.tick,
+                s.ago.as_secs(),
+                self.state
+            ),
             Some(s) => format!(
                 "{} (pid {}) stopped making progress after tick {}: no sign of life for {} ms ({})",
                 self.name,
@@ -276,11 +285,16 @@ fn in_words(state: Option<char>) -> &'static str {
     }
 }
 
-/// How many liveness bounds a runnable process (kernel state `R`) may go silent: it wants a
-/// CPU and most likely waits for one on a busy machine (seen: 118 ms on two CPUs running seven
-/// runs at once), so it is a fault only after this much longer; a loop that never ends is still
-/// found, later.
+/// How many liveness bounds a process the kernel keeps busy may go silent: runnable (`R`: it
+/// wants a CPU, and on a busy machine most likely waits for one — seen: 118 ms on two CPUs
+/// running seven runs at once) or in an uninterruptible wait (`D`: most likely a busy disk —
+/// seen: 103 ms for a recorder ending); it is a fault only after this much longer. A loop that
+/// never ends is still found, later.
 const RUNNABLE_GRACE: u32 = 10;
+
+/// How long a process that said it is done with the run ([`Phase::Done`]: finishing its
+/// files, releasing its ports) may take to exit before that is a fault.
+const DONE_GRACE: Duration = Duration::from_secs(60);
 
 fn signal_name(sig: i32) -> String {
     nix::sys::signal::Signal::try_from(sig)
@@ -594,24 +608,17 @@ const MAX_RESTARTS: u32 = 5;
 
 /// The supervisor's reports on `events` (cause fault), which the recorder records.
 struct Faults {
-    /// Its node; the publisher lives as long as it does.
-    _bus: hmas_bus::services::Bus,
-    publisher: hmas_bus::services::EventsPublisher,
+    reports: hmas_bus::link::Reports,
     quiet: bool,
 }
 
 impl Faults {
     /// Joins the run's bus as `hmas-run` to report faults.
     fn open(run: &Run, opts: &Options, n: usize) -> Result<Self> {
-        let bus = hmas_bus::services::Bus::new(
-            run,
-            "hmas-run",
-            hmas_bus::services::Limits::of(opts.mode, n),
-        )?;
-        let publisher = bus.fault_publisher()?;
+        let limits = hmas_bus::services::Limits::of(opts.mode, n);
+        let bus = hmas_bus::services::Bus::new(run, "hmas-run", limits)?;
         Ok(Self {
-            _bus: bus,
-            publisher,
+            reports: hmas_bus::link::Reports::open(bus)?,
             quiet: opts.quiet,
         })
     }
@@ -635,9 +642,7 @@ impl Faults {
             what,
         );
         // A recording without the report is the lesser loss than a supervisor that stalls.
-        let _ = self
-            .publisher
-            .send_copy(hmas_bus::frames::EventWire::new(&frame));
+        self.reports.report(&frame);
     }
 }
 
@@ -663,13 +668,14 @@ impl Watching<'_> {
             let seen = self.watch.seen(&p.name);
             let late = match &seen {
                 None => p.launched.elapsed() > self.startup,
+                Some(s) if s.beat.phase == Phase::Done => s.ago > DONE_GRACE,
                 Some(s) => s.ago > self.bound,
             };
             if !late {
                 return None;
             }
             let state = kernel_state(p.child.id());
-            let starved = state == Some('R')
+            let starved = matches!(state, Some('R' | 'D'))
                 && seen
                     .as_ref()
                     .is_some_and(|s| s.ago <= self.bound * RUNNABLE_GRACE);

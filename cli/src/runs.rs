@@ -3,16 +3,15 @@
 //! needs it for the run's service limits (N and the mode).
 
 use anyhow::{anyhow, bail, Result};
-use hmas_bus::frames::TriggerRequestWire;
 use hmas_bus::process::LoopMode;
 use hmas_bus::run::{live_runs, Run};
 use hmas_bus::services::Bus;
 use hmas_model::automaton::Outcome;
-use hmas_runtime::msg::{TriggerRequest, LABEL_CAP};
+use hmas_runtime::msg::LABEL_CAP;
 use hmas_runtime::{RunDir, RunInfo};
 use std::path::Path;
 use std::process::ExitCode;
-use std::time::{Duration, Instant};
+use std::time::Duration;
 
 /// What run `id` under `base` says it is.
 fn info(base: &Path, id: &str) -> RunInfo {
@@ -97,33 +96,8 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
         &format!("event-{}", std::process::id()),
         hmas_bus::services::Limits::of(mode, agents),
     )?;
-    let client = bus.trigger_client()?;
-    let start = Instant::now();
-    // A run just started may not have its coordinator up yet.
-    while bus.trigger_servers()? == 0 {
-        if start.elapsed() > timeout {
-            bail!("run {id}: its coordinator did not come up within {timeout:?}");
-        }
-        std::thread::sleep(Duration::from_millis(1));
-    }
-    let pending = client
-        .send_copy(TriggerRequestWire::new(&TriggerRequest::new(label)))
-        .map_err(|e| anyhow!("run {id}: cannot send the event: {e}"))?;
-    let reply = loop {
-        if let Some(r) = pending
-            .receive()
-            .map_err(|e| anyhow!("run {id}: receiving the reply: {e}"))?
-        {
-            break *r.payload().get();
-        }
-        if start.elapsed() > timeout {
-            bail!(
-                "run {id}: no reply from the coordinator within {timeout:?} (is the run stalled?)"
-            );
-        }
-        // A one-off request from the command line: a short sleep between looks is plenty.
-        std::thread::sleep(Duration::from_millis(1));
-    };
+    let reply =
+        hmas_bus::link::raise(&bus, label, timeout).map_err(|e| anyhow!("run {id}: {e}"))?;
     let (word, code) = match reply.outcome() {
         Some(Outcome::Taken) => ("taken", ExitCode::SUCCESS),
         Some(Outcome::Deferred) => ("deferred", ExitCode::SUCCESS),

@@ -22,8 +22,10 @@ pub fn run(
         CoordinatorLink::open(bus, common.waiting())
     };
     let mut link = open()?;
-    hmas_runtime::coordinator::run(&mut link, &mut task, &mut |k| {
+    let end = hmas_runtime::coordinator::run(&mut link, &mut task, &mut |k| {
         on_tick(k);
         hmas_bus::liveness::progress(k);
-    })
+    });
+    hmas_bus::liveness::done();
+    end
 }

@@ -34,6 +34,7 @@ pub fn run(
             hmas_bus::liveness::progress(k);
         },
     );
+    hmas_bus::liveness::done();
     let _ = joined.dir().write_stats(&stats);
     end
 }

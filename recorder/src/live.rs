@@ -268,6 +268,8 @@ pub fn run(
     let mut rec = Background::spawn(rec, QUEUE);
     let lockstep = common.mode == hmas_bus::process::LoopMode::Lockstep;
     let failed = record(&mut link, model, &mut rec, lockstep, common.timeout()).err();
+    // Finishing the file may take a while on a busy disk: the supervisor waits for the exit.
+    hmas_bus::liveness::done();
     let written = rec.finish().map_err(|e| e.to_string())?;
     match failed {
         Some(e) => Err(format!("{e} ({} is finished)", out.display())),

@@ -89,11 +89,20 @@ impl Background {
             path: self.path.clone(),
             why: "the writer thread stopped".into(),
         };
-        self.to_writer
-            .as_ref()
-            .ok_or_else(stopped)?
-            .send(full)
-            .map_err(|_| stopped())
+        let to_writer = self.to_writer.as_ref().ok_or_else(stopped)?;
+        let mut batch = full;
+        // A writer behind (a slow disk) holds the run back; meanwhile this thread, waiting,
+        // still beats to the supervisor.
+        loop {
+            match to_writer.send_timeout(batch, hmas_bus::liveness::BEAT) {
+                Ok(()) => return Ok(()),
+                Err(crossbeam::channel::SendTimeoutError::Timeout(back)) => {
+                    hmas_bus::liveness::waiting();
+                    batch = back;
+                }
+                Err(crossbeam::channel::SendTimeoutError::Disconnected(_)) => return Err(stopped()),
+            }
+        }
     }
 
     /// Hands over what is left, waits for the writer to drain the queue and finish the file.
