@@ -55,8 +55,9 @@ pub struct Options {
     #[arg(long, default_value = "stop", value_name = "POLICY")]
     pub on_fault: FaultPolicies,
     /// How long a process may go without a sign of life before it is a fault, ms (default:
-    /// 100 in lockstep; in real time the larger of 100 and five periods). A runnable process
-    /// (waiting for a CPU, most likely) gets ten times as long.
+    /// 100 in lockstep; in real time the larger of 100 and five periods), when the kernel
+    /// says it is stopped; one it still runs, or that waits in the kernel, gets ten times as
+    /// long (on a busy machine it most likely waits for a CPU, the disk or a lock).
     #[arg(long, value_name = "MS")]
     pub liveness_ms: Option<u64>,
     /// Real time: simulated seconds per wall-clock second.
@@ -285,11 +286,13 @@ fn in_words(state: Option<char>) -> &'static str {
     }
 }
 
-/// How many liveness bounds a process the kernel keeps busy may go silent: runnable (`R`: it
-/// wants a CPU, and on a busy machine most likely waits for one — seen: 118 ms on two CPUs
-/// running seven runs at once) or in an uninterruptible wait (`D`: most likely a busy disk —
-/// seen: 103 ms for a recorder ending); it is a fault only after this much longer. A loop that
-/// never ends is still found, later.
+/// How many liveness bounds a silent process that is not stopped may stay silent. One the
+/// kernel calls stopped (SIGSTOP, a debugger) is a fault after the bound; one it still runs,
+/// or that waits in the kernel, on a busy machine most likely waits for a CPU, the disk or a
+/// lock a peer's cleanup holds (seen on two CPUs: 118 ms runnable with seven runs at once,
+/// 103 ms in `D` for a recorder ending, 102 ms asleep for a plant while an agent was started
+/// again), so it is a fault only after this much longer. A loop or a lock that never ends is
+/// still found, later.
 const RUNNABLE_GRACE: u32 = 10;
 
 /// How long a process that said it is done with the run ([`Phase::Done`]: finishing its
@@ -675,7 +678,7 @@ impl Watching<'_> {
                 return None;
             }
             let state = kernel_state(p.child.id());
-            let starved = matches!(state, Some('R' | 'D'))
+            let starved = !matches!(state, Some('T' | 't'))
                 && seen
                     .as_ref()
                     .is_some_and(|s| s.ago <= self.bound * RUNNABLE_GRACE);
