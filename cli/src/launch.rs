@@ -97,15 +97,23 @@ pub enum FaultPolicy {
 }
 
 impl FaultPolicy {
-    fn parse(s: &str) -> Result<Self, String> {
-        match s {
-            "stop" => Ok(Self::Stop),
-            "hold" => Ok(Self::Hold),
-            "restart" => Ok(Self::Restart),
-            _ => Err(format!(
-                "unknown policy `{s}`: expected stop, hold or restart"
-            )),
+    /// Every policy.
+    const ALL: [Self; 3] = [Self::Stop, Self::Hold, Self::Restart];
+
+    /// Its name on the command line.
+    fn name(self) -> &'static str {
+        match self {
+            Self::Stop => "stop",
+            Self::Hold => "hold",
+            Self::Restart => "restart",
         }
+    }
+
+    fn parse(s: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == s)
+            .ok_or_else(|| format!("unknown policy `{s}`: expected stop, hold or restart"))
     }
 }
 
@@ -181,7 +189,7 @@ impl std::fmt::Display for FaultPolicies {
         let items: Vec<String> = ROLES
             .iter()
             .zip(self.by_role)
-            .map(|(r, p)| format!("{r}={}", format!("{p:?}").to_lowercase()))
+            .map(|(r, p)| format!("{r}={}", p.name()))
             .collect();
         f.write_str(&items.join(","))
     }

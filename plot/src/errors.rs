@@ -205,15 +205,7 @@ impl Errors {
         let mut chart = chart(area, spec, y, y_range, log)?;
         let shown = self.draw_events(&mut chart, spec, y_range)?;
         draw_series(&mut chart, spec, shown > 0)?;
-        chart
-            .configure_series_labels()
-            .position(position)
-            .margin(10)
-            .legend_area_size(32)
-            .label_font(style::font(style::TICK))
-            .background_style(WHITE.mix(0.9))
-            .border_style(DARK)
-            .draw()?;
+        style::legend(&mut chart, position, 32)?;
         Ok(())
     }
 

@@ -183,15 +183,7 @@ impl Gamma {
     {
         let mut chart = self.chart(area, y, y_range, against_delta)?;
         self.draw_lines(&mut chart, against_delta)?;
-        chart
-            .configure_series_labels()
-            .position(position)
-            .margin(10)
-            .legend_area_size(34)
-            .label_font(style::font(style::TICK))
-            .background_style(WHITE.mix(0.9))
-            .border_style(DARK)
-            .draw()?;
+        style::legend(&mut chart, position, 34)?;
         Ok(())
     }
 

@@ -159,6 +159,24 @@ pub fn legend_corner(
     (corners[best].0.clone(), counts[best])
 }
 
+/// Draws the legend of `chart`'s labelled series at `position`, each entry `area` pixels
+/// wide for its symbol, in the figures' style.
+pub fn legend<'a, DB: DrawingBackend + 'a, CT: plotters::coord::CoordTranslate>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    position: SeriesLabelPosition,
+    area: u32,
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .margin(10)
+        .legend_area_size(area)
+        .label_font(font(TICK))
+        .background_style(WHITE.mix(0.9))
+        .border_style(DARK)
+        .draw()
+}
+
 /// A five-pointed star of outer radius `r` pixels around (0, 0), for point obstacles.
 pub fn star(r: f64) -> Vec<(i32, i32)> {
     (0..10)

@@ -457,8 +457,11 @@ impl Check {
             TOPIC_LATENCY => return self.latency(m),
             other => return Err(format!("holds a channel hmas does not write: {other}")),
         };
-        if t == TOPIC_EVENTS && decode::<proto::Event>(m)?.cause == "fault" {
-            return self.fault(m, expected.model);
+        if t == TOPIC_EVENTS {
+            let e: proto::Event = decode(m)?;
+            if e.cause == "fault" {
+                return self.fault(m, &e, expected.model);
+            }
         }
         let faults = if t == TOPIC_EVENTS { self.faults } else { 0 };
         let n = self.compared.entry(t.to_string()).or_insert(0);
@@ -523,8 +526,12 @@ impl Check {
 
     /// A fault event: not re-simulated (the supervisor's, not the automaton's), but in its
     /// place in the sequence, at its tick's time, a tick the recording holds, noted.
-    fn fault(&mut self, m: &Stored, model: &Model) -> std::result::Result<(), String> {
-        let e: proto::Event = decode(m)?;
+    fn fault(
+        &mut self,
+        m: &Stored,
+        e: &proto::Event,
+        model: &Model,
+    ) -> std::result::Result<(), String> {
         let seq = self.compared.get(TOPIC_EVENTS).copied().unwrap_or(0) + self.faults;
         let want = crate::nanos(model.time(e.tick));
         let problem = if u64::from(m.header.sequence) != seq {
