@@ -91,3 +91,9 @@ impl BusError {
         }
     }
 }
+
+impl From<hmas_runtime::wait::TimedOut> for BusError {
+    fn from(t: hmas_runtime::wait::TimedOut) -> Self {
+        Self::Timeout(t.after, t.what)
+    }
+}

@@ -12,7 +12,7 @@ use crate::services::{
     ModePublisher, ModeSubscriber, Notifier, Ready, Service, StatePublisher, StateSubscriber,
     TriggerServer,
 };
-use crate::wait::WaitStrategy;
+use crate::wait::{wait_for, WaitStrategy};
 use crate::BusError;
 use core::time::Duration;
 use hmas_model::automaton::EventRecord;
@@ -72,9 +72,9 @@ impl StateReader {
         f: impl FnOnce(StateView) -> R,
     ) -> Result<R, LinkError> {
         let states = &self.states;
-        let mut sample = w
-            .strategy
-            .wait_for(&self.ready, w.timeout, "state", || states.receive())?;
+        let mut sample = wait_for(w.strategy, &self.ready, w.timeout, "state", || {
+            states.receive()
+        })?;
         if newest {
             while let Some(newer) = states
                 .receive()
@@ -175,20 +175,25 @@ impl PlantPorts for PlantLink {
     ) -> Result<(), LinkError> {
         let controls = &self.controls;
         let mut complete = false;
-        Ok(self
-            .waiting
-            .strategy
-            .wait_for(&self.control_ready, bound, "controls", || {
+        let strategy = self.waiting.strategy;
+        Ok(wait_for(
+            strategy,
+            &self.control_ready,
+            bound,
+            "controls",
+            || {
                 while let Some(c) = controls.receive()? {
                     complete = take(c.payload().get());
                 }
                 Ok::<_, iceoryx2::port::ReceiveError>(complete.then_some(()))
-            })?)
+            },
+        )?)
     }
 
     fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
         let modes = &self.modes;
-        Ok(self.waiting.strategy.wait_for(
+        Ok(wait_for(
+            self.waiting.strategy,
             &self.mode_ready,
             self.waiting.timeout,
             "mode",

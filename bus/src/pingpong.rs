@@ -12,7 +12,7 @@ use iceoryx2::prelude::ServiceName;
 use crate::frames::ControlWire;
 use crate::run::Run;
 use crate::services::{Listener, Notifier, Service};
-use crate::wait::WaitStrategy;
+use crate::wait::{wait_for, WaitStrategy};
 use crate::BusError;
 use hmas_runtime::msg::Control;
 
@@ -187,10 +187,9 @@ impl Ends {
 
     /// The next frame's tick.
     fn recv(&self, timeout: Duration) -> Result<u64, BusError> {
-        self.wait
-            .wait_for(&self.listener, timeout, "ping-pong peer", || {
-                self.rx.receive().map(|s| s.map(|s| s.payload().get().tick))
-            })
+        wait_for(self.wait, &self.listener, timeout, "ping-pong peer", || {
+            self.rx.receive().map(|s| s.map(|s| s.payload().get().tick))
+        })
     }
 }
 

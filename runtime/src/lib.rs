@@ -17,6 +17,7 @@ pub mod ports;
 pub mod run_dir;
 pub mod stats;
 pub mod threads;
+pub mod wait;
 
 pub use mode::LoopMode;
 pub use ports::LinkError;

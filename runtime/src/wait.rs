@@ -1,0 +1,232 @@
+//! Wait strategies, chosen by the user (`--wait block|spin-then-block|yield|spin`), and the
+//! one loop every link waits with.
+//!
+//! On a 2-vCPU machine the wait strategy and the CPU placement decide the loop latency
+//! (docs/architecture.md, "Measured facts about this machine"): a blocking wake-up across
+//! cores costs ~70 µs because an idle vCPU halts, busy-polling costs a core per process but
+//! ~1 µs, and busy-polling two processes on one core is catastrophic (ms). So the strategy is
+//! the user's choice, and it means the same over every link: [`WaitStrategy::wait_for`] is
+//! given how to look for the input (`poll`), how to sleep until it may have come (`block`: a
+//! listener, a channel, `poll(2)` on a socket) and how to tell a stop (`check`); only how the
+//! time between polls is spent differs between the strategies.
+
+use core::fmt;
+use core::str::FromStr;
+use core::time::Duration;
+use std::time::Instant;
+
+/// A wait that ran out of time: after how long, waiting for what.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct TimedOut {
+    /// How long it waited.
+    pub after: Duration,
+    /// For what.
+    pub what: &'static str,
+}
+
+impl From<TimedOut> for crate::LinkError {
+    fn from(t: TimedOut) -> Self {
+        Self::Timeout {
+            after: t.after,
+            what: t.what,
+        }
+    }
+}
+
+/// How one wait reaches its input: the link's part of [`WaitStrategy::wait_for`].
+pub struct Wait<P, C, B> {
+    /// Looks for the input once, without waiting.
+    pub poll: P,
+    /// Called between polls: an error (a stop request) ends the wait.
+    pub check: C,
+    /// Sleeps at most the given time or until the input may have come (blocking strategies
+    /// only); a spurious wake-up is fine, the input is polled again.
+    pub block: B,
+}
+
+/// How a process spends the time until its input is there.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WaitStrategy {
+    /// Block until woken (with a timeout, so that a dead peer is noticed). Cheapest in CPU,
+    /// slowest across cores.
+    Block,
+    /// Busy-poll `spins` times, then block.
+    SpinThenBlock {
+        /// How many polls before blocking.
+        spins: u32,
+    },
+    /// Poll, and `sched_yield` between polls: good when processes share a core.
+    Yield,
+    /// Busy-poll: fastest with a core per process, disastrous when processes share a core.
+    Spin,
+}
+
+impl WaitStrategy {
+    /// The names [`FromStr`] accepts (`spin-then-block` also as `spin-then-block:<spins>`).
+    pub const NAMES: [&'static str; 4] = ["block", "spin-then-block", "yield", "spin"];
+
+    /// The spins of `spin-then-block` without an explicit count. One poll of a subscriber
+    /// costs ~0.15 µs here, so 200 spins are ~30 µs: longer than a busy-polled round trip
+    /// (~1.3 µs across cores), shorter than a cross-core wake-up (~60 µs), and short enough
+    /// not to starve a peer on the same core for long (measured: 10 000 spins made a one-core
+    /// round trip 1.45 ms, 200 spins 37 µs).
+    pub const DEFAULT_SPINS: u32 = 200;
+
+    /// Whether this strategy can end up blocked (then the peers must wake it: notify after
+    /// publishing; with [`WaitStrategy::Spin`] and [`WaitStrategy::Yield`] that is optional).
+    pub fn may_block(&self) -> bool {
+        matches!(self, Self::Block | Self::SpinThenBlock { .. })
+    }
+
+    /// Waits until `poll` yields a value, at most `timeout` (then the error made of
+    /// [`TimedOut`] naming `what`).
+    pub fn wait_for<T, E: From<TimedOut>>(
+        &self,
+        timeout: Duration,
+        what: &'static str,
+        mut w: Wait<
+            impl FnMut() -> Result<Option<T>, E>,
+            impl FnMut() -> Result<(), E>,
+            impl FnMut(Duration) -> Result<(), E>,
+        >,
+    ) -> Result<T, E> {
+        let start = Instant::now();
+        let expired = || {
+            (start.elapsed() > timeout).then_some(TimedOut {
+                after: timeout,
+                what,
+            })
+        };
+        match *self {
+            Self::Spin => loop {
+                // Reading the clock costs ~25 ns; look at it only every 256 polls.
+                for _ in 0..256 {
+                    if let Some(v) = (w.poll)()? {
+                        return Ok(v);
+                    }
+                    core::hint::spin_loop();
+                }
+                (w.check)()?;
+                if let Some(t) = expired() {
+                    return Err(t.into());
+                }
+            },
+            Self::Yield => loop {
+                if let Some(v) = (w.poll)()? {
+                    return Ok(v);
+                }
+                (w.check)()?;
+                if let Some(t) = expired() {
+                    return Err(t.into());
+                }
+                std::thread::yield_now();
+            },
+            Self::SpinThenBlock { spins } => {
+                for _ in 0..spins {
+                    if let Some(v) = (w.poll)()? {
+                        return Ok(v);
+                    }
+                    core::hint::spin_loop();
+                }
+                block(start, timeout, what, w)
+            }
+            Self::Block => block(start, timeout, what, w),
+        }
+    }
+}
+
+/// Polls, and blocks in between, until the input is there or `timeout` from `start` passed.
+fn block<T, E: From<TimedOut>>(
+    start: Instant,
+    timeout: Duration,
+    what: &'static str,
+    mut w: Wait<
+        impl FnMut() -> Result<Option<T>, E>,
+        impl FnMut() -> Result<(), E>,
+        impl FnMut(Duration) -> Result<(), E>,
+    >,
+) -> Result<T, E> {
+    loop {
+        if let Some(v) = (w.poll)()? {
+            return Ok(v);
+        }
+        (w.check)()?;
+        let Some(left) = timeout
+            .checked_sub(start.elapsed())
+            .filter(|d| !d.is_zero())
+        else {
+            return Err(TimedOut {
+                after: timeout,
+                what,
+            }
+            .into());
+        };
+        (w.block)(left)?;
+    }
+}
+
+impl fmt::Display for WaitStrategy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Block => f.write_str("block"),
+            Self::SpinThenBlock { spins } if *spins == Self::DEFAULT_SPINS => {
+                f.write_str("spin-then-block")
+            }
+            Self::SpinThenBlock { spins } => write!(f, "spin-then-block:{spins}"),
+            Self::Yield => f.write_str("yield"),
+            Self::Spin => f.write_str("spin"),
+        }
+    }
+}
+
+/// A name that is no [`WaitStrategy`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown wait strategy `{0}`: expected one of block, spin-then-block (or \
+     spin-then-block:<spins>), yield, spin"
+)]
+pub struct ParseWaitError(pub String);
+
+impl FromStr for WaitStrategy {
+    type Err = ParseWaitError;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = || ParseWaitError(s.to_owned());
+        Ok(match s {
+            "block" => Self::Block,
+            "spin-then-block" => Self::SpinThenBlock {
+                spins: Self::DEFAULT_SPINS,
+            },
+            "yield" => Self::Yield,
+            "spin" => Self::Spin,
+            _ => match s.strip_prefix("spin-then-block:") {
+                Some(n) => Self::SpinThenBlock {
+                    spins: n.parse().map_err(|_| bad())?,
+                },
+                None => return Err(bad()),
+            },
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_round_trip() {
+        for name in WaitStrategy::NAMES {
+            let w: WaitStrategy = name.parse().unwrap();
+            assert_eq!(w.to_string(), name);
+        }
+        let w: WaitStrategy = "spin-then-block:50".parse().unwrap();
+        assert_eq!(w, WaitStrategy::SpinThenBlock { spins: 50 });
+        assert_eq!(w.to_string(), "spin-then-block:50");
+        let e = "busy".parse::<WaitStrategy>().unwrap_err().to_string();
+        for name in WaitStrategy::NAMES {
+            assert!(e.contains(name), "{e}");
+        }
+        assert!("spin-then-block:x".parse::<WaitStrategy>().is_err());
+        assert!(WaitStrategy::Block.may_block() && !WaitStrategy::Spin.may_block());
+    }
+}
