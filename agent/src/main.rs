@@ -18,8 +18,10 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     let name = format!("hmas-agent[{}]", args.index);
-    let result = process::load(&args.common.scenario).and_then(|l| {
-        hmas_agent::run(&args.common, args.index, &l, &mut |_| {}).map_err(|e| e.to_string())
-    });
+    let result = process::load(&args.common.scenario)
+        .map_err(|e| e.to_string())
+        .and_then(|l| {
+            hmas_agent::run(&args.common, args.index, &l, &mut |_| {}).map_err(|e| e.to_string())
+        });
     process::exit(&name, result)
 }

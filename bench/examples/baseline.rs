@@ -32,7 +32,7 @@ fn run() -> Result<(), String> {
     };
     let place = move |_: &str| cpus.clone();
     let path = Path::new(scenario);
-    let loaded = hmas_bus::process::load(path)?;
+    let loaded = hmas_bus::process::load(path).map_err(|e| e.to_string())?;
     let b: Baseline = match which.as_str() {
         "threads" => threads(&loaded.model, &s, &place)?,
         "uds" => uds(path, &loaded, &s, &place)?,

@@ -108,7 +108,7 @@ pub fn parse(args: impl IntoIterator<Item = String>) -> Result<Parsed, String> {
 
 /// Runs agent `args.index` until the plant says stop (`Ok`) or something fails (the reason).
 pub fn run(args: &Args) -> Result<(), String> {
-    let loaded = hmas_bus::process::load(&args.scenario)?;
+    let loaded = hmas_bus::process::load(&args.scenario).map_err(|e| e.to_string())?;
     let model = &loaded.model;
     let (n, i) = (model.agents(), args.index);
     if i >= n {

@@ -59,13 +59,31 @@ pub struct Loaded {
     pub hash: [u8; 32],
 }
 
+/// A scenario file that could not be loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    /// It could not be read.
+    #[error("cannot read scenario file {}: {source}", path.display())]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// It is no valid scenario (the error names the file, the field and the value).
+    #[error(transparent)]
+    Scenario(#[from] hmas_model::error::ScenarioError),
+}
+
 /// Loads the scenario file `path`; errors name the file.
-pub fn load(path: &Path) -> Result<Loaded, String> {
-    let bytes = std::fs::read(path)
-        .map_err(|e| format!("cannot read scenario file {}: {e}", path.display()))?;
-    let text = hmas_model::error::text(bytes)
-        .map_err(|e| e.in_file(&path.display().to_string()).to_string())?;
-    let model = Model::load(&text, &path.display().to_string()).map_err(|e| e.to_string())?;
+pub fn load(path: &Path) -> Result<Loaded, LoadError> {
+    let bytes = std::fs::read(path).map_err(|source| LoadError::Read {
+        path: path.to_owned(),
+        source,
+    })?;
+    let file = path.display().to_string();
+    let text = hmas_model::error::text(bytes).map_err(|e| e.in_file(&file))?;
+    let model = Model::load(&text, &file)?;
     let hash = hmas_model::model::scenario_hash(&text);
     Ok(Loaded { model, text, hash })
 }
@@ -102,7 +120,7 @@ impl Common {
 
 /// The exit of a run process named `name` (e.g. `hmas-agent[2]`): success, or the error on
 /// stderr and [`EXIT_FAILED`] — [`EXIT_STOPPED`] when the process was asked to stop.
-pub fn exit(name: &str, result: Result<(), String>) -> std::process::ExitCode {
+pub fn exit(name: &str, result: Result<(), impl std::fmt::Display>) -> std::process::ExitCode {
     match result {
         Ok(()) => std::process::ExitCode::from(EXIT_OK),
         Err(_) if crate::wait::termination_requested() => {

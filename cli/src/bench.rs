@@ -14,8 +14,6 @@
 mod report;
 mod scenario;
 
-use crate::launch::{self, Options};
-use crate::placement::Placement;
 use anyhow::{anyhow, Context, Result};
 use hmas_bus::pingpong;
 use hmas_bus::process::LoopMode;
@@ -23,6 +21,7 @@ use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
 use hmas_runtime::stats::percentiles;
 use hmas_runtime::{LoopStats, Percentiles};
+use hmas_supervisor::{Config, End, Placement};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::process::{Command, ExitCode};
@@ -247,25 +246,18 @@ fn measure(
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let file = dir.join(format!("bench-{n}.toml"));
     std::fs::write(&file, &text).with_context(|| format!("cannot write {}", file.display()))?;
-    let opts = Options {
-        scenario: file.clone(),
-        out: None,
-        record_every: 1,
+    let config = Config {
         mode: args.mode,
         wait,
         cpus: cpus.clone(),
         // Real time at 1 kHz whatever dt the scenario needed.
         speed: model.dt / PERIOD.as_secs_f64(),
-        deadline_us: None,
-        timeout_ms: 10_000,
-        on_fault: crate::launch::FaultPolicies::STOP,
         // The sweep oversubscribes the CPUs on purpose (64 spinning agents on 2): a process
         // may wait its turn far longer than the default bound, and that is what is measured.
-        liveness_ms: Some(10_000),
-        base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
-        stats: false,
+        liveness: Some(Duration::from_secs(10)),
         quiet: true,
         time_limit: Some(args.budget),
+        ..Config::new(file.clone())
     };
     // The real-time floor first, on a quiet machine: as long as the run, within the budget.
     let stalls = if args.mode == LoopMode::Realtime && !args.no_baselines {
@@ -279,9 +271,11 @@ fn measure(
     } else {
         None
     };
-    let outcome = launch::execute(&opts)?;
-    if outcome.interrupted {
-        return Ok(None);
+    let outcome = hmas_supervisor::execute(&config)?;
+    match &outcome.end {
+        End::Signal(_) => return Ok(None),
+        end if end.failed() => eprintln!("hmas: {end}"),
+        _ => {}
     }
     let stats = outcome
         .stats
@@ -291,15 +285,16 @@ fn measure(
     } else {
         Some(baselines(&file, n, wait, cpus, ticks, args.budget, &stats)?)
     };
-    let mut row = row(&opts, n, &stats, outcome.limited, baselines);
+    let limited = outcome.end == End::TimeLimit;
+    let mut row = row(&config, n, &stats, limited, baselines);
     row.stalls = stalls;
     Ok(Some(row))
 }
 
-/// The row of one run of `opts` with `n` agents: what `hmas bench` reports, and what
+/// The row of one run of `config` with `n` agents: what `hmas bench` reports, and what
 /// `hmas run --stats` prints.
 pub fn row(
-    opts: &Options,
+    config: &Config,
     n: usize,
     s: &LoopStats,
     cut_short: bool,
@@ -308,9 +303,9 @@ pub fn row(
     Row {
         agents: n,
         ticks: s.measured,
-        mode: opts.mode.to_string(),
-        wait: opts.wait.to_string(),
-        cpus: opts.cpus.to_string(),
+        mode: config.mode.to_string(),
+        wait: config.wait.to_string(),
+        cpus: config.cpus.to_string(),
         loop_us: s.loop_us,
         wake_us: s.wake_us,
         reply_us: s.reply_us,
@@ -335,7 +330,7 @@ fn baselines(
     hmas: &LoopStats,
 ) -> Result<Baselines> {
     let hop = floor(wait, cpus, budget)?;
-    let loaded = hmas_bus::process::load(file).map_err(anyhow::Error::msg)?;
+    let loaded = hmas_bus::process::load(file)?;
     let owned = cpus.clone();
     let place = move |role: &str| owned.cpus_of_role(role);
     let settings = |ticks: u64| hmas_bench::Settings {

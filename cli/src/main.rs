@@ -6,7 +6,6 @@ mod check;
 mod interrupt;
 mod launch;
 mod load;
-mod placement;
 mod progress;
 mod recover;
 mod replay;

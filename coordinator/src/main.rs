@@ -15,8 +15,10 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let result = process::load(&args.common.scenario).and_then(|l| {
-        hmas_coordinator::run(&args.common, &l, &mut |_| {}).map_err(|e| e.to_string())
-    });
+    let result = process::load(&args.common.scenario)
+        .map_err(|e| e.to_string())
+        .and_then(|l| {
+            hmas_coordinator::run(&args.common, &l, &mut |_| {}).map_err(|e| e.to_string())
+        });
     process::exit("hmas-coordinator", result)
 }

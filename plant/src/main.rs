@@ -29,20 +29,22 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let result = process::load(&args.common.scenario).and_then(|l| {
-        if !(args.speed.is_finite() && args.speed > 0.0) {
-            return Err(format!("--speed {}: must be a positive number", args.speed));
-        }
-        let period = Duration::from_secs_f64(l.model.dt / args.speed);
-        let pacing = Pacing {
-            mode: args.common.mode,
-            period,
-            deadline: args.deadline_us.map_or(period / 2, Duration::from_micros),
-        };
-        hmas_plant::run(&args.common, &l, args.readers, pacing, &mut |_| {})
-            .map(|end| (end, l.model.dt))
-            .map_err(|e| e.to_string())
-    });
+    let result = process::load(&args.common.scenario)
+        .map_err(|e| e.to_string())
+        .and_then(|l| {
+            if !(args.speed.is_finite() && args.speed > 0.0) {
+                return Err(format!("--speed {}: must be a positive number", args.speed));
+            }
+            let period = Duration::from_secs_f64(l.model.dt / args.speed);
+            let pacing = Pacing {
+                mode: args.common.mode,
+                period,
+                deadline: args.deadline_us.map_or(period / 2, Duration::from_micros),
+            };
+            hmas_plant::run(&args.common, &l, args.readers, pacing, &mut |_| {})
+                .map(|end| (end, l.model.dt))
+                .map_err(|e| e.to_string())
+        });
     match result {
         Ok((End::Diverged(k), dt)) => {
             eprintln!(

@@ -27,16 +27,18 @@ fn main() -> ExitCode {
         run: Some(args.common.mode),
         ..RecordOptions::default()
     };
-    let result = process::load(&args.common.scenario).and_then(|l| {
-        let w = hmas_recorder::live::run(&args.common, &l, &args.out, opts)?;
-        eprintln!(
-            "hmas-recorder: wrote {} ({} messages, {} bytes)",
-            args.out.display(),
-            w.messages,
-            w.bytes
-        );
-        Ok(())
-    });
+    let result = process::load(&args.common.scenario)
+        .map_err(|e| e.to_string())
+        .and_then(|l| {
+            let w = hmas_recorder::live::run(&args.common, &l, &args.out, opts)?;
+            eprintln!(
+                "hmas-recorder: wrote {} ({} messages, {} bytes)",
+                args.out.display(),
+                w.messages,
+                w.bytes
+            );
+            Ok(())
+        });
     // Asked to stop, the recorder still finished its file: that is a success.
     match result {
         Err(_) if hmas_bus::wait::termination_requested() => ExitCode::SUCCESS,

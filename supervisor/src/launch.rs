@@ -1,0 +1,204 @@
+//! Starting the processes of a run: the binaries beside `hmas`, their command lines, their
+//! CPUs, and stopping them by signal.
+
+use crate::Config;
+use anyhow::{bail, Context, Result};
+use hmas_bus::process::EXIT_DIVERGED;
+use hmas_bus::run::Run;
+use std::os::unix::process::{CommandExt, ExitStatusExt};
+use std::path::PathBuf;
+use std::process::{Child, Command, ExitStatus};
+use std::time::{Duration, Instant};
+
+/// One child process.
+pub(crate) struct Proc {
+    /// Its name in the run (`plant`, `agent-3`, …).
+    pub(crate) name: String,
+    pub(crate) child: Child,
+    /// How it ended, once it has.
+    pub(crate) status: Option<ExitStatus>,
+    /// When it was launched: its startup grace runs from here.
+    pub(crate) launched: Instant,
+    /// How often it was started again (`--on-fault restart`).
+    pub(crate) restarts: u32,
+}
+
+impl Proc {
+    /// Whether this is a plant that ended saying the scenario diverges.
+    pub(crate) fn diverged(&self) -> bool {
+        self.name == "plant" && self.status.and_then(|s| s.code()) == Some(EXIT_DIVERGED as i32)
+    }
+}
+
+/// A signal's name (`SIGTERM`).
+pub(crate) fn signal_name(sig: i32) -> String {
+    nix::sys::signal::Signal::try_from(sig)
+        .map(|s| s.as_str().to_owned())
+        .unwrap_or_else(|_| format!("signal {sig}"))
+}
+
+/// A child's end in words: `exited with code 1`, `was killed by SIGKILL`.
+pub(crate) fn describe(status: &ExitStatus) -> String {
+    match (status.code(), status.signal()) {
+        (Some(c), _) => format!("exited with code {c}"),
+        (None, Some(s)) => format!("was killed by {}", signal_name(s)),
+        _ => "ended".to_owned(),
+    }
+}
+
+/// The binary `name` beside the running `hmas`.
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("cannot locate the hmas binary")?;
+    let path = exe.with_file_name(name);
+    if !path.is_file() {
+        bail!(
+            "cannot find {name} next to {} (build every binary: `cargo build --release --bins`)",
+            exe.display()
+        );
+    }
+    Ok(path)
+}
+
+/// The process binaries.
+pub(crate) struct Bins {
+    agent: PathBuf,
+    plant: PathBuf,
+    coordinator: PathBuf,
+    recorder: PathBuf,
+}
+
+impl Bins {
+    pub(crate) fn find() -> Result<Self> {
+        Ok(Self {
+            agent: sibling("hmas-agent")?,
+            plant: sibling("hmas-plant")?,
+            coordinator: sibling("hmas-coordinator")?,
+            recorder: sibling("hmas-recorder")?,
+        })
+    }
+}
+
+/// How to start the processes of a run (and one of them again).
+pub(crate) struct Launch<'a> {
+    pub(crate) bins: &'a Bins,
+    pub(crate) config: &'a Config,
+    pub(crate) run: &'a Run,
+    /// N.
+    pub(crate) n: usize,
+}
+
+impl Launch<'_> {
+    /// The processes of the run, in launch order: plant, coordinator, recorder, agents.
+    pub(crate) fn names(&self) -> Vec<String> {
+        let mut names = vec!["plant".to_string(), "coordinator".to_string()];
+        if self.config.out.is_some() {
+            names.push("recorder".into());
+        }
+        names.extend((0..self.n).map(|i| format!("agent-{i}")));
+        names
+    }
+
+    /// The command line of process `name`.
+    fn command(&self, name: &str) -> Command {
+        let (config, bins) = (self.config, self.bins);
+        let bin = match name {
+            "plant" => &bins.plant,
+            "coordinator" => &bins.coordinator,
+            "recorder" => &bins.recorder,
+            _ => &bins.agent,
+        };
+        let mut c = Command::new(bin);
+        c.arg("--run")
+            .arg(self.run.id())
+            .arg("--base")
+            .arg(&config.base)
+            .arg("--scenario")
+            .arg(&config.scenario)
+            .arg("--wait")
+            .arg(config.wait.to_string())
+            .arg("--mode")
+            .arg(config.mode.to_string())
+            .arg("--timeout-ms")
+            .arg(CHILD_TIMEOUT_MS.to_string());
+        // Their own process group: a terminal's Ctrl-C reaches `hmas run` only.
+        c.process_group(0);
+        match (name, &config.out) {
+            ("plant", _) => {
+                let readers = self.n + 1 + usize::from(config.out.is_some());
+                c.arg("--readers").arg(readers.to_string());
+                c.arg("--speed").arg(config.speed.to_string());
+                if let Some(d) = config.deadline {
+                    c.arg("--deadline-us").arg(d.as_micros().to_string());
+                }
+            }
+            ("recorder", Some(out)) => {
+                c.arg("--out")
+                    .arg(out)
+                    .arg("--record-every")
+                    .arg(config.record_every.to_string());
+            }
+            (agent, _) => {
+                if let Some(i) = agent.strip_prefix("agent-") {
+                    c.arg("--index").arg(i);
+                }
+            }
+        }
+        c
+    }
+
+    /// Starts process `name`, the `j`-th of the run (for its CPU placement).
+    pub(crate) fn one(&self, name: &str, j: usize) -> Result<Proc> {
+        let child = self
+            .command(name)
+            .spawn()
+            .with_context(|| format!("cannot start {name}"))?;
+        let proc = Proc {
+            name: name.to_string(),
+            child,
+            status: None,
+            launched: Instant::now(),
+            restarts: 0,
+        };
+        if let Err(e) = self.config.cpus.pin(proc.child.id(), name, j) {
+            let mut proc = proc;
+            let _ = proc.child.kill();
+            let _ = proc.child.wait();
+            return Err(e);
+        }
+        Ok(proc)
+    }
+
+    /// Starts every process; if one cannot start, kills those started.
+    pub(crate) fn all(&self) -> Result<Vec<Proc>> {
+        let names = self.names();
+        let mut procs: Vec<Proc> = Vec::with_capacity(names.len());
+        for (j, name) in names.iter().enumerate() {
+            match self.one(name, j) {
+                Ok(p) => procs.push(p),
+                Err(e) => {
+                    terminate(&mut procs, nix::sys::signal::Signal::SIGKILL);
+                    for p in &mut procs {
+                        let _ = p.child.wait();
+                    }
+                    return Err(e);
+                }
+            }
+        }
+        Ok(procs)
+    }
+}
+
+pub(crate) fn terminate(procs: &mut [Proc], sig: nix::sys::signal::Signal) {
+    for p in procs.iter().filter(|p| p.status.is_none()) {
+        let pid = nix::unistd::Pid::from_raw(p.child.id() as i32);
+        let _ = nix::sys::signal::kill(pid, sig);
+    }
+}
+
+/// How long the children get to end after SIGTERM before SIGKILL.
+pub(crate) const GRACE: Duration = Duration::from_secs(5);
+
+/// The children's own wait timeout: a day. The supervisor watches them (a silent process is a
+/// fault within --liveness-ms, a child that never starts one after --timeout-ms), so a child
+/// must not give up on a peer the supervisor is holding for.
+const CHILD_TIMEOUT_MS: u64 = 24 * 3600 * 1000;

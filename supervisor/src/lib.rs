@@ -1,0 +1,355 @@
+//! hmas-supervisor: what `hmas run` does, as a library. It starts the processes of a run
+//! (plant, coordinator, recorder, N agents: the binaries beside `hmas`), watches that each
+//! makes progress, acts on a fault by the run's policy, and stops them all cleanly.
+//!
+//! The children share a new run (its own iceoryx2 prefix and root, [`Run::create`]) and start
+//! in their own process group, so a Ctrl-C on the terminal reaches the supervisor alone; it
+//! then sends SIGTERM to every child, each ends at its next wait, and the recorder finishes
+//! its file. A child that dies (any signal, any non-zero exit) stops the run the same way
+//! unless it is started again. The plant is the start barrier (it waits until every process
+//! has opened its ports), so nothing here sleeps. At the end the run's shared memory and root
+//! directory are removed, including what a killed child left.
+//!
+//! The caller fills a plain [`Config`] (the CLI from its arguments, `hmas bench` from its
+//! sweep) and gets an [`Outcome`] to report: how the run ended, the plant's figures, the
+//! state of the recording.
+//!
+//! ```no_run
+//! let config = hmas_supervisor::Config::new("scenarios/paper-fig3.toml".into());
+//! let outcome = hmas_supervisor::execute(&config)?;
+//! println!("{}", outcome.end);
+//! # Ok::<(), anyhow::Error>(())
+//! ```
+
+mod launch;
+pub mod placement;
+pub mod policy;
+mod watch;
+
+pub use placement::Placement;
+pub use policy::{FaultPolicies, FaultPolicy};
+
+use anyhow::{bail, Context, Result};
+use hmas_bus::process::LoopMode;
+use hmas_bus::run::{cleanup_stale, Run};
+use hmas_bus::wait::WaitStrategy;
+use launch::{Bins, Launch};
+use signal_hook::consts::{SIGCHLD, SIGINT, SIGTERM};
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+use watch::{Faults, Stop, Watching};
+
+/// How to run: what `hmas run` is asked, and what `hmas bench` sets besides.
+#[derive(Clone, Debug)]
+pub struct Config {
+    /// The scenario file (TOML).
+    pub scenario: PathBuf,
+    /// Record the run to this MCAP file (the recorder process).
+    pub out: Option<PathBuf>,
+    /// Record state and scene only every K-th tick.
+    pub record_every: u64,
+    /// Lockstep or real time.
+    pub mode: LoopMode,
+    /// How every process waits for its input.
+    pub wait: WaitStrategy,
+    /// Where the processes run.
+    pub cpus: Placement,
+    /// What to do when a process stops making progress or dies, per role.
+    pub on_fault: FaultPolicies,
+    /// How long a stopped process may go without a sign of life before it is a fault
+    /// (`None`: 100 ms in lockstep; in real time the larger of 100 ms and five periods); one
+    /// the kernel still runs gets ten times as long.
+    pub liveness: Option<Duration>,
+    /// Real time: simulated seconds per wall-clock second.
+    pub speed: f64,
+    /// Real time: how long after its state a control may come (`None`: half the period).
+    pub deadline: Option<Duration>,
+    /// How long a process may take from its launch to its first sign of life.
+    pub startup: Duration,
+    /// The directory run roots live under.
+    pub base: PathBuf,
+    /// The most ticks a scenario may ask for.
+    pub max_ticks: u64,
+    /// Print nothing but errors while the run goes (`hmas bench` runs many).
+    pub quiet: bool,
+    /// Stop the run (cleanly, like SIGTERM) after this long; not an error.
+    pub time_limit: Option<Duration>,
+}
+
+impl Config {
+    /// `hmas run SCENARIO` with every default: lockstep, blocking waits, unpinned, no
+    /// recording, a fault stops the run.
+    pub fn new(scenario: PathBuf) -> Self {
+        Self {
+            scenario,
+            out: None,
+            record_every: 1,
+            mode: LoopMode::Lockstep,
+            wait: WaitStrategy::Block,
+            cpus: Placement::Unpinned,
+            on_fault: FaultPolicies::STOP,
+            liveness: None,
+            speed: 1.0,
+            deadline: None,
+            startup: Duration::from_secs(10),
+            base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
+            max_ticks: DEFAULT_MAX_TICKS,
+            quiet: false,
+            time_limit: None,
+        }
+    }
+}
+
+/// The default of [`Config::max_ticks`]: 10⁸ ticks, about a minute of simulation for four
+/// agents (a `dt` of 1e-9 asks for 10⁹ and more, by a slip of a digit).
+pub const DEFAULT_MAX_TICKS: u64 = 100_000_000;
+
+/// How a run ended.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum End {
+    /// At the horizon, every process well.
+    Finished,
+    /// Early: the scenario diverges (the plant said so).
+    Diverged,
+    /// A signal to the supervisor stopped it.
+    Signal(i32),
+    /// The time limit stopped it.
+    TimeLimit,
+    /// A process died and was not started again.
+    Died {
+        /// Its name (`plant`, `agent-3`, …).
+        name: String,
+        /// Its pid.
+        pid: u32,
+        /// Its end in words (`exited with code 1`, `was killed by SIGKILL`).
+        how: String,
+    },
+    /// A process stopped making progress and its policy stopped the run: the fault in words.
+    Fault(String),
+}
+
+impl End {
+    /// Whether the run is a failure (the exit code is not 0).
+    pub fn failed(&self) -> bool {
+        !matches!(self, Self::Finished | Self::TimeLimit)
+    }
+}
+
+impl std::fmt::Display for End {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Finished => f.write_str("the run ended"),
+            Self::Diverged => f.write_str("the run stopped early: the scenario diverges"),
+            Self::Signal(sig) => write!(
+                f,
+                "{}: stopped every process of the run",
+                launch::signal_name(*sig)
+            ),
+            Self::TimeLimit => f.write_str("stopped the run at its time limit"),
+            Self::Died { name, pid, how } => {
+                write!(f, "{name} (pid {pid}) {how}; stopped the rest of the run")
+            }
+            Self::Fault(what) => write!(f, "{what}; stopped the run (--on-fault stop)"),
+        }
+    }
+}
+
+/// What a run gave.
+#[derive(Debug)]
+pub struct Outcome {
+    /// How it ended.
+    pub end: End,
+    /// The plant's figures (none if the plant never ran).
+    pub stats: Option<hmas_runtime::LoopStats>,
+    /// From the first launch to the last exit.
+    pub elapsed: Duration,
+    /// How many processes the run had.
+    pub processes: usize,
+    /// N.
+    pub agents: usize,
+    /// The recording after the run, in words (finished, recovered, or what is wrong).
+    pub recording: Option<String>,
+    /// What of the run's files could not be removed.
+    pub leftovers: Vec<PathBuf>,
+}
+
+/// `eprintln!` unless the config says quiet.
+macro_rules! say {
+    ($config:expr, $($arg:tt)*) => {
+        if !$config.quiet {
+            eprintln!($($arg)*);
+        }
+    };
+}
+
+/// Runs the processes of a run with `config` to the end; what it gave. An error is a run
+/// that could not start (a bad scenario or config, a missing binary, no room for its files).
+pub fn execute(config: &Config) -> Result<Outcome> {
+    let file = config.scenario.display().to_string();
+    let loaded = hmas_bus::process::load(&config.scenario)?;
+    let model = &loaded.model;
+    if model.ticks > config.max_ticks {
+        bail!(
+            "{file}: `duration` / `dt` = {} ticks, more than the limit of {}: lengthen `dt` \
+             (it is {:e} s), shorten `duration` (it is {:.3} s), or raise the limit with \
+             `hmas --max-ticks N`",
+            model.ticks,
+            config.max_ticks,
+            model.dt,
+            model.time(model.ticks)
+        );
+    }
+    for w in model.warnings() {
+        say!(config, "hmas: warning: {w}");
+    }
+    let n = model.agents();
+    check(config)?;
+    if let Some(dir) = config.out.as_deref().and_then(Path::parent) {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("cannot create directory {}", dir.display()))?;
+        }
+    }
+    let bins = Bins::find()?;
+    let cleaned = cleanup_stale(&config.base)?;
+    if !cleaned.runs.is_empty() {
+        say!(
+            config,
+            "hmas: removed what {} dead run(s) left: {}",
+            cleaned.runs.len(),
+            cleaned.runs.join(", ")
+        );
+    }
+    let run = Run::create(&config.base)?;
+    write_info(&run, config, n)?;
+    say!(
+        config,
+        "hmas: run {} — {}: {n} agents, {} ticks, {}, wait {}, cpus {}",
+        run.id(),
+        model.name,
+        model.ticks,
+        config.mode,
+        config.wait,
+        config.cpus
+    );
+    // Signals first, so that no SIGCHLD of an early child is missed.
+    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGCHLD])?;
+    let handle = signals.handle();
+    let (tx, rx) = crossbeam::channel::unbounded();
+    let forwarder = std::thread::spawn(move || {
+        for sig in signals.forever() {
+            if tx.send(sig).is_err() {
+                break;
+            }
+        }
+    });
+    let mut watching = Watching {
+        watch: hmas_bus::liveness::Watch::bind(run.root())
+            .with_context(|| format!("cannot listen in {}", run.root().display()))?,
+        bound: watch::liveness_bound(config, model.dt),
+        startup: config.startup,
+        holding: None,
+        faults: Faults::open(&run, config, n)?,
+        launch: Launch {
+            bins: &bins,
+            config,
+            run: &run,
+            n,
+        },
+    };
+    let started = Instant::now();
+    let spawned = watching.launch.all();
+    let result = spawned.map(|mut procs| {
+        let limit = config.time_limit.map(|d| started + d);
+        let stop = watch::supervise(&mut procs, &rx, limit, &mut watching);
+        (procs, stop)
+    });
+    drop(watching);
+    handle.close();
+    let _ = forwarder.join();
+    let (procs, stop) = result?;
+    let elapsed = started.elapsed();
+    let stats = run.dir().stats();
+    let leftovers = run.close();
+    let end = match stop {
+        None if procs.iter().any(launch::Proc::diverged) => End::Diverged,
+        None => End::Finished,
+        Some(Stop::Signal(sig)) => End::Signal(sig),
+        Some(Stop::TimeLimit) => End::TimeLimit,
+        Some(Stop::Died(name, pid, status)) => End::Died {
+            name,
+            pid,
+            how: launch::describe(&status),
+        },
+        Some(Stop::Fault(f)) => End::Fault(f.describe()),
+    };
+    Ok(Outcome {
+        end,
+        stats,
+        elapsed,
+        processes: procs.len(),
+        agents: n,
+        recording: config.out.as_deref().map(recording_state),
+        leftovers,
+    })
+}
+
+/// Refuses what `config` asks that cannot be run, before anything starts.
+fn check(config: &Config) -> Result<()> {
+    if config.mode == LoopMode::Realtime && !(config.speed.is_finite() && config.speed > 0.0) {
+        bail!("--speed {}: must be a positive number", config.speed);
+    }
+    if config.mode == LoopMode::Lockstep && config.on_fault.restarts() {
+        bail!(
+            "--on-fault {}: restart is for real time (--mode realtime); in lockstep every tick \
+             waits for every agent, so use hold",
+            config.on_fault
+        );
+    }
+    Ok(())
+}
+
+/// Says in the run's directory what it runs, for `hmas runs` and clients.
+fn write_info(run: &Run, config: &Config, n: usize) -> Result<()> {
+    let info = hmas_runtime::RunInfo {
+        scenario: Some(config.scenario.display().to_string()),
+        agents: Some(n),
+        mode: Some(config.mode.to_string()),
+        wait: Some(config.wait.to_string()),
+        out: config.out.as_deref().map(|p| p.display().to_string()),
+    };
+    run.dir().write_info(&info).with_context(|| {
+        format!(
+            "cannot write {}",
+            run.root().join(hmas_runtime::RunDir::INFO).display()
+        )
+    })
+}
+
+/// The recording `out` after the run, in words: finished (it opens as it is), or recovered
+/// here (a recorder that died leaves a file without its summary: `hmas recover` runs on it in
+/// place), or what is wrong with it.
+fn recording_state(out: &Path) -> String {
+    if hmas_recorder::read::info(out).is_ok() {
+        return format!("{} is finished", out.display());
+    }
+    let fixed = out.with_extension("recovering.mcap");
+    let recovered = hmas_recorder::recover(out, &fixed).and_then(|_| {
+        std::fs::rename(&fixed, out).map_err(|cause| hmas_recorder::Error::Io {
+            path: out.display().to_string(),
+            cause,
+        })?;
+        hmas_recorder::read::info(out)
+    });
+    match recovered {
+        Ok(info) => format!(
+            "{} was not finished by the recorder and is recovered: it holds ticks 0 to {}",
+            out.display(),
+            info.run.get("last_tick").map_or("?", String::as_str)
+        ),
+        Err(e) => {
+            let _ = std::fs::remove_file(&fixed);
+            format!("{} could not be recovered: {e}", out.display())
+        }
+    }
+}

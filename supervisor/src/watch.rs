@@ -1,0 +1,355 @@
+//! Watching the processes of a run: who stopped making progress (liveness beats and what the
+//! kernel says of the process), what its policy says to do, and the reports of every action
+//! on the run's events, which the recorder records.
+
+use crate::launch::{describe, terminate, Launch, Proc, GRACE};
+use crate::policy::FaultPolicy;
+use crate::Config;
+use anyhow::Result;
+use hmas_bus::liveness::Phase;
+use hmas_bus::process::{LoopMode, EXIT_DIVERGED};
+use hmas_bus::run::Run;
+use signal_hook::consts::{SIGINT, SIGTERM};
+use std::process::ExitStatus;
+use std::time::{Duration, Instant};
+
+/// Why a run stopped before its end.
+pub(crate) enum Stop {
+    Signal(i32),
+    Died(String, u32, ExitStatus),
+    TimeLimit,
+    Fault(Fault),
+}
+
+/// A process that stopped making progress.
+pub(crate) struct Fault {
+    name: String,
+    pid: u32,
+    /// Its last beat (none: it never started).
+    seen: Option<hmas_bus::liveness::Seen>,
+    /// What the kernel says it is doing, in words.
+    state: &'static str,
+}
+
+impl Fault {
+    /// The fault in words: who, since when, at which tick, in which state.
+    pub(crate) fn describe(&self) -> String {
+        match &self.seen {
+            None => format!(
+                "{} (pid {}) did not start: no sign of life since it was launched ({})",
+                self.name, self.pid, self.state
+            ),
+            Some(s) if s.beat.phase == Phase::Done => format!(
+                "{} (pid {}) said it was done after tick {} but has not exited for {} s ({})",
+                self.name,
+                self.pid,
+                s.beat.tick,
+                s.ago.as_secs(),
+                self.state
+            ),
+            Some(s) => format!(
+                "{} (pid {}) stopped making progress after tick {}: no sign of life for {} ms ({})",
+                self.name,
+                self.pid,
+                s.beat.tick,
+                s.ago.as_millis(),
+                self.state
+            ),
+        }
+    }
+}
+
+/// What the kernel says process `pid` is doing: the state letter of `/proc/<pid>/stat`.
+fn kernel_state(pid: u32) -> Option<char> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let (_, rest) = stat.rsplit_once(')')?;
+    rest.trim_start().chars().next()
+}
+
+/// A [`kernel_state`] in words.
+fn in_words(state: Option<char>) -> &'static str {
+    match state {
+        Some('T') => "it is stopped: SIGSTOP, or a debugger",
+        Some('t') => "it is stopped by a debugger",
+        Some('R') => "it is running, but not through its loop",
+        Some('S') => "it sleeps in the kernel",
+        Some('D') => "it waits in the kernel, uninterruptibly",
+        Some('Z') | Some('X') => "it has exited",
+        _ => "its state is unknown",
+    }
+}
+
+/// How many liveness bounds a silent process that is not stopped may stay silent. One the
+/// kernel calls stopped (SIGSTOP, a debugger) is a fault after the bound; one it still runs,
+/// or that waits in the kernel, on a busy machine most likely waits for a CPU, the disk or a
+/// lock a peer's cleanup holds (seen on two CPUs: 118 ms runnable with seven runs at once,
+/// 103 ms in `D` for a recorder ending, 102 ms asleep for a plant while an agent was started
+/// again), so it is a fault only after this much longer. A loop or a lock that never ends is
+/// still found, later.
+const RUNNABLE_GRACE: u32 = 10;
+
+/// How long a process that said it is done with the run ([`Phase::Done`]: finishing its
+/// files, releasing its ports) may take to exit before that is a fault.
+const DONE_GRACE: Duration = Duration::from_secs(60);
+
+/// How often the supervisor looks at its children.
+const LOOK: Duration = Duration::from_millis(10);
+
+/// The liveness bound of `config`: its own, or 100 ms in lockstep and the larger of
+/// 100 ms and five periods in real time.
+pub(crate) fn liveness_bound(config: &Config, dt: f64) -> Duration {
+    let floor = Duration::from_millis(100);
+    match (config.liveness, config.mode) {
+        (Some(bound), _) => bound,
+        (None, LoopMode::Lockstep) => floor,
+        (None, LoopMode::Realtime) => floor.max(Duration::from_secs_f64(5.0 * dt / config.speed)),
+    }
+}
+
+/// How often one agent is started again before its faults stop the run.
+const MAX_RESTARTS: u32 = 5;
+
+/// The supervisor's reports on `events` (cause fault), which the recorder records.
+pub(crate) struct Faults {
+    reports: hmas_bus::link::Reports,
+    quiet: bool,
+}
+
+impl Faults {
+    /// Joins the run's bus as `hmas-run` to report faults.
+    pub(crate) fn open(run: &Run, config: &Config, n: usize) -> Result<Self> {
+        let limits = hmas_bus::services::Limits::of(config.mode, n);
+        let bus = hmas_bus::services::Bus::new(run, "hmas-run", limits)?;
+        Ok(Self {
+            reports: hmas_bus::link::Reports::open(bus)?,
+            quiet: config.quiet,
+        })
+    }
+
+    /// Reports `action` (stop, hold, resume, restart) with `what` as its reason, and says it
+    /// on stderr unless quiet (a stop the final report says); `tick`: the last tick of the
+    /// process concerned.
+    fn note(&self, action: &str, tick: u64, what: &str) {
+        use hmas_model::automaton::{Cause, Outcome};
+        if !self.quiet && action != "stop" {
+            eprintln!("hmas: {what}");
+        }
+        let frame = hmas_runtime::msg::EventFrame::new(
+            tick,
+            0.0,
+            action,
+            "",
+            "",
+            Cause::Fault,
+            Outcome::Noted,
+            what,
+        );
+        // A recording without the report is the lesser loss than a supervisor that stalls.
+        self.reports.report(&frame);
+    }
+}
+
+/// How the supervisor watches the children.
+pub(crate) struct Watching<'a> {
+    /// The children's beats.
+    pub(crate) watch: hmas_bus::liveness::Watch,
+    /// The liveness bound.
+    pub(crate) bound: Duration,
+    /// How long a child may take to its first beat.
+    pub(crate) startup: Duration,
+    /// The process held for (policy hold), and since when.
+    pub(crate) holding: Option<(String, Instant)>,
+    /// Where actions are reported.
+    pub(crate) faults: Faults,
+    /// How to start a child again.
+    pub(crate) launch: Launch<'a>,
+}
+
+impl Watching<'_> {
+    /// The first child that stopped making progress, if one did: its index and the fault.
+    fn fault(&mut self, procs: &[Proc]) -> Option<(usize, Fault)> {
+        self.watch.collect();
+        procs.iter().enumerate().find_map(|(j, p)| {
+            if p.status.is_some() {
+                return None;
+            }
+            let seen = self.watch.seen(&p.name);
+            let late = match &seen {
+                None => p.launched.elapsed() > self.startup,
+                Some(s) if s.beat.phase == Phase::Done => s.ago > DONE_GRACE,
+                Some(s) => s.ago > self.bound,
+            };
+            if !late {
+                return None;
+            }
+            let state = kernel_state(p.child.id());
+            let starved = !matches!(state, Some('T' | 't'))
+                && seen
+                    .as_ref()
+                    .is_some_and(|s| s.ago <= self.bound * RUNNABLE_GRACE);
+            let f = Fault {
+                name: p.name.clone(),
+                pid: p.child.id(),
+                seen,
+                state: in_words(state),
+            };
+            (!starved).then_some((j, f))
+        })
+    }
+
+    /// Looks at the children and acts on a fault by its process's policy: a fault to stop the
+    /// run for, if there is one.
+    fn look(&mut self, procs: &mut [Proc]) -> Option<Stop> {
+        let Some((j, f)) = self.fault(procs) else {
+            if let Some((name, since)) = self.holding.take() {
+                let what = format!(
+                    "{name} is making progress again; the run goes on after {:.1} s held",
+                    since.elapsed().as_secs_f64()
+                );
+                self.faults.note("resume", self.tick_of(&name), &what);
+            }
+            return None;
+        };
+        let tick = f.seen.as_ref().map_or(0, |s| s.beat.tick);
+        let policy = self.launch.config.on_fault.of(&f.name);
+        match policy {
+            // One that never started will not start by waiting or starting it again.
+            _ if f.seen.is_none() => return self.stop(f, tick),
+            FaultPolicy::Stop => return self.stop(f, tick),
+            FaultPolicy::Hold if self.holding.is_none() => {
+                let what = format!("{}; holding the run for it (--on-fault hold)", f.describe());
+                self.faults.note("hold", tick, &what);
+                self.holding = Some((f.name, Instant::now()));
+            }
+            FaultPolicy::Hold => {}
+            FaultPolicy::Restart => {
+                let why = f.describe();
+                if let Err(e) = self.restart(&mut procs[j], &why, tick) {
+                    self.faults.note("stop", tick, &e);
+                    return Some(Stop::Fault(f));
+                }
+            }
+        }
+        None
+    }
+
+    /// Reports the stop for fault `f`.
+    fn stop(&self, f: Fault, tick: u64) -> Option<Stop> {
+        let what = format!("{}; stopping the run (--on-fault stop)", f.describe());
+        self.faults.note("stop", tick, &what);
+        Some(Stop::Fault(f))
+    }
+
+    /// The last tick `name` beat with.
+    fn tick_of(&self, name: &str) -> u64 {
+        self.watch.seen(name).map_or(0, |s| s.beat.tick)
+    }
+
+    /// A child ended with `status`: whether the run goes on without stopping (it ended well,
+    /// or it was started again), else the stop.
+    fn ended(&mut self, procs: &mut [Proc], j: usize, status: ExitStatus) -> Option<Stop> {
+        let p = &procs[j];
+        let expected =
+            status.success() || (p.name == "plant" && status.code() == Some(EXIT_DIVERGED as i32));
+        if expected {
+            return None;
+        }
+        let (pid, tick) = (p.child.id(), self.tick_of(&p.name));
+        let why = format!("{} (pid {pid}) {}", p.name, describe(&status));
+        if self.launch.config.on_fault.of(&p.name) == FaultPolicy::Restart {
+            match self.restart(&mut procs[j], &why, tick) {
+                Ok(()) => return None,
+                Err(e) => self.faults.note("stop", tick, &e),
+            }
+        } else {
+            self.faults
+                .note("stop", tick, &format!("{why}; stopping the run"));
+        }
+        Some(Stop::Died(procs[j].name.clone(), pid, status))
+    }
+
+    /// Starts `p` again (`why`: its fault), killing it first if it still runs; the reason to
+    /// stop the run instead, if it cannot be.
+    fn restart(&mut self, p: &mut Proc, why: &str, tick: u64) -> Result<(), String> {
+        if p.restarts >= MAX_RESTARTS {
+            return Err(format!(
+                "{why}; it was started again {MAX_RESTARTS} times already: stopping the run"
+            ));
+        }
+        if p.status.is_none() {
+            let _ = p.child.kill();
+            let _ = p.child.wait();
+        }
+        // The dead process's ports, so that its successor finds room in every service.
+        let _ = self.launch.run.release_dead_nodes();
+        let j = self.launch.names().iter().position(|n| *n == p.name);
+        let fresh = self
+            .launch
+            .one(&p.name, j.unwrap_or(0))
+            .map_err(|e| format!("{why}; {e:#}: stopping the run"))?;
+        let restarts = p.restarts + 1;
+        *p = Proc { restarts, ..fresh };
+        self.watch.forget(&p.name);
+        let what = format!(
+            "{why}; started it again as pid {} (--on-fault restart, {restarts} of {MAX_RESTARTS})",
+            p.child.id()
+        );
+        self.faults.note("restart", tick, &what);
+        Ok(())
+    }
+}
+
+/// Waits until every child has ended; stops them all as soon as one fails (unless it is
+/// started again), stops making progress (by its policy) or a signal comes.
+pub(crate) fn supervise(
+    procs: &mut [Proc],
+    signals: &crossbeam::channel::Receiver<i32>,
+    limit: Option<Instant>,
+    watching: &mut Watching,
+) -> Option<Stop> {
+    use nix::sys::signal::Signal;
+    let mut stop: Option<Stop> = None;
+    let mut kill_at: Option<Instant> = None;
+    loop {
+        for j in 0..procs.len() {
+            let p = &mut procs[j];
+            let Ok(Some(status)) = p.status.map_or_else(|| p.child.try_wait(), |_| Ok(None)) else {
+                continue;
+            };
+            p.status = Some(status);
+            if stop.is_none() {
+                stop = watching.ended(procs, j, status);
+            }
+        }
+        if procs.iter().all(|p| p.status.is_some()) {
+            return stop;
+        }
+        if stop.is_none() {
+            stop = watching.look(procs);
+        }
+        if stop.is_none() && limit.is_some_and(|t| Instant::now() >= t) {
+            stop = Some(Stop::TimeLimit);
+        }
+        if stop.is_some() && kill_at.is_none() {
+            terminate(procs, Signal::SIGTERM);
+            // A stopped process acts on SIGTERM only once it runs again.
+            terminate(procs, Signal::SIGCONT);
+            kill_at = Some(Instant::now() + GRACE);
+        }
+        match signals.recv_timeout(LOOK) {
+            Ok(sig) if sig == SIGINT || sig == SIGTERM => {
+                if stop.is_none() {
+                    stop = Some(Stop::Signal(sig));
+                } else {
+                    // A second Ctrl-C: stop waiting for anyone.
+                    terminate(procs, Signal::SIGKILL);
+                }
+            }
+            _ => {
+                if kill_at.is_some_and(|t| Instant::now() >= t) {
+                    terminate(procs, Signal::SIGKILL);
+                }
+            }
+        }
+    }
+}
