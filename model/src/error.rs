@@ -3,6 +3,25 @@
 
 use std::fmt;
 
+/// What is wrong with one value and what would be valid, before the loader knows the file and
+/// the field: it becomes the `expected` of a [`ScenarioError`].
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Invalid(pub String);
+
+impl fmt::Display for Invalid {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Invalid {}
+
+impl From<Invalid> for String {
+    fn from(i: Invalid) -> Self {
+        i.0
+    }
+}
+
 /// A scenario file that cannot be loaded, and why.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ScenarioError {

@@ -1,6 +1,7 @@
 //! Expressions in `t` (the components of the path's `b(t)`), parsed once when a scenario loads
 //! and evaluated every tick without allocation.
 
+use crate::error::Invalid;
 use exmex::{Express, FlatEx};
 
 /// A scalar expression of the single variable `t`, such as `"cos(0.4*t)"`.
@@ -12,16 +13,19 @@ pub struct TimeExpr {
 
 impl TimeExpr {
     /// Parses `text`; an error says why and which variables are allowed.
-    pub fn parse(text: &str) -> Result<Self, String> {
-        let flat = exmex::parse::<f64>(text)
-            .map_err(|e| format!("not an expression in t ({e}); write e.g. \"cos(0.4*t)\""))?;
+    pub fn parse(text: &str) -> Result<Self, Invalid> {
+        let flat = exmex::parse::<f64>(text).map_err(|e| {
+            Invalid(format!(
+                "not an expression in t ({e}); write e.g. \"cos(0.4*t)\""
+            ))
+        })?;
         match flat.var_names() {
             [] => {}
             [v] if v == "t" => {}
             vars => {
-                return Err(format!(
+                return Err(Invalid(format!(
                     "uses the variable(s) {vars:?}; the only variable allowed is t"
-                ))
+                )))
             }
         }
         let probe = TimeExpr {
@@ -29,7 +33,7 @@ impl TimeExpr {
             flat,
         };
         if !probe.eval(0.0).is_finite() {
-            return Err("is not finite at t = 0".into());
+            return Err(Invalid("is not finite at t = 0".into()));
         }
         Ok(probe)
     }
@@ -76,6 +80,7 @@ mod tests {
     fn rejects_other_variables_and_garbage() {
         assert!(TimeExpr::parse("cos(x)")
             .unwrap_err()
+            .0
             .contains("only variable allowed is t"));
         assert!(TimeExpr::parse("cos(").is_err());
     }

@@ -3,6 +3,7 @@
 //! JSON, and `replay verify` walks two of them to name the first field in which they differ.
 
 use crate::read::Channel;
+use crate::Undecodable;
 use prost_reflect::{
     DescriptorPool, DynamicMessage, MessageDescriptor, ReflectMessage, SerializeOptions, Value,
 };
@@ -16,34 +17,38 @@ pub struct Decoder {
 
 impl Decoder {
     /// The message type of `channel`, from its FileDescriptorSet.
-    fn descriptor(&mut self, channel: &Channel) -> Result<MessageDescriptor, String> {
+    fn descriptor(&mut self, channel: &Channel) -> Result<MessageDescriptor, Undecodable> {
         if let Some(d) = self.types.get(&channel.topic) {
             return Ok(d.clone());
         }
         let pool = DescriptorPool::decode(&channel.schema_data[..]).map_err(|e| {
-            format!(
+            Undecodable(format!(
                 "the schema of {} is not a valid FileDescriptorSet: {e}",
                 channel.topic
-            )
+            ))
         })?;
         let d = pool.get_message_by_name(&channel.schema).ok_or_else(|| {
-            format!(
+            Undecodable(format!(
                 "the schema of {} does not define its message type {}",
                 channel.topic, channel.schema
-            )
+            ))
         })?;
         self.types.insert(channel.topic.clone(), d.clone());
         Ok(d)
     }
 
     /// `body`, a message on `channel`, decoded from the channel's own schema.
-    pub fn decode(&mut self, channel: &Channel, body: &[u8]) -> Result<DynamicMessage, String> {
+    pub fn decode(
+        &mut self,
+        channel: &Channel,
+        body: &[u8],
+    ) -> Result<DynamicMessage, Undecodable> {
         let d = self.descriptor(channel)?;
         DynamicMessage::decode(d, body).map_err(|e| {
-            format!(
+            Undecodable(format!(
                 "a message on {} does not decode as {}: {e}",
                 channel.topic, channel.schema
-            )
+            ))
         })
     }
 }

@@ -58,6 +58,18 @@ pub enum Error {
     },
 }
 
+/// A message, schema or channel this reader cannot decode: which, and why (it becomes the
+/// `why` of [`Error::Invalid`] once the file is known).
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Undecodable(pub String);
+
+impl From<Undecodable> for String {
+    fn from(u: Undecodable) -> Self {
+        u.0
+    }
+}
+
 /// Shorthand for results of this crate.
 pub type Result<T> = std::result::Result<T, Error>;
 

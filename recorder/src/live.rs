@@ -250,6 +250,31 @@ impl<'m> LiveTask<'m> {
 /// Ticks that may wait for the writer thread before the loop waits for it.
 const QUEUE: usize = 4096;
 
+/// Why recording a live run stopped short.
+#[derive(Debug, thiserror::Error)]
+pub enum LiveError {
+    /// Joining the run's bus failed.
+    #[error("joining the run: {0}")]
+    Join(#[from] hmas_bus::BusError),
+    /// A port failed (a peer gone, a timeout, the transport).
+    #[error("receiving: {0}")]
+    Link(#[from] LinkError),
+    /// In lockstep, a control the plant held did not come to the recorder in time.
+    #[error("a control the plant held never reached the recorder")]
+    ControlLost,
+    /// Writing the recording failed.
+    #[error(transparent)]
+    Record(#[from] crate::Error),
+    /// The run failed; the file is finished all the same.
+    #[error("{cause} ({} is finished)", out.display())]
+    Finished {
+        /// Why the run failed.
+        cause: Box<LiveError>,
+        /// The recording.
+        out: std::path::PathBuf,
+    },
+}
+
 /// The recorder process: joins the run, opens its ports, announces itself, and records until
 /// the run stops (or this process is asked to stop: the file is finished either way).
 pub fn run(
@@ -257,22 +282,22 @@ pub fn run(
     loaded: &Loaded,
     out: &Path,
     opts: RecordOptions,
-) -> Result<Written, String> {
+) -> Result<Written, LiveError> {
     let model = &loaded.model;
-    let open = || {
-        let (_run, bus) = common.connect("recorder", model.agents())?;
-        hmas_bus::link::ObserverLink::open(bus, common.waiting())
-    };
-    let mut link = open().map_err(|e| e.to_string())?;
-    let rec = Recorder::create(out, model, &loaded.text, opts).map_err(|e| e.to_string())?;
+    let (_run, bus) = common.connect("recorder", model.agents())?;
+    let mut link = hmas_bus::link::ObserverLink::open(bus, common.waiting())?;
+    let rec = Recorder::create(out, model, &loaded.text, opts)?;
     let mut rec = Background::spawn(rec, QUEUE);
     let lockstep = common.mode == hmas_bus::process::LoopMode::Lockstep;
     let failed = record(&mut link, model, &mut rec, lockstep, common.timeout()).err();
     // Finishing the file may take a while on a busy disk: the supervisor waits for the exit.
     hmas_bus::liveness::done();
-    let written = rec.finish().map_err(|e| e.to_string())?;
+    let written = rec.finish()?;
     match failed {
-        Some(e) => Err(format!("{e} ({} is finished)", out.display())),
+        Some(cause) => Err(LiveError::Finished {
+            cause: Box::new(cause),
+            out: out.to_owned(),
+        }),
         None => Ok(written),
     }
 }
@@ -285,9 +310,9 @@ fn record(
     rec: &mut Background,
     lockstep: bool,
     timeout: std::time::Duration,
-) -> Result<(), String> {
+) -> Result<(), LiveError> {
     let (result, faults) = observe(ports, model, lockstep, timeout, |v, l| {
-        rec.tick_with(v, Some(l)).map_err(|e| e.to_string())
+        rec.tick_with(v, Some(l))
     });
     rec.events(&faults);
     result
@@ -301,8 +326,8 @@ pub fn observe(
     model: &Model,
     lockstep: bool,
     timeout: std::time::Duration,
-    mut out: impl FnMut(&TickView, Latency) -> Result<(), String>,
-) -> (Result<(), String>, Vec<EventRecord>) {
+    mut out: impl FnMut(&TickView, Latency) -> crate::Result<()>,
+) -> (Result<(), LiveError>, Vec<EventRecord>) {
     let mut task = LiveTask::new(model);
     // The state's positions, copied out of the port's view (no allocation once warm), so that
     // the controls can be drained while the state waits to be shown.
@@ -316,7 +341,7 @@ pub fn observe(
         let header = match got {
             Ok(h) => h,
             Err(LinkError::Interrupted) => return Ok(()),
-            Err(e) => return Err(e.to_string()),
+            Err(e) => return Err(e.into()),
         };
         hmas_bus::liveness::progress(header.tick);
         drain(ports, &mut task)?;
@@ -325,7 +350,7 @@ pub fn observe(
         let start = std::time::Instant::now();
         while lockstep && task.awaiting_controls(&header) {
             if start.elapsed() > timeout || hmas_bus::wait::termination_requested() {
-                return Err("a control the plant held never reached the recorder".to_string());
+                return Err(LiveError::ControlLost);
             }
             std::thread::yield_now();
             drain(ports, &mut task)?;
@@ -337,7 +362,7 @@ pub fn observe(
             }
         });
         if let Some(e) = failed {
-            return Err(e);
+            return Err(e.into());
         }
         if end {
             return Ok(());
@@ -349,12 +374,10 @@ pub fn observe(
 }
 
 /// Hands every control and event that came to `task`.
-fn drain(ports: &mut impl ObserverPorts, task: &mut LiveTask) -> Result<(), String> {
+fn drain(ports: &mut impl ObserverPorts, task: &mut LiveTask) -> Result<(), LinkError> {
     let task = std::cell::RefCell::new(task);
-    ports
-        .drain(
-            |c| task.borrow_mut().control(c),
-            |e| task.borrow_mut().event(e),
-        )
-        .map_err(|e| format!("receiving: {e}"))
+    ports.drain(
+        |c| task.borrow_mut().control(c),
+        |e| task.borrow_mut().event(e),
+    )
 }

@@ -30,7 +30,8 @@ fn main() -> ExitCode {
     let result = process::load(&args.common.scenario)
         .map_err(|e| e.to_string())
         .and_then(|l| {
-            let w = hmas_recorder::live::run(&args.common, &l, &args.out, opts)?;
+            let w = hmas_recorder::live::run(&args.common, &l, &args.out, opts)
+                .map_err(|e| e.to_string())?;
             eprintln!(
                 "hmas-recorder: wrote {} ({} messages, {} bytes)",
                 args.out.display(),

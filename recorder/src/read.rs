@@ -8,7 +8,7 @@ mod summary;
 
 use crate::proto;
 use crate::schemas::*;
-use crate::{Error, Result};
+use crate::{Error, Result, Undecodable};
 use mcap::records::{MessageHeader, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use std::collections::BTreeMap;
@@ -345,12 +345,12 @@ impl Recording {
 }
 
 /// The body of `m` decoded as `T`; an error names the channel and the message.
-pub fn decode<T: prost::Message + Default>(m: &Stored) -> std::result::Result<T, String> {
+pub fn decode<T: prost::Message + Default>(m: &Stored) -> std::result::Result<T, Undecodable> {
     T::decode(m.data).map_err(|e| {
-        format!(
+        Undecodable(format!(
             "message {} on {} (log time {} ns) does not decode as {}: {e}",
             m.header.sequence, m.channel.topic, m.header.log_time, m.channel.schema
-        )
+        ))
     })
 }
 

@@ -111,7 +111,7 @@ fn in_order(
             faults += 1;
         }
         let tick = match topic.as_str() {
-            TOPIC_LATENCY => decode::<proto::Latency>(&m).map(|l| l.tick),
+            TOPIC_LATENCY => decode::<proto::Latency>(&m).map(|l| l.tick).map_err(String::from),
             // The scene has no tick field: the tick of its log time.
             TOPIC_SCENE => Ok((m.header.log_time as f64 * 1e-9 / model.dt).round() as u64),
             _ => recorded_tick(&m).ok_or_else(|| format!("{topic}: a message without a tick")),

@@ -21,14 +21,19 @@ impl fmt::Display for LoopMode {
     }
 }
 
-impl FromStr for LoopMode {
-    type Err = String;
+/// A name that is no [`LoopMode`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("unknown mode `{0}`: expected lockstep or realtime")]
+pub struct ParseModeError(pub String);
 
-    fn from_str(s: &str) -> Result<Self, String> {
+impl FromStr for LoopMode {
+    type Err = ParseModeError;
+
+    fn from_str(s: &str) -> Result<Self, ParseModeError> {
         match s {
             "lockstep" => Ok(Self::Lockstep),
             "realtime" => Ok(Self::Realtime),
-            _ => Err(format!("unknown mode `{s}`: expected lockstep or realtime")),
+            _ => Err(ParseModeError(s.to_owned())),
         }
     }
 }

@@ -622,8 +622,11 @@ fn obstacles_move() {
 
 #[test]
 fn polygons_are_validated() {
-    let err =
-        |v: &[(f64, f64)]| Shape::polygon(v.iter().map(|&(x, y)| v2(x, y)).collect()).unwrap_err();
+    let err = |v: &[(f64, f64)]| {
+        Shape::polygon(v.iter().map(|&(x, y)| v2(x, y)).collect())
+            .unwrap_err()
+            .0
+    };
     let reflex = err(&[(0.0, 0.0), (2.0, 0.0), (2.0, 2.0), (1.0, 0.5), (0.0, 2.0)]);
     assert!(
         reflex.contains("vertex 4") && reflex.contains("not convex"),
@@ -650,7 +653,7 @@ fn polygons_are_validated() {
     );
     assert!(err(&[(0.0, 0.0), (1.0, 0.0)]).contains("at least 3 vertices, got 2"));
     let lifted = Shape::polygon(vec![v2(0.0, 0.0), Vec3::new(1.0, 0.0, 0.1), v2(0.0, 1.0)]);
-    assert!(lifted.unwrap_err().contains("vertex 2 has z = 0.1"));
+    assert!(lifted.unwrap_err().0.contains("vertex 2 has z = 0.1"));
     let huge = err(&[(0.0, 0.0), (1e90, 0.0), (0.0, 1.0)]);
     assert!(huge.contains("vertex 2"), "{huge}");
 
@@ -683,7 +686,7 @@ fn cube_vertices() -> Vec<Vec3> {
 fn polyhedra_are_validated() {
     let mut bent = cube_vertices();
     bent[7].z += 0.01;
-    let err = Shape::polyhedron(bent, cube_faces()).unwrap_err();
+    let err = Shape::polyhedron(bent, cube_faces()).unwrap_err().0;
     assert!(err.contains("face 2 is not planar"), "{err}");
 
     // a bipyramid whose lower apex is pushed up into the upper pyramid: closed but dented
@@ -702,21 +705,23 @@ fn polyhedra_are_validated() {
         vec![2, 1, 4],
         vec![0, 2, 4],
     ];
-    let err = Shape::polyhedron(dented, faces).unwrap_err();
+    let err = Shape::polyhedron(dented, faces).unwrap_err().0;
     assert!(err.contains("not convex"), "{err}");
 
-    let open = Shape::polyhedron(cube_vertices(), cube_faces()[..5].to_vec()).unwrap_err();
+    let open = Shape::polyhedron(cube_vertices(), cube_faces()[..5].to_vec())
+        .unwrap_err()
+        .0;
     assert!(open.contains("do not close up"), "{open}");
     let mut faces = cube_faces();
     faces[3][1] = 8;
-    let err = Shape::polyhedron(cube_vertices(), faces).unwrap_err();
+    let err = Shape::polyhedron(cube_vertices(), faces).unwrap_err().0;
     assert!(
         err.contains("face 4: entry 2") && err.contains("there are 8"),
         "{err}"
     );
     let mut faces = cube_faces();
     faces[2][3] = faces[2][0];
-    let err = Shape::polyhedron(cube_vertices(), faces).unwrap_err();
+    let err = Shape::polyhedron(cube_vertices(), faces).unwrap_err().0;
     assert!(err.contains("face 3: entries 1 and 4"), "{err}");
 
     // faces given inward are turned outward
@@ -743,9 +748,13 @@ fn polyhedra_are_validated() {
 
 #[test]
 fn cuboids_are_validated() {
-    let err = Shape::cuboid(Vec3::zeros(), Vec3::new(1.0, 0.0, 1.0)).unwrap_err();
+    let err = Shape::cuboid(Vec3::zeros(), Vec3::new(1.0, 0.0, 1.0))
+        .unwrap_err()
+        .0;
     assert!(err.contains("min.y = 0 is not below max.y = 0"), "{err}");
-    let err = Shape::cuboid(Vec3::new(0.0, 0.0, 2.0), Vec3::new(1.0, 1.0, 1.0)).unwrap_err();
+    let err = Shape::cuboid(Vec3::new(0.0, 0.0, 2.0), Vec3::new(1.0, 1.0, 1.0))
+        .unwrap_err()
+        .0;
     assert!(err.contains("min.z"), "{err}");
     assert!(Shape::cuboid(Vec3::zeros(), Vec3::new(f64::NAN, 1.0, 1.0)).is_err());
     let Shape::Polyhedron { vertices, faces } =
@@ -764,12 +773,15 @@ fn cuboids_are_validated() {
 fn waypoints_are_validated() {
     assert!(Motion::waypoints(vec![], 1.0)
         .unwrap_err()
+        .0
         .contains("at least one point"));
     assert!(Motion::waypoints(vec![v2(0.0, 0.0)], 0.0)
         .unwrap_err()
+        .0
         .contains("positive"));
     assert!(Motion::waypoints(vec![v2(f64::NAN, 0.0)], 1.0)
         .unwrap_err()
+        .0
         .contains("waypoint 1"));
 }
 

@@ -4,6 +4,7 @@
 
 use super::kernel::{fan_normal, loop_pairs, norm};
 use super::{Motion, Shape};
+use crate::error::Invalid;
 use crate::Vec3;
 use std::cmp::Ordering;
 use std::f64::consts::PI;
@@ -17,20 +18,20 @@ const MAX_COORD: f64 = 1e80;
 impl Shape {
     /// A convex polygon in the plane z = 0: at least 3 vertices, strictly convex, put in
     /// counter-clockwise order if given clockwise.
-    pub fn polygon(mut vertices: Vec<Vec3>) -> Result<Shape, String> {
+    pub fn polygon(mut vertices: Vec<Vec3>) -> Result<Shape, Invalid> {
         if vertices.len() < 3 {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "a polygon needs at least 3 vertices, got {}",
                 vertices.len()
-            ));
+            )));
         }
         check_coordinates(&vertices)?;
         if let Some(i) = vertices.iter().position(|p| p.z != 0.0) {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "vertex {} has z = {}; polygon vertices lie in the plane z = 0",
                 i + 1,
                 vertices[i].z
-            ));
+            )));
         }
         let clockwise = signed_area(&vertices) < 0.0;
         let up = if clockwise { -Vec3::z() } else { Vec3::z() };
@@ -44,13 +45,13 @@ impl Shape {
     /// A convex polyhedron from vertices and faces (0-based vertex indices): each face planar
     /// (1e-9 of the solid's size) and strictly convex, the solid closed and convex; faces are
     /// turned to face outward where needed.
-    pub fn polyhedron(vertices: Vec<Vec3>, mut faces: Vec<Vec<usize>>) -> Result<Shape, String> {
+    pub fn polyhedron(vertices: Vec<Vec3>, mut faces: Vec<Vec<usize>>) -> Result<Shape, Invalid> {
         if vertices.len() < 4 || faces.len() < 4 {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "a polyhedron needs at least 4 vertices and 4 faces, got {} and {}",
                 vertices.len(),
                 faces.len()
-            ));
+            )));
         }
         check_coordinates(&vertices)?;
         let size = extent(&vertices);
@@ -66,13 +67,13 @@ impl Shape {
     }
 
     /// An axis-aligned box `[min, max]` as a polyhedron of 6 quadrilaterals.
-    pub fn cuboid(min: Vec3, max: Vec3) -> Result<Shape, String> {
+    pub fn cuboid(min: Vec3, max: Vec3) -> Result<Shape, Invalid> {
         if let Some(k) = (0..3).find(|&k| min[k].partial_cmp(&max[k]) != Some(Ordering::Less)) {
             let axis = ["x", "y", "z"][k];
-            return Err(format!(
+            return Err(Invalid(format!(
                 "min.{axis} = {} is not below max.{axis} = {}; a cuboid needs min < max in x, y and z",
                 min[k], max[k]
-            ));
+            )));
         }
         let corner = |i: usize| Vec3::from_fn(|k, _| if i >> k & 1 == 1 { max[k] } else { min[k] });
         let faces = [
@@ -89,35 +90,35 @@ impl Shape {
 
 impl Motion {
     /// Waypoint motion, checked: at least one point, finite coordinates, a positive finite speed.
-    pub fn waypoints(points: Vec<Vec3>, speed: f64) -> Result<Motion, String> {
+    pub fn waypoints(points: Vec<Vec3>, speed: f64) -> Result<Motion, Invalid> {
         if points.is_empty() {
-            return Err("waypoint motion needs at least one point".into());
+            return Err(Invalid("waypoint motion needs at least one point".into()));
         }
         if let Some(i) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "waypoint {} has a coordinate that is not finite",
                 i + 1
-            ));
+            )));
         }
         if !(speed > 0.0 && speed.is_finite()) {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "speed must be a positive finite number, got {speed}"
-            ));
+            )));
         }
         Ok(Motion::Waypoints { points, speed })
     }
 }
 
 /// Every coordinate finite and within ±1e80.
-fn check_coordinates(vertices: &[Vec3]) -> Result<(), String> {
+fn check_coordinates(vertices: &[Vec3]) -> Result<(), Invalid> {
     match vertices.iter().position(|p| !p.iter().all(|c| c.abs() <= MAX_COORD)) {
-        Some(i) => Err(format!(
+        Some(i) => Err(Invalid(format!(
             "vertex {} ({}, {}, {}) has a coordinate that is not finite or exceeds 1e80 in magnitude",
             i + 1,
             vertices[i].x,
             vertices[i].y,
             vertices[i].z
-        )),
+        ))),
         None => Ok(()),
     }
 }
@@ -144,81 +145,81 @@ fn check_convex_loop(
     up: &Vec3,
     what: &str,
     label: impl Fn(usize) -> usize,
-) -> Result<(), String> {
+) -> Result<(), Invalid> {
     let k = p.len();
     if let Some(i) = (0..k).find(|&i| p[i] == p[(i + k - 1) % k]) {
-        return Err(format!(
+        return Err(Invalid(format!(
             "{what}: vertex {} repeats vertex {}; remove it",
             label(i),
             label((i + k - 1) % k)
-        ));
+        )));
     }
     let mut winding = 0.0;
     for i in 0..k {
         let (e1, e2) = (p[i] - p[(i + k - 1) % k], p[(i + 1) % k] - p[i]);
         let turn = e1.cross(&e2).dot(up);
         if turn.abs() <= TOL * e1.norm() * e2.norm() {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "{what}: vertex {} lies on the line through its neighbours; \
                  a strictly convex outline turns at every vertex, so remove it",
                 label(i)
-            ));
+            )));
         }
         if turn < 0.0 {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "{what} is not convex: vertex {} is reflex (the outline turns the other way there); \
                  list the corners of a convex outline in order around it",
                 label(i)
-            ));
+            )));
         }
         winding += turn.atan2(e1.dot(&e2));
     }
     if winding > 3.0 * PI {
-        return Err(format!(
+        return Err(Invalid(format!(
             "{what} crosses itself: its outline winds {} times around; list the corners once around",
             (winding / (2.0 * PI)).round()
-        ));
+        )));
     }
     Ok(())
 }
 
 /// At least 3 entries, each an existing vertex, none repeated.
-fn check_indices(face: &[usize], f: usize, n: usize) -> Result<(), String> {
+fn check_indices(face: &[usize], f: usize, n: usize) -> Result<(), Invalid> {
     if face.len() < 3 {
-        return Err(format!(
+        return Err(Invalid(format!(
             "face {} has {} vertices; a face needs at least 3",
             f + 1,
             face.len()
-        ));
+        )));
     }
     if let Some(e) = face.iter().position(|&i| i >= n) {
-        return Err(format!(
+        return Err(Invalid(format!(
             "face {}: entry {} refers to a vertex that does not exist (there are {n})",
             f + 1,
             e + 1
-        ));
+        )));
     }
     match (1..face.len()).find_map(|e| face[..e].iter().position(|&i| i == face[e]).map(|d| (d, e)))
     {
-        Some((d, e)) => Err(format!(
+        Some((d, e)) => Err(Invalid(format!(
             "face {}: entries {} and {} are the same vertex {}",
             f + 1,
             d + 1,
             e + 1,
             face[e] + 1
-        )),
+        ))),
         None => Ok(()),
     }
 }
 
 /// The face has an area, is planar to `TOL · size` and strictly convex.
-fn check_face(v: &[Vec3], face: &[usize], f: usize, size: f64) -> Result<(), String> {
+fn check_face(v: &[Vec3], face: &[usize], f: usize, size: f64) -> Result<(), Invalid> {
     let fan = fan_normal(v, face);
     if norm(&fan) <= TOL * size * size {
-        return Err(format!(
+        return Err(Invalid(format!(
             "face {} has no area: its vertices are collinear",
             f + 1
-        ));
+        )));
     }
     let n = fan / norm(&fan);
     let corners: Vec<Vec3> = face.iter().map(|&j| v[j]).collect();
@@ -228,12 +229,12 @@ fn check_face(v: &[Vec3], face: &[usize], f: usize, size: f64) -> Result<(), Str
         .map(|p| (p - centre).dot(&n).abs())
         .fold(0.0, f64::max);
     if off > TOL * size {
-        return Err(format!(
+        return Err(Invalid(format!(
             "face {} is not planar: its vertices lie up to {off:e} off a common plane \
              (at most {:e}, 1e-9 of the solid's size, is allowed)",
             f + 1,
             TOL * size
-        ));
+        )));
     }
     check_convex_loop(&corners, &n, &format!("face {}", f + 1), |e| face[e] + 1)
 }
@@ -245,14 +246,14 @@ fn orient_outward(
     f: usize,
     centre: &Vec3,
     size: f64,
-) -> Result<(), String> {
+) -> Result<(), Invalid> {
     let fan = fan_normal(v, face);
     let side = (v[face[0]] - centre).dot(&(fan / norm(&fan)));
     if side.abs() <= TOL * size {
-        return Err(format!(
+        return Err(Invalid(format!(
             "the solid is flat: its centre lies in the plane of face {}",
             f + 1
-        ));
+        )));
     }
     if side < 0.0 {
         face.reverse();
@@ -261,25 +262,25 @@ fn orient_outward(
 }
 
 /// No vertex lies outside the plane of any (outward) face.
-fn check_solid_convex(v: &[Vec3], faces: &[Vec<usize>], size: f64) -> Result<(), String> {
+fn check_solid_convex(v: &[Vec3], faces: &[Vec<usize>], size: f64) -> Result<(), Invalid> {
     for (f, face) in faces.iter().enumerate() {
         let fan = fan_normal(v, face);
         let n = fan / norm(&fan);
         let p = v[face[0]];
         if let Some(j) = (0..v.len()).find(|&j| (v[j] - p).dot(&n) > TOL * size) {
-            return Err(format!(
+            return Err(Invalid(format!(
                 "the solid is not convex: vertex {} lies {:e} outside the plane of face {}",
                 j + 1,
                 (v[j] - p).dot(&n),
                 f + 1
-            ));
+            )));
         }
     }
     Ok(())
 }
 
 /// Every edge is run once each way by two faces, and every vertex is on a face.
-fn check_closed(faces: &[Vec<usize>], n: usize) -> Result<(), String> {
+fn check_closed(faces: &[Vec<usize>], n: usize) -> Result<(), Invalid> {
     let mut runs: Vec<(usize, usize, usize)> = faces
         .iter()
         .enumerate()
@@ -290,28 +291,28 @@ fn check_closed(faces: &[Vec<usize>], n: usize) -> Result<(), String> {
         .windows(2)
         .find(|w| w[0].0 == w[1].0 && w[0].1 == w[1].1)
     {
-        return Err(format!(
+        return Err(Invalid(format!(
             "faces {} and {} overlap: both run from vertex {} to vertex {}",
             w[0].2 + 1,
             w[1].2 + 1,
             w[0].0 + 1,
             w[0].1 + 1
-        ));
+        )));
     }
     let twin = |&(a, b, _): &(usize, usize, usize)| {
         runs.binary_search_by(|r| (r.0, r.1).cmp(&(b, a))).is_ok()
     };
     if let Some(&(a, b, f)) = runs.iter().find(|r| !twin(r)) {
-        return Err(format!(
+        return Err(Invalid(format!(
             "the edge from vertex {} to vertex {} of face {} belongs to no other face: \
              the faces do not close up into a solid",
             a + 1,
             b + 1,
             f + 1
-        ));
+        )));
     }
     match (0..n).find(|&j| !runs.iter().any(|r| r.0 == j)) {
-        Some(j) => Err(format!("vertex {} is on no face", j + 1)),
+        Some(j) => Err(Invalid(format!("vertex {} is on no face", j + 1))),
         None => Ok(()),
     }
 }
