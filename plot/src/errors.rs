@@ -2,7 +2,7 @@
 //! 80 %, where it has settled, and the disagreement Φ(t) (12), like the paper's Figures 4 and
 //! 7. Taken events are dashed vertical lines, labelled in the top panel.
 
-use super::style::{self, DARK, EVENT, GRID_BOLD, GRID_LIGHT};
+use super::style::{self, DARK, EVENT};
 use super::{DrawResult, Figure};
 use hmas_model::Model;
 use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg};
@@ -344,18 +344,7 @@ where
     let fx = style::ticks(&spec.t);
     let linear = style::ticks(y_range);
     let fy: &dyn Fn(&f64) -> String = if log { &style::log_ticks } else { &linear };
-    chart
-        .configure_mesh()
-        .x_label_formatter(&fx)
-        .y_label_formatter(fy)
-        .x_desc("t [s]")
-        .y_desc(spec.y_desc)
-        .label_style(style::font(style::TICK))
-        .axis_desc_style(style::font(style::DESC))
-        .bold_line_style(GRID_BOLD)
-        .light_line_style(GRID_LIGHT)
-        .max_light_lines(4)
-        .draw()?;
+    style::mesh(&mut chart, (&fx, fy), ("t [s]", spec.y_desc))?;
     Ok(chart)
 }
 

@@ -1,7 +1,7 @@
 //! `gamma.{svg,png}`: the H∞ index γ_T of a ρ × δ sweep (the paper's Figure 5): against δ with
 //! one line per ρ (left) and against ρ with one line per δ (right), markers at the grid points.
 
-use super::style::{self, DARK, GRID_BOLD, GRID_LIGHT};
+use super::style::{self, DARK};
 use super::{DrawResult, Figure};
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
@@ -216,18 +216,7 @@ impl Gamma {
         let fx = style::ticks(&x);
         let linear = style::ticks(y_range);
         let fy: &dyn Fn(&f64) -> String = if self.log { &style::log_ticks } else { &linear };
-        chart
-            .configure_mesh()
-            .x_label_formatter(&fx)
-            .y_label_formatter(fy)
-            .x_desc(x_name)
-            .y_desc("γ_T")
-            .label_style(style::font(style::TICK))
-            .axis_desc_style(style::font(style::DESC))
-            .bold_line_style(GRID_BOLD)
-            .light_line_style(GRID_LIGHT)
-            .max_light_lines(4)
-            .draw()?;
+        style::mesh(&mut chart, (&fx, fy), (x_name, "γ_T"))?;
         Ok(chart)
     }
 

@@ -1,6 +1,7 @@
 //! What the figures share: the embedded font, colours, text sizes, number formats and the choice
 //! of a legend corner.
 
+use plotters::coord::ranged1d::{Ranged, ValueFormatter};
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use plotters::style::register_font;
@@ -375,4 +376,33 @@ pub fn notes<DB: DrawingBackend>(
         ))?;
     }
     Ok(())
+}
+
+/// A tick label format.
+pub type Format<'a> = &'a dyn Fn(&f64) -> String;
+
+/// Draws the axes of `chart` as every figure does: tick labels by `fx` and `fy`, the axes
+/// named `x` and `y`, a grid of bold lines and at most four light ones between them.
+pub fn mesh<DB, X, Y>(
+    chart: &mut ChartContext<'_, DB, Cartesian2d<X, Y>>,
+    (fx, fy): (Format, Format),
+    (x, y): (&str, &str),
+) -> Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB: DrawingBackend,
+    X: Ranged<ValueType = f64> + ValueFormatter<f64>,
+    Y: Ranged<ValueType = f64> + ValueFormatter<f64>,
+{
+    chart
+        .configure_mesh()
+        .x_label_formatter(fx)
+        .y_label_formatter(fy)
+        .x_desc(x)
+        .y_desc(y)
+        .label_style(font(TICK))
+        .axis_desc_style(font(DESC))
+        .bold_line_style(GRID_BOLD)
+        .light_line_style(GRID_LIGHT)
+        .max_light_lines(4)
+        .draw()
 }

@@ -8,7 +8,7 @@
 
 mod geometry;
 
-use super::style::{self, DARK, EVENT, GRID_BOLD, GRID_LIGHT};
+use super::style::{self, DARK, EVENT};
 use super::{DrawResult, Figure};
 use geometry::{centred, centroid, clip, convex_hull, inside, Box2};
 use hmas_model::obstacle::{Motion, Obstacle, Outline};
@@ -754,18 +754,11 @@ impl Panel {
             .y_label_area_size(Y_LABEL)
             .build_cartesian_2d(self.x.clone(), self.y.clone())?;
         let (fx, fy) = (style::ticks(&self.x), style::ticks(&self.y));
-        chart
-            .configure_mesh()
-            .x_label_formatter(&fx)
-            .y_label_formatter(&fy)
-            .x_desc(AXES[self.axes.0])
-            .y_desc(AXES[self.axes.1])
-            .label_style(style::font(style::TICK))
-            .axis_desc_style(style::font(style::DESC))
-            .bold_line_style(GRID_BOLD)
-            .light_line_style(GRID_LIGHT)
-            .max_light_lines(4)
-            .draw()?;
+        style::mesh(
+            &mut chart,
+            (&fx, &fy),
+            (AXES[self.axes.0], AXES[self.axes.1]),
+        )?;
         Ok(chart)
     }
 

@@ -100,11 +100,8 @@ impl WaitStrategy {
         match *self {
             Self::Spin => loop {
                 // Reading the clock costs ~25 ns; look at it only every 256 polls.
-                for _ in 0..256 {
-                    if let Some(v) = (w.poll)()? {
-                        return Ok(v);
-                    }
-                    core::hint::spin_loop();
+                if let Some(v) = spin(256, &mut w.poll)? {
+                    return Ok(v);
                 }
                 (w.check)()?;
                 if let Some(t) = expired() {
@@ -121,18 +118,24 @@ impl WaitStrategy {
                 }
                 std::thread::yield_now();
             },
-            Self::SpinThenBlock { spins } => {
-                for _ in 0..spins {
-                    if let Some(v) = (w.poll)()? {
-                        return Ok(v);
-                    }
-                    core::hint::spin_loop();
-                }
-                block(start, timeout, what, w)
-            }
+            Self::SpinThenBlock { spins } => match spin(spins, &mut w.poll)? {
+                Some(v) => Ok(v),
+                None => block(start, timeout, what, w),
+            },
             Self::Block => block(start, timeout, what, w),
         }
     }
+}
+
+/// Polls up to `n` times, busily; what came, if anything did.
+fn spin<T, E>(n: u32, poll: &mut impl FnMut() -> Result<Option<T>, E>) -> Result<Option<T>, E> {
+    for _ in 0..n {
+        if let Some(v) = poll()? {
+            return Ok(Some(v));
+        }
+        core::hint::spin_loop();
+    }
+    Ok(None)
 }
 
 /// Polls, and blocks in between, until the input is there or `timeout` from `start` passed.
