@@ -1,7 +1,8 @@
 //! `hmas-agent`: one agent of a run, started by `hmas run` (see the crate documentation).
 
 use clap::Parser;
-use hmas_bus::process::{self, Common};
+use hmas_bus::process;
+use hmas_links::Common;
 use std::process::ExitCode;
 
 /// One agent of an hmas run: reads State(k), publishes its Control(k). Started by `hmas run`.

@@ -395,3 +395,50 @@ impl Reports {
         let _ = self.publisher.send_copy(EventWire::new(e));
     }
 }
+
+/// iceoryx2 as the link of a run's processes: each opens its role's ports as a node of its
+/// own, named after the role (`plant`, `agent-3`, `recorder`, …).
+pub struct Processes<'r> {
+    /// The run joined.
+    pub run: &'r crate::run::Run,
+    /// The services' limits (from the mode and N).
+    pub limits: crate::services::Limits,
+    /// How every port waits.
+    pub waiting: Waiting,
+}
+
+impl Processes<'_> {
+    /// The bus of node `name`.
+    fn bus(&self, name: &str) -> Result<Bus, BusError> {
+        Bus::new(self.run, name, self.limits.clone())
+    }
+}
+
+impl hmas_runtime::ports::ProcessLink for Processes<'_> {
+    type Agent = AgentLink;
+    type Plant = PlantLink;
+    type Coordinator = CoordinatorLink;
+    type Observer = ObserverLink;
+
+    fn agent(self, index: usize) -> Result<AgentLink, LinkError> {
+        Ok(AgentLink::open(
+            self.bus(&format!("agent-{index}"))?,
+            self.waiting,
+        )?)
+    }
+
+    fn plant(self) -> Result<PlantLink, LinkError> {
+        Ok(PlantLink::open(self.bus("plant")?, self.waiting)?)
+    }
+
+    fn coordinator(self) -> Result<CoordinatorLink, LinkError> {
+        Ok(CoordinatorLink::open(
+            self.bus("coordinator")?,
+            self.waiting,
+        )?)
+    }
+
+    fn observer(self) -> Result<ObserverLink, LinkError> {
+        Ok(ObserverLink::open(self.bus("recorder")?, self.waiting)?)
+    }
+}

@@ -1,17 +1,11 @@
-//! What every process of a run shares: the arguments `hmas run` starts it with, loading the
-//! scenario (and its hash, which the processes compare), joining the run's bus, and the exit
-//! codes the launcher reads. The process crates (`hmas-agent`, `hmas-plant`,
+//! What every process of a run shares besides its arguments (those, with the link they pick,
+//! are `hmas-links`): loading the scenario (and its hash, which the processes compare), and
+//! the exit codes the launcher reads. The process crates (`hmas-agent`, `hmas-plant`,
 //! `hmas-coordinator`, `hmas-recorder`) keep only their own loop.
 
-use core::time::Duration;
 use std::path::{Path, PathBuf};
 
 use hmas_model::Model;
-
-use crate::run::{Run, DEFAULT_BASE};
-use crate::services::{Bus, Limits};
-use crate::wait::WaitStrategy;
-use crate::BusError;
 
 /// Exit code of a process that ran to the end.
 pub const EXIT_OK: u8 = 0;
@@ -23,30 +17,6 @@ pub const EXIT_DIVERGED: u8 = 3;
 pub const EXIT_STOPPED: u8 = 4;
 
 pub use hmas_runtime::LoopMode;
-
-/// The arguments every run process takes (`hmas run` passes them; run a process by hand with
-/// the id `hmas run` printed only to debug it).
-#[derive(clap::Args, Clone, Debug)]
-pub struct Common {
-    /// The run to join (`<pid>-<hex>`, printed by `hmas run`).
-    #[arg(long)]
-    pub run: String,
-    /// The directory the run roots live under.
-    #[arg(long, default_value = DEFAULT_BASE)]
-    pub base: PathBuf,
-    /// The scenario file the run executes.
-    #[arg(long)]
-    pub scenario: PathBuf,
-    /// How to wait for input: block, spin-then-block[:N], yield or spin.
-    #[arg(long, default_value = "block")]
-    pub wait: WaitStrategy,
-    /// lockstep or realtime.
-    #[arg(long, default_value = "lockstep")]
-    pub mode: LoopMode,
-    /// How long to wait for a peer before giving up, in milliseconds.
-    #[arg(long, default_value_t = 10_000)]
-    pub timeout_ms: u64,
-}
 
 /// A scenario as a process of the run loaded it.
 #[derive(Debug)]
@@ -86,36 +56,6 @@ pub fn load(path: &Path) -> Result<Loaded, LoadError> {
     let model = Model::load(&text, &file)?;
     let hash = hmas_model::model::scenario_hash(&text);
     Ok(Loaded { model, text, hash })
-}
-
-impl Common {
-    /// The wait timeout.
-    pub fn timeout(&self) -> Duration {
-        Duration::from_millis(self.timeout_ms)
-    }
-
-    /// How this process's link waits.
-    pub fn waiting(&self) -> crate::link::Waiting {
-        crate::link::Waiting {
-            strategy: self.wait,
-            timeout: self.timeout(),
-        }
-    }
-
-    /// Installs the termination flag, joins the run, starts beating to its supervisor
-    /// ([`crate::liveness`]) and opens its bus as node `name`, with the limits of `agents`
-    /// agents in this mode.
-    /// The process also asks for SIGTERM when its parent (`hmas run`) dies, so a killed
-    /// launcher leaves no process behind.
-    pub fn connect(&self, name: &str, agents: usize) -> Result<(Run, Bus), BusError> {
-        crate::wait::handle_termination()?;
-        nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)
-            .map_err(|e| BusError::io(Path::new("prctl(PR_SET_PDEATHSIG)"), e.into()))?;
-        let run = Run::join(&self.base, &self.run)?;
-        crate::liveness::start(run.root(), name);
-        let bus = Bus::new(&run, name, Limits::of(self.mode, agents))?;
-        Ok((run, bus))
-    }
 }
 
 /// The exit of a run process named `name` (e.g. `hmas-agent[2]`): success, or the error on

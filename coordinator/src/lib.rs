@@ -1,14 +1,15 @@
 //! hmas-coordinator — the hybrid automaton as a process: the runtime's coordinator
 //! ([`hmas_runtime::coordinator`]: on State(k) the simulator's own `coordinator_step` with the
-//! event requests that came, then the events, Mode(k + 1) and the replies) over iceoryx2
-//! ([`hmas_bus::link::CoordinatorLink`]), beating to the run's supervisor every tick.
+//! event requests that came, then the events, Mode(k + 1) and the replies) over the run's link
+//! ([`hmas_links::Common::over`]), beating to the run's supervisor every tick.
 
-use hmas_bus::link::CoordinatorLink;
-use hmas_bus::process::{Common, Loaded};
+use hmas_bus::process::Loaded;
+use hmas_links::Common;
 use hmas_runtime::coordinator::CoordinatorTask;
+use hmas_runtime::ports::{ProcessLink, Role};
 use hmas_runtime::LinkError;
 
-/// The coordinator process: joins the run, opens its ports, announces itself, and decides on
+/// The coordinator process: joins the run, opens its ports, announces itself, then decides on
 /// every state until the horizon or a stop; `on_tick` sees each tick decided.
 pub fn run(
     common: &Common,
@@ -17,15 +18,31 @@ pub fn run(
 ) -> Result<(), LinkError> {
     let model = &loaded.model;
     let mut task = CoordinatorTask::new(model);
-    let open = || {
-        let (_run, bus) = common.connect("coordinator", model.agents())?;
-        CoordinatorLink::open(bus, common.waiting())
+    let run = common.start("coordinator")?;
+    let coordinator = Coordinator {
+        task: &mut task,
+        on_tick,
     };
-    let mut link = open()?;
-    let end = hmas_runtime::coordinator::run(&mut link, &mut task, &mut |k| {
-        on_tick(k);
-        hmas_bus::liveness::progress(k);
-    });
+    let end = common.over(&run, model.agents(), coordinator);
     hmas_bus::liveness::done();
     end
+}
+
+/// The coordinator's role: its ports, and its loop on them.
+struct Coordinator<'a, 'm> {
+    task: &'a mut CoordinatorTask<'m>,
+    on_tick: &'a mut dyn FnMut(u64),
+}
+
+impl Role for Coordinator<'_, '_> {
+    type Out = Result<(), LinkError>;
+
+    fn over<L: ProcessLink>(self, link: L) -> Self::Out {
+        let mut ports = link.coordinator()?;
+        let on_tick = self.on_tick;
+        hmas_runtime::coordinator::run(&mut ports, self.task, &mut |k| {
+            on_tick(k);
+            hmas_bus::liveness::progress(k);
+        })
+    }
 }

@@ -1,7 +1,8 @@
 //! `hmas-coordinator`: the hybrid automaton of a run, started by `hmas run`.
 
 use clap::Parser;
-use hmas_bus::process::{self, Common};
+use hmas_bus::process;
+use hmas_links::Common;
 use std::process::ExitCode;
 
 /// The hybrid automaton of an hmas run: State(k) in, Mode(k + 1) and events out, and the

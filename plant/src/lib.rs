@@ -1,17 +1,19 @@
 //! hmas-plant — the plant process: the runtime's plant ([`hmas_runtime::plant`]: it owns the
 //! state, paces the ticks — a barrier in lockstep, a period with a deadline in real time — and
-//! integrates with the simulator's own step) over iceoryx2 ([`hmas_bus::link::PlantLink`]),
-//! beating to the run's supervisor every tick and leaving its loop figures in the run's
-//! directory for `hmas run`.
+//! integrates with the simulator's own step) over the run's link
+//! ([`hmas_links::Common::over`]), beating to the run's supervisor every tick and leaving its
+//! loop figures in the run's directory for `hmas run`.
 
-use hmas_bus::link::PlantLink;
-use hmas_bus::process::{Common, Loaded};
+use hmas_bus::process::Loaded;
+use hmas_links::Common;
 use hmas_runtime::plant::{End, Pacing, PlantTask};
-use hmas_runtime::LinkError;
+use hmas_runtime::ports::{ProcessLink, Role};
+use hmas_runtime::{LinkError, LoopStats};
+use std::time::Duration;
 
-/// The plant process: joins the run, waits until its `readers` (the processes that read
-/// `state`) have announced that their ports are up, then runs to the horizon, a divergence or
-/// a stop. `on_tick` sees each tick whose controls are in.
+/// The plant process: joins the run, opens its ports, waits until `readers` processes have
+/// theirs, then runs the loop of [`hmas_runtime::plant::run`]; `on_tick` sees each tick whose
+/// controls are in. Leaves its loop figures in the run's directory either way.
 pub fn run(
     common: &Common,
     loaded: &Loaded,
@@ -21,20 +23,48 @@ pub fn run(
 ) -> Result<End, LinkError> {
     let model = &loaded.model;
     let mut task = PlantTask::new(model, loaded.hash);
-    let (joined, bus) = common.connect("plant", model.agents())?;
-    let mut link = PlantLink::open(bus, common.waiting())?;
-    let (end, stats) = hmas_runtime::plant::run(
-        &mut link,
-        &mut task,
+    let run = common.start("plant")?;
+    let plant = Plant {
+        task: &mut task,
         readers,
         pacing,
-        common.timeout(),
-        &mut |k| {
-            on_tick(k);
-            hmas_bus::liveness::progress(k);
-        },
-    );
+        timeout: common.timeout(),
+        on_tick,
+    };
+    let (end, stats) = common.over(&run, model.agents(), plant);
     hmas_bus::liveness::done();
-    let _ = joined.dir().write_stats(&stats);
+    let _ = run.dir().write_stats(&stats);
     end
+}
+
+/// The plant's role: its ports, and its loop on them.
+struct Plant<'a, 'm> {
+    task: &'a mut PlantTask<'m>,
+    readers: usize,
+    pacing: Pacing,
+    timeout: Duration,
+    on_tick: &'a mut dyn FnMut(u64),
+}
+
+impl Role for Plant<'_, '_> {
+    type Out = (Result<End, LinkError>, LoopStats);
+
+    fn over<L: ProcessLink>(self, link: L) -> Self::Out {
+        let mut ports = match link.plant() {
+            Ok(p) => p,
+            Err(e) => return (Err(e), LoopStats::default()),
+        };
+        let on_tick = self.on_tick;
+        hmas_runtime::plant::run(
+            &mut ports,
+            self.task,
+            self.readers,
+            self.pacing,
+            self.timeout,
+            &mut |k| {
+                on_tick(k);
+                hmas_bus::liveness::progress(k);
+            },
+        )
+    }
 }

@@ -2,7 +2,8 @@
 
 use clap::Parser;
 use core::time::Duration;
-use hmas_bus::process::{self, Common, EXIT_DIVERGED};
+use hmas_bus::process::{self, EXIT_DIVERGED};
+use hmas_links::Common;
 use hmas_runtime::plant::{End, Pacing};
 use std::process::ExitCode;
 

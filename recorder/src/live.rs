@@ -13,13 +13,14 @@
 use crate::nanos;
 use crate::threaded::Background;
 use crate::writer::{Latency, RecordOptions, Recorder, Written};
-use hmas_bus::process::{Common, Loaded};
+use hmas_bus::process::Loaded;
+use hmas_links::Common;
 use hmas_model::automaton::{Cause, EventRecord, ModeState};
 use hmas_model::metrics::tick_metrics;
 use hmas_model::sim::{AgentControl, TickView};
 use hmas_model::{Model, Vec3};
 use hmas_runtime::msg::{Control, EventFrame, StateHeader};
-use hmas_runtime::ports::ObserverPorts;
+use hmas_runtime::ports::{ObserverPorts, ProcessLink, Role};
 use hmas_runtime::LinkError;
 use std::collections::VecDeque;
 use std::path::Path;
@@ -283,22 +284,45 @@ pub fn run(
     out: &Path,
     opts: RecordOptions,
 ) -> Result<Written, LiveError> {
-    let model = &loaded.model;
-    let (_run, bus) = common.connect("recorder", model.agents())?;
-    let mut link = hmas_bus::link::ObserverLink::open(bus, common.waiting())?;
-    let rec = Recorder::create(out, model, &loaded.text, opts)?;
-    let mut rec = Background::spawn(rec, QUEUE);
-    let lockstep = common.mode == hmas_bus::process::LoopMode::Lockstep;
-    let failed = record(&mut link, model, &mut rec, lockstep, common.timeout()).err();
-    // Finishing the file may take a while on a busy disk: the supervisor waits for the exit.
-    hmas_bus::liveness::done();
-    let written = rec.finish()?;
-    match failed {
-        Some(cause) => Err(LiveError::Finished {
-            cause: Box::new(cause),
-            out: out.to_owned(),
-        }),
-        None => Ok(written),
+    let run = common.start("recorder")?;
+    let recording = Recording {
+        loaded,
+        out,
+        opts,
+        lockstep: common.mode == hmas_bus::process::LoopMode::Lockstep,
+        timeout: common.timeout(),
+    };
+    common.over(&run, loaded.model.agents(), recording)
+}
+
+/// The recorder's role: an observer's ports, and the file they are recorded into.
+struct Recording<'a> {
+    loaded: &'a Loaded,
+    out: &'a Path,
+    opts: RecordOptions,
+    lockstep: bool,
+    timeout: std::time::Duration,
+}
+
+impl Role for Recording<'_> {
+    type Out = Result<Written, LiveError>;
+
+    fn over<L: ProcessLink>(self, link: L) -> Self::Out {
+        let model = &self.loaded.model;
+        let mut ports = link.observer()?;
+        let rec = Recorder::create(self.out, model, &self.loaded.text, self.opts)?;
+        let mut rec = Background::spawn(rec, QUEUE);
+        let failed = record(&mut ports, model, &mut rec, self.lockstep, self.timeout).err();
+        // Finishing the file may take a while on a busy disk: the supervisor waits for the exit.
+        hmas_bus::liveness::done();
+        let written = rec.finish()?;
+        match failed {
+            Some(cause) => Err(LiveError::Finished {
+                cause: Box::new(cause),
+                out: self.out.to_owned(),
+            }),
+            None => Ok(written),
+        }
     }
 }
 

@@ -1,7 +1,8 @@
 //! `hmas-recorder`: the recorder of a run, started by `hmas run --out FILE`.
 
 use clap::Parser;
-use hmas_bus::process::{self, Common};
+use hmas_bus::process;
+use hmas_links::Common;
 use hmas_recorder::RecordOptions;
 use std::path::PathBuf;
 use std::process::ExitCode;

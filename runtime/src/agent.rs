@@ -68,6 +68,11 @@ impl<'m> AgentTask<'m> {
         Ok(Self { model, index, hash })
     }
 
+    /// Which agent this is (0-based).
+    pub fn index(&self) -> usize {
+        self.index
+    }
+
     /// The control for one state: `None` when the state says the run is over.
     pub fn process(&self, header: &StateHeader, x: &[Vec3]) -> Result<Option<Control>, AgentError> {
         if header.scenario_hash != self.hash {

@@ -96,3 +96,33 @@ pub trait ObserverPorts {
         event: impl FnMut(&EventFrame),
     ) -> Result<(), LinkError>;
 }
+
+/// A link as the processes of a run use it: each process opens the ports of its one role
+/// (a process is a node of iceoryx2, a client of the Unix-socket hub, …).
+pub trait ProcessLink {
+    /// An agent's ports.
+    type Agent: AgentPorts;
+    /// The plant's.
+    type Plant: PlantPorts;
+    /// The coordinator's.
+    type Coordinator: CoordinatorPorts;
+    /// An observer's (the recorder's).
+    type Observer: ObserverPorts;
+    /// Opens agent `index`'s ports.
+    fn agent(self, index: usize) -> Result<Self::Agent, LinkError>;
+    /// Opens the plant's ports.
+    fn plant(self) -> Result<Self::Plant, LinkError>;
+    /// Opens the coordinator's ports.
+    fn coordinator(self) -> Result<Self::Coordinator, LinkError>;
+    /// Opens an observer's ports.
+    fn observer(self) -> Result<Self::Observer, LinkError>;
+}
+
+/// What one process does over whichever link its run uses: it opens its role's ports from the
+/// link and runs its loop ([`ProcessLink`]). The process crates are one `Role` each.
+pub trait Role {
+    /// What the role's run gives.
+    type Out;
+    /// Runs the role over `link`.
+    fn over<L: ProcessLink>(self, link: L) -> Self::Out;
+}

@@ -8,9 +8,10 @@
 // and counts.
 #![allow(unsafe_code)]
 
-use hmas_bus::process::{Common, LoopMode};
+use hmas_bus::process::LoopMode;
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
+use hmas_links::{Common, Link};
 use hmas_runtime::plant::Pacing;
 use hmas_tests::scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -106,6 +107,7 @@ fn the_loops_allocate_nothing_per_tick() {
         wait: WaitStrategy::Block,
         mode: LoopMode::Lockstep,
         timeout_ms: 20_000,
+        link: Link::Iceoryx2,
     };
     let counted: Vec<(String, u64, u64)> = std::thread::scope(|s| {
         let (common, loaded) = (&common, &loaded);
