@@ -1,10 +1,12 @@
-//! The conformance test of the links, written once and run over each of them: iceoryx2 (every
-//! role a thread of this process, each with its own node, over the real services) and threads
-//! over channels. Over any link the runtime's tasks must show every tick exactly as
-//! `Simulation` does (events included) on paper-fig3, -fig8 and -fig1; the plant's start
-//! barrier must say who is missing; a missing agent must end the plant's wait in an error
-//! rather than hang. A stop reaching every wait is checked over threads here, and over
-//! iceoryx2 by the process tests (`faults.rs`: its stop is a signal to the whole process).
+//! The conformance test of the links, written once and run over each of the three: iceoryx2
+//! (every role a thread of this process, each with its own node, over the real services),
+//! threads over channels, and Unix domain sockets (`hmas-uds`: the plant's hub on a socket of
+//! its own, every other role connecting to it from its own thread). Over any link the runtime's
+//! tasks must show every tick exactly as `Simulation` does (events included) on paper-fig3,
+//! -fig8 and -fig1; the plant's start barrier must say who is missing; a missing agent must
+//! end the plant's wait in an error rather than hang. A stop reaching every wait is checked
+//! over threads and Unix sockets here, and over iceoryx2 by the process tests (`faults.rs`: its
+//! stop is a signal to the whole process).
 
 use hmas_bus::link::{AgentLink, CoordinatorLink, ObserverLink, PlantLink, Waiting};
 use hmas_bus::run::Run;
@@ -18,8 +20,12 @@ use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPort
 use hmas_runtime::threads::{AgentThread, CoordinatorThread, ObserverThread, PlantThread};
 use hmas_runtime::{LinkError, LoopMode};
 use hmas_tests::{scenario, seen, Seen};
+use hmas_uds::{AgentLink as UdsAgent, CoordinatorLink as UdsCoordinator, Hub};
+use hmas_uds::{ObserverLink as UdsObserver, UdsError};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// Every wait's bound in these runs (generous: a loaded CI machine).
 const TIMEOUT: Duration = Duration::from_secs(20);
@@ -118,6 +124,64 @@ impl Link for Threads {
     }
 }
 
+/// Unix sockets: the plant's hub on a path of its own, every other role connecting to it.
+struct Uds {
+    path: PathBuf,
+    n: usize,
+    hash: [u8; 32],
+    waiting: hmas_uds::Waiting,
+}
+
+impl Uds {
+    /// A run of `n` agents on the scenario hashing to `hash`; every wait gives up after
+    /// `timeout`.
+    fn new(n: usize, hash: [u8; 32], timeout: Duration) -> Self {
+        static SEQ: AtomicUsize = AtomicUsize::new(0);
+        let name = format!(
+            "hmas-links-{}-{}.sock",
+            std::process::id(),
+            SEQ.fetch_add(1, Ordering::Relaxed)
+        );
+        Self {
+            path: std::env::temp_dir().join(name),
+            n,
+            hash,
+            waiting: hmas_uds::Waiting::new(WaitStrategy::Block, timeout),
+        }
+    }
+
+    fn hub(&self) -> Hub {
+        Hub::bind(&self.path, self.n, self.hash, self.waiting.clone()).unwrap()
+    }
+
+    fn agent_link(&self, i: usize) -> UdsAgent {
+        UdsAgent::connect(&self.path, i, self.hash, self.waiting.clone()).unwrap()
+    }
+
+    fn coordinator_link(&self) -> UdsCoordinator {
+        UdsCoordinator::connect(&self.path, self.hash, self.waiting.clone()).unwrap()
+    }
+
+    fn observer_link(&self) -> UdsObserver {
+        UdsObserver::connect(&self.path, self.hash, self.waiting.clone()).unwrap()
+    }
+}
+
+impl Link for Uds {
+    fn plant(&self) -> impl PlantPorts {
+        self.hub()
+    }
+    fn coordinator(&self) -> impl CoordinatorPorts {
+        self.coordinator_link()
+    }
+    fn agent(&self, i: usize) -> impl AgentPorts {
+        self.agent_link(i)
+    }
+    fn observer(&self) -> impl ObserverPorts {
+        self.observer_link()
+    }
+}
+
 fn model(name: &str) -> (Model, [u8; 32]) {
     let text = std::fs::read_to_string(scenario(name)).unwrap();
     (
@@ -201,6 +265,11 @@ fn the_tasks_over_threads_are_the_simulator_bit_for_bit() {
     conforms(|n| Box::new(move |m, hash| run_over(&Threads::new(n), m, hash)));
 }
 
+#[test]
+fn the_tasks_over_unix_sockets_are_the_simulator_bit_for_bit() {
+    conforms(|n| Box::new(move |m, hash| run_over(&Uds::new(n, hash, TIMEOUT), m, hash)));
+}
+
 /// The start barrier over `link`: a plant whose readers never come up says so, in time.
 fn barrier_names_the_missing(mut plant: impl PlantPorts, readers: usize) {
     let e = plant.await_peers(readers).unwrap_err();
@@ -218,28 +287,98 @@ fn the_start_barrier_says_who_is_missing() {
     };
     barrier_names_the_missing(PlantLink::open(ice.bus("plant"), waiting).unwrap(), 4);
     barrier_names_the_missing(hmas_runtime::threads::Link::new(2, 1, short).plant, 5);
+    barrier_names_the_missing(Uds::new(2, [0; 32], short).hub(), 4);
 }
 
-/// A plant waiting for a control that never comes ends in an error (over iceoryx2 a
-/// timeout; over threads, once the agent's end is dropped, the peer is gone).
-fn missing_control_is_an_error(mut plant: impl PlantPorts) -> LinkError {
+#[test]
+fn the_start_barrier_over_unix_sockets_names_the_roles_missing() {
+    let uds = Uds::new(2, [7; 32], Duration::from_secs(2));
+    let mut hub = uds.hub();
+    std::thread::scope(|s| {
+        let agent = s.spawn(|| uds.agent_link(1));
+        hub.await_peers(1).unwrap();
+        let e = hub.await_peers(3).unwrap_err();
+        assert!(matches!(e, LinkError::Startup(_)), "{e}");
+        let e = e.to_string();
+        let says = |what: &str| e.contains(what);
+        assert!(
+            says("1 of 3") && says("agent 0") && says("the coordinator"),
+            "{e}"
+        );
+        assert!(!says("agent 1"), "{e}");
+        drop(agent.join().unwrap());
+    });
+}
+
+#[test]
+fn a_role_of_another_scenario_is_refused_over_unix_sockets() {
+    let uds = Uds::new(2, [1; 32], Duration::from_secs(2));
+    let mut hub = uds.hub();
+    std::thread::scope(|s| {
+        let agent = s.spawn(|| UdsAgent::connect(&uds.path, 0, [2; 32], uds.waiting.clone()));
+        let e = hub.await_peers(3).unwrap_err();
+        assert!(matches!(e, LinkError::Startup(_)), "{e}");
+        assert!(
+            e.to_string().contains("agent 0 loaded another scenario"),
+            "{e}"
+        );
+        let Err(LinkError::Transport(e)) = agent.join().unwrap() else {
+            panic!("the agent was let in");
+        };
+        let refused = e.downcast_ref::<UdsError>();
+        assert!(
+            matches!(refused, Some(UdsError::OtherScenario { own, plant, .. })
+                if *own == "02".repeat(32) && *plant == "01".repeat(32)),
+            "{e}"
+        );
+    });
+}
+
+/// A plant waiting for a control that never comes ends in an error (over iceoryx2, and over
+/// Unix sockets to agents that are up and silent, a timeout; over threads and Unix sockets,
+/// once the agents' ends are dropped, the peer is gone); `leave` runs once the state is out.
+fn missing_control_is_an_error(mut plant: impl PlantPorts, leave: impl FnOnce()) -> LinkError {
     let (m, hash) = model("paper-fig3.toml");
     let task = PlantTask::new(&m, hash);
     plant.publish(&task.header(false, 0), task.x()).unwrap();
+    leave();
     plant
         .controls(Duration::from_millis(300), |_| false)
         .unwrap_err()
 }
 
+/// The hub of `uds` past its start barrier with every agent in, and the agents' ports.
+fn with_agents(uds: &Uds) -> (Hub, Vec<UdsAgent>) {
+    let mut hub = uds.hub();
+    std::thread::scope(|s| {
+        let agents: Vec<_> = (0..uds.n)
+            .map(|i| s.spawn(move || uds.agent_link(i)))
+            .collect();
+        hub.await_peers(uds.n).unwrap();
+        let agents = agents.into_iter().map(|a| a.join().unwrap()).collect();
+        (hub, agents)
+    })
+}
+
 #[test]
 fn a_missing_agent_ends_the_plants_wait() {
     let ice = Iceoryx::new(4);
-    let e = missing_control_is_an_error(PlantLink::open(ice.bus("plant"), WAITING).unwrap());
+    let plant = PlantLink::open(ice.bus("plant"), WAITING).unwrap();
+    let e = missing_control_is_an_error(plant, || {});
     assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
     let hmas_runtime::threads::Link { plant, agents, .. } =
         hmas_runtime::threads::Link::new(4, 0, TIMEOUT);
     drop(agents);
-    let e = missing_control_is_an_error(plant);
+    let e = missing_control_is_an_error(plant, || {});
+    assert!(matches!(e, LinkError::PeerGone { .. }), "{e}");
+    // Over Unix sockets: agents that are up and silent, and agents that left.
+    let (m, hash) = model("paper-fig3.toml");
+    let (hub, silent) = with_agents(&Uds::new(m.agents(), hash, TIMEOUT));
+    let e = missing_control_is_an_error(hub, || {});
+    assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
+    drop(silent);
+    let (hub, agents) = with_agents(&Uds::new(m.agents(), hash, TIMEOUT));
+    let e = missing_control_is_an_error(hub, move || drop(agents));
     assert!(matches!(e, LinkError::PeerGone { .. }), "{e}");
 }
 
@@ -258,4 +397,36 @@ fn a_stop_reaches_every_wait_over_threads() {
     assert!(stopped(agents[0].state(false, |_| ())));
     assert!(stopped(coordinator.state(|_, _| ())));
     assert!(stopped(observers[0].state(|_| ())));
+}
+
+#[test]
+fn a_stop_reaches_every_wait_over_unix_sockets() {
+    let uds = Uds::new(1, [3; 32], TIMEOUT);
+    let mut hub = uds.hub();
+    let (mut agent, mut coordinator, mut observer) = std::thread::scope(|s| {
+        let agent = s.spawn(|| uds.agent_link(0));
+        let coordinator = s.spawn(|| uds.coordinator_link());
+        let observer = s.spawn(|| uds.observer_link());
+        hub.await_peers(3).unwrap();
+        let (a, c, o) = (agent.join(), coordinator.join(), observer.join());
+        (a.unwrap(), c.unwrap(), o.unwrap())
+    });
+    let stopped = |r: Result<(), LinkError>| matches!(r, Err(LinkError::Interrupted));
+    // A wait that is asleep when the stop comes ends within a slice.
+    let start = Instant::now();
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            std::thread::sleep(Duration::from_millis(100));
+            uds.waiting.stop();
+        });
+        assert!(stopped(agent.state(false, |_| ())));
+    });
+    assert!(start.elapsed() < TIMEOUT / 4, "{:?}", start.elapsed());
+    assert!(stopped(coordinator.state(|_, _| ())));
+    assert!(stopped(observer.state(|_| ())));
+    assert!(stopped(hub.controls(TIMEOUT, |_| false)));
+    assert!(stopped(hub.mode(1).map(drop)));
+    assert!(stopped(hub.await_peers(4)));
+    let late = UdsAgent::connect(&uds.path, 0, uds.hash, uds.waiting.clone());
+    assert!(stopped(late.map(drop)));
 }
