@@ -1,8 +1,9 @@
-//! No allocation per tick: the plant, agent and coordinator loops — over real iceoryx2, each
-//! on a thread of this test process — count, with a counting global allocator, what their own
-//! thread allocates from tick 200 to their last tick (set-up and the first ticks, when
-//! connections are made lazily, are not per tick). The only allocation left per tick is
-//! iceoryx2's own, one per published sample.
+//! No allocation per tick: the plant, agent and coordinator loops — over real iceoryx2, and
+//! over Unix sockets (`hmas-uds`), each on a thread of this test process — count, with a
+//! counting global allocator, what their own thread allocates from tick 200 to their last tick
+//! (set-up and the first ticks, when connections are made lazily, are not per tick). The only
+//! allocation left per tick is iceoryx2's own, one per published sample; over Unix sockets
+//! there is none.
 
 // A global allocator is `unsafe` to implement: this file only forwards to the system allocator
 // and counts.
@@ -11,7 +12,10 @@
 use hmas_bus::process::{Common, LoopMode};
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
-use hmas_runtime::plant::Pacing;
+use hmas_model::Model;
+use hmas_runtime::agent::AgentTask;
+use hmas_runtime::coordinator::CoordinatorTask;
+use hmas_runtime::plant::{Pacing, PlantTask};
 use hmas_tests::scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -147,5 +151,63 @@ fn the_loops_allocate_nothing_per_tick() {
             "{who} allocated {allocations} times in {ticks} ticks: more than iceoryx2's one per \
              published sample"
         );
+    }
+}
+
+#[test]
+fn the_loops_over_unix_sockets_allocate_nothing_per_tick() {
+    let name = "paper-fig3.toml";
+    let text = std::fs::read_to_string(scenario(name)).unwrap();
+    let text = text.replace("duration = 30.0", "duration = 3.0");
+    let model = Model::load(&text, name).unwrap();
+    let hash = hmas_model::model::scenario_hash(&text);
+    let n = model.agents();
+    let path = std::env::temp_dir().join(format!("hmas-alloc-{}.sock", std::process::id()));
+    let timeout = Duration::from_secs(20);
+    let waiting = hmas_uds::Waiting::new(WaitStrategy::Block, timeout);
+    let counted: Vec<(String, u64, u64)> = std::thread::scope(|s| {
+        let (model, path, waiting) = (&model, &path, &waiting);
+        let coordinator = s.spawn(move || {
+            let mut ports =
+                hmas_uds::CoordinatorLink::connect(path, hash, waiting.clone()).unwrap();
+            let mut task = CoordinatorTask::new(model);
+            let mut w = Window::new();
+            hmas_runtime::coordinator::run(&mut ports, &mut task, &mut |k| w.tick(k)).unwrap();
+            ("coordinator".to_string(), w.allocations(), w.ticks)
+        });
+        let agents: Vec<_> = (0..n)
+            .map(|i| {
+                s.spawn(move || {
+                    let mut ports =
+                        hmas_uds::AgentLink::connect(path, i, hash, waiting.clone()).unwrap();
+                    let task = AgentTask::new(model, i, hash).unwrap();
+                    let mut w = Window::new();
+                    hmas_runtime::agent::run(&mut ports, &task, false, &mut |k| w.tick(k)).unwrap();
+                    (format!("agent {i}"), w.allocations(), w.ticks)
+                })
+            })
+            .collect();
+        let pacing = Pacing {
+            mode: LoopMode::Lockstep,
+            period: Duration::ZERO,
+            deadline: Duration::ZERO,
+        };
+        let mut hub = hmas_uds::Hub::bind(path, n, hash, waiting.clone()).unwrap();
+        let mut task = PlantTask::new(model, hash);
+        let mut w = Window::new();
+        let (end, _) =
+            hmas_runtime::plant::run(&mut hub, &mut task, n + 1, pacing, timeout, &mut |k| {
+                w.tick(k)
+            });
+        end.unwrap();
+        let mut all = vec![("plant".to_string(), w.allocations(), w.ticks)];
+        all.push(coordinator.join().unwrap());
+        all.extend(agents.into_iter().map(|a| a.join().unwrap()));
+        all
+    });
+    for (who, allocations, ticks) in &counted {
+        println!("{who}: {allocations} allocations in {ticks} ticks");
+        assert!(*ticks > 2_000, "{who} ran {ticks} ticks");
+        assert_eq!(*allocations, 0, "{who} allocated in its loop");
     }
 }
