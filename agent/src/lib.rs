@@ -25,7 +25,7 @@ pub fn run(
         newest: common.mode == LoopMode::Realtime,
         on_tick,
     };
-    let end = common.over(&run, loaded.model.agents(), agent);
+    let end = common.over(&run, loaded.model.agents(), loaded.hash, agent);
     hmas_bus::liveness::done();
     end
 }

@@ -52,6 +52,12 @@ pub fn handle_termination() -> Result<(), BusError> {
     Ok(())
 }
 
+/// The termination flag itself (after [`handle_termination`]), for a link that waits on its
+/// own: set once SIGINT or SIGTERM has arrived.
+pub fn termination_flag() -> Arc<AtomicBool> {
+    STOP.get().cloned().unwrap_or_default()
+}
+
 /// Whether SIGINT or SIGTERM has arrived (after [`handle_termination`]).
 pub fn termination_requested() -> bool {
     STOP.get().is_some_and(|f| f.load(Ordering::Relaxed))

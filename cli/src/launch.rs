@@ -4,6 +4,7 @@
 use anyhow::Result;
 use hmas_bus::process::LoopMode;
 use hmas_bus::wait::WaitStrategy;
+use hmas_links::Link;
 use hmas_supervisor::{Config, End, FaultPolicies, Outcome, Placement};
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -28,6 +29,10 @@ pub struct Options {
     /// How every process waits for its input: block, spin-then-block[:SPINS], yield, spin.
     #[arg(long, default_value = "block", value_name = "STRATEGY")]
     pub wait: WaitStrategy,
+    /// What the processes talk over: iceoryx2 (shared memory, zero-copy) or uds (Unix domain
+    /// sockets through the plant; no `hmas event`, no restart).
+    #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
+    pub link: Link,
     /// Where the processes run: unpinned, spread, split (plant, coordinator and recorder
     /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1.
     #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
@@ -72,6 +77,7 @@ impl Options {
             record_every: self.record_every,
             mode: self.mode,
             wait: self.wait,
+            link: self.link,
             cpus: self.cpus.clone(),
             on_fault: self.on_fault,
             liveness: self.liveness_ms.map(Duration::from_millis),

@@ -23,7 +23,7 @@ pub fn run(
         task: &mut task,
         on_tick,
     };
-    let end = common.over(&run, model.agents(), coordinator);
+    let end = common.over(&run, model.agents(), loaded.hash, coordinator);
     hmas_bus::liveness::done();
     end
 }

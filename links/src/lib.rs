@@ -20,7 +20,7 @@
 //! }
 //! # fn main(common: Common) -> Result<(), Box<dyn std::error::Error>> {
 //! let run = common.start("peek")?;
-//! common.over(&run, 4, Peek)?;
+//! common.over(&run, 4, [0; 32], Peek)?;
 //! # Ok(()) }
 //! ```
 
@@ -36,16 +36,22 @@ use hmas_bus::BusError;
 use hmas_runtime::ports::Role;
 use std::path::{Path, PathBuf};
 
+/// The Unix-socket hub's file in the run's root.
+pub const UDS_SOCKET: &str = "uds.sock";
+
 /// The links a run's processes can talk over.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Link {
     /// iceoryx2 shared memory, zero-copy (`hmas-bus`).
     Iceoryx2,
+    /// Unix domain sockets through a hub at the plant (`hmas-uds`); no event requests from
+    /// outside the run (`hmas event`).
+    Uds,
 }
 
 impl Link {
     /// Every link, by its name on the command line.
-    pub const ALL: [(Self, &'static str); 1] = [(Self::Iceoryx2, "iceoryx2")];
+    pub const ALL: [(Self, &'static str); 2] = [(Self::Iceoryx2, "iceoryx2"), (Self::Uds, "uds")];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
@@ -132,13 +138,24 @@ impl Common {
         Ok(run)
     }
 
-    /// Runs `role` over the link of `run`, a run of `agents` agents.
-    pub fn over<R: Role>(&self, run: &Run, agents: usize, role: R) -> R::Out {
+    /// Runs `role` over the link of `run`, a run of `agents` agents on the scenario whose text
+    /// hashes to `hash`.
+    pub fn over<R: Role>(&self, run: &Run, agents: usize, hash: [u8; 32], role: R) -> R::Out {
         match self.link {
             Link::Iceoryx2 => role.over(Processes {
                 run,
                 limits: Limits::of(self.mode, agents),
                 waiting: self.waiting(),
+            }),
+            Link::Uds => role.over(hmas_uds::Processes {
+                path: run.root().join(UDS_SOCKET),
+                agents,
+                hash,
+                waiting: hmas_uds::Waiting {
+                    stop: hmas_bus::wait::termination_flag(),
+                    between: hmas_bus::liveness::waiting,
+                    ..hmas_uds::Waiting::new(self.wait, self.timeout())
+                },
             }),
         }
     }

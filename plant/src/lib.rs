@@ -31,7 +31,7 @@ pub fn run(
         timeout: common.timeout(),
         on_tick,
     };
-    let (end, stats) = common.over(&run, model.agents(), plant);
+    let (end, stats) = common.over(&run, model.agents(), loaded.hash, plant);
     hmas_bus::liveness::done();
     let _ = run.dir().write_stats(&stats);
     end

@@ -292,7 +292,7 @@ pub fn run(
         lockstep: common.mode == hmas_bus::process::LoopMode::Lockstep,
         timeout: common.timeout(),
     };
-    common.over(&run, loaded.model.agents(), recording)
+    common.over(&run, loaded.model.agents(), loaded.hash, recording)
 }
 
 /// The recorder's role: an observer's ports, and the file they are recorded into.

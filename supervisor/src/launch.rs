@@ -116,6 +116,8 @@ impl Launch<'_> {
             .arg(&config.scenario)
             .arg("--wait")
             .arg(config.wait.to_string())
+            .arg("--link")
+            .arg(config.link.to_string())
             .arg("--mode")
             .arg(config.mode.to_string())
             .arg("--timeout-ms")

@@ -33,6 +33,7 @@ use anyhow::{bail, Context, Result};
 use hmas_bus::process::LoopMode;
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
+use hmas_links::Link;
 use launch::{Bins, Launch};
 use signal_hook::consts::{SIGCHLD, SIGINT, SIGTERM};
 use std::path::{Path, PathBuf};
@@ -52,6 +53,8 @@ pub struct Config {
     pub mode: LoopMode,
     /// How every process waits for its input.
     pub wait: WaitStrategy,
+    /// What the processes talk over.
+    pub link: Link,
     /// Where the processes run.
     pub cpus: Placement,
     /// What to do when a process stops making progress or dies, per role.
@@ -86,6 +89,7 @@ impl Config {
             record_every: 1,
             mode: LoopMode::Lockstep,
             wait: WaitStrategy::Block,
+            link: Link::Iceoryx2,
             cpus: Placement::Unpinned,
             on_fault: FaultPolicies::STOP,
             liveness: None,
@@ -224,11 +228,12 @@ pub fn execute(config: &Config) -> Result<Outcome> {
     write_info(&run, config, n)?;
     say!(
         config,
-        "hmas: run {} — {}: {n} agents, {} ticks, {}, wait {}, cpus {}",
+        "hmas: run {} — {}: {n} agents, {} ticks, {}, link {}, wait {}, cpus {}",
         run.id(),
         model.name,
         model.ticks,
         config.mode,
+        config.link,
         config.wait,
         config.cpus
     );
@@ -298,6 +303,14 @@ pub fn execute(config: &Config) -> Result<Outcome> {
 fn check(config: &Config) -> Result<()> {
     if config.mode == LoopMode::Realtime && !(config.speed.is_finite() && config.speed > 0.0) {
         bail!("--speed {}: must be a positive number", config.speed);
+    }
+    if config.link != Link::Iceoryx2 && config.on_fault.restarts() {
+        bail!(
+            "--on-fault {}: restart needs --link iceoryx2 (the {} link lets nobody join a run \
+             that has started)",
+            config.on_fault,
+            config.link
+        );
     }
     if config.mode == LoopMode::Lockstep && config.on_fault.restarts() {
         bail!(

@@ -80,6 +80,8 @@ pub struct Waiting {
     /// Set, every wait of every port opened with (a clone of) this returns
     /// [`LinkError::Interrupted`]; share it with a signal handler to stop on SIGTERM.
     pub stop: Arc<AtomicBool>,
+    /// Called between the polls of every wait (a process beats to its supervisor there).
+    pub between: fn(),
 }
 
 impl Waiting {
@@ -89,6 +91,7 @@ impl Waiting {
             strategy,
             timeout,
             stop: Arc::default(),
+            between: || {},
         }
     }
 
@@ -99,6 +102,7 @@ impl Waiting {
 
     /// [`LinkError::Interrupted`] once stopped.
     fn check(&self) -> Result<(), LinkError> {
+        (self.between)();
         if self.stop.load(Ordering::Relaxed) {
             Err(LinkError::Interrupted)
         } else {
@@ -226,5 +230,42 @@ pub enum UdsError {
 impl From<UdsError> for LinkError {
     fn from(e: UdsError) -> Self {
         LinkError::Transport(Box::new(e))
+    }
+}
+
+/// Unix sockets as the link of a run's processes: the plant listens on `path`, every other
+/// role connects to it.
+#[derive(Clone, Debug)]
+pub struct Processes {
+    /// The hub's socket.
+    pub path: PathBuf,
+    /// N.
+    pub agents: usize,
+    /// The scenario text's hash, compared at every hello.
+    pub hash: [u8; 32],
+    /// How every port waits.
+    pub waiting: Waiting,
+}
+
+impl hmas_runtime::ports::ProcessLink for Processes {
+    type Agent = AgentLink;
+    type Plant = Hub;
+    type Coordinator = CoordinatorLink;
+    type Observer = ObserverLink;
+
+    fn agent(self, index: usize) -> Result<AgentLink, LinkError> {
+        AgentLink::connect(&self.path, index, self.hash, self.waiting)
+    }
+
+    fn plant(self) -> Result<Hub, LinkError> {
+        Ok(Hub::bind(&self.path, self.agents, self.hash, self.waiting)?)
+    }
+
+    fn coordinator(self) -> Result<CoordinatorLink, LinkError> {
+        CoordinatorLink::connect(&self.path, self.hash, self.waiting)
+    }
+
+    fn observer(self) -> Result<ObserverLink, LinkError> {
+        ObserverLink::connect(&self.path, self.hash, self.waiting)
     }
 }
