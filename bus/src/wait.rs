@@ -28,9 +28,8 @@ use std::sync::{Arc, OnceLock};
 use hmas_runtime::wait::Wait;
 pub use hmas_runtime::wait::{ParseWaitError, WaitStrategy};
 
-use crate::services::Listener;
 use crate::BusError;
-use iceoryx2::port::listener::ListenerWaitError;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 
 /// The longest a blocking wait sleeps before it looks at the termination flag again.
 pub const STOP_SLICE: Duration = Duration::from_millis(10);
@@ -70,16 +69,18 @@ pub(crate) fn check_stop() -> Result<(), BusError> {
 
 /// Waits as `strategy` says until `poll` yields a value, at most `timeout` (then
 /// [`BusError::Timeout`] naming `what`). `listener` is the `*.ready` listener that the
-/// producers of the awaited input notify; `poll` is typically `|| subscriber.receive()` (an
-/// error of `poll` is returned as [`BusError::Iceoryx`]).
-pub fn wait_for<T, E>(
+/// producers of the awaited input notify (a [`services::Listener`](crate::services::Listener)
+/// in a run); `poll` is typically `|| subscriber.receive()` (an error of `poll` is returned as
+/// [`BusError::Iceoryx`]).
+pub fn wait_for<S, T, E>(
     strategy: WaitStrategy,
-    listener: &Listener,
+    listener: &Listener<S>,
     timeout: Duration,
     what: &'static str,
     mut poll: impl FnMut() -> Result<Option<T>, E>,
 ) -> Result<T, BusError>
 where
+    S: iceoryx2::service::Service,
     E: std::error::Error + Send + Sync + 'static,
 {
     strategy.wait_for(

@@ -67,7 +67,12 @@ fn check(path: &Path, model: &Model) -> Result<()> {
     println!(
         "dt bound: dt = {} < largest stable dt = {:.6e}",
         model.dt,
-        dt_bound(model)
+        dt_bound(
+            model.agents(),
+            model.law.phi0(),
+            &model.formations,
+            &model.coupling.matrices
+        )
     );
     let (phi_bar, gamma) = (summary.phi_bar.min(model.law.phi0()), summary.gamma);
     println!("measured on a full run: φ̄ = {phi_bar:.6e}, γ_T = {gamma:.6}");

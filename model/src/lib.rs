@@ -7,6 +7,8 @@
 //! in exactly the order the multi-process runtime does, so that both agree bit for bit.
 
 pub mod automaton;
+pub mod control;
+pub mod coordinator;
 pub mod coupling;
 pub mod error;
 pub mod expr;

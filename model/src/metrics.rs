@@ -1,9 +1,9 @@
 //! Metrics of docs/model.md: the disagreement Φ (12), the formation error e (40) and its
 //! absolute twin, safety figures per tick, and the run totals that make the H∞ index γ_T (13).
 
+use crate::control::AgentControl;
 use crate::formation::Formation;
 use crate::model::Model;
-use crate::sim::AgentControl;
 use crate::Vec3;
 use serde::Serialize;
 

@@ -142,7 +142,12 @@ impl Model {
             formations,
             automaton,
         };
-        let bound = crate::stability::dt_bound(&model);
+        let bound = crate::stability::dt_bound(
+            model.agents(),
+            model.law.phi0(),
+            &model.formations,
+            &model.coupling.matrices,
+        );
         if dt >= bound {
             return Err(ScenarioError::at(
                 "dt",

@@ -14,28 +14,8 @@ use crate::scenario::FArgument;
 use crate::Vec3;
 use serde::Serialize;
 
-pub use crate::automaton::step as coordinator_step;
-
-/// What one agent decides for one tick.
-#[derive(Clone, Copy, Debug, Default, PartialEq)]
-pub struct AgentControl {
-    /// The coupling term `Σ_j J_ij (x_j − x_i)` (or `(x_j − x_i − Δ_ij)`, formation-error).
-    pub coupling: Vec3,
-    /// The formation law `u_i^q` (7).
-    pub u: Vec3,
-    /// The obstacle-avoiding function `w_i` (34)/(36).
-    pub w: Vec3,
-    /// The least φ_ij this agent met (∞ with no neighbour), for φ̄ (8).
-    pub phi_min: f64,
-}
-
-impl AgentControl {
-    /// The input the plant holds over the tick: `coupling + u + c_i w_i`.
-    #[inline]
-    pub fn input(&self, c: f64) -> Vec3 {
-        self.coupling + self.u + self.w * c
-    }
-}
+pub use crate::control::AgentControl;
+pub use crate::coordinator::step as coordinator_step;
 
 /// The terms one pair (i, j) adds to agent i.
 struct PairTerms {

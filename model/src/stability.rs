@@ -3,16 +3,17 @@
 //! with gain up to φ(0) per neighbour, and the loop is stable only while
 //! `dt < 2 / λ_max(φ(0) L_q + L_J)`.
 
-use crate::model::Model;
+use crate::coupling::CouplingMatrix;
+use crate::formation::Formation;
 use nalgebra::DMatrix;
 
-/// The largest stable `dt` over every formation and every coupling matrix of `model`.
-pub fn dt_bound(model: &Model) -> f64 {
-    let n = model.agents();
-    let phi0 = model.law.phi0();
+/// The largest stable `dt` of `n` agents with `phi0` = φ(0) over every formation of
+/// `formations` and every coupling matrix of `matrices` (a model's `formations` and
+/// `coupling.matrices`).
+pub fn dt_bound(n: usize, phi0: f64, formations: &[Formation], matrices: &[CouplingMatrix]) -> f64 {
     let mut lambda_max: f64 = 0.0;
-    for q in &model.formations {
-        for j in &model.coupling.matrices {
+    for q in formations {
+        for j in matrices {
             let m = DMatrix::from_fn(n, n, |a, b| {
                 if a == b {
                     0.0

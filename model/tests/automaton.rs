@@ -1,7 +1,8 @@
 //! The automaton as a pure step: determinism, refusal of an event with no edge, dwell-time
 //! deferral, rising-edge guards, and the one-tick delay of a switch.
 
-use hmas_model::automaton::{step, Cause, ModeState, Outcome};
+use hmas_model::automaton::{Cause, ModeState, Outcome};
+use hmas_model::coordinator::step;
 use hmas_model::{Model, Simulation, Vec3};
 
 const BASE: &str = r#"

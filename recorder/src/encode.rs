@@ -2,16 +2,64 @@
 //! thread ([`crate::Background`]) encodes state, metrics and events on its own thread and hands
 //! the bodies over; the scene — a third of the encoding — it hands over as its inputs (a
 //! [`SceneStage`] on the writer's thread makes the body), which balances the two threads
-//! (BENCHMARKS.md: the run's thread was the longer one).
+//! (BENCHMARKS.md: the run's thread was the longer one). What the encoder is given is here too:
+//! how a run is recorded ([`RecordOptions`], which the writer also reads) and the wall-clock
+//! figures of a tick of processes ([`Latency`]).
 
 use crate::messages::{self, State};
 use crate::scene::Scene;
-use crate::writer::{Latency, RecordOptions};
 use crate::{nanos, proto};
+use hmas_bus::process::LoopMode;
 use hmas_model::automaton::EventRecord;
 use hmas_model::sim::TickView;
 use hmas_model::{Model, Vec3};
 use std::ops::Range;
+
+/// How a run is recorded.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RecordOptions {
+    /// Write state and scene only every k-th tick (metrics and events are never decimated).
+    pub record_every: u64,
+    /// Close a chunk once it holds this many bytes of messages.
+    pub chunk_bytes: u64,
+    /// Close a chunk once it spans this much simulated time (seconds).
+    pub chunk_seconds: f64,
+    /// At most this many scene updates per simulated second (Foxglove draws at screen rate).
+    pub scene_hz: f64,
+    /// The loop of the processes recorded (`hmas run`), or none (`hmas sim`): a run of
+    /// processes has the channel `/hmas/latency`, and a real-time one is not reproducible.
+    pub run: Option<LoopMode>,
+}
+
+impl Default for RecordOptions {
+    fn default() -> Self {
+        RecordOptions {
+            record_every: 1,
+            chunk_bytes: 1 << 20,
+            chunk_seconds: 1.0,
+            scene_hz: 50.0,
+            run: None,
+        }
+    }
+}
+
+/// Wall-clock figures of one tick of the multi-process loop, the `/hmas/latency` message
+/// (`hmas.Latency`). Not deterministic: the one channel two runs of a scenario differ on.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Latency {
+    /// The tick.
+    pub tick: u64,
+    /// Its simulated time, in ns (the message's log time).
+    pub t_ns: u64,
+    /// State(k) published → every Control(k) held by the plant, ns.
+    pub loop_ns: u64,
+    /// Controls the plant replaced by the agent's previous one, so far.
+    pub misses: u64,
+    /// Controls the plant rejected (not finite, wrong tick, unknown agent), so far.
+    pub rejected: u64,
+    /// Ticks the recorder did not receive (real time only), so far.
+    pub dropped: u64,
+}
 
 /// The channel a body goes to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

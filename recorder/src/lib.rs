@@ -22,12 +22,12 @@ mod threaded;
 mod verify;
 mod writer;
 
-pub use encode::{Encoded, Encoder};
+pub use encode::{Encoded, Encoder, Latency, RecordOptions};
 pub use read::Recording;
 pub use recover::{recover, Recovered};
 pub use threaded::Background;
 pub use verify::{verify, Verified};
-pub use writer::{sha256_hex, Latency, RecordOptions, Recorder, Written};
+pub use writer::{sha256_hex, Recorder, Written};
 
 /// Errors of writing or reading a recording, with the file they concern.
 #[derive(Debug, thiserror::Error)]

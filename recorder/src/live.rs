@@ -10,9 +10,10 @@
 //! buffer makes the publishers wait (bounded back-pressure) and the loop slows. In real time a
 //! tick whose state never arrived is counted as dropped.
 
+use crate::encode::{Latency, RecordOptions};
 use crate::nanos;
 use crate::threaded::Background;
-use crate::writer::{Latency, RecordOptions, Recorder, Written};
+use crate::writer::{Recorder, Written};
 use hmas_bus::process::{Common, Loaded};
 use hmas_model::automaton::{Cause, EventRecord, ModeState};
 use hmas_model::metrics::tick_metrics;

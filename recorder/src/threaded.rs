@@ -7,8 +7,8 @@
 //! behind, the channel fills and the run waits (bounded back-pressure: nothing is dropped).
 //! Spent batches come back through a second channel, so no tick allocates once warm.
 
-use crate::encode::{Encoded, Encoder};
-use crate::writer::{Latency, Recorder, Written};
+use crate::encode::{Encoded, Encoder, Latency};
+use crate::writer::{Recorder, Written};
 use crate::{Error, Result};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use hmas_model::automaton::EventRecord;

@@ -8,10 +8,10 @@
 //! statistics to the data. The first difference is named: channel, tick, field, both values.
 
 use crate::dynamic::{first_difference, Decoder};
-use crate::encode::{Encoded, Encoder, Topic};
+use crate::encode::{Encoded, Encoder, RecordOptions, Topic};
 use crate::read::{decode, Contents, Recording, Stored};
 use crate::schemas::*;
-use crate::writer::{sha256_hex, RecordOptions, RunLog};
+use crate::writer::{sha256_hex, RunLog};
 use crate::{proto, Error, Result};
 use hmas_model::{Model, Simulation};
 use std::collections::{BTreeMap, VecDeque};

@@ -4,11 +4,10 @@
 //! closed chunk readable (and `hmas recover` rebuilds the index). The scenario goes first, as
 //! the attachment `scenario.toml` and in the metadata record `hmas`.
 
-use crate::encode::{Encoded, Encoder, SceneStage, Topic};
+use crate::encode::{Encoded, Encoder, Latency, RecordOptions, SceneStage, Topic};
 use crate::mcap_out::McapOut;
 use crate::schemas::*;
 use crate::{nanos, proto, Error, Result};
-use hmas_bus::process::LoopMode;
 use hmas_model::sim::TickView;
 use hmas_model::Model;
 use prost::Message;
@@ -16,34 +15,6 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
 use std::path::Path;
-
-/// How a run is recorded.
-#[derive(Clone, Debug, PartialEq)]
-pub struct RecordOptions {
-    /// Write state and scene only every k-th tick (metrics and events are never decimated).
-    pub record_every: u64,
-    /// Close a chunk once it holds this many bytes of messages.
-    pub chunk_bytes: u64,
-    /// Close a chunk once it spans this much simulated time (seconds).
-    pub chunk_seconds: f64,
-    /// At most this many scene updates per simulated second (Foxglove draws at screen rate).
-    pub scene_hz: f64,
-    /// The loop of the processes recorded (`hmas run`), or none (`hmas sim`): a run of
-    /// processes has the channel `/hmas/latency`, and a real-time one is not reproducible.
-    pub run: Option<LoopMode>,
-}
-
-impl Default for RecordOptions {
-    fn default() -> Self {
-        RecordOptions {
-            record_every: 1,
-            chunk_bytes: 1 << 20,
-            chunk_seconds: 1.0,
-            scene_hz: 50.0,
-            run: None,
-        }
-    }
-}
 
 /// What a finished recording holds.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -62,24 +33,6 @@ struct Channels {
     scene: u16,
     /// Only in a recording of `hmas run`.
     latency: Option<u16>,
-}
-
-/// Wall-clock figures of one tick of the multi-process loop, the `/hmas/latency` message
-/// (`hmas.Latency`). Not deterministic: the one channel two runs of a scenario differ on.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct Latency {
-    /// The tick.
-    pub tick: u64,
-    /// Its simulated time, in ns (the message's log time).
-    pub t_ns: u64,
-    /// State(k) published → every Control(k) held by the plant, ns.
-    pub loop_ns: u64,
-    /// Controls the plant replaced by the agent's previous one, so far.
-    pub misses: u64,
-    /// Controls the plant rejected (not finite, wrong tick, unknown agent), so far.
-    pub rejected: u64,
-    /// Ticks the recorder did not receive (real time only), so far.
-    pub dropped: u64,
 }
 
 /// Writes one run as MCAP: an [`Encoder`] makes each tick's bodies, a [`Sink`] writes them.
