@@ -1,7 +1,8 @@
 //! iceoryx2 as a link: the port traits of [`hmas_runtime::ports`] over this crate's services,
 //! zero-copy (a state is read in place in shared memory, a control is written straight into
-//! its sample), waiting as the run's [`WaitStrategy`] says. One type per role; each opens its
-//! ports from a process's [`Bus`] and announces the process when they are up.
+//! its sample), waiting as the run's [`WaitStrategy`](crate::wait::WaitStrategy) says. One
+//! type per role; each opens its ports from a process's [`Bus`] and announces the process when
+//! they are up.
 
 use crate::frames::{
     positions, positions_mut, ControlWire, EventWire, ModeWire, StateHeaderWire, TriggerReplyWire,
@@ -12,7 +13,7 @@ use crate::services::{
     ModePublisher, ModeSubscriber, Notifier, Ready, Service, StatePublisher, StateSubscriber,
     TriggerServer,
 };
-use crate::wait::{wait_for, WaitStrategy};
+use crate::wait::wait_for;
 use crate::BusError;
 use core::time::Duration;
 use hmas_model::automaton::EventRecord;
@@ -32,14 +33,7 @@ impl From<BusError> for LinkError {
     }
 }
 
-/// How a link waits: the strategy, and how long before a peer counts as gone.
-#[derive(Clone, Copy, Debug)]
-pub struct Waiting {
-    /// Block, spin, …
-    pub strategy: WaitStrategy,
-    /// The bound of every wait but the plant's real-time deadline.
-    pub timeout: Duration,
-}
+pub use hmas_runtime::wait::Waiting;
 
 /// Notifies `n` when the strategy may block (a reader that never blocks polls instead).
 fn notify(w: &Waiting, n: &Notifier, what: &'static str) -> Result<(), LinkError> {

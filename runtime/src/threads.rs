@@ -1,14 +1,26 @@
 //! Threads as a link: every role a thread of one process, the messages over crossbeam
 //! channels. It runs the very loops the processes run, so it is the in-process reference of
 //! the protocol (the conformance test holds every link to it and to `Simulation`) and the
-//! baseline a transport is measured against. States are shared (`Arc`), the rest is copied;
-//! a full channel makes the sender wait, as lockstep's back-pressure does; a stop flag shared
-//! by all the ports interrupts every wait.
+//! baseline a transport is measured against. States are shared (`Arc`, the plant reusing a
+//! state's buffer once every reader dropped it), the rest is copied; a full channel makes the
+//! sender wait, as lockstep's back-pressure does; a stop flag shared by all the ports
+//! interrupts every wait.
+//!
+//! Every wait — for a message, for room in a full channel, at the start barrier — is
+//! [`WaitStrategy::wait_for`](crate::wait::WaitStrategy::wait_for) with the link's
+//! [`Waiting`]: polling is `try_recv` (`try_send`), the check between polls is the stop flag,
+//! blocking is `recv_timeout` (`send_timeout`) for at most `SLICE`, so a stop is seen within
+//! a slice. A message a blocking receive got is kept for the poll that follows it: none is
+//! lost between the two.
 
 use crate::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply, TriggerRequest};
 use crate::ports::{AgentPorts, CoordinatorPorts, LinkError, ObserverPorts, PlantPorts, StateView};
+use crate::wait::{Wait, Waiting};
+use core::cell::Cell;
 use core::time::Duration;
-use crossbeam::channel::{bounded, Receiver, RecvTimeoutError, Sender};
+use crossbeam::channel::{
+    bounded, Receiver, RecvTimeoutError, SendTimeoutError, Sender, TryRecvError, TrySendError,
+};
 use hmas_model::automaton::EventRecord;
 use hmas_model::Vec3;
 use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
@@ -20,8 +32,10 @@ const CAPACITY: usize = 64;
 /// States a reader's channel holds before the plant waits: at most this many ticks ahead of
 /// its slowest reader, as over iceoryx2 (the recorder's assembly keeps 16 ticks of controls).
 const STATE_CAPACITY: usize = 8;
-/// How often a wait looks at the stop flag.
+/// The longest a blocking wait sleeps before it looks at the stop flag again.
 const SLICE: Duration = Duration::from_millis(10);
+/// How often the start barrier looks at the readers while it blocks.
+const BARRIER_SLICE: Duration = Duration::from_millis(1);
 
 /// A channel of [`CAPACITY`].
 fn channel<T>() -> (Sender<T>, Receiver<T>) {
@@ -44,51 +58,102 @@ impl Shared {
         self.stop.store(true, Ordering::Relaxed);
     }
 
-    fn stopped(&self) -> bool {
-        self.stop.load(Ordering::Relaxed)
+    /// [`LinkError::Interrupted`] once [`Shared::stop`] was called: the check between polls.
+    fn check(&self) -> Result<(), LinkError> {
+        if self.stop.load(Ordering::Relaxed) {
+            Err(LinkError::Interrupted)
+        } else {
+            Ok(())
+        }
     }
 }
 
-/// Waits up to `timeout` for a message on `rx`, looking at the stop flag meanwhile.
+/// Waits as `w` says, at most `timeout`, for a message on `rx`, looking at the stop flag
+/// between polls.
 fn recv<T>(
     shared: &Shared,
+    w: &Waiting,
     rx: &Receiver<T>,
     timeout: Duration,
     what: &'static str,
 ) -> Result<T, LinkError> {
-    let start = Instant::now();
-    loop {
-        if shared.stopped() {
-            return Err(LinkError::Interrupted);
-        }
-        let left = timeout.saturating_sub(start.elapsed());
-        if left.is_zero() {
-            return Err(LinkError::Timeout {
-                after: timeout,
-                what,
-            });
-        }
-        match rx.recv_timeout(left.min(SLICE)) {
-            Ok(v) => return Ok(v),
-            Err(RecvTimeoutError::Timeout) => {}
-            Err(RecvTimeoutError::Disconnected) => return Err(LinkError::PeerGone { what }),
-        }
-    }
+    // What a blocking receive got, for the poll that follows it.
+    let got = Cell::new(None);
+    w.strategy.wait_for(
+        timeout,
+        what,
+        Wait {
+            poll: || match got.take() {
+                Some(v) => Ok(Some(v)),
+                None => match rx.try_recv() {
+                    Ok(v) => Ok(Some(v)),
+                    Err(TryRecvError::Empty) => Ok(None),
+                    Err(TryRecvError::Disconnected) => Err(LinkError::PeerGone { what }),
+                },
+            },
+            check: || shared.check(),
+            block: |left: Duration| match rx.recv_timeout(left.min(SLICE)) {
+                Ok(v) => {
+                    got.set(Some(v));
+                    Ok(())
+                }
+                Err(RecvTimeoutError::Timeout) => Ok(()),
+                Err(RecvTimeoutError::Disconnected) => Err(LinkError::PeerGone { what }),
+            },
+        },
+    )
 }
 
-/// Sends `v` on `tx`, waiting while the channel is full; a reader that is gone is no error of
-/// the sender (an observer may leave).
-fn send<T>(shared: &Shared, tx: &Sender<T>, mut v: T) -> Result<(), LinkError> {
-    loop {
-        if shared.stopped() {
-            return Err(LinkError::Interrupted);
-        }
-        match tx.send_timeout(v, SLICE) {
-            Ok(()) => return Ok(()),
-            Err(crossbeam::channel::SendTimeoutError::Timeout(back)) => v = back,
-            Err(crossbeam::channel::SendTimeoutError::Disconnected(_)) => return Ok(()),
-        }
-    }
+/// A message on its way into a full channel.
+enum Sending<T> {
+    /// Not in yet.
+    Pending(T),
+    /// A blocking send took it (`true`) or found the reader gone (`false`).
+    Done(bool),
+}
+
+/// Sends `v` on `tx`, waiting as `w` says while the channel is full; `false` when the reader
+/// is gone (no error of the sender: an observer may leave). `what` names the wait.
+fn send<T>(
+    shared: &Shared,
+    w: &Waiting,
+    tx: &Sender<T>,
+    v: T,
+    what: &'static str,
+) -> Result<bool, LinkError> {
+    // Always `Some` between the closures' calls: the message, or what became of it.
+    let slot = Cell::new(Some(Sending::Pending(v)));
+    w.strategy.wait_for(
+        w.timeout,
+        what,
+        Wait {
+            poll: || match slot.take() {
+                Some(Sending::Pending(v)) => match tx.try_send(v) {
+                    Ok(()) => Ok(Some(true)),
+                    Err(TrySendError::Full(back)) => {
+                        slot.set(Some(Sending::Pending(back)));
+                        Ok(None)
+                    }
+                    Err(TrySendError::Disconnected(_)) => Ok(Some(false)),
+                },
+                Some(Sending::Done(sent)) => Ok(Some(sent)),
+                None => unreachable!("a message is sent once"),
+            },
+            check: || shared.check(),
+            block: |left: Duration| {
+                let next = match slot.take() {
+                    Some(Sending::Pending(v)) => Some(match tx.send_timeout(v, left.min(SLICE)) {
+                        Ok(()) => Sending::Done(true),
+                        Err(SendTimeoutError::Timeout(back)) => Sending::Pending(back),
+                        Err(SendTimeoutError::Disconnected(_)) => Sending::Done(false),
+                    }),
+                    done => done,
+                };
+                slot.set(next);
+                Ok(())
+            },
+        },
+    )
 }
 
 /// One reader's end of the state broadcast.
@@ -101,16 +166,17 @@ impl StateIn {
     fn next<R>(
         &self,
         shared: &Shared,
-        timeout: Duration,
+        w: &Waiting,
         newest: bool,
         f: impl FnOnce(StateView) -> R,
     ) -> Result<R, LinkError> {
-        let mut s = recv(shared, &self.rx, timeout, "state")?;
+        let mut s = recv(shared, w, &self.rx, w.timeout, "state")?;
         if newest {
             while let Ok(newer) = self.rx.try_recv() {
                 s = newer;
             }
         }
+        // `s` is dropped on return, before the reader answers: the plant may reuse it.
         Ok(f((&s.0, &s.1)))
     }
 }
@@ -121,17 +187,17 @@ pub struct AgentThread {
     state: StateIn,
     controls: Vec<Sender<Control>>,
     shared: Shared,
-    timeout: Duration,
+    waiting: Waiting,
 }
 
 impl AgentPorts for AgentThread {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        self.state.next(&self.shared, self.timeout, newest, f)
+        self.state.next(&self.shared, &self.waiting, newest, f)
     }
 
     fn control(&mut self, c: &Control) -> Result<(), LinkError> {
         for tx in &self.controls {
-            send(&self.shared, tx, *c)?;
+            send(&self.shared, &self.waiting, tx, *c, "room for a control")?;
         }
         Ok(())
     }
@@ -141,35 +207,75 @@ impl AgentPorts for AgentThread {
 #[derive(Debug)]
 pub struct PlantThread {
     states: Vec<Sender<State>>,
+    /// The states published so far whose buffers may be written again once no reader holds
+    /// them. At most as many as can be alive at once: a reader's queue of [`STATE_CAPACITY`],
+    /// the one it is reading, the one being published.
+    pool: Vec<State>,
     controls: Receiver<Control>,
     modes: Receiver<Mode>,
     shared: Shared,
-    timeout: Duration,
+    waiting: Waiting,
+}
+
+impl PlantThread {
+    /// A state holding `header` and `x`: a buffer of the pool no reader holds any more (in
+    /// lockstep, the one of the tick before), else a new one added to the pool.
+    fn state(&mut self, header: &StateHeader, x: &[Vec3]) -> State {
+        match self.pool.iter_mut().position(|s| Arc::get_mut(s).is_some()) {
+            Some(i) => {
+                let s = &mut self.pool[i];
+                // Nobody else holds it, so nobody can take a clone in between.
+                let (h, buf) = Arc::get_mut(s).expect("only the plant holds a free state");
+                *h = *header;
+                buf.clear();
+                buf.extend_from_slice(x);
+                Arc::clone(s)
+            }
+            None => {
+                let s: State = Arc::new((*header, x.to_vec()));
+                self.pool.push(Arc::clone(&s));
+                s
+            }
+        }
+    }
 }
 
 impl PlantPorts for PlantThread {
     fn await_peers(&mut self, readers: usize) -> Result<(), LinkError> {
-        let start = Instant::now();
-        while self.shared.up.load(Ordering::Relaxed) < readers {
-            if self.shared.stopped() {
-                return Err(LinkError::Interrupted);
-            }
-            if start.elapsed() > self.timeout {
-                return Err(LinkError::Startup(format!(
-                    "after {:?}: {} of {readers} readers are up",
-                    self.timeout,
-                    self.shared.up.load(Ordering::Relaxed)
-                )));
-            }
-            std::thread::sleep(Duration::from_millis(1));
-        }
-        Ok(())
+        let up = &self.shared.up;
+        let w = self.waiting;
+        w.strategy
+            .wait_for(
+                w.timeout,
+                "the readers",
+                Wait {
+                    poll: || Ok((up.load(Ordering::Relaxed) >= readers).then_some(())),
+                    check: || self.shared.check(),
+                    block: |left: Duration| {
+                        std::thread::sleep(left.min(BARRIER_SLICE));
+                        Ok(())
+                    },
+                },
+            )
+            .map_err(|e| match e {
+                LinkError::Timeout { after, .. } => LinkError::Startup(format!(
+                    "after {after:?}: {} of {readers} readers are up",
+                    up.load(Ordering::Relaxed)
+                )),
+                e => e,
+            })
     }
 
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
-        let s: State = Arc::new((*header, x.to_vec()));
+        let s = self.state(header, x);
         for tx in &self.states {
-            send(&self.shared, tx, s.clone())?;
+            send(
+                &self.shared,
+                &self.waiting,
+                tx,
+                Arc::clone(&s),
+                "room for a state",
+            )?;
         }
         Ok(())
     }
@@ -182,7 +288,13 @@ impl PlantPorts for PlantThread {
         let start = Instant::now();
         loop {
             let left = bound.saturating_sub(start.elapsed());
-            let c = recv(&self.shared, &self.controls, left, "controls")?;
+            let c = recv(
+                &self.shared,
+                &self.waiting,
+                &self.controls,
+                left,
+                "controls",
+            )?;
             if take(&c) {
                 // What else came is part of this tick too (a duplicate).
                 while let Ok(c) = self.controls.try_recv() {
@@ -195,7 +307,8 @@ impl PlantPorts for PlantThread {
 
     fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
         loop {
-            let m = recv(&self.shared, &self.modes, self.timeout, "mode")?;
+            let w = &self.waiting;
+            let m = recv(&self.shared, w, &self.modes, w.timeout, "mode")?;
             if m.effective_tick == effective_tick {
                 return Ok(m);
             }
@@ -211,21 +324,22 @@ type Request = (TriggerRequest, Sender<TriggerReply>);
 pub struct CoordinatorThread {
     state: StateIn,
     requests: Receiver<Request>,
-    waiting: Vec<Sender<TriggerReply>>,
+    waiting_replies: Vec<Sender<TriggerReply>>,
     labels: Vec<String>,
     modes: Sender<Mode>,
     events: Vec<Sender<EventFrame>>,
     shared: Shared,
-    timeout: Duration,
+    waiting: Waiting,
 }
 
 impl CoordinatorPorts for CoordinatorThread {
     fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
-        let (requests, waiting, labels) = (&self.requests, &mut self.waiting, &mut self.labels);
-        self.state.next(&self.shared, self.timeout, false, |view| {
+        let (requests, replies, labels) =
+            (&self.requests, &mut self.waiting_replies, &mut self.labels);
+        self.state.next(&self.shared, &self.waiting, false, |view| {
             while let Ok((req, reply)) = requests.try_recv() {
                 labels.push(req.label().to_owned());
-                waiting.push(reply);
+                replies.push(reply);
             }
             f(view, labels)
         })
@@ -234,21 +348,34 @@ impl CoordinatorPorts for CoordinatorThread {
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
         for r in records {
             for tx in &self.events {
-                send(&self.shared, tx, EventFrame::of(r))?;
+                send(
+                    &self.shared,
+                    &self.waiting,
+                    tx,
+                    EventFrame::of(r),
+                    "room for an event",
+                )?;
             }
         }
         Ok(())
     }
 
     fn mode(&mut self, mode: &Mode) -> Result<(), LinkError> {
-        send(&self.shared, &self.modes, *mode)
+        send(
+            &self.shared,
+            &self.waiting,
+            &self.modes,
+            *mode,
+            "room for a mode",
+        )?;
+        Ok(())
     }
 
     fn reply(
         &mut self,
         mut reply: impl FnMut(usize, &[String]) -> TriggerReply,
     ) -> Result<(), LinkError> {
-        for (i, tx) in self.waiting.drain(..).enumerate() {
+        for (i, tx) in self.waiting_replies.drain(..).enumerate() {
             let _ = tx.try_send(reply(i, &self.labels));
         }
         self.labels.clear();
@@ -263,12 +390,12 @@ pub struct ObserverThread {
     controls: Receiver<Control>,
     events: Receiver<EventFrame>,
     shared: Shared,
-    timeout: Duration,
+    waiting: Waiting,
 }
 
 impl ObserverPorts for ObserverThread {
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        self.state.next(&self.shared, self.timeout, false, f)
+        self.state.next(&self.shared, &self.waiting, false, f)
     }
 
     fn drain(
@@ -290,21 +417,20 @@ impl ObserverPorts for ObserverThread {
 #[derive(Clone, Debug)]
 pub struct Trigger {
     tx: Sender<Request>,
+    shared: Shared,
+    waiting: Waiting,
 }
 
 impl Trigger {
     /// Asks for the event `label` and waits up to `timeout` for the coordinator's answer.
     pub fn raise(&self, label: &str, timeout: Duration) -> Result<TriggerReply, LinkError> {
         let (reply, answer) = bounded(1);
-        self.tx
-            .send((TriggerRequest::new(label), reply))
-            .map_err(|_| LinkError::PeerGone { what: "trigger" })?;
-        answer
-            .recv_timeout(timeout)
-            .map_err(|_| LinkError::Timeout {
-                after: timeout,
-                what: "the reply",
-            })
+        let request = (TriggerRequest::new(label), reply);
+        let (shared, w) = (&self.shared, &self.waiting);
+        if !send(shared, w, &self.tx, request, "room for a request")? {
+            return Err(LinkError::PeerGone { what: "trigger" });
+        }
+        recv(shared, w, &answer, timeout, "the reply")
     }
 }
 
@@ -326,10 +452,11 @@ pub struct Link {
 }
 
 impl Link {
-    /// The ports of a run of `n` agents and `observers` observers; every wait gives up after
-    /// `timeout`. Every reader counts as up at once (the plant's barrier is for `n + 1 +
-    /// observers` of them).
-    pub fn new(n: usize, observers: usize, timeout: Duration) -> Self {
+    /// The ports of a run of `n` agents and `observers` observers; every wait is as `waiting`
+    /// says (the strategy, and the bound of every wait but the plant's real-time deadline).
+    /// Every reader counts as up at once (the plant's barrier is for `n + 1 + observers` of
+    /// them).
+    pub fn new(n: usize, observers: usize, waiting: Waiting) -> Self {
         let shared = Shared::default();
         let readers = n + 1 + observers;
         let (state_tx, state_rx): (Vec<_>, Vec<_>) =
@@ -346,18 +473,18 @@ impl Link {
                 state: state_rx.next().expect("one state reader per agent"),
                 controls: control_txs.clone(),
                 shared: shared.clone(),
-                timeout,
+                waiting,
             })
             .collect();
         let coordinator = CoordinatorThread {
             state: state_rx.next().expect("a state reader for the coordinator"),
             requests: requests_rx,
-            waiting: Vec::new(),
+            waiting_replies: Vec::new(),
             labels: Vec::new(),
             modes: modes_tx,
             events: observer_ends.iter().map(|(_, (e, _))| e.clone()).collect(),
             shared: shared.clone(),
-            timeout,
+            waiting,
         };
         let observers = observer_ends
             .into_iter()
@@ -366,23 +493,141 @@ impl Link {
                 controls,
                 events,
                 shared: shared.clone(),
-                timeout,
+                waiting,
             })
             .collect();
         shared.up.store(readers, Ordering::Relaxed);
         Link {
             plant: PlantThread {
                 states: state_tx,
+                pool: Vec::new(),
                 controls: plant_controls_rx,
                 modes: modes_rx,
                 shared: shared.clone(),
-                timeout,
+                waiting,
             },
             coordinator,
             agents,
             observers,
-            trigger: Trigger { tx: requests_tx },
+            trigger: Trigger {
+                tx: requests_tx,
+                shared: shared.clone(),
+                waiting,
+            },
             shared,
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wait::WaitStrategy;
+
+    const STRATEGIES: [WaitStrategy; 4] = [
+        WaitStrategy::Block,
+        WaitStrategy::SpinThenBlock { spins: 10 },
+        WaitStrategy::Yield,
+        WaitStrategy::Spin,
+    ];
+
+    fn waiting(strategy: WaitStrategy) -> Waiting {
+        Waiting {
+            strategy,
+            timeout: Duration::from_secs(20),
+        }
+    }
+
+    #[test]
+    fn every_strategy_delivers_every_message_once_in_order() {
+        for strategy in STRATEGIES {
+            let (shared, w) = (Shared::default(), waiting(strategy));
+            let (tx, rx) = bounded(2);
+            let got: Vec<u32> = std::thread::scope(|s| {
+                s.spawn(|| {
+                    for i in 0..400u32 {
+                        // Now and then the reader waits for an empty channel ...
+                        if i % 40 == 0 {
+                            std::thread::sleep(Duration::from_millis(2));
+                        }
+                        assert!(send(&shared, &w, &tx, i, "room").unwrap(), "{strategy}");
+                    }
+                });
+                (0..400u32)
+                    .map(|i| {
+                        // ... and the writer for a full one.
+                        if i % 40 == 20 {
+                            std::thread::sleep(Duration::from_millis(2));
+                        }
+                        recv(&shared, &w, &rx, w.timeout, "a message").unwrap()
+                    })
+                    .collect()
+            });
+            assert_eq!(got, (0..400).collect::<Vec<_>>(), "{strategy}");
+            drop(tx);
+            let e = recv(&shared, &w, &rx, w.timeout, "a message").unwrap_err();
+            assert!(matches!(e, LinkError::PeerGone { .. }), "{strategy}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_wait_ends_on_its_timeout_or_a_stop() {
+        for strategy in STRATEGIES {
+            let (shared, w) = (Shared::default(), waiting(strategy));
+            let (tx, rx) = bounded::<u32>(1);
+            let short = Duration::from_millis(30);
+            let e = recv(&shared, &w, &rx, short, "nothing").unwrap_err();
+            assert!(
+                matches!(e, LinkError::Timeout { after, what: "nothing" } if after == short),
+                "{strategy}: {e}"
+            );
+            assert!(send(&shared, &w, &tx, 1, "room").unwrap());
+            shared.stop();
+            let e = send(&shared, &w, &tx, 2, "room").unwrap_err();
+            assert!(matches!(e, LinkError::Interrupted), "{strategy}: {e}");
+        }
+    }
+
+    /// State(`k`) of one agent at (k, 0, 0).
+    fn publish(plant: &mut PlantThread, k: u64) {
+        let header = StateHeader {
+            tick: k,
+            ..StateHeader::default()
+        };
+        plant
+            .publish(&header, &[Vec3::new(k as f64, 0.0, 0.0)])
+            .unwrap();
+    }
+
+    #[test]
+    fn the_plant_writes_a_state_again_only_once_no_reader_holds_it() {
+        let Link {
+            mut plant,
+            mut agents,
+            mut coordinator,
+            ..
+        } = Link::new(1, 0, waiting(WaitStrategy::Block));
+        let mut read = |want: u64| {
+            let a = agents[0].state(false, |(h, x)| (h.tick, x[0].x)).unwrap();
+            let c = coordinator.state(|(h, x), _| (h.tick, x[0].x)).unwrap();
+            assert_eq!((a, c), ((want, want as f64), (want, want as f64)));
+        };
+        // Lockstep: State(k) is read before State(k + 1) goes out; one buffer serves all.
+        for k in 0..50 {
+            publish(&mut plant, k);
+            read(k);
+        }
+        assert_eq!(plant.pool.len(), 1);
+        // Readers behind by a full queue: every queued state keeps its own buffer.
+        for k in 50..50 + STATE_CAPACITY as u64 {
+            publish(&mut plant, k);
+        }
+        assert_eq!(plant.pool.len(), STATE_CAPACITY);
+        for k in 50..50 + STATE_CAPACITY as u64 {
+            read(k);
+        }
+        publish(&mut plant, 100);
+        read(100);
+        assert_eq!(plant.pool.len(), STATE_CAPACITY);
     }
 }

@@ -33,6 +33,16 @@ impl From<TimedOut> for crate::LinkError {
     }
 }
 
+/// How a link waits: the strategy, and how long before a peer counts as gone. Every link
+/// takes one (iceoryx2's in `hmas-bus`, threads over channels in [`crate::threads`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Waiting {
+    /// Block, spin, …
+    pub strategy: WaitStrategy,
+    /// The bound of every wait but the plant's real-time deadline.
+    pub timeout: Duration,
+}
+
 /// How one wait reaches its input: the link's part of [`WaitStrategy::wait_for`].
 pub struct Wait<P, C, B> {
     /// Looks for the input once, without waiting.

@@ -88,7 +88,7 @@ struct Threads {
 
 impl Threads {
     fn new(n: usize) -> Self {
-        let l = hmas_runtime::threads::Link::new(n, 1, TIMEOUT);
+        let l = hmas_runtime::threads::Link::new(n, 1, WAITING);
         Self {
             plant: Mutex::new(Some(l.plant)),
             coordinator: Mutex::new(Some(l.coordinator)),
@@ -217,7 +217,7 @@ fn the_start_barrier_says_who_is_missing() {
         ..WAITING
     };
     barrier_names_the_missing(PlantLink::open(ice.bus("plant"), waiting).unwrap(), 4);
-    barrier_names_the_missing(hmas_runtime::threads::Link::new(2, 1, short).plant, 5);
+    barrier_names_the_missing(hmas_runtime::threads::Link::new(2, 1, waiting).plant, 5);
 }
 
 /// A plant waiting for a control that never comes ends in an error (over iceoryx2 a
@@ -237,7 +237,7 @@ fn a_missing_agent_ends_the_plants_wait() {
     let e = missing_control_is_an_error(PlantLink::open(ice.bus("plant"), WAITING).unwrap());
     assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
     let hmas_runtime::threads::Link { plant, agents, .. } =
-        hmas_runtime::threads::Link::new(4, 0, TIMEOUT);
+        hmas_runtime::threads::Link::new(4, 0, WAITING);
     drop(agents);
     let e = missing_control_is_an_error(plant);
     assert!(matches!(e, LinkError::PeerGone { .. }), "{e}");
@@ -245,7 +245,7 @@ fn a_missing_agent_ends_the_plants_wait() {
 
 #[test]
 fn a_stop_reaches_every_wait_over_threads() {
-    let link = hmas_runtime::threads::Link::new(2, 1, TIMEOUT);
+    let link = hmas_runtime::threads::Link::new(2, 1, WAITING);
     let hmas_runtime::threads::Link {
         mut coordinator,
         mut agents,
