@@ -34,22 +34,28 @@ fn run() -> Result<(), String> {
     let path = Path::new(scenario);
     let loaded = hmas_bus::process::load(path)?;
     let b: Baseline = match which.as_str() {
-        "threads" => threads(&loaded.model, &s, &place)?,
-        "uds" => uds(path, &loaded, &s, &place)?,
+        "threads" => threads(&loaded.model, &s, &place).map_err(|e| e.to_string())?,
+        "uds" => uds(path, &loaded, &s, &place).map_err(|e| e.to_string())?,
         other => return Err(format!("`{other}`: expected threads or uds")),
     };
-    let q = |p: f64| b.hist.value_at_quantile(p) as f64 / 1e3;
+    let (st, l) = (&b.stats, &b.stats.loop_us);
     println!(
         "{which} wait={wait} N={} ticks={} measured={} p50={:.1}us p90={:.1}us p99={:.1}us max={:.1}us wall={:.3}s",
         loaded.model.agents(),
-        b.ticks,
-        b.hist.len(),
-        q(0.5),
-        q(0.9),
-        q(0.99),
-        b.hist.max() as f64 / 1e3,
-        b.seconds
+        st.ticks,
+        st.measured,
+        l.p50,
+        l.p90,
+        l.p99,
+        l.max,
+        st.seconds
     );
+    if b.per_control {
+        println!(
+            "  wake p50={:.1}us p99={:.1}us  reply p50={:.1}us p99={:.1}us",
+            st.wake_us.p50, st.wake_us.p99, st.reply_us.p50, st.reply_us.p99
+        );
+    }
     Ok(())
 }
 

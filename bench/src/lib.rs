@@ -1,34 +1,41 @@
 //! hmas-bench — the baselines `hmas bench` measures the runtime against.
 //!
 //! The runtime (agent, plant and coordinator processes over iceoryx2) is only worth its
-//! complexity if it beats what one would write without it. This crate builds that "without":
-//! the same lockstep protocol (docs/architecture.md, "One tick") and the same pure model
-//! steps, over two ordinary transports:
+//! complexity if it beats what one would write without it. This crate builds that "without",
+//! over two ordinary transports:
 //!
-//! * [`threads()`] — the agent and plant loops as threads of one process over crossbeam channels
-//!   (the best one can do in one address space: no serialisation, no system call on the fast
-//!   path);
+//! * [`threads()`] — the runtime's own tasks (`hmas_runtime::{plant, coordinator, agent}::run`)
+//!   as threads of one process over the runtime's threads link (`hmas_runtime::threads`:
+//!   crossbeam channels, no serialisation, no system call unless a thread blocks). The very
+//!   program `hmas run` runs, over another transport: `hmas bench` compares transports;
 //! * [`uds()`] — a plant and N agent processes (`hmas-uds-agent`) over Unix domain sockets, the
-//!   state serialised as a small binary frame (what a user without zero-copy would write).
+//!   state serialised as a small binary frame (what a user without zero-copy would write). A
+//!   hand-written loop of the same lockstep protocol (docs/architecture.md, "One tick") and the
+//!   same pure model steps, until a Unix-socket link drives the runtime's tasks too; it runs
+//!   the coordinator step on the plant's thread after the controls are in, outside the
+//!   measured latency.
 //!
-//! Both measure the **loop latency** of every tick k — from the moment the plant starts
-//! publishing State(k) until it holds every agent's Control(k) — into an HDR histogram (ns,
-//! 1 ns to 1 h, 3 significant digits), and both end with the state after the last tick, which
-//! equals [`hmas_model::Simulation`]'s bit for bit (the tests check it). In both, the
-//! coordinator step (`hmas_model::sim::coordinator_step`) runs on the plant's thread after the
-//! controls are in, outside the measured latency: it is not part of what the transport costs.
+//! Both report what the runtime's plant reports ([`LoopStats`]): the **loop latency** of every
+//! tick k — from the moment the plant starts publishing State(k) until it holds every agent's
+//! Control(k) — over every tick after the runtime's warm-up ([`hmas_runtime::stats::WARMUP`]),
+//! the horizon's tick included (its controls are collected, not applied); over threads also
+//! the agents' wake-up and reply times. Both end with the state at the horizon, which equals
+//! [`hmas_model::Simulation`]'s bit for bit (the tests check it).
 //!
 //! For real time the floor is the machine itself: [`probe()`] counts how often each CPU stops
 //! running a busy thread for longer than the deadline (a vCPU descheduled by the hypervisor).
 //!
 //! Either baseline takes the user's [`WaitStrategy`] (how every waiting side spends the time
-//! until its input is there) and a [`Placement`] (which CPUs the plant and each agent may run
-//! on): on the 2-vCPU machine this project measures on, those two decide the latency.
+//! until its input is there) and a [`Placement`] (which CPUs each role may run on): on the
+//! 2-vCPU machine this project measures on, those two decide the latency.
 
 use std::time::Duration;
 
 use hmas_bus::wait::WaitStrategy;
 use hmas_model::Vec3;
+use hmas_runtime::agent::AgentError;
+use hmas_runtime::plant::End;
+use hmas_runtime::{LinkError, LoopStats};
 use nix::sched::CpuSet;
 
 pub mod stalls;
@@ -41,31 +48,96 @@ pub use stalls::{probe, Stalls};
 pub use threads::threads;
 pub use uds::{uds, uds_with_agent};
 
+/// Why a baseline did not run to its end.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// A placement gave a role no CPU.
+    #[error("placement of {role}: an empty CPU list (use None to leave it unpinned)")]
+    EmptyPlacement {
+        /// The role.
+        role: String,
+    },
+    /// A placement named a CPU no CPU set can hold.
+    #[error("placement of {role}: CPU {cpu} is beyond what this system supports (at most {max})")]
+    NoSuchCpu {
+        /// The role.
+        role: String,
+        /// The CPU.
+        cpu: usize,
+        /// The highest CPU a set can hold.
+        max: usize,
+    },
+    /// The kernel refused the placement (`sched_setaffinity`).
+    #[error("cannot pin {role} to CPUs {cpus:?}: {source}")]
+    Pin {
+        /// The role.
+        role: String,
+        /// Its CPUs.
+        cpus: Vec<usize>,
+        /// Why.
+        source: nix::errno::Errno,
+    },
+    /// A role's thread could not be started.
+    #[error("cannot start the thread of {role}: {source}")]
+    Spawn {
+        /// The role.
+        role: String,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A role's thread panicked.
+    #[error("the thread of {role} panicked")]
+    Panicked {
+        /// The role.
+        role: String,
+    },
+    /// The plant's or the coordinator's link failed.
+    #[error("{role}: {source}")]
+    Link {
+        /// The role.
+        role: String,
+        /// Why.
+        source: LinkError,
+    },
+    /// An agent stopped short of the horizon.
+    #[error("{role}: {source}")]
+    Agent {
+        /// The role.
+        role: String,
+        /// Why.
+        source: AgentError,
+    },
+    /// The Unix-socket baseline failed: what its hand-written loop says (it goes when a
+    /// Unix-socket link runs the runtime's tasks).
+    #[error("{0}")]
+    Uds(String),
+}
+
 /// What one baseline run measured.
 #[derive(Debug)]
 pub struct Baseline {
-    /// The loop latency of every tick after the warm-up, ns (bounds 1 ns to 1 h, 3 significant
-    /// digits). Ticks are counted from 0; tick k is recorded when `k >= warmup`.
-    pub hist: hdrhistogram::Histogram<u64>,
-    /// Ticks run (each with its controls collected and integrated), warm-up included.
-    pub ticks: u64,
-    /// Wall-clock seconds from the start of tick 0 to the end of the last tick (set-up —
-    /// spawning threads or processes, connecting — and tear-down excluded).
-    pub seconds: f64,
-    /// State(`ticks`): the positions after the last tick, agent order.
+    /// The plant's figures, as the runtime's plant measures them. Over [`uds()`] the controls
+    /// carry no times: [`Baseline::per_control`] is `false` and `wake_us`, `reply_us` are
+    /// zero.
+    pub stats: LoopStats,
+    /// Whether `stats.wake_us` and `stats.reply_us` were measured.
+    pub per_control: bool,
+    /// The state the run ended with: State(horizon), or the last finite one.
     pub final_x: Vec<Vec3>,
-    /// Set when State(k + 1) would not have been finite (the tick of that state): the run
-    /// stopped at k, as [`hmas_model::Simulation`] does, and `final_x` is State(k).
-    pub diverged_at: Option<u64>,
+    /// How it ended: at the horizon, or because State(k + 1) would not have been finite
+    /// ([`End::Diverged`] with k + 1; `final_x` is then State(k), as
+    /// [`hmas_model::Simulation`] stops).
+    pub end: End,
 }
 
 /// How to run a baseline.
 #[derive(Clone, Copy, Debug)]
 pub struct Settings {
-    /// Run at most this many ticks (fewer when the scenario's horizon is shorter).
+    /// The horizon: the run ends at State(`ticks`) (sooner when the scenario's horizon is
+    /// shorter), so it runs `ticks + 1` loops, the first
+    /// [`WARMUP`](hmas_runtime::stats::WARMUP) of them unmeasured — what the runtime's plant
+    /// does with a scenario of this horizon.
     pub ticks: u64,
-    /// The first `warmup` ticks are run but not recorded in the histogram.
-    pub warmup: u64,
     /// How every waiting side (the plant for controls, each agent for its state) waits.
     pub wait: WaitStrategy,
     /// How long any one wait may last before the run fails (a dead or stuck peer). For
@@ -74,22 +146,24 @@ pub struct Settings {
 }
 
 impl Default for Settings {
-    /// The whole horizon, 100 warm-up ticks (as the runtime's plant), blocking waits, 10 s.
+    /// The whole horizon, blocking waits, 10 s.
     fn default() -> Self {
         Self {
             ticks: u64::MAX,
-            warmup: 100,
             wait: WaitStrategy::Block,
             timeout: Duration::from_secs(10),
         }
     }
 }
 
-/// Where each role may run: called with `"plant"` and `"agent-<i>"` (i from 0, the index
-/// `agent_control` takes), it returns the CPUs that role may use, or `None` for wherever the
-/// scheduler puts it. Applied with `sched_setaffinity`: to the thread itself ([`threads()`]) or
-/// to the child process right after it is spawned ([`uds()`]; the uds plant runs on a thread of
-/// its own, pinned the same way, so the caller's thread keeps its affinity).
+/// Where each role may run: called with [`PLANT_ROLE`], [`COORDINATOR_ROLE`] (by
+/// [`threads()`] only: [`uds()`] runs the coordinator step on the plant's thread) and
+/// `"agent-<i>"` ([`agent_role`]; i from 0, the index `agent_control` takes) — the names
+/// `hmas run` places its processes by — it returns the CPUs that role may use, or `None` for
+/// wherever the scheduler puts it. Applied with `sched_setaffinity`: to the role's thread
+/// ([`threads()`]) or to the child process right after it is spawned ([`uds()`]; the uds
+/// plant runs on a thread of its own, pinned the same way). The caller's thread keeps its
+/// affinity.
 pub type Placement = dyn Fn(&str) -> Option<Vec<usize>> + Sync;
 
 /// A [`Placement`] that pins nothing: `threads(&model, &settings, &unpinned)`.
@@ -105,69 +179,41 @@ pub fn agent_role(i: usize) -> String {
 /// The role name of the plant as [`Placement`] sees it.
 pub const PLANT_ROLE: &str = "plant";
 
+/// The role name of the coordinator as [`Placement`] sees it.
+pub const COORDINATOR_ROLE: &str = "coordinator";
+
+/// A role's CPUs and their set.
+pub(crate) type CpuPlace = (Vec<usize>, CpuSet);
+
 /// The CPU set of `role`, checked (`None`: unpinned).
-pub(crate) fn cpu_set(
-    place: &Placement,
-    role: &str,
-) -> Result<Option<(Vec<usize>, CpuSet)>, String> {
+pub(crate) fn cpu_set(place: &Placement, role: &str) -> Result<Option<CpuPlace>, BenchError> {
     let Some(cpus) = place(role) else {
         return Ok(None);
     };
     if cpus.is_empty() {
-        return Err(format!(
-            "placement of {role}: an empty CPU list (use None to leave it unpinned)"
-        ));
+        return Err(BenchError::EmptyPlacement { role: role.into() });
     }
     let mut set = CpuSet::new();
-    for &c in &cpus {
-        set.set(c).map_err(|_| {
-            format!(
-                "placement of {role}: CPU {c} is beyond what this system supports (at most {})",
-                CpuSet::count() - 1
-            )
+    for &cpu in &cpus {
+        set.set(cpu).map_err(|_| BenchError::NoSuchCpu {
+            role: role.into(),
+            cpu,
+            max: CpuSet::count() - 1,
         })?;
     }
     Ok(Some((cpus, set)))
 }
 
-/// Pins `pid` (0: the calling thread) to `set`.
-pub(crate) fn pin(pid: i32, role: &str, cpus: &[usize], set: &CpuSet) -> Result<(), String> {
-    nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(pid), set)
-        .map_err(|e| format!("cannot pin {role} to CPUs {cpus:?}: {e}"))
-}
-
-/// The ticks a run of `model` with `s` takes: `s.ticks`, at most the horizon.
-pub(crate) fn ticks_of(model: &hmas_model::Model, s: &Settings) -> u64 {
-    s.ticks.min(model.ticks)
-}
-
-/// Collects the loop latency of every tick.
-pub(crate) struct Meter {
-    hist: hdrhistogram::Histogram<u64>,
-    warmup: u64,
-}
-
-impl Meter {
-    pub(crate) fn new(warmup: u64) -> Result<Self, String> {
-        let hist = hdrhistogram::Histogram::new_with_bounds(1, 3_600_000_000_000, 3)
-            .map_err(|e| format!("histogram: {e}"))?;
-        Ok(Self { hist, warmup })
-    }
-
-    /// Tick `k` took `loop_ns`.
-    #[inline]
-    pub(crate) fn record(&mut self, k: u64, loop_ns: u64) {
-        if k >= self.warmup {
-            self.hist.saturating_record(loop_ns.max(1));
+/// Pins `pid` (0: the calling thread) to `place` (`None`: leaves it where it is).
+pub(crate) fn pin(pid: i32, role: &str, place: &Option<CpuPlace>) -> Result<(), BenchError> {
+    let Some((cpus, set)) = place else {
+        return Ok(());
+    };
+    nix::sched::sched_setaffinity(nix::unistd::Pid::from_raw(pid), set).map_err(|source| {
+        BenchError::Pin {
+            role: role.into(),
+            cpus: cpus.clone(),
+            source,
         }
-    }
-
-    pub(crate) fn into_hist(self) -> hdrhistogram::Histogram<u64> {
-        self.hist
-    }
-}
-
-/// Whether every coordinate of `x` is finite.
-pub(crate) fn finite(x: &[Vec3]) -> bool {
-    x.iter().all(|p| p.iter().all(|c| c.is_finite()))
+    })
 }

@@ -17,8 +17,13 @@
 //! socket, reads one control frame from every socket, decodes them, then — on its own thread,
 //! outside the measured latency — runs the coordinator step and integrates. The loop latency
 //! of tick k runs from the start of encoding State(k) to the last control decoded: the
-//! serialisation is part of what this transport costs. The run ends with a stop frame; the
-//! plant waits for every agent's EOF (it exited), reaps it, and removes the directory.
+//! serialisation is part of what this transport costs. As the runtime's plant, it collects
+//! the controls of the horizon's state too (and applies none), and leaves the first
+//! [`WARMUP`] ticks out of the figures. The run ends with a stop frame; the plant waits for
+//! every agent's EOF (it exited), reaps it, and removes the directory.
+//!
+//! It is a hand-written loop, not the runtime's tasks: its controls carry no times, so of the
+//! runtime's figures it has the loop latency only.
 //!
 //! Wait strategies (the plant for controls, the agents for states): `Block` = blocking reads
 //! (socket timeouts = `Settings::timeout`; the plant reads the agents' sockets one after the
@@ -37,16 +42,19 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 use hmas_bus::process::Loaded;
 use hmas_model::automaton::ModeState;
 use hmas_model::sim::{coordinator_step, plant_step, AgentControl};
+use hmas_model::Vec3;
 use hmas_runtime::agent::hex;
+use hmas_runtime::plant::End;
+use hmas_runtime::stats::{percentiles, WARMUP};
+use hmas_runtime::LoopStats;
 use nix::poll::{PollFd, PollFlags, PollTimeout};
-use nix::sched::CpuSet;
 
 use crate::wire::{
     configure, decode_control, decode_hello, encode_state, receive_all, send_frame, Inbox,
     StateHeader, CONTROL_LEN, FLAG_STOP, HELLO_LEN,
 };
 use crate::PLANT_ROLE;
-use crate::{agent_role, cpu_set, finite, pin, ticks_of, Baseline, Meter, Placement, Settings};
+use crate::{agent_role, cpu_set, pin, Baseline, BenchError, CpuPlace, Placement, Settings};
 
 /// The agent binary's file name.
 pub const AGENT_BIN: &str = "hmas-uds-agent";
@@ -54,9 +62,9 @@ pub const AGENT_BIN: &str = "hmas-uds-agent";
 /// Where `hmas-uds-agent` is: beside the current executable (`target/<profile>/` for the
 /// `hmas` binary), or, for a test or example executable in `target/<profile>/deps/` or
 /// `target/<profile>/examples/`, one level up.
-pub fn agent_exe() -> Result<PathBuf, String> {
+pub fn agent_exe() -> Result<PathBuf, BenchError> {
     let exe = std::env::current_exe()
-        .map_err(|e| format!("cannot tell where this executable is: {e}"))?;
+        .map_err(|e| BenchError::Uds(format!("cannot tell where this executable is: {e}")))?;
     let beside = exe.with_file_name(AGENT_BIN);
     if beside.is_file() {
         return Ok(beside);
@@ -73,12 +81,12 @@ pub fn agent_exe() -> Result<PathBuf, String> {
     {
         return Ok(up);
     }
-    Err(format!(
+    Err(BenchError::Uds(format!(
         "{} is missing: the uds baseline needs the agent binary beside {} (build it with \
          `cargo build -p hmas-bench --bins`, with the same profile)",
         beside.display(),
         exe.display()
-    ))
+    )))
 }
 
 /// Runs the uds baseline: [`uds_with_agent`] with the agent binary [`agent_exe`] finds.
@@ -88,7 +96,7 @@ pub fn uds(
     loaded: &Loaded,
     s: &Settings,
     place: &Placement,
-) -> Result<Baseline, String> {
+) -> Result<Baseline, BenchError> {
     uds_with_agent(&agent_exe()?, scenario, loaded, s, place)
 }
 
@@ -264,6 +272,47 @@ fn accept_all(
     Ok(slots.into_iter().flatten().collect())
 }
 
+/// Collects the loop latency of every tick after the warm-up.
+struct Meter {
+    hist: hdrhistogram::Histogram<u64>,
+    start: Instant,
+}
+
+impl Meter {
+    /// A histogram of ns from 1 ns to 1 h, 3 significant digits (as the runtime's plant).
+    fn new() -> Self {
+        Self {
+            hist: hdrhistogram::Histogram::new_with_bounds(1, 3_600_000_000_000, 3)
+                .expect("static bounds are valid"),
+            start: Instant::now(),
+        }
+    }
+
+    /// Tick `k` took `loop_ns`.
+    #[inline]
+    fn record(&mut self, k: u64, loop_ns: u64) {
+        if k >= WARMUP {
+            self.hist.saturating_record(loop_ns.max(1));
+        }
+    }
+
+    /// The figures of `loops` ticks, till now.
+    fn stats(&self, loops: u64) -> LoopStats {
+        LoopStats {
+            ticks: loops,
+            measured: self.hist.len(),
+            seconds: self.start.elapsed().as_secs_f64(),
+            loop_us: percentiles(&self.hist),
+            ..LoopStats::default()
+        }
+    }
+}
+
+/// Whether every coordinate of `x` is finite.
+fn finite(x: &[Vec3]) -> bool {
+    x.iter().all(|p| p.iter().all(|c| c.is_finite()))
+}
+
 /// The plant's ticks over the connected agents; ends with a stop frame and every agent's EOF.
 fn plant_loop(loaded: &Loaded, streams: Vec<UnixStream>, s: &Settings) -> Result<Baseline, String> {
     let model = &loaded.model;
@@ -277,15 +326,15 @@ fn plant_loop(loaded: &Loaded, streams: Vec<UnixStream>, s: &Settings) -> Result
         .into_iter()
         .map(|st| Inbox::new(st, CONTROL_LEN))
         .collect();
-    let ticks = ticks_of(model, s);
-    let mut meter = Meter::new(s.warmup)?;
+    let ticks = s.ticks.min(model.ticks);
     let mut mode = ModeState::initial(model);
     let mut x = model.x0.clone();
     let mut next = model.x0.clone();
     let mut controls = vec![AgentControl::default(); n];
     let mut frame = Vec::new();
-    let mut diverged_at = None;
-    let mut run = 0;
+    let mut end = End::Horizon;
+    // The tick of `x`, and the loops run.
+    let (mut at, mut loops) = (0, 0);
     let header = |k: u64, mode: &ModeState, flags| StateHeader {
         flags,
         tick: k,
@@ -294,8 +343,8 @@ fn plant_loop(loaded: &Loaded, streams: Vec<UnixStream>, s: &Settings) -> Result
         coupling: mode.coupling as u32,
         n: n as u32,
     };
-    let start = Instant::now();
-    for k in 0..ticks {
+    let mut meter = Meter::new();
+    for k in 0..=ticks {
         let t0 = Instant::now();
         encode_state(&header(k, &mode, 0), &x, &mut frame);
         for (i, b) in inboxes.iter_mut().enumerate() {
@@ -322,18 +371,23 @@ fn plant_loop(loaded: &Loaded, streams: Vec<UnixStream>, s: &Settings) -> Result
             controls[i] = c.control;
         }
         meter.record(k, t0.elapsed().as_nanos() as u64);
-        run = k + 1;
+        loops = k + 1;
+        if k == ticks {
+            // The horizon: its controls are collected, not applied.
+            break;
+        }
         let step = coordinator_step(model, &mode, k, &x, &[]);
         plant_step(model, &x, k, mode.formation, &controls, &mut next);
         if !finite(&next) {
-            diverged_at = Some(k + 1);
+            end = End::Diverged(k + 1);
             break;
         }
         mode = step.next;
         std::mem::swap(&mut x, &mut next);
+        at = k + 1;
     }
-    let seconds = start.elapsed().as_secs_f64();
-    encode_state(&header(run, &mode, FLAG_STOP), &x, &mut frame);
+    let stats = meter.stats(loops);
+    encode_state(&header(at, &mode, FLAG_STOP), &x, &mut frame);
     for (i, b) in inboxes.iter_mut().enumerate() {
         send_frame(&mut b.stream, &frame, nonblocking, s.wait, s.timeout)
             .map_err(|e| format!("sending stop to {}: {e}", agent_role(i)))?;
@@ -358,57 +412,57 @@ fn plant_loop(loaded: &Loaded, streams: Vec<UnixStream>, s: &Settings) -> Result
         }
     }
     Ok(Baseline {
-        hist: meter.into_hist(),
-        ticks: run,
-        seconds,
+        stats,
+        per_control: false,
         final_x: x,
-        diverged_at,
+        end,
     })
 }
 
 /// Runs the uds baseline with the agent binary `agent_exe`: N agent processes on the
-/// scenario file `scenario` (which `loaded` was loaded from), at most `s.ticks` lockstep
-/// ticks with `s.wait`, placed by `place` (the plant on a thread of its own; each agent
-/// process pinned right after it is spawned).
+/// scenario file `scenario` (which `loaded` was loaded from), to State(`s.ticks`) (at most the
+/// horizon) in lockstep with `s.wait`, placed by `place` (the plant on a thread of its own;
+/// each agent process pinned right after it is spawned).
 pub fn uds_with_agent(
     agent_exe: &Path,
     scenario: &Path,
     loaded: &Loaded,
     s: &Settings,
     place: &Placement,
-) -> Result<Baseline, String> {
+) -> Result<Baseline, BenchError> {
     let model = &loaded.model;
     let n = model.agents();
+    let uds = BenchError::Uds;
     if !agent_exe.is_file() {
-        return Err(format!(
+        return Err(uds(format!(
             "{} is missing: build it with `cargo build -p hmas-bench --bins`",
             agent_exe.display()
-        ));
+        )));
     }
     if !scenario.is_file() {
-        return Err(format!(
+        return Err(uds(format!(
             "scenario file {} does not exist (the agents load it)",
             scenario.display()
-        ));
+        )));
     }
     let plant_place = cpu_set(place, PLANT_ROLE)?;
     let agent_places = (0..n)
         .map(|i| cpu_set(place, &agent_role(i)))
         .collect::<Result<Vec<_>, _>>()?;
-    let dir = TempDir::new()?;
+    let dir = TempDir::new().map_err(uds)?;
     let socket = dir.0.join("plant.sock");
     // sun_path holds 108 bytes, the terminating NUL included.
     if socket.as_os_str().len() >= 108 {
-        return Err(format!(
+        return Err(uds(format!(
             "socket path {} is too long for a Unix socket (set TMPDIR to a shorter directory)",
             socket.display()
-        ));
+        )));
     }
     let listener = UnixListener::bind(&socket)
-        .map_err(|e| format!("cannot listen on {}: {e}", socket.display()))?;
+        .map_err(|e| uds(format!("cannot listen on {}: {e}", socket.display())))?;
     listener
         .set_nonblocking(true)
-        .map_err(|e| format!("{}: {e}", socket.display()))?;
+        .map_err(|e| uds(format!("{}: {e}", socket.display())))?;
     let mut agents = Agents {
         children: Vec::with_capacity(n),
         logs: Vec::with_capacity(n),
@@ -416,7 +470,7 @@ pub fn uds_with_agent(
     let timeout_ms = s.timeout.as_millis().clamp(1, u64::MAX as u128) as u64;
     for (i, agent_place) in agent_places.iter().enumerate() {
         let log = dir.0.join(format!("{}.stderr", agent_role(i)));
-        let err = File::create(&log).map_err(|e| format!("{}: {e}", log.display()))?;
+        let err = File::create(&log).map_err(|e| uds(format!("{}: {e}", log.display())))?;
         let child = Command::new(agent_exe)
             .arg("--socket")
             .arg(&socket)
@@ -432,47 +486,50 @@ pub fn uds_with_agent(
             .stdout(Stdio::null())
             .stderr(err)
             .spawn()
-            .map_err(|e| format!("cannot start {}: {e}", agent_exe.display()))?;
+            .map_err(|e| uds(format!("cannot start {}: {e}", agent_exe.display())))?;
         let pid = child.id();
         agents.children.push(child);
         agents.logs.push(log);
-        if let Some((cpus, set)) = agent_place {
-            pin_child(pid, &agent_role(i), cpus, set)?;
-        }
+        pin_child(pid, &agent_role(i), agent_place)?;
     }
     let result = std::thread::scope(|scope| {
         let agents = &mut agents;
         std::thread::Builder::new()
             .name(PLANT_ROLE.into())
             .spawn_scoped(scope, move || {
-                if let Some((cpus, set)) = &plant_place {
-                    pin(0, PLANT_ROLE, cpus, set)?;
-                }
-                let streams = accept_all(&listener, agents, loaded, s.timeout)?;
+                pin(0, PLANT_ROLE, &plant_place)?;
+                let streams = accept_all(&listener, agents, loaded, s.timeout).map_err(uds)?;
                 drop(listener);
-                plant_loop(loaded, streams, s)
+                plant_loop(loaded, streams, s).map_err(uds)
             })
-            .map_err(|e| format!("cannot start the plant thread: {e}"))?
+            .map_err(|source| BenchError::Spawn {
+                role: PLANT_ROLE.into(),
+                source,
+            })?
             .join()
-            .unwrap_or_else(|_| Err("the plant thread panicked".into()))
+            .unwrap_or_else(|_| {
+                Err(BenchError::Panicked {
+                    role: PLANT_ROLE.into(),
+                })
+            })
     });
     match result {
         Ok(b) => {
-            agents.reap()?;
+            agents.reap().map_err(uds)?;
             Ok(b)
         }
-        Err(e) => {
-            // An agent's own account of what went wrong beats a broken pipe.
-            match agents.check_alive() {
-                Err(dead) if !e.contains(&dead) => Err(format!("{e} ({dead})")),
-                Err(_) => Err(e),
-                Ok(()) => Err(e),
-            }
-        }
+        // An agent's own account of what went wrong beats a broken pipe.
+        Err(BenchError::Uds(e)) => match agents.check_alive() {
+            Err(dead) if !e.contains(&dead) => Err(uds(format!("{e} ({dead})"))),
+            _ => Err(uds(e)),
+        },
+        Err(e) => Err(e),
     }
 }
 
-fn pin_child(pid: u32, role: &str, cpus: &[usize], set: &CpuSet) -> Result<(), String> {
-    let pid = i32::try_from(pid).map_err(|_| format!("{role}: pid {pid} out of range"))?;
-    pin(pid, role, cpus, set)
+/// Pins the agent process `pid` to `place`.
+fn pin_child(pid: u32, role: &str, place: &Option<CpuPlace>) -> Result<(), BenchError> {
+    let pid = i32::try_from(pid)
+        .map_err(|_| BenchError::Uds(format!("{role}: pid {pid} out of range")))?;
+    pin(pid, role, place)
 }

@@ -1,16 +1,19 @@
 //! Both baselines against the reference simulator: after K ticks their final positions equal
 //! `hmas_model::Simulation`'s bit for bit, with every wait strategy, pinned and unpinned — the
-//! uds one with real `hmas-uds-agent` processes. Short runs (a few hundred ticks), no timing
-//! asserts: the machine is shared.
+//! uds one with real `hmas-uds-agent` processes — and both count their ticks as the runtime's
+//! plant does. Short runs (a few hundred ticks), no timing asserts: the machine is shared.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
 use std::time::Duration;
 
-use hmas_bench::{threads, uds, uds_with_agent, unpinned, Baseline, Settings};
+use hmas_bench::{threads, uds, uds_with_agent, unpinned, Baseline, BenchError, Settings};
 use hmas_bus::process::{load, Loaded};
 use hmas_bus::wait::WaitStrategy;
 use hmas_model::{Model, Simulation, Vec3};
+use hmas_runtime::plant::End;
+use hmas_runtime::stats::WARMUP;
+use hmas_runtime::Percentiles;
 
 const WAITS: [WaitStrategy; 4] = [
     WaitStrategy::Block,
@@ -115,25 +118,38 @@ fn spin_ticks(wait: WaitStrategy, ticks: u64) -> u64 {
     }
 }
 
-fn settings(ticks: u64, warmup: u64, wait: WaitStrategy) -> Settings {
+fn settings(ticks: u64, wait: WaitStrategy) -> Settings {
     Settings {
         ticks,
-        warmup,
         wait,
         timeout: Duration::from_secs(20),
     }
 }
 
-fn check(what: &str, b: &Baseline, model: &Model, ticks: u64, warmup: u64) {
+/// Percentiles in order, and positive when anything was measured.
+fn assert_ordered(what: &str, p: &Percentiles, measured: u64) {
+    assert!(p.p50 <= p.p90 && p.p90 <= p.p99, "{what}: {p:?}");
+    assert!(p.p99 <= p.p999 && p.p999 <= p.max, "{what}: {p:?}");
+    assert_eq!(p.p50 > 0.0, measured > 0, "{what}: {p:?}");
+}
+
+/// A run to State(`ticks`) of `model`: the simulator's state, and the runtime's count of
+/// loops (the horizon's too) and of measured ones (after the warm-up).
+fn check(what: &str, b: &Baseline, model: &Model, ticks: u64) {
     let (want, _) = sim_state(model, ticks);
-    assert_eq!(b.ticks, ticks, "{what}: ticks");
-    assert_eq!(b.diverged_at, None, "{what}");
-    assert_eq!(
-        b.hist.len(),
-        ticks.saturating_sub(warmup),
-        "{what}: samples"
-    );
-    assert!(b.seconds >= 0.0, "{what}");
+    let s = &b.stats;
+    assert_eq!(b.end, End::Horizon, "{what}");
+    assert_eq!(s.ticks, ticks + 1, "{what}: loops");
+    assert_eq!(s.measured, (ticks + 1).saturating_sub(WARMUP), "{what}");
+    assert_eq!((s.missed, s.late, s.rejected), (0, 0, 0), "{what}");
+    assert!(s.seconds > 0.0, "{what}");
+    assert_ordered(what, &s.loop_us, s.measured);
+    if b.per_control {
+        assert_ordered(what, &s.wake_us, s.measured);
+        assert_ordered(what, &s.reply_us, s.measured);
+    } else {
+        assert_eq!((s.wake_us, s.reply_us), Default::default(), "{what}");
+    }
     assert_bits_equal(what, &b.final_x, &want);
 }
 
@@ -161,9 +177,13 @@ fn threads_equal_the_simulator_with_every_wait_strategy() {
         for wait in WAITS {
             let ticks = spin_ticks(wait, *ticks);
             let what = format!("threads {} {wait}", path.display());
-            let b = threads(&loaded.model, &settings(ticks, 20, wait), &unpinned)
+            let b = threads(&loaded.model, &settings(ticks, wait), &unpinned)
                 .unwrap_or_else(|e| panic!("{what}: {e}"));
-            check(&what, &b, &loaded.model, ticks, 20);
+            assert!(
+                b.per_control,
+                "{what}: the runtime's tasks time every control"
+            );
+            check(&what, &b, &loaded.model, ticks);
         }
     }
 }
@@ -176,9 +196,9 @@ fn uds_equals_the_simulator_with_every_wait_strategy() {
         for wait in WAITS {
             let ticks = spin_ticks(wait, *ticks);
             let what = format!("uds {} {wait}", path.display());
-            let b = uds_with_agent(&bin, path, loaded, &settings(ticks, 20, wait), &unpinned)
+            let b = uds_with_agent(&bin, path, loaded, &settings(ticks, wait), &unpinned)
                 .unwrap_or_else(|e| panic!("{what}: {e}"));
-            check(&what, &b, &loaded.model, ticks, 20);
+            check(&what, &b, &loaded.model, ticks);
         }
     }
 }
@@ -188,19 +208,22 @@ fn pinned_runs_equal_the_simulator_and_bad_placements_are_named() {
     let bin = agent_bin();
     let path = scenario("paper-fig3.toml");
     let loaded = load(&path).unwrap();
-    let s = settings(120, 0, WaitStrategy::Block);
+    let s = settings(120, WaitStrategy::Block);
     let cpu0 = |_: &str| Some(vec![0]);
     let b = threads(&loaded.model, &s, &cpu0).unwrap();
-    check("threads on CPU 0", &b, &loaded.model, 120, 0);
+    check("threads on CPU 0", &b, &loaded.model, 120);
     let b = uds_with_agent(&bin, &path, &loaded, &s, &cpu0).unwrap();
-    check("uds on CPU 0", &b, &loaded.model, 120, 0);
+    check("uds on CPU 0", &b, &loaded.model, 120);
 
-    // A CPU the kernel refuses (beyond this machine's, within what a CPU set holds).
+    // A CPU the kernel refuses (beyond this machine's, within what a CPU set holds): the
+    // cause, not the stop it made the other roles see.
     let absent = |role: &str| (role == "agent-1").then(|| vec![1000]);
     for e in [
         threads(&loaded.model, &s, &absent).unwrap_err(),
         uds_with_agent(&bin, &path, &loaded, &s, &absent).unwrap_err(),
     ] {
+        assert!(matches!(e, BenchError::Pin { .. }), "{e}");
+        let e = e.to_string();
         assert!(e.contains("cannot pin agent-1 to CPUs [1000]"), "{e}");
     }
     let far = |role: &str| (role == "agent-2").then(|| vec![1 << 20]);
@@ -209,14 +232,31 @@ fn pinned_runs_equal_the_simulator_and_bad_placements_are_named() {
         threads(&loaded.model, &s, &far).unwrap_err(),
         uds_with_agent(&bin, &path, &loaded, &s, &far).unwrap_err(),
     ] {
+        let e = e.to_string();
         assert!(e.contains("agent-2") && e.contains("1048576"), "{e}");
     }
     for e in [
         threads(&loaded.model, &s, &empty).unwrap_err(),
         uds_with_agent(&bin, &path, &loaded, &s, &empty).unwrap_err(),
     ] {
+        let e = e.to_string();
         assert!(e.contains("plant") && e.contains("empty"), "{e}");
     }
+    // The coordinator is a role of its own over threads; over uds it is the plant's step.
+    let coordinator = |role: &str| (role == "coordinator").then(|| vec![1000]);
+    let e = threads(&loaded.model, &s, &coordinator).unwrap_err();
+    assert!(
+        e.to_string()
+            .contains("cannot pin coordinator to CPUs [1000]"),
+        "{e}"
+    );
+    let b = uds_with_agent(&bin, &path, &loaded, &s, &coordinator).unwrap();
+    check(
+        "uds, the coordinator placed nowhere",
+        &b,
+        &loaded.model,
+        120,
+    );
 }
 
 #[test]
@@ -225,35 +265,35 @@ fn short_runs_and_the_horizon() {
     let path = scenario("paper-fig3.toml");
     let loaded = load(&path).unwrap();
     let model = &loaded.model;
-    // No tick: State(0); warm-up longer than the run: no sample.
+    // No tick: State(0) alone; the warm-up longer than the run: no sample.
     for ticks in [0, 5] {
-        let s = settings(ticks, 100, WaitStrategy::Block);
+        let s = settings(ticks, WaitStrategy::Block);
         check(
             "threads",
             &threads(model, &s, &unpinned).unwrap(),
             model,
             ticks,
-            100,
         );
         let b = uds_with_agent(&bin, &path, &loaded, &s, &unpinned).unwrap();
-        check("uds", &b, model, ticks, 100);
+        check("uds", &b, model, ticks);
     }
     // `uds` finds the agent binary itself (here: target/<profile>/, beside deps/).
     agent_bin();
-    let s = settings(30, 0, WaitStrategy::Yield);
+    let s = settings(130, WaitStrategy::Yield);
     check(
         "uds()",
         &uds(&path, &loaded, &s, &unpinned).unwrap(),
         model,
-        30,
-        0,
+        130,
     );
     // `ticks` beyond the horizon stops at the horizon.
     let mut short = load(&path).unwrap();
-    short.model.ticks = 40;
-    let s = settings(1000, 10, WaitStrategy::Block);
+    short.model.ticks = 140;
+    let s = settings(1000, WaitStrategy::Block);
     let b = threads(&short.model, &s, &unpinned).unwrap();
-    check("threads to the horizon", &b, &short.model, 40, 10);
+    check("threads to the horizon", &b, &short.model, 140);
+    let b = uds_with_agent(&bin, &path, &short, &s, &unpinned).unwrap();
+    check("uds to the horizon", &b, &short.model, 140);
 }
 
 #[test]
@@ -261,9 +301,11 @@ fn uds_errors_say_what_is_wrong() {
     let bin = agent_bin();
     let fig3 = scenario("paper-fig3.toml");
     let loaded = load(&fig3).unwrap();
-    let s = settings(10, 0, WaitStrategy::Block);
+    let s = settings(10, WaitStrategy::Block);
     // Agents that load another scenario (also four agents) are refused by its hash.
-    let e = uds_with_agent(&bin, &scenario("paper-fig1.toml"), &loaded, &s, &unpinned).unwrap_err();
+    let e = uds_with_agent(&bin, &scenario("paper-fig1.toml"), &loaded, &s, &unpinned)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("another scenario"), "{e}");
     // Agents that cannot load theirs exit before they connect: their stderr is in the error.
     let broken = TempScenario(std::env::temp_dir().join(format!(
@@ -271,19 +313,24 @@ fn uds_errors_say_what_is_wrong() {
         std::process::id()
     )));
     std::fs::write(&broken.0, "name = \"broken\"\nbogus = 1\n").unwrap();
-    let e = uds_with_agent(&bin, &broken.0, &loaded, &s, &unpinned).unwrap_err();
+    let e = uds_with_agent(&bin, &broken.0, &loaded, &s, &unpinned)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("exited early") && e.contains("broken.toml"),
         "{e}"
     );
     let missing = bin.with_file_name("no-such-agent");
-    let e = uds_with_agent(&missing, &fig3, &loaded, &s, &unpinned).unwrap_err();
+    let e = uds_with_agent(&missing, &fig3, &loaded, &s, &unpinned)
+        .unwrap_err()
+        .to_string();
     assert!(
         e.contains("no-such-agent") && e.contains("cargo build"),
         "{e}"
     );
-    let e =
-        uds_with_agent(&bin, Path::new("/nonexistent.toml"), &loaded, &s, &unpinned).unwrap_err();
+    let e = uds_with_agent(&bin, Path::new("/nonexistent.toml"), &loaded, &s, &unpinned)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("/nonexistent.toml"), "{e}");
 }
 

@@ -4,8 +4,13 @@
 //!
 //! * the floor — a two-process iceoryx2 ping-pong (`hmas bench-pong` is the other process);
 //!   half its round trip is one hop of this machine;
-//! * the same loops as threads of one process over crossbeam channels (`hmas_bench::threads`);
-//! * the same protocol over Unix domain sockets between processes (`hmas_bench::uds`).
+//! * the runtime's own tasks as threads of one process over crossbeam channels
+//!   (`hmas_bench::threads`: the same program over another transport);
+//! * the same protocol over Unix domain sockets between processes (`hmas_bench::uds`, a
+//!   hand-written loop).
+//!
+//! The baselines report what the runtime's plant reports (loop, and where the controls carry
+//! times wake-up and reply percentiles), over the same ticks unless the budget cuts them.
 //!
 //! One measurement by default; `--sweep` runs N × wait strategy × placement and writes the
 //! table as JSON and markdown and the latency-against-N plots into `--out`. Ctrl-C stops the
@@ -21,7 +26,7 @@ use hmas_bus::pingpong;
 use hmas_bus::process::LoopMode;
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
-use hmas_runtime::stats::percentiles;
+use hmas_runtime::stats::WARMUP;
 use hmas_runtime::{LoopStats, Percentiles};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -113,15 +118,45 @@ pub struct Row {
     pub baselines: Option<Baselines>,
 }
 
+/// What one link measured: the runtime's figures of a run over it.
+#[derive(Clone, Debug, Serialize)]
+pub struct LinkFigures {
+    /// Ticks in the percentiles.
+    pub ticks: u64,
+    /// Ticks per second.
+    pub ticks_per_s: f64,
+    /// The loop latency: State(k) published → every Control(k) held.
+    pub loop_us: Percentiles,
+    /// State published → agent awake (none when the controls carry no times).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub wake_us: Option<Percentiles>,
+    /// Agent awake → control sent (none when the controls carry no times).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub reply_us: Option<Percentiles>,
+}
+
+impl LinkFigures {
+    /// The figures of the plant's `s`; `per_control`: whether the controls carried times.
+    fn of(s: &LoopStats, per_control: bool) -> Self {
+        Self {
+            ticks: s.measured,
+            ticks_per_s: s.ticks as f64 / s.seconds,
+            loop_us: s.loop_us,
+            wake_us: per_control.then_some(s.wake_us),
+            reply_us: per_control.then_some(s.reply_us),
+        }
+    }
+}
+
 /// The baselines of one combination, and the runtime against them.
 #[derive(Clone, Debug, Serialize)]
 pub struct Baselines {
     /// One hop of the floor (half the ping-pong round trip), µs.
     pub hop_us: Percentiles,
-    /// The threads-over-crossbeam loop.
-    pub threads_us: Option<Percentiles>,
-    /// The Unix-socket loop.
-    pub uds_us: Option<Percentiles>,
+    /// The runtime's tasks over threads and crossbeam channels.
+    pub threads: Option<LinkFigures>,
+    /// The hand-written loop over Unix sockets.
+    pub uds: Option<LinkFigures>,
     /// Runtime p50 ÷ one-hop p50.
     pub over_hop: f64,
     /// The target: p50 ≤ 1.5 × (N + 1) × one-hop p50.
@@ -340,31 +375,33 @@ fn baselines(
     let place = move |role: &str| owned.cpus_of_role(role);
     let settings = |ticks: u64| hmas_bench::Settings {
         ticks,
-        warmup: hmas_runtime::stats::WARMUP.min(ticks / 2),
         wait,
         timeout: Duration::from_secs(10),
     };
-    // A pilot of a few ticks sizes each baseline to the budget: a catastrophic
-    // combination (busy-polling threads outnumbering the CPUs) is measured on fewer ticks.
-    let sized = |f: &dyn Fn(u64) -> Result<hmas_bench::Baseline, String>| {
-        let pilot = f(PILOT.min(ticks)).map_err(anyhow::Error::msg)?;
+    // A pilot of a few ticks sizes each baseline to the budget: a catastrophic combination
+    // (busy-polling threads outnumbering the CPUs) is measured on fewer ticks. Otherwise it
+    // runs the runtime's horizon: `ticks` measured after the warm-up.
+    let sized = |f: &dyn Fn(u64) -> Result<hmas_bench::Baseline, hmas_bench::BenchError>| {
+        let pilot = f(PILOT)?.stats;
         let per_tick = pilot.seconds / pilot.ticks.max(1) as f64;
-        let fit = (budget.as_secs_f64() / per_tick.max(1e-9)) as u64;
+        let fit = ((budget.as_secs_f64() / per_tick.max(1e-9)) as u64).saturating_sub(WARMUP);
         let k = ticks.min(fit).max(PILOT.min(ticks));
-        f(k).map_err(anyhow::Error::msg)
+        let b = f(k + WARMUP - 1)?;
+        Ok::<_, anyhow::Error>(LinkFigures::of(&b.stats, b.per_control))
     };
-    let threads = sized(&|k| hmas_bench::threads(&loaded.model, &settings(k), &place))?;
-    let uds = sized(&|k| hmas_bench::uds(file, &loaded, &settings(k), &place))?;
-    let (t, u) = (percentiles(&threads.hist), percentiles(&uds.hist));
+    let threads = sized(&|k| hmas_bench::threads(&loaded.model, &settings(k), &place))
+        .context("the threads baseline")?;
+    let uds = sized(&|k| hmas_bench::uds(file, &loaded, &settings(k), &place))
+        .context("the uds baseline")?;
     let p50 = hmas.loop_us.p50;
     Ok(Baselines {
         over_hop: p50 / hop.p50,
         hop_target_met: p50 <= 1.5 * (n as f64 + 1.0) * hop.p50,
         hop_us: hop,
-        over_threads: Some(p50 / t.p50),
-        over_uds: Some(p50 / u.p50),
-        threads_us: Some(t),
-        uds_us: Some(u),
+        over_threads: Some(p50 / threads.loop_us.p50),
+        over_uds: Some(p50 / uds.loop_us.p50),
+        threads: Some(threads),
+        uds: Some(uds),
     })
 }
 

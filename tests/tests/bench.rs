@@ -30,10 +30,18 @@ fn a_short_lockstep_bench_prints_its_json_with_baselines() {
     assert_eq!(v["ticks"], 2000);
     assert_ordered(&v["loop_us"]);
     let b = &v["baselines"];
-    for k in ["hop_us", "threads_us", "uds_us"] {
-        assert_ordered(&b[k]);
+    assert_ordered(&b["hop_us"]);
+    // The baselines report the runtime's figures, over as many ticks (the budget cuts none
+    // this short); the uds one's controls carry no times.
+    for link in ["threads", "uds"] {
+        assert_eq!(b[link]["ticks"], 2000, "{link}: {b}");
+        assert_ordered(&b[link]["loop_us"]);
     }
+    assert_ordered(&b["threads"]["wake_us"]);
+    assert_ordered(&b["threads"]["reply_us"]);
+    assert!(b["uds"].get("wake_us").is_none(), "{b}");
     assert!(b["over_hop"].as_f64().unwrap() > 0.0);
+    assert!(b["over_threads"].as_f64().unwrap() > 0.0);
 }
 
 #[test]

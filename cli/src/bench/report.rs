@@ -1,7 +1,8 @@
-//! What `hmas bench` prints and writes: a markdown table (stdout and `bench.md`), the rows as
-//! JSON (`bench.json`) and the latency plot (`latency.{svg,png}`).
+//! What `hmas bench` prints and writes: markdown tables (stdout and `bench.md`) — one row per
+//! measured combination, then, where the baselines ran, each link's figures side by side —
+//! the rows as JSON (`bench.json`) and the latency plot (`latency.{svg,png}`).
 
-use super::Row;
+use super::{LinkFigures, Row};
 use anyhow::{Context, Result};
 use std::path::Path;
 
@@ -9,8 +10,18 @@ fn ratio(v: Option<f64>) -> String {
     v.map_or_else(|| "—".into(), |r| format!("{r:.2}"))
 }
 
-/// The rows as a markdown table.
+/// The rows as a markdown table, and the links' table when some row has baselines.
 pub fn markdown(rows: &[Row]) -> String {
+    let mut s = combinations(rows);
+    if rows.iter().any(|r| r.baselines.is_some() && r.ticks > 0) {
+        s += "\n";
+        s += &links(rows);
+    }
+    s
+}
+
+/// One row per measured combination.
+fn combinations(rows: &[Row]) -> String {
     let mut s = String::from(
         "| N | mode | wait | cpus | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
          wake p50 | reply p50 | misses/100k | stalls/100k ms | hop p50 µs | threads p50 | uds p50 | ÷hop | \
@@ -54,13 +65,65 @@ pub fn markdown(rows: &[Row]) -> String {
             r.misses_per_100k,
             r.stalls.as_ref().map_or("—".into(), |f| format!("{:.1}", f.per_100k_ms)),
             b.map_or("—".into(), |b| format!("{:.1}", b.hop_us.p50)),
-            b.and_then(|b| b.threads_us).map_or("—".into(), |t| format!("{:.1}", t.p50)),
-            b.and_then(|b| b.uds_us).map_or("—".into(), |u| format!("{:.1}", u.p50)),
+            b.and_then(|b| b.threads.as_ref())
+                .map_or("—".into(), |t| format!("{:.1}", t.loop_us.p50)),
+            b.and_then(|b| b.uds.as_ref())
+                .map_or("—".into(), |u| format!("{:.1}", u.loop_us.p50)),
             ratio(b.map(|b| b.over_hop)),
             b.map_or("—", |b| if b.hop_target_met { "yes" } else { "no" }),
             ratio(b.and_then(|b| b.over_threads)),
             ratio(b.and_then(|b| b.over_uds)),
         );
+    }
+    s
+}
+
+/// Per combination with baselines, the runtime (over iceoryx2) and each baseline with the
+/// same figures: the links compared.
+fn links(rows: &[Row]) -> String {
+    let mut s = String::from(
+        "| N | wait | cpus | link | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
+         wake p50 | wake p99 | reply p50 | reply p99 |\n",
+    );
+    s += "| ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
+          ---: | ---: | ---: |\n";
+    let opt = |p: Option<f64>| p.map_or("—".into(), |v| format!("{v:.1}"));
+    for r in rows.iter().filter(|r| r.ticks > 0) {
+        let Some(b) = &r.baselines else { continue };
+        let hmas = LinkFigures {
+            ticks: r.ticks,
+            ticks_per_s: r.ticks_per_s,
+            loop_us: r.loop_us,
+            wake_us: Some(r.wake_us),
+            reply_us: Some(r.reply_us),
+        };
+        let links = [
+            ("hmas (iceoryx2)", Some(&hmas)),
+            ("threads", b.threads.as_ref()),
+            ("uds", b.uds.as_ref()),
+        ];
+        for (name, f) in links {
+            let Some(f) = f else { continue };
+            let l = &f.loop_us;
+            s += &format!(
+                "| {} | {} | {} | {name} | {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {} | \
+                 {} | {} | {} |\n",
+                r.agents,
+                r.wait,
+                r.cpus,
+                f.ticks,
+                f.ticks_per_s,
+                l.p50,
+                l.p90,
+                l.p99,
+                l.p999,
+                l.max,
+                opt(f.wake_us.map(|p| p.p50)),
+                opt(f.wake_us.map(|p| p.p99)),
+                opt(f.reply_us.map(|p| p.p50)),
+                opt(f.reply_us.map(|p| p.p99)),
+            );
+        }
     }
     s
 }
