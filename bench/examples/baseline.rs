@@ -1,19 +1,20 @@
-//! Runs one baseline once and prints its loop latency — a quick look, not `hmas bench`.
+//! Runs the threads baseline once and prints its loop latency — a quick look, not `hmas
+//! bench` (the Unix-socket one is `hmas run --link uds --stats`).
 //!
-//!     cargo build --release -p hmas-bench --bins --examples
-//!     target/release/examples/baseline threads|uds SCENARIO TICKS WAIT [CPUS]
+//!     cargo build --release -p hmas-bench --examples
+//!     target/release/examples/baseline SCENARIO TICKS WAIT [CPUS]
 //!
 //! `CPUS` (optional) is a comma list every role is pinned to, e.g. `0,1`.
 
 use std::path::Path;
 use std::process::ExitCode;
 
-use hmas_bench::{threads, uds, Baseline, Settings};
+use hmas_bench::{threads, Baseline, Settings};
 
 fn run() -> Result<(), String> {
     let args: Vec<String> = std::env::args().skip(1).collect();
-    let [which, scenario, ticks, wait, rest @ ..] = args.as_slice() else {
-        return Err("usage: baseline threads|uds SCENARIO TICKS WAIT [CPUS]".into());
+    let [scenario, ticks, wait, rest @ ..] = args.as_slice() else {
+        return Err("usage: baseline SCENARIO TICKS WAIT [CPUS]".into());
     };
     let s = Settings {
         ticks: ticks
@@ -33,14 +34,10 @@ fn run() -> Result<(), String> {
     let place = move |_: &str| cpus.clone();
     let path = Path::new(scenario);
     let loaded = hmas_bus::process::load(path).map_err(|e| e.to_string())?;
-    let b: Baseline = match which.as_str() {
-        "threads" => threads(&loaded.model, &s, &place).map_err(|e| e.to_string())?,
-        "uds" => uds(path, &loaded, &s, &place).map_err(|e| e.to_string())?,
-        other => return Err(format!("`{other}`: expected threads or uds")),
-    };
+    let b: Baseline = threads(&loaded.model, &s, &place).map_err(|e| e.to_string())?;
     let (st, l) = (&b.stats, &b.stats.loop_us);
     println!(
-        "{which} wait={wait} N={} ticks={} measured={} p50={:.1}us p90={:.1}us p99={:.1}us max={:.1}us wall={:.3}s",
+        "threads wait={wait} N={} ticks={} measured={} p50={:.1}us p90={:.1}us p99={:.1}us max={:.1}us wall={:.3}s",
         loaded.model.agents(),
         st.ticks,
         st.measured,
@@ -50,12 +47,10 @@ fn run() -> Result<(), String> {
         l.max,
         st.seconds
     );
-    if b.per_control {
-        println!(
-            "  wake p50={:.1}us p99={:.1}us  reply p50={:.1}us p99={:.1}us",
-            st.wake_us.p50, st.wake_us.p99, st.reply_us.p50, st.reply_us.p99
-        );
-    }
+    println!(
+        "  wake p50={:.1}us p99={:.1}us  reply p50={:.1}us p99={:.1}us",
+        st.wake_us.p50, st.wake_us.p99, st.reply_us.p50, st.reply_us.p99
+    );
     Ok(())
 }
 

@@ -1,31 +1,26 @@
 //! hmas-bench — the baselines `hmas bench` measures the runtime against.
 //!
 //! The runtime (agent, plant and coordinator processes over iceoryx2) is only worth its
-//! complexity if it beats what one would write without it. This crate builds that "without",
-//! over two ordinary transports:
+//! complexity if it beats what one would write without it. `hmas bench` measures it against
+//! the same program over two other links: the processes of `hmas run --link uds` (Unix domain
+//! sockets, `hmas-uds`), which the supervisor runs as it runs the real one, and
+//! [`threads()`], built here: the runtime's own tasks (`hmas_runtime::{plant, coordinator,
+//! agent}::run`) as threads of one process over the runtime's threads link
+//! (`hmas_runtime::threads`: crossbeam channels, no serialisation, no system call unless a
+//! thread blocks). The very program `hmas run` runs, over other transports: `hmas bench`
+//! compares transports.
 //!
-//! * [`threads()`] — the runtime's own tasks (`hmas_runtime::{plant, coordinator, agent}::run`)
-//!   as threads of one process over the runtime's threads link (`hmas_runtime::threads`:
-//!   crossbeam channels, no serialisation, no system call unless a thread blocks). The very
-//!   program `hmas run` runs, over another transport: `hmas bench` compares transports;
-//! * [`uds()`] — a plant and N agent processes (`hmas-uds-agent`) over Unix domain sockets, the
-//!   state serialised as a small binary frame (what a user without zero-copy would write). A
-//!   hand-written loop of the same lockstep protocol (docs/architecture.md, "One tick") and the
-//!   same pure model steps, until a Unix-socket link drives the runtime's tasks too; it runs
-//!   the coordinator step on the plant's thread after the controls are in, outside the
-//!   measured latency.
-//!
-//! Both report what the runtime's plant reports ([`LoopStats`]): the **loop latency** of every
-//! tick k — from the moment the plant starts publishing State(k) until it holds every agent's
-//! Control(k) — over every tick after the runtime's warm-up ([`hmas_runtime::stats::WARMUP`]),
-//! the horizon's tick included (its controls are collected, not applied); over threads also
-//! the agents' wake-up and reply times. Both end with the state at the horizon, which equals
+//! [`threads()`] reports what the runtime's plant reports ([`LoopStats`]): the **loop
+//! latency** of every tick k — from the moment the plant starts publishing State(k) until it
+//! holds every agent's Control(k) — over every tick after the runtime's warm-up
+//! ([`hmas_runtime::stats::WARMUP`]), the horizon's tick included, and the agents' wake-up and
+//! reply times. It ends with the state at the horizon, which equals
 //! [`hmas_model::Simulation`]'s bit for bit (the tests check it).
 //!
 //! For real time the floor is the machine itself: [`probe()`] counts how often each CPU stops
 //! running a busy thread for longer than the deadline (a vCPU descheduled by the hypervisor).
 //!
-//! Either baseline takes the user's [`WaitStrategy`] (how every waiting side spends the time
+//! The baseline takes the user's [`WaitStrategy`] (how every waiting side spends the time
 //! until its input is there) and a [`Placement`] (which CPUs each role may run on): on the
 //! 2-vCPU machine this project measures on, those two decide the latency.
 
@@ -40,13 +35,9 @@ use nix::sched::CpuSet;
 
 pub mod stalls;
 pub mod threads;
-pub mod uds;
-pub mod uds_agent;
-pub mod wire;
 
 pub use stalls::{probe, Stalls};
 pub use threads::threads;
-pub use uds::{uds, uds_with_agent};
 
 /// Why a baseline did not run to its end.
 #[derive(Debug, thiserror::Error)]
@@ -107,21 +98,13 @@ pub enum BenchError {
         /// Why.
         source: AgentError,
     },
-    /// The Unix-socket baseline failed: what its hand-written loop says (it goes when a
-    /// Unix-socket link runs the runtime's tasks).
-    #[error("{0}")]
-    Uds(String),
 }
 
 /// What one baseline run measured.
 #[derive(Debug)]
 pub struct Baseline {
-    /// The plant's figures, as the runtime's plant measures them. Over [`uds()`] the controls
-    /// carry no times: [`Baseline::per_control`] is `false` and `wake_us`, `reply_us` are
-    /// zero.
+    /// The plant's figures, as the runtime's plant measures them.
     pub stats: LoopStats,
-    /// Whether `stats.wake_us` and `stats.reply_us` were measured.
-    pub per_control: bool,
     /// The state the run ended with: State(horizon), or the last finite one.
     pub final_x: Vec<Vec3>,
     /// How it ended: at the horizon, or because State(k + 1) would not have been finite
@@ -140,8 +123,7 @@ pub struct Settings {
     pub ticks: u64,
     /// How every waiting side (the plant for controls, each agent for its state) waits.
     pub wait: WaitStrategy,
-    /// How long any one wait may last before the run fails (a dead or stuck peer). For
-    /// [`uds()`] it also bounds connecting the agents and their exit.
+    /// How long any one wait may last before the run fails (a dead or stuck peer).
     pub timeout: Duration,
 }
 
@@ -156,14 +138,11 @@ impl Default for Settings {
     }
 }
 
-/// Where each role may run: called with [`PLANT_ROLE`], [`COORDINATOR_ROLE`] (by
-/// [`threads()`] only: [`uds()`] runs the coordinator step on the plant's thread) and
+/// Where each role may run: called with [`PLANT_ROLE`], [`COORDINATOR_ROLE`] and
 /// `"agent-<i>"` ([`agent_role`]; i from 0, the index `agent_control` takes) — the names
 /// `hmas run` places its processes by — it returns the CPUs that role may use, or `None` for
-/// wherever the scheduler puts it. Applied with `sched_setaffinity`: to the role's thread
-/// ([`threads()`]) or to the child process right after it is spawned ([`uds()`]; the uds
-/// plant runs on a thread of its own, pinned the same way). The caller's thread keeps its
-/// affinity.
+/// wherever the scheduler puts it. Applied with `sched_setaffinity` to the role's thread. The
+/// caller's thread keeps its affinity.
 pub type Placement = dyn Fn(&str) -> Option<Vec<usize>> + Sync;
 
 /// A [`Placement`] that pins nothing: `threads(&model, &settings, &unpinned)`.

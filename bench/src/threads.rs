@@ -194,7 +194,6 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
                 })?;
                 Ok(Baseline {
                     stats,
-                    per_control: true,
                     final_x: task.x().to_vec(),
                     end,
                 })

@@ -19,11 +19,12 @@
 mod report;
 mod scenario;
 
-use anyhow::{anyhow, Context, Result};
+use anyhow::{anyhow, bail, Context, Result};
 use hmas_bus::pingpong;
 use hmas_bus::process::LoopMode;
 use hmas_bus::run::{cleanup_stale, Run};
 use hmas_bus::wait::WaitStrategy;
+use hmas_links::Link;
 use hmas_runtime::stats::WARMUP;
 use hmas_runtime::{LoopStats, Percentiles};
 use hmas_supervisor::{Config, End, Placement};
@@ -126,23 +127,21 @@ pub struct LinkFigures {
     pub ticks_per_s: f64,
     /// The loop latency: State(k) published → every Control(k) held.
     pub loop_us: Percentiles,
-    /// State published → agent awake (none when the controls carry no times).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub wake_us: Option<Percentiles>,
-    /// Agent awake → control sent (none when the controls carry no times).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pub reply_us: Option<Percentiles>,
+    /// State published → agent awake.
+    pub wake_us: Percentiles,
+    /// Agent awake → control sent.
+    pub reply_us: Percentiles,
 }
 
 impl LinkFigures {
-    /// The figures of the plant's `s`; `per_control`: whether the controls carried times.
-    fn of(s: &LoopStats, per_control: bool) -> Self {
+    /// The figures of the plant's `s`.
+    fn of(s: &LoopStats) -> Self {
         Self {
             ticks: s.measured,
             ticks_per_s: s.ticks as f64 / s.seconds,
             loop_us: s.loop_us,
-            wake_us: per_control.then_some(s.wake_us),
-            reply_us: per_control.then_some(s.reply_us),
+            wake_us: s.wake_us,
+            reply_us: s.reply_us,
         }
     }
 }
@@ -318,7 +317,7 @@ fn measure(
     let baselines = if args.no_baselines || args.mode == LoopMode::Realtime {
         None
     } else {
-        Some(baselines(&file, n, wait, cpus, ticks, args.budget, &stats)?)
+        Some(baselines(&config, n, ticks, args.budget, &stats)?)
     };
     let limited = outcome.end == End::TimeLimit;
     let mut row = row(&config, n, &stats, limited, baselines);
@@ -355,17 +354,18 @@ pub fn row(
     }
 }
 
+/// The baselines of the run of `config` (`n` agents, `ticks` measured) that gave `hmas`: the
+/// floor, the same tasks over threads, the same processes over Unix sockets.
 fn baselines(
-    file: &Path,
+    config: &Config,
     n: usize,
-    wait: WaitStrategy,
-    cpus: &Placement,
     ticks: u64,
     budget: Duration,
     hmas: &LoopStats,
 ) -> Result<Baselines> {
+    let (wait, cpus) = (config.wait, &config.cpus);
     let hop = floor(wait, cpus, budget)?;
-    let loaded = hmas_bus::process::load(file)?;
+    let loaded = hmas_bus::process::load(&config.scenario)?;
     let owned = cpus.clone();
     let place = move |role: &str| owned.cpus_of_role(role);
     let settings = |ticks: u64| hmas_bench::Settings {
@@ -382,12 +382,11 @@ fn baselines(
         let fit = ((budget.as_secs_f64() / per_tick.max(1e-9)) as u64).saturating_sub(WARMUP);
         let k = ticks.min(fit).max(PILOT.min(ticks));
         let b = f(k + WARMUP - 1)?;
-        Ok::<_, anyhow::Error>(LinkFigures::of(&b.stats, b.per_control))
+        Ok::<_, anyhow::Error>(LinkFigures::of(&b.stats))
     };
     let threads = sized(&|k| hmas_bench::threads(&loaded.model, &settings(k), &place))
         .context("the threads baseline")?;
-    let uds = sized(&|k| hmas_bench::uds(file, &loaded, &settings(k), &place))
-        .context("the uds baseline")?;
+    let uds = uds(config, n)?;
     let p50 = hmas.loop_us.p50;
     Ok(Baselines {
         over_hop: p50 / hop.p50,
@@ -398,6 +397,21 @@ fn baselines(
         threads: Some(threads),
         uds: Some(uds),
     })
+}
+
+/// The figures of the processes of `config` over Unix sockets (`hmas run --link uds`).
+fn uds(config: &Config, n: usize) -> Result<LinkFigures> {
+    let outcome = hmas_supervisor::execute(&Config {
+        link: Link::Uds,
+        ..config.clone()
+    })?;
+    if outcome.end.failed() {
+        bail!("the run of {n} agents over uds: {}", outcome.end);
+    }
+    let stats = outcome
+        .stats
+        .ok_or_else(|| anyhow!("the run of {n} agents over uds gave no figures"))?;
+    Ok(LinkFigures::of(&stats))
 }
 
 /// One hop of this machine with this strategy and placement: half the round trip of a

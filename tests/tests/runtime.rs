@@ -54,8 +54,8 @@ fn assert_same_recording(sim: &Path, run: &Path) {
     assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
 }
 
-fn run_and_compare(name: &str, wait: &str) {
-    let dir = out_dir(name);
+fn run_and_compare(name: &str, wait: &str, link: &str) {
+    let dir = out_dir(&format!("{name}-{link}"));
     let sim = sim_recording(name, &dir);
     let out = dir.join(format!("run-{name}.mcap"));
     let file = scenario(&format!("{name}.toml"));
@@ -65,6 +65,8 @@ fn run_and_compare(name: &str, wait: &str) {
         out.to_str().unwrap(),
         "--wait",
         wait,
+        "--link",
+        link,
     ]);
     let id = run.id.clone();
     let (status, text) = run.finish();
@@ -75,12 +77,18 @@ fn run_and_compare(name: &str, wait: &str) {
 
 #[test]
 fn paper_fig8_as_processes_equals_sim() {
-    run_and_compare("paper-fig8", "block");
+    run_and_compare("paper-fig8", "block", "iceoryx2");
+}
+
+/// The same processes over the Unix-socket link: the same recording.
+#[test]
+fn paper_fig8_as_processes_over_unix_sockets_equals_sim() {
+    run_and_compare("paper-fig8", "yield", "uds");
 }
 
 #[test]
 fn paper_fig1_as_processes_equals_sim() {
-    run_and_compare("paper-fig1", "yield");
+    run_and_compare("paper-fig1", "yield", "iceoryx2");
 }
 
 /// Two runs of paper-fig3 at once: neither sees the other, both equal `hmas sim`.

@@ -87,15 +87,14 @@ fn links(rows: &[Row]) -> String {
     );
     s += "| ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
           ---: | ---: | ---: |\n";
-    let opt = |p: Option<f64>| p.map_or("—".into(), |v| format!("{v:.1}"));
     for r in rows.iter().filter(|r| r.ticks > 0) {
         let Some(b) = &r.baselines else { continue };
         let hmas = LinkFigures {
             ticks: r.ticks,
             ticks_per_s: r.ticks_per_s,
             loop_us: r.loop_us,
-            wake_us: Some(r.wake_us),
-            reply_us: Some(r.reply_us),
+            wake_us: r.wake_us,
+            reply_us: r.reply_us,
         };
         let links = [
             ("hmas (iceoryx2)", Some(&hmas)),
@@ -106,8 +105,8 @@ fn links(rows: &[Row]) -> String {
             let Some(f) = f else { continue };
             let l = &f.loop_us;
             s += &format!(
-                "| {} | {} | {} | {name} | {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {} | \
-                 {} | {} | {} |\n",
+                "| {} | {} | {} | {name} | {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | \
+                 {:.1} | {:.1} | {:.1} | {:.1} |\n",
                 r.agents,
                 r.wait,
                 r.cpus,
@@ -118,10 +117,10 @@ fn links(rows: &[Row]) -> String {
                 l.p99,
                 l.p999,
                 l.max,
-                opt(f.wake_us.map(|p| p.p50)),
-                opt(f.wake_us.map(|p| p.p99)),
-                opt(f.reply_us.map(|p| p.p50)),
-                opt(f.reply_us.map(|p| p.p99)),
+                f.wake_us.p50,
+                f.wake_us.p99,
+                f.reply_us.p50,
+                f.reply_us.p99,
             );
         }
     }
