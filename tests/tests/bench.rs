@@ -31,15 +31,14 @@ fn a_short_lockstep_bench_prints_its_json_with_baselines() {
     assert_ordered(&v["loop_us"]);
     let b = &v["baselines"];
     assert_ordered(&b["hop_us"]);
-    // The baselines report the runtime's figures, over as many ticks (the budget cuts none
-    // this short); the uds one's controls carry no times.
+    // The baselines are the runtime's tasks over other links and report its figures, over as
+    // many ticks (the budget cuts none this short).
     for link in ["threads", "uds"] {
         assert_eq!(b[link]["ticks"], 2000, "{link}: {b}");
-        assert_ordered(&b[link]["loop_us"]);
+        for figure in ["loop_us", "wake_us", "reply_us"] {
+            assert_ordered(&b[link][figure]);
+        }
     }
-    assert_ordered(&b["threads"]["wake_us"]);
-    assert_ordered(&b["threads"]["reply_us"]);
-    assert!(b["uds"].get("wake_us").is_none(), "{b}");
     assert!(b["over_hop"].as_f64().unwrap() > 0.0);
     assert!(b["over_threads"].as_f64().unwrap() > 0.0);
 }
