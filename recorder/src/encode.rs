@@ -1,15 +1,15 @@
 //! Turning ticks into message bodies, apart from writing them. A run that records on a second
-//! thread ([`crate::Background`]) encodes state, metrics and events on its own thread and hands
-//! the bodies over; the scene — a third of the encoding — it hands over as its inputs (a
-//! [`SceneStage`] on the writer's thread makes the body), which balances the two threads
-//! (BENCHMARKS.md: the run's thread was the longer one).
+//! thread ([`crate::Background`]) hands that thread each tick's inputs, copied ([`Tick`]), and
+//! every body is made there: the run's thread was the longer of the two while it encoded
+//! state, metrics and events (BENCHMARKS.md). [`crate::verify()`] uses the same encoder.
 
 use crate::messages::{self, State};
 use crate::scene::Scene;
 use crate::writer::{Latency, RecordOptions};
 use crate::{nanos, proto};
 use hmas_model::automaton::EventRecord;
-use hmas_model::sim::TickView;
+use hmas_model::metrics::TickMetrics;
+use hmas_model::sim::{AgentControl, TickView};
 use hmas_model::{Model, Vec3};
 use std::ops::Range;
 
@@ -24,10 +24,6 @@ pub(crate) enum Topic {
     Events,
     /// `/foxglove/scene`.
     Scene,
-    /// `/foxglove/scene`, whose body is still to be made from these inputs by a
-    /// [`SceneStage`]: formation and coupling index (`u32` each), then every position
-    /// (three `f64`), little-endian.
-    SceneInput,
     /// `/hmas/latency`.
     Latency,
 }
@@ -99,46 +95,48 @@ impl Encoded {
 }
 
 /// What of a tick is recorded, and its bodies: state and scene (decimated), metrics and events
-/// (always). Holds the scene's trails (unless a [`SceneStage`] took them), so one encoder
-/// serves one run.
+/// (always). Holds the scene's trails, so one encoder serves one run.
 pub struct Encoder {
     model: Model,
-    scene: Option<Scene>,
+    scene: Scene,
     record_every: u64,
     scene_stride: u64,
 }
 
-/// Makes the scene's bodies from the inputs an [`Encoder`] handed over ([`Topic::SceneInput`]):
-/// the scene's half of an encoder, for the writer's thread.
-pub(crate) struct SceneStage {
-    model: Model,
-    scene: Scene,
-    x: Vec<Vec3>,
-    body: Vec<u8>,
+/// What of a tick the bodies are made of: the fields of a [`TickView`] the encoder reads. The
+/// writer's thread of [`crate::Background`] gets them from copies the run's thread made.
+pub(crate) struct Tick<'a> {
+    /// The tick.
+    pub k: u64,
+    /// Its simulated time, s.
+    pub t: f64,
+    /// Index of the formation in force.
+    pub formation: usize,
+    /// Index of the coupling matrix in force.
+    pub coupling: usize,
+    /// The agents' positions.
+    pub x: &'a [Vec3],
+    /// Their controls of this tick.
+    pub controls: &'a [AgentControl],
+    /// The metrics of the state.
+    pub metrics: &'a TickMetrics,
+    /// What the coordinator did on the state.
+    pub events: &'a [EventRecord],
 }
 
-impl SceneStage {
-    /// The body of the scene update whose inputs are `input`, at `t` (`t_ns` in ns).
-    pub(crate) fn body(&mut self, input: &[u8], t: f64, t_ns: u64) -> &[u8] {
-        let word =
-            |i: usize| u32::from_le_bytes(input[4 * i..4 * i + 4].try_into().expect("4 bytes"));
-        let (formation, coupling) = (word(0) as usize, word(1) as usize);
-        self.x.clear();
-        self.x.extend(input[8..].chunks_exact(24).map(|p| {
-            let c = |k: usize| f64::from_le_bytes(p[8 * k..8 * k + 8].try_into().expect("8 bytes"));
-            Vec3::new(c(0), c(1), c(2))
-        }));
-        self.body.clear();
-        self.scene.update(
-            &self.model,
-            &self.x,
-            t,
-            t_ns,
-            formation,
-            coupling,
-            &mut self.body,
-        );
-        &self.body
+impl<'a> Tick<'a> {
+    /// The parts of `v`.
+    pub(crate) fn of(v: &'a TickView<'a>) -> Self {
+        Tick {
+            k: v.k,
+            t: v.t,
+            formation: v.mode.formation,
+            coupling: v.mode.coupling,
+            x: v.x,
+            controls: v.controls,
+            metrics: &v.metrics,
+            events: v.events,
+        }
     }
 }
 
@@ -149,15 +147,25 @@ impl Encoder {
         let per_scene = ((1.0 / opts.scene_hz) / model.dt).round().max(1.0) as u64;
         Encoder {
             model: model.clone(),
-            scene: Some(Scene::new(model.agents())),
+            scene: Scene::new(model.agents()),
             record_every: every,
             scene_stride: per_scene.div_ceil(every) * every,
         }
     }
 
+    /// Agents of the run.
+    pub(crate) fn agents(&self) -> usize {
+        self.model.agents()
+    }
+
     /// Appends the messages of tick `v` to `out`. The final state of a run (no controls) is
     /// always recorded.
     pub fn tick(&mut self, v: &TickView, out: &mut Encoded) {
+        self.tick_parts(&Tick::of(v), out);
+    }
+
+    /// [`Encoder::tick`], given the parts of the tick.
+    pub(crate) fn tick_parts(&mut self, v: &Tick, out: &mut Encoded) {
         let t_ns = nanos(v.t);
         let at = (v.k, v.t, t_ns);
         let m = &self.model;
@@ -166,35 +174,24 @@ impl Encoder {
             let state = State {
                 tick: v.k,
                 t: v.t,
-                formation: v.mode.formation,
-                coupling: v.mode.coupling,
+                formation: v.formation,
+                coupling: v.coupling,
                 x: v.x,
                 controls: v.controls,
             };
             out.push(Topic::State, at, |buf| messages::state(m, &state, buf));
         }
         out.push(Topic::Metrics, at, |buf| {
-            messages::metrics(buf, v.k, v.t, &v.metrics)
+            messages::metrics(buf, v.k, v.t, v.metrics)
         });
         for e in v.events {
             out.push_proto(Topic::Events, at, &messages::event(e));
         }
         if v.k.is_multiple_of(self.scene_stride) || last {
-            let mode = v.mode;
-            match &mut self.scene {
-                Some(scene) => out.push(Topic::Scene, at, |buf| {
-                    scene.update(m, v.x, v.t, t_ns, mode.formation, mode.coupling, buf)
-                }),
-                None => out.push(Topic::SceneInput, at, |buf| {
-                    buf.extend_from_slice(&(mode.formation as u32).to_le_bytes());
-                    buf.extend_from_slice(&(mode.coupling as u32).to_le_bytes());
-                    for p in v.x {
-                        for c in p.iter() {
-                            buf.extend_from_slice(&c.to_le_bytes());
-                        }
-                    }
-                }),
-            }
+            let scene = &mut self.scene;
+            out.push(Topic::Scene, at, |buf| {
+                scene.update(m, v.x, v.t, t_ns, v.formation, v.coupling, buf)
+            });
         }
     }
 
@@ -207,18 +204,6 @@ impl Encoder {
                 (e.tick, e.t, nanos(e.t)),
                 &messages::event(e),
             );
-        }
-    }
-
-    /// Hands the scene over to a [`SceneStage`]: from now on this encoder writes the scene's
-    /// inputs, and the stage makes the bodies.
-    pub(crate) fn defer_scene(&mut self) -> SceneStage {
-        let n = self.model.agents();
-        SceneStage {
-            model: self.model.clone(),
-            scene: self.scene.take().unwrap_or_else(|| Scene::new(n)),
-            x: Vec::with_capacity(n),
-            body: Vec::new(),
         }
     }
 

@@ -1,56 +1,172 @@
-//! A recorder on its own thread. The run's thread encodes each tick (the protobuf bodies; the
-//! scene's inputs) and hands them over a bounded crossbeam channel in batches; making the
-//! scene, writing MCAP and compressing happen on the other core, so each core does about half
-//! of the work.
+//! A recorder on its own thread. The run's thread copies what each tick shows (positions,
+//! controls, metrics, mode, events: what a [`TickView`] borrows) into a batch and hands batches
+//! over a bounded crossbeam channel; encoding the bodies, making the scene, writing MCAP and
+//! compressing all happen on the other core. Copying is a few hundred bytes of `memcpy` a
+//! tick, where encoding state, metrics and events had made the run's thread the longer of the
+//! two (BENCHMARKS.md).
 //! Batches, because a cross-core wake-up costs tens of µs on this machine (docs/architecture.md):
 //! handing over every tick alone made the pair slower than one thread. When the writer falls
 //! behind, the channel fills and the run waits (bounded back-pressure: nothing is dropped).
 //! Spent batches come back through a second channel, so no tick allocates once warm.
 
-use crate::encode::{Encoded, Encoder};
+use crate::encode::Tick;
 use crate::writer::{Latency, Recorder, Written};
 use crate::{Error, Result};
 use crossbeam::channel::{bounded, Receiver, Sender};
 use hmas_model::automaton::EventRecord;
-use hmas_model::sim::TickView;
+use hmas_model::metrics::TickMetrics;
+use hmas_model::sim::{AgentControl, TickView};
+use hmas_model::Vec3;
 use std::io::{Seek, Write};
+use std::ops::Range;
 use std::thread::JoinHandle;
 
 /// Ticks handed over at once.
 const BATCH: usize = 256;
 
-/// A [`Recorder`] whose writing runs on a background thread.
+/// A [`Recorder`] whose encoding and writing run on a background thread.
 pub struct Background {
-    to_writer: Option<Sender<Encoded>>,
-    spent: Receiver<Encoded>,
-    encoder: Encoder,
-    /// The batch being filled, and how many ticks it holds.
-    filling: (Encoded, usize),
+    to_writer: Option<Sender<Batch>>,
+    spent: Receiver<Batch>,
+    /// The batch being filled.
+    filling: Batch,
+    /// Agents of the run: what a new batch makes room for.
+    agents: usize,
     writer: Option<JoinHandle<Result<Written>>>,
     path: String,
 }
 
+/// One tick of a [`Batch`]: its own figures, and where what it borrowed lies in the batch.
+struct Copied {
+    k: u64,
+    t: f64,
+    formation: usize,
+    coupling: usize,
+    metrics: TickMetrics,
+    x: Range<usize>,
+    controls: Range<usize>,
+    events: Range<usize>,
+    latency: Option<Latency>,
+}
+
+/// What a batch holds, in order.
+enum Item {
+    /// A tick.
+    Tick(Copied),
+    /// Events outside any tick ([`Background::events`]), in [`Batch::events`].
+    Events(Range<usize>),
+}
+
+/// Ticks copied on the run's thread, for the writer's thread to encode and write; cleared and
+/// refilled, so it stops allocating once it has held the largest batch.
+#[derive(Default)]
+struct Batch {
+    items: Vec<Item>,
+    /// How many of `items` are ticks.
+    ticks: usize,
+    x: Vec<Vec3>,
+    controls: Vec<AgentControl>,
+    events: Vec<EventRecord>,
+}
+
+impl Batch {
+    /// An empty batch with room for [`BATCH`] ticks of `agents` agents.
+    fn new(agents: usize) -> Self {
+        Batch {
+            items: Vec::with_capacity(BATCH + 1),
+            ticks: 0,
+            x: Vec::with_capacity(BATCH * agents),
+            controls: Vec::with_capacity(BATCH * agents),
+            events: Vec::new(),
+        }
+    }
+
+    fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+
+    fn clear(&mut self) {
+        self.items.clear();
+        self.ticks = 0;
+        self.x.clear();
+        self.controls.clear();
+        self.events.clear();
+    }
+
+    /// Appends `events`; returns where they lie.
+    fn copy_events(&mut self, events: &[EventRecord]) -> Range<usize> {
+        let start = self.events.len();
+        self.events.extend_from_slice(events);
+        start..self.events.len()
+    }
+
+    /// Appends a copy of tick `v`, with its loop figures.
+    fn push(&mut self, v: &TickView, latency: Option<Latency>) {
+        let x = self.x.len()..self.x.len() + v.x.len();
+        self.x.extend_from_slice(v.x);
+        let controls = self.controls.len()..self.controls.len() + v.controls.len();
+        self.controls.extend_from_slice(v.controls);
+        let events = self.copy_events(v.events);
+        self.items.push(Item::Tick(Copied {
+            k: v.k,
+            t: v.t,
+            formation: v.mode.formation,
+            coupling: v.mode.coupling,
+            metrics: v.metrics,
+            x,
+            controls,
+            events,
+            latency,
+        }));
+        self.ticks += 1;
+    }
+
+    /// Encodes and writes what it holds into `rec`, in order.
+    fn write<W: Write + Seek>(&self, rec: &mut Recorder<W>) -> Result<()> {
+        for item in &self.items {
+            match item {
+                Item::Tick(c) => {
+                    rec.tick_parts(&Tick {
+                        k: c.k,
+                        t: c.t,
+                        formation: c.formation,
+                        coupling: c.coupling,
+                        x: &self.x[c.x.clone()],
+                        controls: &self.controls[c.controls.clone()],
+                        metrics: &c.metrics,
+                        events: &self.events[c.events.clone()],
+                    })?;
+                    if let Some(l) = &c.latency {
+                        rec.latency(l)?;
+                    }
+                }
+                Item::Events(range) => rec.events(&self.events[range.clone()])?,
+            }
+        }
+        Ok(())
+    }
+}
+
 impl Background {
     /// Moves the writing of `rec` onto a thread; at most about `depth` ticks wait in between.
-    pub fn spawn<W: Write + Seek + Send + 'static>(rec: Recorder<W>, depth: usize) -> Self {
-        let (mut encoder, mut sink, filling) = rec.into_parts();
-        let mut scene = encoder.defer_scene();
-        let path = sink.path().to_string();
+    pub fn spawn<W: Write + Seek + Send + 'static>(mut rec: Recorder<W>, depth: usize) -> Self {
+        let path = rec.path().to_string();
+        let agents = rec.agents();
         let batches = depth.div_ceil(BATCH).max(1);
-        let (to_writer, ticks) = bounded::<Encoded>(batches);
-        let (give_back, spent) = bounded::<Encoded>(batches + 2);
+        let (to_writer, ticks) = bounded::<Batch>(batches);
+        let (give_back, spent) = bounded::<Batch>(batches + 2);
         let writer = std::thread::spawn(move || {
             for batch in ticks {
-                sink.write(&batch, Some(&mut scene))?;
+                batch.write(&mut rec)?;
                 let _ = give_back.try_send(batch);
             }
-            sink.finish()
+            rec.finish()
         });
         Background {
             to_writer: Some(to_writer),
             spent,
-            encoder,
-            filling: (filling, 0),
+            filling: Batch::new(agents),
+            agents,
             writer: Some(writer),
             path,
         }
@@ -63,28 +179,27 @@ impl Background {
 
     /// [`Background::tick`], with the loop figures of the tick for `/hmas/latency`.
     pub fn tick_with(&mut self, v: &TickView, latency: Option<Latency>) -> Result<()> {
-        let (batch, ticks) = &mut self.filling;
-        self.encoder.tick(v, batch);
-        if let Some(l) = &latency {
-            self.encoder.latency(l, batch);
-        }
-        *ticks += 1;
-        if *ticks == BATCH {
+        self.filling.push(v, latency);
+        if self.filling.ticks == BATCH {
             self.hand_over()?;
         }
         Ok(())
     }
 
-    /// Queues events outside any tick (see [`Encoder::events`]) for the writer.
+    /// Queues events outside any tick (see [`crate::Encoder::events`]) for the writer.
     pub fn events(&mut self, events: &[EventRecord]) {
-        self.encoder.events(events, &mut self.filling.0);
+        let range = self.filling.copy_events(events);
+        self.filling.items.push(Item::Events(range));
     }
 
     /// Sends the batch being filled and starts another (a spent one when there is one).
     fn hand_over(&mut self) -> Result<()> {
-        let mut next = self.spent.try_recv().unwrap_or_default();
+        let mut next = match self.spent.try_recv() {
+            Ok(spent) => spent,
+            Err(_) => Batch::new(self.agents),
+        };
         next.clear();
-        let (full, _) = std::mem::replace(&mut self.filling, (next, 0));
+        let full = std::mem::replace(&mut self.filling, next);
         let stopped = || Error::Invalid {
             path: self.path.clone(),
             why: "the writer thread stopped".into(),
@@ -105,9 +220,9 @@ impl Background {
         }
     }
 
-    /// Hands over what is left, waits for the writer to drain the queue and finish the file.
+    /// Hands over what is left, waits for the writer to encode and write it and finish the file.
     pub fn finish(mut self) -> Result<Written> {
-        if !self.filling.0.is_empty() {
+        if !self.filling.is_empty() {
             self.hand_over()?;
         }
         drop(self.to_writer.take());

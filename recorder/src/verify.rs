@@ -428,7 +428,7 @@ fn topic(t: Topic) -> &'static str {
         Topic::State => TOPIC_STATE,
         Topic::Metrics => TOPIC_METRICS,
         Topic::Events => TOPIC_EVENTS,
-        Topic::Scene | Topic::SceneInput => TOPIC_SCENE,
+        Topic::Scene => TOPIC_SCENE,
         Topic::Latency => TOPIC_LATENCY,
     }
 }

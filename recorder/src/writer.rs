@@ -4,11 +4,12 @@
 //! closed chunk readable (and `hmas recover` rebuilds the index). The scenario goes first, as
 //! the attachment `scenario.toml` and in the metadata record `hmas`.
 
-use crate::encode::{Encoded, Encoder, SceneStage, Topic};
+use crate::encode::{Encoded, Encoder, Tick, Topic};
 use crate::mcap_out::McapOut;
 use crate::schemas::*;
 use crate::{nanos, proto, Error, Result};
 use hmas_bus::process::LoopMode;
+use hmas_model::automaton::EventRecord;
 use hmas_model::sim::TickView;
 use hmas_model::Model;
 use prost::Message;
@@ -261,22 +262,34 @@ impl<W: Write + Seek> Recorder<W> {
         })
     }
 
-    /// Takes the recorder apart: the encoder, the sink, and an empty buffer of messages.
-    pub(crate) fn into_parts(self) -> (Encoder, Sink<W>, Encoded) {
-        (self.encoder, self.sink, self.scratch)
-    }
-
     /// The file as named in errors.
     pub fn path(&self) -> &str {
         &self.sink.path
     }
 
+    /// Agents of the run recorded.
+    pub(crate) fn agents(&self) -> usize {
+        self.encoder.agents()
+    }
+
     /// Records one tick: state and scene (decimated), metrics and events (always). The final
     /// state of a run (no controls) is always recorded.
     pub fn tick(&mut self, v: &TickView) -> Result<()> {
+        self.tick_parts(&Tick::of(v))
+    }
+
+    /// [`Recorder::tick`], given the parts of the tick.
+    pub(crate) fn tick_parts(&mut self, v: &Tick) -> Result<()> {
         self.scratch.clear();
-        self.encoder.tick(v, &mut self.scratch);
-        self.sink.write(&self.scratch, None)
+        self.encoder.tick_parts(v, &mut self.scratch);
+        self.sink.write(&self.scratch)
+    }
+
+    /// Records events outside any tick (see [`Encoder::events`]).
+    pub(crate) fn events(&mut self, events: &[EventRecord]) -> Result<()> {
+        self.scratch.clear();
+        self.encoder.events(events, &mut self.scratch);
+        self.sink.write(&self.scratch)
     }
 
     /// Records the loop figures of one tick on `/hmas/latency` (a recording of a run of
@@ -284,7 +297,7 @@ impl<W: Write + Seek> Recorder<W> {
     pub fn latency(&mut self, l: &Latency) -> Result<()> {
         self.scratch.clear();
         self.encoder.latency(l, &mut self.scratch);
-        self.sink.write(&self.scratch, None)
+        self.sink.write(&self.scratch)
     }
 
     /// Finishes the file: closes the last chunk, writes the summary and index, flushes.
@@ -294,15 +307,9 @@ impl<W: Write + Seek> Recorder<W> {
 }
 
 impl<W: Write + Seek> Sink<W> {
-    /// The file as named in errors.
-    pub(crate) fn path(&self) -> &str {
-        &self.path
-    }
-
     /// Writes the messages of `e` in order.
-    pub(crate) fn write(&mut self, e: &Encoded, mut scene: Option<&mut SceneStage>) -> Result<()> {
+    pub(crate) fn write(&mut self, e: &Encoded) -> Result<()> {
         for (m, body) in e.iter() {
-            let mut body = body;
             let channel = match m.topic {
                 Topic::State => {
                     self.log.state(m.tick, m.t);
@@ -317,14 +324,6 @@ impl<W: Write + Seek> Sink<W> {
                     self.ch.events
                 }
                 Topic::Scene => self.ch.scene,
-                Topic::SceneInput => {
-                    let stage = scene.as_deref_mut().ok_or_else(|| Error::Invalid {
-                        path: self.path.clone(),
-                        why: "scene inputs without the stage that makes their bodies".into(),
-                    })?;
-                    body = stage.body(body, m.t, m.t_ns);
-                    self.ch.scene
-                }
                 Topic::Latency => self.ch.latency.ok_or_else(|| Error::Invalid {
                     path: self.path.clone(),
                     why: "loop figures for a recording made without /hmas/latency".into(),
