@@ -88,14 +88,25 @@ fn record(out: &mut Vec<u8>, opcode: u8, body: &[u8]) {
     out.extend_from_slice(body);
 }
 
-/// The open chunk: its records, uncompressed, and what its indexes need.
+/// The open chunk: its records, uncompressed, and what its indexes need. Cleared when it is
+/// written, keeping its memory.
 #[derive(Default)]
 struct Chunk {
     records: Vec<u8>,
     start: u64,
     end: u64,
-    /// Per channel: (log time, offset in `records`) of each message.
-    index: BTreeMap<u16, Vec<(u64, u64)>>,
+    /// Per channel id: (log time, offset in `records`) of each message. A vector, not a map:
+    /// channel ids count from 1, and a lookup per message showed in the writer's profile.
+    index: Vec<Vec<(u64, u64)>>,
+}
+
+/// The entry of channel `id` in `v`, which grows to hold it.
+fn slot<T: Default>(v: &mut Vec<T>, id: u16) -> &mut T {
+    let i = usize::from(id);
+    if v.len() <= i {
+        v.resize_with(i + 1, T::default);
+    }
+    &mut v[i]
 }
 
 /// A writer of one MCAP file to `W`.
@@ -126,7 +137,8 @@ struct Counts {
     attachments: u32,
     metadata: u32,
     chunks: u32,
-    messages: BTreeMap<u16, u64>,
+    /// Messages per channel id.
+    messages: Vec<u64>,
     time: Option<(u64, u64)>,
 }
 
@@ -216,7 +228,7 @@ impl<W: Write + Seek> McapOut<W> {
         }
         (c.start, c.end) = (c.start.min(log_time), c.end.max(log_time));
         let offset = c.records.len() as u64;
-        c.index.entry(channel).or_default().push((log_time, offset));
+        slot(&mut c.index, channel).push((log_time, offset));
         c.records.reserve(31 + data.len());
         c.records.push(op::MESSAGE);
         c.records
@@ -226,7 +238,7 @@ impl<W: Write + Seek> McapOut<W> {
         c.records.extend_from_slice(&log_time.to_le_bytes());
         c.records.extend_from_slice(&publish_time.to_le_bytes());
         c.records.extend_from_slice(data);
-        *self.counts.messages.entry(channel).or_insert(0) += 1;
+        *slot(&mut self.counts.messages, channel) += 1;
         let t = self.counts.time.get_or_insert((log_time, log_time));
         *t = (t.0.min(log_time), t.1.max(log_time));
     }
@@ -242,9 +254,9 @@ impl<W: Write + Seek> McapOut<W> {
         if self.chunk.records.is_empty() {
             return Ok(());
         }
-        let c = std::mem::take(&mut self.chunk);
         let mut compressed = std::mem::take(&mut self.compressed);
         compressed.clear();
+        let c = &self.chunk;
         compressed.reserve(zstd::zstd_safe::compress_bound(c.records.len()));
         self.compressor
             .compress_to_buffer(&c.records[..], &mut compressed)?;
@@ -256,6 +268,7 @@ impl<W: Write + Seek> McapOut<W> {
             .u32(crc32fast::hash(&c.records))
             .str("zstd")
             .u64(packed);
+        let (start, end) = (c.start, c.end);
         let chunk_at = self.position;
         let chunk_length = 9 + head.0.len() as u64 + packed;
         let mut r = vec![op::CHUNK];
@@ -266,12 +279,15 @@ impl<W: Write + Seek> McapOut<W> {
         self.compressed = compressed;
         let mut offsets = Body::default();
         let mut indexes = Vec::new();
-        for (channel, entries) in &c.index {
+        for (channel, entries) in (0u16..).zip(&self.chunk.index) {
+            if entries.is_empty() {
+                continue;
+            }
             offsets
-                .u16(*channel)
+                .u16(channel)
                 .u64(self.position + indexes.len() as u64);
             let mut idx = Body::default();
-            idx.u16(*channel).u32(16 * entries.len() as u32);
+            idx.u16(channel).u32(16 * entries.len() as u32);
             for (t, at) in entries {
                 idx.u64(*t).u64(*at);
             }
@@ -280,8 +296,8 @@ impl<W: Write + Seek> McapOut<W> {
         self.emit(&indexes)?;
         self.out.flush()?;
         let mut ci = Body::default();
-        ci.u64(c.start)
-            .u64(c.end)
+        ci.u64(start)
+            .u64(end)
             .u64(chunk_at)
             .u64(chunk_length)
             .bytes32(&offsets.0)
@@ -291,8 +307,8 @@ impl<W: Write + Seek> McapOut<W> {
             .u64(size);
         record(&mut self.chunk_indexes, op::CHUNK_INDEX, &ci.0);
         self.counts.chunks += 1;
-        self.chunk.records = c.records;
         self.chunk.records.clear();
+        self.chunk.index.iter_mut().for_each(Vec::clear);
         Ok(())
     }
 
@@ -386,11 +402,13 @@ impl<W: Write + Seek> McapOut<W> {
         let c = &self.counts;
         let (start, end) = c.time.unwrap_or((0, 0));
         let mut map = Body::default();
-        for (channel, n) in &c.messages {
-            map.u16(*channel).u64(*n);
+        for (channel, n) in (0u16..).zip(&c.messages) {
+            if *n > 0 {
+                map.u16(channel).u64(*n);
+            }
         }
         let mut body = Body::default();
-        body.u64(c.messages.values().sum())
+        body.u64(c.messages.iter().sum())
             .u16(c.schemas)
             .u32(c.channels)
             .u32(c.attachments)

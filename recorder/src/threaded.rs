@@ -156,6 +156,7 @@ impl Background {
         let (to_writer, ticks) = bounded::<Batch>(batches);
         let (give_back, spent) = bounded::<Batch>(batches + 2);
         let writer = std::thread::spawn(move || {
+            rec.release_replaced();
             for batch in ticks {
                 batch.write(&mut rec)?;
                 let _ = give_back.try_send(batch);

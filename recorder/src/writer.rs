@@ -88,6 +88,8 @@ pub struct Recorder<W: Write + Seek> {
     sink: Sink<W>,
     encoder: Encoder,
     scratch: Encoded,
+    /// The file this one replaced, unlinked but still open (see [`replace`]).
+    replaced: Option<File>,
 }
 
 /// The MCAP half of a [`Recorder`]: channels, per-channel sequence numbers, chunks that close
@@ -99,9 +101,9 @@ pub(crate) struct Sink<W: Write + Seek> {
     chunk_bytes: u64,
     chunk_seconds: f64,
     messages: u64,
-    /// Messages so far per channel id: each channel numbers its own messages, so that extra
-    /// channels (latency) leave the others' records unchanged.
-    sequences: BTreeMap<u16, u32>,
+    /// Messages so far per channel id (ids count from 1): each channel numbers its own
+    /// messages, so that extra channels (latency) leave the others' records unchanged.
+    sequences: Vec<u32>,
     /// The log time of the open chunk's first message.
     chunk_start: Option<u64>,
     /// The tick of the last message written.
@@ -186,21 +188,32 @@ impl Recorder<BufWriter<File>> {
     /// Creates `path` (replacing it) for a run of `model`, whose scenario file reads `scenario`.
     pub fn create(path: &Path, model: &Model, scenario: &str, opts: RecordOptions) -> Result<Self> {
         let label = path.display().to_string();
-        let file = replace(path).map_err(io_error(&label))?;
-        Recorder::new(BufWriter::new(file), label, model, scenario, opts)
+        let (file, replaced) = replace(path).map_err(io_error(&label))?;
+        let mut rec = Recorder::new(BufWriter::new(file), label, model, scenario, opts)?;
+        rec.replaced = replaced;
+        Ok(rec)
     }
 }
 
-/// A new file at `path`, in place of any file there. The old one is unlinked rather than
-/// truncated: ext4 flushes a file truncated and written again to the disk when it is closed
-/// (`auto_da_alloc`), which made recording over an existing file cost a third more
-/// (BENCHMARKS.md).
-pub(crate) fn replace(path: &Path) -> std::io::Result<File> {
-    match std::fs::symlink_metadata(path) {
-        Ok(m) if m.is_file() => std::fs::remove_file(path)?,
-        _ => {}
-    }
-    File::create(path)
+/// A new file at `path`, in place of any file there, and the old file, still open when it
+/// could be opened. The old one is unlinked rather than truncated: ext4 flushes a file
+/// truncated and written again to the disk when it is closed (`auto_da_alloc`), which made
+/// recording over an existing file cost a third more. And it is opened before it is unlinked:
+/// the kernel frees the old file's pages when its last handle closes, which for a 6 MB
+/// recording took 1 ms in the unlink itself, before the run could start; a [`Background`]
+/// recorder closes it on the writer's thread, while the run goes on (BENCHMARKS.md).
+///
+/// [`Background`]: crate::Background
+pub(crate) fn replace(path: &Path) -> std::io::Result<(File, Option<File>)> {
+    let replaced = match std::fs::symlink_metadata(path) {
+        Ok(m) if m.is_file() => {
+            let held = File::open(path).ok();
+            std::fs::remove_file(path)?;
+            held
+        }
+        _ => None,
+    };
+    Ok((File::create(path)?, replaced))
 }
 
 /// Starts an hmas recording on `w` (`path` names it in errors): magic and header.
@@ -250,7 +263,7 @@ impl<W: Write + Seek> Recorder<W> {
             chunk_bytes: opts.chunk_bytes,
             chunk_seconds: opts.chunk_seconds,
             messages: 0,
-            sequences: BTreeMap::new(),
+            sequences: Vec::new(),
             chunk_start: None,
             last_tick: None,
             log: RunLog::default(),
@@ -259,7 +272,14 @@ impl<W: Write + Seek> Recorder<W> {
             sink,
             encoder: Encoder::new(model, &opts),
             scratch: Encoded::default(),
+            replaced: None,
         })
+    }
+
+    /// Closes the file this recording replaced, if it is still open: its pages are freed on
+    /// the calling thread ([`replace`]).
+    pub(crate) fn release_replaced(&mut self) {
+        self.replaced = None;
     }
 
     /// The file as named in errors.
@@ -355,7 +375,11 @@ impl<W: Write + Seek> Sink<W> {
 
     /// Writes `body` on `channel` at `t_ns` into the open chunk.
     fn emit(&mut self, channel: u16, t_ns: u64, body: &[u8]) {
-        let sequence = self.sequences.entry(channel).or_insert(0);
+        let i = usize::from(channel);
+        if self.sequences.len() <= i {
+            self.sequences.resize(i + 1, 0);
+        }
+        let sequence = &mut self.sequences[i];
         self.out.message(channel, *sequence, t_ns, t_ns, body);
         *sequence = sequence.wrapping_add(1);
         self.messages += 1;
