@@ -47,7 +47,35 @@ pub fn state(model: &Model, s: &State, buf: &mut Vec<u8>) {
     buf.reserve(s.x.len() * AGENT_MAX);
     for (i, x) in s.x.iter().enumerate() {
         let c = s.controls.get(i).unwrap_or(&none);
-        agent(buf, i as u64 + 1, [x, &(c.coupling + c.u), &c.w], dim);
+        let (id, vectors) = (i as u64 + 1, [x, &(c.coupling + c.u), &c.w]);
+        match (u8::try_from(id), dim) {
+            (Ok(id @ 0..0x80), 2) => small_agent::<2>(buf, id, vectors),
+            (Ok(id @ 0..0x80), 3) => small_agent::<3>(buf, id, vectors),
+            _ => agent(buf, id, vectors, dim),
+        }
+    }
+}
+
+/// [`agent`] for an id below 128 (a varint of one byte) in `D` dimensions, the usual case:
+/// every offset is a constant, so it compiles to stores with no bounds checks and no loop,
+/// made in place in `buf` rather than in an array copied out afterwards. The state of
+/// paper-fig3 went from 25.8 to 15.1 M instructions (callgrind, BENCHMARKS.md).
+fn small_agent<const D: usize>(buf: &mut Vec<u8>, id: u8, vectors: [&Vec3; 3]) {
+    let len = 4 + 3 * (2 + 8 * D);
+    let start = buf.len();
+    buf.resize(start + len, 0);
+    let a = &mut buf[start..start + len];
+    a[0] = key(5, 2);
+    a[1] = (len - 2) as u8;
+    a[2] = key(1, 0);
+    a[3] = id;
+    for (f, v) in vectors.iter().enumerate() {
+        let at = 4 + f * (2 + 8 * D);
+        a[at] = key(2 + f as u8, 2);
+        a[at + 1] = (8 * D) as u8;
+        for (k, c) in v.as_slice()[..D].iter().enumerate() {
+            a[at + 2 + 8 * k..at + 10 + 8 * k].copy_from_slice(&c.to_le_bytes());
+        }
     }
 }
 
