@@ -10,6 +10,7 @@
 
 use std::time::Duration;
 
+use crate::BenchError;
 use hmas_runtime::msg::now_ns;
 use nix::sched::{sched_setaffinity, CpuSet};
 use nix::unistd::Pid;
@@ -56,9 +57,12 @@ impl Stalls {
     }
 }
 
+/// The stall probe's role name in its errors.
+const PROBE: &str = "the stall probe";
+
 /// Probes each of `cpus` for `duration` at once, one pinned thread per CPU, counting the gaps
 /// longer than `deadline`. Fails naming the CPU that cannot be pinned.
-pub fn probe(cpus: &[usize], duration: Duration, deadline: Duration) -> Result<Stalls, String> {
+pub fn probe(cpus: &[usize], duration: Duration, deadline: Duration) -> Result<Stalls, BenchError> {
     let results = std::thread::scope(|s| {
         let threads: Vec<_> = cpus
             .iter()
@@ -68,9 +72,9 @@ pub fn probe(cpus: &[usize], duration: Duration, deadline: Duration) -> Result<S
             .into_iter()
             .map(|t| {
                 t.join()
-                    .unwrap_or_else(|_| Err("a probe thread panicked".into()))
+                    .unwrap_or_else(|_| Err(BenchError::Panicked { role: PROBE.into() }))
             })
-            .collect::<Result<Vec<_>, String>>()
+            .collect::<Result<Vec<_>, BenchError>>()
     })?;
     Ok(Stalls {
         seconds: duration.as_secs_f64(),
@@ -80,11 +84,15 @@ pub fn probe(cpus: &[usize], duration: Duration, deadline: Duration) -> Result<S
 }
 
 /// One CPU's probe: runs on the calling thread, pinned to `cpu`.
-fn probe_one(cpu: usize, duration: Duration, deadline: Duration) -> Result<CpuStalls, String> {
+fn probe_one(cpu: usize, duration: Duration, deadline: Duration) -> Result<CpuStalls, BenchError> {
     let mut set = CpuSet::new();
     set.set(cpu)
         .and_then(|_| sched_setaffinity(Pid::from_raw(0), &set))
-        .map_err(|e| format!("cannot pin the stall probe to CPU {cpu}: {e}"))?;
+        .map_err(|source| BenchError::Pin {
+            role: PROBE.into(),
+            cpus: vec![cpu],
+            source,
+        })?;
     let (noise, deadline) = (NOISE.as_nanos() as u64, deadline.as_nanos() as u64);
     let start = now_ns();
     let end = start + duration.as_nanos() as u64;
@@ -132,6 +140,7 @@ mod tests {
             Duration::from_millis(1),
             Duration::from_micros(500),
         );
-        assert!(e.unwrap_err().contains("CPU 100000"));
+        let e = e.unwrap_err().to_string();
+        assert!(e.contains("stall probe") && e.contains("[100000]"), "{e}");
     }
 }

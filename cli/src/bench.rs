@@ -189,8 +189,7 @@ impl StallFloor {
         eprintln!(
             "hmas bench: probing CPUs {cpus:?} for stalls over {deadline:?} ({seconds:.1} s)"
         );
-        let s = hmas_bench::probe(&cpus, Duration::from_secs_f64(seconds), deadline)
-            .map_err(anyhow::Error::msg)?;
+        let s = hmas_bench::probe(&cpus, Duration::from_secs_f64(seconds), deadline)?;
         Ok(StallFloor {
             seconds: s.seconds,
             deadline_us: s.deadline_us,
