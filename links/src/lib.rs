@@ -18,10 +18,12 @@
 //!         link.observer().map(drop)
 //!     }
 //! }
-//! # fn main(common: Common) -> Result<(), Box<dyn std::error::Error>> {
-//! let run = common.start("peek")?;
-//! common.over(&run, 4, [0; 32], Peek)?;
-//! # Ok(()) }
+//! /// Joins the run `common` names as process `peek` and opens its ports.
+//! fn peek(common: &Common) -> Result<(), Box<dyn std::error::Error>> {
+//!     let run = common.start("peek")?;
+//!     common.over(&run, 4, [0; 32], Peek)?;
+//!     Ok(())
+//! }
 //! ```
 
 use core::fmt;
