@@ -14,7 +14,6 @@
 //! is not that stop.
 
 use std::thread::{Scope, ScopedJoinHandle};
-use std::time::Duration;
 
 use hmas_model::Model;
 use hmas_runtime::agent::{self, AgentError, AgentTask};
@@ -22,7 +21,7 @@ use hmas_runtime::coordinator::{self, CoordinatorTask};
 use hmas_runtime::plant::{self, Pacing, PlantTask};
 use hmas_runtime::threads::{Link, Shared};
 use hmas_runtime::wait::Waiting;
-use hmas_runtime::{LinkError, LoopMode};
+use hmas_runtime::LinkError;
 
 use crate::{
     agent_role, cpu_set, pin, Baseline, BenchError, CpuPlace, Placement, Settings,
@@ -132,11 +131,7 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
         ..
     } = Link::new(n, 0, waiting);
     let shared = &shared;
-    let lockstep = Pacing {
-        mode: LoopMode::Lockstep,
-        period: Duration::ZERO,
-        deadline: Duration::ZERO,
-    };
+    let lockstep = Pacing::LOCKSTEP;
     std::thread::scope(|scope| {
         let mut roles = Vec::with_capacity(n + 1);
         let mut started = Ok(());

@@ -186,6 +186,15 @@ pub struct Pacing {
     pub deadline: Duration,
 }
 
+impl Pacing {
+    /// Lockstep: a barrier per tick, no period, no deadline.
+    pub const LOCKSTEP: Self = Self {
+        mode: LoopMode::Lockstep,
+        period: Duration::ZERO,
+        deadline: Duration::ZERO,
+    };
+}
+
 type Histogram = hdrhistogram::Histogram<u64>;
 
 /// A histogram of ns from 1 ns to 1 h, 3 significant digits.

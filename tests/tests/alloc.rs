@@ -129,11 +129,7 @@ fn the_loops_allocate_nothing_per_tick() {
                 })
             })
             .collect();
-        let pacing = Pacing {
-            mode: LoopMode::Lockstep,
-            period: Duration::ZERO,
-            deadline: Duration::ZERO,
-        };
+        let pacing = Pacing::LOCKSTEP;
         let mut w = Window::new();
         hmas_plant::run(common, loaded, n + 1, pacing, &mut |k| w.tick(k)).unwrap();
         let mut all = vec![("plant".to_string(), w.allocations(), w.ticks)];
@@ -189,11 +185,7 @@ fn the_loops_over_unix_sockets_allocate_nothing_per_tick() {
                 })
             })
             .collect();
-        let pacing = Pacing {
-            mode: LoopMode::Lockstep,
-            period: Duration::ZERO,
-            deadline: Duration::ZERO,
-        };
+        let pacing = Pacing::LOCKSTEP;
         let mut hub = hmas_uds::Hub::bind(path, n, hash, waiting.clone()).unwrap();
         let mut task = PlantTask::new(model, hash);
         let mut w = Window::new();

@@ -193,11 +193,7 @@ fn model(name: &str) -> (Model, [u8; 32]) {
 /// Runs every role of `m` over `link`, each on its own thread (the plant on this one), in
 /// lockstep; what the observer saw.
 fn run_over(link: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
-    let lockstep = Pacing {
-        mode: LoopMode::Lockstep,
-        period: Duration::ZERO,
-        deadline: Duration::ZERO,
-    };
+    let lockstep = Pacing::LOCKSTEP;
     std::thread::scope(|s| {
         let observer = s.spawn(|| {
             let mut ports = link.observer();

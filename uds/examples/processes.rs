@@ -11,7 +11,6 @@ use hmas_runtime::agent::AgentTask;
 use hmas_runtime::coordinator::CoordinatorTask;
 use hmas_runtime::plant::{Pacing, PlantTask};
 use hmas_runtime::wait::WaitStrategy;
-use hmas_runtime::LoopMode;
 use hmas_uds::{AgentLink, CoordinatorLink, Hub, Waiting};
 use std::error::Error;
 use std::path::{Path, PathBuf};
@@ -76,11 +75,7 @@ fn plant(
         roles.push(start(scenario, &socket, &["agent", &i.to_string()])?);
     }
     let mut task = PlantTask::new(model, hash);
-    let lockstep = Pacing {
-        mode: LoopMode::Lockstep,
-        period: Duration::ZERO,
-        deadline: Duration::ZERO,
-    };
+    let lockstep = Pacing::LOCKSTEP;
     let start = Instant::now();
     let readers = model.agents() + 1;
     let (end, stats) =
