@@ -11,8 +11,8 @@ use crate::{nanos, proto};
 use hmas_bus::process::LoopMode;
 use hmas_model::automaton::EventRecord;
 use hmas_model::metrics::TickMetrics;
-use hmas_model::sim::{AgentControl, TickView};
-use hmas_model::{Model, Vec3};
+use hmas_model::sim::TickView;
+use hmas_model::Model;
 use std::ops::Range;
 
 /// How a run is recorded.
@@ -154,18 +154,8 @@ pub struct Encoder {
 /// What of a tick the bodies are made of: the fields of a [`TickView`] the encoder reads. The
 /// writer's thread of [`crate::Background`] gets them from copies the run's thread made.
 pub(crate) struct Tick<'a> {
-    /// The tick.
-    pub k: u64,
-    /// Its simulated time, s.
-    pub t: f64,
-    /// Index of the formation in force.
-    pub formation: usize,
-    /// Index of the coupling matrix in force.
-    pub coupling: usize,
-    /// The agents' positions.
-    pub x: &'a [Vec3],
-    /// Their controls of this tick.
-    pub controls: &'a [AgentControl],
+    /// The state: tick, time, mode, positions, controls.
+    pub state: State<'a>,
     /// The metrics of the state.
     pub metrics: &'a TickMetrics,
     /// What the coordinator did on the state.
@@ -176,12 +166,14 @@ impl<'a> Tick<'a> {
     /// The parts of `v`.
     pub(crate) fn of(v: &'a TickView<'a>) -> Self {
         Tick {
-            k: v.k,
-            t: v.t,
-            formation: v.mode.formation,
-            coupling: v.mode.coupling,
-            x: v.x,
-            controls: v.controls,
+            state: State {
+                tick: v.k,
+                t: v.t,
+                formation: v.mode.formation,
+                coupling: v.mode.coupling,
+                x: v.x,
+                controls: v.controls,
+            },
             metrics: &v.metrics,
             events: v.events,
         }
@@ -214,31 +206,24 @@ impl Encoder {
 
     /// [`Encoder::tick`], given the parts of the tick.
     pub(crate) fn tick_parts(&mut self, v: &Tick, out: &mut Encoded) {
-        let t_ns = nanos(v.t);
-        let at = (v.k, v.t, t_ns);
+        let s = &v.state;
+        let t_ns = nanos(s.t);
+        let at = (s.tick, s.t, t_ns);
         let m = &self.model;
-        let last = v.k == m.ticks;
-        if v.k.is_multiple_of(self.record_every) || last {
-            let state = State {
-                tick: v.k,
-                t: v.t,
-                formation: v.formation,
-                coupling: v.coupling,
-                x: v.x,
-                controls: v.controls,
-            };
-            out.push(Topic::State, at, |buf| messages::state(m, &state, buf));
+        let last = s.tick == m.ticks;
+        if s.tick.is_multiple_of(self.record_every) || last {
+            out.push(Topic::State, at, |buf| messages::state(m, s, buf));
         }
         out.push(Topic::Metrics, at, |buf| {
-            messages::metrics(buf, v.k, v.t, v.metrics)
+            messages::metrics(buf, s.tick, s.t, v.metrics)
         });
         for e in v.events {
             out.push_proto(Topic::Events, at, &messages::event(e));
         }
-        if v.k.is_multiple_of(self.scene_stride) || last {
+        if s.tick.is_multiple_of(self.scene_stride) || last {
             let scene = &mut self.scene;
             out.push(Topic::Scene, at, |buf| {
-                scene.update(m, v.x, v.t, t_ns, v.formation, v.coupling, buf)
+                scene.update(m, s.x, s.t, t_ns, s.formation, s.coupling, buf)
             });
         }
     }

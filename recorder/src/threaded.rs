@@ -10,6 +10,7 @@
 //! Spent batches come back through a second channel, so no tick allocates once warm.
 
 use crate::encode::{Latency, Tick};
+use crate::messages::State;
 use crate::writer::{Recorder, Written};
 use crate::{Error, Result};
 use crossbeam::channel::{bounded, Receiver, Sender};
@@ -127,12 +128,14 @@ impl Batch {
             match item {
                 Item::Tick(c) => {
                     rec.tick_parts(&Tick {
-                        k: c.k,
-                        t: c.t,
-                        formation: c.formation,
-                        coupling: c.coupling,
-                        x: &self.x[c.x.clone()],
-                        controls: &self.controls[c.controls.clone()],
+                        state: State {
+                            tick: c.k,
+                            t: c.t,
+                            formation: c.formation,
+                            coupling: c.coupling,
+                            x: &self.x[c.x.clone()],
+                            controls: &self.controls[c.controls.clone()],
+                        },
                         metrics: &c.metrics,
                         events: &self.events[c.events.clone()],
                     })?;
