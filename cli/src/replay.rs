@@ -384,9 +384,10 @@ impl Csv {
             .into_iter()
             .map(String::from)
             .collect::<Vec<_>>();
-        for v in ["x", "u", "w"] {
+        for v in ["x", "u", "w", "coupling"] {
             state.extend(axes[..dim].iter().map(|a| format!("{v}_{a}")));
         }
+        state.push("phi_min".into());
         let headers = [
             state.join(","),
             "tick,t,phi,e,e_abs,min_clearance,min_separation,penetrations".into(),
@@ -421,15 +422,17 @@ impl Csv {
             TOPIC_STATE => {
                 let s: proto::State = rec.decode(m)?;
                 for a in &s.agents {
-                    let nums: Vec<String> = a.x.iter().chain(&a.u).chain(&a.w).map(f).collect();
+                    let vectors = [&a.x, &a.u, &a.w, &a.coupling];
+                    let nums: Vec<String> = vectors.into_iter().flatten().map(f).collect();
                     let line = format!(
-                        "{},{:?},{},{},{},{}",
+                        "{},{:?},{},{},{},{},{}",
                         s.tick,
                         s.t,
                         quote(&s.formation),
                         quote(&s.coupling),
                         a.id,
-                        nums.join(",")
+                        nums.join(","),
+                        opt(a.phi_min)
                     );
                     writeln!(w, "{line}").map_err(io)?;
                     *rows += 1;

@@ -33,10 +33,12 @@ const fn key(field: u8, wire: u8) -> u8 {
     field << 3 | wire
 }
 
-/// Appends `s`, a state of `model`, as `hmas.State` to `buf`: ids from 1, `u` the agent's own
-/// control (coupling plus the formation law (7)), `w` the obstacle term. An agent without a
-/// control (the final state) shows zeros. Fields equal to their default are left out, as
-/// proto3 (and prost) does.
+/// Appends `s`, a state of `model`, as `hmas.State` to `buf`: ids from 1, then each agent's
+/// position and its control's three terms as the plant sums them — `u` the formation law (7),
+/// `w` the obstacle term, `coupling` the coupling term — and `phi_min`, absent when infinite
+/// (no neighbour). So a Control frame can be rebuilt from a recording exactly. An agent
+/// without a control (the final state) shows zeros and no `phi_min`. Fields equal to their
+/// default are left out, as proto3 (and prost) does.
 pub fn state(model: &Model, s: &State, buf: &mut Vec<u8>) {
     uint(buf, key(1, 0), s.tick);
     double(buf, key(2, 1), s.t);
@@ -47,11 +49,12 @@ pub fn state(model: &Model, s: &State, buf: &mut Vec<u8>) {
     buf.reserve(s.x.len() * AGENT_MAX);
     for (i, x) in s.x.iter().enumerate() {
         let c = s.controls.get(i).unwrap_or(&none);
-        let (id, vectors) = (i as u64 + 1, [x, &(c.coupling + c.u), &c.w]);
+        let (id, vectors) = (i as u64 + 1, [x, &c.u, &c.w, &c.coupling]);
+        let phi_min = (c.phi_min != f64::INFINITY).then_some(c.phi_min);
         match (u8::try_from(id), dim) {
-            (Ok(id @ 0..0x80), 2) => small_agent::<2>(buf, id, vectors),
-            (Ok(id @ 0..0x80), 3) => small_agent::<3>(buf, id, vectors),
-            _ => agent(buf, id, vectors, dim),
+            (Ok(id @ 0..0x80), 2) => small_agent::<2>(buf, id, vectors, phi_min),
+            (Ok(id @ 0..0x80), 3) => small_agent::<3>(buf, id, vectors, phi_min),
+            _ => agent(buf, id, vectors, phi_min, dim),
         }
     }
 }
@@ -60,8 +63,13 @@ pub fn state(model: &Model, s: &State, buf: &mut Vec<u8>) {
 /// every offset is a constant, so it compiles to stores with no bounds checks and no loop,
 /// made in place in `buf` rather than in an array copied out afterwards. The state of
 /// paper-fig3 went from 25.8 to 15.1 M instructions (callgrind, BENCHMARKS.md).
-fn small_agent<const D: usize>(buf: &mut Vec<u8>, id: u8, vectors: [&Vec3; 3]) {
-    let len = 4 + 3 * (2 + 8 * D);
+fn small_agent<const D: usize>(
+    buf: &mut Vec<u8>,
+    id: u8,
+    vectors: [&Vec3; VECTORS],
+    phi_min: Option<f64>,
+) {
+    let len = 4 + VECTORS * (2 + 8 * D) + if phi_min.is_some() { 9 } else { 0 };
     let start = buf.len();
     buf.resize(start + len, 0);
     let a = &mut buf[start..start + len];
@@ -77,17 +85,26 @@ fn small_agent<const D: usize>(buf: &mut Vec<u8>, id: u8, vectors: [&Vec3; 3]) {
             a[at + 2 + 8 * k..at + 10 + 8 * k].copy_from_slice(&c.to_le_bytes());
         }
     }
+    if let Some(p) = phi_min {
+        let at = 4 + VECTORS * (2 + 8 * D);
+        a[at] = key(6, 1);
+        a[at + 1..at + 9].copy_from_slice(&p.to_le_bytes());
+    }
 }
 
-/// The most bytes one agent of a state takes: key and length, id (to 2^32), three vectors of
-/// three doubles with their keys and lengths.
-const AGENT_MAX: usize = 2 + 6 + 3 * (2 + 24);
+/// The vectors of an agent, fields 2 to 5 in order: `x`, `u`, `w`, `coupling`.
+const VECTORS: usize = 4;
 
-/// Appends one agent of a state (field 5: `id`, then `x`, `u`, `w` packed), built in a small
-/// array and appended at once.
-fn agent(buf: &mut Vec<u8>, id: u64, vectors: [&Vec3; 3], dim: usize) {
+/// The most bytes one agent of a state takes: key and length, id (to 2^32), four vectors of
+/// three doubles with their keys and lengths, `phi_min` with its key.
+const AGENT_MAX: usize = 2 + 6 + VECTORS * (2 + 24) + 9;
+
+/// Appends one agent of a state (field 5: `id`, then `x`, `u`, `w`, `coupling` packed and
+/// `phi_min`), built in a small array and appended at once.
+fn agent(buf: &mut Vec<u8>, id: u64, vectors: [&Vec3; VECTORS], phi_min: Option<f64>, dim: usize) {
     let mut a = [0u8; AGENT_MAX];
-    let body = 1 + encoded_len_varint(id) + 3 * (2 + 8 * dim);
+    let phi_len = if phi_min.is_some() { 9 } else { 0 };
+    let body = 1 + encoded_len_varint(id) + VECTORS * (2 + 8 * dim) + phi_len;
     a[0] = key(5, 2);
     a[1] = body as u8;
     a[2] = key(1, 0);
@@ -100,6 +117,11 @@ fn agent(buf: &mut Vec<u8>, id: u64, vectors: [&Vec3; 3], dim: usize) {
             a[n..n + 8].copy_from_slice(&c.to_le_bytes());
             n += 8;
         }
+    }
+    if let Some(p) = phi_min {
+        a[n] = key(6, 1);
+        a[n + 1..n + 9].copy_from_slice(&p.to_le_bytes());
+        n += 9;
     }
     // A copy of the whole array is a few vector moves; one of `n` bytes, a call to memmove.
     buf.extend_from_slice(&a);
@@ -235,8 +257,10 @@ mod tests {
                     proto::Agent {
                         id: i as u32 + 1,
                         x: x.as_slice()[..dim].to_vec(),
-                        u: (c.coupling + c.u).as_slice()[..dim].to_vec(),
+                        u: c.u.as_slice()[..dim].to_vec(),
                         w: c.w.as_slice()[..dim].to_vec(),
+                        coupling: c.coupling.as_slice()[..dim].to_vec(),
+                        phi_min: (c.phi_min != f64::INFINITY).then_some(c.phi_min),
                     }
                 })
                 .collect(),
@@ -252,14 +276,17 @@ mod tests {
             dim in 2usize..=3,
             tick in prop_oneof![Just(0u64), any::<u64>()],
             t in any_f64(),
-            agents in prop::collection::vec((vec3(), vec3(), vec3(), vec3()), 0..130),
+            agents in prop::collection::vec(
+                (vec3(), vec3(), vec3(), vec3(), prop_oneof![Just(f64::INFINITY), any_f64()]),
+                0..130,
+            ),
             with_controls in any::<bool>(),
         ) {
             let m = model(dim);
             let x: Vec<Vec3> = agents.iter().map(|a| a.0).collect();
             let controls: Vec<AgentControl> = agents
                 .iter()
-                .map(|&(_, coupling, u, w)| AgentControl { coupling, u, w, phi_min: 0.0 })
+                .map(|&(_, coupling, u, w, phi_min)| AgentControl { coupling, u, w, phi_min })
                 .collect();
             let s = State {
                 tick,

@@ -294,6 +294,13 @@ impl Recording {
                 c.topic, c.schema_id
             )
         })?;
+        if name == "hmas.State" && !splits_the_control(data) {
+            return Err(format!(
+                "channel {} has an hmas.State schema whose agents have no `coupling` field: it was written by hmas 0.2, whose `u` is the coupling term plus the formation law; this hmas ({}) reads recordings of hmas 0.3 and later, and hmas 0.2 reads it",
+                c.topic,
+                env!("CARGO_PKG_VERSION")
+            ));
+        }
         Ok(Channel {
             topic: c.topic.clone(),
             message_encoding: c.message_encoding.clone(),
@@ -383,4 +390,14 @@ impl Recording {
         })?;
         Ok(run)
     }
+}
+
+/// Whether an `hmas.State` schema (a FileDescriptorSet) gives each agent its control's terms
+/// apart (`coupling` beside `u`, as hmas 0.3 writes them). A schema that does not decode is
+/// let through: decoding its messages reports that.
+fn splits_the_control(schema: &[u8]) -> bool {
+    prost_reflect::DescriptorPool::decode(schema).map_or(true, |pool| {
+        pool.get_message_by_name("hmas.Agent")
+            .is_some_and(|a| a.get_field_by_name("coupling").is_some())
+    })
 }

@@ -23,7 +23,7 @@
 // time range of the summary statistics, match what was read.
 //
 // On /hmas/state, /hmas/metrics and /hmas/events: log_time == publish_time == round(t * 1e9),
-// ticks increase, t == tick * dt. State: agents 1..N in order (N as in the scenario), x/u/w of
+// ticks increase, t == tick * dt. State: agents 1..N in order (N as in the scenario), x/u/w/coupling of
 // one dimension (2 or 3, the scenario's dim) throughout. Metrics: min_clearance absent
 // (undefined after decoding, not 0) exactly when the scenario has no [[obstacles]],
 // min_separation absent exactly with one agent. The attachment scenario.toml and the metadata
@@ -288,7 +288,7 @@ class TopicChecks {
       p.add(`${where}: dimension ${dim}, the scenario's dim is ${this.scenario.dim}`);
     }
     for (const a of agents) {
-      for (const k of ["x", "u", "w"]) {
+      for (const k of ["x", "u", "w", "coupling"]) {
         if (!Array.isArray(a[k]) || a[k].length !== dim) {
           p.add(`${where}: agent ${a.id}'s ${k} has ${a[k]?.length} components, x has ${dim}`);
         } else if (!a[k].every(Number.isFinite)) {

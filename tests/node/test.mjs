@@ -99,7 +99,7 @@ describe("hmas sim recordings decode as in Lichtblick", () => {
     const state = report.first["/hmas/state"];
     assert.equal(state.agents.length, 6);
     for (const a of state.agents) {
-      assert.deepEqual([a.x.length, a.u.length, a.w.length], [3, 3, 3]);
+      assert.deepEqual([a.x.length, a.u.length, a.w.length, a.coupling.length], [3, 3, 3, 3]);
     }
     assert.equal(typeof report.first["/hmas/metrics"].min_clearance, "number");
     console.log(`octahedron-box: checked ${report.messages} messages on ${report.channels} channels`);

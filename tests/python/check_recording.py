@@ -219,7 +219,9 @@ def _finite(msg: ProtoMessage) -> bool:
     if msg.DESCRIPTOR.full_name == "hmas.State":
         isfinite = math.isfinite
         return isfinite(msg.t) and all(
-            all(map(isfinite, a.x)) and all(map(isfinite, a.u)) and all(map(isfinite, a.w)) for a in msg.agents
+            all(map(isfinite, a.x)) and all(map(isfinite, a.u)) and all(map(isfinite, a.w)) and all(map(isfinite, a.coupling))
+            and (not a.HasField("phi_min") or isfinite(a.phi_min))
+            for a in msg.agents
         )
     return not _not_finite(msg)
 
@@ -738,7 +740,7 @@ def _check_state(where: str, value, scenario: Scenario, problems: _Problems) -> 
         problems.add(f"{where}: agent ids {ids}, expected 1..{scenario.agents} in order")
     if scenario.dim is not None:
         for a in value.agents:
-            for key in ("x", "u", "w"):
+            for key in ("x", "u", "w", "coupling"):
                 n = len(getattr(a, key))
                 if n != scenario.dim:
                     problems.add(f"{where}: agent {a.id} {key} has {n} components, dim is {scenario.dim}")

@@ -216,7 +216,7 @@ def write_recording(
         ns = round(t * 1e9)
         state = types.state(tick=tick, t=t, formation=formation, coupling=coupling)
         for i, p in enumerate(positions, 1):
-            state.agents.add(id=i, x=p, u=[0.0] * dim, w=[0.0] * dim)
+            state.agents.add(id=i, x=p, u=[0.0] * dim, w=[0.0] * dim, coupling=[0.0] * dim)
         put("/hmas/state", state, ns + log_time_offset)
         metrics = types.metrics(tick=tick, t=t, phi=0.5, e=-0.01, e_abs=0.01, penetrations=0)
         if obstacles:

@@ -431,7 +431,7 @@ def test_replay_export_csv(runs, reports, tmp_path):
 
     # One row per (state message, agent), the agent's vectors one column per component.
     head, states = table("states.csv")
-    assert head == ["tick", "t", "formation", "coupling", "agent", "x_x", "x_y", "u_x", "u_y", "w_x", "w_y"], head
+    assert head == ["tick", "t", "formation", "coupling", "agent", "x_x", "x_y", "u_x", "u_y", "w_x", "w_y", "coupling_x", "coupling_y", "phi_min"], head
     n_agents = len(report.last_state["agents"])
     assert len(states) == report.counts["/hmas/state"] * n_agents
     for row, agent in zip(states[-n_agents:], report.last_state["agents"]):

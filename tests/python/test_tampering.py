@@ -153,6 +153,17 @@ def state_vector(key: str, agent: int, comp: int, delta: Callable[[float], float
     return make
 
 
+def state_phi_min(fig3: Contents, fig1: Contents) -> Edit:
+    """The least phi agent 2 met at TICK, nudged."""
+
+    def change(s):
+        s.agents[1].phi_min = nudge(s.agents[1].phi_min)
+
+    c, before, after = change_field(fig3, "/hmas/state", at_tick(TICK), change)
+    path = re.escape("field agents[1].phi_min (agent 2): ")
+    return Edit(c, (f"^/hmas/state: tick {TICK}: {path}",), (after.agents[1].phi_min, before.agents[1].phi_min))
+
+
 def scalar(topic: str, key: str, delta: Callable[[float], float]):
     """Edit maker: KEY of the message of TICK on `topic` changed by delta."""
 
@@ -300,6 +311,8 @@ CASES = {
     "state-x": state_vector("x", 3, 0, nudge),
     "state-u": state_vector("u", 2, 1, lambda v: v + 0.5),
     "state-w": state_vector("w", 2, 0, lambda v: v + 1e-3),
+    "state-coupling": state_vector("coupling", 4, 1, nudge),
+    "state-phi_min": state_phi_min,
     "state-t": scalar("/hmas/state", "t", nudge),
     "state-tick": state_tick,
     "state-formation": state_formation,
