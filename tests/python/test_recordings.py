@@ -392,7 +392,10 @@ def test_replay_cat_and_info(runs, reports):
     last = report.last_state["t"]
     tail = [json.loads(line) for line in ok(hmas("replay", "cat", run, "--from", str(last))).stdout.splitlines()]
     state = next(r for r in tail if r["topic"] == "/hmas/state")
-    assert state["data"] == report.last_state
+    # The last state has no control: no agent's phi_min is there (absent, left out of the JSON).
+    assert all(a["phi_min"] is None for a in report.last_state["agents"])
+    present = [{k: v for k, v in a.items() if v is not None} for a in report.last_state["agents"]]
+    assert state["data"] == {**report.last_state, "agents": present}
     metrics = next(r for r in tail if r["topic"] == "/hmas/metrics")["data"]
     assert "min_clearance" not in metrics and report.last_metrics["min_clearance"] is None
     assert metrics == {k: v for k, v in report.last_metrics.items() if v is not None}
