@@ -132,6 +132,8 @@ fn tiny_run() -> (Vec<StateMsg>, Vec<MetricsMsg>) {
                 ],
                 u: vec![0.0, 0.0],
                 w: vec![0.0, 0.0],
+                coupling: vec![0.0, 0.0],
+                phi_min: None,
             })
             .collect();
         states.push(StateMsg {
@@ -250,8 +252,7 @@ fn plots_a_3d_run_with_a_moving_obstacle() {
                     .map(|i| AgentMsg {
                         id: i + 1,
                         x: vec![i as f64, t, 0.1 * i as f64],
-                        u: vec![],
-                        w: vec![],
+                        ..AgentMsg::default()
                     })
                     .collect(),
             }
@@ -310,8 +311,7 @@ fn plots_an_empty_run_and_sweep() {
         agents: vec![AgentMsg {
             id: 7,
             x: vec![f64::NAN, 0.0],
-            u: vec![],
-            w: vec![],
+            ..AgentMsg::default()
         }],
     }];
     plot_run(&model, &broken, &[], &[], &dir).unwrap();
