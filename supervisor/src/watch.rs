@@ -27,8 +27,8 @@ pub(crate) struct Fault {
     pid: u32,
     /// Its last beat (none: it never started).
     seen: Option<hmas_bus::liveness::Seen>,
-    /// What the kernel says it is doing, in words.
-    state: &'static str,
+    /// What the kernel says it is doing, in words (and in which system call it waits).
+    state: String,
 }
 
 impl Fault {
@@ -64,6 +64,51 @@ fn kernel_state(pid: u32) -> Option<char> {
     let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
     let (_, rest) = stat.rsplit_once(')')?;
     rest.trim_start().chars().next()
+}
+
+/// The system call process `pid`'s main thread is in (`/proc/<pid>/syscall`), by name where
+/// it is one a run's process waits in, so that a fault says what a sleeping process waits for
+/// (a lock, a timer, a socket); `None` when it runs in user space or the kernel does not say.
+fn syscall(pid: u32) -> Option<String> {
+    let text = std::fs::read_to_string(format!("/proc/{pid}/syscall")).ok()?;
+    let number: i64 = text.split_whitespace().next()?.parse().ok()?;
+    Some(syscall_name(number).map_or_else(|| format!("system call {number}"), str::to_owned))
+}
+
+/// The name of an x86-64 system call a process of a run may wait in.
+fn syscall_name(number: i64) -> Option<&'static str> {
+    if !cfg!(target_arch = "x86_64") {
+        return None;
+    }
+    Some(match number {
+        0 => "read",
+        1 => "write",
+        7 => "poll",
+        23 => "select",
+        35 => "nanosleep",
+        61 => "wait4",
+        202 => "futex (a lock or a condition)",
+        230 => "clock_nanosleep (a timer)",
+        232 => "epoll_wait",
+        270 => "pselect6",
+        271 => "ppoll",
+        281 => "epoll_pwait",
+        _ => return None,
+    })
+}
+
+/// A process's kernel state in words, with the system call it waits in when it sleeps.
+fn described(pid: u32) -> (Option<char>, String) {
+    let state = kernel_state(pid);
+    let words = in_words(state);
+    let call = matches!(state, Some('S' | 'D'))
+        .then(|| syscall(pid))
+        .flatten();
+    let text = match call {
+        Some(c) => format!("{words}, in {c}"),
+        None => words.to_owned(),
+    };
+    (state, text)
 }
 
 /// A [`kernel_state`] in words.
@@ -182,7 +227,7 @@ impl Watching<'_> {
             if !late {
                 return None;
             }
-            let state = kernel_state(p.child.id());
+            let (state, words) = described(p.child.id());
             let starved = !matches!(state, Some('T' | 't'))
                 && seen
                     .as_ref()
@@ -191,7 +236,7 @@ impl Watching<'_> {
                 name: p.name.clone(),
                 pid: p.child.id(),
                 seen,
-                state: in_words(state),
+                state: words,
             };
             (!starved).then_some((j, f))
         })
@@ -350,6 +395,33 @@ pub(crate) fn supervise(
                     terminate(procs, Signal::SIGKILL);
                 }
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A process asleep on a timer is described as such, with the call it sleeps in.
+    #[test]
+    fn a_sleeping_process_is_described_with_its_system_call() {
+        let mut child = std::process::Command::new("sleep")
+            .arg("5")
+            .spawn()
+            .unwrap();
+        let pid = child.id();
+        let deadline = Instant::now() + Duration::from_secs(5);
+        let mut seen = described(pid);
+        while seen.0 != Some('S') && Instant::now() < deadline {
+            std::thread::sleep(Duration::from_millis(10));
+            seen = described(pid);
+        }
+        child.kill().unwrap();
+        child.wait().unwrap();
+        assert!(seen.1.starts_with("it sleeps in the kernel"), "{}", seen.1);
+        if cfg!(target_arch = "x86_64") {
+            assert!(seen.1.contains("nanosleep"), "{}", seen.1);
         }
     }
 }
