@@ -368,6 +368,74 @@ pub fn raise(bus: &Bus, label: &str, timeout: Duration) -> Result<TriggerReply, 
     }
 }
 
+/// A `trigger` request sent, its reply not yet read.
+type Pending = iceoryx2::pending_response::PendingResponse<
+    Service,
+    TriggerRequestWire,
+    (),
+    TriggerReplyWire,
+    (),
+>;
+
+/// A client of the coordinator that does not wait for its answers, and reads what the
+/// automaton did: a request goes out at once ([`Client::raise`]; the coordinator takes it with
+/// the next state it reads, so a request sent before State(k) is decided on tick k), and every
+/// event comes in on `events` ([`Client::events`]). What `hmas replay rerun --role coordinator`
+/// plays beside the plant; [`raise`] is the one-off request that waits for its reply.
+pub struct Client {
+    client: crate::services::TriggerClient,
+    pending: Vec<Pending>,
+    events: EventsSubscriber,
+    _bus: Bus,
+}
+
+impl Client {
+    /// Opens the client's ports on `bus`.
+    pub fn open(bus: Bus) -> Result<Self, BusError> {
+        Ok(Self {
+            client: bus.trigger_client()?,
+            pending: Vec::new(),
+            events: bus.events_subscriber()?,
+            _bus: bus,
+        })
+    }
+
+    /// Sends a request for the event `label` (the replies that came meanwhile are read and
+    /// dropped: what the automaton did is on `events`).
+    pub fn raise(&mut self, label: &str) -> Result<(), LinkError> {
+        let mut open = Vec::with_capacity(self.pending.len());
+        for p in self.pending.drain(..) {
+            let replied = p
+                .receive()
+                .map_err(|e| BusError::ice("receive the reply", e))?
+                .is_some();
+            if !replied {
+                open.push(p);
+            }
+        }
+        self.pending = open;
+        let request = TriggerRequestWire::new(&TriggerRequest::new(label));
+        let pending = self
+            .client
+            .send_copy(request)
+            .map_err(|e| BusError::ice("send trigger", e))?;
+        self.pending.push(pending);
+        Ok(())
+    }
+
+    /// Hands every event that came to `event`.
+    pub fn events(&mut self, mut event: impl FnMut(&EventFrame)) -> Result<(), LinkError> {
+        while let Some(e) = self
+            .events
+            .receive()
+            .map_err(|e| BusError::ice("receive event", e))?
+        {
+            event(e.payload().get());
+        }
+        Ok(())
+    }
+}
+
 /// Reports on `events` that never wait for a reader: the supervisor's, which may be holding
 /// the run for a stalled recorder (a full buffer drops the report rather than stall it).
 pub struct Reports {

@@ -85,6 +85,8 @@ pub(crate) struct Launch<'a> {
     pub(crate) run: &'a Run,
     /// N.
     pub(crate) n: usize,
+    /// Only these processes, by name; the caller plays the others ([`crate::execute_with`]).
+    pub(crate) only: Option<&'a [String]>,
 }
 
 impl Launch<'_> {
@@ -95,6 +97,9 @@ impl Launch<'_> {
             names.push("recorder".into());
         }
         names.extend((0..self.n).map(|i| format!("agent-{i}")));
+        if let Some(only) = self.only {
+            names.retain(|n| only.contains(n));
+        }
         names
     }
 

@@ -37,6 +37,7 @@ use hmas_links::Link;
 use launch::{Bins, Launch};
 use signal_hook::consts::{SIGCHLD, SIGINT, SIGTERM};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use watch::{Faults, Stop, Watching};
 
@@ -189,6 +190,42 @@ macro_rules! say {
 /// Runs the processes of a run with `config` to the end; what it gave. An error is a run
 /// that could not start (a bad scenario or config, a missing binary, no room for its files).
 pub fn execute(config: &Config) -> Result<Outcome> {
+    Ok(go(config, None, None::<fn(&Run, &AtomicBool)>)?.0)
+}
+
+/// Runs only the processes `only` of a run with `config` (by name: `plant`, `coordinator`,
+/// `recorder`, `agent-0` … `agent-<N−1>`), and `play` on a thread of this process beside them:
+/// it plays the other roles' ports on the run (`hmas replay rerun`). The processes are started
+/// and supervised as [`execute`] does (a death named at once, a silent process within the
+/// liveness bound, Ctrl-C, the run's files removed at the end); the run stops when `play`
+/// returns. `play` is given the run and a flag that is set once the run has stopped and every
+/// process has ended, so that a wait of its own for them can end. Its result comes with the
+/// outcome.
+pub fn execute_with<R: Send>(
+    config: &Config,
+    only: &[String],
+    play: impl FnOnce(&Run, &AtomicBool) -> R + Send,
+) -> Result<(Outcome, R)> {
+    let (outcome, played) = go(config, Some(only), Some(play))?;
+    let played = played.context("the harness gave no result")?;
+    Ok((outcome, played))
+}
+
+/// Sets its flag when dropped: the harness returned (or panicked).
+struct SetOnDrop<'a>(&'a AtomicBool);
+
+impl Drop for SetOnDrop<'_> {
+    fn drop(&mut self) {
+        self.0.store(true, Ordering::Release);
+    }
+}
+
+/// [`execute`], with only the processes `only` and `play` beside them ([`execute_with`]).
+fn go<R: Send>(
+    config: &Config,
+    only: Option<&[String]>,
+    play: Option<impl FnOnce(&Run, &AtomicBool) -> R + Send>,
+) -> Result<(Outcome, Option<R>)> {
     let file = config.scenario.display().to_string();
     let loaded = hmas_bus::process::load(&config.scenario)?;
     let model = &loaded.model;
@@ -260,25 +297,56 @@ pub fn execute(config: &Config) -> Result<Outcome> {
             config,
             run: &run,
             n,
+            only,
         },
     };
+    if let Some(only) = only {
+        let names = Launch {
+            only: None,
+            ..watching.launch
+        }
+        .names();
+        if let Some(unknown) = only.iter().find(|o| !names.contains(o)) {
+            bail!(
+                "{unknown} is no process of this run (its processes: {})",
+                names.join(", ")
+            );
+        }
+    }
     let started = Instant::now();
-    let spawned = watching.launch.all();
-    let result = spawned.map(|mut procs| {
-        let limit = config.time_limit.map(|d| started + d);
-        let stop = watch::supervise(&mut procs, &rx, limit, &mut watching);
-        (procs, stop)
+    let (played, halt) = (AtomicBool::new(false), AtomicBool::new(false));
+    let (result, harness) = std::thread::scope(|s| {
+        let harness = play.map(|play| {
+            let (run, played, halt) = (&run, &played, &halt);
+            s.spawn(move || {
+                let _done = SetOnDrop(played);
+                play(run, halt)
+            })
+        });
+        let spawned = watching.launch.all();
+        let result = spawned.map(|mut procs| {
+            let limit = config.time_limit.map(|d| started + d);
+            let stop = watch::supervise(&mut procs, &rx, limit, &played, &mut watching);
+            (procs, stop)
+        });
+        halt.store(true, Ordering::Release);
+        (result, harness.map(|h| h.join()))
     });
     drop(watching);
     handle.close();
     let _ = forwarder.join();
-    let (procs, stop) = result?;
     let elapsed = started.elapsed();
     let stats = run.dir().stats();
     let leftovers = run.close();
+    let harness = match harness {
+        Some(Err(panic)) => std::panic::resume_unwind(panic),
+        Some(Ok(r)) => Some(r),
+        None => None,
+    };
+    let (procs, stop) = result?;
     let end = match stop {
-        None if procs.iter().any(launch::Proc::diverged) => End::Diverged,
-        None => End::Finished,
+        None | Some(Stop::Played) if procs.iter().any(launch::Proc::diverged) => End::Diverged,
+        None | Some(Stop::Played) => End::Finished,
         Some(Stop::Signal(sig)) => End::Signal(sig),
         Some(Stop::TimeLimit) => End::TimeLimit,
         Some(Stop::Died(name, pid, status)) => End::Died {
@@ -288,7 +356,7 @@ pub fn execute(config: &Config) -> Result<Outcome> {
         },
         Some(Stop::Fault(f)) => End::Fault(f.describe()),
     };
-    Ok(Outcome {
+    let outcome = Outcome {
         end,
         stats,
         elapsed,
@@ -296,7 +364,8 @@ pub fn execute(config: &Config) -> Result<Outcome> {
         agents: n,
         recording: config.out.as_deref().map(recording_state),
         leftovers,
-    })
+    };
+    Ok((outcome, harness))
 }
 
 /// Refuses what `config` asks that cannot be run, before anything starts.

@@ -11,10 +11,13 @@ use hmas_bus::process::{LoopMode, EXIT_DIVERGED};
 use hmas_bus::run::Run;
 use signal_hook::consts::{SIGINT, SIGTERM};
 use std::process::ExitStatus;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 /// Why a run stopped before its end.
 pub(crate) enum Stop {
+    /// The caller's harness is done ([`crate::execute_with`]).
+    Played,
     Signal(i32),
     Died(String, u32, ExitStatus),
     TimeLimit,
@@ -345,11 +348,13 @@ impl Watching<'_> {
 }
 
 /// Waits until every child has ended; stops them all as soon as one fails (unless it is
-/// started again), stops making progress (by its policy) or a signal comes.
+/// started again), stops making progress (by its policy), a signal comes or `played` is set
+/// (the caller's harness is done).
 pub(crate) fn supervise(
     procs: &mut [Proc],
     signals: &crossbeam::channel::Receiver<i32>,
     limit: Option<Instant>,
+    played: &AtomicBool,
     watching: &mut Watching,
 ) -> Option<Stop> {
     use nix::sys::signal::Signal;
@@ -374,6 +379,9 @@ pub(crate) fn supervise(
         }
         if stop.is_none() && limit.is_some_and(|t| Instant::now() >= t) {
             stop = Some(Stop::TimeLimit);
+        }
+        if stop.is_none() && played.load(Ordering::Acquire) {
+            stop = Some(Stop::Played);
         }
         if stop.is_some() && kill_at.is_none() {
             terminate(procs, Signal::SIGTERM);
