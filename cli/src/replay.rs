@@ -69,6 +69,44 @@ pub enum Replay {
         #[arg(long, value_delimiter = ',', num_args = 1.., value_name = "TOPIC")]
         topics: Vec<String>,
     },
+    /// Runs the real process of one role (hmas-agent, hmas-coordinator or hmas-plant, over
+    /// iceoryx2 in a run of its own) against the recorded inputs, open loop, and compares its
+    /// outputs with the recorded ones bit for bit: "identical over K ticks" (exit 0), or the
+    /// first divergence — tick, field, agent, both values (exit 1).
+    ///
+    /// An agent is fed State(k) with Mode(k) and its Control(k) compared (coupling, u, w,
+    /// phi_min); the coordinator is fed State(k) and the recorded external events (`hmas
+    /// event`) on their ticks, its events and Mode(k + 1) compared; the plant is fed every
+    /// Control(k) and Mode(k + 1), its State(k + 1) compared. A process that dies, hangs or
+    /// does not answer is named.
+    Rerun(Rerun),
+}
+
+/// `hmas replay rerun`'s arguments.
+#[derive(Args)]
+pub struct Rerun {
+    /// The recording (every state: not one made with --record-every above 1).
+    file: PathBuf,
+    /// Whose process: `agent:I` (agent I, numbered from 1 as in the recording), `agent`
+    /// (every agent's process at once), `coordinator` or `plant`.
+    #[arg(long, value_name = "ROLE")]
+    role: hmas_replay::rerun::Role,
+    /// Change the recording's scenario before the process runs it: KEY is a dotted path as
+    /// in the scenario file (`law.l_a`, `agents[2].position`, elements from 1), VALUE is TOML
+    /// (`1.0`, `[0.0, 1.0]`, `"J2"`; a bare word is a string). Repeat for several.
+    #[arg(long, value_name = "KEY=VALUE")]
+    set: Vec<String>,
+    /// Compare only the first N ticks (default: every tick of the recording).
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
+    ticks: Option<u64>,
+    /// How the process and the harness wait for their input: block, spin-then-block[:N],
+    /// yield or spin.
+    #[arg(long, default_value = "block")]
+    wait: hmas_bus::wait::WaitStrategy,
+    /// How long to wait for an output of a process that is alive but does not answer, in
+    /// milliseconds (one that dies is named at once, one that stops within 100 ms).
+    #[arg(long, default_value_t = 10_000, value_name = "MS")]
+    timeout_ms: u64,
 }
 
 /// Which messages `cat` prints.
@@ -108,6 +146,7 @@ pub fn run(what: Replay) -> Result<ExitCode> {
             topics,
             ..
         } => export(&file, &output, &topics),
+        Replay::Rerun(args) => rerun(args),
     }
 }
 
@@ -483,5 +522,34 @@ fn quote(s: &str) -> String {
         format!("\"{}\"", s.replace('"', "\"\""))
     } else {
         s.to_string()
+    }
+}
+
+/// `hmas replay rerun`: the verdict on stdout; an error (a process that died, hung or did not
+/// answer; a bad file, role or --set) is the caller's one line on stderr.
+fn rerun(args: Rerun) -> Result<ExitCode> {
+    use hmas_replay::rerun::{Config, RerunError, Verdict};
+    let role = args.role;
+    let config = Config {
+        set: args.set,
+        ticks: args.ticks,
+        wait: args.wait,
+        timeout: std::time::Duration::from_millis(args.timeout_ms),
+        ..Config::new(args.file, role)
+    };
+    match hmas_replay::rerun::rerun(&config) {
+        Ok(Verdict::Identical { ticks }) => {
+            println!("{role}: identical over {ticks} ticks");
+            Ok(ExitCode::SUCCESS)
+        }
+        Ok(Verdict::Diverged(d)) => {
+            println!("{d}");
+            Ok(ExitCode::FAILURE)
+        }
+        Err(e @ RerunError::Interrupted { number, .. }) => {
+            eprintln!("hmas: {e}");
+            Ok(ExitCode::from(128 + number as u8))
+        }
+        Err(e) => Err(e.into()),
     }
 }
