@@ -281,9 +281,18 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
     let (outcome, played) =
         hmas_supervisor::execute_with(&sup, &names, |run, halt| harness.play(run, halt, role))
             .map_err(RerunError::Start)?;
-    let process = |what: String| RerunError::Process {
-        role,
-        what: format!("{what} (process {})", names.join(", ")),
+    // The supervisor names agents' processes from 0 (`agent-1`); say which agent that is.
+    let process = |what: String| {
+        let agent = what
+            .split_whitespace()
+            .next()
+            .and_then(|name| name.strip_prefix("agent-"))
+            .and_then(|i| i.parse::<usize>().ok());
+        let what = match agent {
+            Some(i) => format!("{what} (agent-{i} is agent {})", i + 1),
+            None => what,
+        };
+        RerunError::Process { role, what }
     };
     match (played, outcome.end) {
         (_, End::Signal(number)) => Err(RerunError::Interrupted {

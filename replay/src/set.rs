@@ -173,8 +173,30 @@ pub fn apply(text: &str, sets: &[String], file: &str) -> Result<(String, Model),
         why: format!("the changed scenario cannot be written as TOML: {e}"),
     })?;
     let with = format!("{file} with --set {}", sets.join(" --set "));
-    let model = Model::load(&changed, &with)?;
+    let model = Model::load(&changed, &with).map_err(|mut e| {
+        e.expected = unplaced(&e.expected);
+        e
+    })?;
     Ok((changed, model))
+}
+
+/// `expected` without the ` at line L, column C` the TOML parser adds: a place in the
+/// rewritten text, which the user never sees.
+fn unplaced(expected: &str) -> String {
+    let Some(at) = expected.find(" at line ") else {
+        return expected.to_owned();
+    };
+    let rest = &expected[at + " at line ".len()..];
+    let digits = |s: &str| s.len() - s.trim_start_matches(|c: char| c.is_ascii_digit()).len();
+    let line = digits(rest);
+    let Some(after) = rest[line..].strip_prefix(", column ") else {
+        return expected.to_owned();
+    };
+    let column = digits(after);
+    if line == 0 || column == 0 {
+        return expected.to_owned();
+    }
+    format!("{}{}", &expected[..at], &after[column..])
 }
 
 #[cfg(test)]
@@ -215,6 +237,10 @@ mod tests {
     fn bad_assignments_name_the_key_the_value_and_what_is_valid() {
         let e = set(&["law.nope=1"]).unwrap_err().to_string();
         assert!(e.contains("nope") && e.contains("l_a"), "{e}");
+        assert!(
+            !e.contains("at line"),
+            "no place in a text the user never saw: {e}"
+        );
         let e = set(&["law.l_a=fast"]).unwrap_err().to_string();
         assert!(e.contains("l_a") && e.contains("fast"), "{e}");
         let e = set(&["law.l_a"]).unwrap_err().to_string();
