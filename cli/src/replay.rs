@@ -535,6 +535,9 @@ fn rerun(args: Rerun) -> Result<ExitCode> {
         ticks: args.ticks,
         wait: args.wait,
         timeout: std::time::Duration::from_millis(args.timeout_ms),
+        max_ticks: *crate::load::MAX_TICKS
+            .get()
+            .unwrap_or(&crate::load::DEFAULT_MAX_TICKS),
         ..Config::new(args.file, role)
     };
     match hmas_replay::rerun::rerun(&config) {

@@ -102,6 +102,8 @@ pub struct Config {
     pub timeout: Duration,
     /// The directory run roots live under.
     pub base: PathBuf,
+    /// The most ticks the (changed) scenario may ask for (`hmas --max-ticks`).
+    pub max_ticks: u64,
 }
 
 impl Config {
@@ -115,6 +117,7 @@ impl Config {
             wait: WaitStrategy::Block,
             timeout: Duration::from_secs(10),
             base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
+            max_ticks: hmas_supervisor::DEFAULT_MAX_TICKS,
         }
     }
 }
@@ -187,6 +190,19 @@ pub enum RerunError {
         /// What changed.
         why: String,
     },
+    /// The (changed) scenario asks for more ticks than the limit.
+    #[error(
+        "{file}: its scenario asks for {ticks} ticks (`duration` / `dt`), more than the limit \
+         of {max}: raise the limit with `hmas --max-ticks N`"
+    )]
+    TooLong {
+        /// The recording (and the --set).
+        file: String,
+        /// The scenario's ticks.
+        ticks: u64,
+        /// The limit.
+        max: u64,
+    },
     /// The changed scenario could not be written for the process to load.
     #[error("cannot write {path}: {cause}")]
     Io {
@@ -248,6 +264,13 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
         set: config.set.join(" --set "),
         why,
     })?;
+    if model.ticks > config.max_ticks {
+        return Err(RerunError::TooLong {
+            file: attached,
+            ticks: model.ticks,
+            max: config.max_ticks,
+        });
+    }
     let n = model.agents();
     let names: Vec<String> = match config.role {
         Role::Agent(Some(i)) if i > n => {
@@ -269,6 +292,7 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
     sup.wait = config.wait;
     sup.base = config.base.clone();
     sup.quiet = true;
+    sup.max_ticks = config.max_ticks;
     let harness = Harness {
         rec: &rec,
         model: &model,
