@@ -78,6 +78,17 @@ impl Bins {
     }
 }
 
+/// Every process of a run of `config` with `n` agents, in launch order: plant, coordinator,
+/// recorder, agents.
+pub(crate) fn names(config: &Config, n: usize) -> Vec<String> {
+    let mut names = vec!["plant".to_string(), "coordinator".to_string()];
+    if config.out.is_some() {
+        names.push("recorder".into());
+    }
+    names.extend((0..n).map(|i| format!("agent-{i}")));
+    names
+}
+
 /// How to start the processes of a run (and one of them again).
 pub(crate) struct Launch<'a> {
     pub(crate) bins: &'a Bins,
@@ -90,13 +101,10 @@ pub(crate) struct Launch<'a> {
 }
 
 impl Launch<'_> {
-    /// The processes of the run, in launch order: plant, coordinator, recorder, agents.
+    /// The processes it starts, in launch order: plant, coordinator, recorder, agents (those
+    /// of `only`, if given).
     pub(crate) fn names(&self) -> Vec<String> {
-        let mut names = vec!["plant".to_string(), "coordinator".to_string()];
-        if self.config.out.is_some() {
-            names.push("recorder".into());
-        }
-        names.extend((0..self.n).map(|i| format!("agent-{i}")));
+        let mut names = names(self.config, self.n);
         if let Some(only) = self.only {
             names.retain(|n| only.contains(n));
         }

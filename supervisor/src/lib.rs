@@ -245,6 +245,15 @@ fn go<R: Send>(
     }
     let n = model.agents();
     check(config)?;
+    if let Some(only) = only {
+        let names = launch::names(config, n);
+        if let Some(unknown) = only.iter().find(|o| !names.contains(o)) {
+            bail!(
+                "{unknown} is no process of this run (its processes: {})",
+                names.join(", ")
+            );
+        }
+    }
     if let Some(dir) = config.out.as_deref().and_then(Path::parent) {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir)
@@ -300,19 +309,6 @@ fn go<R: Send>(
             only,
         },
     };
-    if let Some(only) = only {
-        let names = Launch {
-            only: None,
-            ..watching.launch
-        }
-        .names();
-        if let Some(unknown) = only.iter().find(|o| !names.contains(o)) {
-            bail!(
-                "{unknown} is no process of this run (its processes: {})",
-                names.join(", ")
-            );
-        }
-    }
     let started = Instant::now();
     let (played, halt) = (AtomicBool::new(false), AtomicBool::new(false));
     let (result, harness) = std::thread::scope(|s| {

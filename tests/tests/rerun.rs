@@ -328,7 +328,23 @@ fn a_process_that_hangs_is_named_within_the_liveness_bound() {
     sim_out(&scenario("paper-fig3.toml"), &out);
     let child = spawn_rerun(&out, &["--role", "coordinator"]);
     let pid = child.id();
-    let coordinator = process_in(&run_of(pid), "hmas-coordinator");
+    let id = run_of(pid);
+    let coordinator = process_in(&id, "hmas-coordinator");
+    // Under way: its ports are up (it beats from its first wait on), a start on a busy
+    // machine is bounded by the start-up time instead.
+    let ready = Path::new("/tmp/hmas")
+        .join(&id)
+        .join("ready")
+        .join("coordinator");
+    let start = Instant::now();
+    while !ready.exists() {
+        assert!(
+            start.elapsed() < Duration::from_secs(30),
+            "{} never came",
+            ready.display()
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
     std::thread::sleep(Duration::from_millis(100));
     nix::sys::signal::kill(Pid::from_raw(coordinator), Signal::SIGSTOP).unwrap();
     let stopped = Instant::now();
@@ -357,8 +373,9 @@ fn ctrl_c_stops_the_rerun_and_nothing_is_left() {
     sim_out(&scenario("paper-fig3.toml"), &out);
     let child = spawn_rerun(&out, &["--role", "plant"]);
     let pid = child.id();
-    run_of(pid);
-    std::thread::sleep(Duration::from_millis(300));
+    // Its process runs: the supervisor listens for signals from before it starts one.
+    process_in(&run_of(pid), "hmas-plant");
+    std::thread::sleep(Duration::from_millis(100));
     nix::sys::signal::kill(Pid::from_raw(pid as i32), Signal::SIGINT).unwrap();
     let o = finish(child);
     assert_eq!(o.status.code(), Some(130), "{:?}", text(&o));
