@@ -332,6 +332,12 @@ impl<'m> Simulation<'m> {
         self.k
     }
 
+    /// The automaton's state before the current tick: the formation in force, the events
+    /// waiting for the dwell time.
+    pub fn mode(&self) -> &ModeState {
+        &self.mode
+    }
+
     /// Whether every tick of the horizon has run, or the state has diverged.
     pub fn done(&self) -> bool {
         self.k >= self.model.ticks || self.diverged.is_some()

@@ -13,6 +13,7 @@ use crate::read::{decode, Contents, Recording, Stored};
 use crate::schemas::*;
 use crate::writer::{sha256_hex, RunLog};
 use crate::{proto, Error, Result};
+use hmas_model::automaton::Cause;
 use hmas_model::{Model, Simulation};
 use std::collections::{BTreeMap, VecDeque};
 
@@ -367,8 +368,19 @@ impl<'m> Expected<'m> {
 
     /// Runs one more tick into the queues.
     fn step(&mut self) {
-        for label in self.external.remove(&self.sim.tick()).unwrap_or_default() {
-            self.sim.inject(&label);
+        let k = self.sim.tick();
+        let mut returning: Vec<String> = (self.sim.mode().deferred.iter())
+            .filter(|d| d.cause == Cause::External && d.retry <= k)
+            .map(|d| d.event.clone())
+            .collect();
+        for label in self.external.remove(&k).unwrap_or_default() {
+            // A deferred event comes back by itself at its retry: recorded again, not sent again.
+            match returning.iter().position(|r| *r == label) {
+                Some(i) => {
+                    returning.remove(i);
+                }
+                None => self.sim.inject(&label),
+            }
         }
         let last = self.sim.done();
         self.scratch.clear();

@@ -240,6 +240,13 @@ fn the_coordinator_takes_external_events_on_their_recorded_ticks() {
         "the scenario makes the events this test is about"
     );
     identical(&rerun(&out, &["--role", "coordinator"]), 6500);
+    // `replay verify` re-simulates it too: the deferred event comes back by itself, once.
+    let v = hmas(&["replay", "verify", out.to_str().unwrap()]);
+    assert!(
+        v.status.success(),
+        "{:?}",
+        String::from_utf8_lossy(&v.stderr)
+    );
 }
 
 /// A lockstep `hmas run` recording with an event sent by `hmas event` while it runs (`split`:
