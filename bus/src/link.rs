@@ -241,6 +241,32 @@ impl CoordinatorLink {
     }
 }
 
+impl CoordinatorLink {
+    /// Answers every event request that has come in, with `reply(label)`, without waiting
+    /// for a state: for a coordinator that decides nothing and may publish no state for a
+    /// while (a replay, paused or slow), so that a client is never left waiting. Requests the
+    /// last [`CoordinatorPorts::state`] took and [`CoordinatorPorts::reply`] has not answered
+    /// are answered too.
+    pub fn answer_now(
+        &mut self,
+        mut reply: impl FnMut(&str) -> TriggerReply,
+    ) -> Result<(), LinkError> {
+        while let Some(req) = self
+            .server
+            .receive()
+            .map_err(|e| BusError::ice("receive trigger", e))?
+        {
+            self.labels.push(req.payload().get().label().to_owned());
+            self.requests.push(req);
+        }
+        for (req, label) in self.requests.drain(..).zip(self.labels.drain(..)) {
+            // A client that left before the reply is no error of the run.
+            let _ = req.send_copy(TriggerReplyWire::new(&reply(&label)));
+        }
+        Ok(())
+    }
+}
+
 impl CoordinatorPorts for CoordinatorLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
         let (server, requests, labels) = (&self.server, &mut self.requests, &mut self.labels);

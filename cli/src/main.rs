@@ -3,6 +3,7 @@
 
 mod bench;
 mod check;
+mod console;
 mod interrupt;
 mod launch;
 mod load;

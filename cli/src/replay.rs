@@ -1,6 +1,7 @@
 //! `hmas replay`: what a recording holds (`info`, from the summary alone), its messages as
 //! JSON lines (`cat`), its figures (`plot`), a bit-for-bit re-simulation of everything
-//! deterministic (`verify`) and CSV for spreadsheets (`export`).
+//! deterministic (`verify`), CSV for spreadsheets (`export`) and the recording put back on a
+//! live bus as a run (`play`: the work is `hmas_replay::play`).
 
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
@@ -10,6 +11,8 @@ use hmas_recorder::proto;
 use hmas_recorder::read::{self, Stored};
 use hmas_recorder::schemas::{ATTACHMENT, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_STATE};
 use hmas_recorder::Recording;
+use hmas_replay::play::{PlayConfig, Rate, Topics};
+use hmas_supervisor::End;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
@@ -69,6 +72,64 @@ pub enum Replay {
         #[arg(long, value_delimiter = ',', num_args = 1.., value_name = "TOPIC")]
         topics: Vec<String>,
     },
+    /// Publishes a recording onto a live bus as a run of its own: the services, frames and
+    /// run directory of `hmas run`, so `hmas ps`, `hmas event`, the Python client and a
+    /// recorder see a run.
+    ///
+    /// For every tick, in the run's own order: State(k), every agent's Control(k), the events
+    /// of tick k, Mode(k + 1); then the frame that stops the run. The frames are the file's,
+    /// bit for bit; a file that cannot fill them (recorded with --record-every above 1, a tick
+    /// missing) is refused before anything plays. The run is lockstep: a reader that does not
+    /// keep up (the recorder, an observer) holds the play back, nothing is dropped. On a
+    /// terminal: space pauses and plays on, s or → steps one tick while paused, q ends the play
+    /// (the run ends as at the end of the file), and a progress line; quiet otherwise. An event
+    /// request (`hmas event`) is answered at once: refused, the events come from the
+    /// recording. Ctrl-C or SIGTERM stops the play, finishes the --out file, leaves nothing in
+    /// /dev/shm or /tmp/hmas, and exits 130 or 143.
+    Play(Play),
+}
+
+/// The options of `hmas replay play`.
+#[derive(Args)]
+pub struct Play {
+    /// The recording (MCAP, as `hmas sim --out` or `hmas run --out` write it).
+    file: PathBuf,
+    /// Simulated seconds per wall-clock second: 1 plays in real time, 0.1 ten times slower,
+    /// 10 ten times faster; `max` as fast as the bus takes it (lockstep: the slowest reader
+    /// sets the pace).
+    #[arg(long, default_value = "1", value_name = "X|max")]
+    rate: Rate,
+    /// At the end, play again from the start (of --from), until q, Ctrl-C or SIGTERM. A run's
+    /// ticks only increase, so pass p publishes tick k of the file as k + p·L (L: the ticks
+    /// played per pass), at time (k + p·L)·dt: the ticks go on, positions and modes start
+    /// over.
+    #[arg(long = "loop")]
+    looping: bool,
+    /// Start paused: nothing is published until space (play) or s / → (one tick).
+    #[arg(long)]
+    start_paused: bool,
+    /// Begin at the first tick at or after this simulated time, in seconds (it keeps its
+    /// tick number).
+    #[arg(long, value_name = "T", value_parser = seconds)]
+    from: Option<f64>,
+    /// End after the last tick at or before this simulated time, in seconds.
+    #[arg(long, value_name = "T", value_parser = seconds)]
+    to: Option<f64>,
+    /// Which services are published on, comma-separated, of state, control, mode and events
+    /// (default: all). With --out, state and control are needed: the recorder writes tick k
+    /// from State(k), every Control(k) and the state after it; leaving out events leaves the
+    /// file's /hmas/events empty; mode the recorder does not read (it rides in the state).
+    #[arg(long, default_value = "state,control,mode,events", value_name = "LIST")]
+    topics: Topics,
+    /// Record the played run to this MCAP file with the run's recorder process, as `hmas run
+    /// --out` does: on a fresh `hmas sim --out` file played whole, every deterministic channel
+    /// (state, metrics, events, scene) equals the original's.
+    #[arg(long, value_name = "FILE")]
+    out: Option<PathBuf>,
+    /// How every port of the run waits for its input: block, spin-then-block[:SPINS], yield,
+    /// spin (as `hmas run --wait`; yield is the fastest on two CPUs).
+    #[arg(long, default_value = "block", value_name = "STRATEGY")]
+    wait: hmas_bus::wait::WaitStrategy,
 }
 
 /// Which messages `cat` prints.
@@ -108,7 +169,62 @@ pub fn run(what: Replay) -> Result<ExitCode> {
             topics,
             ..
         } => export(&file, &output, &topics),
+        Replay::Play(args) => play(&args),
     }
+}
+
+/// `hmas replay play`: the options into a [`PlayConfig`], the play, what it did.
+fn play(args: &Play) -> Result<ExitCode> {
+    let config = PlayConfig {
+        rate: args.rate,
+        looping: args.looping,
+        start_paused: args.start_paused,
+        from: args.from,
+        to: args.to,
+        topics: args.topics,
+        recording: hmas_replay::play::Recording {
+            out: args.out.clone(),
+        },
+        wait: args.wait,
+        ..PlayConfig::new(args.file.clone())
+    };
+    let mut terminal = crate::console::Terminal::open();
+    let report = hmas_replay::play::play(&config, &mut terminal)?;
+    drop(terminal);
+    let outcome = &report.outcome;
+    for p in &outcome.leftovers {
+        eprintln!("hmas: warning: could not remove {}", p.display());
+    }
+    let recording = outcome
+        .recording
+        .as_deref()
+        .map(|r| format!("; {r}"))
+        .unwrap_or_default();
+    let played = match &report.played {
+        Ok(p) => {
+            let passes = if p.passes > 1 {
+                format!(" in {} passes", p.passes)
+            } else {
+                String::new()
+            };
+            format!(
+                "played {} ticks{passes} in {:.3} s ({:.0} ticks/s)",
+                p.ticks,
+                p.seconds,
+                p.ticks as f64 / p.seconds.max(1e-9)
+            )
+        }
+        Err(e) => format!("the play failed: {e:#}"),
+    };
+    match &outcome.end {
+        End::Finished => eprintln!("hmas: {played}{recording}"),
+        end => eprintln!("hmas: {end}; {played}{recording}"),
+    }
+    Ok(match outcome.end {
+        End::Signal(sig) => ExitCode::from(128 + sig as u8),
+        ref end if end.failed() || report.played.is_err() => ExitCode::FAILURE,
+        _ => ExitCode::SUCCESS,
+    })
 }
 
 fn info(file: &Path, json: bool) -> Result<ExitCode> {

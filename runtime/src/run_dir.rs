@@ -10,6 +10,7 @@
 //! | `ready/<process>` | each process, once its ports are up | nothing: the start barrier counts them |
 //! | `supervisor.sock` | `hmas run` | the socket the processes beat to |
 //! | `plant-stats.json` | the plant, at its end | its [`LoopStats`] |
+//! | `scenario.toml` | `hmas replay play` | the played recording's scenario, for the recorder |
 
 use crate::stats::LoopStats;
 use std::fs;
@@ -51,6 +52,8 @@ impl RunDir {
     pub const SOCKET: &'static str = "supervisor.sock";
     /// The plant's figures.
     pub const STATS: &'static str = "plant-stats.json";
+    /// The scenario of a played recording, which the run's recorder loads.
+    pub const SCENARIO: &'static str = "scenario.toml";
 
     /// The run directory at `root` (it need not exist yet).
     pub fn new(root: impl Into<PathBuf>) -> Self {

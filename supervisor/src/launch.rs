@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use hmas_bus::process::EXIT_DIVERGED;
 use hmas_bus::run::Run;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
@@ -85,16 +85,28 @@ pub(crate) struct Launch<'a> {
     pub(crate) run: &'a Run,
     /// N.
     pub(crate) n: usize,
+    /// The scenario file the processes load: the config's, or the copy of a played
+    /// recording's scenario in the run's directory.
+    pub(crate) scenario: &'a Path,
+    /// Whether the caller plays the plant, the coordinator and the agents in its own process
+    /// ([`crate::execute_beside`]): then only the recorder is started.
+    pub(crate) beside: bool,
 }
 
 impl Launch<'_> {
-    /// The processes of the run, in launch order: plant, coordinator, recorder, agents.
+    /// The processes of the run, in launch order: plant, coordinator, recorder, agents (the
+    /// recorder alone beside a caller that plays the rest).
     pub(crate) fn names(&self) -> Vec<String> {
-        let mut names = vec!["plant".to_string(), "coordinator".to_string()];
+        let mut names = Vec::new();
+        if !self.beside {
+            names.extend(["plant".to_string(), "coordinator".to_string()]);
+        }
         if self.config.out.is_some() {
             names.push("recorder".into());
         }
-        names.extend((0..self.n).map(|i| format!("agent-{i}")));
+        if !self.beside {
+            names.extend((0..self.n).map(|i| format!("agent-{i}")));
+        }
         names
     }
 
@@ -113,7 +125,7 @@ impl Launch<'_> {
             .arg("--base")
             .arg(&config.base)
             .arg("--scenario")
-            .arg(&config.scenario)
+            .arg(self.scenario)
             .arg("--wait")
             .arg(config.wait.to_string())
             .arg("--link")

@@ -130,6 +130,8 @@ pub enum End {
     },
     /// A process stopped making progress and its policy stopped the run: the fault in words.
     Fault(String),
+    /// The caller's play ([`execute_beside`]) failed: why.
+    Played(String),
 }
 
 impl End {
@@ -154,6 +156,7 @@ impl std::fmt::Display for End {
                 write!(f, "{name} (pid {pid}) {how}; stopped the rest of the run")
             }
             Self::Fault(what) => write!(f, "{what}; stopped the run (--on-fault stop)"),
+            Self::Played(why) => write!(f, "{why}; stopped the run"),
         }
     }
 }
@@ -189,14 +192,83 @@ macro_rules! say {
 /// Runs the processes of a run with `config` to the end; what it gave. An error is a run
 /// that could not start (a bad scenario or config, a missing binary, no room for its files).
 pub fn execute(config: &Config) -> Result<Outcome> {
-    let file = config.scenario.display().to_string();
     let loaded = hmas_bus::process::load(&config.scenario)?;
-    let model = &loaded.model;
+    let (outcome, _) = host(config, &loaded.model, None::<(&Beside, NoPlay)>)?;
+    Ok(outcome)
+}
+
+/// The play of [`execute`], which has none.
+type NoPlay = fn(&Run) -> Result<()>;
+
+/// A run whose plant, coordinator and agents a caller plays in its own process, as
+/// [`execute_beside`] needs to know it.
+#[derive(Clone, Debug)]
+pub struct Beside<'a> {
+    /// The scenario's text: the run's recorder loads it from the run's directory
+    /// ([`hmas_runtime::RunDir::SCENARIO`]), and the frames carry its hash.
+    pub scenario: &'a str,
+    /// What the run is, said by `hmas ps` in place of a scenario file (`replay of FILE`).
+    pub label: String,
+}
+
+/// Whether the caller's play ([`execute_beside`]) ended, and how.
+pub(crate) struct Played {
+    done: std::sync::atomic::AtomicBool,
+    failed: std::sync::OnceLock<String>,
+}
+
+impl Played {
+    /// Whether the play has ended.
+    pub(crate) fn done(&self) -> bool {
+        self.done.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    /// Why the play failed, if it did.
+    pub(crate) fn failed(&self) -> Option<&str> {
+        self.failed.get().map(String::as_str)
+    }
+}
+
+/// A run for a caller that plays its plant, its coordinator and its agents in its own
+/// process (`hmas replay play`): the supervisor does for it what it does for [`execute`] —
+/// removes what dead runs left, creates the run and its info file, starts the recorder
+/// (`config.out`) as it starts every process of a run and watches it, stops the run on
+/// SIGINT, SIGTERM, the time limit or a fault of the recorder, and removes the run's files at
+/// the end — and runs `play` on a thread of its own with the run, from the recorder's launch
+/// to the end. `play` is to stop when [`hmas_bus::wait::termination_requested`] says so (the
+/// supervisor sets the flag on any stop, not only a signal), and to end the run with a
+/// stopped frame, as the plant does; an error of `play` stops the recorder.
+///
+/// Of `config` it uses `out`, `wait`, `cpus`, `on_fault` (the recorder's), `liveness`,
+/// `startup`, `base`, `quiet` and `time_limit`; the scenario is `beside.scenario`, and the
+/// run is lockstep over iceoryx2.
+pub fn execute_beside<T: Send>(
+    config: &Config,
+    beside: &Beside,
+    play: impl FnOnce(&Run) -> Result<T> + Send,
+) -> Result<(Outcome, Result<T>)> {
+    let model = hmas_model::Model::load(beside.scenario, &beside.label)?;
+    let (outcome, played) = host(config, &model, Some((beside, play)))?;
+    let played = played.unwrap_or_else(|| Err(anyhow::anyhow!("the play did not run")));
+    Ok((outcome, played))
+}
+
+/// What [`execute`] and [`execute_beside`] share: the run from its start to its cleanup, with
+/// the caller's play beside the processes, if there is one.
+fn host<T: Send>(
+    config: &Config,
+    model: &hmas_model::Model,
+    beside: Option<(&Beside, impl FnOnce(&Run) -> Result<T> + Send)>,
+) -> Result<(Outcome, Option<Result<T>>)> {
     if model.ticks > config.max_ticks {
         bail!(
-            "{file}: `duration` / `dt` = {} ticks, more than the limit of {}: lengthen `dt` \
+            "{}: `duration` / `dt` = {} ticks, more than the limit of {}: lengthen `dt` \
              (it is {:e} s), shorten `duration` (it is {:.3} s), or raise the limit with \
              `hmas --max-ticks N`",
+            beside.as_ref().map_or_else(
+                || config.scenario.display().to_string(),
+                |(b, _)| b.label.clone()
+            ),
             model.ticks,
             config.max_ticks,
             model.dt,
@@ -215,6 +287,10 @@ pub fn execute(config: &Config) -> Result<Outcome> {
         }
     }
     let bins = Bins::find()?;
+    if beside.is_some() {
+        // The play's waits and back-pressure look at this flag; set on the same signals.
+        hmas_bus::wait::handle_termination()?;
+    }
     let cleaned = cleanup_stale(&config.base)?;
     if !cleaned.runs.is_empty() {
         say!(
@@ -225,12 +301,22 @@ pub fn execute(config: &Config) -> Result<Outcome> {
         );
     }
     let run = Run::create(&config.base)?;
-    write_info(&run, config, n)?;
+    let label = beside.as_ref().map(|(b, _)| b.label.as_str());
+    write_info(&run, config, n, label)?;
+    let scenario = match &beside {
+        Some((b, _)) => {
+            let path = run.root().join(hmas_runtime::RunDir::SCENARIO);
+            hmas_runtime::run_dir::write_private(&path, b.scenario.as_bytes())
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            path
+        }
+        None => config.scenario.clone(),
+    };
     say!(
         config,
         "hmas: run {} — {}: {n} agents, {} ticks, {}, link {}, wait {}, cpus {}",
         run.id(),
-        model.name,
+        label.unwrap_or(&model.name),
         model.ticks,
         config.mode,
         config.link,
@@ -260,14 +346,45 @@ pub fn execute(config: &Config) -> Result<Outcome> {
             config,
             run: &run,
             n,
+            scenario: &scenario,
+            beside: beside.is_some(),
         },
     };
     let started = Instant::now();
     let spawned = watching.launch.all();
-    let result = spawned.map(|mut procs| {
-        let limit = config.time_limit.map(|d| started + d);
-        let stop = watch::supervise(&mut procs, &rx, limit, &mut watching);
-        (procs, stop)
+    let played = Played {
+        done: false.into(),
+        failed: std::sync::OnceLock::new(),
+    };
+    let (result, play_result) = std::thread::scope(|s| {
+        let (play, result) = match (beside, spawned) {
+            (Some((_, play)), Ok(procs)) => {
+                let (run, played) = (&run, &played);
+                let thread = s.spawn(move || {
+                    let r = play(run);
+                    if let Err(e) = &r {
+                        let _ = played.failed.set(format!("{e:#}"));
+                    }
+                    played
+                        .done
+                        .store(true, std::sync::atomic::Ordering::Release);
+                    r
+                });
+                (Some(thread), Ok(procs))
+            }
+            (_, spawned) => (None, spawned),
+        };
+        let watched = play.as_ref().map(|_| &played);
+        let result = result.map(|mut procs| {
+            let limit = config.time_limit.map(|d| started + d);
+            let stop = watch::supervise(&mut procs, &rx, limit, &mut watching, watched);
+            (procs, stop)
+        });
+        let play_result = play.map(|t| {
+            t.join()
+                .unwrap_or_else(|_| Err(anyhow::anyhow!("the play panicked")))
+        });
+        (result, play_result)
     });
     drop(watching);
     handle.close();
@@ -287,8 +404,9 @@ pub fn execute(config: &Config) -> Result<Outcome> {
             how: launch::describe(&status),
         },
         Some(Stop::Fault(f)) => End::Fault(f.describe()),
+        Some(Stop::Played(why)) => End::Played(why),
     };
-    Ok(Outcome {
+    let outcome = Outcome {
         end,
         stats,
         elapsed,
@@ -296,7 +414,8 @@ pub fn execute(config: &Config) -> Result<Outcome> {
         agents: n,
         recording: config.out.as_deref().map(recording_state),
         leftovers,
-    })
+    };
+    Ok((outcome, play_result))
 }
 
 /// Refuses what `config` asks that cannot be run, before anything starts.
@@ -322,10 +441,11 @@ fn check(config: &Config) -> Result<()> {
     Ok(())
 }
 
-/// Says in the run's directory what it runs, for `hmas runs` and clients.
-fn write_info(run: &Run, config: &Config, n: usize) -> Result<()> {
+/// Says in the run's directory what it runs, for `hmas runs` and clients: the scenario
+/// file, or the `label` of a run played beside.
+fn write_info(run: &Run, config: &Config, n: usize, label: Option<&str>) -> Result<()> {
     let info = hmas_runtime::RunInfo {
-        scenario: Some(config.scenario.display().to_string()),
+        scenario: Some(label.map_or_else(|| config.scenario.display().to_string(), str::to_owned)),
         agents: Some(n),
         mode: Some(config.mode.to_string()),
         wait: Some(config.wait.to_string()),

@@ -19,6 +19,8 @@ pub(crate) enum Stop {
     Died(String, u32, ExitStatus),
     TimeLimit,
     Fault(Fault),
+    /// The caller's play failed: why.
+    Played(String),
 }
 
 /// A process that stopped making progress.
@@ -344,13 +346,16 @@ impl Watching<'_> {
     }
 }
 
-/// Waits until every child has ended; stops them all as soon as one fails (unless it is
-/// started again), stops making progress (by its policy) or a signal comes.
+/// Waits until every child has ended, and the caller's play beside them if there is one;
+/// stops them all as soon as one fails (unless it is started again), stops making progress
+/// (by its policy), the play fails, or a signal comes. A stop stops the play too (its
+/// termination flag, [`hmas_bus::wait::termination_flag`]).
 pub(crate) fn supervise(
     procs: &mut [Proc],
     signals: &crossbeam::channel::Receiver<i32>,
     limit: Option<Instant>,
     watching: &mut Watching,
+    beside: Option<&crate::Played>,
 ) -> Option<Stop> {
     use nix::sys::signal::Signal;
     let mut stop: Option<Stop> = None;
@@ -366,16 +371,26 @@ pub(crate) fn supervise(
                 stop = watching.ended(procs, j, status);
             }
         }
-        if procs.iter().all(|p| p.status.is_some()) {
+        let played = beside.is_none_or(crate::Played::done);
+        if played && procs.iter().all(|p| p.status.is_some()) {
             return stop;
         }
         if stop.is_none() {
             stop = watching.look(procs);
         }
+        if stop.is_none() {
+            stop = beside
+                .and_then(crate::Played::failed)
+                .map(|why| Stop::Played(why.to_owned()));
+        }
         if stop.is_none() && limit.is_some_and(|t| Instant::now() >= t) {
             stop = Some(Stop::TimeLimit);
         }
         if stop.is_some() && kill_at.is_none() {
+            if beside.is_some() {
+                hmas_bus::wait::termination_flag()
+                    .store(true, std::sync::atomic::Ordering::Relaxed);
+            }
             terminate(procs, Signal::SIGTERM);
             // A stopped process acts on SIGTERM only once it runs again.
             terminate(procs, Signal::SIGCONT);

@@ -75,8 +75,18 @@ pub struct Running {
 impl Running {
     /// Starts `hmas run ARGS…` and reads its run id.
     pub fn start(args: &[&str]) -> Running {
+        Self::command(&["run"], args)
+    }
+
+    /// Starts `hmas replay play ARGS…` and reads its run id.
+    pub fn play(args: &[&str]) -> Running {
+        Self::command(&["replay", "play"], args)
+    }
+
+    /// Starts `hmas COMMAND… ARGS…`, a command that makes a run, and reads its run id.
+    fn command(command: &[&str], args: &[&str]) -> Running {
         let mut child = Command::new(hmas_bin())
-            .arg("run")
+            .args(command)
             .args(args)
             .stderr(Stdio::piped())
             .stdout(Stdio::null())
@@ -91,7 +101,7 @@ impl Running {
         });
         let first = lines
             .recv_timeout(Duration::from_secs(30))
-            .expect("hmas run prints its run id first");
+            .expect("the command prints its run id first");
         let id = first
             .strip_prefix("hmas: run ")
             .and_then(|r| r.split_whitespace().next())

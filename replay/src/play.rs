@@ -1,0 +1,911 @@
+//! `hmas replay play`: a recording published onto a live bus as a run of its own. A
+//! recording holds every frame of its run ([`crate::frames`]); this module opens, in one
+//! process, the plant's, the coordinator's and every agent's ports of the iceoryx2 link and
+//! sends those frames in the run's own order — State(k), every Control(k), the events of k,
+//! Mode(k + 1) — then the stopped frame, under a run that the supervisor creates, records
+//! (`--out`, the run's own recorder process) and cleans up as it does for `hmas run`
+//! ([`hmas_supervisor::execute_beside`]). So `hmas ps`, `hmas event`, the Python client and
+//! the recorder see a run.
+//!
+//! The part that decides what is published when is free of the bus and the clock, so tests
+//! drive it directly: [`Window`] (which ticks `--from`/`--to` select), [`Schedule`] (the order
+//! of the frames, and the tick numbers of `--loop`'s passes) and [`Pacer`] (the recording's
+//! simulated time × `--rate`, pause and step).
+
+use crate::frames::{Recorded, TickFrames};
+use anyhow::{bail, Context, Result};
+use hmas_bus::link::{AgentLink, CoordinatorLink, PlantLink, Processes, Waiting};
+use hmas_bus::run::Run;
+use hmas_bus::services::Limits;
+use hmas_bus::wait::{termination_requested, WaitStrategy};
+use hmas_model::automaton::{EventRecord, Outcome as EventOutcome};
+use hmas_runtime::msg::{Control, Mode, StateHeader, TriggerReply, STATUS_ABORTED, STATUS_STOPPED};
+use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, PlantPorts, ProcessLink};
+use hmas_runtime::{LinkError, LoopMode};
+use std::path::PathBuf;
+use std::str::FromStr;
+use std::time::{Duration, Instant};
+
+/// How fast to play: the recording's simulated time × a factor, or as fast as the bus takes
+/// it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Rate {
+    /// Simulated seconds per wall-clock second (1: real time).
+    Times(f64),
+    /// No pacing: each tick as soon as the last one is taken (lockstep: the slowest reader,
+    /// the recorder, sets the pace).
+    Max,
+}
+
+impl FromStr for Rate {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s == "max" {
+            return Ok(Self::Max);
+        }
+        match s.parse::<f64>() {
+            Ok(x) if x.is_finite() && x > 0.0 => Ok(Self::Times(x)),
+            _ => Err(format!(
+                "`{s}` is not a rate: expected a positive number of simulated seconds per second \
+                 (1 is real time, 0.1 ten times slower) or `max`"
+            )),
+        }
+    }
+}
+
+impl std::fmt::Display for Rate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Times(x) => write!(f, "×{x}"),
+            Self::Max => f.write_str("max"),
+        }
+    }
+}
+
+/// Which of the run's services a play publishes on.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Topics {
+    /// `state`: State(k), and the frame that stops the run.
+    pub state: bool,
+    /// `control`: every agent's Control(k).
+    pub control: bool,
+    /// `mode`: Mode(k + 1).
+    pub mode: bool,
+    /// `events`: what the automaton did at k.
+    pub events: bool,
+}
+
+impl Topics {
+    /// Every topic (the default).
+    pub const ALL: Self = Self {
+        state: true,
+        control: true,
+        mode: true,
+        events: true,
+    };
+
+    /// The names `--topics` takes.
+    pub const NAMES: [&'static str; 4] = ["state", "control", "mode", "events"];
+
+    /// The selected names, comma-separated.
+    pub fn names(&self) -> String {
+        let on = [self.state, self.control, self.mode, self.events];
+        Self::NAMES
+            .iter()
+            .zip(on)
+            .filter(|(_, on)| *on)
+            .map(|(n, _)| *n)
+            .collect::<Vec<_>>()
+            .join(",")
+    }
+}
+
+impl FromStr for Topics {
+    type Err = String;
+
+    /// A comma-separated list of [`Topics::NAMES`].
+    fn from_str(s: &str) -> Result<Self, String> {
+        let mut t = Self {
+            state: false,
+            control: false,
+            mode: false,
+            events: false,
+        };
+        for name in s.split(',').map(str::trim) {
+            match name {
+                "state" => t.state = true,
+                "control" => t.control = true,
+                "mode" => t.mode = true,
+                "events" => t.events = true,
+                _ => {
+                    return Err(format!(
+                        "unknown topic `{name}` in `{s}`: expected a comma-separated list of {}",
+                        Self::NAMES.join(", ")
+                    ))
+                }
+            }
+        }
+        Ok(t)
+    }
+}
+
+/// What records a play, in one place: the run's recorder process and its options (a live
+/// view, when there is one, goes here too).
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Recording {
+    /// The MCAP file the recorder writes (`--out`), as `hmas run --out` does.
+    pub out: Option<PathBuf>,
+}
+
+/// What to play, and how: `hmas replay play`'s options as a plain struct.
+#[derive(Clone, Debug)]
+pub struct PlayConfig {
+    /// The recording.
+    pub file: PathBuf,
+    /// The pace.
+    pub rate: Rate,
+    /// Play again from the start at the end, until stopped.
+    pub looping: bool,
+    /// Start paused (on a terminal: space plays, s or → steps one tick).
+    pub start_paused: bool,
+    /// The first simulated second played (the first tick at or after it).
+    pub from: Option<f64>,
+    /// The last simulated second played (the last tick at or before it).
+    pub to: Option<f64>,
+    /// The services published on.
+    pub topics: Topics,
+    /// The run's recorder.
+    pub recording: Recording,
+    /// How every port of the run waits (the recorder's too).
+    pub wait: WaitStrategy,
+    /// The directory run roots live under.
+    pub base: PathBuf,
+    /// Print nothing but errors (the supervisor's lines).
+    pub quiet: bool,
+}
+
+impl PlayConfig {
+    /// Playing `file` once at real time, every topic, no recording, blocking waits.
+    pub fn new(file: PathBuf) -> Self {
+        Self {
+            file,
+            rate: Rate::Times(1.0),
+            looping: false,
+            start_paused: false,
+            from: None,
+            to: None,
+            topics: Topics::ALL,
+            recording: Recording::default(),
+            wait: WaitStrategy::Block,
+            base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
+            quiet: false,
+        }
+    }
+
+    /// Refuses what cannot be played, before the file is read: a recorder that could not
+    /// rebuild a tick from the topics published.
+    pub fn check(&self) -> Result<()> {
+        let t = &self.topics;
+        if !(t.state || t.control || t.mode || t.events) {
+            bail!(
+                "--topics: nothing selected; expected some of {}",
+                Topics::NAMES.join(", ")
+            );
+        }
+        if let (Some(out), false) = (&self.recording.out, t.state && t.control) {
+            bail!(
+                "--topics {} with --out {}: the recorder writes tick k from State(k), every \
+                 Control(k) and the state after it, so state and control must be published \
+                 (events may be left out: the file then has no /hmas/events; mode it does not \
+                 read)",
+                t.names(),
+                out.display()
+            );
+        }
+        Ok(())
+    }
+}
+
+/// A key pressed during a play.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Key {
+    /// Pause, or play on (space).
+    Pause,
+    /// Publish one tick while paused (s or →).
+    Step,
+    /// End the play after this tick (q).
+    Quit,
+}
+
+/// Where a play is, for a progress line.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Progress {
+    /// The tick last published (numbered as published: see [`Schedule`]).
+    pub tick: u64,
+    /// Its simulated time in the recording.
+    pub t: f64,
+    /// Ticks of the window published in this pass.
+    pub done: u64,
+    /// Ticks in the window.
+    pub total: u64,
+    /// The pass (from 0; more than one with `--loop`).
+    pub pass: u64,
+    /// Whether the play is paused.
+    pub paused: bool,
+}
+
+/// The play's terminal, or none: keys in, progress out.
+pub trait Console: Send {
+    /// A key pressed since the last call, if any.
+    fn key(&mut self) -> Option<Key>;
+    /// Where the play is (called at most every [`PROGRESS_EVERY`], and on every pause and
+    /// step).
+    fn progress(&mut self, p: &Progress);
+    /// The play has ended: remove the progress line.
+    fn finish(&mut self);
+}
+
+/// How often a play shows its progress.
+pub const PROGRESS_EVERY: Duration = Duration::from_millis(100);
+
+/// No terminal: no keys, no progress (a play in a pipe or a test).
+pub struct Quiet;
+
+impl Console for Quiet {
+    fn key(&mut self) -> Option<Key> {
+        None
+    }
+    fn progress(&mut self, _: &Progress) {}
+    fn finish(&mut self) {}
+}
+
+/// The ticks `--from` and `--to` select: indices into [`Recorded::ticks`], first and last
+/// included.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Window {
+    /// The first.
+    pub first: usize,
+    /// The last.
+    pub last: usize,
+}
+
+impl Window {
+    /// The ticks whose time `t` (in order, as in a recording) lies in `[from, to]`; an error
+    /// names the flag, the value and the range that is valid.
+    pub fn select(times: &[f64], from: Option<f64>, to: Option<f64>) -> Result<Self, String> {
+        let end = times.last().copied().unwrap_or(0.0);
+        for (flag, v) in [("--from", from), ("--to", to)] {
+            if let Some(v) = v {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(format!(
+                        "{flag} {v}: expected simulated seconds from 0 to {end} (the recording's \
+                         last state)"
+                    ));
+                }
+            }
+        }
+        let (lo, hi) = (from.unwrap_or(0.0), to.unwrap_or(f64::INFINITY));
+        if lo > hi {
+            return Err(format!(
+                "--from {lo} is after --to {hi}: the window would be empty"
+            ));
+        }
+        let Some(first) = times.iter().position(|&t| t >= lo) else {
+            return Err(format!(
+                "--from {lo}: after the recording's last state (t = {end} s); expected 0 to \
+                 {end}"
+            ));
+        };
+        match times.iter().rposition(|&t| t <= hi) {
+            Some(last) if first <= last => Ok(Self { first, last }),
+            _ => Err(format!(
+                "--from {lo} --to {hi}: no state of the recording lies between them (its \
+                 states are {} s apart)",
+                times.get(1).map_or(0.0, |t1| t1 - times[0])
+            )),
+        }
+    }
+
+    /// How many ticks it holds.
+    pub fn ticks(&self) -> u64 {
+        (self.last - self.first + 1) as u64
+    }
+}
+
+/// The frames of a play in order, and the tick each is published as.
+///
+/// The first pass publishes the window's ticks under their own numbers. A run's ticks only
+/// increase, so with `--loop` pass p publishes frame k as tick `k + p · L` (L: the ticks in
+/// the window) at time `(k + p · L) · dt`: the ticks run on without a gap or a repeat, as if
+/// the run went on, while positions, controls and modes start over. The first pass is the
+/// recording bit for bit; a later pass is the same frames under later ticks and times.
+#[derive(Clone, Debug)]
+pub struct Schedule {
+    window: Window,
+    looping: bool,
+    /// The next frame, and its pass.
+    next: Option<(usize, u64)>,
+}
+
+impl Schedule {
+    /// The window's frames, once or (`looping`) for ever.
+    pub fn new(window: Window, looping: bool) -> Self {
+        Self {
+            window,
+            looping,
+            next: Some((window.first, 0)),
+        }
+    }
+
+    /// The next frame to publish and its pass, if there is one left (without taking it).
+    pub fn peek(&self) -> Option<(usize, u64)> {
+        self.next
+    }
+
+    /// Takes the next frame and its pass.
+    pub fn take(&mut self) -> Option<(usize, u64)> {
+        let now = self.next?;
+        let (i, pass) = now;
+        self.next = if i < self.window.last {
+            Some((i + 1, pass))
+        } else if self.looping {
+            Some((self.window.first, pass + 1))
+        } else {
+            None
+        };
+        Some(now)
+    }
+
+    /// The tick frame `tick` (its number in the recording) is published as in `pass`.
+    pub fn tick(&self, tick: u64, pass: u64) -> u64 {
+        tick + pass * self.window.ticks()
+    }
+}
+
+/// What the pacer says to do now.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Pace {
+    /// Publish the next tick.
+    Go,
+    /// Not yet: look again within this long.
+    Wait(Duration),
+    /// Paused: wait for a key.
+    Paused,
+}
+
+/// When each tick is due: the recording's simulated time × the rate, counted from the moment
+/// the play started or last resumed, so a pause shifts everything after it. A tick is never
+/// skipped: behind its time (a slow reader), the play publishes at once until it is back on
+/// time.
+#[derive(Clone, Debug)]
+pub struct Pacer {
+    rate: Rate,
+    /// Simulated seconds per tick.
+    dt: f64,
+    paused: bool,
+    /// Steps asked for while paused, not yet taken.
+    steps: u64,
+    /// The moment the pace is counted from, and how many ticks had been published then.
+    anchor: (Instant, u64),
+}
+
+impl Pacer {
+    /// A pacer for ticks of `dt` seconds at `rate`, starting (paused or not) at `now`.
+    pub fn new(rate: Rate, dt: f64, paused: bool, now: Instant) -> Self {
+        Self {
+            rate,
+            dt,
+            paused,
+            steps: 0,
+            anchor: (now, 0),
+        }
+    }
+
+    /// Whether it is paused.
+    pub fn paused(&self) -> bool {
+        self.paused
+    }
+
+    /// Takes a key pressed at `now`, `published` ticks into the play (quit is the caller's).
+    pub fn key(&mut self, key: Key, now: Instant, published: u64) {
+        match key {
+            Key::Pause if self.paused => {
+                self.paused = false;
+                self.steps = 0;
+                self.anchor = (now, published);
+            }
+            Key::Pause => self.paused = true,
+            Key::Step if self.paused => self.steps += 1,
+            // A step while playing: nothing to do.
+            Key::Step | Key::Quit => {}
+        }
+    }
+
+    /// What to do at `now`, `published` ticks into the play.
+    pub fn pace(&self, now: Instant, published: u64) -> Pace {
+        if self.paused {
+            return if self.steps > 0 {
+                Pace::Go
+            } else {
+                Pace::Paused
+            };
+        }
+        let Rate::Times(rate) = self.rate else {
+            return Pace::Go;
+        };
+        let (at, base) = self.anchor;
+        let due = at + Duration::from_secs_f64((published - base) as f64 * self.dt / rate);
+        match due.checked_duration_since(now) {
+            Some(left) if !left.is_zero() => Pace::Wait(left),
+            _ => Pace::Go,
+        }
+    }
+
+    /// A tick was published (a step, if paused).
+    pub fn published(&mut self) {
+        self.steps = self.steps.saturating_sub(u64::from(self.paused));
+    }
+}
+
+/// How a play ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlayEnd {
+    /// The window was played (once: no `--loop`).
+    Finished,
+    /// Quit from the keyboard.
+    Quit,
+    /// A stop request (SIGINT, SIGTERM, or the supervisor stopping the run).
+    Stopped,
+}
+
+/// What a play did.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Played {
+    /// Ticks published.
+    pub ticks: u64,
+    /// Passes begun.
+    pub passes: u64,
+    /// From the first tick published to the stopped frame, wall-clock seconds.
+    pub seconds: f64,
+    /// How it ended.
+    pub end: PlayEnd,
+}
+
+/// A play's result: the run, as the supervisor saw it, and the play itself.
+#[derive(Debug)]
+pub struct Report {
+    /// How the run ended, the state of the recording, what could not be removed.
+    pub outcome: hmas_supervisor::Outcome,
+    /// What the play did, or why it failed.
+    pub played: Result<Played>,
+}
+
+/// Plays `config.file` onto a run of its own (see the module's documentation), with keys
+/// from and progress to `console`. An error is a play that could not start: a recording that
+/// cannot fill the frames ([`crate::ReplayError::Unfillable`]), a window or a topic selection
+/// that cannot be played, a run that could not be made.
+pub fn play(config: &PlayConfig, console: &mut dyn Console) -> Result<Report> {
+    config.check()?;
+    let rec = Recorded::load(&config.file)?;
+    let times: Vec<f64> = rec.ticks.iter().map(|f| f.t).collect();
+    let window = Window::select(&times, config.from, config.to)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", config.file.display()))?;
+    let file = config.file.display().to_string();
+    let supervisor = hmas_supervisor::Config {
+        out: config.recording.out.clone(),
+        wait: config.wait,
+        base: config.base.clone(),
+        quiet: config.quiet,
+        ..hmas_supervisor::Config::new(config.file.clone())
+    };
+    let beside = hmas_supervisor::Beside {
+        scenario: &rec.scenario,
+        label: format!("replay of {file}"),
+    };
+    let player = Player {
+        rec: &rec,
+        config,
+        schedule: Schedule::new(window, config.looping),
+        window,
+        refusal: format!("this run replays {file}: its events come from the recording"),
+    };
+    let (outcome, played) =
+        hmas_supervisor::execute_beside(&supervisor, &beside, |run| player.run(run, console))?;
+    Ok(Report { outcome, played })
+}
+
+/// The wait bound of the play's own ports: a day, as for every process of a run (the
+/// supervisor decides when a peer is gone, and stops the play by its flag).
+const WAIT: Duration = Duration::from_secs(24 * 3600);
+
+/// The longest the player sleeps between two looks at its keys, requests and stop flag.
+const SLICE: Duration = Duration::from_millis(5);
+
+/// One play: the recording, and what of it is published when.
+struct Player<'a> {
+    rec: &'a Recorded,
+    config: &'a PlayConfig,
+    schedule: Schedule,
+    window: Window,
+    /// The reason every event request is refused with.
+    refusal: String,
+}
+
+/// Every port of the run but the recorder's, in one process.
+struct Ports {
+    plant: PlantLink,
+    agents: Vec<AgentLink>,
+    coordinator: CoordinatorLink,
+}
+
+/// The tick last published: its header, its frame and its pass.
+#[derive(Clone, Copy)]
+struct Last {
+    header: StateHeader,
+    frame: usize,
+    pass: u64,
+}
+
+impl Player<'_> {
+    /// Opens the ports, waits for the recorder, publishes every frame the schedule gives as
+    /// the pacer says, then the stopped frame.
+    fn run(mut self, run: &Run, console: &mut dyn Console) -> Result<Played> {
+        let n = self.rec.model.agents();
+        let link = || Processes {
+            run,
+            limits: Limits::of(LoopMode::Lockstep, n),
+            waiting: Waiting {
+                strategy: self.config.wait,
+                timeout: WAIT,
+            },
+        };
+        let mut ports = Ports {
+            plant: link().plant()?,
+            agents: (0..n).map(|i| link().agent(i)).collect::<Result<_, _>>()?,
+            coordinator: link().coordinator()?,
+        };
+        let recorder = usize::from(self.config.recording.out.is_some());
+        let mut played = Played {
+            ticks: 0,
+            passes: 0,
+            seconds: 0.0,
+            end: PlayEnd::Stopped,
+        };
+        match ports.plant.await_peers(n + 1 + recorder) {
+            Err(LinkError::Interrupted) => return Ok(played),
+            r => r.context("waiting for the run's recorder")?,
+        }
+        let start = Instant::now();
+        let mut pacer = Pacer::new(
+            self.config.rate,
+            self.rec.model.dt,
+            self.config.start_paused,
+            start,
+        );
+        let mut last: Option<Last> = None;
+        let mut shown = start;
+        let failed = loop {
+            if termination_requested() {
+                break None;
+            }
+            let mut quit = false;
+            while let Some(key) = console.key() {
+                quit |= key == Key::Quit;
+                pacer.key(key, Instant::now(), played.ticks);
+                console.progress(&self.progress(last, pacer.paused()));
+            }
+            if quit {
+                played.end = PlayEnd::Quit;
+                break None;
+            }
+            let Some((frame, pass)) = self.schedule.peek() else {
+                played.end = PlayEnd::Finished;
+                break None;
+            };
+            let tick = last.map_or(0, |l| l.header.tick);
+            match pacer.pace(Instant::now(), played.ticks) {
+                Pace::Go => {}
+                Pace::Wait(left) => {
+                    self.idle(&mut ports, tick, left.min(SLICE))?;
+                    continue;
+                }
+                Pace::Paused => {
+                    self.idle(&mut ports, tick, SLICE)?;
+                    continue;
+                }
+            }
+            self.schedule.take();
+            match self.tick(&mut ports, frame, pass) {
+                Ok(header) => {
+                    last = Some(Last {
+                        header,
+                        frame,
+                        pass,
+                    })
+                }
+                Err(LinkError::Interrupted) => break None,
+                Err(e) => break Some(e),
+            }
+            played.ticks += 1;
+            played.passes = pass + 1;
+            pacer.published();
+            if pacer.paused() || shown.elapsed() >= PROGRESS_EVERY {
+                shown = Instant::now();
+                console.progress(&self.progress(last, pacer.paused()));
+            }
+        };
+        played.seconds = start.elapsed().as_secs_f64();
+        self.stop(&mut ports, last, played.end == PlayEnd::Stopped);
+        console.finish();
+        match failed {
+            Some(e) => Err(e).context(format!(
+                "publishing tick {}",
+                last.map_or(0, |l| l.header.tick + 1)
+            )),
+            None => Ok(played),
+        }
+    }
+
+    /// Where the play is, after `last`.
+    fn progress(&self, last: Option<Last>, paused: bool) -> Progress {
+        let w = self.window;
+        Progress {
+            tick: last.map_or(0, |l| l.header.tick),
+            t: self.rec.ticks[last.map_or(w.first, |l| l.frame)].t,
+            done: last.map_or(0, |l| (l.frame - w.first + 1) as u64),
+            total: w.ticks(),
+            pass: last.map_or(0, |l| l.pass),
+            paused,
+        }
+    }
+
+    /// Waits up to `slice`, answering the event requests that came meanwhile.
+    fn idle(&self, ports: &mut Ports, tick: u64, slice: Duration) -> Result<()> {
+        self.refuse(ports, tick)?;
+        std::thread::sleep(slice);
+        Ok(())
+    }
+
+    /// Answers every waiting event request: refused, the events come from the recording.
+    fn refuse(&self, ports: &mut Ports, tick: u64) -> Result<()> {
+        let reason = &self.refusal;
+        ports
+            .coordinator
+            .answer_now(|_| TriggerReply::new(tick, EventOutcome::Refused, reason))
+            .context("answering event requests")
+    }
+
+    /// Publishes frame `i` in `pass` as the run's processes do, in their order: State(k)
+    /// (the agents' and the coordinator's ports take it, as theirs would), every Control(k),
+    /// the events of k, Mode(k + 1) of the frame that follows (none after the last), the
+    /// replies to event requests (refused); then the plant's ports take the controls and the mode.
+    /// Returns State(k)'s header.
+    fn tick(&self, ports: &mut Ports, i: usize, pass: u64) -> Result<StateHeader, LinkError> {
+        let topics = self.config.topics;
+        let f: &TickFrames = &self.rec.ticks[i];
+        let k = self.schedule.tick(f.tick, pass);
+        let t = if pass == 0 {
+            f.t
+        } else {
+            self.rec.model.time(k)
+        };
+        let header = StateHeader {
+            tick: k,
+            t,
+            ..f.header(self.rec.hash)
+        };
+        if topics.state {
+            ports.plant.publish(&header, &f.x)?;
+            for a in &mut ports.agents {
+                a.state(false, |_| ())?;
+            }
+            ports.coordinator.state(|_, _| ())?;
+        }
+        if topics.control {
+            for (j, a) in ports.agents.iter_mut().enumerate() {
+                a.control(&Control::new(k, j as u32, &f.controls[j]))?;
+            }
+        }
+        if topics.events && !f.events.is_empty() {
+            let shifted: Vec<EventRecord>;
+            let events = if pass == 0 {
+                &f.events
+            } else {
+                shifted = f
+                    .events
+                    .iter()
+                    .map(|e| EventRecord {
+                        tick: k,
+                        t,
+                        ..e.clone()
+                    })
+                    .collect();
+                &shifted
+            };
+            ports.coordinator.events(events)?;
+        }
+        let next = self.schedule.peek().map(|(j, _)| &self.rec.ticks[j]);
+        if let (true, Some(next)) = (topics.mode, next) {
+            ports.coordinator.mode(&Mode {
+                effective_tick: k + 1,
+                ..next.mode()
+            })?;
+        }
+        let reason = &self.refusal;
+        ports
+            .coordinator
+            .answer_now(|_| TriggerReply::new(k, EventOutcome::Refused, reason))?;
+        if topics.control {
+            let mut held = 0;
+            ports.plant.controls(WAIT, |c| {
+                held += usize::from(c.tick == k);
+                held == f.controls.len()
+            })?;
+        }
+        if let (true, Some(_)) = (topics.mode, next) {
+            ports.plant.mode(k + 1)?;
+        }
+        Ok(header)
+    }
+
+    /// Ends the run as the plant does: one more state frame after `last`, `stopped` (the
+    /// window played, or quit) or `aborted` (a stop request), so that every reader ends now;
+    /// and the event requests still waiting are answered.
+    fn stop(&self, ports: &mut Ports, last: Option<Last>, aborted: bool) {
+        let frame = &self.rec.ticks[last.map_or(self.window.first, |l| l.frame)];
+        let mut h = last.map_or_else(|| frame.header(self.rec.hash), |l| l.header);
+        if last.is_some() {
+            h.tick += 1;
+        }
+        h.status = if aborted {
+            STATUS_ABORTED
+        } else {
+            STATUS_STOPPED
+        };
+        if self.config.topics.state {
+            // Nobody may be left to take it (a stop request gives up on full buffers).
+            let _ = ports.plant.publish(&h, &frame.x);
+        }
+        let _ = self.refuse(ports, h.tick);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rates_and_topics_parse_and_say_what_is_valid() {
+        assert_eq!("max".parse::<Rate>(), Ok(Rate::Max));
+        assert_eq!("0.5".parse::<Rate>(), Ok(Rate::Times(0.5)));
+        for bad in ["0", "-1", "inf", "NaN", "fast", ""] {
+            let e = bad.parse::<Rate>().unwrap_err();
+            assert!(e.contains(&format!("`{bad}`")) && e.contains("max"), "{e}");
+        }
+        assert_eq!(
+            "state,control,mode,events".parse::<Topics>(),
+            Ok(Topics::ALL)
+        );
+        let t: Topics = "state, control".parse().unwrap();
+        assert!(t.state && t.control && !t.mode && !t.events);
+        assert_eq!(t.names(), "state,control");
+        let e = "state,metrics".parse::<Topics>().unwrap_err();
+        assert!(e.contains("`metrics`") && e.contains("events"), "{e}");
+    }
+
+    #[test]
+    fn a_recorder_needs_state_and_control() {
+        let mut c = PlayConfig::new("a.mcap".into());
+        c.recording.out = Some("b.mcap".into());
+        c.topics = "state,control".parse().unwrap();
+        assert!(c.check().is_ok(), "events and mode may be left out");
+        c.topics = "state,events".parse().unwrap();
+        let e = c.check().unwrap_err().to_string();
+        assert!(
+            e.contains("--topics state,events") && e.contains("b.mcap"),
+            "{e}"
+        );
+        c.recording.out = None;
+        assert!(c.check().is_ok(), "without a recorder any subset plays");
+    }
+
+    /// Ticks of 0.1 s from 0 to 1 s.
+    fn times() -> Vec<f64> {
+        (0..=10).map(|k| k as f64 * 0.1).collect()
+    }
+
+    #[test]
+    fn the_window_holds_the_ticks_between_from_and_to() {
+        let t = times();
+        assert_eq!(
+            Window::select(&t, None, None),
+            Ok(Window { first: 0, last: 10 })
+        );
+        let w = Window::select(&t, Some(0.25), Some(0.5)).unwrap();
+        assert_eq!((w.first, w.last, w.ticks()), (3, 5, 3));
+        assert_eq!(
+            Window::select(&t, Some(1.0), None),
+            Ok(Window {
+                first: 10,
+                last: 10
+            })
+        );
+        for (from, to, says) in [
+            (Some(2.0), None, "after the recording's last state"),
+            (Some(0.5), Some(0.2), "after --to"),
+            (Some(-1.0), None, "--from -1"),
+            (None, Some(f64::NAN), "--to NaN"),
+            (
+                Some(0.31),
+                Some(0.39),
+                "no state of the recording lies between",
+            ),
+        ] {
+            let e = Window::select(&t, from, to).unwrap_err();
+            assert!(e.contains(says), "{from:?} {to:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn a_loop_numbers_its_passes_on_from_the_last_tick() {
+        let w = Window { first: 3, last: 5 };
+        let mut once = Schedule::new(w, false);
+        let got: Vec<_> = std::iter::from_fn(|| once.take()).collect();
+        assert_eq!(got, [(3, 0), (4, 0), (5, 0)]);
+        let mut looped = Schedule::new(w, true);
+        let ticks: Vec<u64> = (0..8)
+            .map(|_| {
+                let (i, pass) = looped.take().unwrap();
+                looped.tick(i as u64, pass)
+            })
+            .collect();
+        // Frames 3, 4, 5 and again, as ticks that only increase, without a gap.
+        assert_eq!(ticks, [3, 4, 5, 6, 7, 8, 9, 10]);
+        assert_eq!(looped.peek(), Some((5, 2)));
+    }
+
+    #[test]
+    fn the_pacer_follows_simulated_time_times_the_rate() {
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        // dt 10 ms at half speed: a tick every 20 ms.
+        let p = Pacer::new(Rate::Times(0.5), 0.01, false, t0);
+        assert_eq!(p.pace(t0, 0), Pace::Go);
+        assert_eq!(p.pace(t0, 1), Pace::Wait(ms(20)));
+        assert_eq!(p.pace(t0 + ms(15), 1), Pace::Wait(ms(5)));
+        assert_eq!(p.pace(t0 + ms(20), 1), Pace::Go);
+        // Late (a slow reader): every tick due is published at once, none skipped.
+        assert_eq!(p.pace(t0 + ms(100), 2), Pace::Go);
+        let max = Pacer::new(Rate::Max, 0.01, false, t0);
+        assert_eq!(max.pace(t0, 1_000_000), Pace::Go);
+    }
+
+    #[test]
+    fn pause_step_and_resume() {
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let mut p = Pacer::new(Rate::Times(1.0), 0.01, true, t0);
+        assert_eq!(p.pace(t0 + ms(500), 0), Pace::Paused);
+        p.key(Key::Step, t0 + ms(500), 0);
+        p.key(Key::Step, t0 + ms(500), 0);
+        assert_eq!(p.pace(t0 + ms(500), 0), Pace::Go);
+        p.published();
+        assert_eq!(p.pace(t0 + ms(500), 1), Pace::Go);
+        p.published();
+        assert_eq!(p.pace(t0 + ms(500), 2), Pace::Paused);
+        // Resumed at 1 s: the pace counts from there, not from the start.
+        p.key(Key::Pause, t0 + ms(1000), 2);
+        assert_eq!(p.pace(t0 + ms(1000), 2), Pace::Go);
+        assert_eq!(p.pace(t0 + ms(1000), 3), Pace::Wait(ms(10)));
+        p.key(Key::Step, t0 + ms(1000), 3);
+        p.key(Key::Pause, t0 + ms(1000), 3);
+        assert_eq!(
+            p.pace(t0 + ms(1010), 3),
+            Pace::Paused,
+            "a step while playing is no step"
+        );
+        p.key(Key::Quit, t0 + ms(1010), 3);
+        assert!(p.paused(), "quit is the caller's");
+    }
+}
