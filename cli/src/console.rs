@@ -87,7 +87,7 @@ impl Terminal {
             rx
         });
         let bar = std::io::stderr().is_terminal().then(|| {
-            let style = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len}")
+            let style = ProgressStyle::with_template("{msg} [{wide_bar}] {pos}/{len}")
                 .unwrap_or_else(|_| ProgressStyle::default_bar())
                 .progress_chars("=> ");
             ProgressBar::new(0).with_style(style)
@@ -110,9 +110,9 @@ impl Console for Terminal {
             return;
         };
         let what = if p.paused {
-            "paused (space plays, s or → steps, q quits)"
+            "paused (space, s/→, q)"
         } else {
-            "playing (space pauses, q quits)"
+            "playing (space, q)"
         };
         let pass = if p.pass > 0 {
             format!(", pass {}", p.pass + 1)
@@ -121,7 +121,7 @@ impl Console for Terminal {
         };
         bar.set_length(p.total);
         bar.set_position(p.done);
-        bar.set_message(format!("t = {:.3} s, tick {}{pass}: {what}", p.t, p.tick));
+        bar.set_message(format!("{what} t = {:.3} s, tick {}{pass}", p.t, p.tick));
     }
 
     fn finish(&mut self) {
