@@ -186,6 +186,9 @@ fn play(args: &Play) -> Result<ExitCode> {
             out: args.out.clone(),
         },
         wait: args.wait,
+        max_ticks: *crate::load::MAX_TICKS
+            .get()
+            .unwrap_or(&hmas_supervisor::DEFAULT_MAX_TICKS),
         ..PlayConfig::new(args.file.clone())
     };
     let mut terminal = crate::console::Terminal::open();
@@ -217,7 +220,8 @@ fn play(args: &Play) -> Result<ExitCode> {
         Err(e) => format!("the play failed: {e:#}"),
     };
     match &outcome.end {
-        End::Finished => eprintln!("hmas: {played}{recording}"),
+        // A failed play is its error, said once.
+        End::Finished | End::Played(_) => eprintln!("hmas: {played}{recording}"),
         end => eprintln!("hmas: {end}; {played}{recording}"),
     }
     Ok(match outcome.end {

@@ -163,6 +163,8 @@ pub struct PlayConfig {
     pub base: PathBuf,
     /// Print nothing but errors (the supervisor's lines).
     pub quiet: bool,
+    /// The most ticks the recording's scenario may ask for (`hmas --max-ticks`).
+    pub max_ticks: u64,
 }
 
 impl PlayConfig {
@@ -180,6 +182,7 @@ impl PlayConfig {
             wait: WaitStrategy::Block,
             base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
             quiet: false,
+            max_ticks: hmas_supervisor::DEFAULT_MAX_TICKS,
         }
     }
 
@@ -435,7 +438,11 @@ impl Pacer {
             return Pace::Go;
         };
         let (at, base) = self.anchor;
-        let due = at + Duration::from_secs_f64((published - base) as f64 * self.dt / rate);
+        let after = Duration::try_from_secs_f64((published - base) as f64 * self.dt / rate);
+        // Further away than a clock can say (a rate of 1e-300): as good as never.
+        let Some(due) = after.ok().and_then(|d| at.checked_add(d)) else {
+            return Pace::Wait(Duration::MAX);
+        };
         match due.checked_duration_since(now) {
             Some(left) if !left.is_zero() => Pace::Wait(left),
             _ => Pace::Go,
@@ -497,6 +504,7 @@ pub fn play(config: &PlayConfig, console: &mut dyn Console) -> Result<Report> {
         wait: config.wait,
         base: config.base.clone(),
         quiet: config.quiet,
+        max_ticks: config.max_ticks,
         ..hmas_supervisor::Config::new(config.file.clone())
     };
     let beside = hmas_supervisor::Beside {
@@ -877,6 +885,8 @@ mod tests {
         assert_eq!(p.pace(t0 + ms(20), 1), Pace::Go);
         // Late (a slow reader): every tick due is published at once, none skipped.
         assert_eq!(p.pace(t0 + ms(100), 2), Pace::Go);
+        let crawl = Pacer::new(Rate::Times(1e-300), 0.01, false, t0);
+        assert_eq!(crawl.pace(t0, 1), Pace::Wait(Duration::MAX));
         let max = Pacer::new(Rate::Max, 0.01, false, t0);
         assert_eq!(max.pace(t0, 1_000_000), Pace::Go);
     }
