@@ -15,7 +15,7 @@
 //! * the plant: it publishes State(k); every agent's recorded Control(k) and the recorded
 //!   Mode(k + 1) go back; State(k + 1) in, its time and positions compared.
 //!
-//! The process is started and watched by the supervisor ([`hmas_supervisor::execute_with`]):
+//! The process is started and watched by the supervisor ([`hmas_supervisor::execute_beside`]):
 //! a process that dies is named at once, one that stops making progress within the liveness
 //! bound, and one that lives but does not answer within [`Config::timeout`]; Ctrl-C stops it,
 //! and the run's shared memory and directory are removed whatever happens.
@@ -36,7 +36,6 @@ use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, PlantPorts, ProcessLink}
 use hmas_runtime::{LinkError, LoopMode};
 use hmas_supervisor::End;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 /// The role whose process is rerun.
@@ -302,8 +301,14 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
         timeout: config.timeout,
     };
     let role = config.role;
+    let beside = hmas_supervisor::Beside {
+        only: names,
+        scenario: None,
+        label: None,
+        stop_after: true,
+    };
     let (outcome, played) =
-        hmas_supervisor::execute_with(&sup, &names, |run, halt| harness.play(run, halt, role))
+        hmas_supervisor::execute_beside(&sup, &beside, |run| harness.play(run, role))
             .map_err(RerunError::Start)?;
     // The supervisor names agents' processes from 0 (`agent-1`); say which agent that is.
     let process = |what: String| {
@@ -428,7 +433,21 @@ enum Halt {
 
 impl From<LinkError> for Halt {
     fn from(e: LinkError) -> Self {
-        Self::Link(e)
+        match e {
+            // The supervisor stopped the run (its outcome says why).
+            LinkError::Interrupted => Self::Stopped,
+            e => Self::Link(e),
+        }
+    }
+}
+
+impl fmt::Display for Halt {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Stopped => write!(f, "the run was stopped"),
+            Self::Silent(what) => write!(f, "no {what} came"),
+            Self::Link(e) => write!(f, "the harness's ports failed: {e}"),
+        }
     }
 }
 
@@ -449,9 +468,8 @@ struct Harness<'a> {
 
 impl Harness<'_> {
     /// Plays the ports of every role but `role` on `run` until the verdict.
-    fn play(&self, run: &Run, halt: &AtomicBool, role: Role) -> Result<Verdict, Halt> {
+    fn play(&self, run: &Run, role: Role) -> Result<Verdict, Halt> {
         let patience = Patience {
-            halt,
             bound: self.timeout,
         };
         match role {
@@ -825,15 +843,14 @@ fn external(rec: &Recorded, dwell: u64) -> Vec<(u64, String)> {
     raised
 }
 
-/// How long the harness waits for the process.
-struct Patience<'a> {
-    /// Set once the run has stopped and its processes have ended.
-    halt: &'a AtomicBool,
+/// How long the harness waits for the process (until the supervisor stops the run: its
+/// termination flag ends every wait of the bus).
+struct Patience {
     /// The bound for one output of a live process.
     bound: Duration,
 }
 
-impl Patience<'_> {
+impl Patience {
     /// Waits for `f` (one [`SLICE`] a call) until it gives, the run stops, or `bound` passed
     /// (then `what` was not sent).
     fn wait<T>(
@@ -846,9 +863,9 @@ impl Patience<'_> {
             match f() {
                 Ok(v) => return Ok(v),
                 Err(LinkError::Timeout { .. }) => {}
-                Err(e) => return Err(Halt::Link(e)),
+                Err(e) => return Err(e.into()),
             }
-            if self.halt.load(Ordering::Acquire) {
+            if hmas_bus::wait::termination_requested() {
                 return Err(Halt::Stopped);
             }
             if start.elapsed() >= self.bound {
@@ -864,9 +881,9 @@ impl Patience<'_> {
             match f() {
                 Ok(()) => return Ok(()),
                 Err(LinkError::Startup(_) | LinkError::Timeout { .. }) => {}
-                Err(e) => return Err(Halt::Link(e)),
+                Err(e) => return Err(e.into()),
             }
-            if self.halt.load(Ordering::Acquire) {
+            if hmas_bus::wait::termination_requested() {
                 return Err(Halt::Stopped);
             }
         }

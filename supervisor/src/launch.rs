@@ -6,7 +6,7 @@ use anyhow::{bail, Context, Result};
 use hmas_bus::process::EXIT_DIVERGED;
 use hmas_bus::run::Run;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
@@ -96,7 +96,10 @@ pub(crate) struct Launch<'a> {
     pub(crate) run: &'a Run,
     /// N.
     pub(crate) n: usize,
-    /// Only these processes, by name; the caller plays the others ([`crate::execute_with`]).
+    /// The scenario file the processes load: the config's, or the copy of a played
+    /// recording's scenario in the run's directory.
+    pub(crate) scenario: &'a Path,
+    /// Only these processes, by name; the caller plays the others ([`crate::execute_beside`]).
     pub(crate) only: Option<&'a [String]>,
 }
 
@@ -126,7 +129,7 @@ impl Launch<'_> {
             .arg("--base")
             .arg(&config.base)
             .arg("--scenario")
-            .arg(&config.scenario)
+            .arg(self.scenario)
             .arg("--wait")
             .arg(config.wait.to_string())
             .arg("--link")

@@ -37,7 +37,6 @@ use hmas_links::Link;
 use launch::{Bins, Launch};
 use signal_hook::consts::{SIGCHLD, SIGINT, SIGTERM};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 use watch::{Faults, Stop, Watching};
 
@@ -131,6 +130,8 @@ pub enum End {
     },
     /// A process stopped making progress and its policy stopped the run: the fault in words.
     Fault(String),
+    /// The caller's play ([`execute_beside`]) failed: why.
+    Played(String),
 }
 
 impl End {
@@ -155,6 +156,7 @@ impl std::fmt::Display for End {
                 write!(f, "{name} (pid {pid}) {how}; stopped the rest of the run")
             }
             Self::Fault(what) => write!(f, "{what}; stopped the run (--on-fault stop)"),
+            Self::Played(why) => write!(f, "{why}; stopped the run"),
         }
     }
 }
@@ -190,50 +192,105 @@ macro_rules! say {
 /// Runs the processes of a run with `config` to the end; what it gave. An error is a run
 /// that could not start (a bad scenario or config, a missing binary, no room for its files).
 pub fn execute(config: &Config) -> Result<Outcome> {
-    Ok(go(config, None, None::<fn(&Run, &AtomicBool)>)?.0)
+    let loaded = hmas_bus::process::load(&config.scenario)?;
+    let (outcome, _) = host(config, &loaded.model, None::<(&Beside, NoPlay)>)?;
+    Ok(outcome)
 }
 
-/// Runs only the processes `only` of a run with `config` (by name: `plant`, `coordinator`,
-/// `recorder`, `agent-0` … `agent-<N−1>`), and `play` on a thread of this process beside them:
-/// it plays the other roles' ports on the run (`hmas replay rerun`). The processes are started
-/// and supervised as [`execute`] does (a death named at once, a silent process within the
-/// liveness bound, Ctrl-C, the run's files removed at the end); the run stops when `play`
-/// returns. `play` is given the run and a flag that is set once the run has stopped and every
-/// process has ended, so that a wait of its own for them can end. Its result comes with the
-/// outcome.
-pub fn execute_with<R: Send>(
-    config: &Config,
-    only: &[String],
-    play: impl FnOnce(&Run, &AtomicBool) -> R + Send,
-) -> Result<(Outcome, R)> {
-    let (outcome, played) = go(config, Some(only), Some(play))?;
-    let played = played.context("the harness gave no result")?;
-    Ok((outcome, played))
+/// The play of [`execute`], which has none.
+type NoPlay = fn(&Run) -> Result<()>;
+
+/// A run some of whose roles a caller plays in its own process, as [`execute_beside`] needs
+/// to know it.
+#[derive(Clone, Debug)]
+pub struct Beside<'a> {
+    /// The processes the supervisor starts, by name (`plant`, `coordinator`, `recorder`,
+    /// `agent-0` … `agent-<N−1>`); the caller plays the others' ports.
+    pub only: Vec<String>,
+    /// The scenario's text, when it is not `config.scenario`'s file (a played recording's):
+    /// it is written in the run's directory ([`hmas_runtime::RunDir::SCENARIO`]) and the
+    /// processes load it from there.
+    pub scenario: Option<&'a str>,
+    /// What the run is, said by `hmas ps` in place of a scenario file (`replay of FILE`).
+    pub label: Option<String>,
+    /// Whether the processes are stopped once the play returns (`rerun`: they would wait for
+    /// frames that never come), rather than left to end on the frame that stops the run
+    /// (`play`: the recorder finishes its file).
+    pub stop_after: bool,
 }
 
-/// Sets its flag when dropped: the harness returned (or panicked).
-struct SetOnDrop<'a>(&'a AtomicBool);
-
-impl Drop for SetOnDrop<'_> {
-    fn drop(&mut self) {
-        self.0.store(true, Ordering::Release);
+impl Beside<'_> {
+    /// What errors and `hmas ps` call the run: its label, or the scenario file.
+    fn name(&self, config: &Config) -> String {
+        self.label
+            .clone()
+            .unwrap_or_else(|| config.scenario.display().to_string())
     }
 }
 
-/// [`execute`], with only the processes `only` and `play` beside them ([`execute_with`]).
-fn go<R: Send>(
+/// Whether the caller's play ([`execute_beside`]) ended, and how.
+pub(crate) struct Played {
+    done: std::sync::atomic::AtomicBool,
+    failed: std::sync::OnceLock<String>,
+    /// [`Beside::stop_after`].
+    pub(crate) stop_after: bool,
+}
+
+impl Played {
+    /// Whether the play has ended.
+    pub(crate) fn done(&self) -> bool {
+        self.done.load(std::sync::atomic::Ordering::Acquire)
+    }
+
+    /// Why the play failed, if it did.
+    pub(crate) fn failed(&self) -> Option<&str> {
+        self.failed.get().map(String::as_str)
+    }
+}
+
+/// A run for a caller that plays some of its roles in its own process (`hmas replay play`:
+/// plant, coordinator and agents; `hmas replay rerun`: all but one): the supervisor does for
+/// it what it does for [`execute`] — removes what dead runs left, creates the run and its
+/// info file, starts the processes `beside.only` and watches them (a death named at once, a
+/// silent process within the liveness bound), stops the run on SIGINT, SIGTERM, the time
+/// limit or a fault, and removes the run's files at the end — and runs `play` on a thread of
+/// its own with the run, from the launch to the end. `play` is to stop when
+/// [`hmas_bus::wait::termination_requested`] says so (the supervisor sets the flag on any
+/// stop, not only a signal: a wait of the bus then ends with
+/// [`hmas_runtime::LinkError::Interrupted`]); an error of `play` stops the run.
+pub fn execute_beside<T: Send, E: std::fmt::Display + Send>(
     config: &Config,
-    only: Option<&[String]>,
-    play: Option<impl FnOnce(&Run, &AtomicBool) -> R + Send>,
-) -> Result<(Outcome, Option<R>)> {
-    let file = config.scenario.display().to_string();
-    let loaded = hmas_bus::process::load(&config.scenario)?;
-    let model = &loaded.model;
+    beside: &Beside,
+    play: impl FnOnce(&Run) -> std::result::Result<T, E> + Send,
+) -> Result<(Outcome, std::result::Result<T, E>)> {
+    let model = match beside.scenario {
+        Some(text) => hmas_model::Model::load(text, &beside.name(config))?,
+        None => hmas_bus::process::load(&config.scenario)?.model,
+    };
+    let (outcome, played) = host(config, &model, Some((beside, play)))?;
+    let played = played.context("the play did not run")?;
+    Ok((outcome, played))
+}
+
+/// What [`execute`] and [`execute_beside`] share: the run from its start to its cleanup, with
+/// the caller's play beside the processes, if there is one.
+fn host<T: Send, E: std::fmt::Display + Send>(
+    config: &Config,
+    model: &hmas_model::Model,
+    beside: Option<(
+        &Beside,
+        impl FnOnce(&Run) -> std::result::Result<T, E> + Send,
+    )>,
+) -> Result<(Outcome, Option<std::result::Result<T, E>>)> {
     if model.ticks > config.max_ticks {
         bail!(
-            "{file}: `duration` / `dt` = {} ticks, more than the limit of {}: lengthen `dt` \
+            "{}: `duration` / `dt` = {} ticks, more than the limit of {}: lengthen `dt` \
              (it is {:e} s), shorten `duration` (it is {:.3} s), or raise the limit with \
              `hmas --max-ticks N`",
+            beside.as_ref().map_or_else(
+                || config.scenario.display().to_string(),
+                |(b, _)| b.name(config)
+            ),
             model.ticks,
             config.max_ticks,
             model.dt,
@@ -245,9 +302,9 @@ fn go<R: Send>(
     }
     let n = model.agents();
     check(config)?;
-    if let Some(only) = only {
+    if let Some((b, _)) = &beside {
         let names = launch::names(config, n);
-        if let Some(unknown) = only.iter().find(|o| !names.contains(o)) {
+        if let Some(unknown) = b.only.iter().find(|o| !names.contains(o)) {
             bail!(
                 "{unknown} is no process of this run (its processes: {})",
                 names.join(", ")
@@ -261,6 +318,10 @@ fn go<R: Send>(
         }
     }
     let bins = Bins::find()?;
+    if beside.is_some() {
+        // The play's waits and back-pressure look at this flag; set on the same signals.
+        hmas_bus::wait::handle_termination()?;
+    }
     let cleaned = cleanup_stale(&config.base)?;
     if !cleaned.runs.is_empty() {
         say!(
@@ -271,12 +332,22 @@ fn go<R: Send>(
         );
     }
     let run = Run::create(&config.base)?;
-    write_info(&run, config, n)?;
+    let label = beside.as_ref().and_then(|(b, _)| b.label.as_deref());
+    write_info(&run, config, n, label)?;
+    let scenario = match beside.as_ref().and_then(|(b, _)| b.scenario) {
+        Some(text) => {
+            let path = run.root().join(hmas_runtime::RunDir::SCENARIO);
+            hmas_runtime::run_dir::write_private(&path, text.as_bytes())
+                .with_context(|| format!("cannot write {}", path.display()))?;
+            path
+        }
+        None => config.scenario.clone(),
+    };
     say!(
         config,
         "hmas: run {} — {}: {n} agents, {} ticks, {}, link {}, wait {}, cpus {}",
         run.id(),
-        model.name,
+        label.unwrap_or(&model.name),
         model.ticks,
         config.mode,
         config.link,
@@ -306,43 +377,54 @@ fn go<R: Send>(
             config,
             run: &run,
             n,
-            only,
+            scenario: &scenario,
+            only: beside.as_ref().map(|(b, _)| b.only.as_slice()),
         },
     };
     let started = Instant::now();
-    let (played, halt) = (AtomicBool::new(false), AtomicBool::new(false));
-    let (result, harness) = std::thread::scope(|s| {
-        let harness = play.map(|play| {
-            let (run, played, halt) = (&run, &played, &halt);
-            s.spawn(move || {
-                let _done = SetOnDrop(played);
-                play(run, halt)
-            })
-        });
-        let spawned = watching.launch.all();
-        let result = spawned.map(|mut procs| {
+    let spawned = watching.launch.all();
+    let played = Played {
+        done: false.into(),
+        failed: std::sync::OnceLock::new(),
+        stop_after: beside.as_ref().is_some_and(|(b, _)| b.stop_after),
+    };
+    let (result, play_result) = std::thread::scope(|s| {
+        let (play, result) = match (beside, spawned) {
+            (Some((_, play)), Ok(procs)) => {
+                let (run, played) = (&run, &played);
+                let thread = s.spawn(move || {
+                    let r = play(run);
+                    if let Err(e) = &r {
+                        let _ = played.failed.set(format!("{e:#}"));
+                    }
+                    played
+                        .done
+                        .store(true, std::sync::atomic::Ordering::Release);
+                    r
+                });
+                (Some(thread), Ok(procs))
+            }
+            (_, spawned) => (None, spawned),
+        };
+        let watched = play.as_ref().map(|_| &played);
+        let result = result.map(|mut procs| {
             let limit = config.time_limit.map(|d| started + d);
-            let stop = watch::supervise(&mut procs, &rx, limit, &played, &mut watching);
+            let stop = watch::supervise(&mut procs, &rx, limit, &mut watching, watched);
             (procs, stop)
         });
-        halt.store(true, Ordering::Release);
-        (result, harness.map(|h| h.join()))
+        let play_result = play.map(|t| t.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
+        (result, play_result)
     });
     drop(watching);
     handle.close();
     let _ = forwarder.join();
+    let (procs, stop) = result?;
     let elapsed = started.elapsed();
     let stats = run.dir().stats();
     let leftovers = run.close();
-    let harness = match harness {
-        Some(Err(panic)) => std::panic::resume_unwind(panic),
-        Some(Ok(r)) => Some(r),
-        None => None,
-    };
-    let (procs, stop) = result?;
     let end = match stop {
-        None | Some(Stop::Played) if procs.iter().any(launch::Proc::diverged) => End::Diverged,
-        None | Some(Stop::Played) => End::Finished,
+        None | Some(Stop::PlayDone) if procs.iter().any(launch::Proc::diverged) => End::Diverged,
+        None | Some(Stop::PlayDone) => End::Finished,
         Some(Stop::Signal(sig)) => End::Signal(sig),
         Some(Stop::TimeLimit) => End::TimeLimit,
         Some(Stop::Died(name, pid, status)) => End::Died {
@@ -351,6 +433,7 @@ fn go<R: Send>(
             how: launch::describe(&status),
         },
         Some(Stop::Fault(f)) => End::Fault(f.describe()),
+        Some(Stop::Played(why)) => End::Played(why),
     };
     let outcome = Outcome {
         end,
@@ -361,7 +444,7 @@ fn go<R: Send>(
         recording: config.out.as_deref().map(recording_state),
         leftovers,
     };
-    Ok((outcome, harness))
+    Ok((outcome, play_result))
 }
 
 /// Refuses what `config` asks that cannot be run, before anything starts.
@@ -387,10 +470,11 @@ fn check(config: &Config) -> Result<()> {
     Ok(())
 }
 
-/// Says in the run's directory what it runs, for `hmas runs` and clients.
-fn write_info(run: &Run, config: &Config, n: usize) -> Result<()> {
+/// Says in the run's directory what it runs, for `hmas runs` and clients: the scenario
+/// file, or the `label` of a run played beside.
+fn write_info(run: &Run, config: &Config, n: usize, label: Option<&str>) -> Result<()> {
     let info = hmas_runtime::RunInfo {
-        scenario: Some(config.scenario.display().to_string()),
+        scenario: Some(label.map_or_else(|| config.scenario.display().to_string(), str::to_owned)),
         agents: Some(n),
         mode: Some(config.mode.to_string()),
         wait: Some(config.wait.to_string()),
