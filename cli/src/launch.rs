@@ -6,6 +6,7 @@ use hmas_bus::process::LoopMode;
 use hmas_bus::wait::WaitStrategy;
 use hmas_links::Link;
 use hmas_supervisor::{Config, End, FaultPolicies, Outcome, Placement};
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -18,6 +19,13 @@ pub struct Options {
     /// Record the run to this MCAP file (the recorder process).
     #[arg(long, value_name = "FILE")]
     pub out: Option<PathBuf>,
+    /// Serve the run live over the Foxglove WebSocket protocol (Foxglove, Lichtblick: open
+    /// ws://ADDR): the scene, state, metrics and events channels as recorded, the simulated
+    /// time, and the service /hmas/event (iceoryx2 link only). Without a value:
+    /// 127.0.0.1:8765. A viewer never slows the run: what a client cannot take is dropped
+    /// and counted, and the counts are printed at the end.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = hmas_view::DEFAULT_ADDR)]
+    pub live: Option<SocketAddr>,
     /// Record state and scene only every K-th tick (metrics, events, latency: every tick).
     #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub record_every: u64,
@@ -74,6 +82,7 @@ impl Options {
     pub fn config(&self) -> Config {
         Config {
             out: self.out.clone(),
+            live: self.live,
             record_every: self.record_every,
             mode: self.mode,
             wait: self.wait,
@@ -107,6 +116,9 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
 pub fn report(outcome: &Outcome) -> ExitCode {
     for p in &outcome.leftovers {
         eprintln!("hmas: warning: could not remove {}", p.display());
+    }
+    if let Some(live) = &outcome.live {
+        eprintln!("hmas: {live}");
     }
     let recording = outcome
         .recording

@@ -76,6 +76,20 @@ pub(crate) enum Topic {
     Latency,
 }
 
+impl Topic {
+    /// The channel's topic.
+    pub(crate) fn name(self) -> &'static str {
+        use crate::schemas::*;
+        match self {
+            Topic::State => TOPIC_STATE,
+            Topic::Metrics => TOPIC_METRICS,
+            Topic::Events => TOPIC_EVENTS,
+            Topic::Scene => TOPIC_SCENE,
+            Topic::Latency => TOPIC_LATENCY,
+        }
+    }
+}
+
 /// One encoded message: where its body lies in [`Encoded::bytes`].
 #[derive(Clone, Debug)]
 pub(crate) struct Message {
@@ -116,6 +130,11 @@ impl Encoded {
         self.messages
             .iter()
             .map(|m| (m, &self.bytes[m.body.clone()]))
+    }
+
+    /// The messages as `(topic, log time in ns, body)`, in order: what the live view serves.
+    pub fn messages(&self) -> impl Iterator<Item = (&'static str, u64, &[u8])> {
+        self.iter().map(|(m, body)| (m.topic.name(), m.t_ns, body))
     }
 
     /// Appends a message whose body `write` puts at the end of the bytes.

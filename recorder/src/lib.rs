@@ -6,7 +6,8 @@
 //! time, so that a killed writer loses at most one chunk. The readers ([`read`]) serve
 //! `hmas replay`, [`verify()`] re-simulates a recording and checks every deterministic byte,
 //! and [`recover()`] rebuilds an indexed file from a truncated one. `hmas sim --out` and the
-//! recorder process of `hmas run` ([`live`]) both use it.
+//! recorder process of `hmas run` ([`live`]) both use it. The recorder process can also serve a
+//! run live over the Foxglove WebSocket protocol ([`view`]), with the same bodies.
 
 pub mod dynamic;
 mod encode;
@@ -20,6 +21,7 @@ mod scene;
 pub mod schemas;
 mod threaded;
 mod verify;
+pub mod view;
 mod writer;
 
 pub use encode::{Encoded, Encoder, Latency, RecordOptions};

@@ -9,10 +9,17 @@
 //! publishes the events of tick k before Mode(k + 1). In lockstep nothing is dropped: a full
 //! buffer makes the publishers wait (bounded back-pressure) and the loop slows. In real time a
 //! tick whose state never arrived is counted as dropped.
+//!
+//! With a live view ([`Outputs::live`]) the writer thread also serves every body it made on a
+//! Foxglove WebSocket server ([`crate::view`]), file or no file; the view drops what a client
+//! cannot take, so it never holds the run back. Over iceoryx2 the view offers the service
+//! `/hmas/event`, which raises events as `hmas event` does; over the Unix-socket link nobody can
+//! send the coordinator an event, so the service is not offered.
 
 use crate::encode::{Latency, RecordOptions};
 use crate::nanos;
 use crate::threaded::Background;
+use crate::view::{EventAnswer, Events, LiveView, MakeEvents};
 use crate::writer::{Recorder, Written};
 use hmas_bus::process::Loaded;
 use hmas_links::Common;
@@ -24,7 +31,8 @@ use hmas_runtime::msg::{Control, EventFrame, StateHeader};
 use hmas_runtime::ports::{ObserverPorts, ProcessLink, Role};
 use hmas_runtime::LinkError;
 use std::collections::VecDeque;
-use std::path::Path;
+use std::net::SocketAddr;
+use std::path::{Path, PathBuf};
 
 /// Ticks of controls held at once (the plant runs at most the `state` buffer ahead).
 const RING: usize = 16;
@@ -267,6 +275,17 @@ pub enum LiveError {
     /// Writing the recording failed.
     #[error(transparent)]
     Record(#[from] crate::Error),
+    /// The live view could not listen.
+    #[error("live view on {addr}: {cause}")]
+    View {
+        /// The address asked for.
+        addr: SocketAddr,
+        /// Why.
+        cause: std::io::Error,
+    },
+    /// Neither a file nor a live view was asked for.
+    #[error("nothing to do: give --out FILE, --live ADDR or both")]
+    Nothing,
     /// The run failed; the file is finished all the same.
     #[error("{cause} ({} is finished)", out.display())]
     Finished {
@@ -277,18 +296,38 @@ pub enum LiveError {
     },
 }
 
+/// Where the recorder process sends a run: a file, a live view, or both.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Outputs<'a> {
+    /// The MCAP file (replaced if it exists).
+    pub out: Option<&'a Path>,
+    /// The address to serve the run on over the Foxglove WebSocket protocol.
+    pub live: Option<SocketAddr>,
+}
+
+/// How often the writer thread gets a batch when the run is served live.
+const LIVE_BATCH_INTERVAL: std::time::Duration = std::time::Duration::from_millis(20);
+
 /// The recorder process: joins the run, opens its ports, announces itself, and records until
-/// the run stops (or this process is asked to stop: the file is finished either way).
+/// the run stops (or this process is asked to stop: the file is finished either way). The
+/// live view's figures go to the run's directory too (`RunDir::VIEW`), for `hmas run`.
 pub fn run(
     common: &Common,
     loaded: &Loaded,
-    out: &Path,
+    outputs: Outputs,
     opts: RecordOptions,
 ) -> Result<Written, LiveError> {
+    if outputs.out.is_none() && outputs.live.is_none() {
+        return Err(LiveError::Nothing);
+    }
     let run = common.start("recorder")?;
+    let events = (common.link == hmas_links::Link::Iceoryx2).then(|| trigger(common, loaded));
     let recording = Recording {
         loaded,
-        out,
+        outputs,
+        events,
+        name: format!("hmas {} (run {})", loaded.model.name, common.run),
+        root: run.root().to_owned(),
         opts,
         lockstep: common.mode == hmas_bus::process::LoopMode::Lockstep,
         timeout: common.timeout(),
@@ -296,10 +335,59 @@ pub fn run(
     common.over(&run, loaded.model.agents(), loaded.hash, recording)
 }
 
-/// The recorder's role: an observer's ports, and the file they are recorded into.
+/// How the live view raises events over iceoryx2: a node of its own in the run, made on the
+/// view's event thread, asking the coordinator's `trigger` service as `hmas event` does.
+fn trigger(common: &Common, loaded: &Loaded) -> MakeEvents {
+    let (base, id, mode) = (common.base.clone(), common.run.clone(), common.mode);
+    let agents = loaded.model.agents();
+    Box::new(move || -> Box<dyn Events> {
+        let bus = hmas_bus::run::Run::join(&base, &id).and_then(|run| {
+            let limits = hmas_bus::services::Limits::of(mode, agents);
+            hmas_bus::services::Bus::new(&run, "recorder-view", limits).map(|bus| (run, bus))
+        });
+        Box::new(Trigger(bus.map_err(|e| e.to_string())))
+    })
+}
+
+/// The live view's way to the coordinator: the run and its node, or why there is none.
+struct Trigger(Result<(hmas_bus::run::Run, hmas_bus::services::Bus), String>);
+
+/// How long a call of `/hmas/event` waits for the coordinator (as `hmas event` by default).
+const EVENT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+
+impl Events for Trigger {
+    fn raise(&mut self, label: &str) -> Result<EventAnswer, String> {
+        use hmas_model::automaton::Outcome;
+        let (_, bus) = self
+            .0
+            .as_ref()
+            .map_err(|e| format!("cannot reach the run: {e}"))?;
+        let reply = hmas_bus::link::raise(bus, label, EVENT_TIMEOUT).map_err(|e| e.to_string())?;
+        let outcome = match reply.outcome() {
+            Some(Outcome::Taken) => "taken",
+            Some(Outcome::Deferred) => "deferred",
+            Some(Outcome::Refused) => "refused",
+            Some(Outcome::Noted) | None => {
+                return Err("the coordinator's answer has no outcome".into())
+            }
+        };
+        Ok(EventAnswer {
+            outcome: outcome.into(),
+            tick: reply.tick,
+            reason: reply.reason().to_owned(),
+        })
+    }
+}
+
+/// The recorder's role: an observer's ports, and where the ticks go.
 struct Recording<'a> {
     loaded: &'a Loaded,
-    out: &'a Path,
+    outputs: Outputs<'a>,
+    events: Option<MakeEvents>,
+    /// The live view's name.
+    name: String,
+    /// The run's root, where the view's figures go.
+    root: PathBuf,
     opts: RecordOptions,
     lockstep: bool,
     timeout: std::time::Duration,
@@ -310,19 +398,48 @@ impl Role for Recording<'_> {
 
     fn over<L: ProcessLink>(self, link: L) -> Self::Out {
         let model = &self.loaded.model;
+        // The view listens before the run can start, so a viewer sees it from tick 0; a run
+        // never waits for one.
+        let view = match self.outputs.live {
+            Some(addr) => Some(
+                LiveView::serve(addr, &self.name, self.events)
+                    .map_err(|cause| LiveError::View { addr, cause })?,
+            ),
+            None => None,
+        };
         let mut ports = link.observer()?;
-        let rec = Recorder::create(self.out, model, &self.loaded.text, self.opts)?;
+        let rec = match (self.outputs.out, view) {
+            (Some(out), view) => {
+                let rec = Recorder::create(out, model, &self.loaded.text, self.opts)?;
+                match view {
+                    Some(v) => rec.with_view(v),
+                    None => rec,
+                }
+            }
+            (None, Some(view)) => Recorder::view_only(model, &self.opts, view),
+            (None, None) => return Err(LiveError::Nothing),
+        };
         let mut rec = Background::spawn(rec, QUEUE);
+        if self.outputs.live.is_some() {
+            rec = rec.every(LIVE_BATCH_INTERVAL);
+        }
         let failed = record(&mut ports, model, &mut rec, self.lockstep, self.timeout).err();
         // Finishing the file may take a while on a busy disk: the supervisor waits for the exit.
         hmas_bus::liveness::done();
         let written = rec.finish()?;
-        match failed {
-            Some(cause) => Err(LiveError::Finished {
+        if let Some(stats) = &written.view {
+            let text = serde_json::to_string(stats).unwrap_or_default();
+            if let Err(e) = hmas_runtime::RunDir::new(&self.root).write_view(&text) {
+                eprintln!("hmas-recorder: cannot leave the live view's figures: {e}; {stats}");
+            }
+        }
+        match (failed, self.outputs.out) {
+            (Some(cause), Some(out)) => Err(LiveError::Finished {
                 cause: Box::new(cause),
-                out: self.out.to_owned(),
+                out: out.to_owned(),
             }),
-            None => Ok(written),
+            (Some(cause), None) => Err(cause),
+            (None, _) => Ok(written),
         }
     }
 }

@@ -1,21 +1,28 @@
-//! `hmas-recorder`: the recorder of a run, started by `hmas run --out FILE`.
+//! `hmas-recorder`: the recorder of a run, started by `hmas run --out FILE` and/or
+//! `hmas run --live ADDR`.
 
 use clap::Parser;
 use hmas_bus::process;
 use hmas_links::Common;
 use hmas_recorder::RecordOptions;
+use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
 
-/// The recorder of an hmas run: every service in, MCAP out. Started by `hmas run --out`.
+/// The recorder of an hmas run: every service in, MCAP out, and/or a live view over the
+/// Foxglove WebSocket protocol. Started by `hmas run --out` / `--live`.
 #[derive(Parser, Debug)]
 #[command(name = "hmas-recorder", version)]
+#[command(group = clap::ArgGroup::new("outputs").required(true).multiple(true).args(["out", "live"]))]
 struct Args {
     #[command(flatten)]
     common: Common,
     /// The MCAP file to write (replaced if it exists).
     #[arg(long)]
-    out: PathBuf,
+    out: Option<PathBuf>,
+    /// Serve the run live over the Foxglove WebSocket protocol on this address.
+    #[arg(long, value_name = "ADDR")]
+    live: Option<SocketAddr>,
     /// Record state and scene only every k-th tick (metrics and events always).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     record_every: u64,
@@ -31,14 +38,20 @@ fn main() -> ExitCode {
     let result = process::load(&args.common.scenario)
         .map_err(|e| e.to_string())
         .and_then(|l| {
-            let w = hmas_recorder::live::run(&args.common, &l, &args.out, opts)
+            let outputs = hmas_recorder::live::Outputs {
+                out: args.out.as_deref(),
+                live: args.live,
+            };
+            let w = hmas_recorder::live::run(&args.common, &l, outputs, opts)
                 .map_err(|e| e.to_string())?;
-            eprintln!(
-                "hmas-recorder: wrote {} ({} messages, {} bytes)",
-                args.out.display(),
-                w.messages,
-                w.bytes
-            );
+            if let Some(out) = &args.out {
+                eprintln!(
+                    "hmas-recorder: wrote {} ({} messages, {} bytes)",
+                    out.display(),
+                    w.messages,
+                    w.bytes
+                );
+            }
             Ok(())
         });
     // Asked to stop, the recorder still finished its file: that is a success.

@@ -7,7 +7,10 @@
 //! Batches, because a cross-core wake-up costs tens of µs on this machine (docs/architecture.md):
 //! handing over every tick alone made the pair slower than one thread. When the writer falls
 //! behind, the channel fills and the run waits (bounded back-pressure: nothing is dropped).
-//! Spent batches come back through a second channel, so no tick allocates once warm.
+//! Spent batches come back through a second channel, so no tick allocates once warm. A live
+//! view ([`Background::every`]) also hands a batch over once it has waited long enough on the
+//! wall clock, so a viewer of a real-time run sees ticks within tens of milliseconds rather than
+//! every 256 ticks.
 
 use crate::encode::{Latency, Tick};
 use crate::messages::State;
@@ -35,6 +38,8 @@ pub struct Background {
     agents: usize,
     writer: Option<JoinHandle<Result<Written>>>,
     path: String,
+    /// Hand over a batch at least this often (a live view), and when the last one went.
+    every: Option<(std::time::Duration, std::time::Instant)>,
 }
 
 /// One tick of a [`Batch`]: its own figures, and where what it borrowed lies in the batch.
@@ -173,7 +178,15 @@ impl Background {
             agents,
             writer: Some(writer),
             path,
+            every: None,
         }
+    }
+
+    /// Hands the batch being filled over at least every `interval` of wall-clock time as well
+    /// (for a live view: a real-time run fills a batch only every 256 ticks).
+    pub fn every(mut self, interval: std::time::Duration) -> Self {
+        self.every = Some((interval, std::time::Instant::now()));
+        self
     }
 
     /// Queues tick `v` for the writer; hands over a full batch, waiting while the queue is full.
@@ -184,7 +197,14 @@ impl Background {
     /// [`Background::tick`], with the loop figures of the tick for `/hmas/latency`.
     pub fn tick_with(&mut self, v: &TickView, latency: Option<Latency>) -> Result<()> {
         self.filling.push(v, latency);
-        if self.filling.ticks == BATCH {
+        let due = match &mut self.every {
+            Some((interval, last)) if last.elapsed() >= *interval => {
+                *last = std::time::Instant::now();
+                true
+            }
+            _ => false,
+        };
+        if self.filling.ticks == BATCH || due {
             self.hand_over()?;
         }
         Ok(())

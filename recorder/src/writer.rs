@@ -7,6 +7,7 @@
 use crate::encode::{Encoded, Encoder, Latency, RecordOptions, Tick, Topic};
 use crate::mcap_out::McapOut;
 use crate::schemas::*;
+use crate::view::LiveView;
 use crate::{nanos, proto, Error, Result};
 use hmas_model::automaton::EventRecord;
 use hmas_model::sim::TickView;
@@ -20,10 +21,12 @@ use std::path::Path;
 /// What a finished recording holds.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Written {
-    /// Messages written.
+    /// Messages written (0 with no file: a live view alone).
     pub messages: u64,
     /// Size of the file in bytes.
     pub bytes: u64,
+    /// The live view's figures, when the run was served live ([`Recorder::with_view`]).
+    pub view: Option<hmas_view::Stats>,
 }
 
 /// Channel ids of one recording.
@@ -36,9 +39,12 @@ struct Channels {
     latency: Option<u16>,
 }
 
-/// Writes one run as MCAP: an [`Encoder`] makes each tick's bodies, a [`Sink`] writes them.
+/// Writes one run as MCAP: an [`Encoder`] makes each tick's bodies, a [`Sink`] writes them, and
+/// a [`LiveView`], when there is one, serves the same bodies.
 pub struct Recorder<W: Write + Seek> {
-    sink: Sink<W>,
+    /// The file (none: a live view alone).
+    sink: Option<Sink<W>>,
+    view: Option<LiveView>,
     encoder: Encoder,
     scratch: Encoded,
     /// The file this one replaced, unlinked but still open (see [`replace`]).
@@ -146,6 +152,18 @@ impl Recorder<BufWriter<File>> {
         rec.replaced = replaced;
         Ok(rec)
     }
+
+    /// A recorder of a run of `model` with no file: the bodies `opts` asks for go to `view`
+    /// alone.
+    pub fn view_only(model: &Model, opts: &RecordOptions, view: LiveView) -> Self {
+        Recorder {
+            sink: None,
+            view: Some(view),
+            encoder: Encoder::new(model, opts),
+            scratch: Encoded::default(),
+            replaced: None,
+        }
+    }
 }
 
 /// A new file at `path`, in place of any file there, and the old file, still open when it
@@ -222,7 +240,8 @@ impl<W: Write + Seek> Recorder<W> {
             log: RunLog::default(),
         };
         Ok(Recorder {
-            sink,
+            sink: Some(sink),
+            view: None,
             encoder: Encoder::new(model, &opts),
             scratch: Encoded::default(),
             replaced: None,
@@ -235,9 +254,26 @@ impl<W: Write + Seek> Recorder<W> {
         self.replaced = None;
     }
 
-    /// The file as named in errors.
+    /// Serves every body written on `view` too, after writing it.
+    pub fn with_view(mut self, view: LiveView) -> Self {
+        self.view = Some(view);
+        self
+    }
+
+    /// The file as named in errors (`live view` when there is none).
     pub fn path(&self) -> &str {
-        &self.sink.path
+        self.sink.as_ref().map_or("live view", |s| &s.path)
+    }
+
+    /// Writes what the scratch holds to the file, then serves it on the view.
+    fn emit(&mut self) -> Result<()> {
+        if let Some(sink) = &mut self.sink {
+            sink.write(&self.scratch)?;
+        }
+        if let Some(view) = &self.view {
+            view.encoded(&self.scratch);
+        }
+        Ok(())
     }
 
     /// Agents of the run recorded.
@@ -255,14 +291,14 @@ impl<W: Write + Seek> Recorder<W> {
     pub(crate) fn tick_parts(&mut self, v: &Tick) -> Result<()> {
         self.scratch.clear();
         self.encoder.tick_parts(v, &mut self.scratch);
-        self.sink.write(&self.scratch)
+        self.emit()
     }
 
     /// Records events outside any tick (see [`Encoder::events`]).
     pub(crate) fn events(&mut self, events: &[EventRecord]) -> Result<()> {
         self.scratch.clear();
         self.encoder.events(events, &mut self.scratch);
-        self.sink.write(&self.scratch)
+        self.emit()
     }
 
     /// Records the loop figures of one tick on `/hmas/latency` (a recording of a run of
@@ -270,12 +306,20 @@ impl<W: Write + Seek> Recorder<W> {
     pub fn latency(&mut self, l: &Latency) -> Result<()> {
         self.scratch.clear();
         self.encoder.latency(l, &mut self.scratch);
-        self.sink.write(&self.scratch)
+        self.emit()
     }
 
-    /// Finishes the file: closes the last chunk, writes the summary and index, flushes.
+    /// Finishes the file: closes the last chunk, writes the summary and index, flushes; then
+    /// closes the live view (each client gets what waits for it, for at most a second).
     pub fn finish(self) -> Result<Written> {
-        self.sink.finish()
+        let file = self.sink.map(Sink::finish).transpose();
+        let view = self.view.map(LiveView::close);
+        let written = file?.unwrap_or(Written {
+            messages: 0,
+            bytes: 0,
+            view: None,
+        });
+        Ok(Written { view, ..written })
     }
 }
 
@@ -350,6 +394,7 @@ impl<W: Write + Seek> Sink<W> {
         Ok(Written {
             messages: self.messages,
             bytes,
+            view: None,
         })
     }
 }

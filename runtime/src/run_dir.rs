@@ -51,6 +51,8 @@ impl RunDir {
     pub const SOCKET: &'static str = "supervisor.sock";
     /// The plant's figures.
     pub const STATS: &'static str = "plant-stats.json";
+    /// The live view's figures (JSON, written by the recorder).
+    pub const VIEW: &'static str = "view-stats.json";
 
     /// The run directory at `root` (it need not exist yet).
     pub fn new(root: impl Into<PathBuf>) -> Self {
@@ -111,6 +113,16 @@ impl RunDir {
     pub fn write_stats(&self, stats: &LoopStats) -> io::Result<()> {
         let text = serde_json::to_string(stats).map_err(io::Error::other)?;
         write_private(&self.root.join(Self::STATS), text.as_bytes())
+    }
+
+    /// Leaves the live view's figures, `json`, for `hmas run`.
+    pub fn write_view(&self, json: &str) -> io::Result<()> {
+        write_private(&self.root.join(Self::VIEW), json.as_bytes())
+    }
+
+    /// The live view's figures the recorder left (JSON), if it left them.
+    pub fn view(&self) -> Option<String> {
+        fs::read_to_string(self.root.join(Self::VIEW)).ok()
     }
 
     /// The figures the plant left, if it left them.

@@ -91,7 +91,7 @@ impl Launch<'_> {
     /// The processes of the run, in launch order: plant, coordinator, recorder, agents.
     pub(crate) fn names(&self) -> Vec<String> {
         let mut names = vec!["plant".to_string(), "coordinator".to_string()];
-        if self.config.out.is_some() {
+        if self.config.recorder() {
             names.push("recorder".into());
         }
         names.extend((0..self.n).map(|i| format!("agent-{i}")));
@@ -124,22 +124,25 @@ impl Launch<'_> {
             .arg(CHILD_TIMEOUT_MS.to_string());
         // Their own process group: a terminal's Ctrl-C reaches `hmas run` only.
         c.process_group(0);
-        match (name, &config.out) {
-            ("plant", _) => {
-                let readers = self.n + 1 + usize::from(config.out.is_some());
+        match name {
+            "plant" => {
+                let readers = self.n + 1 + usize::from(config.recorder());
                 c.arg("--readers").arg(readers.to_string());
                 c.arg("--speed").arg(config.speed.to_string());
                 if let Some(d) = config.deadline {
                     c.arg("--deadline-us").arg(d.as_micros().to_string());
                 }
             }
-            ("recorder", Some(out)) => {
-                c.arg("--out")
-                    .arg(out)
-                    .arg("--record-every")
-                    .arg(config.record_every.to_string());
+            "recorder" => {
+                if let Some(out) = &config.out {
+                    c.arg("--out").arg(out);
+                }
+                if let Some(addr) = config.live {
+                    c.arg("--live").arg(addr.to_string());
+                }
+                c.arg("--record-every").arg(config.record_every.to_string());
             }
-            (agent, _) => {
+            agent => {
                 if let Some(i) = agent.strip_prefix("agent-") {
                     c.arg("--index").arg(i);
                 }

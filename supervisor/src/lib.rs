@@ -47,6 +47,9 @@ pub struct Config {
     pub scenario: PathBuf,
     /// Record the run to this MCAP file (the recorder process).
     pub out: Option<PathBuf>,
+    /// Serve the run live over the Foxglove WebSocket protocol on this address (the recorder
+    /// process, which runs when `out` or `live` is set).
+    pub live: Option<std::net::SocketAddr>,
     /// Record state and scene only every K-th tick.
     pub record_every: u64,
     /// Lockstep or real time.
@@ -86,6 +89,7 @@ impl Config {
         Self {
             scenario,
             out: None,
+            live: None,
             record_every: 1,
             mode: LoopMode::Lockstep,
             wait: WaitStrategy::Block,
@@ -101,6 +105,13 @@ impl Config {
             quiet: false,
             time_limit: None,
         }
+    }
+}
+
+impl Config {
+    /// Whether the run has a recorder process: it records (`out`) or serves live (`live`).
+    pub fn recorder(&self) -> bool {
+        self.out.is_some() || self.live.is_some()
     }
 }
 
@@ -173,6 +184,9 @@ pub struct Outcome {
     pub agents: usize,
     /// The recording after the run, in words (finished, recovered, or what is wrong).
     pub recording: Option<String>,
+    /// The live view's figures (every client: what it was sent, what it missed), when the run
+    /// was served live and the recorder left them.
+    pub live: Option<hmas_view::Stats>,
     /// What of the run's files could not be removed.
     pub leftovers: Vec<PathBuf>,
 }
@@ -275,6 +289,10 @@ pub fn execute(config: &Config) -> Result<Outcome> {
     let (procs, stop) = result?;
     let elapsed = started.elapsed();
     let stats = run.dir().stats();
+    let live = config
+        .live
+        .and(run.dir().view())
+        .and_then(|text| serde_json::from_str(&text).ok());
     let leftovers = run.close();
     let end = match stop {
         None if procs.iter().any(launch::Proc::diverged) => End::Diverged,
@@ -295,6 +313,7 @@ pub fn execute(config: &Config) -> Result<Outcome> {
         processes: procs.len(),
         agents: n,
         recording: config.out.as_deref().map(recording_state),
+        live,
         leftovers,
     })
 }

@@ -97,7 +97,7 @@ fn refuse(status: u16, body: String) -> ErrorResponse {
 }
 
 /// Serves the client on `stream` until it leaves or the server closes.
-pub(crate) fn serve(stream: TcpStream, id: u64, server: Arc<ServerShared>) {
+pub(crate) fn serve(stream: TcpStream, server: Arc<ServerShared>) {
     let peer = stream
         .peer_addr()
         .map_or_else(|_| "?".into(), |a| a.to_string());
@@ -157,6 +157,8 @@ pub(crate) fn serve(stream: TcpStream, id: u64, server: Arc<ServerShared>) {
     if ws.get_ref().set_nonblocking(true).is_err() {
         return;
     }
+    // Numbered once it is a client: a probe that never completes the handshake is none.
+    let id = server.next_id.fetch_add(1, Ordering::Relaxed) + 1;
     let (data_tx, data_rx) = bounded(server.options.queue.max(1));
     let (out_tx, out_rx) = unbounded();
     let shared = Arc::new(Shared {

@@ -280,7 +280,7 @@ struct Shared {
     ended: Mutex<Vec<ClientStats>>,
     /// The latest time plus one (0: none yet).
     time: AtomicU64,
-    /// Clients connected so far.
+    /// Clients served so far (connections that completed the handshake).
     next_id: AtomicU64,
     /// Set by [`Server::close`].
     closing: AtomicBool,
@@ -440,7 +440,7 @@ impl Shared {
 
 /// Accepts connections until the server closes; each gets a thread of its own.
 fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
-    for stream in listener.incoming() {
+    for (n, stream) in listener.incoming().enumerate() {
         if shared.closing.load(Ordering::Acquire) {
             return;
         }
@@ -449,11 +449,10 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
             std::thread::sleep(std::time::Duration::from_millis(10));
             continue;
         };
-        let id = shared.next_id.fetch_add(1, Ordering::Relaxed) + 1;
         let serving = shared.clone();
         let spawned = std::thread::Builder::new()
-            .name(format!("view-client-{id}"))
-            .spawn(move || client::serve(stream, id, serving));
+            .name(format!("view-conn-{n}"))
+            .spawn(move || client::serve(stream, serving));
         if let Ok(handle) = spawned {
             let mut threads = shared.threads.lock().unwrap_or_else(|e| e.into_inner());
             threads.retain(|t| !t.is_finished());

@@ -1,0 +1,289 @@
+//! The live view: a run served over the Foxglove WebSocket protocol ([`hmas_view`]) while it
+//! goes, so that the Foxglove app or Lichtblick can watch it. It serves the recording's
+//! channels `/foxglove/scene`, `/hmas/state`, `/hmas/metrics` and `/hmas/events` with the
+//! recording's own schemas and bodies — the bytes the [`Encoder`] made for the file, not a
+//! second encoding — and the simulated time of the latest tick as the server's time. With an
+//! [`Events`] raiser it offers the service `/hmas/event`: a request names an event label, the
+//! response says taken, refused or deferred, from which tick, and why, as `hmas event` prints.
+//!
+//! It never holds the run back: every client has a bounded queue, and what does not fit is
+//! dropped and counted for that client ([`hmas_view::Stats`]).
+//!
+//! Two ways in: [`LiveView::encoded`] serves what an encoder made (the recorder process does
+//! this on its writer thread, after writing the file), and [`LiveView::message`] serves a
+//! message as stored in a recording. [`TickServer`] is the whole of it for a caller that has
+//! ticks and no encoder: a model, ticks in, a live view out.
+
+use crate::encode::{Encoded, Encoder, RecordOptions};
+use crate::schemas::{self, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_SCENE, TOPIC_STATE};
+use crossbeam::channel::{unbounded, Sender};
+use hmas_model::sim::TickView;
+use hmas_model::Model;
+use hmas_view::{Call, ChannelId, Options, Responder, Server, Service, ServiceSchema, Stats};
+use serde_json::json;
+use std::net::SocketAddr;
+use std::sync::Arc;
+
+/// The topics a live view serves, in the order they are advertised (ids 1 to 4).
+pub const TOPICS: [&str; 4] = [TOPIC_SCENE, TOPIC_STATE, TOPIC_METRICS, TOPIC_EVENTS];
+
+/// The name of the event service.
+pub const EVENT_SERVICE: &str = "/hmas/event";
+
+/// The JSON Schema of a request of [`EVENT_SERVICE`].
+const EVENT_REQUEST: &str = r#"{"type":"object","properties":{"event":{"type":"string","description":"the event label (an edge label of the scenario's automaton)"}},"required":["event"]}"#;
+/// The JSON Schema of a response of [`EVENT_SERVICE`].
+const EVENT_RESPONSE: &str = r#"{"type":"object","properties":{"event":{"type":"string"},"outcome":{"type":"string","enum":["taken","refused","deferred"]},"tick":{"type":"integer"},"reason":{"type":"string"},"message":{"type":"string","description":"what `hmas event` prints"}}}"#;
+
+/// What the coordinator said of an event raised through the live view.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EventAnswer {
+    /// `taken`, `refused` or `deferred`.
+    pub outcome: String,
+    /// The tick it was decided on.
+    pub tick: u64,
+    /// Why, in words.
+    pub reason: String,
+}
+
+/// Raises events in the run being viewed. It lives on a thread of the live view's own (made
+/// there by the function given to [`LiveView::serve`], so it need not be `Send`), and may wait
+/// for the run's answer.
+pub trait Events {
+    /// Raises `label`; the run's answer, or why there is none.
+    fn raise(&mut self, label: &str) -> Result<EventAnswer, String>;
+}
+
+/// Makes the [`Events`] raiser on the live view's event thread.
+pub type MakeEvents = Box<dyn FnOnce() -> Box<dyn Events> + Send>;
+
+/// The longest event label (the run's frames carry labels of at most this many bytes).
+const LABEL_MAX: usize = hmas_runtime::msg::LABEL_CAP;
+
+/// A run served live over the Foxglove WebSocket protocol.
+pub struct LiveView {
+    server: Server,
+    /// The channel id of each of [`TOPICS`].
+    ids: [ChannelId; 4],
+    /// Ends the event thread when dropped.
+    _events: Option<Sender<(String, Responder)>>,
+}
+
+impl LiveView {
+    /// Serves on `addr` (port 0: any free port, see [`LiveView::local_addr`]) under the name
+    /// `name`; with `events`, the service `/hmas/event` too.
+    pub fn serve(
+        addr: SocketAddr,
+        name: &str,
+        events: Option<MakeEvents>,
+    ) -> std::io::Result<Self> {
+        let channels = TOPICS
+            .iter()
+            .map(|topic| {
+                let s = schemas::schema(topic).expect("every served topic has a schema");
+                hmas_view::Channel {
+                    topic: (*topic).into(),
+                    encoding: schemas::ENCODING.into(),
+                    schema_name: s.name.into(),
+                    schema_encoding: schemas::ENCODING.into(),
+                    schema: s.data.into_owned(),
+                }
+            })
+            .collect();
+        let mut options = Options::new(name, channels);
+        options
+            .metadata
+            .insert("hmas".into(), env!("CARGO_PKG_VERSION").into());
+        let sender = events.map(|make| {
+            let (tx, rx) = unbounded::<(String, Responder)>();
+            std::thread::Builder::new()
+                .name("view-events".into())
+                .spawn(move || {
+                    let mut events = make();
+                    for (label, responder) in rx {
+                        answer(events.as_mut(), &label, responder);
+                    }
+                })
+                .map(|_| tx)
+        });
+        let sender = sender.transpose()?;
+        if let Some(tx) = &sender {
+            options.services.push(event_service(tx.clone()));
+        }
+        let server = Server::bind(addr, options)?;
+        Ok(LiveView {
+            server,
+            ids: [1, 2, 3, 4],
+            _events: sender,
+        })
+    }
+
+    /// The address it listens on.
+    pub fn local_addr(&self) -> SocketAddr {
+        self.server.local_addr()
+    }
+
+    /// The channel id of `topic`, if it is served.
+    fn id(&self, topic: &str) -> Option<ChannelId> {
+        TOPICS.iter().position(|t| *t == topic).map(|i| self.ids[i])
+    }
+
+    /// Serves one message as a recording stores it: `body` on `topic` at `t_ns` (a topic not
+    /// served, such as `/hmas/latency`, is skipped). The time is left as it is.
+    pub fn message(&self, topic: &str, t_ns: u64, body: &[u8]) {
+        if let Some(id) = self.id(topic) {
+            self.server.publish(id, t_ns, body);
+        }
+    }
+
+    /// Sets the server's time (the simulated time of the latest tick served), in ns.
+    pub fn time(&self, t_ns: u64) {
+        self.server.time(t_ns);
+    }
+
+    /// Serves every message of `e`, then sets the time to the last one's.
+    pub fn encoded(&self, e: &Encoded) {
+        let mut last = None;
+        for (topic, t_ns, body) in e.messages() {
+            self.message(topic, t_ns, body);
+            last = Some(t_ns);
+        }
+        if let Some(t) = last {
+            self.time(t);
+        }
+    }
+
+    /// The figures so far: every client, with what it was sent and what it missed.
+    pub fn stats(&self) -> Stats {
+        self.server.stats()
+    }
+
+    /// Sends every client what waits for it, closes the connections; the final figures.
+    pub fn close(self) -> Stats {
+        self.server.close()
+    }
+}
+
+/// The service `/hmas/event`, whose calls go to the event thread through `tx`.
+fn event_service(tx: Sender<(String, Responder)>) -> Service {
+    let schema = |name: &str, schema: &str| ServiceSchema {
+        encoding: "json".into(),
+        schema_name: name.into(),
+        schema_encoding: "jsonschema".into(),
+        schema: schema.as_bytes().to_vec(),
+    };
+    Service {
+        name: EVENT_SERVICE.into(),
+        kind: "hmas.Event".into(),
+        request: schema("hmas.EventRequest", EVENT_REQUEST),
+        response: schema("hmas.EventResponse", EVENT_RESPONSE),
+        handler: Arc::new(move |call: Call, r: Responder| match label(&call.payload) {
+            Ok(label) => {
+                if let Err(e) = tx.send((label, r)) {
+                    e.into_inner().1.fail("the live view is closing");
+                }
+            }
+            Err(why) => r.fail(&why),
+        }),
+    }
+}
+
+/// The event label a request names, or why it names none.
+fn label(payload: &[u8]) -> Result<String, String> {
+    let v: serde_json::Value = serde_json::from_slice(payload)
+        .map_err(|e| format!("a request is a JSON object {{\"event\": LABEL}}: {e}"))?;
+    let label = v.get("event").and_then(|e| e.as_str()).ok_or_else(|| {
+        "a request is a JSON object {\"event\": LABEL}: `event` is missing or not a string"
+            .to_string()
+    })?;
+    if label.is_empty() || label.len() > LABEL_MAX {
+        return Err(format!(
+            "event label `{label}`: must be 1 to {LABEL_MAX} bytes long (it is {})",
+            label.len()
+        ));
+    }
+    Ok(label.to_owned())
+}
+
+/// Raises `label` with `events` and answers the call.
+fn answer(events: &mut dyn Events, label: &str, r: Responder) {
+    match events.raise(label) {
+        Ok(a) => {
+            let message = format!("{label}: {} at tick {}: {}", a.outcome, a.tick, a.reason);
+            let body = json!({
+                "event": label,
+                "outcome": a.outcome,
+                "tick": a.tick,
+                "reason": a.reason,
+                "message": message,
+            });
+            r.respond(body.to_string().as_bytes());
+        }
+        Err(why) => r.fail(&format!("{label}: {why}")),
+    }
+}
+
+/// Ticks of a run in, a live view out: the recording's [`Encoder`] makes each tick's bodies
+/// (decimated as a recording with the same options would be) and the view serves them.
+///
+/// ```no_run
+/// # fn f(model: &hmas_model::Model) -> std::io::Result<()> {
+/// use hmas_recorder::view::{LiveView, TickServer};
+/// let view = LiveView::serve("127.0.0.1:8765".parse().unwrap(), "replay", None)?;
+/// let mut served = TickServer::new(model, &hmas_recorder::RecordOptions::default(), view);
+/// hmas_model::Simulation::new(model).run(|v| served.tick(v));
+/// println!("{}", served.close());
+/// # Ok(()) }
+/// ```
+pub struct TickServer {
+    encoder: Encoder,
+    scratch: Encoded,
+    view: LiveView,
+}
+
+impl TickServer {
+    /// Serves ticks of `model` on `view`, encoded as `opts` says.
+    pub fn new(model: &Model, opts: &RecordOptions, view: LiveView) -> Self {
+        TickServer {
+            encoder: Encoder::new(model, opts),
+            scratch: Encoded::default(),
+            view,
+        }
+    }
+
+    /// Serves tick `v` (never waits for a client).
+    pub fn tick(&mut self, v: &TickView) {
+        self.scratch.clear();
+        self.encoder.tick(v, &mut self.scratch);
+        self.view.encoded(&self.scratch);
+    }
+
+    /// The view.
+    pub fn view(&self) -> &LiveView {
+        &self.view
+    }
+
+    /// Closes the view; its final figures.
+    pub fn close(self) -> Stats {
+        self.view.close()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn labels_are_checked_as_hmas_event_checks_them() {
+        assert_eq!(label(br#"{"event":"transform1"}"#), Ok("transform1".into()));
+        assert!(label(b"transform1").unwrap_err().contains("JSON object"));
+        assert!(label(br#"{"label":"x"}"#)
+            .unwrap_err()
+            .contains("`event` is missing"));
+        assert!(label(br#"{"event":""}"#)
+            .unwrap_err()
+            .contains("1 to 64 bytes"));
+        let long = format!(r#"{{"event":"{}"}}"#, "x".repeat(65));
+        assert!(label(long.as_bytes()).unwrap_err().contains("it is 65"));
+    }
+}
