@@ -65,8 +65,8 @@ pub struct LiveView {
     server: Server,
     /// The channel id of each of [`TOPICS`].
     ids: [ChannelId; 4],
-    /// Ends the event thread when dropped.
-    _events: Option<Sender<(String, Responder)>>,
+    /// The event thread, and its queue (which ends it when dropped).
+    events: Option<(Sender<(String, Responder)>, std::thread::JoinHandle<()>)>,
 }
 
 impl LiveView {
@@ -94,7 +94,7 @@ impl LiveView {
         options
             .metadata
             .insert("hmas".into(), env!("CARGO_PKG_VERSION").into());
-        let sender = events.map(|make| {
+        let events = events.map(|make| {
             let (tx, rx) = unbounded::<(String, Responder)>();
             std::thread::Builder::new()
                 .name("view-events".into())
@@ -104,17 +104,17 @@ impl LiveView {
                         answer(events.as_mut(), &label, responder);
                     }
                 })
-                .map(|_| tx)
+                .map(|thread| (tx, thread))
         });
-        let sender = sender.transpose()?;
-        if let Some(tx) = &sender {
+        let events = events.transpose()?;
+        if let Some((tx, _)) = &events {
             options.services.push(event_service(tx.clone()));
         }
         let server = Server::bind(addr, options)?;
         Ok(LiveView {
             server,
             ids: [1, 2, 3, 4],
-            _events: sender,
+            events,
         })
     }
 
@@ -158,9 +158,15 @@ impl LiveView {
         self.server.stats()
     }
 
-    /// Sends every client what waits for it, closes the connections; the final figures.
+    /// Sends every client what waits for it, closes the connections, ends the event thread
+    /// (once it has answered the call it may be making); the final figures.
     pub fn close(self) -> Stats {
-        self.server.close()
+        let stats = self.server.close();
+        if let Some((tx, thread)) = self.events {
+            drop(tx);
+            let _ = thread.join();
+        }
+        stats
     }
 }
 
