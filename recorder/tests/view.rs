@@ -21,7 +21,9 @@ fn the_view_serves_the_bytes_the_file_holds() {
     let view = LiveView::serve("127.0.0.1:0".parse().unwrap(), "test", None).unwrap();
 
     let stream = TcpStream::connect(view.local_addr()).unwrap();
-    stream.set_read_timeout(Some(Duration::from_secs(5))).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
     let uri = format!("ws://{}/", view.local_addr()).parse().unwrap();
     let req = ClientRequestBuilder::new(uri).with_sub_protocol("foxglove.websocket.v1");
     let (mut ws, _) = tungstenite::client(req, stream).unwrap();
@@ -42,7 +44,10 @@ fn the_view_serves_the_bytes_the_file_holds() {
             }
         }
     }
-    assert_eq!(ids.values().collect::<Vec<_>>(), TOPICS.iter().collect::<Vec<_>>());
+    assert_eq!(
+        ids.values().collect::<Vec<_>>(),
+        TOPICS.iter().collect::<Vec<_>>()
+    );
     // The server reads in order: once it has said what is wrong with this, it has taken the
     // subscriptions before it.
     ws.send(Message::text("{")).unwrap();
@@ -76,7 +81,10 @@ fn the_view_serves_the_bytes_the_file_holds() {
             Ok(Message::Binary(b)) if b[0] == 0x01 => {
                 let sub = u32::from_le_bytes(b[1..5].try_into().unwrap());
                 let t = u64::from_le_bytes(b[5..13].try_into().unwrap());
-                served.entry(ids[&sub].clone()).or_default().push((t, b[13..].to_vec()));
+                served
+                    .entry(ids[&sub].clone())
+                    .or_default()
+                    .push((t, b[13..].to_vec()));
             }
             Ok(Message::Close(_)) | Err(_) => break,
             Ok(_) => {}
@@ -98,10 +106,16 @@ fn the_view_serves_the_bytes_the_file_holds() {
     for topic in ["/hmas/state", "/hmas/metrics", "/foxglove/scene"] {
         assert!(!stored[topic].is_empty(), "{topic}");
     }
-    assert_eq!(served.keys().collect::<Vec<_>>(), stored.keys().collect::<Vec<_>>());
+    assert_eq!(
+        served.keys().collect::<Vec<_>>(),
+        stored.keys().collect::<Vec<_>>()
+    );
     for (topic, messages) in &stored {
         assert_eq!(served[topic].len(), messages.len(), "{topic}");
         assert!(served[topic] == *messages, "{topic}: the bodies differ");
     }
-    assert_eq!(stats.clients[0].sent, stored.values().map(|v| v.len() as u64).sum::<u64>());
+    assert_eq!(
+        stats.clients[0].sent,
+        stored.values().map(|v| v.len() as u64).sum::<u64>()
+    );
 }
