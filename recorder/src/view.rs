@@ -66,8 +66,11 @@ pub struct LiveView {
     /// The channel id of each of [`TOPICS`].
     ids: [ChannelId; 4],
     /// The event thread, and its queue (which ends it when dropped).
-    events: Option<(Sender<(String, Responder)>, std::thread::JoinHandle<()>)>,
+    events: Option<(Sender<EventCall>, std::thread::JoinHandle<()>)>,
 }
+
+/// A call of `/hmas/event` on its way to the event thread: the label, and who to answer.
+type EventCall = (String, Responder);
 
 impl LiveView {
     /// Serves on `addr` (port 0: any free port, see [`LiveView::local_addr`]) under the name
@@ -95,7 +98,7 @@ impl LiveView {
             .metadata
             .insert("hmas".into(), env!("CARGO_PKG_VERSION").into());
         let events = events.map(|make| {
-            let (tx, rx) = unbounded::<(String, Responder)>();
+            let (tx, rx) = unbounded::<EventCall>();
             std::thread::Builder::new()
                 .name("view-events".into())
                 .spawn(move || {
@@ -171,7 +174,7 @@ impl LiveView {
 }
 
 /// The service `/hmas/event`, whose calls go to the event thread through `tx`.
-fn event_service(tx: Sender<(String, Responder)>) -> Service {
+fn event_service(tx: Sender<EventCall>) -> Service {
     let schema = |name: &str, schema: &str| ServiceSchema {
         encoding: "json".into(),
         schema_name: name.into(),
