@@ -164,6 +164,13 @@ pub struct Play {
     /// (state, metrics, events, scene) equals the original's.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
+    /// Serve the play live over the Foxglove WebSocket protocol (Foxglove, Lichtblick: open
+    /// ws://ADDR), as `hmas run --live` does: the scene, state, metrics and events channels as
+    /// recorded, the simulated time, and /hmas/event (answered: refused, the events come from
+    /// the recording). Without a value: 127.0.0.1:8765. A viewer never slows the play: what a
+    /// client cannot take is dropped and counted, and the counts are printed at the end.
+    #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = hmas_view::DEFAULT_ADDR)]
+    live: Option<std::net::SocketAddr>,
     /// How every port of the run waits for its input: block, spin-then-block[:SPINS], yield,
     /// spin (as `hmas run --wait`; yield is the fastest on two CPUs).
     #[arg(long, default_value = "block", value_name = "STRATEGY")]
@@ -223,6 +230,7 @@ fn play(args: &Play) -> Result<ExitCode> {
         topics: args.topics,
         recording: hmas_replay::play::Recording {
             out: args.out.clone(),
+            live: args.live,
         },
         wait: args.wait,
         max_ticks: *crate::load::MAX_TICKS
@@ -236,6 +244,9 @@ fn play(args: &Play) -> Result<ExitCode> {
     let outcome = &report.outcome;
     for p in &outcome.leftovers {
         eprintln!("hmas: warning: could not remove {}", p.display());
+    }
+    if let Some(live) = &outcome.live {
+        eprintln!("hmas: {live}");
     }
     let recording = outcome
         .recording

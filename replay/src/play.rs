@@ -136,6 +136,16 @@ impl FromStr for Topics {
 pub struct Recording {
     /// The MCAP file the recorder writes (`--out`), as `hmas run --out` does.
     pub out: Option<PathBuf>,
+    /// Where the recorder serves the play live over the Foxglove WebSocket protocol
+    /// (`--live`), as `hmas run --live` does.
+    pub live: Option<std::net::SocketAddr>,
+}
+
+impl Recording {
+    /// Whether the play has a recorder process (a file to write, or a live view).
+    pub fn recorder(&self) -> bool {
+        self.out.is_some() || self.live.is_some()
+    }
 }
 
 /// What to play, and how: `hmas replay play`'s options as a plain struct.
@@ -196,14 +206,17 @@ impl PlayConfig {
                 Topics::NAMES.join(", ")
             );
         }
-        if let (Some(out), false) = (&self.recording.out, t.state && t.control) {
+        if self.recording.recorder() && !(t.state && t.control) {
+            let with = match (&self.recording.out, self.recording.live) {
+                (Some(out), _) => format!("--out {}", out.display()),
+                (None, _) => "--live".to_string(),
+            };
             bail!(
-                "--topics {} with --out {}: the recorder writes tick k from State(k), every \
-                 Control(k) and the state after it, so state and control must be published \
-                 (events may be left out: the file then has no /hmas/events; mode it does not \
-                 read)",
+                "--topics {} with {with}: the recorder (which writes the file and serves the \
+                 live view) makes tick k from State(k), every Control(k) and the state after \
+                 it, so state and control must be published (events may be left out: then \
+                 there are no /hmas/events; mode it does not read)",
                 t.names(),
-                out.display()
             );
         }
         Ok(())
@@ -501,6 +514,7 @@ pub fn play(config: &PlayConfig, console: &mut dyn Console) -> Result<Report> {
     let file = config.file.display().to_string();
     let supervisor = hmas_supervisor::Config {
         out: config.recording.out.clone(),
+        live: config.recording.live,
         wait: config.wait,
         base: config.base.clone(),
         quiet: config.quiet,
@@ -508,11 +522,9 @@ pub fn play(config: &PlayConfig, console: &mut dyn Console) -> Result<Report> {
         ..hmas_supervisor::Config::new(config.file.clone())
     };
     let beside = hmas_supervisor::Beside {
-        only: config
-            .recording
-            .out
-            .iter()
-            .map(|_| "recorder".to_string())
+        only: (config.recording.recorder())
+            .then(|| "recorder".to_string())
+            .into_iter()
             .collect(),
         scenario: Some(&rec.scenario),
         label: Some(format!("replay of {file}")),
@@ -580,7 +592,7 @@ impl Player<'_> {
             agents: (0..n).map(|i| link().agent(i)).collect::<Result<_, _>>()?,
             coordinator: link().coordinator()?,
         };
-        let recorder = usize::from(self.config.recording.out.is_some());
+        let recorder = usize::from(self.config.recording.recorder());
         let mut played = Played {
             ticks: 0,
             passes: 0,
