@@ -112,19 +112,25 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
     Ok(report(&outcome))
 }
 
-/// Says how the run went (a failure always, the rest unless quiet); its exit code.
-pub fn report(outcome: &Outcome) -> ExitCode {
+/// Prints what every run leaves to say whatever its end (files it could not remove, the live
+/// view's counts); returns the recording's state as the tail of the closing line.
+pub fn aftermath(outcome: &Outcome) -> String {
     for p in &outcome.leftovers {
         eprintln!("hmas: warning: could not remove {}", p.display());
     }
     if let Some(live) = &outcome.live {
         eprintln!("hmas: {live}");
     }
-    let recording = outcome
+    outcome
         .recording
         .as_deref()
         .map(|r| format!("; {r}"))
-        .unwrap_or_default();
+        .unwrap_or_default()
+}
+
+/// Says how the run went (a failure always, the rest unless quiet); its exit code.
+pub fn report(outcome: &Outcome) -> ExitCode {
+    let recording = aftermath(outcome);
     match (&outcome.end, &outcome.stats) {
         (End::Finished, Some(s)) => {
             let l = &s.loop_us;

@@ -242,17 +242,7 @@ fn play(args: &Play) -> Result<ExitCode> {
     let report = hmas_replay::play::play(&config, &mut terminal)?;
     drop(terminal);
     let outcome = &report.outcome;
-    for p in &outcome.leftovers {
-        eprintln!("hmas: warning: could not remove {}", p.display());
-    }
-    if let Some(live) = &outcome.live {
-        eprintln!("hmas: {live}");
-    }
-    let recording = outcome
-        .recording
-        .as_deref()
-        .map(|r| format!("; {r}"))
-        .unwrap_or_default();
+    let recording = crate::launch::aftermath(outcome);
     let played = match &report.played {
         Ok(p) => {
             let passes = if p.passes > 1 {
