@@ -6,7 +6,7 @@ use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Output, Stdio};
 use std::sync::mpsc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 /// The workspace root.
 pub fn root() -> PathBuf {
@@ -209,5 +209,19 @@ pub fn seen(v: &hmas_model::sim::TickView) -> Seen {
         mode: (v.mode.formation, v.mode.coupling),
         metrics: v.metrics,
         events: v.events.to_vec(),
+    }
+}
+
+/// Waits until the recording `out` has `bytes` on disk (its first chunks closed: the run or
+/// play that writes it is under way); fails after a minute.
+pub fn wait_for_recording(out: &Path, bytes: u64) {
+    let start = Instant::now();
+    while std::fs::metadata(out).map_or(0, |m| m.len()) < bytes {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "{} never reached {bytes} bytes: the run did not get going",
+            out.display()
+        );
+        std::thread::sleep(Duration::from_millis(20));
     }
 }

@@ -6,7 +6,7 @@
 //! Every fault and what was done about it is an event (cause fault) in the recording.
 //! The cases run one after another (a lock), so one run's load does not delay another's beats.
 
-use hmas_tests::{assert_nothing_left, hmas, scenario, Running};
+use hmas_tests::{assert_nothing_left, hmas, scenario, wait_for_recording, Running};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use std::path::{Path, PathBuf};
@@ -28,18 +28,6 @@ fn setup(tag: &str) -> (PathBuf, PathBuf) {
     let file = dir.join("fig3-8s.toml");
     std::fs::write(&file, text.replace("duration = 30.0", "duration = 8.0")).unwrap();
     (file, dir.join("run.mcap"))
-}
-
-/// Waits until the run has recorded a while (its first chunk is on disk).
-fn wait_until_running(out: &Path) {
-    let start = Instant::now();
-    while std::fs::metadata(out).map_or(0, |m| m.len()) < 100_000 {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the run never got going"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
 }
 
 /// The run's process whose command line says it is `role` (`plant`, `agent-1`, …).
@@ -118,7 +106,7 @@ fn inject(
     let mut all = vec![file.to_str().unwrap(), "--out", out.to_str().unwrap()];
     all.extend_from_slice(args);
     let run = Running::start(&all);
-    wait_until_running(&out);
+    wait_for_recording(&out, 100_000);
     let target = pid(&run, role);
     let sent = Instant::now();
     kill(target, signal).unwrap();

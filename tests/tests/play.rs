@@ -3,7 +3,7 @@
 //! file that cannot fill the frames is refused before anything plays; a playing run is a run
 //! to `hmas ps` and `hmas event`; Ctrl-C finishes the recording and leaves nothing behind.
 
-use hmas_tests::{assert_nothing_left, hmas, recorded, scenario, Running};
+use hmas_tests::{assert_nothing_left, hmas, recorded, scenario, wait_for_recording, Running};
 use nix::sys::signal::{kill, Signal};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
@@ -102,18 +102,6 @@ fn a_decimated_recording_is_refused_before_anything_plays() {
     assert!(!err.contains("hmas: run "), "no run was made: {err}");
 }
 
-/// Waits until `out` has its first closed chunk (the play is under way).
-fn wait_until_recording(out: &Path) {
-    let start = Instant::now();
-    while std::fs::metadata(out).map_or(true, |m| m.len() < 64 * 1024) {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the play never started"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 #[test]
 fn ctrl_c_mid_play_finishes_the_recording_and_leaves_nothing() {
     let dir = out_dir("sigint");
@@ -127,7 +115,7 @@ fn ctrl_c_mid_play_finishes_the_recording_and_leaves_nothing() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    wait_until_recording(&out);
+    wait_for_recording(&out, 64 * 1024);
     kill(
         nix::unistd::Pid::from_raw(run.child.id() as i32),
         Signal::SIGINT,
@@ -203,7 +191,7 @@ fn a_loop_numbers_its_ticks_on_and_a_window_keeps_its_own() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    wait_until_recording(&out);
+    wait_for_recording(&out, 64 * 1024);
     std::thread::sleep(Duration::from_millis(500));
     kill(
         nix::unistd::Pid::from_raw(run.child.id() as i32),

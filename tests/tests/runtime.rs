@@ -3,7 +3,7 @@
 //! killed agent or a Ctrl-C stops the run cleanly, and nothing of a run is left behind — no
 //! shared memory, no run directory, no process.
 
-use hmas_tests::{assert_nothing_left, hmas, recorded, scenario, Running};
+use hmas_tests::{assert_nothing_left, hmas, recorded, scenario, wait_for_recording, Running};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -112,25 +112,13 @@ fn two_runs_at_once_stay_apart_and_equal_sim() {
     }
 }
 
-/// Waits until the run's recording has its first closed chunk (the run is under way).
-fn wait_until_running(out: &Path) {
-    let start = Instant::now();
-    while std::fs::metadata(out).map_or(true, |m| m.len() < 64 * 1024) {
-        assert!(
-            start.elapsed() < Duration::from_secs(60),
-            "the run never started"
-        );
-        std::thread::sleep(Duration::from_millis(20));
-    }
-}
-
 #[test]
 fn a_killed_agent_stops_the_run_within_a_second_naming_it() {
     let dir = out_dir("sigkill");
     let out = dir.join("killed.mcap");
     let file = scenario("paper-fig3.toml");
     let run = Running::start(&[file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    wait_until_running(&out);
+    wait_for_recording(&out, 64 * 1024);
     let pid = run
         .pid_of(&["hmas-agent", "--index 2"])
         .expect("agent 2 runs");
@@ -163,7 +151,7 @@ fn ctrl_c_finishes_the_recording_and_leaves_nothing() {
     let out = dir.join("interrupted.mcap");
     let file = scenario("paper-fig3.toml");
     let run = Running::start(&[file.to_str().unwrap(), "--out", out.to_str().unwrap()]);
-    wait_until_running(&out);
+    wait_for_recording(&out, 64 * 1024);
     let pid = nix::unistd::Pid::from_raw(run.child.id() as i32);
     nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
     let id = run.id.clone();
