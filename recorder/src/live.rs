@@ -364,9 +364,7 @@ impl Events for Trigger {
             .map_err(|e| format!("cannot reach the run: {e}"))?;
         let reply = hmas_bus::link::raise(bus, label, EVENT_TIMEOUT).map_err(|e| e.to_string())?;
         let outcome = match reply.outcome() {
-            Some(Outcome::Taken) => "taken",
-            Some(Outcome::Deferred) => "deferred",
-            Some(Outcome::Refused) => "refused",
+            Some(o @ (Outcome::Taken | Outcome::Deferred | Outcome::Refused)) => o.as_str(),
             Some(Outcome::Noted) | None => {
                 return Err("the coordinator's answer has no outcome".into())
             }

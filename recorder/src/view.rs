@@ -1,7 +1,7 @@
 //! The live view: a run served over the Foxglove WebSocket protocol ([`hmas_view`]) while it
 //! goes, so that the Foxglove app or Lichtblick can watch it. It serves the recording's
 //! channels `/foxglove/scene`, `/hmas/state`, `/hmas/metrics` and `/hmas/events` with the
-//! recording's own schemas and bodies — the bytes the [`Encoder`] made for the file, not a
+//! recording's own schemas and bodies — the bytes the [`crate::Encoder`] made for the file, not a
 //! second encoding — and the simulated time of the latest tick as the server's time. With an
 //! [`Events`] raiser it offers the service `/hmas/event`: a request names an event label, the
 //! response says taken, refused or deferred, from which tick, and why, as `hmas event` prints.
@@ -11,14 +11,12 @@
 //!
 //! Two ways in: [`LiveView::encoded`] serves what an encoder made (the recorder process does
 //! this on its writer thread, after writing the file), and [`LiveView::message`] serves a
-//! message as stored in a recording. [`TickServer`] is the whole of it for a caller that has
-//! ticks and no encoder: a model, ticks in, a live view out.
+//! message as stored in a recording (a caller with ticks and no file makes a
+//! [`crate::Recorder::view_only`]).
 
-use crate::encode::{Encoded, Encoder, RecordOptions};
+use crate::encode::Encoded;
 use crate::schemas::{self, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_SCENE, TOPIC_STATE};
 use crossbeam::channel::{unbounded, Sender};
-use hmas_model::sim::TickView;
-use hmas_model::Model;
 use hmas_view::{Call, ChannelId, Options, Responder, Server, Service, ServiceSchema, Stats};
 use serde_json::json;
 use std::net::SocketAddr;
@@ -156,11 +154,6 @@ impl LiveView {
         }
     }
 
-    /// The figures so far: every client, with what it was sent and what it missed.
-    pub fn stats(&self) -> Stats {
-        self.server.stats()
-    }
-
     /// Sends every client what waits for it, closes the connections, ends the event thread
     /// (once it has answered the call it may be making); the final figures.
     pub fn close(self) -> Stats {
@@ -229,52 +222,6 @@ fn answer(events: &mut dyn Events, label: &str, r: Responder) {
             r.respond(body.to_string().as_bytes());
         }
         Err(why) => r.fail(&format!("{label}: {why}")),
-    }
-}
-
-/// Ticks of a run in, a live view out: the recording's [`Encoder`] makes each tick's bodies
-/// (decimated as a recording with the same options would be) and the view serves them.
-///
-/// ```no_run
-/// # fn f(model: &hmas_model::Model) -> std::io::Result<()> {
-/// use hmas_recorder::view::{LiveView, TickServer};
-/// let view = LiveView::serve("127.0.0.1:8765".parse().unwrap(), "replay", None)?;
-/// let mut served = TickServer::new(model, &hmas_recorder::RecordOptions::default(), view);
-/// hmas_model::Simulation::new(model).run(|v| served.tick(v));
-/// println!("{}", served.close());
-/// # Ok(()) }
-/// ```
-pub struct TickServer {
-    encoder: Encoder,
-    scratch: Encoded,
-    view: LiveView,
-}
-
-impl TickServer {
-    /// Serves ticks of `model` on `view`, encoded as `opts` says.
-    pub fn new(model: &Model, opts: &RecordOptions, view: LiveView) -> Self {
-        TickServer {
-            encoder: Encoder::new(model, opts),
-            scratch: Encoded::default(),
-            view,
-        }
-    }
-
-    /// Serves tick `v` (never waits for a client).
-    pub fn tick(&mut self, v: &TickView) {
-        self.scratch.clear();
-        self.encoder.tick(v, &mut self.scratch);
-        self.view.encoded(&self.scratch);
-    }
-
-    /// The view.
-    pub fn view(&self) -> &LiveView {
-        &self.view
-    }
-
-    /// Closes the view; its final figures.
-    pub fn close(self) -> Stats {
-        self.view.close()
     }
 }
 

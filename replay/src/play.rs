@@ -689,18 +689,18 @@ impl Player<'_> {
 
     /// Waits up to `slice`, answering the event requests that came meanwhile.
     fn idle(&self, ports: &mut Ports, tick: u64, slice: Duration) -> Result<()> {
-        self.refuse(ports, tick)?;
+        self.refuse(ports, tick)
+            .context("answering event requests")?;
         std::thread::sleep(slice);
         Ok(())
     }
 
     /// Answers every waiting event request: refused, the events come from the recording.
-    fn refuse(&self, ports: &mut Ports, tick: u64) -> Result<()> {
+    fn refuse(&self, ports: &mut Ports, tick: u64) -> Result<(), LinkError> {
         let reason = &self.refusal;
         ports
             .coordinator
             .answer_now(|_| TriggerReply::new(tick, EventOutcome::Refused, reason))
-            .context("answering event requests")
     }
 
     /// Publishes frame `i` in `pass` as the run's processes do, in their order: State(k)
@@ -759,10 +759,7 @@ impl Player<'_> {
                 ..next.mode()
             })?;
         }
-        let reason = &self.refusal;
-        ports
-            .coordinator
-            .answer_now(|_| TriggerReply::new(k, EventOutcome::Refused, reason))?;
+        self.refuse(ports, k)?;
         if topics.control {
             let mut held = 0;
             ports.plant.controls(WAIT, |c| {

@@ -35,7 +35,7 @@ use hmas_runtime::msg::{Control, EventFrame, StateHeader, STATUS_STOPPED};
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, PlantPorts, ProcessLink};
 use hmas_runtime::{LinkError, LoopMode};
 use hmas_supervisor::End;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 /// The role whose process is rerun.
@@ -202,14 +202,6 @@ pub enum RerunError {
         /// The limit.
         max: u64,
     },
-    /// The changed scenario could not be written for the process to load.
-    #[error("cannot write {path}: {cause}")]
-    Io {
-        /// The file.
-        path: String,
-        /// Why.
-        cause: std::io::Error,
-    },
     /// The run could not start (a missing binary, no room for its files).
     #[error("{0:#}")]
     Start(anyhow::Error),
@@ -286,8 +278,7 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
     };
     let last = rec.ticks.len() as u64 - 1;
     let ticks = last.min(model.ticks).min(config.ticks.unwrap_or(u64::MAX));
-    let scenario = Scratch::write(&text)?;
-    let mut sup = hmas_supervisor::Config::new(scenario.file.clone());
+    let mut sup = hmas_supervisor::Config::new(config.file.clone());
     sup.wait = config.wait;
     sup.base = config.base.clone();
     sup.quiet = true;
@@ -303,8 +294,8 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
     let role = config.role;
     let beside = hmas_supervisor::Beside {
         only: names,
-        scenario: None,
-        label: None,
+        scenario: Some(&text),
+        label: Some(format!("rerun of {file}")),
         stop_after: true,
     };
     let (outcome, played) =
@@ -387,38 +378,6 @@ fn fits(recorded: &Model, changed: &Model) -> Result<(), String> {
         matrices(recorded).join(", "),
         matrices(changed).join(", "),
     )
-}
-
-/// The scenario the process loads, in a directory of its own that is removed when this is
-/// dropped (after the run, a failed one and a Ctrl-C included).
-struct Scratch {
-    dir: PathBuf,
-    file: PathBuf,
-}
-
-impl Scratch {
-    fn write(text: &str) -> Result<Self, RerunError> {
-        let nanos = std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0, |d| d.subsec_nanos());
-        let dir =
-            std::env::temp_dir().join(format!("hmas-rerun-{}-{nanos:08x}", std::process::id()));
-        let file = dir.join("scenario.toml");
-        let io = |path: &Path| {
-            let path = path.display().to_string();
-            move |cause| RerunError::Io { path, cause }
-        };
-        std::fs::create_dir_all(&dir).map_err(io(&dir))?;
-        let scratch = Self { dir, file };
-        std::fs::write(&scratch.file, text).map_err(io(&scratch.file))?;
-        Ok(scratch)
-    }
-}
-
-impl Drop for Scratch {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_dir_all(&self.dir);
-    }
 }
 
 /// How the harness's play ended short of a verdict.
