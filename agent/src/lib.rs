@@ -1,52 +1,111 @@
-//! hmas-agent — one agent process: the runtime's agent ([`hmas_runtime::agent`]: on State(k)
-//! the simulator's own `agent_control`, then Control(k)) over the run's link
-//! ([`hmas_links::Common::over`]), beating to the run's supervisor every tick.
+//! hmas-agent — an agent host process: one or more agents of a run ([`hmas_runtime::agent`]: on
+//! State(k) the simulator's own `agent_control` for each, then their Control(k)) over the run's
+//! link ([`hmas_links::Common::over`]), beating to the run's supervisor every tick. A host of
+//! several agents reads each state once and wakes the plant once a tick (`hmas run
+//! --agents-per-process K`).
 
+use core::fmt;
+use core::str::FromStr;
 use hmas_bus::process::{Loaded, LoopMode};
 use hmas_links::Common;
 use hmas_runtime::agent::{AgentError, AgentTask};
 use hmas_runtime::ports::{ProcessLink, Role};
 use hmas_runtime::LinkError;
+use std::ops::Range;
 
-/// The agent process: joins the run, opens its ports, announces itself, then answers every
+/// The agents a host runs, on the command line `I` (one) or `I-J` (I to J, both included).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Agents(pub Range<usize>);
+
+impl FromStr for Agents {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        let number = |t: &str| {
+            t.trim().parse::<usize>().map_err(|_| {
+                format!("`{s}`: expected an agent's index (`3`) or a range of them (`0-3`)")
+            })
+        };
+        let (first, last) = match s.split_once('-') {
+            Some((a, b)) => (number(a)?, number(b)?),
+            None => (number(s)?, number(s)?),
+        };
+        if last < first {
+            return Err(format!("`{s}`: the range ends before it starts"));
+        }
+        Ok(Agents(first..last + 1))
+    }
+}
+
+impl fmt::Display for Agents {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self.0.len() {
+            1 => write!(f, "{}", self.0.start),
+            _ => write!(f, "{}-{}", self.0.start, self.0.end - 1),
+        }
+    }
+}
+
+/// The host process: joins the run, opens its ports, announces itself, then answers every
 /// state until the horizon or a stop; `on_tick` sees each tick answered (tests count there).
 pub fn run(
     common: &Common,
-    index: usize,
+    agents: &Agents,
     loaded: &Loaded,
     on_tick: &mut dyn FnMut(u64),
 ) -> Result<(), AgentError> {
-    let task = AgentTask::new(&loaded.model, index, loaded.hash)?;
+    let tasks = agents
+        .0
+        .clone()
+        .map(|i| AgentTask::new(&loaded.model, i, loaded.hash))
+        .collect::<Result<Vec<_>, _>>()?;
     let run = common
-        .start(&format!("agent-{index}"))
+        .start(&hmas_runtime::agent::host_name(&agents.0))
         .map_err(LinkError::from)?;
-    let agent = Agent {
-        task: &task,
+    let host = Host {
+        agents: agents.0.clone(),
+        tasks: &tasks,
         newest: common.mode == LoopMode::Realtime,
         on_tick,
     };
-    let end = common.over(&run, loaded.model.agents(), loaded.hash, agent);
+    let end = common.over(&run, loaded.model.agents(), loaded.hash, host);
     hmas_bus::liveness::done();
     end
 }
 
-/// The agent's role: its ports, and its loop on them.
-struct Agent<'a> {
-    task: &'a AgentTask<'a>,
+/// The host's role: its ports, and its loop on them.
+struct Host<'a> {
+    agents: Range<usize>,
+    tasks: &'a [AgentTask<'a>],
     /// Real time: answer the newest state.
     newest: bool,
     on_tick: &'a mut dyn FnMut(u64),
 }
 
-impl Role for Agent<'_> {
+impl Role for Host<'_> {
     type Out = Result<(), AgentError>;
 
     fn over<L: ProcessLink>(self, link: L) -> Self::Out {
-        let mut ports = link.agent(self.task.index())?;
+        let mut ports = link.agents(self.agents)?;
         let on_tick = self.on_tick;
-        hmas_runtime::agent::run(&mut ports, self.task, self.newest, &mut |k| {
+        hmas_runtime::agent::run(&mut ports, self.tasks, self.newest, &mut |k| {
             on_tick(k);
             hmas_bus::liveness::progress(k);
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Agents;
+
+    #[test]
+    fn one_agent_or_a_range_of_them() {
+        assert_eq!("3".parse(), Ok(Agents(3..4)));
+        assert_eq!("0-3".parse(), Ok(Agents(0..4)));
+        assert_eq!(Agents(0..4).to_string(), "0-3");
+        assert_eq!(Agents(5..6).to_string(), "5");
+        assert!("3-1".parse::<Agents>().unwrap_err().contains("ends before"));
+        assert!("x".parse::<Agents>().unwrap_err().contains("`x`"));
     }
 }

@@ -5,15 +5,17 @@ use hmas_bus::process;
 use hmas_links::Common;
 use std::process::ExitCode;
 
-/// One agent of an hmas run: reads State(k), publishes its Control(k). Started by `hmas run`.
+/// One or more agents of an hmas run: reads State(k), publishes their Control(k). Started by
+/// `hmas run`.
 #[derive(Parser, Debug)]
 #[command(name = "hmas-agent", version)]
 struct Args {
     #[command(flatten)]
     common: Common,
-    /// Which agent this process is (0-based, scenario order).
-    #[arg(long)]
-    index: usize,
+    /// Which agents this process hosts (0-based, scenario order): `3`, or `0-3` for agents 0 to
+    /// 3 in one process.
+    #[arg(long, value_name = "I|I-J")]
+    index: hmas_agent::Agents,
 }
 
 fn main() -> ExitCode {
@@ -22,7 +24,7 @@ fn main() -> ExitCode {
     let result = process::load(&args.common.scenario)
         .map_err(|e| e.to_string())
         .and_then(|l| {
-            hmas_agent::run(&args.common, args.index, &l, &mut |_| {}).map_err(|e| e.to_string())
+            hmas_agent::run(&args.common, &args.index, &l, &mut |_| {}).map_err(|e| e.to_string())
         });
     process::exit(&name, result)
 }

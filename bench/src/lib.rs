@@ -33,6 +33,7 @@ use hmas_runtime::plant::End;
 use hmas_runtime::{LinkError, LoopStats};
 use nix::sched::CpuSet;
 
+pub mod scenario;
 pub mod stalls;
 pub mod threads;
 
@@ -42,6 +43,9 @@ pub use threads::threads;
 /// Why a baseline did not run to its end.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
+    /// No valid scenario of the asked size ([`scenario::generate`]).
+    #[error("{0}")]
+    Scenario(String),
     /// A placement gave a role no CPU.
     #[error("placement of {role}: an empty CPU list (use None to leave it unpinned)")]
     EmptyPlacement {

@@ -142,7 +142,8 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
             };
             let body = move || {
                 let task = AgentTask::new(model, i, HASH).map_err(agent)?;
-                agent::run(&mut ports, &task, false, &mut |_| {}).map_err(agent)
+                agent::run(&mut ports, std::slice::from_ref(&task), false, &mut |_| {})
+                    .map_err(agent)
             };
             match start(scope, shared, agent_role(i), place, body) {
                 Ok(h) => roles.push((agent_role(i), h)),

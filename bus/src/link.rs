@@ -15,6 +15,7 @@ use crate::services::{
 };
 use crate::wait::wait_for;
 use crate::BusError;
+use core::ops::Range;
 use core::time::Duration;
 use hmas_model::automaton::EventRecord;
 use hmas_model::Vec3;
@@ -110,10 +111,12 @@ impl AgentPorts for AgentLink {
         self.state.next(&self.waiting, newest, f)
     }
 
-    fn control(&mut self, c: &Control) -> Result<(), LinkError> {
-        self.control
-            .send_copy(ControlWire::new(c))
-            .map_err(|e| BusError::ice("send control", e))?;
+    fn controls(&mut self, cs: &[Control]) -> Result<(), LinkError> {
+        for c in cs {
+            self.control
+                .send_copy(ControlWire::new(c))
+                .map_err(|e| BusError::ice("send control", e))?;
+        }
         notify(&self.waiting, &self.control_ready, "notify control.ready")
     }
 }
@@ -508,9 +511,9 @@ impl hmas_runtime::ports::ProcessLink for Processes<'_> {
     type Coordinator = CoordinatorLink;
     type Observer = ObserverLink;
 
-    fn agent(self, index: usize) -> Result<AgentLink, LinkError> {
+    fn agents(self, agents: Range<usize>) -> Result<AgentLink, LinkError> {
         Ok(AgentLink::open(
-            self.bus(&format!("agent-{index}"))?,
+            self.bus(&hmas_runtime::agent::host_name(&agents))?,
             self.waiting,
         )?)
     }

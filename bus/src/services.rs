@@ -189,6 +189,15 @@ impl Limits {
     fn readers(&self) -> usize {
         self.agents + 3 + self.observers
     }
+
+    /// Ports on the receiving side of `control`, which no agent reads: the plant, the
+    /// recorder, one to spare (a replay's harness) and the observers. Every publisher's data
+    /// segment holds a buffer for each possible subscriber: sized by every run process, at
+    /// N = 256 it was 108 MB per agent, and a run of 256 agent processes spent its start and
+    /// its first tick faulting those pages in.
+    fn control_readers(&self) -> usize {
+        3 + self.observers
+    }
 }
 
 /// One process's connection to the bus of a run: its iceoryx2 node and the run's limits.
@@ -220,10 +229,12 @@ type PortFactory<T> =
 
 macro_rules! pubsub {
     ($fn_svc:ident, $fn_pub:ident, $fn_sub:ident, $name:expr, $payload:ty, $pubty:ty,
-     $subty:ty, publishers: $np:expr, history: $hist:expr, buffer: $buf:ident) => {
+     $subty:ty, publishers: $np:expr, subscribers: $ns:expr, history: $hist:expr,
+     buffer: $buf:ident) => {
         /// This service, opened (or created) with the run's limits.
         fn $fn_svc(&self) -> Result<PortFactory<$payload>, BusError> {
-            self.pubsub_service::<$payload>($name, $np(&self.limits), $hist, self.limits.$buf)
+            let l = &self.limits;
+            self.pubsub_service::<$payload>($name, ($np(l), $ns(l)), $hist, l.$buf)
         }
 
         /// A publisher of this service (see the module table).
@@ -308,7 +319,7 @@ impl Bus {
     fn pubsub_service<T: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend + 'static>(
         &self,
         name: &str,
-        publishers: usize,
+        (publishers, subscribers): (usize, usize),
         history: usize,
         buffer: usize,
     ) -> Result<PortFactory<T>, BusError> {
@@ -317,7 +328,7 @@ impl Bus {
             .service_builder(&service_name(name)?)
             .publish_subscribe::<T>()
             .max_publishers(publishers)
-            .max_subscribers(l.readers())
+            .max_subscribers(subscribers)
             .max_nodes(l.max_nodes())
             .history_size(history)
             .subscriber_max_buffer_size(buffer)
@@ -353,13 +364,16 @@ impl Bus {
 
     pubsub!(control_service, control_publisher, control_subscriber, names::CONTROL, Control,
         ControlPublisher, ControlSubscriber,
-        publishers: |l: &Limits| l.agents + 1, history: 0, buffer: control_buffer);
+        publishers: |l: &Limits| l.agents + 1, subscribers: Limits::control_readers, history: 0,
+        buffer: control_buffer);
     pubsub!(mode_service, mode_publisher, mode_subscriber, names::MODE, Mode, ModePublisher,
         ModeSubscriber,
-        publishers: |_: &Limits| 2, history: 1, buffer: mode_buffer);
+        publishers: |_: &Limits| 2, subscribers: Limits::readers, history: 1,
+        buffer: mode_buffer);
     pubsub!(events_service, events_publisher, events_subscriber, names::EVENTS, EventFrame,
         EventsPublisher, EventsSubscriber,
-        publishers: |_: &Limits| 3, history: 0, buffer: events_buffer);
+        publishers: |_: &Limits| 3, subscribers: Limits::readers, history: 0,
+        buffer: events_buffer);
 
     /// An `events` publisher that never waits for a subscriber: the supervisor's, which
     /// reports faults on `events` while it may be holding the run for a stalled recorder (a

@@ -17,7 +17,6 @@
 //! sweep after the current measurement and still writes what was measured.
 
 mod report;
-mod scenario;
 
 use anyhow::{anyhow, bail, Context, Result};
 use hmas_bus::pingpong;
@@ -52,11 +51,17 @@ pub struct Args {
     /// best on this 2-vCPU machine).
     #[arg(long, default_value = "spread", value_name = "PLACEMENT")]
     pub cpus: Placement,
+    /// Agents per agent process (`hmas run --agents-per-process`). Without it, a pilot of
+    /// each K in 1, 2, 4, … and N measures the loop, and the fastest is measured and reported.
+    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
+    pub agents_per_process: Option<u64>,
     /// Print one JSON object: agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999,
     /// max}, and more.
     #[arg(long)]
     pub json: bool,
-    /// Measure N = 1, 4, 16, 64 × every wait strategy × placements 0, spread, unpinned, split.
+    /// Measure N = 1, 4, 16, 64 × every wait strategy × placements 0, spread, unpinned, split
+    /// (a process per agent); then N = 16, 64, 256 × K = 1, 4, 16, N/2 agents per process
+    /// with this --wait and --cpus.
     #[arg(long)]
     pub sweep: bool,
     /// Leave out the baselines (floor, threads, Unix sockets).
@@ -84,6 +89,8 @@ fn seconds(s: &str) -> Result<Duration, String> {
 pub struct Row {
     /// N.
     pub agents: usize,
+    /// Agents per agent process (K).
+    pub agents_per_process: usize,
     /// Ticks in the percentiles.
     pub ticks: u64,
     /// The mode.
@@ -212,7 +219,18 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     let rows = if args.sweep {
         sweep(args, &interrupt)?
     } else {
-        let row = measure(args, args.agents.into(), args.wait, &args.cpus, args.ticks)?;
+        let n = args.agents.into();
+        let k = match args.agents_per_process {
+            Some(k) => usize::try_from(k).unwrap_or(usize::MAX),
+            None => best_k(args, n)?,
+        };
+        let at = Combination {
+            n,
+            k,
+            wait: args.wait,
+            cpus: &args.cpus,
+        };
+        let row = measure(args, &at, args.ticks)?;
         vec![row.ok_or_else(|| anyhow!("interrupted"))?]
     };
     if args.json && !args.sweep {
@@ -230,7 +248,65 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     Ok(ExitCode::SUCCESS)
 }
 
-/// The sweep: N = 1, 4, 16, 64 × every wait strategy × four placements.
+/// What one measurement runs: N agents, K to a process, how they wait and where.
+struct Combination<'a> {
+    n: usize,
+    k: usize,
+    wait: WaitStrategy,
+    cpus: &'a Placement,
+}
+
+/// Ticks of each pilot that [`best_k`] runs.
+const K_PILOT: u64 = 2_000;
+
+/// The K (agents per process) with the lowest loop p50 for `n` agents with `args`' wait and
+/// placement, each candidate measured on a pilot of [`K_PILOT`] ticks without baselines.
+fn best_k(args: &Args, n: usize) -> Result<usize> {
+    let quiet = Args {
+        no_baselines: true,
+        ..args.clone()
+    };
+    let mut best: Option<(usize, f64)> = None;
+    let mut said = Vec::new();
+    for k in k_candidates(n) {
+        let at = Combination {
+            n,
+            k,
+            wait: args.wait,
+            cpus: &args.cpus,
+        };
+        let Some(row) = measure(&quiet, &at, K_PILOT.min(args.ticks))? else {
+            bail!("interrupted");
+        };
+        if row.ticks == 0 {
+            said.push(format!("K = {k}: no tick within the budget"));
+            continue;
+        }
+        said.push(format!("K = {k}: p50 {:.1} µs", row.loop_us.p50));
+        if best.is_none_or(|(_, p50)| row.loop_us.p50 < p50) {
+            best = Some((k, row.loop_us.p50));
+        }
+    }
+    let (k, _) = best.ok_or_else(|| anyhow!("no K ran a tick: {}", said.join("; ")))?;
+    eprintln!(
+        "hmas bench: {n} agents, agents per process chosen by {K_PILOT}-tick pilots: K = {k} \
+         ({})",
+        said.join(", ")
+    );
+    Ok(k)
+}
+
+/// The K a pilot tries for `n` agents: 1, 2, 4, … below `n`, and `n`.
+fn k_candidates(n: usize) -> Vec<usize> {
+    let mut ks: Vec<usize> = std::iter::successors(Some(1), |k| Some(k * 2))
+        .take_while(|&k| k < n)
+        .collect();
+    ks.push(n);
+    ks
+}
+
+/// The sweep: N = 1, 4, 16, 64 × every wait strategy × four placements (a process per agent),
+/// then N = 16, 64, 256 × K = 1, 4, 16, N/2 agents per process with `args`' wait and placement.
 fn sweep(args: &Args, interrupt: &crate::interrupt::Interrupt) -> Result<Vec<Row>> {
     let waits: Vec<WaitStrategy> = WaitStrategy::NAMES
         .iter()
@@ -242,22 +318,47 @@ fn sweep(args: &Args, interrupt: &crate::interrupt::Interrupt) -> Result<Vec<Row
         Placement::Unpinned,
         Placement::Split,
     ];
-    let total = 4 * waits.len() * places.len();
-    let mut rows = Vec::new();
+    let mut plan: Vec<Combination> = Vec::new();
     for n in [1, 4, 16, 64] {
         for wait in &waits {
-            for place in &places {
-                eprintln!(
-                    "hmas bench: [{}/{total}] {n} agents, wait {wait}, cpus {place}",
-                    rows.len() + 1
-                );
-                match measure(args, n, *wait, place, args.ticks)? {
-                    Some(row) if interrupt.received().is_none() => rows.push(row),
-                    _ => {
-                        eprintln!("hmas bench: interrupted; writing what was measured");
-                        return Ok(rows);
-                    }
-                }
+            for cpus in &places {
+                plan.push(Combination {
+                    n,
+                    k: 1,
+                    wait: *wait,
+                    cpus,
+                });
+            }
+        }
+    }
+    for n in [16, 64, 256] {
+        let mut ks = vec![1, 4, 16, n / 2];
+        ks.dedup();
+        for k in ks {
+            plan.push(Combination {
+                n,
+                k,
+                wait: args.wait,
+                cpus: &args.cpus,
+            });
+        }
+    }
+    let mut rows = Vec::new();
+    for (j, at) in plan.iter().enumerate() {
+        eprintln!(
+            "hmas bench: [{}/{}] {} agents, {} a process, wait {}, cpus {}",
+            j + 1,
+            plan.len(),
+            at.n,
+            at.k,
+            at.wait,
+            at.cpus
+        );
+        match measure(args, at, args.ticks)? {
+            Some(row) if interrupt.received().is_none() => rows.push(row),
+            _ => {
+                eprintln!("hmas bench: interrupted; writing what was measured");
+                return Ok(rows);
             }
         }
     }
@@ -266,15 +367,10 @@ fn sweep(args: &Args, interrupt: &crate::interrupt::Interrupt) -> Result<Vec<Row
 
 /// One combination: the runtime, then (unless left out) its baselines. `None` when Ctrl-C
 /// stopped it.
-fn measure(
-    args: &Args,
-    n: usize,
-    wait: WaitStrategy,
-    cpus: &Placement,
-    ticks: u64,
-) -> Result<Option<Row>> {
+fn measure(args: &Args, at: &Combination, ticks: u64) -> Result<Option<Row>> {
+    let (n, wait, cpus) = (at.n, at.wait, at.cpus);
     // The horizon's state is a tick too: ticks + WARMUP states in all, `ticks` measured.
-    let (text, model) = scenario::generate(n, ticks + hmas_runtime::stats::WARMUP - 1)?;
+    let (text, model) = hmas_bench::scenario::generate(n, ticks + hmas_runtime::stats::WARMUP - 1)?;
     let dir = std::env::temp_dir().join(format!("hmas-bench-{}", std::process::id()));
     std::fs::create_dir_all(&dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let file = dir.join(format!("bench-{n}.toml"));
@@ -283,6 +379,7 @@ fn measure(
         mode: args.mode,
         wait,
         cpus: cpus.clone(),
+        agents_per_process: at.k,
         // Real time at 1 kHz whatever dt the scenario needed.
         speed: model.dt / PERIOD.as_secs_f64(),
         // The sweep oversubscribes the CPUs on purpose (64 spinning agents on 2): a process
@@ -335,6 +432,7 @@ pub fn row(
 ) -> Row {
     Row {
         agents: n,
+        agents_per_process: config.agents_per_process,
         ticks: s.measured,
         mode: config.mode.to_string(),
         wait: config.wait.to_string(),
@@ -400,8 +498,10 @@ fn baselines(
 
 /// The figures of the processes of `config` over Unix sockets (`hmas run --link uds`).
 fn uds(config: &Config, n: usize) -> Result<LinkFigures> {
+    // The hub takes one agent a connection: a process per agent.
     let outcome = hmas_supervisor::execute(&Config {
         link: Link::Uds,
+        agents_per_process: 1,
         ..config.clone()
     })?;
     if outcome.end.failed() {

@@ -45,6 +45,12 @@ pub struct Options {
     /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1.
     #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
     pub cpus: Placement,
+    /// Agents per agent process: agents 0 to K − 1 share the first, and so on (the last takes
+    /// the rest). A host reads each state once and wakes the plant once a tick, so fewer
+    /// processes switch on the CPUs; the results are the same bits for every K. A host is
+    /// placed by --cpus as one process. iceoryx2 link only.
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
+    pub agents_per_process: u64,
     /// What to do when a process stops making progress (silent for longer than
     /// --liveness-ms: stopped, hung) or dies: `stop` ends the run (finishes the file, exits 1
     /// naming it); `hold` waits for a silent process, saying so, and the run goes on when it
@@ -88,6 +94,7 @@ impl Options {
             wait: self.wait,
             link: self.link,
             cpus: self.cpus.clone(),
+            agents_per_process: usize::try_from(self.agents_per_process).unwrap_or(usize::MAX),
             on_fault: self.on_fault,
             liveness: self.liveness_ms.map(Duration::from_millis),
             speed: self.speed,

@@ -562,7 +562,8 @@ struct Player<'a> {
 /// Every port of the run but the recorder's, in one process.
 struct Ports {
     plant: PlantLink,
-    agents: Vec<AgentLink>,
+    /// Every agent, in one host.
+    agents: AgentLink,
     coordinator: CoordinatorLink,
 }
 
@@ -589,7 +590,7 @@ impl Player<'_> {
         };
         let mut ports = Ports {
             plant: link().plant()?,
-            agents: (0..n).map(|i| link().agent(i)).collect::<Result<_, _>>()?,
+            agents: link().agents(0..n)?,
             coordinator: link().coordinator()?,
         };
         let recorder = usize::from(self.config.recording.recorder());
@@ -599,7 +600,8 @@ impl Player<'_> {
             seconds: 0.0,
             end: PlayEnd::Stopped,
         };
-        match ports.plant.await_peers(n + 1 + recorder) {
+        // The agents' host, the coordinator, the recorder.
+        match ports.plant.await_peers(2 + recorder) {
             Err(LinkError::Interrupted) => return Ok(played),
             r => r.context("waiting for the run's recorder")?,
         }
@@ -724,15 +726,15 @@ impl Player<'_> {
         };
         if topics.state {
             ports.plant.publish(&header, &f.x)?;
-            for a in &mut ports.agents {
-                a.state(false, |_| ())?;
-            }
+            ports.agents.state(false, |_| ())?;
             ports.coordinator.state(|_, _| ())?;
         }
         if topics.control {
-            for (j, a) in ports.agents.iter_mut().enumerate() {
-                a.control(&Control::new(k, j as u32, &f.controls[j]))?;
-            }
+            let controls: Vec<Control> = (0..)
+                .zip(&f.controls)
+                .map(|(j, c)| Control::new(k, j, c))
+                .collect();
+            ports.agents.controls(&controls)?;
         }
         if topics.events && !f.events.is_empty() {
             let shifted: Vec<EventRecord>;

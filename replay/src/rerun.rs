@@ -613,7 +613,7 @@ impl Harness<'_> {
     fn plant(&self, run: &Run, p: &Patience) -> Result<Verdict, Halt> {
         let n = self.model.agents();
         let mut agents = (0..n)
-            .map(|i| self.link(run).agent(i))
+            .map(|i| self.link(run).agents(i..i + 1))
             .collect::<Result<Vec<_>, _>>()?;
         let mut coordinator = self.link(run).coordinator()?;
         for k in 0..=self.ticks {
@@ -631,7 +631,7 @@ impl Harness<'_> {
                 break;
             }
             for (i, a) in agents.iter_mut().enumerate() {
-                a.control(&f.control(i))?;
+                a.controls(&[f.control(i)])?;
             }
             coordinator.mode(&self.frames(k + 1).mode())?;
         }

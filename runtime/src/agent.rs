@@ -1,12 +1,15 @@
 //! Agent i: on State(k) it computes its control with [`hmas_model::sim::agent_control`] — the
 //! very function the reference simulator calls — reading the positions in place, and sends
 //! Control(k). [`AgentTask`] is one state in, one control out, with no transport; [`run`] is
-//! its loop over any [`AgentPorts`].
+//! the loop of a host of one or more agents over any [`AgentPorts`]: each state is read once
+//! and every hosted agent answers it, so K agents in a process cost one wake-up a tick, not K
+//! (the context switches of N + 2 processes on two CPUs are what bounds a run's tick).
 
 use crate::msg::{now_ns, Control, StateHeader};
 use crate::ports::{AgentPorts, LinkError};
 use hmas_model::sim::agent_control;
 use hmas_model::{Model, Vec3};
+use std::ops::Range;
 
 /// Why an agent stopped short of the horizon.
 #[derive(Debug, thiserror::Error)]
@@ -41,6 +44,21 @@ pub enum AgentError {
     /// The link failed.
     #[error(transparent)]
     Link(#[from] LinkError),
+}
+
+/// The hosts of `n` agents, `k` to a process (the last may hold fewer): `0..k`, `k..2k`, ….
+pub fn hosts(n: usize, k: usize) -> Vec<Range<usize>> {
+    let k = k.max(1);
+    (0..n).step_by(k).map(|a| a..(a + k).min(n)).collect()
+}
+
+/// The name of the process hosting `agents` in a run: `agent-3` for one, `agents-0-3` for
+/// several (first and last).
+pub fn host_name(agents: &Range<usize>) -> String {
+    match agents.len() {
+        1 => format!("agent-{}", agents.start),
+        _ => format!("agents-{}-{}", agents.start, agents.end.saturating_sub(1)),
+    }
 }
 
 /// A hash as hex, for messages.
@@ -107,24 +125,42 @@ impl<'m> AgentTask<'m> {
     }
 }
 
-/// The agent's loop: answers every state until the horizon or the end of the run; `newest`
-/// (real time) answers the newest state that came; `on_tick` sees each tick answered.
+/// The loop of a host of `tasks` (one or more agents of one run): answers every state until the
+/// horizon or the end of the run; `newest` (real time) answers the newest state that came;
+/// `on_tick` sees each tick answered.
 pub fn run(
     ports: &mut impl AgentPorts,
-    task: &AgentTask,
+    tasks: &[AgentTask],
     newest: bool,
     on_tick: &mut dyn FnMut(u64),
 ) -> Result<(), AgentError> {
+    let Some(first) = tasks.first() else {
+        return Ok(());
+    };
+    let mut controls = Vec::with_capacity(tasks.len());
     loop {
-        let answer = ports.state(newest, |(h, x)| (now_ns(), task.process(h, x)))?;
-        let (woke_ns, control) = answer;
-        let Some(mut c) = control? else {
+        controls.clear();
+        let woke_ns = ports.state(newest, |(h, x)| {
+            let woke_ns = now_ns();
+            for task in tasks {
+                match task.process(h, x)? {
+                    Some(c) => controls.push(c),
+                    None => return Ok(None),
+                }
+            }
+            Ok::<_, AgentError>(Some(woke_ns))
+        })??;
+        let Some(woke_ns) = woke_ns else {
             return Ok(());
         };
-        (c.woke_ns, c.sent_ns) = (woke_ns, now_ns());
-        ports.control(&c)?;
-        on_tick(c.tick);
-        if task.is_last(c.tick) {
+        let sent_ns = now_ns();
+        for c in &mut controls {
+            (c.woke_ns, c.sent_ns) = (woke_ns, sent_ns);
+        }
+        ports.controls(&controls)?;
+        let tick = controls[0].tick;
+        on_tick(tick);
+        if first.is_last(tick) {
             return Ok(());
         }
     }

@@ -5,6 +5,7 @@
 //! start barrier is met and how a stop request reaches a wait ([`LinkError::Interrupted`]).
 
 use crate::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply};
+use core::ops::Range;
 use core::time::Duration;
 use hmas_model::automaton::EventRecord;
 use hmas_model::Vec3;
@@ -40,13 +41,14 @@ pub enum LinkError {
 /// State(k) as a port hands it over: its header and the N positions, in place.
 pub type StateView<'a> = (&'a StateHeader, &'a [Vec3]);
 
-/// An agent's ports: the states in, its control out.
+/// The ports of an agent host: one or more agents of a run in one process, which read each
+/// state once and send every hosted agent's control (a host of one is a plain agent).
 pub trait AgentPorts {
     /// Waits for the next state and hands it to `f`; with `newest`, the newest one that came
     /// (real time: a late or late-joining agent answers the present, not the past).
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError>;
-    /// Sends this agent's control.
-    fn control(&mut self, c: &Control) -> Result<(), LinkError>;
+    /// Sends the hosted agents' controls of one tick, waking the plant once.
+    fn controls(&mut self, c: &[Control]) -> Result<(), LinkError>;
 }
 
 /// The plant's ports: the states out, the controls and the mode in, and the start barrier.
@@ -108,8 +110,8 @@ pub trait ProcessLink {
     type Coordinator: CoordinatorPorts;
     /// An observer's (the recorder's).
     type Observer: ObserverPorts;
-    /// Opens agent `index`'s ports.
-    fn agent(self, index: usize) -> Result<Self::Agent, LinkError>;
+    /// Opens the ports of a host of `agents` (0-based, scenario order; one or more).
+    fn agents(self, agents: Range<usize>) -> Result<Self::Agent, LinkError>;
     /// Opens the plant's ports.
     fn plant(self) -> Result<Self::Plant, LinkError>;
     /// Opens the coordinator's ports.

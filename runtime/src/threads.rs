@@ -195,9 +195,11 @@ impl AgentPorts for AgentThread {
         self.state.next(&self.shared, &self.waiting, newest, f)
     }
 
-    fn control(&mut self, c: &Control) -> Result<(), LinkError> {
-        for tx in &self.controls {
-            send(&self.shared, &self.waiting, tx, *c, "room for a control")?;
+    fn controls(&mut self, cs: &[Control]) -> Result<(), LinkError> {
+        for c in cs {
+            for tx in &self.controls {
+                send(&self.shared, &self.waiting, tx, *c, "room for a control")?;
+            }
         }
         Ok(())
     }

@@ -79,14 +79,20 @@ impl Bins {
 }
 
 /// Every process of a run of `config` with `n` agents, in launch order: plant, coordinator,
-/// recorder, agents.
+/// recorder, agent hosts (`agent-3`, or `agents-0-3` for several in one process).
 pub(crate) fn names(config: &Config, n: usize) -> Vec<String> {
     let mut names = vec!["plant".to_string(), "coordinator".to_string()];
     if config.recorder() {
         names.push("recorder".into());
     }
-    names.extend((0..n).map(|i| format!("agent-{i}")));
+    let hosts = hmas_runtime::agent::hosts(n, config.agents_per_process);
+    names.extend(hosts.iter().map(hmas_runtime::agent::host_name));
     names
+}
+
+/// The processes of a run that read its states: every one but the plant.
+fn readers(config: &Config, n: usize) -> usize {
+    names(config, n).len() - 1
 }
 
 /// How to start the processes of a run (and one of them again).
@@ -142,8 +148,7 @@ impl Launch<'_> {
         c.process_group(0);
         match name {
             "plant" => {
-                let readers = self.n + 1 + usize::from(config.recorder());
-                c.arg("--readers").arg(readers.to_string());
+                c.arg("--readers").arg(readers(config, self.n).to_string());
                 c.arg("--speed").arg(config.speed.to_string());
                 if let Some(d) = config.deadline {
                     c.arg("--deadline-us").arg(d.as_micros().to_string());
@@ -158,8 +163,12 @@ impl Launch<'_> {
                 }
                 c.arg("--record-every").arg(config.record_every.to_string());
             }
-            agent => {
-                if let Some(i) = agent.strip_prefix("agent-") {
+            host => {
+                // `agent-3` hosts agent 3, `agents-0-3` agents 0 to 3: `--index 3`, `--index 0-3`.
+                if let Some(i) = host
+                    .strip_prefix("agents-")
+                    .or_else(|| host.strip_prefix("agent-"))
+                {
                     c.arg("--index").arg(i);
                 }
             }

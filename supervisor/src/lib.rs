@@ -80,6 +80,9 @@ pub struct Config {
     pub quiet: bool,
     /// Stop the run (cleanly, like SIGTERM) after this long; not an error.
     pub time_limit: Option<Duration>,
+    /// Agents per agent process (K): agents 0 to K − 1 in the first, and so on, the last
+    /// holding the rest; 1 is a process per agent.
+    pub agents_per_process: usize,
 }
 
 impl Config {
@@ -104,6 +107,7 @@ impl Config {
             max_ticks: DEFAULT_MAX_TICKS,
             quiet: false,
             time_limit: None,
+            agents_per_process: 1,
         }
     }
 }
@@ -359,9 +363,13 @@ fn host<T: Send, E: std::fmt::Display + Send>(
     };
     say!(
         config,
-        "hmas: run {} — {}: {n} agents, {} ticks, {}, link {}, wait {}, cpus {}",
+        "hmas: run {} — {}: {n} agents{}, {} ticks, {}, link {}, wait {}, cpus {}",
         run.id(),
         label.unwrap_or(&model.name),
+        match config.agents_per_process {
+            1 => String::new(),
+            k => format!(" ({k} a process)"),
+        },
         model.ticks,
         config.mode,
         config.link,
@@ -484,6 +492,17 @@ fn check(config: &Config) -> Result<()> {
             "--on-fault {}: restart is for real time (--mode realtime); in lockstep every tick \
              waits for every agent, so use hold",
             config.on_fault
+        );
+    }
+    if config.agents_per_process == 0 {
+        bail!("--agents-per-process 0: a process hosts at least one agent");
+    }
+    if config.link != Link::Iceoryx2 && config.agents_per_process > 1 {
+        bail!(
+            "--agents-per-process {}: several agents in a process need --link iceoryx2 (the {} \
+             link takes one agent a connection)",
+            config.agents_per_process,
+            config.link
         );
     }
     Ok(())

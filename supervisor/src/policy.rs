@@ -59,9 +59,12 @@ impl FaultPolicies {
         by_role: [FaultPolicy::Stop; 4],
     };
 
-    /// The policy for the process named `name` (`plant`, `agent-3`, …).
+    /// The policy for the process named `name` (`plant`, `agent-3`, `agents-0-3`, …).
     pub fn of(&self, name: &str) -> FaultPolicy {
-        let role = name.split('-').next().unwrap_or(name);
+        let role = match name.split('-').next().unwrap_or(name) {
+            "agents" => "agent",
+            role => role,
+        };
         ROLES
             .iter()
             .position(|r| *r == role)
@@ -131,6 +134,7 @@ mod tests {
         assert_eq!(p.of("plant"), FaultPolicy::Hold);
         assert_eq!(p.of("recorder"), FaultPolicy::Hold);
         assert_eq!(p.of("agent-3"), FaultPolicy::Restart);
+        assert_eq!(p.of("agents-0-3"), FaultPolicy::Restart);
         let bare: FaultPolicies = "restart".parse().unwrap();
         assert_eq!(bare.of("coordinator"), FaultPolicy::Stop);
         assert_eq!(bare.of("agent-0"), FaultPolicy::Restart);

@@ -124,7 +124,10 @@ fn the_loops_allocate_nothing_per_tick() {
             .map(|i| {
                 s.spawn(move || {
                     let mut w = Window::new();
-                    hmas_agent::run(common, i, loaded, &mut |k| w.tick(k)).unwrap();
+                    hmas_agent::run(common, &hmas_agent::Agents(i..i + 1), loaded, &mut |k| {
+                        w.tick(k)
+                    })
+                    .unwrap();
                     (format!("agent {i}"), w.allocations(), w.ticks)
                 })
             })
@@ -180,7 +183,13 @@ fn the_loops_over_unix_sockets_allocate_nothing_per_tick() {
                         hmas_uds::AgentLink::connect(path, i, hash, waiting.clone()).unwrap();
                     let task = AgentTask::new(model, i, hash).unwrap();
                     let mut w = Window::new();
-                    hmas_runtime::agent::run(&mut ports, &task, false, &mut |k| w.tick(k)).unwrap();
+                    hmas_runtime::agent::run(
+                        &mut ports,
+                        std::slice::from_ref(&task),
+                        false,
+                        &mut |k| w.tick(k),
+                    )
+                    .unwrap();
                     (format!("agent {i}"), w.allocations(), w.ticks)
                 })
             })

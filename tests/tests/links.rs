@@ -214,7 +214,13 @@ fn run_over(link: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
             s.spawn(move || {
                 let mut ports = link.agent(i);
                 let task = AgentTask::new(m, i, hash).unwrap();
-                hmas_runtime::agent::run(&mut ports, &task, false, &mut |_| {}).unwrap()
+                hmas_runtime::agent::run(
+                    &mut ports,
+                    std::slice::from_ref(&task),
+                    false,
+                    &mut |_| {},
+                )
+                .unwrap()
             });
         }
         let mut ports = link.plant();

@@ -51,7 +51,7 @@ fn main() -> Result<(), Box<dyn Error>> {
                 let task = AgentTask::new(&model, i, hash)?;
                 Ok(hmas_runtime::agent::run(
                     &mut ports,
-                    &task,
+                    std::slice::from_ref(&task),
                     false,
                     &mut |_| {},
                 )?)

@@ -62,6 +62,7 @@ pub use roles::{AgentLink, CoordinatorLink, ObserverLink};
 pub use socket::{FDS_ON_STACK, STOP_SLICE};
 
 use core::fmt;
+use core::ops::Range;
 use core::time::Duration;
 use hmas_runtime::wait::{Wait, WaitStrategy};
 use hmas_runtime::LinkError;
@@ -253,8 +254,15 @@ impl hmas_runtime::ports::ProcessLink for Processes {
     type Coordinator = CoordinatorLink;
     type Observer = ObserverLink;
 
-    fn agent(self, index: usize) -> Result<AgentLink, LinkError> {
-        AgentLink::connect(&self.path, index, self.hash, self.waiting)
+    fn agents(self, agents: Range<usize>) -> Result<AgentLink, LinkError> {
+        if agents.len() != 1 {
+            return Err(LinkError::Startup(format!(
+                "{}: the Unix-socket hub takes one agent a connection; host several agents in a \
+                 process over iceoryx2 (`--link iceoryx2`)",
+                hmas_runtime::agent::host_name(&agents)
+            )));
+        }
+        AgentLink::connect(&self.path, agents.start, self.hash, self.waiting)
     }
 
     fn plant(self) -> Result<Hub, LinkError> {

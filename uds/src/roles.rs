@@ -83,9 +83,11 @@ impl AgentPorts for AgentLink {
         next_state(&mut self.plant, &self.waiting, newest, only_states, f)
     }
 
-    fn control(&mut self, c: &Control) -> Result<(), LinkError> {
+    fn controls(&mut self, cs: &[Control]) -> Result<(), LinkError> {
         self.out.clear();
-        wire::put(&mut self.out, Kind::Control, &[bytemuck::bytes_of(c)]);
+        for c in cs {
+            wire::put(&mut self.out, Kind::Control, &[bytemuck::bytes_of(c)]);
+        }
         self.plant.send(&self.waiting, &self.out, "state")
     }
 }

@@ -23,18 +23,19 @@ pub fn markdown(rows: &[Row]) -> String {
 /// One row per measured combination.
 fn combinations(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| N | mode | wait | cpus | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
+        "| N | K | mode | wait | cpus | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
          wake p50 | reply p50 | misses/100k | stalls/100k ms | hop p50 µs | threads p50 | uds p50 | ÷hop | \
          ≤1.5(N+1)hop | ÷threads | ÷uds |\n",
     );
-    s += "| ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
-          ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |\n";
+    s += "| ---: | ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
+          ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |\n";
     for r in rows {
         if r.ticks == 0 {
             s += &format!(
-                "| {} | {} | {} | {} | 0 (cut short: no tick past the warm-up within the budget) \
-                 | {:.0} |{}\n",
+                "| {} | {} | {} | {} | {} | 0 (cut short: no tick past the warm-up within the \
+                 budget) | {:.0} |{}\n",
                 r.agents,
+                r.agents_per_process,
                 r.mode,
                 r.wait,
                 r.cpus,
@@ -46,10 +47,12 @@ fn combinations(rows: &[Row]) -> String {
         let l = &r.loop_us;
         let b = r.baselines.as_ref();
         let cut = if r.cut_short { " (cut short)" } else { "" };
-        s += &format!(
-            "| {} | {} | {} | {} | {}{cut} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | {:.1} | \
-             {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+        s +=
+            &format!(
+            "| {} | {} | {} | {} | {} | {}{cut} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | \
+             {:.1} | {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.agents,
+            r.agents_per_process,
             r.mode,
             r.wait,
             r.cpus,
@@ -82,10 +85,10 @@ fn combinations(rows: &[Row]) -> String {
 /// same figures: the links compared.
 fn links(rows: &[Row]) -> String {
     let mut s = String::from(
-        "| N | wait | cpus | link | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
+        "| N | K | wait | cpus | link | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
          wake p50 | wake p99 | reply p50 | reply p99 |\n",
     );
-    s += "| ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
+    s += "| ---: | ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
           ---: | ---: | ---: |\n";
     for r in rows.iter().filter(|r| r.ticks > 0) {
         let Some(b) = &r.baselines else { continue };
@@ -96,17 +99,18 @@ fn links(rows: &[Row]) -> String {
             wake_us: r.wake_us,
             reply_us: r.reply_us,
         };
+        // The baselines run a thread or a process per agent.
         let links = [
-            ("hmas (iceoryx2)", Some(&hmas)),
-            ("threads", b.threads.as_ref()),
-            ("uds", b.uds.as_ref()),
+            ("hmas (iceoryx2)", Some(&hmas), r.agents_per_process),
+            ("threads", b.threads.as_ref(), 1),
+            ("uds", b.uds.as_ref(), 1),
         ];
-        for (name, f) in links {
+        for (name, f, k) in links {
             let Some(f) = f else { continue };
             let l = &f.loop_us;
             s += &format!(
-                "| {} | {} | {} | {name} | {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | \
-                 {:.1} | {:.1} | {:.1} | {:.1} |\n",
+                "| {} | {k} | {} | {} | {name} | {} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | \
+                 {:.0} | {:.1} | {:.1} | {:.1} | {:.1} |\n",
                 r.agents,
                 r.wait,
                 r.cpus,

@@ -1,8 +1,9 @@
-//! The scenario `hmas bench` runs: N agents keeping a ring on a straight path, no obstacles —
-//! the paper's law and coupling at any N, so that only N changes from one measurement to the
-//! next. dt is the largest of 1 ms, 0.5 ms, … that the sampled-loop bound allows.
+//! The scenario `hmas bench` runs (and the tests at N = 256): N agents keeping a ring on a
+//! straight path, no obstacles — the paper's law and coupling at any N, so that only N changes
+//! from one measurement to the next. dt is the largest of 1 ms, 0.5 ms, … that the
+//! sampled-loop bound allows.
 
-use anyhow::{bail, Result};
+use crate::BenchError;
 use hmas_model::Model;
 
 /// The scenario text for `n` agents and `ticks` ticks at time step `dt`.
@@ -45,10 +46,13 @@ fn text(n: usize, ticks: u64, dt: f64) -> String {
     s
 }
 
-/// The scenario for `n` agents over `ticks` ticks, and its model.
-pub fn generate(n: usize, ticks: u64) -> Result<(String, Model)> {
+/// The scenario for `n` agents over `ticks` ticks (its TOML text), and its model.
+pub fn generate(n: usize, ticks: u64) -> Result<(String, Model), BenchError> {
+    let invalid = BenchError::Scenario;
     if n == 0 || ticks == 0 {
-        bail!("a benchmark needs at least one agent and one tick (got {n} agents, {ticks} ticks)");
+        return Err(invalid(format!(
+            "a benchmark needs at least one agent and one tick (got {n} agents, {ticks} ticks)"
+        )));
     }
     let mut last = None;
     for k in 0..12 {
@@ -59,10 +63,10 @@ pub fn generate(n: usize, ticks: u64) -> Result<(String, Model)> {
             Err(e) => last = Some(e),
         }
     }
-    bail!(
+    Err(invalid(format!(
         "no time step makes the generated scenario valid: {}",
         last.map(|e| e.to_string()).unwrap_or_default()
-    )
+    )))
 }
 
 #[cfg(test)]
