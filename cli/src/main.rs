@@ -3,6 +3,7 @@
 
 mod bench;
 mod check;
+mod completions;
 mod console;
 mod interrupt;
 mod launch;
@@ -123,6 +124,15 @@ enum Command {
         #[command(subcommand)]
         what: replay::Replay,
     },
+    /// Prints the shell completion script for hmas on stdout.
+    ///
+    /// bash: `source <(hmas completions bash)`, or save it as
+    /// `~/.local/share/bash-completion/completions/hmas`; zsh: save it as `_hmas` in a directory
+    /// of `$fpath`; fish: `hmas completions fish > ~/.config/fish/completions/hmas.fish`.
+    Completions {
+        /// The shell: bash, zsh, fish, elvish or powershell.
+        shell: clap_complete::Shell,
+    },
 }
 
 /// A reader that went away (`hmas check … | head -1`) ends the output quietly, as Unix tools
@@ -168,6 +178,7 @@ fn main() -> ExitCode {
             recover::run(&broken, &output).map(|()| ExitCode::SUCCESS)
         }
         Command::Replay { what } => replay::run(what),
+        Command::Completions { shell } => Ok(completions::print(shell)),
     };
     result.unwrap_or_else(|e| {
         eprintln!("hmas: error: {e:#}");
