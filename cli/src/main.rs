@@ -17,6 +17,7 @@ mod sim;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 /// hmas runs the H∞ formation controller of Xue, Yao & Wang (2013) for hybrid multi-agent
 /// systems: formations, switching, obstacle avoidance, the H∞ index — and records runs as
@@ -103,7 +104,25 @@ enum Command {
         timeout_ms: u64,
     },
     /// Lists the live runs on this machine: id, agents, mode, wait strategy, scenario.
-    Ps,
+    Ps {
+        /// Print one JSON array: per run its `id`, `pid` (the supervising hmas process),
+        /// `agents`, `mode`, `wait`, `scenario` and `out` (null when unknown or not recorded).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stops a live run as Ctrl-C on its `hmas run` does: every process ends at its next
+    /// wait, the recording is finished, the run's files are removed.
+    ///
+    /// Sends SIGINT to the hmas process that supervises the run and waits for it to end
+    /// (that `hmas run` exits 130). Without RUN: the only live run, or the newest of several.
+    Stop {
+        /// The run (see `hmas ps`).
+        run: Option<String>,
+        /// How long to wait for the run to end, seconds; then an error (the run goes on
+        /// ending).
+        #[arg(long, default_value_t = 30.0, value_name = "S")]
+        timeout_s: f64,
+    },
     /// Validates a scenario and reports constraint (5), the dt bound, LMI (14) and γ*.
     ///
     /// φ̄ and γ_T for the LMI and the certificate are measured on a full simulated run.
@@ -168,11 +187,22 @@ fn main() -> ExitCode {
             Path::new(hmas_bus::run::DEFAULT_BASE),
             &label,
             run.as_deref(),
-            std::time::Duration::from_millis(timeout_ms),
+            Duration::from_millis(timeout_ms),
         ),
         Command::Bench(args) => bench::run(&args),
         Command::BenchPong { run, wait } => bench::pong(&run, wait),
-        Command::Ps => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE)),
+        Command::Ps { json } => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE), json),
+        Command::Stop { run, timeout_s } => Duration::try_from_secs_f64(timeout_s)
+            .map_err(|_| {
+                anyhow::anyhow!("--timeout-s {timeout_s}: must be a number of seconds, 0 or more")
+            })
+            .and_then(|timeout| {
+                runs::stop(
+                    Path::new(hmas_bus::run::DEFAULT_BASE),
+                    run.as_deref(),
+                    timeout,
+                )
+            }),
         Command::Check { scenario } => check::run(&scenario).map(|()| ExitCode::SUCCESS),
         Command::Recover { broken, output } => {
             recover::run(&broken, &output).map(|()| ExitCode::SUCCESS)

@@ -1,6 +1,8 @@
-//! `hmas ps` and `hmas event`: the live runs on this machine, and events sent to one of them.
-//! A run says what it is in the `info` file `hmas run` writes into its root; `hmas event`
-//! needs it for the run's service limits (N and the mode).
+//! `hmas ps`, `hmas event` and `hmas stop`: the live runs on this machine, events sent to one
+//! of them, and stopping one as Ctrl-C does. A run says what it is in the `info` file
+//! `hmas run` writes into its root (`hmas event` needs it for the run's service limits: N and
+//! the mode), and whose it is in its `owner` file (the pid and start time of the `hmas`
+//! process that supervises it, which `hmas stop` signals).
 
 use anyhow::{anyhow, bail, Result};
 use hmas_bus::process::LoopMode;
@@ -18,9 +20,41 @@ fn info(base: &Path, id: &str) -> RunInfo {
     RunDir::new(base.join(id)).info()
 }
 
-/// `hmas ps`: one line per live run.
-pub fn ps(base: &Path) -> Result<ExitCode> {
+/// One live run as `hmas ps --json` prints it.
+#[derive(serde::Serialize)]
+struct Listed {
+    id: String,
+    /// The supervising `hmas` process.
+    pid: Option<u32>,
+    agents: Option<usize>,
+    mode: Option<String>,
+    wait: Option<String>,
+    scenario: Option<String>,
+    out: Option<String>,
+}
+
+/// `hmas ps`: one line per live run, or (`json`) one JSON array of them.
+pub fn ps(base: &Path, json: bool) -> Result<ExitCode> {
     let ids = live_runs(base);
+    if json {
+        let runs: Vec<Listed> = ids
+            .into_iter()
+            .map(|id| {
+                let i = info(base, &id);
+                Listed {
+                    pid: owner(base, &id).map(|(pid, _)| pid),
+                    id,
+                    agents: i.agents,
+                    mode: i.mode,
+                    wait: i.wait,
+                    scenario: i.scenario,
+                    out: i.out,
+                }
+            })
+            .collect();
+        println!("{}", serde_json::to_string(&runs)?);
+        return Ok(ExitCode::SUCCESS);
+    }
     if ids.is_empty() {
         eprintln!("hmas: no live runs under {}", base.display());
         return Ok(ExitCode::SUCCESS);
@@ -107,4 +141,92 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
     };
     println!("{label}: {word} at tick {}: {}", reply.tick, reply.reason());
     Ok(code)
+}
+
+/// The supervising process of run `id`, as its owner file says: its pid and start time (0 when
+/// the start time was not known).
+fn owner(base: &Path, id: &str) -> Option<(u32, u64)> {
+    let text = std::fs::read_to_string(RunDir::new(base.join(id)).owner()).ok()?;
+    let mut words = text.split_whitespace();
+    let pid = words.next()?.parse().ok()?;
+    let start = words.next().and_then(|t| t.parse().ok()).unwrap_or(0);
+    Some((pid, start))
+}
+
+/// Whether process `pid`, started at `start` (field 22 of `/proc/<pid>/stat`; 0: unknown, the
+/// pid alone decides), still lives: a pid reused by another process is not it.
+fn alive(pid: u32, start: u64) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    // The command name (field 2) is in parentheses and may hold spaces: split after it.
+    let now = stat
+        .rfind(')')
+        .and_then(|end| stat[end + 1..].split_whitespace().nth(19))
+        .and_then(|t| t.parse::<u64>().ok());
+    // A zombie (state Z) has ended; only its parent has yet to collect it.
+    let zombie = stat
+        .rfind(')')
+        .is_some_and(|end| stat[end + 1..].trim_start().starts_with('Z'));
+    !zombie && (start == 0 || now == Some(start))
+}
+
+/// `hmas stop [RUN]`: stops run `id` (or, when none is named, the only live run or the newest
+/// of several) as Ctrl-C does: SIGINT to the `hmas` process that supervises it, which stops
+/// every process at its next wait and finishes the recording. Waits up to `timeout` for that
+/// process to end.
+pub fn stop(base: &Path, id: Option<&str>, timeout: Duration) -> Result<ExitCode> {
+    let ids = live_runs(base);
+    let id = match id {
+        Some(id) if ids.iter().any(|i| i == id) => id.to_owned(),
+        Some(id) => bail!(
+            "run {id} is not live under {} (live runs: {}; see `hmas ps`)",
+            base.display(),
+            if ids.is_empty() {
+                "none".to_owned()
+            } else {
+                ids.join(", ")
+            }
+        ),
+        None => ids
+            .iter()
+            .max_by_key(|i| owner(base, i).map(|(_, start)| start))
+            .cloned()
+            .ok_or_else(|| {
+                anyhow!(
+                    "no live run under {} (start one with `hmas run`)",
+                    base.display()
+                )
+            })?,
+    };
+    let (pid, start) = owner(base, &id).ok_or_else(|| {
+        anyhow!(
+            "run {id}: cannot read {} (the run has ended, or is not yours)",
+            RunDir::new(base.join(&id)).owner().display()
+        )
+    })?;
+    let target = nix::unistd::Pid::from_raw(pid as i32);
+    nix::sys::signal::kill(target, nix::sys::signal::Signal::SIGINT).map_err(|e| {
+        anyhow!("run {id}: cannot send SIGINT to its hmas process (pid {pid}): {e}")
+    })?;
+    eprintln!(
+        "hmas: sent SIGINT to run {id} (pid {pid}), as Ctrl-C does; waiting up to {} s for it \
+         to finish its recording and end",
+        timeout.as_secs_f64()
+    );
+    let begun = std::time::Instant::now();
+    while alive(pid, start) {
+        if begun.elapsed() > timeout {
+            bail!(
+                "run {id} (pid {pid}) has not ended {:.1} s after SIGINT: it may still be \
+                 finishing its recording (wait longer with --timeout-s, or look at `hmas logs \
+                 {id}`); a second `hmas stop {id}` kills its processes at once, as a second \
+                 Ctrl-C does",
+                timeout.as_secs_f64()
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    println!("stopped run {id}");
+    Ok(ExitCode::SUCCESS)
 }

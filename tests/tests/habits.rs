@@ -1,9 +1,16 @@
 //! The habits users bring from rosbag2, the mcap CLI and dora, through the real binary:
 //! shell completions, `hmas ps --json`, `hmas stop`, the run id on stdout, the run's logs.
 
-use hmas_tests::hmas;
+use hmas_tests::{assert_nothing_left, hmas, scenario, wait_for_recording, Running};
 use std::io::Write;
+use std::path::PathBuf;
 use std::process::{Command, Stdio};
+
+fn out_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hmas-habits-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
 
 #[test]
 fn bash_completions_are_a_valid_script_that_completes_the_commands() {
@@ -33,4 +40,63 @@ fn bash_completions_are_a_valid_script_that_completes_the_commands() {
     let o = hmas(&["completions", "tcsh"]);
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("tcsh"));
+}
+
+#[test]
+fn ps_json_lists_the_run_and_stop_ends_it_as_ctrl_c_does() {
+    let out = out_dir("stop").join("stopped.mcap");
+    let file = scenario("paper-fig3.toml");
+    // 30 s of simulated time in real time: it runs until stopped.
+    let run = Running::start(&[
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--mode",
+        "realtime",
+    ]);
+    wait_for_recording(&out, 16 * 1024);
+    let ps = hmas(&["ps", "--json"]);
+    assert!(
+        ps.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ps.stderr)
+    );
+    let runs: serde_json::Value = serde_json::from_slice(&ps.stdout).expect("ps --json is JSON");
+    let ours = runs
+        .as_array()
+        .expect("an array")
+        .iter()
+        .find(|r| r["id"] == run.id.as_str())
+        .unwrap_or_else(|| panic!("run {} not in {runs}", run.id));
+    assert_eq!(ours["mode"], "realtime", "{ours}");
+    assert_eq!(ours["agents"], 4, "{ours}");
+    assert_eq!(ours["pid"], run.child.id(), "{ours}");
+    assert_eq!(ours["out"], out.to_str().unwrap(), "{ours}");
+
+    let o = hmas(&["stop", "no-such-run"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-run is not live"));
+
+    let o = hmas(&["stop", &run.id]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(said.contains(&format!("stopped run {}", run.id)), "{said}");
+    let id = run.id.clone();
+    let (status, text) = run.finish();
+    assert_eq!(status.code(), Some(130), "as after Ctrl-C: {text}");
+    assert!(
+        text.contains("SIGINT") && text.contains("is finished"),
+        "{text}"
+    );
+    let info = hmas(&["replay", "info", out.to_str().unwrap()]);
+    assert!(
+        info.status.success(),
+        "{}",
+        String::from_utf8_lossy(&info.stderr)
+    );
+    assert_nothing_left(&id);
 }
