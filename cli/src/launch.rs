@@ -1,5 +1,7 @@
 //! `hmas run`: its command line, filled into the supervisor's [`Config`], and what it prints
-//! of the [`Outcome`] (the supervisor, `hmas_supervisor`, does the work).
+//! of the [`Outcome`] (the supervisor, `hmas_supervisor`, does the work): the run id on stdout
+//! first, so that a script can take it (`hmas run … | head -1`), a progress line on a
+//! terminal while the run goes, and how it ended.
 
 use anyhow::Result;
 use hmas_bus::process::LoopMode;
@@ -71,7 +73,8 @@ pub struct Options {
     /// How long a process may take to start (from its launch to its first sign of life), ms.
     #[arg(long, default_value_t = 10_000, value_name = "MS")]
     pub timeout_ms: u64,
-    /// After the run, print the loop latency summary as one JSON object on stdout:
+    /// After the run, print the loop latency summary as one JSON object on stdout (after the
+    /// run id's line):
     /// agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999, max}.
     #[arg(long)]
     pub stats: bool,
@@ -103,13 +106,63 @@ impl Options {
 
 /// Runs `hmas run` with `opts`.
 pub fn run(opts: &Options) -> Result<ExitCode> {
-    let config = opts.config();
-    let outcome = hmas_supervisor::execute(&config)?;
+    let progress = std::sync::Arc::new(hmas_supervisor::Progress::default());
+    let config = Config {
+        progress: Some(progress.clone()),
+        ..opts.config()
+    };
+    let (over, ended) = crossbeam::channel::bounded::<()>(0);
+    let what = match config.mode {
+        LoopMode::Lockstep => "lockstep".to_owned(),
+        LoopMode::Realtime => format!("real time ×{}", config.speed),
+    };
+    let shown = std::thread::spawn(move || show(&progress, &what, &ended));
+    let outcome = hmas_supervisor::execute(&config);
+    drop(over);
+    let _ = shown.join();
+    let outcome = outcome?;
     if let (true, Some(s)) = (opts.stats, &outcome.stats) {
         let row = crate::bench::row(&config, outcome.agents, s, false, None);
         println!("{}", serde_json::to_string(&row)?);
     }
     Ok(report(&outcome))
+}
+
+/// While the run goes (until `ended` is closed): prints its id on stdout as soon as it has one,
+/// and on a terminal a progress line (`run ID (lockstep) [===>  ] ticks/horizon, ticks/s, time
+/// left`).
+fn show(
+    progress: &hmas_supervisor::Progress,
+    what: &str,
+    ended: &crossbeam::channel::Receiver<()>,
+) {
+    use std::io::Write;
+    let mut bar: Option<crate::progress::Progress> = None;
+    loop {
+        let over = !matches!(
+            ended.recv_timeout(Duration::from_millis(50)),
+            Err(crossbeam::channel::RecvTimeoutError::Timeout)
+        );
+        match (&bar, progress.id()) {
+            (None, Some(id)) => {
+                // A reader that went away (`| head -1`) is no reason to stop the run.
+                let mut out = std::io::stdout().lock();
+                let _ = writeln!(out, "{id}").and_then(|()| out.flush());
+                bar = Some(crate::progress::Progress::new(
+                    progress.ticks(),
+                    &format!("run {id} ({what})"),
+                ));
+            }
+            (Some(b), _) => b.set(progress.tick()),
+            (None, None) => {}
+        }
+        if over {
+            break;
+        }
+    }
+    if let Some(b) = bar {
+        b.finish();
+    }
 }
 
 /// Prints what every run leaves to say whatever its end (files it could not remove, the live

@@ -59,7 +59,8 @@ enum Command {
     /// Runs a scenario as processes: plant, coordinator, recorder and one process per agent,
     /// talking over iceoryx2 shared memory.
     ///
-    /// Prints the run id (for `hmas event --run` and `hmas ps`), waits until every process is
+    /// Prints the run id alone on the first line of stdout (for `hmas event --run`,
+    /// `hmas stop` and `hmas logs`; also on stderr), on a terminal a progress line, waits until every process is
     /// connected, runs to the end and stops them all. In lockstep the recording equals that
     /// of `hmas sim` on every deterministic channel, byte for byte. Ctrl-C or SIGTERM, or any
     /// process dying, stops every process, finishes the recording, leaves nothing in /dev/shm

@@ -1,5 +1,6 @@
-//! A progress bar for long runs: shown on a terminal only, and only once a run has taken
-//! more than a second, so quick runs and pipes stay quiet.
+//! A progress bar for long jobs (`hmas sim`, `hmas run`, `hmas replay verify`, `plot`,
+//! `export`): shown on a terminal only, and only once a job has taken more than a second, so
+//! quick jobs and pipes stay quiet.
 
 use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use std::io::IsTerminal;
@@ -17,9 +18,11 @@ impl Progress {
     pub fn new(total: u64, what: &str) -> Self {
         let bar = std::io::stderr().is_terminal().then(|| {
             let bar = ProgressBar::with_draw_target(Some(total), ProgressDrawTarget::hidden());
-            let style = ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta} left)")
-                .unwrap_or_else(|_| ProgressStyle::default_bar())
-                .progress_chars("=> ");
+            let style = ProgressStyle::with_template(
+                "{msg} [{wide_bar}] {pos}/{len} ({per_sec:0}, {eta} left)",
+            )
+            .unwrap_or_else(|_| ProgressStyle::default_bar())
+            .progress_chars("=> ");
             bar.set_style(style);
             bar.set_message(what.to_string());
             bar
@@ -39,6 +42,13 @@ impl Progress {
                 bar.set_draw_target(ProgressDrawTarget::stderr());
             }
             bar.set_position(done);
+        }
+    }
+
+    /// Says what is being done now, after the bar's name.
+    pub fn say(&self, what: &str) {
+        if let Some(bar) = &self.bar {
+            bar.set_message(what.to_string());
         }
     }
 

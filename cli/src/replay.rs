@@ -3,6 +3,7 @@
 //! deterministic (`verify`), CSV for spreadsheets (`export`) and the recording put back on a
 //! live bus as a run (`play`: the work is `hmas_replay::play`).
 
+use crate::progress::Progress;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
 use hmas_model::Model;
@@ -462,14 +463,24 @@ fn plot(file: &Path, output: Option<PathBuf>) -> Result<ExitCode> {
     let written = if file.extension().is_some_and(|e| e == "json") {
         hmas_plot::plot_sweep_table(file, &dir)?
     } else {
-        hmas_plot::plot_recording(file, &dir)?
+        let progress = Progress::new(hmas_plot::PLOT_STEPS, "plot");
+        let written = hmas_plot::plot_recording_with(file, &dir, &|k, what| {
+            progress.set(k);
+            progress.say(&format!("plot: {what}"));
+        });
+        progress.finish();
+        written?
     };
     print_lines(written.iter().map(|p| format!("wrote {}", p.display())))
 }
 
 fn verify(file: &Path) -> Result<ExitCode> {
     let rec = Recording::open(file)?;
-    let v = hmas_recorder::verify(&rec)?;
+    let messages: u64 = read::info(file).map_or(0, |i| i.channels.values().sum());
+    let progress = Progress::new(2 * messages, "verify (messages read, twice)");
+    let v = hmas_recorder::verify_with(&rec, &|n| progress.set(n));
+    progress.finish();
+    let v = v?;
     let total: u64 = v.compared.values().sum();
     let per: Vec<String> = v
         .compared
@@ -526,7 +537,18 @@ fn export(file: &Path, dir: &Path, topics: &[String]) -> Result<ExitCode> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let chosen = |t: &str| topics.is_empty() || topics.iter().any(|x| x == t);
     let mut csv = Csv::create(dir, model.dim, &chosen)?;
-    rec.scan(|m| csv.row(&rec, &m))?;
+    let messages: u64 = read::info(file).map_or(0, |i| i.channels.values().sum());
+    let progress = Progress::new(messages, "export (messages)");
+    let mut read = 0u64;
+    let scanned = rec.scan(|m| {
+        read += 1;
+        if read.is_multiple_of(4096) {
+            progress.set(read);
+        }
+        csv.row(&rec, &m)
+    });
+    progress.finish();
+    scanned?;
     let report = csv.finish()?;
     print_lines(std::iter::once(format!("wrote {}", report.join(" and "))))
 }

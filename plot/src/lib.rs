@@ -45,12 +45,26 @@ pub use latency::Point as LatencyPoint;
 /// (created if missing): the model from the scenario attached to it, the states, metrics and
 /// events from its messages. Returns the paths written.
 pub fn plot_recording(file: &Path, dir: &Path) -> Result<Vec<PathBuf>> {
+    plot_recording_with(file, dir, &|_, _| {})
+}
+
+/// The steps of [`plot_recording_with`]: reading the file, drawing each figure.
+pub const PLOT_STEPS: u64 = 3;
+
+/// [`plot_recording`], calling `step(k, what)` as its step k of [`PLOT_STEPS`] begins (0:
+/// reading the recording, 1 and 2: drawing a figure), for a progress line.
+pub fn plot_recording_with(
+    file: &Path,
+    dir: &Path,
+    step: &dyn Fn(u64, &str),
+) -> Result<Vec<PathBuf>> {
+    step(0, "reading the recording");
     let rec = Recording::open(file)?;
     let text = rec.scenario()?;
     let model = Model::load(&text, &format!("{} (attached {ATTACHMENT})", rec.path()))
         .map_err(|e| anyhow!(e))?;
     let run = rec.run()?;
-    plot_run(&model, &run.states, &run.metrics, &run.events, dir)
+    draw_run(&model, &run.states, &run.metrics, &run.events, dir, step)
 }
 
 /// Writes gamma.{svg,png} of the sweep table `file` (the `sweep.json` of
@@ -95,12 +109,26 @@ pub fn plot_run(
     events: &[EventMsg],
     dir: &Path,
 ) -> Result<Vec<PathBuf>> {
+    draw_run(model, states, metrics, events, dir, &|_, _| {})
+}
+
+/// [`plot_run`], calling `step` as each figure begins (steps 1 and 2 of [`PLOT_STEPS`]).
+fn draw_run(
+    model: &Model,
+    states: &[StateMsg],
+    metrics: &[MetricsMsg],
+    events: &[EventMsg],
+    dir: &Path,
+    step: &dyn Fn(u64, &str),
+) -> Result<Vec<PathBuf>> {
     create(dir)?;
+    step(1, "drawing the trajectories");
     let mut written = write_figure(
         &trajectories::Trajectories::new(model, states, events),
         dir,
         "trajectories",
     )?;
+    step(2, "drawing e(t) and Φ(t)");
     written.extend(write_figure(
         &errors::Errors::new(model, metrics, events),
         dir,

@@ -28,7 +28,7 @@ pub use encode::{Encoded, Encoder, Latency, RecordOptions};
 pub use read::Recording;
 pub use recover::{recover, Recovered};
 pub use threaded::Background;
-pub use verify::{verify, Verified};
+pub use verify::{verify, verify_with, Verified};
 pub use writer::{sha256_hex, Recorder, Written};
 
 /// Errors of writing or reading a recording, with the file they concern.

@@ -40,8 +40,24 @@ pub struct Verified {
 
 /// Checks `rec` as the module says; a difference is [`Error::Differs`].
 pub fn verify(rec: &Recording) -> Result<Verified> {
+    verify_with(rec, &|_| {})
+}
+
+/// [`verify`], calling `read` with the number of messages read so far, every 4096 messages:
+/// it reads the file twice (its events first, then every message against the re-simulation),
+/// so that number ends at twice the file's messages (a progress line's total).
+pub fn verify_with(rec: &Recording, read: &dyn Fn(u64)) -> Result<Verified> {
+    let seen = std::cell::Cell::new(0u64);
+    let count = || {
+        let n = seen.get() + 1;
+        seen.set(n);
+        if n.is_multiple_of(4096) {
+            read(n);
+        }
+    };
     let mut external: BTreeMap<u64, Vec<String>> = BTreeMap::new();
     let contents = rec.scan(|m| {
+        count();
         if m.channel.topic == TOPIC_EVENTS {
             let e: proto::Event = rec.decode(&m)?;
             if e.cause == "external" {
@@ -70,11 +86,14 @@ pub fn verify(rec: &Recording) -> Result<Verified> {
     let claimed = claimed_last_tick(&contents).map_err(differs)?;
     let mode = contents.metadata(METADATA).and_then(|m| m.get("mode"));
     if mode.is_some_and(|m| m == "realtime") {
-        return in_order(rec, &contents, &model).map_err(differs);
+        return in_order(rec, &contents, &model, &count).map_err(differs);
     }
     let mut expected = Expected::new(&model, &opts, external);
     let mut check = Check::default();
-    rec.scan(|m| check.message(&m, &mut expected).map_err(differs))?;
+    rec.scan(|m| {
+        count();
+        check.message(&m, &mut expected).map_err(differs)
+    })?;
     let partial = expected.check_end(claimed).map_err(differs)?;
     check_run_log(&contents, &check.log).map_err(differs)?;
     let last_tick = check
@@ -92,17 +111,20 @@ pub fn verify(rec: &Recording) -> Result<Verified> {
 }
 
 /// A recording of a real-time run: its ticks and times in order on every channel, and the
-/// closing record against the messages — what can be checked without re-simulating.
+/// closing record against the messages — what can be checked without re-simulating. `count`
+/// is called for every message read.
 fn in_order(
     rec: &Recording,
     contents: &Contents,
     model: &Model,
+    count: &dyn Fn(),
 ) -> std::result::Result<Verified, String> {
     let mut log = RunLog::default();
     let mut last: BTreeMap<String, u64> = BTreeMap::new();
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     let mut faults = 0;
     rec.scan(|m| {
+        count();
         log.observe_message(&m);
         let topic = &m.channel.topic;
         *counts.entry(topic.clone()).or_insert(0) += 1;

@@ -80,6 +80,41 @@ pub struct Config {
     pub quiet: bool,
     /// Stop the run (cleanly, like SIGTERM) after this long; not an error.
     pub time_limit: Option<Duration>,
+    /// Where the run says how far it is while it goes (`hmas run`'s run id on stdout and its
+    /// progress line); `None`: nobody asks.
+    pub progress: Option<std::sync::Arc<Progress>>,
+}
+
+/// How far a run is, while it goes, for a caller on another thread: the run's id once it
+/// exists, its horizon, and the last tick the plant beat with (its liveness beats, at most
+/// 10 ms old). The supervisor fills it.
+#[derive(Debug, Default)]
+pub struct Progress {
+    id: std::sync::OnceLock<String>,
+    ticks: std::sync::atomic::AtomicU64,
+    tick: std::sync::atomic::AtomicU64,
+}
+
+impl Progress {
+    /// The run's id, once the run has been created.
+    pub fn id(&self) -> Option<&str> {
+        self.id.get().map(String::as_str)
+    }
+
+    /// The scenario's horizon in ticks (0 until the run has been created).
+    pub fn ticks(&self) -> u64 {
+        self.ticks.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The last tick the plant finished, as far as its beats say.
+    pub fn tick(&self) -> u64 {
+        self.tick.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The plant's last tick is `tick`.
+    pub(crate) fn set_tick(&self, tick: u64) {
+        self.tick.store(tick, std::sync::atomic::Ordering::Relaxed);
+    }
 }
 
 impl Config {
@@ -104,6 +139,7 @@ impl Config {
             max_ticks: DEFAULT_MAX_TICKS,
             quiet: false,
             time_limit: None,
+            progress: None,
         }
     }
 }
@@ -346,6 +382,11 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         );
     }
     let run = Run::create(&config.base)?;
+    if let Some(p) = &config.progress {
+        p.ticks
+            .store(model.ticks, std::sync::atomic::Ordering::Relaxed);
+        let _ = p.id.set(run.id().to_owned());
+    }
     let label = beside.as_ref().and_then(|(b, _)| b.label.as_deref());
     write_info(&run, config, n, label)?;
     let scenario = match beside.as_ref().and_then(|(b, _)| b.scenario) {

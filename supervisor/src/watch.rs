@@ -381,6 +381,9 @@ pub(crate) fn supervise(
         if stop.is_none() {
             stop = watching.look(procs);
         }
+        if let Some(p) = &watching.launch.config.progress {
+            p.set_tick(watching.tick_of("plant"));
+        }
         if stop.is_none() {
             stop = beside
                 .and_then(crate::Played::failed)

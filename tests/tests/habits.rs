@@ -100,3 +100,75 @@ fn ps_json_lists_the_run_and_stop_ends_it_as_ctrl_c_does() {
     );
     assert_nothing_left(&id);
 }
+
+#[test]
+fn run_prints_its_id_first_on_stdout_and_no_progress_into_a_pipe() {
+    let file = scenario("paper-fig8.toml");
+    let o = hmas(&["run", file.to_str().unwrap(), "--stats"]);
+    let (out, err) = (
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr),
+    );
+    assert!(o.status.success(), "{err}");
+    let id = err
+        .lines()
+        .find_map(|l| l.strip_prefix("hmas: run "))
+        .and_then(|r| r.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no run id on stderr: {err}"));
+    let mut lines = out.lines();
+    assert_eq!(lines.next(), Some(id), "{out}");
+    let stats: serde_json::Value =
+        serde_json::from_str(lines.next().expect("the figures after the id")).unwrap();
+    assert!(stats["ticks"].as_u64().is_some_and(|t| t > 0), "{stats}");
+    assert_eq!(lines.next(), None, "{out}");
+    // No terminal: no progress line, nothing redrawn.
+    assert!(
+        !err.contains('\r') && !err.contains("ticks/s,") && !err.contains("/s, "),
+        "{err}"
+    );
+}
+
+/// Runs `command` on a pseudo-terminal (util-linux `script`); what the terminal showed, or
+/// `None` where `script` is missing.
+fn on_a_terminal(command: &str) -> Option<String> {
+    let Ok(o) = Command::new("script")
+        .args(["-qec", command, "/dev/null"])
+        .stdin(Stdio::null())
+        .output()
+    else {
+        eprintln!("SKIPPED: no `script` to make a terminal with");
+        return None;
+    };
+    assert!(
+        o.status.success(),
+        "{command}: {}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    Some(String::from_utf8_lossy(&o.stdout).into_owned())
+}
+
+#[test]
+fn run_shows_a_progress_line_on_a_terminal() {
+    let bin = hmas_tests::hmas_bin();
+    let file = scenario("paper-fig3.toml");
+    // Real time at ten times: about three seconds, longer than the second a bar waits.
+    let command = format!(
+        "{} run {} --mode realtime --speed 10",
+        bin.display(),
+        file.display()
+    );
+    let Some(shown) = on_a_terminal(&command) else {
+        return;
+    };
+    // The terminal shows stdout and stderr as one: the id is on a line of its own.
+    let id = shown
+        .lines()
+        .find_map(|l| l.strip_prefix("hmas: run "))
+        .and_then(|r| r.split_whitespace().next())
+        .unwrap_or_else(|| panic!("no run id in {shown}"));
+    assert!(shown.lines().any(|l| l.trim() == id), "{shown}");
+    let bar = format!("run {id} (real time ×10) [");
+    assert!(shown.contains(&bar), "no `{bar}` in {shown}");
+    assert!(shown.contains("/30000 ("), "{shown}");
+    assert!(shown.contains("/s, "), "no rate in {shown}");
+}
