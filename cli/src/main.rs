@@ -8,6 +8,7 @@ mod console;
 mod interrupt;
 mod launch;
 mod load;
+mod logs;
 mod progress;
 mod recover;
 mod replay;
@@ -124,6 +125,23 @@ enum Command {
         #[arg(long, default_value_t = 30.0, value_name = "S")]
         timeout_s: f64,
     },
+    /// Prints what the processes of a run wrote on stderr, each line prefixed with its process.
+    ///
+    /// A live run's logs come from its directory (the last MiB or so of each process); after
+    /// the run, from the file `hmas run --out F` leaves beside the recording, `F.log` (RUN may
+    /// name F or F.log).
+    Logs {
+        /// The run (see `hmas ps`), or a recording or its log file; default: the only or the
+        /// newest live run.
+        run: Option<String>,
+        /// Only the processes of this role: plant, coordinator, recorder, agent, or one agent
+        /// as agent-I (I from 0).
+        #[arg(long, value_name = "R")]
+        role: Option<String>,
+        /// Keep printing what the processes write until the run ends.
+        #[arg(long, short)]
+        follow: bool,
+    },
     /// Validates a scenario and reports constraint (5), the dt bound, LMI (14) and γ*.
     ///
     /// φ̄ and γ_T for the LMI and the certificate are measured on a full simulated run.
@@ -204,6 +222,12 @@ fn main() -> ExitCode {
                     timeout,
                 )
             }),
+        Command::Logs { run, role, follow } => logs::run(
+            Path::new(hmas_bus::run::DEFAULT_BASE),
+            run.as_deref(),
+            role.as_deref(),
+            follow,
+        ),
         Command::Check { scenario } => check::run(&scenario).map(|()| ExitCode::SUCCESS),
         Command::Recover { broken, output } => {
             recover::run(&broken, &output).map(|()| ExitCode::SUCCESS)

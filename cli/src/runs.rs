@@ -143,6 +143,34 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
     Ok(code)
 }
 
+/// The live run `id`, or when none is named the only live run or the newest of several (by
+/// the start time of its `hmas` process).
+pub fn live_or_newest(base: &Path, id: Option<&str>) -> Result<String> {
+    let ids = live_runs(base);
+    match id {
+        Some(id) if ids.iter().any(|i| i == id) => Ok(id.to_owned()),
+        Some(id) => bail!(
+            "run {id} is not live under {} (live runs: {}; see `hmas ps`)",
+            base.display(),
+            if ids.is_empty() {
+                "none".to_owned()
+            } else {
+                ids.join(", ")
+            }
+        ),
+        None => ids
+            .iter()
+            .max_by_key(|i| owner(base, i).map(|(_, start)| start))
+            .cloned()
+            .ok_or_else(|| {
+                anyhow!(
+                    "no live run under {} (start one with `hmas run`)",
+                    base.display()
+                )
+            }),
+    }
+}
+
 /// The supervising process of run `id`, as its owner file says: its pid and start time (0 when
 /// the start time was not known).
 fn owner(base: &Path, id: &str) -> Option<(u32, u64)> {
@@ -176,29 +204,7 @@ fn alive(pid: u32, start: u64) -> bool {
 /// every process at its next wait and finishes the recording. Waits up to `timeout` for that
 /// process to end.
 pub fn stop(base: &Path, id: Option<&str>, timeout: Duration) -> Result<ExitCode> {
-    let ids = live_runs(base);
-    let id = match id {
-        Some(id) if ids.iter().any(|i| i == id) => id.to_owned(),
-        Some(id) => bail!(
-            "run {id} is not live under {} (live runs: {}; see `hmas ps`)",
-            base.display(),
-            if ids.is_empty() {
-                "none".to_owned()
-            } else {
-                ids.join(", ")
-            }
-        ),
-        None => ids
-            .iter()
-            .max_by_key(|i| owner(base, i).map(|(_, start)| start))
-            .cloned()
-            .ok_or_else(|| {
-                anyhow!(
-                    "no live run under {} (start one with `hmas run`)",
-                    base.display()
-                )
-            })?,
-    };
+    let id = live_or_newest(base, id)?;
     let (pid, start) = owner(base, &id).ok_or_else(|| {
         anyhow!(
             "run {id}: cannot read {} (the run has ended, or is not yours)",

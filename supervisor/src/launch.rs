@@ -169,9 +169,7 @@ impl Launch<'_> {
 
     /// Starts process `name`, the `j`-th of the run (for its CPU placement).
     pub(crate) fn one(&self, name: &str, j: usize) -> Result<Proc> {
-        let child = self
-            .command(name)
-            .spawn()
+        let child = crate::logs::spawn(self.command(name), self.run.root(), name)
             .with_context(|| format!("cannot start {name}"))?;
         let proc = Proc {
             name: name.to_string(),

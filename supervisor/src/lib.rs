@@ -22,6 +22,7 @@
 //! ```
 
 mod launch;
+pub mod logs;
 pub mod placement;
 pub mod policy;
 mod watch;
@@ -473,6 +474,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
     drop(watching);
     handle.close();
     let _ = forwarder.join();
+    let logs = logs::keep(run.root(), config.out.as_deref());
     let (procs, stop) = result?;
     let elapsed = started.elapsed();
     let stats = run.dir().stats();
@@ -500,7 +502,14 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         elapsed,
         processes: procs.len(),
         agents: n,
-        recording: config.out.as_deref().map(recording_state),
+        recording: config.out.as_deref().map(|out| {
+            let logs = match logs {
+                Some(Ok(path)) => format!(" (its processes' stderr: {})", path.display()),
+                Some(Err(e)) => format!(" (its processes' stderr is lost: {e})"),
+                None => String::new(),
+            };
+            format!("{}{logs}", recording_state(out))
+        }),
         live,
         leftovers,
     };

@@ -172,3 +172,75 @@ fn run_shows_a_progress_line_on_a_terminal() {
     assert!(shown.contains("/30000 ("), "{shown}");
     assert!(shown.contains("/s, "), "no rate in {shown}");
 }
+
+#[test]
+fn a_childs_stderr_is_kept_beside_the_recording_and_shown_by_hmas_logs() {
+    let dir = out_dir("logs");
+    let out = dir.join("busy.mcap");
+    // The live view's port is taken: the recorder says so on its stderr and exits 1.
+    let taken = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let addr = taken.local_addr().unwrap().to_string();
+    let file = scenario("paper-fig3.toml");
+    let o = hmas(&[
+        "run",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--live",
+        &addr,
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    let said = err
+        .lines()
+        .find(|l| l.starts_with("hmas-recorder: error:") && l.contains(&addr))
+        .unwrap_or_else(|| panic!("the terminal no longer shows the recorder's error: {err}"))
+        .to_owned();
+    let log = dir.join("busy.mcap.log");
+    assert!(
+        err.contains(&format!("its processes' stderr: {}", log.display())),
+        "{err}"
+    );
+    let kept = std::fs::read_to_string(&log).unwrap();
+    assert!(
+        kept.lines().any(|l| l == format!("recorder: {said}")),
+        "{kept}"
+    );
+
+    let shown = hmas(&["logs", out.to_str().unwrap(), "--role", "recorder"]);
+    assert!(
+        shown.status.success(),
+        "{}",
+        String::from_utf8_lossy(&shown.stderr)
+    );
+    let text = String::from_utf8_lossy(&shown.stdout);
+    assert!(text.contains(&format!("recorder: {said}")), "{text}");
+    let plant = hmas(&["logs", log.to_str().unwrap(), "--role", "plant"]);
+    assert!(!String::from_utf8_lossy(&plant.stdout).contains("recorder"));
+    let o = hmas(&["logs", out.to_str().unwrap(), "--role", "pilot"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--role pilot"));
+    let o = hmas(&["logs", out.to_str().unwrap(), "--follow"]);
+    assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("--follow"));
+}
+
+#[test]
+fn logs_of_a_live_run_come_from_its_directory() {
+    let file = scenario("paper-fig1.toml");
+    let run = Running::start(&[file.to_str().unwrap(), "--mode", "realtime"]);
+    let o = hmas(&["logs", &run.id]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The children of a run going well write nothing; `hmas logs` says so.
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("no process has written anything"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let o = hmas(&["logs", "no-such-run"]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("neither a live run nor a recording"));
+    let o = hmas(&["stop", &run.id]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (status, _) = run.finish();
+    assert_eq!(status.code(), Some(130));
+}

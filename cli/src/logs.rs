@@ -1,0 +1,143 @@
+//! `hmas logs [RUN] [--role R] [--follow]`: what the processes of a run wrote on stderr, as
+//! the supervisor keeps it (`hmas_supervisor::logs`): from the run's directory while it runs,
+//! from the log file beside its recording (`F.log`) after. Every line is prefixed with its
+//! process (`agent-2: …`), so the output greps like one log.
+
+use anyhow::{bail, Context, Result};
+use hmas_bus::run::live_runs;
+use hmas_supervisor::logs;
+use std::io::Write;
+use std::path::Path;
+use std::process::ExitCode;
+use std::time::Duration;
+
+/// The roles `--role` takes besides a process name (`agent-3`).
+const ROLES: [&str; 4] = ["plant", "coordinator", "recorder", "agent"];
+
+/// Whether process `name` is one of `role` (a role, or one process by name).
+fn of(role: Option<&str>, name: &str) -> bool {
+    match role {
+        None => true,
+        Some("agent") => name.starts_with("agent-"),
+        Some(r) => r == name,
+    }
+}
+
+/// Refuses a `--role` that names no process a run can have.
+fn check_role(role: &str) -> Result<()> {
+    let agent = role
+        .strip_prefix("agent-")
+        .is_some_and(|i| !i.is_empty() && i.bytes().all(|b| b.is_ascii_digit()));
+    if !(agent || ROLES.contains(&role)) {
+        bail!(
+            "--role {role}: not a process of a run; valid: {}, or one agent as agent-I (I from \
+             0, as the run names them)",
+            ROLES.join(", ")
+        );
+    }
+    Ok(())
+}
+
+/// Prints `bytes` of process `name` as prefixed lines; false once stdout has gone away.
+fn print(out: &mut impl Write, name: &str, bytes: &[u8]) -> bool {
+    out.write_all(&logs::prefixed(name, bytes))
+        .and_then(|()| out.flush())
+        .is_ok()
+}
+
+/// `hmas logs`: the logs of the live run `run` (or the only or newest live one), or of the
+/// recording or log file `run` names.
+pub fn run(base: &Path, run: Option<&str>, role: Option<&str>, follow: bool) -> Result<ExitCode> {
+    if let Some(r) = role {
+        check_role(r)?;
+    }
+    // A recording, its log, or a recording that never got written but left its log.
+    if let Some(file) = run
+        .map(Path::new)
+        .filter(|p| p.is_file() || logs::beside(p).is_file())
+    {
+        if follow {
+            bail!(
+                "--follow: {} is a file, and a file does not grow; follow a live run by its id \
+                 (see `hmas ps`)",
+                file.display()
+            );
+        }
+        return from_file(file, role);
+    }
+    let id = match crate::runs::live_or_newest(base, run) {
+        Ok(id) => id,
+        Err(e) if run.is_some() => {
+            return Err(e.context(format!(
+                "`{}` is neither a live run nor a recording or log file",
+                run.unwrap_or_default()
+            )))
+        }
+        Err(e) => return Err(e),
+    };
+    let root = base.join(&id);
+    let mut out = std::io::stdout().lock();
+    let mut tail = logs::Tail::new(&root);
+    let mut any = false;
+    loop {
+        for (name, bytes) in tail.poll() {
+            if of(role, &name) {
+                any = true;
+                if !print(&mut out, &name, &bytes) {
+                    return Ok(ExitCode::SUCCESS);
+                }
+            }
+        }
+        if !follow || !live_runs(base).contains(&id) {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    if follow {
+        let info = hmas_runtime::RunDir::new(&root).info();
+        let kept = info.out.map_or_else(
+            || "it did not record, so its logs are gone".to_owned(),
+            |out| {
+                format!(
+                    "its logs are in {}",
+                    logs::beside(Path::new(&out)).display()
+                )
+            },
+        );
+        eprintln!("hmas: run {id} has ended; {kept}");
+    } else if !any {
+        eprintln!(
+            "hmas: run {id}: no process{} has written anything on stderr",
+            role.map(|r| format!(" of role {r}")).unwrap_or_default()
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// The logs kept beside a recording: `file` itself when it is a log (`.log`), else `F.log`.
+fn from_file(file: &Path, role: Option<&str>) -> Result<ExitCode> {
+    let log = if file.extension().is_some_and(|e| e == "log") && file.is_file() {
+        file.to_owned()
+    } else {
+        logs::beside(file)
+    };
+    let text = std::fs::read(&log).with_context(|| {
+        format!(
+            "cannot read {} (the logs `hmas run --out {}` leaves beside its recording)",
+            log.display(),
+            file.display()
+        )
+    })?;
+    let mut out = std::io::stdout().lock();
+    for line in text.split_inclusive(|&b| b == b'\n') {
+        let name = line
+            .iter()
+            .position(|&b| b == b':')
+            .map(|i| String::from_utf8_lossy(&line[..i]));
+        if name.is_some_and(|n| of(role, &n)) && out.write_all(line).is_err() {
+            break;
+        }
+    }
+    let _ = out.flush();
+    Ok(ExitCode::SUCCESS)
+}
