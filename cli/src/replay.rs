@@ -338,10 +338,7 @@ fn info(file: &Path, json: bool) -> Result<ExitCode> {
             "events taken: {}",
             if taken.is_empty() { "none" } else { &taken }
         ));
-        lines.push(format!(
-            "final metrics: {}",
-            get(&info.run, "final_metrics")
-        ));
+        lines.extend(final_metrics(&get(&info.run, "final_metrics")));
     }
     lines.push("channels:".into());
     for (topic, count) in &info.channels {
@@ -349,6 +346,47 @@ fn info(file: &Path, json: bool) -> Result<ExitCode> {
         lines.push(format!("  {topic:<18} {count:>10} messages  {schema}"));
     }
     print_lines(lines)
+}
+
+/// The closing record's final metrics (the last `hmas.Metrics` message, as JSON) as labelled
+/// lines; a figure the recording leaves out is said to be undefined.
+fn final_metrics(json: &str) -> Vec<String> {
+    let Ok(m) = serde_json::from_str::<serde_json::Value>(json) else {
+        return vec!["final metrics: none recorded".into()];
+    };
+    let num = |key: &str| m.get(key).and_then(serde_json::Value::as_f64);
+    let fmt = |key: &str, undefined: &str| {
+        num(key).map_or_else(
+            || format!("undefined ({undefined})"),
+            |v| {
+                // Six significant digits, small values in scientific notation.
+                if v == 0.0 || (1e-3..1e6).contains(&v.abs()) {
+                    format!("{v:.6}")
+                } else {
+                    format!("{v:.5e}")
+                }
+            },
+        )
+    };
+    vec![
+        format!(
+            "final metrics (tick {}, t = {} s):",
+            m.get("tick").map_or("?".into(), |v| v.to_string()),
+            num("t").map_or("?".into(), |v| v.to_string())
+        ),
+        format!("  Φ (12):          {}", fmt("phi", "not recorded")),
+        format!(
+            "  e (40):          {}   |e| {}",
+            fmt("e", "not recorded"),
+            fmt("e_abs", "not recorded")
+        ),
+        format!("  min clearance:   {}", fmt("min_clearance", "no obstacle")),
+        format!("  min separation:  {}", fmt("min_separation", "one agent")),
+        format!(
+            "  penetrations:    {}",
+            m.get("penetrations").map_or("0".into(), |v| v.to_string())
+        ),
+    ]
 }
 
 /// Prints `lines` to stdout; a reader that went away (`| head`) ends the output quietly.

@@ -244,3 +244,50 @@ fn logs_of_a_live_run_come_from_its_directory() {
     let (status, _) = run.finish();
     assert_eq!(status.code(), Some(130));
 }
+
+#[test]
+fn replay_info_prints_the_final_metrics_as_labelled_lines() {
+    let out = out_dir("info").join("fig3.mcap");
+    let file = scenario("paper-fig3.toml");
+    let o = hmas(&[
+        "sim",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = hmas(&["replay", "info", out.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{text}");
+    assert!(!text.contains("{\""), "raw JSON left in {text}");
+    let json = hmas(&["replay", "info", out.to_str().unwrap(), "--json"]);
+    let v: serde_json::Value = serde_json::from_slice(&json.stdout).unwrap();
+    let m = &v["run"]["final_metrics"];
+    assert!(
+        text.contains("final metrics (tick 30000, t = 30 s):"),
+        "{text}"
+    );
+    let line = |label: &str| {
+        text.lines()
+            .find_map(|l| l.trim_start().strip_prefix(label))
+            .unwrap_or_else(|| panic!("no `{label}` in {text}"))
+            .trim()
+            .to_owned()
+    };
+    let value = |label: &str| line(label).parse::<f64>().unwrap();
+    let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * b.abs().max(1e-300);
+    assert!(
+        close(value("Φ (12):"), m["phi"].as_f64().unwrap()),
+        "{text}\n{m}"
+    );
+    assert!(close(
+        value("min clearance:"),
+        m["min_clearance"].as_f64().unwrap()
+    ));
+    assert!(close(
+        value("min separation:"),
+        m["min_separation"].as_f64().unwrap()
+    ));
+    assert_eq!(line("penetrations:"), m["penetrations"].to_string());
+    assert!(line("e (40):").contains("|e|"), "{text}");
+}
