@@ -1,11 +1,16 @@
 //! `errors.{svg,png}`: the formation error e(t) (40) over the whole run and zoomed on its last
 //! 80 %, where it has settled, and the disagreement Φ(t) (12), like the paper's Figures 4 and
-//! 7. Taken events are dashed vertical lines, labelled in the top panel.
+//! 7. Taken events are dashed vertical lines, coloured and dashed by their cause (a time
+//! trigger, a guard, an external request, a fault) and labelled in the top panel with their
+//! cause; events refused or deferred are short marks at its top, labelled with their outcome.
+//! Coupling switches are thin grey lines, named at the foot of the top panel. When Φ falls
+//! fast (a hundredfold within 5 % of the run), a note under the figure says where and why, from
+//! the recorded states: how the largest pair error crossed the range where φ pulls hardest.
 
 use super::style::{self, DARK, EVENT};
 use super::{DrawResult, Figure};
-use hmas_model::Model;
-use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg};
+use hmas_model::{Model, Vec3};
+use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg, State as StateMsg};
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;
@@ -31,14 +36,41 @@ const ZOOM_FROM: f64 = 0.2;
 const E_COLOUR: RGBColor = RGBColor(31, 119, 180);
 /// Φ(t).
 const PHI_COLOUR: RGBColor = RGBColor(44, 140, 44);
+/// A coupling switch.
+const COUPLING: RGBColor = RGBColor(150, 150, 150);
+/// A fall of Φ by this factor within [`DROP_WINDOW`] of the run is a fast drop, explained.
+const DROP_FACTOR: f64 = 100.0;
+/// The window of a fast drop, as a fraction of the run.
+const DROP_WINDOW: f64 = 0.05;
+
+/// How an event of `cause` is drawn: colour, dash and gap (px), and its legend entry.
+fn cause_style(cause: &str) -> (RGBColor, u32, u32, &'static str) {
+    match cause {
+        "time" => (EVENT, 8, 5, "taken: time trigger"),
+        "guard" => (RGBColor(225, 115, 0), 3, 3, "taken: guard"),
+        "external" => (RGBColor(120, 50, 170), 16, 4, "taken: external request"),
+        _ => (DARK, 2, 6, "taken: fault"),
+    }
+}
+
+/// One event of the run as the figure marks it.
+struct Mark {
+    t: f64,
+    /// `transform2 · guard`, `transform1 · external, refused`.
+    label: String,
+    cause: String,
+    taken: bool,
+}
 
 /// The error figure of a run.
 pub struct Errors {
     title: String,
     e: Vec<(f64, f64)>,
     phi: Vec<(f64, f64)>,
-    /// Taken events: time and label.
-    events: Vec<(f64, String)>,
+    /// Every event: taken ones as lines, the others as marks.
+    events: Vec<Mark>,
+    /// Coupling switches: the time of the first state with the new matrix, and its name.
+    couplings: Vec<(f64, String)>,
     t: Range<f64>,
     zoom_from: f64,
     /// Φ on a log axis, with this floor (zeros drawn at it), when it spans many decades.
@@ -61,8 +93,14 @@ struct Spec<'a> {
 }
 
 impl Errors {
-    /// The figure of `metrics` (in tick order) of a run of `model`, with its `events`.
-    pub fn new(model: &Model, metrics: &[MetricsMsg], events: &[EventMsg]) -> Self {
+    /// The figure of `metrics` (in tick order) of a run of `model`, with its `events` and its
+    /// `states` (for the coupling switches and the explanation of a fast drop of Φ).
+    pub fn new(
+        model: &Model,
+        metrics: &[MetricsMsg],
+        events: &[EventMsg],
+        states: &[StateMsg],
+    ) -> Self {
         let e: Vec<(f64, f64)> = metrics
             .iter()
             .filter(|m| m.e.is_finite())
@@ -77,10 +115,27 @@ impl Errors {
         let t1 = metrics.last().map_or(1.0, |m| m.t).max(t0 + 1e-9);
         let span = t1 - t0;
         let zoom_from = t0 + ZOOM_FROM * span;
-        let events: Vec<(f64, String)> = events
+        let events: Vec<Mark> = events
             .iter()
-            .filter(|e| e.outcome == "taken")
-            .map(|e| (e.t, e.event.clone()))
+            .map(|e| {
+                let taken = e.outcome == "taken";
+                let label = if taken {
+                    format!("{} · {}", e.event, e.cause)
+                } else {
+                    format!("{} · {}, {}", e.event, e.cause, e.outcome)
+                };
+                Mark {
+                    t: e.t,
+                    label,
+                    cause: e.cause.clone(),
+                    taken,
+                }
+            })
+            .collect();
+        let couplings = states
+            .windows(2)
+            .filter(|w| w[1].coupling != w[0].coupling)
+            .map(|w| (w[1].t, w[1].coupling.clone()))
             .collect();
         let positive = phi.iter().map(|p| p.1).filter(|&v| v > 0.0);
         let (lo, hi) = positive.fold((f64::INFINITY, 0.0f64), |(lo, hi), v| {
@@ -99,11 +154,18 @@ impl Errors {
                 "Φ(t) on a logarithmic axis.".to_string()
             });
         }
+        notes.extend(drop_note(model, &phi, states, span));
+        let width = f64::from(WIDTH - 2 * MARGIN - 16);
+        let notes = notes
+            .iter()
+            .flat_map(|n| style::wrap(n, style::NOTE, width))
+            .collect();
         Errors {
             title: format!("{}: formation error e(t) and disagreement Φ(t)", model.name),
             e,
             phi,
             events,
+            couplings,
             t: t0..t1,
             zoom_from,
             phi_floor,
@@ -119,13 +181,13 @@ impl Errors {
         let span = spec.t.end - spec.t.start;
         let mut out = Vec::new();
         let mut previous: Option<f64> = None;
-        for (k, (t, label)) in self.events.iter().enumerate() {
-            if !spec.t.contains(t) {
+        for (k, m) in self.events.iter().enumerate() {
+            if !spec.t.contains(&m.t) {
                 continue;
             }
-            let close = previous.is_some_and(|p| t - p < 0.15 * span);
-            out.push((*t, label.clone(), if close { (k % 3) as i32 } else { 0 }));
-            previous = Some(*t);
+            let close = previous.is_some_and(|p| m.t - p < 0.15 * span);
+            out.push((m.t, m.label.clone(), if close { (k % 3) as i32 } else { 0 }));
+            previous = Some(m.t);
         }
         out
     }
@@ -166,8 +228,7 @@ impl Errors {
             }));
         }
         pts.extend(labels.iter().flat_map(|&q| std::iter::repeat_n(q, 10)));
-        let shown = self.events.iter().any(|(t, _)| spec.t.contains(t));
-        let rows = 1 + shown as usize;
+        let rows = 1 + self.legend_entries(spec).len();
         let size = (280.0 / plot_w, (rows as f64 * 26.0 + 30.0) / plot_h);
         let (position, count) = style::legend_corner(pts.into_iter(), size);
         if count == 0 {
@@ -203,8 +264,8 @@ impl Errors {
         Y::CoordDescType: Ranged<ValueType = f64> + ValueFormatter<f64>,
     {
         let mut chart = chart(area, spec, y, y_range, log)?;
-        let shown = self.draw_events(&mut chart, spec, y_range)?;
-        draw_series(&mut chart, spec, shown > 0)?;
+        self.draw_events(&mut chart, spec, y_range)?;
+        draw_series(&mut chart, spec, &self.legend_entries(spec))?;
         style::legend(&mut chart, position, 32)?;
         Ok(())
     }
@@ -229,27 +290,89 @@ impl Errors {
                 DARK.mix(0.7).stroke_width(1),
             )))?;
         }
+        for (t, _) in self.couplings.iter().filter(|c| spec.t.contains(&c.0)) {
+            chart.draw_series(once(PathElement::new(
+                vec![(*t, y_range.start), (*t, y_range.end)],
+                COUPLING.mix(0.8).stroke_width(1),
+            )))?;
+        }
+        if spec.event_labels {
+            // The matrices' names at the foot, each where it leaves room for the one before.
+            let per_px = (spec.t.end - spec.t.start) / f64::from(WIDTH - Y_LABEL - 2 * MARGIN);
+            let mut free_from = f64::NEG_INFINITY;
+            for (t, name) in self.couplings.iter().filter(|c| spec.t.contains(&c.0)) {
+                if *t < free_from {
+                    continue;
+                }
+                free_from = t + (style::text_width(name, style::NOTE - 4.0, false) + 12.0) * per_px;
+                let font = style::font(style::NOTE - 4.0)
+                    .color(&DARK)
+                    .pos(Pos::new(HPos::Left, VPos::Bottom));
+                chart.draw_series(once(
+                    EmptyElement::at((*t, y_range.start)) + Text::new(name.clone(), (3, -4), font),
+                ))?;
+            }
+        }
         let mut shown = 0;
-        for (t, _) in &self.events {
-            if spec.t.contains(t) {
+        // A mark of an event not taken: the top 8 % of the panel.
+        let top = y_range.end - 0.08 * (y_range.end - y_range.start);
+        for m in self.events.iter().filter(|m| spec.t.contains(&m.t)) {
+            let (colour, dash, gap, _) = cause_style(&m.cause);
+            if m.taken {
                 shown += 1;
                 chart.draw_series(once(DashedPathElement::new(
-                    vec![(*t, y_range.start), (*t, y_range.end)],
-                    8,
-                    5,
-                    EVENT.stroke_width(2),
+                    vec![(m.t, y_range.start), (m.t, y_range.end)],
+                    dash,
+                    gap,
+                    colour.stroke_width(2),
+                )))?;
+            } else if spec.event_labels {
+                shown += 1;
+                chart.draw_series(once(PathElement::new(
+                    vec![(m.t, top), (m.t, y_range.end)],
+                    colour.stroke_width(3),
                 )))?;
             }
         }
         for (t, label, row) in self.labels(spec) {
+            let cause = self
+                .events
+                .iter()
+                .find(|m| m.t == t && m.label == label)
+                .map_or("", |m| m.cause.as_str());
+            let colour = cause_style(cause).0;
             let font = style::font(style::NOTE)
-                .color(&EVENT)
+                .color(&colour)
                 .pos(Pos::new(HPos::Left, VPos::Top));
             chart.draw_series(once(
                 EmptyElement::at((t, y_range.end)) + Text::new(label, (6, 6 + 22 * row), font),
             ))?;
         }
         Ok(shown)
+    }
+
+    /// The legend entries of the marks a panel shows, besides its series: one per cause of a
+    /// taken event, one for events not taken (labelled panels), one for coupling switches.
+    fn legend_entries(&self, spec: &Spec) -> Vec<&'static str> {
+        let within = |t: &f64| spec.t.contains(t);
+        let mut entries = Vec::new();
+        for cause in ["time", "guard", "external", "fault"] {
+            if self
+                .events
+                .iter()
+                .any(|m| m.taken && m.cause == cause && within(&m.t))
+            {
+                entries.push(cause);
+            }
+        }
+        let mut out: Vec<&'static str> = entries.iter().map(|c| cause_style(c).3).collect();
+        if spec.event_labels && self.events.iter().any(|m| !m.taken && within(&m.t)) {
+            out.push(NOT_TAKEN);
+        }
+        if self.couplings.iter().any(|c| within(&c.0)) {
+            out.push(SWITCH);
+        }
+        out
     }
 
     /// e(t) over the whole run, with its y range.
@@ -348,12 +471,17 @@ where
     Ok(chart)
 }
 
+/// The legend entry of events not taken.
+const NOT_TAKEN: &str = "event refused or deferred";
+/// The legend entry of coupling switches.
+const SWITCH: &str = "coupling switch (matrix named at the foot)";
+
 /// Draws the series of `spec`, thinned to what the plot's columns show, with its legend
-/// entry, and a legend entry for the taken events if `events` are shown.
+/// entry, and the legend `entries` of the marks shown ([`Errors::legend_entries`]).
 fn draw_series<'a, DB, YC>(
     chart: &mut Chart<'a, DB, YC>,
     spec: &Spec,
-    events: bool,
+    entries: &[&'static str],
 ) -> DrawResult<DB>
 where
     DB: DrawingBackend + 'a,
@@ -367,16 +495,144 @@ where
         .draw_series(LineSeries::new(points, colour.stroke_width(2)))?
         .label(spec.label)
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 24, y)], colour.stroke_width(3)));
-    if events {
-        // An empty series, so that the events come second in the legend.
-        chart
+    for &entry in entries {
+        // Empty series, so that the marks come after the series in the legend.
+        let series = chart
             .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())?
-            .label("taken event")
-            .legend(|(x, y)| {
-                DashedPathElement::new(vec![(x, y), (x + 24, y)], 6, 3, EVENT.stroke_width(2))
-            });
+            .label(entry);
+        match entry {
+            NOT_TAKEN => series.legend(|(x, y)| {
+                PathElement::new(vec![(x + 12, y - 8), (x + 12, y + 8)], DARK.stroke_width(3))
+            }),
+            SWITCH => series.legend(|(x, y)| {
+                PathElement::new(
+                    vec![(x + 12, y - 8), (x + 12, y + 8)],
+                    COUPLING.stroke_width(1),
+                )
+            }),
+            _ => {
+                let cause = ["time", "guard", "external", "fault"]
+                    .into_iter()
+                    .find(|c| cause_style(c).3 == entry)
+                    .unwrap_or("fault");
+                let (c, dash, gap, _) = cause_style(cause);
+                series.legend(move |(x, y)| {
+                    DashedPathElement::new(vec![(x, y), (x + 24, y)], dash, gap, c.stroke_width(2))
+                })
+            }
+        };
     }
     Ok(())
+}
+
+/// The largest ‖e_ij‖ = ‖x_j − x_i − Δ_ij‖ over the pairs that share a group in the
+/// formation of `state`; `None` when no pair does or the formation is unknown.
+fn largest_pair_error(model: &Model, state: &StateMsg) -> Option<f64> {
+    let q = &model.formations[model.formation_index(&state.formation)?];
+    let x: Vec<Vec3> = state
+        .agents
+        .iter()
+        .map(|a| {
+            let c = |k: usize| a.x.get(k).copied().unwrap_or(0.0);
+            Vec3::new(c(0), c(1), c(2))
+        })
+        .collect();
+    let n = x.len().min(q.len());
+    (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .filter(|&(i, j)| q.linked(i, j))
+        .map(|(i, j)| (x[j] - x[i] - q.delta(i, j)).norm())
+        .reduce(f64::max)
+}
+
+/// The state nearest in time to `t` among `states` (in tick order).
+fn state_at(states: &[StateMsg], t: f64) -> Option<&StateMsg> {
+    let k = states.partition_point(|s| s.t < t);
+    [k.checked_sub(1), Some(k)]
+        .into_iter()
+        .flatten()
+        .filter_map(|k| states.get(k))
+        .min_by(|a, b| (a.t - t).abs().total_cmp(&(b.t - t).abs()))
+}
+
+/// The pair error below which φ(‖e‖²) is above half its peak φ(0): where its attraction pulls
+/// hardest (found on a grid out to 10 L_a).
+fn strong_range(model: &Model) -> f64 {
+    let (peak, reach) = (model.law.phi0(), 10.0 * model.law.l_a);
+    (1..=10_000)
+        .map(|k| reach * f64::from(k) / 10_000.0)
+        .find(|r| model.law.phi(r * r) < peak / 2.0)
+        .unwrap_or(reach)
+}
+
+/// `v` to three significant digits: plain between 10⁻³ and 10⁵, else scientific (`4.59e-6`).
+fn short(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() {
+        return format!("{v}");
+    }
+    if (1e-3..1e5).contains(&v.abs()) {
+        let decimals = (2 - v.abs().log10().floor() as i32).max(0) as usize;
+        format!("{v:.decimals$}")
+    } else {
+        format!("{v:.2e}")
+    }
+}
+
+/// The note under Φ(t) when Φ falls fast: by [`DROP_FACTOR`] or more within [`DROP_WINDOW`] of
+/// the run (`span` s), the steepest such fall, with the largest pair error before and after it
+/// from the recorded `states`, against the range where φ pulls hardest.
+fn drop_note(model: &Model, phi: &[(f64, f64)], states: &[StateMsg], span: f64) -> Vec<String> {
+    let window = DROP_WINDOW * span;
+    let mut best: Option<(usize, usize, f64)> = None;
+    let mut j = 0;
+    for (i, &(t, v)) in phi.iter().enumerate() {
+        while j < phi.len() && phi[j].0 < t + window {
+            j += 1;
+        }
+        let Some(&(_, after)) = phi.get(j) else {
+            break;
+        };
+        if v > 0.0 && after > 0.0 && best.is_none_or(|b| v / after > b.2) {
+            best = Some((i, j, v / after));
+        }
+    }
+    let Some((i, j, factor)) = best.filter(|b| b.2 >= DROP_FACTOR) else {
+        return Vec::new();
+    };
+    let ((t1, v1), (t2, v2)) = (phi[i], phi[j]);
+    let mut notes = vec![format!(
+        "Φ falls {}-fold, from {} at t = {} s to {} at t = {} s.",
+        short(factor),
+        short(v1),
+        style::time(t1),
+        short(v2),
+        style::time(t2)
+    )];
+    let errors = (
+        state_at(states, t1).and_then(|s| largest_pair_error(model, s)),
+        state_at(states, t2).and_then(|s| largest_pair_error(model, s)),
+    );
+    if let (Some(r1), Some(r2)) = errors {
+        let strong = strong_range(model);
+        let (peak, la) = (short(model.law.phi0()), short(model.law.l_a));
+        notes.push(if r1 > strong && r2 <= strong {
+            format!(
+                "The largest pair error ‖e_ij‖ goes from {} to {}: the agents enter the range ‖e_ij‖ < {} where φ's attraction dominates \
+                 (φ above half its peak φ(0) = {peak}; L_a = {la}), so the gain on each error grows as it closes and Φ drops fast.",
+                short(r1),
+                short(r2),
+                short(strong)
+            )
+        } else {
+            format!(
+                "The largest pair error ‖e_ij‖ goes from {} to {} (φ's attraction is above half its peak φ(0) = {peak} for ‖e_ij‖ < {}; L_a = {la}).",
+                short(r1),
+                short(r2),
+                short(strong)
+            )
+        });
+    }
+    notes
 }
 
 /// `lo..hi` of `values`, or 0..1 without any.

@@ -12,7 +12,9 @@
 //!   projections; a planar run too long to draw to scale: also its first part, to scale, as in
 //!   the paper), obstacles, and formation snapshots (Figures 2, 3, 6, 8);
 //! * `errors.{svg,png}` — e(t) (40), e(t) zoomed on the settled part, and Φ(t) (12), with the
-//!   taken events marked (Figures 4, 7);
+//!   events marked by cause (time, guard, external, fault) and outcome, the coupling switches
+//!   named, and, when Φ falls fast, a note saying how the pair errors entered the range where
+//!   φ pulls hardest (Figures 4, 7);
 //! * `gamma.{svg,png}` — for a sweep, γ_T against δ (one line per ρ) and against ρ (one line
 //!   per δ) (Figure 5);
 //! * `latency.{svg,png}` — `hmas bench --sweep`: loop latency against N per wait strategy and
@@ -130,7 +132,7 @@ fn draw_run(
     )?;
     step(2, "drawing e(t) and Φ(t)");
     written.extend(write_figure(
-        &errors::Errors::new(model, metrics, events),
+        &errors::Errors::new(model, metrics, events, states),
         dir,
         "errors",
     )?);

@@ -204,10 +204,10 @@ fn plots_a_tiny_run() {
             "formation snapshot",
             "snapshot at a switch",
         ],
-        &["tiny: trajectories", "flatten, t = 0.49 s"],
+        &["tiny: trajectories", "flatten (external), t = 0.49 s"],
         size,
     );
-    let size = errors::Errors::new(&model, &metrics, &events).size();
+    let size = errors::Errors::new(&model, &metrics, &events, &states).size();
     check(
         &written,
         &dir,
@@ -216,8 +216,8 @@ fn plots_a_tiny_run() {
             "t [s]",
             "e(t)",
             "Φ(t)",
-            "taken event",
-            "flatten",
+            "taken: external request",
+            "flatten · external",
             "e(t)  (40)",
             "Φ(t)  (12)",
         ],
@@ -365,4 +365,76 @@ fn plots_a_recording_and_a_sweep_table() {
     }
     assert!(plot_recording(&dir.join("missing.mcap"), &dir).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Events drawn by cause and outcome (an external request does not look like a guard), the
+/// coupling switches named, and a fast fall of Φ explained under it from the states.
+#[test]
+fn errors_mark_causes_outcomes_couplings_and_explain_a_fast_drop() {
+    let model = Model::load(SCENARIO, "tiny.toml").unwrap();
+    let (mut states, mut metrics) = tiny_run();
+    for s in &mut states[70..] {
+        s.coupling = "K4".to_string();
+    }
+    // Φ falls ten thousandfold at t = 0.5 s.
+    for m in &mut metrics {
+        m.phi = if m.t < 0.5 { 1.0 } else { 1e-4 };
+    }
+    let guard = EventMsg {
+        tick: 80,
+        t: 0.8,
+        event: "unflatten".to_string(),
+        cause: "guard".to_string(),
+        ..flatten()
+    };
+    let refused = EventMsg {
+        tick: 90,
+        t: 0.9,
+        outcome: "refused".to_string(),
+        ..flatten()
+    };
+    let events = vec![flatten(), guard, refused];
+    let dir = scratch("marks");
+    let written = plot_run(&model, &states, &metrics, &events, &dir).unwrap();
+    let size = errors::Errors::new(&model, &metrics, &events, &states).size();
+    check(
+        &written,
+        &dir,
+        "errors",
+        &[
+            "flatten · external",
+            "unflatten · guard",
+            "flatten · external, refused",
+            "taken: external request",
+            "taken: guard",
+            "event refused or deferred",
+            "coupling switch (matrix named at the foot)",
+            "K4",
+        ],
+        &[
+            "Φ falls 10000-fold, from 1.00 at t = 0.45 s to 1.00e-4 at t = 0.5",
+            "The largest pair error ‖e_ij‖ goes from",
+        ],
+        size,
+    );
+    // The external request's line and the guard's differ in colour and dash.
+    let svg = std::fs::read_to_string(dir.join("errors.svg")).unwrap();
+    let lines = |colour: &str| {
+        svg.lines()
+            .filter(|l| l.contains(&format!("stroke=\"{colour}\"")))
+            .count()
+    };
+    assert!(
+        lines("#7832AA") > 0 && lines("#E17300") > 0,
+        "no purple or orange lines"
+    );
+    // No fast fall, no note: the tiny run's own Φ decays smoothly.
+    let (states, metrics) = tiny_run();
+    let dir2 = scratch("plain");
+    let written = plot_run(&model, &states, &metrics, &[], &dir2).unwrap();
+    let svg = std::fs::read_to_string(dir2.join("errors.svg")).unwrap();
+    assert!(!svg.contains("Φ falls"), "a note without a fast drop");
+    assert_eq!(written.len(), 4);
+    std::fs::remove_dir_all(&dir).unwrap();
+    std::fs::remove_dir_all(&dir2).unwrap();
 }

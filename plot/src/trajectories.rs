@@ -72,7 +72,7 @@ struct Snapshot {
     x: Vec<Option<P3>>,
     /// Pairs (i, j), i < j, in one group of the formation in force.
     edges: Vec<(usize, usize)>,
-    /// The taken event it shows, if any: "transform1".
+    /// The taken event it shows, if any, with its cause: "transform1 (guard)".
     event: Option<String>,
 }
 
@@ -332,7 +332,7 @@ impl Trajectories {
         };
         let mut note = format!("Formation snapshots at {times}: the agents, joined by the pairs of the formation in force");
         if has_events {
-            note.push_str("; red dashed: when a switch was taken");
+            note.push_str("; red dashed: when a switch was taken (named with its event and cause)");
         }
         note.push('.');
         Some(note)
@@ -1117,7 +1117,8 @@ fn snapshots(model: &Model, states: &[StateMsg], events: &[EventMsg]) -> Vec<Sna
         .map(|e| {
             (
                 nearest(states, |s| s.tick as f64, e.tick as f64),
-                Some(e.event.clone()),
+                // Its cause, so that a guard's switch and a requested one read apart.
+                Some(format!("{} ({})", e.event, e.cause)),
             )
         })
         .collect();
