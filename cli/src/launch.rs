@@ -37,16 +37,19 @@ pub struct Options {
     #[arg(long, default_value = "lockstep", value_name = "MODE")]
     pub mode: LoopMode,
     /// How every process waits for its input: block, spin-then-block[:SPINS], yield, spin.
-    #[arg(long, default_value = "block", value_name = "STRATEGY")]
-    pub wait: WaitStrategy,
+    /// Default: the fastest measured for the run's size (yield; BENCHMARKS.md), said on
+    /// stderr.
+    #[arg(long, value_name = "STRATEGY")]
+    pub wait: Option<WaitStrategy>,
     /// What the processes talk over: iceoryx2 (shared memory, zero-copy) or uds (Unix domain
     /// sockets through the plant; no `hmas event`, no restart).
     #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
     pub link: Link,
     /// Where the processes run: unpinned, spread, split (plant, coordinator and recorder
-    /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1.
-    #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
-    pub cpus: Placement,
+    /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1. Default: the fastest
+    /// measured for the run's size and wait strategy (spread with yield), said on stderr.
+    #[arg(long, value_name = "PLACEMENT")]
+    pub cpus: Option<Placement>,
     /// What to do when a process stops making progress (silent for longer than
     /// --liveness-ms: stopped, hung) or dies: `stop` ends the run (finishes the file, exits 1
     /// naming it); `hold` waits for a silent process, saying so, and the run goes on when it
@@ -81,16 +84,39 @@ pub struct Options {
 }
 
 impl Options {
-    /// The supervisor's config for these options.
-    pub fn config(&self) -> Config {
-        Config {
+    /// The supervisor's config for these options, with the wait strategy and placement not
+    /// given taken from what is measured fastest ([`hmas_supervisor::best`]), and the sentence
+    /// that says so. A scenario that does not load gets the library's defaults here: the run
+    /// then refuses it with the loader's error.
+    pub fn config(&self) -> (Config, Option<String>) {
+        let defaults = Config::new(self.scenario.clone());
+        let agents = match (self.wait, &self.cpus) {
+            (Some(_), Some(_)) => None,
+            _ => hmas_bus::process::load(&self.scenario)
+                .ok()
+                .map(|l| l.model.agents()),
+        };
+        let (wait, cpus, chosen) = match agents {
+            Some(agents) => {
+                let recorder = self.out.is_some() || self.live.is_some();
+                let processes = agents + 2 + usize::from(recorder);
+                let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+                hmas_supervisor::best::choose(self.wait, self.cpus.clone(), agents, processes, cpus)
+            }
+            None => (
+                self.wait.unwrap_or(defaults.wait),
+                self.cpus.clone().unwrap_or_else(|| defaults.cpus.clone()),
+                None,
+            ),
+        };
+        let config = Config {
             out: self.out.clone(),
             live: self.live,
             record_every: self.record_every,
             mode: self.mode,
-            wait: self.wait,
+            wait,
             link: self.link,
-            cpus: self.cpus.clone(),
+            cpus,
             on_fault: self.on_fault,
             liveness: self.liveness_ms.map(Duration::from_millis),
             speed: self.speed,
@@ -99,24 +125,26 @@ impl Options {
             max_ticks: *crate::load::MAX_TICKS
                 .get()
                 .unwrap_or(&hmas_supervisor::DEFAULT_MAX_TICKS),
-            ..Config::new(self.scenario.clone())
-        }
+            ..defaults
+        };
+        (config, chosen)
     }
 }
 
 /// Runs `hmas run` with `opts`.
 pub fn run(opts: &Options) -> Result<ExitCode> {
     let progress = std::sync::Arc::new(hmas_supervisor::Progress::default());
+    let (config, chosen) = opts.config();
     let config = Config {
         progress: Some(progress.clone()),
-        ..opts.config()
+        ..config
     };
     let (over, ended) = crossbeam::channel::bounded::<()>(0);
     let what = match config.mode {
         LoopMode::Lockstep => "lockstep".to_owned(),
         LoopMode::Realtime => format!("real time ×{}", config.speed),
     };
-    let shown = std::thread::spawn(move || show(&progress, &what, &ended));
+    let shown = std::thread::spawn(move || show(&progress, &what, chosen.as_deref(), &ended));
     let outcome = hmas_supervisor::execute(&config);
     drop(over);
     let _ = shown.join();
@@ -129,11 +157,13 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
 }
 
 /// While the run goes (until `ended` is closed): prints its id on stdout as soon as it has one,
-/// and on a terminal a progress line (`run ID (lockstep) [===>  ] ticks/horizon, ticks/s, time
-/// left`).
+/// then the wait strategy and placement `chosen` for it if it was given none (on stderr, after
+/// the supervisor's line that names the run), and on a terminal a progress line (`run ID
+/// (lockstep) [===>  ] ticks/horizon, ticks/s, time left`).
 fn show(
     progress: &hmas_supervisor::Progress,
     what: &str,
+    chosen: Option<&str>,
     ended: &crossbeam::channel::Receiver<()>,
 ) {
     use std::io::Write;
@@ -148,6 +178,9 @@ fn show(
                 // A reader that went away (`| head -1`) is no reason to stop the run.
                 let mut out = std::io::stdout().lock();
                 let _ = writeln!(out, "{id}").and_then(|()| out.flush());
+                if let Some(chosen) = chosen {
+                    eprintln!("hmas: {chosen}");
+                }
                 bar = Some(crate::progress::Progress::new(
                     progress.ticks(),
                     &format!("run {id} ({what})"),

@@ -21,6 +21,7 @@
 //! # Ok::<(), anyhow::Error>(())
 //! ```
 
+pub mod best;
 mod launch;
 pub mod logs;
 pub mod placement;
@@ -383,11 +384,6 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         );
     }
     let run = Run::create(&config.base)?;
-    if let Some(p) = &config.progress {
-        p.ticks
-            .store(model.ticks, std::sync::atomic::Ordering::Relaxed);
-        let _ = p.id.set(run.id().to_owned());
-    }
     let label = beside.as_ref().and_then(|(b, _)| b.label.as_deref());
     write_info(&run, config, n, label)?;
     let scenario = match beside.as_ref().and_then(|(b, _)| b.scenario) {
@@ -410,6 +406,12 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         config.wait,
         config.cpus
     );
+    // After the line that names the run: a caller's lines about it come after that one.
+    if let Some(p) = &config.progress {
+        p.ticks
+            .store(model.ticks, std::sync::atomic::Ordering::Relaxed);
+        let _ = p.id.set(run.id().to_owned());
+    }
     // Signals first, so that no SIGCHLD of an early child is missed.
     let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGCHLD])?;
     let handle = signals.handle();
