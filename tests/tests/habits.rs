@@ -121,6 +121,26 @@ fn run_prints_its_id_first_on_stdout_and_no_progress_into_a_pipe() {
         serde_json::from_str(lines.next().expect("the figures after the id")).unwrap();
     assert!(stats["ticks"].as_u64().is_some_and(|t| t > 0), "{stats}");
     assert_eq!(lines.next(), None, "{out}");
+    // Given neither --wait nor --cpus, the run takes the fastest measured and says so.
+    assert!(
+        err.contains("hmas: chose --wait yield --cpus spread for 6 processes on")
+            && err.contains("wait yield, cpus spread"),
+        "{err}"
+    );
+    let given = hmas(&[
+        "run",
+        file.to_str().unwrap(),
+        "--wait",
+        "block",
+        "--cpus",
+        "unpinned",
+    ]);
+    let said = String::from_utf8_lossy(&given.stderr);
+    assert!(given.status.success(), "{said}");
+    assert!(
+        !said.contains("hmas: chose") && said.contains("wait block, cpus unpinned"),
+        "{said}"
+    );
     // No terminal: no progress line, nothing redrawn.
     assert!(
         !err.contains('\r') && !err.contains("ticks/s,") && !err.contains("/s, "),
