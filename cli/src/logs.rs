@@ -6,6 +6,7 @@
 use anyhow::{bail, Context, Result};
 use hmas_bus::run::live_runs;
 use hmas_supervisor::logs;
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::Path;
 use std::process::ExitCode;
@@ -76,13 +77,20 @@ pub fn run(base: &Path, run: Option<&str>, role: Option<&str>, follow: bool) -> 
         Err(e) => return Err(e),
     };
     let root = base.join(&id);
+    // Read now: the run's directory goes when it ends.
+    let recording = hmas_runtime::RunDir::new(&root).info().out;
     let mut out = std::io::stdout().lock();
     let mut tail = logs::Tail::new(&root);
     let mut any = false;
+    // Per process, the last whole line printed: where the kept file takes up after the run.
+    let mut last: BTreeMap<String, Vec<u8>> = BTreeMap::new();
     loop {
         for (name, bytes) in tail.poll() {
             if of(role, &name) {
                 any = true;
+                if let Some(line) = last_line(&bytes) {
+                    last.insert(name.clone(), line.to_vec());
+                }
                 if !print(&mut out, &name, &bytes) {
                     return Ok(ExitCode::SUCCESS);
                 }
@@ -93,25 +101,68 @@ pub fn run(base: &Path, run: Option<&str>, role: Option<&str>, follow: bool) -> 
         }
         std::thread::sleep(Duration::from_millis(100));
     }
-    if follow {
-        let info = hmas_runtime::RunDir::new(&root).info();
-        let kept = info.out.map_or_else(
-            || "it did not record, so its logs are gone".to_owned(),
-            |out| {
-                format!(
-                    "its logs are in {}",
-                    logs::beside(Path::new(&out)).display()
-                )
-            },
-        );
-        eprintln!("hmas: run {id} has ended; {kept}");
-    } else if !any {
-        eprintln!(
-            "hmas: run {id}: no process{} has written anything on stderr",
-            role.map(|r| format!(" of role {r}")).unwrap_or_default()
-        );
+    if !follow {
+        if !any {
+            eprintln!(
+                "hmas: run {id}: no process{} has written anything on stderr",
+                role.map(|r| format!(" of role {r}")).unwrap_or_default()
+            );
+        }
+        return Ok(ExitCode::SUCCESS);
     }
+    // What the processes wrote after the last look, in their last moments, is in the file the
+    // run left beside its recording.
+    let Some(recording) = recording else {
+        eprintln!("hmas: run {id} has ended; it did not record, so its logs are gone");
+        return Ok(ExitCode::SUCCESS);
+    };
+    let log = logs::beside(Path::new(&recording));
+    let Ok(text) = std::fs::read(&log) else {
+        eprintln!(
+            "hmas: run {id} has ended; its logs are in {} (relative to where it was started)",
+            log.display()
+        );
+        return Ok(ExitCode::SUCCESS);
+    };
+    let mut rest: BTreeMap<&str, Vec<&[u8]>> = BTreeMap::new();
+    for line in text.split_inclusive(|&b| b == b'\n') {
+        if let Some((name, said)) = split_prefix(line) {
+            rest.entry(name).or_default().push(said);
+        }
+    }
+    for (name, lines) in rest.iter().filter(|(n, _)| of(role, n)) {
+        let from = last
+            .get(*name)
+            .and_then(|l| lines.iter().rposition(|s| *s == l.as_slice()))
+            .map_or(0, |k| k + 1);
+        for said in &lines[from..] {
+            if !print(&mut out, name, said) {
+                return Ok(ExitCode::SUCCESS);
+            }
+        }
+    }
+    eprintln!(
+        "hmas: run {id} has ended; its logs are in {}",
+        log.display()
+    );
     Ok(ExitCode::SUCCESS)
+}
+
+/// The last whole line of `bytes` (with its newline), if it has one.
+fn last_line(bytes: &[u8]) -> Option<&[u8]> {
+    let end = bytes.iter().rposition(|&b| b == b'\n')?;
+    let start = bytes[..end]
+        .iter()
+        .rposition(|&b| b == b'\n')
+        .map_or(0, |k| k + 1);
+    Some(&bytes[start..=end])
+}
+
+/// A line of a kept log split into its process and what it said (`plant: …`).
+fn split_prefix(line: &[u8]) -> Option<(&str, &[u8])> {
+    let colon = line.windows(2).position(|w| w == b": ")?;
+    let name = std::str::from_utf8(&line[..colon]).ok()?;
+    Some((name, &line[colon + 2..]))
 }
 
 /// The logs kept beside a recording: `file` itself when it is a log (`.log`), else `F.log`.
@@ -130,11 +181,8 @@ fn from_file(file: &Path, role: Option<&str>) -> Result<ExitCode> {
     })?;
     let mut out = std::io::stdout().lock();
     for line in text.split_inclusive(|&b| b == b'\n') {
-        let name = line
-            .iter()
-            .position(|&b| b == b':')
-            .map(|i| String::from_utf8_lossy(&line[..i]));
-        if name.is_some_and(|n| of(role, &n)) && out.write_all(line).is_err() {
+        let ours = split_prefix(line).is_some_and(|(name, _)| of(role, name));
+        if ours && out.write_all(line).is_err() {
             break;
         }
     }

@@ -245,6 +245,61 @@ fn a_childs_stderr_is_kept_beside_the_recording_and_shown_by_hmas_logs() {
 }
 
 #[test]
+fn logs_follow_a_run_to_its_end_and_its_recorders_last_words() {
+    let out = out_dir("follow").join("followed.mcap");
+    let file = scenario("paper-fig3.toml");
+    let run = Running::start(&[
+        file.to_str().unwrap(),
+        "--mode",
+        "realtime",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let follow = Command::new(hmas_tests::hmas_bin())
+        .args(["logs", &run.id, "--follow"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    wait_for_recording(&out, 16 * 1024);
+    let o = hmas(&["stop", &run.id]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (status, text) = run.finish();
+    assert_eq!(status.code(), Some(130), "{text}");
+    // The recorder says what it wrote as it ends, on its stderr: the terminal shows it, and
+    // `hmas logs --follow` prints it although the run's directory is gone by then.
+    let said = text
+        .lines()
+        .find(|l| l.starts_with("hmas-recorder: wrote "))
+        .unwrap_or_else(|| panic!("no recorder line in {text}"))
+        .to_owned();
+    let followed = follow.wait_with_output().unwrap();
+    let (shown, err) = (
+        String::from_utf8_lossy(&followed.stdout),
+        String::from_utf8_lossy(&followed.stderr),
+    );
+    assert!(followed.status.success(), "{err}");
+    assert_eq!(
+        shown
+            .lines()
+            .filter(|l| *l == format!("recorder: {said}"))
+            .count(),
+        1,
+        "{shown}"
+    );
+    assert!(err.contains("has ended; its logs are in"), "{err}");
+    let kept = std::fs::read_to_string(log_beside(&out)).unwrap();
+    assert!(kept.contains(&format!("recorder: {said}")), "{kept}");
+}
+
+/// The log `hmas run --out F` leaves beside F: `F.log`.
+fn log_beside(out: &std::path::Path) -> PathBuf {
+    let mut name = out.as_os_str().to_owned();
+    name.push(".log");
+    PathBuf::from(name)
+}
+
+#[test]
 fn logs_of_a_live_run_come_from_its_directory() {
     let file = scenario("paper-fig1.toml");
     let run = Running::start(&[file.to_str().unwrap(), "--mode", "realtime"]);
