@@ -1,5 +1,7 @@
 //! `hmas run`: its command line, filled into the supervisor's [`Config`], and what it prints
-//! of the [`Outcome`] (the supervisor, `hmas_supervisor`, does the work).
+//! of the [`Outcome`] (the supervisor, `hmas_supervisor`, does the work): the run id on stdout
+//! first, so that a script can take it (`hmas run … | head -1`), a progress line on a
+//! terminal while the run goes, and how it ended.
 
 use anyhow::Result;
 use hmas_bus::process::LoopMode;
@@ -35,16 +37,19 @@ pub struct Options {
     #[arg(long, default_value = "lockstep", value_name = "MODE")]
     pub mode: LoopMode,
     /// How every process waits for its input: block, spin-then-block[:SPINS], yield, spin.
-    #[arg(long, default_value = "block", value_name = "STRATEGY")]
-    pub wait: WaitStrategy,
+    /// Default: the fastest measured for the run's size (yield; BENCHMARKS.md), said on
+    /// stderr.
+    #[arg(long, value_name = "STRATEGY")]
+    pub wait: Option<WaitStrategy>,
     /// What the processes talk over: iceoryx2 (shared memory, zero-copy) or uds (Unix domain
     /// sockets through the plant; no `hmas event`, no restart).
     #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
     pub link: Link,
     /// Where the processes run: unpinned, spread, split (plant, coordinator and recorder
-    /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1.
-    #[arg(long, default_value = "unpinned", value_name = "PLACEMENT")]
-    pub cpus: Placement,
+    /// on CPU 0, agents on the rest), or a CPU list such as 0 or 0,1. Default: the fastest
+    /// measured for the run's size and wait strategy (spread with yield), said on stderr.
+    #[arg(long, value_name = "PLACEMENT")]
+    pub cpus: Option<Placement>,
     /// Agents per agent process: agents 0 to K − 1 share the first, and so on (the last takes
     /// the rest). A host reads each state once and wakes the plant once a tick, so fewer
     /// processes switch on the CPUs; the results are the same bits for every K. A host is
@@ -77,23 +82,49 @@ pub struct Options {
     /// How long a process may take to start (from its launch to its first sign of life), ms.
     #[arg(long, default_value_t = 10_000, value_name = "MS")]
     pub timeout_ms: u64,
-    /// After the run, print the loop latency summary as one JSON object on stdout:
+    /// After the run, print the loop latency summary as one JSON object on stdout (after the
+    /// run id's line):
     /// agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999, max}.
     #[arg(long)]
     pub stats: bool,
 }
 
 impl Options {
-    /// The supervisor's config for these options.
-    pub fn config(&self) -> Config {
-        Config {
+    /// The supervisor's config for these options, with the wait strategy and placement not
+    /// given taken from what is measured fastest ([`hmas_supervisor::best`]), and the sentence
+    /// that says so. A scenario that does not load gets the library's defaults here: the run
+    /// then refuses it with the loader's error.
+    pub fn config(&self) -> (Config, Option<String>) {
+        let defaults = Config::new(self.scenario.clone());
+        let agents = match (self.wait, &self.cpus) {
+            (Some(_), Some(_)) => None,
+            _ => hmas_bus::process::load(&self.scenario)
+                .ok()
+                .map(|l| l.model.agents()),
+        };
+        let (wait, cpus, chosen) = match agents {
+            Some(agents) => {
+                let recorder = self.out.is_some() || self.live.is_some();
+                let k = usize::try_from(self.agents_per_process).unwrap_or(usize::MAX);
+                let hosts = agents.div_ceil(k);
+                let processes = hosts + 2 + usize::from(recorder);
+                let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+                hmas_supervisor::best::choose(self.wait, self.cpus.clone(), hosts, processes, cpus)
+            }
+            None => (
+                self.wait.unwrap_or(defaults.wait),
+                self.cpus.clone().unwrap_or_else(|| defaults.cpus.clone()),
+                None,
+            ),
+        };
+        let config = Config {
             out: self.out.clone(),
             live: self.live,
             record_every: self.record_every,
             mode: self.mode,
-            wait: self.wait,
+            wait,
             link: self.link,
-            cpus: self.cpus.clone(),
+            cpus,
             agents_per_process: usize::try_from(self.agents_per_process).unwrap_or(usize::MAX),
             on_fault: self.on_fault,
             liveness: self.liveness_ms.map(Duration::from_millis),
@@ -103,20 +134,77 @@ impl Options {
             max_ticks: *crate::load::MAX_TICKS
                 .get()
                 .unwrap_or(&hmas_supervisor::DEFAULT_MAX_TICKS),
-            ..Config::new(self.scenario.clone())
-        }
+            ..defaults
+        };
+        (config, chosen)
     }
 }
 
 /// Runs `hmas run` with `opts`.
 pub fn run(opts: &Options) -> Result<ExitCode> {
-    let config = opts.config();
-    let outcome = hmas_supervisor::execute(&config)?;
+    let progress = std::sync::Arc::new(hmas_supervisor::Progress::default());
+    let (config, chosen) = opts.config();
+    let config = Config {
+        progress: Some(progress.clone()),
+        ..config
+    };
+    let (over, ended) = crossbeam::channel::bounded::<()>(0);
+    let what = match config.mode {
+        LoopMode::Lockstep => "lockstep".to_owned(),
+        LoopMode::Realtime => format!("real time ×{}", config.speed),
+    };
+    let shown = std::thread::spawn(move || show(&progress, &what, chosen.as_deref(), &ended));
+    let outcome = hmas_supervisor::execute(&config);
+    drop(over);
+    let _ = shown.join();
+    let outcome = outcome?;
     if let (true, Some(s)) = (opts.stats, &outcome.stats) {
         let row = crate::bench::row(&config, outcome.agents, s, false, None);
         println!("{}", serde_json::to_string(&row)?);
     }
     Ok(report(&outcome))
+}
+
+/// While the run goes (until `ended` is closed): prints its id on stdout as soon as it has one,
+/// then the wait strategy and placement `chosen` for it if it was given none (on stderr, after
+/// the supervisor's line that names the run), and on a terminal a progress line (`run ID
+/// (lockstep) [===>  ] ticks/horizon, ticks/s, time left`).
+fn show(
+    progress: &hmas_supervisor::Progress,
+    what: &str,
+    chosen: Option<&str>,
+    ended: &crossbeam::channel::Receiver<()>,
+) {
+    use std::io::Write;
+    let mut bar: Option<crate::progress::Progress> = None;
+    loop {
+        let over = !matches!(
+            ended.recv_timeout(Duration::from_millis(50)),
+            Err(crossbeam::channel::RecvTimeoutError::Timeout)
+        );
+        match (&bar, progress.id()) {
+            (None, Some(id)) => {
+                // A reader that went away (`| head -1`) is no reason to stop the run.
+                let mut out = std::io::stdout().lock();
+                let _ = writeln!(out, "{id}").and_then(|()| out.flush());
+                if let Some(chosen) = chosen {
+                    eprintln!("hmas: {chosen}");
+                }
+                bar = Some(crate::progress::Progress::new(
+                    progress.ticks(),
+                    &format!("run {id} ({what})"),
+                ));
+            }
+            (Some(b), _) => b.set(progress.tick()),
+            (None, None) => {}
+        }
+        if over {
+            break;
+        }
+    }
+    if let Some(b) = bar {
+        b.finish();
+    }
 }
 
 /// Prints what every run leaves to say whatever its end (files it could not remove, the live

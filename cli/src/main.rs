@@ -3,10 +3,12 @@
 
 mod bench;
 mod check;
+mod completions;
 mod console;
 mod interrupt;
 mod launch;
 mod load;
+mod logs;
 mod progress;
 mod recover;
 mod replay;
@@ -16,6 +18,7 @@ mod sim;
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
+use std::time::Duration;
 
 /// hmas runs the H∞ formation controller of Xue, Yao & Wang (2013) for hybrid multi-agent
 /// systems: formations, switching, obstacle avoidance, the H∞ index — and records runs as
@@ -57,7 +60,8 @@ enum Command {
     /// Runs a scenario as processes: plant, coordinator, recorder and one process per agent,
     /// talking over iceoryx2 shared memory.
     ///
-    /// Prints the run id (for `hmas event --run` and `hmas ps`), waits until every process is
+    /// Prints the run id alone on the first line of stdout (for `hmas event --run`,
+    /// `hmas stop` and `hmas logs`; also on stderr), on a terminal a progress line, waits until every process is
     /// connected, runs to the end and stops them all. In lockstep the recording equals that
     /// of `hmas sim` on every deterministic channel, byte for byte. Ctrl-C or SIGTERM, or any
     /// process dying, stops every process, finishes the recording, leaves nothing in /dev/shm
@@ -102,7 +106,42 @@ enum Command {
         timeout_ms: u64,
     },
     /// Lists the live runs on this machine: id, agents, mode, wait strategy, scenario.
-    Ps,
+    Ps {
+        /// Print one JSON array: per run its `id`, `pid` (the supervising hmas process),
+        /// `agents`, `mode`, `wait`, `scenario` and `out` (null when unknown or not recorded).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Stops a live run as Ctrl-C on its `hmas run` does: every process ends at its next
+    /// wait, the recording is finished, the run's files are removed.
+    ///
+    /// Sends SIGINT to the hmas process that supervises the run and waits for it to end
+    /// (that `hmas run` exits 130). Without RUN: the only live run, or the newest of several.
+    Stop {
+        /// The run (see `hmas ps`).
+        run: Option<String>,
+        /// How long to wait for the run to end, seconds; then an error (the run goes on
+        /// ending).
+        #[arg(long, default_value_t = 30.0, value_name = "S")]
+        timeout_s: f64,
+    },
+    /// Prints what the processes of a run wrote on stderr, each line prefixed with its process.
+    ///
+    /// A live run's logs come from its directory (the last MiB or so of each process); after
+    /// the run, from the file `hmas run --out F` leaves beside the recording, `F.log` (RUN may
+    /// name F or F.log).
+    Logs {
+        /// The run (see `hmas ps`), or a recording or its log file; default: the only or the
+        /// newest live run.
+        run: Option<String>,
+        /// Only the processes of this role: plant, coordinator, recorder, agent, or one agent
+        /// as agent-I (I from 0).
+        #[arg(long, value_name = "R")]
+        role: Option<String>,
+        /// Keep printing what the processes write until the run ends.
+        #[arg(long, short)]
+        follow: bool,
+    },
     /// Validates a scenario and reports constraint (5), the dt bound, LMI (14) and γ*.
     ///
     /// φ̄ and γ_T for the LMI and the certificate are measured on a full simulated run.
@@ -122,6 +161,15 @@ enum Command {
     Replay {
         #[command(subcommand)]
         what: replay::Replay,
+    },
+    /// Prints the shell completion script for hmas on stdout.
+    ///
+    /// bash: `source <(hmas completions bash)`, or save it as
+    /// `~/.local/share/bash-completion/completions/hmas`; zsh: save it as `_hmas` in a directory
+    /// of `$fpath`; fish: `hmas completions fish > ~/.config/fish/completions/hmas.fish`.
+    Completions {
+        /// The shell: bash, zsh, fish, elvish or powershell.
+        shell: clap_complete::Shell,
     },
 }
 
@@ -158,16 +206,34 @@ fn main() -> ExitCode {
             Path::new(hmas_bus::run::DEFAULT_BASE),
             &label,
             run.as_deref(),
-            std::time::Duration::from_millis(timeout_ms),
+            Duration::from_millis(timeout_ms),
         ),
         Command::Bench(args) => bench::run(&args),
         Command::BenchPong { run, wait } => bench::pong(&run, wait),
-        Command::Ps => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE)),
+        Command::Ps { json } => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE), json),
+        Command::Stop { run, timeout_s } => Duration::try_from_secs_f64(timeout_s)
+            .map_err(|_| {
+                anyhow::anyhow!("--timeout-s {timeout_s}: must be a number of seconds, 0 or more")
+            })
+            .and_then(|timeout| {
+                runs::stop(
+                    Path::new(hmas_bus::run::DEFAULT_BASE),
+                    run.as_deref(),
+                    timeout,
+                )
+            }),
+        Command::Logs { run, role, follow } => logs::run(
+            Path::new(hmas_bus::run::DEFAULT_BASE),
+            run.as_deref(),
+            role.as_deref(),
+            follow,
+        ),
         Command::Check { scenario } => check::run(&scenario).map(|()| ExitCode::SUCCESS),
         Command::Recover { broken, output } => {
             recover::run(&broken, &output).map(|()| ExitCode::SUCCESS)
         }
         Command::Replay { what } => replay::run(what),
+        Command::Completions { shell } => Ok(completions::print(shell)),
     };
     result.unwrap_or_else(|e| {
         eprintln!("hmas: error: {e:#}");

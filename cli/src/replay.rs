@@ -3,6 +3,7 @@
 //! deterministic (`verify`), CSV for spreadsheets (`export`) and the recording put back on a
 //! live bus as a run (`play`: the work is `hmas_replay::play`).
 
+use crate::progress::Progress;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
 use hmas_model::Model;
@@ -337,10 +338,7 @@ fn info(file: &Path, json: bool) -> Result<ExitCode> {
             "events taken: {}",
             if taken.is_empty() { "none" } else { &taken }
         ));
-        lines.push(format!(
-            "final metrics: {}",
-            get(&info.run, "final_metrics")
-        ));
+        lines.extend(final_metrics(&get(&info.run, "final_metrics")));
     }
     lines.push("channels:".into());
     for (topic, count) in &info.channels {
@@ -348,6 +346,47 @@ fn info(file: &Path, json: bool) -> Result<ExitCode> {
         lines.push(format!("  {topic:<18} {count:>10} messages  {schema}"));
     }
     print_lines(lines)
+}
+
+/// The closing record's final metrics (the last `hmas.Metrics` message, as JSON) as labelled
+/// lines; a figure the recording leaves out is said to be undefined.
+fn final_metrics(json: &str) -> Vec<String> {
+    let Ok(m) = serde_json::from_str::<serde_json::Value>(json) else {
+        return vec!["final metrics: none recorded".into()];
+    };
+    let num = |key: &str| m.get(key).and_then(serde_json::Value::as_f64);
+    let fmt = |key: &str, undefined: &str| {
+        num(key).map_or_else(
+            || format!("undefined ({undefined})"),
+            |v| {
+                // Six significant digits, small values in scientific notation.
+                if v == 0.0 || (1e-3..1e6).contains(&v.abs()) {
+                    format!("{v:.6}")
+                } else {
+                    format!("{v:.5e}")
+                }
+            },
+        )
+    };
+    vec![
+        format!(
+            "final metrics (tick {}, t = {} s):",
+            m.get("tick").map_or("?".into(), |v| v.to_string()),
+            num("t").map_or("?".into(), |v| v.to_string())
+        ),
+        format!("  Φ (12):          {}", fmt("phi", "not recorded")),
+        format!(
+            "  e (40):          {}   |e| {}",
+            fmt("e", "not recorded"),
+            fmt("e_abs", "not recorded")
+        ),
+        format!("  min clearance:   {}", fmt("min_clearance", "no obstacle")),
+        format!("  min separation:  {}", fmt("min_separation", "one agent")),
+        format!(
+            "  penetrations:    {}",
+            m.get("penetrations").map_or("0".into(), |v| v.to_string())
+        ),
+    ]
 }
 
 /// Prints `lines` to stdout; a reader that went away (`| head`) ends the output quietly.
@@ -462,14 +501,24 @@ fn plot(file: &Path, output: Option<PathBuf>) -> Result<ExitCode> {
     let written = if file.extension().is_some_and(|e| e == "json") {
         hmas_plot::plot_sweep_table(file, &dir)?
     } else {
-        hmas_plot::plot_recording(file, &dir)?
+        let progress = Progress::new(hmas_plot::PLOT_STEPS, "plot");
+        let written = hmas_plot::plot_recording_with(file, &dir, &|k, what| {
+            progress.set(k);
+            progress.say(&format!("plot: {what}"));
+        });
+        progress.finish();
+        written?
     };
     print_lines(written.iter().map(|p| format!("wrote {}", p.display())))
 }
 
 fn verify(file: &Path) -> Result<ExitCode> {
     let rec = Recording::open(file)?;
-    let v = hmas_recorder::verify(&rec)?;
+    let messages: u64 = read::info(file).map_or(0, |i| i.channels.values().sum());
+    let progress = Progress::new(2 * messages, "verify (messages read, twice)");
+    let v = hmas_recorder::verify_with(&rec, &|n| progress.set(n));
+    progress.finish();
+    let v = v?;
     let total: u64 = v.compared.values().sum();
     let per: Vec<String> = v
         .compared
@@ -526,7 +575,18 @@ fn export(file: &Path, dir: &Path, topics: &[String]) -> Result<ExitCode> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
     let chosen = |t: &str| topics.is_empty() || topics.iter().any(|x| x == t);
     let mut csv = Csv::create(dir, model.dim, &chosen)?;
-    rec.scan(|m| csv.row(&rec, &m))?;
+    let messages: u64 = read::info(file).map_or(0, |i| i.channels.values().sum());
+    let progress = Progress::new(messages, "export (messages)");
+    let mut read = 0u64;
+    let scanned = rec.scan(|m| {
+        read += 1;
+        if read.is_multiple_of(4096) {
+            progress.set(read);
+        }
+        csv.row(&rec, &m)
+    });
+    progress.finish();
+    scanned?;
     let report = csv.finish()?;
     print_lines(std::iter::once(format!("wrote {}", report.join(" and "))))
 }

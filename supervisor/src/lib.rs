@@ -21,7 +21,9 @@
 //! # Ok::<(), anyhow::Error>(())
 //! ```
 
+pub mod best;
 mod launch;
+pub mod logs;
 pub mod placement;
 pub mod policy;
 mod watch;
@@ -83,6 +85,41 @@ pub struct Config {
     /// Agents per agent process (K): agents 0 to K − 1 in the first, and so on, the last
     /// holding the rest; 1 is a process per agent.
     pub agents_per_process: usize,
+    /// Where the run says how far it is while it goes (`hmas run`'s run id on stdout and its
+    /// progress line); `None`: nobody asks.
+    pub progress: Option<std::sync::Arc<Progress>>,
+}
+
+/// How far a run is, while it goes, for a caller on another thread: the run's id once it
+/// exists, its horizon, and the last tick the plant beat with (its liveness beats, at most
+/// 10 ms old). The supervisor fills it.
+#[derive(Debug, Default)]
+pub struct Progress {
+    id: std::sync::OnceLock<String>,
+    ticks: std::sync::atomic::AtomicU64,
+    tick: std::sync::atomic::AtomicU64,
+}
+
+impl Progress {
+    /// The run's id, once the run has been created.
+    pub fn id(&self) -> Option<&str> {
+        self.id.get().map(String::as_str)
+    }
+
+    /// The scenario's horizon in ticks (0 until the run has been created).
+    pub fn ticks(&self) -> u64 {
+        self.ticks.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The last tick the plant finished, as far as its beats say.
+    pub fn tick(&self) -> u64 {
+        self.tick.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The plant's last tick is `tick`.
+    pub(crate) fn set_tick(&self, tick: u64) {
+        self.tick.store(tick, std::sync::atomic::Ordering::Relaxed);
+    }
 }
 
 impl Config {
@@ -108,6 +145,7 @@ impl Config {
             quiet: false,
             time_limit: None,
             agents_per_process: 1,
+            progress: None,
         }
     }
 }
@@ -376,6 +414,12 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         config.wait,
         config.cpus
     );
+    // After the line that names the run: a caller's lines about it come after that one.
+    if let Some(p) = &config.progress {
+        p.ticks
+            .store(model.ticks, std::sync::atomic::Ordering::Relaxed);
+        let _ = p.id.set(run.id().to_owned());
+    }
     // Signals first, so that no SIGCHLD of an early child is missed.
     let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGCHLD])?;
     let handle = signals.handle();
@@ -440,6 +484,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
     drop(watching);
     handle.close();
     let _ = forwarder.join();
+    let logs = logs::keep(run.root(), config.out.as_deref());
     let (procs, stop) = result?;
     let elapsed = started.elapsed();
     let stats = run.dir().stats();
@@ -467,7 +512,14 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         elapsed,
         processes: procs.len(),
         agents: n,
-        recording: config.out.as_deref().map(recording_state),
+        recording: config.out.as_deref().map(|out| {
+            let logs = match logs {
+                Some(Ok(path)) => format!(" (its processes' stderr: {})", path.display()),
+                Some(Err(e)) => format!(" (its processes' stderr is lost: {e})"),
+                None => String::new(),
+            };
+            format!("{}{logs}", recording_state(out))
+        }),
         live,
         leftovers,
     };
