@@ -225,3 +225,43 @@ pub fn wait_for_recording(out: &Path, bytes: u64) {
         std::thread::sleep(Duration::from_millis(20));
     }
 }
+
+/// The channels two runs of one scenario must write identically (docs/recording.md: all but
+/// latency).
+pub const DETERMINISTIC: [&str; 4] = [
+    "/hmas/state",
+    "/hmas/metrics",
+    "/hmas/events",
+    "/foxglove/scene",
+];
+
+/// Records the scenario file `scenario` with `hmas sim` into `out`.
+pub fn sim_record(scenario: &Path, out: &Path) {
+    let o = hmas(&[
+        "sim",
+        scenario.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Every deterministic channel of `run` equals that of `sim`, record for record; the run
+/// also has one latency figure per tick, and `replay verify` vouches for it.
+pub fn assert_same_recording(sim: &Path, run: &Path) {
+    for topic in DETERMINISTIC {
+        let (x, y) = (recorded(sim, topic), recorded(run, topic));
+        assert_eq!(x.len(), y.len(), "{topic}: message counts differ");
+        if let Some(i) = (0..x.len()).find(|&i| x[i] != y[i]) {
+            panic!(
+                "{topic}: message {i} differs:\nsim {:?}\nrun {:?}",
+                x[i], y[i]
+            );
+        }
+    }
+    let states = recorded(sim, "/hmas/state").len();
+    assert_eq!(recorded(run, "/hmas/latency").len(), states);
+    assert!(recorded(sim, "/hmas/latency").is_empty());
+    let v = hmas(&["replay", "verify", run.to_str().unwrap()]);
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+}

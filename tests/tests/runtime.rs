@@ -3,18 +3,12 @@
 //! killed agent or a Ctrl-C stops the run cleanly, and nothing of a run is left behind — no
 //! shared memory, no run directory, no process.
 
-use hmas_tests::{assert_nothing_left, hmas, recorded, scenario, wait_for_recording, Running};
+use hmas_tests::{
+    assert_nothing_left, assert_same_recording, hmas, recorded, scenario, sim_record,
+    wait_for_recording, Running,
+};
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
-
-/// The channels two runs of one scenario must write identically (docs/recording.md: all but
-/// latency).
-const DETERMINISTIC: [&str; 4] = [
-    "/hmas/state",
-    "/hmas/metrics",
-    "/hmas/events",
-    "/foxglove/scene",
-];
 
 fn out_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("hmas-runtime-{tag}-{}", std::process::id()));
@@ -24,34 +18,8 @@ fn out_dir(tag: &str) -> PathBuf {
 
 fn sim_recording(name: &str, dir: &Path) -> PathBuf {
     let out = dir.join(format!("sim-{name}.mcap"));
-    let o = hmas(&[
-        "sim",
-        scenario(&format!("{name}.toml")).to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    sim_record(&scenario(&format!("{name}.toml")), &out);
     out
-}
-
-/// Every deterministic channel of `run` equals that of `sim`, record for record; the run
-/// also has one latency figure per tick.
-fn assert_same_recording(sim: &Path, run: &Path) {
-    for topic in DETERMINISTIC {
-        let (x, y) = (recorded(sim, topic), recorded(run, topic));
-        assert_eq!(x.len(), y.len(), "{topic}: message counts differ");
-        if let Some(i) = (0..x.len()).find(|&i| x[i] != y[i]) {
-            panic!(
-                "{topic}: message {i} differs:\nsim {:?}\nrun {:?}",
-                x[i], y[i]
-            );
-        }
-    }
-    let states = recorded(sim, "/hmas/state").len();
-    assert_eq!(recorded(run, "/hmas/latency").len(), states);
-    assert!(recorded(sim, "/hmas/latency").is_empty());
-    let v = hmas(&["replay", "verify", run.to_str().unwrap()]);
-    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
 }
 
 fn run_and_compare(name: &str, wait: &str, link: &str) {

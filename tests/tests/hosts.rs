@@ -1,0 +1,87 @@
+//! Agent hosts (`hmas run --agents-per-process K`): several agents in one process, over real
+//! iceoryx2, record the same bytes as `hmas sim` on every deterministic channel — on
+//! paper-fig1 for K = 1, 2 and N, and on a generated ring of 256 agents (a short horizon)
+//! with hosts of 16 and of all 256; a host is named and placed as one process; a link that
+//! cannot host several agents says so before anything starts.
+
+use hmas_tests::{assert_nothing_left, assert_same_recording, hmas, scenario, sim_record, Running};
+use std::path::{Path, PathBuf};
+
+fn out_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hmas-hosts-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs `file` as processes with `k` agents a process and checks the recording against
+/// `sim`'s; the run's summary names how many processes ran.
+fn run_hosted(file: &Path, sim: &Path, dir: &Path, k: usize, processes: usize) {
+    let out = dir.join(format!("run-k{k}.mcap"));
+    let k_arg = k.to_string();
+    let run = Running::start(&[
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--agents-per-process",
+        &k_arg,
+        "--wait",
+        "block",
+        "--cpus",
+        "unpinned",
+        "--timeout-ms",
+        "60000",
+    ]);
+    let id = run.id.clone();
+    let (status, text) = run.finish();
+    assert!(status.success(), "K = {k}: {text}");
+    assert!(
+        text.contains(&format!("with {processes} processes")),
+        "K = {k}: expected {processes} processes in {text}"
+    );
+    assert_same_recording(sim, &out);
+    assert_nothing_left(&id);
+}
+
+#[test]
+fn paper_fig1_with_one_two_and_every_agent_a_process_equals_sim() {
+    let dir = out_dir("fig1");
+    let file = scenario("paper-fig1.toml");
+    let sim = dir.join("sim.mcap");
+    sim_record(&file, &sim);
+    // Four agents: plant, coordinator, recorder and 4, 2 or 1 hosts.
+    for (k, processes) in [(1, 7), (2, 5), (4, 4)] {
+        run_hosted(&file, &sim, &dir, k, processes);
+    }
+}
+
+#[test]
+fn a_ring_of_256_agents_in_hosts_of_16_and_of_256_equals_sim() {
+    let dir = out_dir("ring256");
+    let (text, model) = hmas_bench::scenario::generate(256, 20).unwrap();
+    assert_eq!(model.agents(), 256);
+    let file = dir.join("ring-256.toml");
+    std::fs::write(&file, text).unwrap();
+    let sim = dir.join("sim.mcap");
+    sim_record(&file, &sim);
+    for (k, processes) in [(16, 19), (256, 4)] {
+        run_hosted(&file, &sim, &dir, k, processes);
+    }
+}
+
+#[test]
+fn hosts_over_unix_sockets_are_refused_before_anything_starts() {
+    let o = hmas(&[
+        "run",
+        scenario("paper-fig1.toml").to_str().unwrap(),
+        "--link",
+        "uds",
+        "--agents-per-process",
+        "2",
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--agents-per-process 2") && err.contains("--link iceoryx2"),
+        "{err}"
+    );
+}
