@@ -16,8 +16,13 @@ use std::collections::VecDeque;
 #[cfg(test)]
 mod reference;
 
-/// Points kept per agent trail.
+/// Points kept per agent trail, up to [`TRAIL_POINTS`] in all.
 pub const TRAIL_LEN: usize = 100;
+
+/// Trail points kept over all agents: with many agents each trail is shorter, so that a
+/// scene update stays bounded (≈ 27 bytes a point: 173 kB of trails at most, where 256 agents
+/// with 100 points each would be 690 kB an update). Up to 64 agents keep [`TRAIL_LEN`].
+pub const TRAIL_POINTS: usize = 6_400;
 
 /// Trails are sampled, and sent, on every this-many-th update (Foxglove keeps the last
 /// `trails` entity until the next replaces it).
@@ -174,17 +179,27 @@ impl Pb<'_> {
     }
 }
 
+/// Points kept per trail with `agents` agents: [`TRAIL_LEN`], or fewer so that all trails
+/// hold at most [`TRAIL_POINTS`] (two at least, to draw a line).
+fn trail_len(agents: usize) -> usize {
+    TRAIL_LEN.min(TRAIL_POINTS / agents.max(1)).max(2)
+}
+
 /// Builds scene updates; remembers the trails.
 pub struct Scene {
     trails: Vec<VecDeque<Vec3>>,
+    /// Points kept per trail.
+    trail_len: usize,
     updates: u64,
 }
 
 impl Scene {
     /// A scene for `agents` agents with empty trails.
     pub fn new(agents: usize) -> Self {
+        let trail_len = trail_len(agents);
         Scene {
-            trails: vec![VecDeque::with_capacity(TRAIL_LEN); agents],
+            trails: vec![VecDeque::with_capacity(trail_len); agents],
+            trail_len,
             updates: 0,
         }
     }
@@ -227,7 +242,7 @@ impl Scene {
         pb.entity("obstacles", t_ns, |e| obstacles(e, model, t));
         if with_trails {
             for (trail, p) in self.trails.iter_mut().zip(x) {
-                if trail.len() == TRAIL_LEN {
+                if trail.len() == self.trail_len {
                     trail.pop_front();
                 }
                 trail.push_back(*p);
@@ -325,5 +340,29 @@ mod tests {
             }
             assert!(checked >= 20, "{}", path.display());
         }
+    }
+
+    /// With 256 agents the trails are shorter, so an update that carries them stays within
+    /// what [`TRAIL_POINTS`] allows however long the run (100 points for each of 256 agents
+    /// would be 690 kB); up to 64 agents keep 100 points each.
+    #[test]
+    fn trails_of_many_agents_keep_an_update_bounded() {
+        assert_eq!(
+            (trail_len(4), trail_len(64), trail_len(256)),
+            (100, 100, 25)
+        );
+        let (_, model) = hmas_bench::scenario::generate(256, 10).unwrap();
+        let mut scene = Scene::new(256);
+        let mut largest = 0;
+        for k in 0..TRAIL_EVERY * 200 {
+            let x: Vec<Vec3> = (0..256)
+                .map(|i| Vec3::new(i as f64, k as f64 * 1e-3, 0.0))
+                .collect();
+            let mut buf = Vec::new();
+            scene.update(&model, &x, 0.0, k, 0, 0, &mut buf);
+            largest = largest.max(buf.len());
+        }
+        // The agents' spheres and labels, the ring's edges and 6 400 trail points.
+        assert!((200_000..300_000).contains(&largest), "{largest} bytes");
     }
 }

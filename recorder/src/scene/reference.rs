@@ -1,7 +1,7 @@
 //! The scene built the plain way, with Foxglove's own prost types: what the hand-written
 //! encoder of the parent module must equal byte for byte.
 
-use super::{agent_color, TRAIL_EVERY, TRAIL_LEN};
+use super::{agent_color, trail_len, TRAIL_EVERY};
 use foxglove::schemas::line_primitive::Type as LineType;
 use foxglove::schemas::{
     Color, Duration, LinePrimitive, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
@@ -94,7 +94,7 @@ impl Scene {
     /// A scene for `agents` agents with empty trails.
     pub fn new(agents: usize) -> Self {
         Scene {
-            trails: vec![VecDeque::with_capacity(TRAIL_LEN); agents],
+            trails: vec![VecDeque::with_capacity(trail_len(agents)); agents],
             updates: 0,
         }
     }
@@ -134,8 +134,9 @@ impl Scene {
         let mut entities = vec![agents, shape, obstacles(model, t, t_ns)];
         if with_trails {
             let mut trails = entity("trails", t_ns);
+            let len = trail_len(self.trails.len());
             for (i, (trail, p)) in self.trails.iter_mut().zip(x).enumerate() {
-                if trail.len() == TRAIL_LEN {
+                if trail.len() == len {
                     trail.pop_front();
                 }
                 trail.push_back(*p);
