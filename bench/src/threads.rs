@@ -182,7 +182,7 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
                     readers,
                     lockstep,
                     s.timeout,
-                    &mut |_| {},
+                    &mut |_, _| {},
                 );
                 let end = end.map_err(|source| BenchError::Link {
                     role: PLANT_ROLE.into(),

@@ -11,7 +11,7 @@
 
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
 use std::sync::{Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
@@ -48,15 +48,19 @@ pub struct Beat {
     pub name: String,
     /// The last tick it finished.
     pub tick: u64,
+    /// Controls it replaced so far (the plant in real time; 0 for the others).
+    pub misses: u32,
     /// What it was doing.
     pub phase: Phase,
 }
 
 impl Beat {
-    /// The datagram: tick (8 bytes, little-endian), phase (1 byte), name.
+    /// The datagram: tick (8 bytes, little-endian), phase (1 byte), misses (4 bytes,
+    /// little-endian), name.
     fn encode(&self) -> Vec<u8> {
         let mut b = self.tick.to_le_bytes().to_vec();
         b.push(self.phase.code());
+        b.extend_from_slice(&self.misses.to_le_bytes());
         b.extend_from_slice(self.name.as_bytes());
         b
     }
@@ -70,8 +74,14 @@ impl Beat {
             2 => Phase::Done,
             _ => return None,
         };
-        let name = std::str::from_utf8(b.get(9..)?).ok()?.to_string();
-        Some(Beat { name, tick, phase })
+        let misses = u32::from_le_bytes(b.get(9..13)?.try_into().ok()?);
+        let name = std::str::from_utf8(b.get(13..)?).ok()?.to_string();
+        Some(Beat {
+            name,
+            tick,
+            misses,
+            phase,
+        })
     }
 }
 
@@ -86,6 +96,7 @@ struct Beater {
 
 static BEATER: OnceLock<Mutex<Beater>> = OnceLock::new();
 static TICK: AtomicU64 = AtomicU64::new(0);
+static MISSES: AtomicU32 = AtomicU32::new(0);
 /// Nanoseconds since [`EPOCH`] of the last beat: read without the lock on every call.
 static LAST: AtomicU64 = AtomicU64::new(0);
 static EPOCH: OnceLock<Instant> = OnceLock::new();
@@ -106,6 +117,7 @@ pub fn start(root: &Path, name: &str) {
         datagram: Beat {
             name: name.to_string(),
             tick: 0,
+            misses: 0,
             phase: Phase::Working,
         }
         .encode(),
@@ -116,6 +128,12 @@ pub fn start(root: &Path, name: &str) {
 pub fn progress(tick: u64) {
     TICK.store(tick, Ordering::Relaxed);
     beat_if_due(Phase::Working);
+}
+
+/// Notes how many controls this process (the plant) has replaced so far; the next beat says
+/// it (`hmas run`'s progress line in real time).
+pub fn misses(n: u32) {
+    MISSES.store(n, Ordering::Relaxed);
 }
 
 /// Beats, if one is due, as a process waiting for a peer.
@@ -151,6 +169,7 @@ fn beat(phase: Phase) {
     let b = &mut *b;
     b.datagram[..8].copy_from_slice(&TICK.load(Ordering::Relaxed).to_le_bytes());
     b.datagram[8] = phase.code();
+    b.datagram[9..13].copy_from_slice(&MISSES.load(Ordering::Relaxed).to_le_bytes());
     let _ = b.socket.send_to(&b.datagram, &b.to);
 }
 
@@ -228,12 +247,14 @@ mod tests {
             let b = Beat {
                 name: "agent-12".into(),
                 tick: 1 << 40,
+                misses: 70_000,
                 phase,
             };
             assert_eq!(Beat::decode(&b.encode()), Some(b));
         }
         assert_eq!(Beat::decode(b"short"), None);
         assert_eq!(Beat::decode(&[0, 0, 0, 0, 0, 0, 0, 0, 7]), None);
+        assert_eq!(Beat::decode(&[0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0]), None);
     }
 
     #[test]

@@ -153,7 +153,9 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
         LoopMode::Lockstep => "lockstep".to_owned(),
         LoopMode::Realtime => format!("real time ×{}", config.speed),
     };
-    let shown = std::thread::spawn(move || show(&progress, &what, chosen.as_deref(), &ended));
+    let realtime = config.mode == LoopMode::Realtime;
+    let shown =
+        std::thread::spawn(move || show(&progress, (&what, realtime), chosen.as_deref(), &ended));
     let outcome = hmas_supervisor::execute(&config);
     drop(over);
     let _ = shown.join();
@@ -168,10 +170,11 @@ pub fn run(opts: &Options) -> Result<ExitCode> {
 /// While the run goes (until `ended` is closed): prints its id on stdout as soon as it has one,
 /// then the wait strategy and placement `chosen` for it if it was given none (on stderr, after
 /// the supervisor's line that names the run), and on a terminal a progress line (`run ID
-/// (lockstep) [===>  ] ticks/horizon, ticks/s, time left`).
+/// (lockstep) [===>  ] ticks/horizon, ticks/s, time left`; in real time also the controls
+/// missed so far, once there are any).
 fn show(
     progress: &hmas_supervisor::Progress,
-    what: &str,
+    (what, realtime): (&str, bool),
     chosen: Option<&str>,
     ended: &crossbeam::channel::Receiver<()>,
 ) {
@@ -195,8 +198,13 @@ fn show(
                     &format!("run {id} ({what})"),
                 ));
             }
-            (Some(b), _) => b.set(progress.tick()),
-            (None, None) => {}
+            (Some(b), Some(id)) => {
+                b.set(progress.tick());
+                if realtime && progress.misses() > 0 {
+                    b.say(&format!("run {id} ({what}, {} missed)", progress.misses()));
+                }
+            }
+            (Some(_), None) | (None, None) => {}
         }
         if over {
             break;

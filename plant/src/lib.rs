@@ -61,8 +61,9 @@ impl Role for Plant<'_, '_> {
             self.readers,
             self.pacing,
             self.timeout,
-            &mut |k| {
+            &mut |k, misses| {
                 on_tick(k);
+                hmas_bus::liveness::misses(misses);
                 hmas_bus::liveness::progress(k);
             },
         )

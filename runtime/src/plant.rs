@@ -269,15 +269,16 @@ pub enum End {
 
 /// The plant's loop: waits for its `readers` at the start barrier, then runs to the horizon, a
 /// divergence or a stop; it ends every run with a stopped frame, so the others end too (an
-/// aborted one when the run failed). `on_tick` sees each tick whose controls are in. Returns
-/// how the run ended, and the loop's figures either way.
+/// aborted one when the run failed). `on_tick` sees each tick whose controls are in, with the
+/// controls replaced so far (real time). Returns how the run ended, and the loop's figures
+/// either way.
 pub fn run(
     ports: &mut impl PlantPorts,
     task: &mut PlantTask,
     readers: usize,
     pacing: Pacing,
     timeout: Duration,
-    on_tick: &mut dyn FnMut(u64),
+    on_tick: &mut dyn FnMut(u64, u32),
 ) -> (Result<End, LinkError>, LoopStats) {
     if let Err(e) = ports.await_peers(readers) {
         return (Err(e), LoopStats::default());
@@ -317,7 +318,7 @@ pub fn run(
         }
         loop_ns = now_ns().saturating_sub(t0);
         meter.tick(loop_ns);
-        on_tick(task.tick());
+        on_tick(task.tick(), task.missed);
         if task.at_horizon() {
             break Ok(End::Horizon);
         }

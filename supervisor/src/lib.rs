@@ -98,6 +98,7 @@ pub struct Progress {
     id: std::sync::OnceLock<String>,
     ticks: std::sync::atomic::AtomicU64,
     tick: std::sync::atomic::AtomicU64,
+    misses: std::sync::atomic::AtomicU32,
 }
 
 impl Progress {
@@ -116,9 +117,16 @@ impl Progress {
         self.tick.load(std::sync::atomic::Ordering::Relaxed)
     }
 
-    /// The plant's last tick is `tick`.
-    pub(crate) fn set_tick(&self, tick: u64) {
+    /// Controls the plant replaced so far (real time), as far as its beats say.
+    pub fn misses(&self) -> u32 {
+        self.misses.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// The plant's last tick is `tick`, with `misses` controls replaced so far.
+    pub(crate) fn set_tick(&self, tick: u64, misses: u32) {
         self.tick.store(tick, std::sync::atomic::Ordering::Relaxed);
+        self.misses
+            .store(misses, std::sync::atomic::Ordering::Relaxed);
     }
 }
 

@@ -295,6 +295,11 @@ impl Watching<'_> {
         self.watch.seen(name).map_or(0, |s| s.beat.tick)
     }
 
+    /// The controls process `name` (the plant) last said it replaced.
+    fn misses_of(&self, name: &str) -> u32 {
+        self.watch.seen(name).map_or(0, |s| s.beat.misses)
+    }
+
     /// A child ended with `status`: whether the run goes on without stopping (it ended well,
     /// or it was started again), else the stop.
     fn ended(&mut self, procs: &mut [Proc], j: usize, status: ExitStatus) -> Option<Stop> {
@@ -382,7 +387,7 @@ pub(crate) fn supervise(
             stop = watching.look(procs);
         }
         if let Some(p) = &watching.launch.config.progress {
-            p.set_tick(watching.tick_of("plant"));
+            p.set_tick(watching.tick_of("plant"), watching.misses_of("plant"));
         }
         if stop.is_none() {
             stop = beside

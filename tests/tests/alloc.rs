@@ -199,7 +199,7 @@ fn the_loops_over_unix_sockets_allocate_nothing_per_tick() {
         let mut task = PlantTask::new(model, hash);
         let mut w = Window::new();
         let (end, _) =
-            hmas_runtime::plant::run(&mut hub, &mut task, n + 1, pacing, timeout, &mut |k| {
+            hmas_runtime::plant::run(&mut hub, &mut task, n + 1, pacing, timeout, &mut |k, _| {
                 w.tick(k)
             });
         end.unwrap();

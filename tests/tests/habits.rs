@@ -187,10 +187,42 @@ fn run_shows_a_progress_line_on_a_terminal() {
         .and_then(|r| r.split_whitespace().next())
         .unwrap_or_else(|| panic!("no run id in {shown}"));
     assert!(shown.lines().any(|l| l.trim() == id), "{shown}");
-    let bar = format!("run {id} (real time ×10) [");
-    assert!(shown.contains(&bar), "no `{bar}` in {shown}");
+    // `(real time ×10) [` or, once controls were missed, `(real time ×10, 12 missed) [`.
+    let bar = format!("run {id} (real time ×10");
+    assert!(
+        shown
+            .split(&bar)
+            .skip(1)
+            .any(|rest| rest.starts_with(") [") || rest.contains(" missed) [")),
+        "no `{bar}… [` in {shown}"
+    );
     assert!(shown.contains("/30000 ("), "{shown}");
     assert!(shown.contains("/s, "), "no rate in {shown}");
+}
+
+/// In real time the progress line also counts the controls missed so far: a deadline of 1 µs
+/// misses nearly every one (the plant replaces them and says so in its beats).
+#[test]
+fn a_real_time_progress_line_counts_the_missed_controls() {
+    let bin = hmas_tests::hmas_bin();
+    let file = scenario("paper-fig3.toml");
+    let command = format!(
+        "{} run {} --mode realtime --speed 10 --deadline-us 1",
+        bin.display(),
+        file.display()
+    );
+    let Some(shown) = on_a_terminal(&command) else {
+        return;
+    };
+    let missed = shown
+        .split("(real time ×10, ")
+        .skip(1)
+        .filter_map(|rest| rest.split(" missed)").next()?.parse::<u64>().ok())
+        .max();
+    assert!(
+        missed.is_some_and(|m| m > 100),
+        "no count of missed controls in {shown}"
+    );
 }
 
 #[test]

@@ -232,7 +232,7 @@ fn run_over(link: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
             readers,
             lockstep,
             TIMEOUT,
-            &mut |_| {},
+            &mut |_, _| {},
         );
         end.unwrap();
         assert_eq!(stats.ticks, m.ticks + 1);

@@ -78,8 +78,14 @@ fn plant(
     let lockstep = Pacing::LOCKSTEP;
     let start = Instant::now();
     let readers = model.agents() + 1;
-    let (end, stats) =
-        hmas_runtime::plant::run(&mut hub, &mut task, readers, lockstep, TIMEOUT, &mut |_| {});
+    let (end, stats) = hmas_runtime::plant::run(
+        &mut hub,
+        &mut task,
+        readers,
+        lockstep,
+        TIMEOUT,
+        &mut |_, _| {},
+    );
     let seconds = start.elapsed().as_secs_f64();
     for mut r in roles {
         let status = r.wait()?;
