@@ -53,8 +53,8 @@ pub struct Args {
     pub cpus: Placement,
     /// Agents per agent process (`hmas run --agents-per-process`). Without it, a pilot of
     /// each K in 1, 2, 4, … and N measures the loop, and the fastest is measured and reported.
-    #[arg(long, value_name = "K", value_parser = clap::value_parser!(u64).range(1..))]
-    pub agents_per_process: Option<u64>,
+    #[arg(long, value_name = "K", value_parser = crate::launch::agents_per_process)]
+    pub agents_per_process: Option<usize>,
     /// Print one JSON object: agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999,
     /// max}, and more.
     #[arg(long)]
@@ -221,7 +221,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     } else {
         let n = args.agents.into();
         let k = match args.agents_per_process {
-            Some(k) => usize::try_from(k).unwrap_or(usize::MAX),
+            Some(k) => k,
             None => best_k(args, n)?,
         };
         let at = Combination {

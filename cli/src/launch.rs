@@ -54,8 +54,8 @@ pub struct Options {
     /// the rest). A host reads each state once and wakes the plant once a tick, so fewer
     /// processes switch on the CPUs; the results are the same bits for every K. A host is
     /// placed by --cpus as one process. iceoryx2 link only.
-    #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
-    pub agents_per_process: u64,
+    #[arg(long, value_name = "K", default_value_t = 1, value_parser = agents_per_process)]
+    pub agents_per_process: usize,
     /// What to do when a process stops making progress (silent for longer than
     /// --liveness-ms: stopped, hung) or dies: `stop` ends the run (finishes the file, exits 1
     /// naming it); `hold` waits for a silent process, saying so, and the run goes on when it
@@ -89,6 +89,17 @@ pub struct Options {
     pub stats: bool,
 }
 
+/// `--agents-per-process K`: a whole number, at least 1.
+pub fn agents_per_process(s: &str) -> Result<usize, String> {
+    match s.parse::<usize>() {
+        Ok(k) if k > 0 => Ok(k),
+        _ => Err(format!(
+            "`{s}` is no number of agents for a process: give a whole number from 1 (1 is a \
+             process per agent)"
+        )),
+    }
+}
+
 impl Options {
     /// The supervisor's config for these options, with the wait strategy and placement not
     /// given taken from what is measured fastest ([`hmas_supervisor::best`]), and the sentence
@@ -105,8 +116,7 @@ impl Options {
         let (wait, cpus, chosen) = match agents {
             Some(agents) => {
                 let recorder = self.out.is_some() || self.live.is_some();
-                let k = usize::try_from(self.agents_per_process).unwrap_or(usize::MAX);
-                let hosts = agents.div_ceil(k);
+                let hosts = agents.div_ceil(self.agents_per_process);
                 let processes = hosts + 2 + usize::from(recorder);
                 let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
                 hmas_supervisor::best::choose(self.wait, self.cpus.clone(), hosts, processes, cpus)
@@ -125,7 +135,7 @@ impl Options {
             wait,
             link: self.link,
             cpus,
-            agents_per_process: usize::try_from(self.agents_per_process).unwrap_or(usize::MAX),
+            agents_per_process: self.agents_per_process,
             on_fault: self.on_fault,
             liveness: self.liveness_ms.map(Duration::from_millis),
             speed: self.speed,

@@ -2,7 +2,7 @@
 //! iceoryx2, record the same bytes as `hmas sim` on every deterministic channel — on
 //! paper-fig1 for K = 1, 2 and N, and on a generated ring of 256 agents (a short horizon)
 //! with hosts of 16 and of all 256; a host is named and placed as one process; a link that
-//! cannot host several agents says so before anything starts.
+//! cannot host several agents, or a host of none, is refused before anything starts.
 
 use hmas_tests::{assert_nothing_left, assert_same_recording, hmas, scenario, sim_record, Running};
 use std::path::{Path, PathBuf};
@@ -69,7 +69,16 @@ fn a_ring_of_256_agents_in_hosts_of_16_and_of_256_equals_sim() {
 }
 
 #[test]
-fn hosts_over_unix_sockets_are_refused_before_anything_starts() {
+fn hosts_over_unix_sockets_and_hosts_of_none_are_refused_before_anything_starts() {
+    let none = hmas(&[
+        "run",
+        scenario("paper-fig1.toml").to_str().unwrap(),
+        "--agents-per-process",
+        "0",
+    ]);
+    assert!(!none.status.success());
+    let err = String::from_utf8_lossy(&none.stderr);
+    assert!(err.contains("`0` is no number of agents"), "{err}");
     let o = hmas(&[
         "run",
         scenario("paper-fig1.toml").to_str().unwrap(),
