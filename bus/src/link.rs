@@ -92,10 +92,10 @@ pub struct AgentLink {
 }
 
 impl AgentLink {
-    /// Opens an agent's ports on `bus` and announces it.
-    pub fn open(bus: Bus, waiting: Waiting) -> Result<Self, BusError> {
+    /// Opens the ports of a host of up to `agents` agents on `bus` and announces it.
+    pub fn open(bus: Bus, agents: usize, waiting: Waiting) -> Result<Self, BusError> {
         let link = Self {
-            control: bus.control_publisher()?,
+            control: bus.control_publisher(agents)?,
             control_ready: bus.notifier(Ready::Control)?,
             state: StateReader::open(&bus)?,
             waiting,
@@ -111,12 +111,16 @@ impl AgentPorts for AgentLink {
         self.state.next(&self.waiting, newest, f)
     }
 
+    /// One sample holds the host's controls of the tick.
     fn controls(&mut self, cs: &[Control]) -> Result<(), LinkError> {
-        for c in cs {
-            self.control
-                .send_copy(ControlWire::new(c))
-                .map_err(|e| BusError::ice("send control", e))?;
-        }
+        let sample = self
+            .control
+            .loan_slice_uninit(cs.len())
+            .map_err(|e| BusError::ice("loan control", e))?
+            .write_from_fn(|i| ControlWire::new(&cs[i]));
+        sample
+            .send()
+            .map_err(|e| BusError::ice("send control", e))?;
         notify(&self.waiting, &self.control_ready, "notify control.ready")
     }
 }
@@ -179,8 +183,10 @@ impl PlantPorts for PlantLink {
             bound,
             "controls",
             || {
-                while let Some(c) = controls.receive()? {
-                    complete = take(c.payload().get());
+                while let Some(sample) = controls.receive()? {
+                    for c in sample.payload() {
+                        complete = take(c.get());
+                    }
                 }
                 Ok::<_, iceoryx2::port::ReceiveError>(complete.then_some(()))
             },
@@ -352,8 +358,8 @@ impl ObserverPorts for ObserverLink {
         mut event: impl FnMut(&EventFrame),
     ) -> Result<(), LinkError> {
         let received = |e| BusError::ice("receive", e);
-        while let Some(c) = self.controls.receive().map_err(received)? {
-            control(c.payload().get());
+        while let Some(sample) = self.controls.receive().map_err(received)? {
+            sample.payload().iter().for_each(|c| control(c.get()));
         }
         while let Some(e) = self.events.receive().map_err(received)? {
             event(e.payload().get());
@@ -514,6 +520,7 @@ impl hmas_runtime::ports::ProcessLink for Processes<'_> {
     fn agents(self, agents: Range<usize>) -> Result<AgentLink, LinkError> {
         Ok(AgentLink::open(
             self.bus(&hmas_runtime::agent::host_name(&agents))?,
+            agents.len(),
             self.waiting,
         )?)
     }

@@ -42,10 +42,10 @@ pub type StateSubscriber =
     iceoryx2::port::subscriber::Subscriber<Service, [AgentState], StateHeader>;
 /// A received `state` sample (header via `user_header()`, agents via `payload()`).
 pub type StateSample = iceoryx2::sample::Sample<Service, [AgentState], StateHeader>;
-/// Publishes `control` (an agent).
-pub type ControlPublisher = iceoryx2::port::publisher::Publisher<Service, Control, ()>;
+/// Publishes `control` (an agent host: one sample a tick, the controls of its agents).
+pub type ControlPublisher = iceoryx2::port::publisher::Publisher<Service, [Control], ()>;
 /// Receives `control`.
-pub type ControlSubscriber = iceoryx2::port::subscriber::Subscriber<Service, Control, ()>;
+pub type ControlSubscriber = iceoryx2::port::subscriber::Subscriber<Service, [Control], ()>;
 /// Publishes `mode` (the coordinator).
 pub type ModePublisher = iceoryx2::port::publisher::Publisher<Service, Mode, ()>;
 /// Receives `mode`.
@@ -135,8 +135,8 @@ pub struct Limits {
     pub backpressure_timeout: Duration,
     /// Buffer of a `state` subscriber (the recorder's; agents need 1–2).
     pub state_buffer: usize,
-    /// Buffer of a `control` subscriber: ten ticks of N controls (the recorder may lag the
-    /// plant by the `state` buffer, eight ticks).
+    /// Buffer of a `control` subscriber, per publisher: ten ticks of one host's sample (the
+    /// recorder may lag the plant by the `state` buffer, eight ticks).
     pub control_buffer: usize,
     /// Buffer of a `mode` subscriber.
     pub mode_buffer: usize,
@@ -157,7 +157,7 @@ impl Limits {
             safe_overflow: false,
             backpressure_timeout: Duration::from_secs(24 * 3600),
             state_buffer: 8,
-            control_buffer: 10 * n + 2,
+            control_buffer: 12,
             mode_buffer: 8,
             events_buffer: 64,
         }
@@ -362,10 +362,46 @@ impl Bus {
             .map_err(|e| BusError::ice("open service state", e))
     }
 
-    pubsub!(control_service, control_publisher, control_subscriber, names::CONTROL, Control,
-        ControlPublisher, ControlSubscriber,
-        publishers: |l: &Limits| l.agents + 1, subscribers: Limits::control_readers, history: 0,
-        buffer: control_buffer);
+    fn control_service(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, [Control], ()>,
+        BusError,
+    > {
+        let l = &self.limits;
+        self.node
+            .service_builder(&service_name(names::CONTROL)?)
+            .publish_subscribe::<[Control]>()
+            .max_publishers(l.agents + 1)
+            .max_subscribers(l.control_readers())
+            .max_nodes(l.max_nodes())
+            .history_size(0)
+            .subscriber_max_buffer_size(l.control_buffer)
+            .enable_safe_overflow(l.safe_overflow)
+            .open_or_create()
+            .map_err(|e| BusError::ice("open service control", e))
+    }
+
+    /// A `control` publisher (an agent host), for samples of up to `agents` controls.
+    pub fn control_publisher(&self, agents: usize) -> Result<ControlPublisher, BusError> {
+        let bound = self.limits.backpressure_timeout;
+        self.control_service()?
+            .publisher_builder()
+            .initial_max_slice_len(agents.max(1))
+            .allocation_strategy(AllocationStrategy::Static)
+            .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
+            .create()
+            .map_err(|e| BusError::ice("publisher control", e))
+    }
+
+    /// A `control` subscriber, with a buffer of [`Limits::control_buffer`].
+    pub fn control_subscriber(&self) -> Result<ControlSubscriber, BusError> {
+        self.control_service()?
+            .subscriber_builder()
+            .buffer_size(self.limits.control_buffer)
+            .create()
+            .map_err(|e| BusError::ice("subscriber control", e))
+    }
     pubsub!(mode_service, mode_publisher, mode_subscriber, names::MODE, Mode, ModePublisher,
         ModeSubscriber,
         publishers: |_: &Limits| 2, subscribers: Limits::readers, history: 1,

@@ -135,7 +135,7 @@ fn role_victim() {
     let _ports = (
         bus.state_publisher().unwrap(),
         bus.state_subscriber().unwrap(),
-        bus.control_publisher().unwrap(),
+        bus.control_publisher(3).unwrap(),
         bus.control_subscriber().unwrap(),
         bus.mode_publisher().unwrap(),
         bus.mode_subscriber().unwrap(),
@@ -202,7 +202,7 @@ fn the_start_barrier_waits_for_announced_processes_not_observers() {
     assert!(e.contains("0 of 1 processes") && e.contains("none"), "{e}");
     let agent = Bus::new(&run, "agent-0", limits).unwrap();
     let _ports = (
-        agent.control_publisher().unwrap(),
+        agent.control_publisher(1).unwrap(),
         agent.state_subscriber().unwrap(),
     );
     agent.announce().unwrap();

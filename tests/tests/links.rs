@@ -77,7 +77,7 @@ impl Link for Iceoryx {
         CoordinatorLink::open(self.bus("coordinator"), WAITING).unwrap()
     }
     fn agent(&self, i: usize) -> impl AgentPorts {
-        AgentLink::open(self.bus(&format!("agent-{i}")), WAITING).unwrap()
+        AgentLink::open(self.bus(&format!("agent-{i}")), 1, WAITING).unwrap()
     }
     fn observer(&self) -> impl ObserverPorts {
         ObserverLink::open(self.bus("observer"), WAITING).unwrap()
