@@ -56,6 +56,12 @@ pub struct Options {
     /// placed by --cpus as one process. iceoryx2 link only.
     #[arg(long, value_name = "K", default_value_t = 1, value_parser = agents_per_process)]
     pub agents_per_process: usize,
+    /// Which agents share a process, and where each runs: hosts separated by commas, each
+    /// `I-J` (agents I to J, 0-based) or `I`, with `@C` or `@C+C…` to pin it to those CPUs
+    /// (else --cpus places it): `--hosts 0-127@0,128-255@1`. Every agent in exactly one host.
+    /// iceoryx2 link only for hosts of several agents.
+    #[arg(long, value_name = "LAYOUT", conflicts_with = "agents_per_process")]
+    pub hosts: Option<hmas_supervisor::hosts::Hosts>,
     /// What to do when a process stops making progress (silent for longer than
     /// --liveness-ms: stopped, hung) or dies: `stop` ends the run (finishes the file, exits 1
     /// naming it); `hold` waits for a silent process, saying so, and the run goes on when it
@@ -116,7 +122,10 @@ impl Options {
         let (wait, cpus, chosen) = match agents {
             Some(agents) => {
                 let recorder = self.out.is_some() || self.live.is_some();
-                let hosts = agents.div_ceil(self.agents_per_process);
+                let hosts = self
+                    .hosts
+                    .as_ref()
+                    .map_or(agents.div_ceil(self.agents_per_process), |h| h.0.len());
                 let processes = hosts + 2 + usize::from(recorder);
                 let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
                 hmas_supervisor::best::choose(self.wait, self.cpus.clone(), hosts, processes, cpus)
@@ -136,6 +145,7 @@ impl Options {
             link: self.link,
             cpus,
             agents_per_process: self.agents_per_process,
+            hosts: self.hosts.clone(),
             on_fault: self.on_fault,
             liveness: self.liveness_ms.map(Duration::from_millis),
             speed: self.speed,

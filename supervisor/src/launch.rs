@@ -85,8 +85,16 @@ pub(crate) fn names(config: &Config, n: usize) -> Vec<String> {
     if config.recorder() {
         names.push("recorder".into());
     }
-    let hosts = hmas_runtime::agent::hosts(n, config.agents_per_process);
-    names.extend(hosts.iter().map(hmas_runtime::agent::host_name));
+    match &config.hosts {
+        Some(h) => names.extend(
+            h.0.iter()
+                .map(|h| hmas_runtime::agent::host_name(&h.agents)),
+        ),
+        None => {
+            let hosts = hmas_runtime::agent::hosts(n, config.agents_per_process);
+            names.extend(hosts.iter().map(hmas_runtime::agent::host_name));
+        }
+    }
     names
 }
 
@@ -187,7 +195,17 @@ impl Launch<'_> {
             launched: Instant::now(),
             restarts: 0,
         };
-        if let Err(e) = self.config.cpus.pin(proc.child.id(), name, j) {
+        // A host given its CPUs (`--hosts 0-3@1`) runs there, whatever `--cpus` says.
+        let own = self
+            .config
+            .hosts
+            .as_ref()
+            .and_then(|h| h.named(name)?.cpus.clone());
+        let pinned = match own {
+            Some(cpus) => crate::Placement::List(cpus).pin(proc.child.id(), name, j),
+            None => self.config.cpus.pin(proc.child.id(), name, j),
+        };
+        if let Err(e) = pinned {
             let mut proc = proc;
             let _ = proc.child.kill();
             let _ = proc.child.wait();

@@ -22,6 +22,7 @@
 //! ```
 
 pub mod best;
+pub mod hosts;
 mod launch;
 pub mod logs;
 pub mod placement;
@@ -85,6 +86,9 @@ pub struct Config {
     /// Agents per agent process (K): agents 0 to K − 1 in the first, and so on, the last
     /// holding the rest; 1 is a process per agent.
     pub agents_per_process: usize,
+    /// Which agents share a process, and the CPUs of each (`--hosts`); `Some` overrides
+    /// `agents_per_process`, and a host's CPUs override `cpus` for it.
+    pub hosts: Option<hosts::Hosts>,
     /// Where the run says how far it is while it goes (`hmas run`'s run id on stdout and its
     /// progress line); `None`: nobody asks.
     pub progress: Option<std::sync::Arc<Progress>>,
@@ -153,6 +157,7 @@ impl Config {
             quiet: false,
             time_limit: None,
             agents_per_process: 1,
+            hosts: None,
             progress: None,
         }
     }
@@ -366,6 +371,9 @@ fn host<T: Send, E: std::fmt::Display + Send>(
     }
     let n = model.agents();
     check(config)?;
+    if let Some(h) = &config.hosts {
+        h.check(n, Placement::cpus())?;
+    }
     if let Some((b, _)) = &beside {
         let names = launch::names(config, n);
         if let Some(unknown) = b.only.iter().find(|o| !names.contains(o)) {
@@ -412,9 +420,10 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         "hmas: run {} — {}: {n} agents{}, {} ticks, {}, link {}, wait {}, cpus {}",
         run.id(),
         label.unwrap_or(&model.name),
-        match config.agents_per_process {
-            1 => String::new(),
-            k => format!(" ({k} a process)"),
+        match (&config.hosts, config.agents_per_process) {
+            (Some(h), _) => format!(" (hosts {h})"),
+            (None, 1) => String::new(),
+            (None, k) => format!(" ({k} a process)"),
         },
         model.ticks,
         config.mode,
@@ -557,11 +566,19 @@ fn check(config: &Config) -> Result<()> {
     if config.agents_per_process == 0 {
         bail!("--agents-per-process 0: a process hosts at least one agent");
     }
-    if config.link != Link::Iceoryx2 && config.agents_per_process > 1 {
+    let hosted = config.agents_per_process > 1
+        || config
+            .hosts
+            .as_ref()
+            .is_some_and(|h| h.0.iter().any(|h| h.agents.len() > 1));
+    if config.link != Link::Iceoryx2 && hosted {
+        let asked = match &config.hosts {
+            Some(h) => format!("--hosts {h}"),
+            None => format!("--agents-per-process {}", config.agents_per_process),
+        };
         bail!(
-            "--agents-per-process {}: several agents in a process need --link iceoryx2 (the {} \
-             link takes one agent a connection)",
-            config.agents_per_process,
+            "{asked}: several agents in a process need --link iceoryx2 (the {} link takes one \
+             agent a connection)",
             config.link
         );
     }

@@ -2,7 +2,8 @@
 //! iceoryx2, record the same bytes as `hmas sim` on every deterministic channel — on
 //! paper-fig1 for K = 1, 2 and N, and on a generated ring of 256 agents (a short horizon)
 //! with hosts of 16 and of all 256; a host is named and placed as one process; a link that
-//! cannot host several agents, or a host of none, is refused before anything starts.
+//! cannot host several agents, or a host of none, is refused before anything starts; an explicit
+//! layout (`--hosts 0-1@0,2-3@1`) runs each host on its CPUs and records the same bytes.
 
 use hmas_tests::{assert_nothing_left, assert_same_recording, hmas, scenario, sim_record, Running};
 use std::path::{Path, PathBuf};
@@ -93,4 +94,65 @@ fn hosts_over_unix_sockets_and_hosts_of_none_are_refused_before_anything_starts(
         err.contains("--agents-per-process 2") && err.contains("--link iceoryx2"),
         "{err}"
     );
+}
+
+/// `--hosts`: each host pinned where the layout says (seen in a real-time run, long enough to
+/// look), and in lockstep the recording is `hmas sim`'s; a layout that leaves an agent out is
+/// refused before anything starts.
+#[test]
+fn an_explicit_layout_pins_each_host_and_equals_sim() {
+    let dir = out_dir("layout");
+    let file = scenario("paper-fig1.toml");
+    let layout = ["--hosts", "0-1@0,2-3@1"];
+    let run = Running::start(&[
+        file.to_str().unwrap(),
+        layout[0],
+        layout[1],
+        "--mode",
+        "realtime",
+        "--speed",
+        "8",
+    ]);
+    let host = (0..200)
+        .find_map(|_| {
+            let pid = run.pid_of(&["hmas-agent", "--index 2-3"]);
+            if pid.is_none() {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            pid
+        })
+        .expect("the host of agents 2 and 3 runs");
+    let status = std::fs::read_to_string(format!("/proc/{host}/status")).unwrap();
+    let allowed = status
+        .lines()
+        .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+        .map(str::trim);
+    assert_eq!(allowed, Some("1"), "{status}");
+    let id = run.id.clone();
+    let (status, text) = run.finish();
+    assert!(status.success(), "{text}");
+    // Plant, coordinator and the two hosts.
+    assert!(text.contains("with 4 processes"), "{text}");
+    assert_nothing_left(&id);
+
+    let sim = dir.join("sim.mcap");
+    sim_record(&file, &sim);
+    let out = dir.join("run.mcap");
+    let run = Running::start(&[
+        file.to_str().unwrap(),
+        layout[0],
+        layout[1],
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let id = run.id.clone();
+    let (status, text) = run.finish();
+    assert!(status.success(), "{text}");
+    assert_same_recording(&sim, &out);
+    assert_nothing_left(&id);
+
+    let gap = hmas(&["run", file.to_str().unwrap(), "--hosts", "0-1,3"]);
+    assert!(!gap.status.success());
+    let err = String::from_utf8_lossy(&gap.stderr);
+    assert!(err.contains("agent 2 is in no host"), "{err}");
 }
