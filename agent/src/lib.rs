@@ -21,28 +21,13 @@ impl FromStr for Agents {
     type Err = String;
 
     fn from_str(s: &str) -> Result<Self, String> {
-        let number = |t: &str| {
-            t.trim().parse::<usize>().map_err(|_| {
-                format!("`{s}`: expected an agent's index (`3`) or a range of them (`0-3`)")
-            })
-        };
-        let (first, last) = match s.split_once('-') {
-            Some((a, b)) => (number(a)?, number(b)?),
-            None => (number(s)?, number(s)?),
-        };
-        if last < first {
-            return Err(format!("`{s}`: the range ends before it starts"));
-        }
-        Ok(Agents(first..last + 1))
+        hmas_runtime::agent::parse_range(s).map(Agents)
     }
 }
 
 impl fmt::Display for Agents {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self.0.len() {
-            1 => write!(f, "{}", self.0.start),
-            _ => write!(f, "{}-{}", self.0.start, self.0.end - 1),
-        }
+        f.write_str(&hmas_runtime::agent::range_text(&self.0))
     }
 }
 

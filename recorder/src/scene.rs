@@ -188,18 +188,14 @@ fn trail_len(agents: usize) -> usize {
 /// Builds scene updates; remembers the trails.
 pub struct Scene {
     trails: Vec<VecDeque<Vec3>>,
-    /// Points kept per trail.
-    trail_len: usize,
     updates: u64,
 }
 
 impl Scene {
     /// A scene for `agents` agents with empty trails.
     pub fn new(agents: usize) -> Self {
-        let trail_len = trail_len(agents);
         Scene {
-            trails: vec![VecDeque::with_capacity(trail_len); agents],
-            trail_len,
+            trails: vec![VecDeque::with_capacity(trail_len(agents)); agents],
             updates: 0,
         }
     }
@@ -241,8 +237,9 @@ impl Scene {
         });
         pb.entity("obstacles", t_ns, |e| obstacles(e, model, t));
         if with_trails {
+            let len = trail_len(self.trails.len());
             for (trail, p) in self.trails.iter_mut().zip(x) {
-                if trail.len() == self.trail_len {
+                if trail.len() == len {
                     trail.pop_front();
                 }
                 trail.push_back(*p);

@@ -56,9 +56,35 @@ pub fn hosts(n: usize, k: usize) -> Vec<Range<usize>> {
 /// several (first and last).
 pub fn host_name(agents: &Range<usize>) -> String {
     match agents.len() {
-        1 => format!("agent-{}", agents.start),
-        _ => format!("agents-{}-{}", agents.start, agents.end.saturating_sub(1)),
+        1 => format!("agent-{}", range_text(agents)),
+        _ => format!("agents-{}", range_text(agents)),
     }
+}
+
+/// Agents as the command line writes them (`hmas-agent --index`, `hmas run --hosts`): `3` for
+/// one, `0-3` for agents 0 to 3.
+pub fn range_text(agents: &Range<usize>) -> String {
+    match agents.len() {
+        1 => agents.start.to_string(),
+        _ => format!("{}-{}", agents.start, agents.end.saturating_sub(1)),
+    }
+}
+
+/// The agents `s` names as [`range_text`] writes them; the error says what is wrong with it.
+pub fn parse_range(s: &str) -> Result<Range<usize>, String> {
+    let number = |t: &str| {
+        t.trim()
+            .parse::<usize>()
+            .map_err(|_| format!("`{t}` is no agent index (expected `3` or `0-3`)"))
+    };
+    let (first, last) = match s.split_once('-') {
+        Some((a, b)) => (number(a)?, number(b)?),
+        None => (number(s)?, number(s)?),
+    };
+    if last < first {
+        return Err(format!("`{s}` ends before it starts"));
+    }
+    Ok(first..last + 1)
 }
 
 /// A hash as hex, for messages.

@@ -37,34 +37,25 @@ impl FromStr for Hosts {
             text: s.to_owned(),
             why,
         };
-        let number = |t: &str, what: &str| {
-            t.trim()
-                .parse::<usize>()
-                .map_err(|_| fail(format!("`{t}` is no {what} (expected e.g. `0-3@0,4-7@1`)")))
-        };
         let mut hosts = Vec::new();
         for item in s.split(',') {
             let (agents, cpus) = match item.split_once('@') {
                 Some((a, c)) => (a, Some(c)),
                 None => (item, None),
             };
-            let (first, last) = match agents.split_once('-') {
-                Some((a, b)) => (number(a, "agent index")?, number(b, "agent index")?),
-                None => (
-                    number(agents, "agent index")?,
-                    number(agents, "agent index")?,
-                ),
-            };
-            if last < first {
-                return Err(fail(format!("`{agents}` ends before it starts")));
-            }
+            let agents = hmas_runtime::agent::parse_range(agents).map_err(fail)?;
             let cpus = cpus
-                .map(|c| c.split('+').map(|c| number(c, "CPU")).collect())
+                .map(|c| {
+                    c.split('+')
+                        .map(|c| {
+                            c.trim().parse::<usize>().map_err(|_| {
+                                fail(format!("`{c}` is no CPU (expected e.g. `0-3@0,4-7@1`)"))
+                            })
+                        })
+                        .collect()
+                })
                 .transpose()?;
-            hosts.push(Host {
-                agents: first..last + 1,
-                cpus,
-            });
+            hosts.push(Host { agents, cpus });
         }
         Ok(Hosts(hosts))
     }
@@ -76,11 +67,7 @@ impl fmt::Display for Hosts {
             .0
             .iter()
             .map(|h| {
-                let a = &h.agents;
-                let mut s = match a.len() {
-                    1 => a.start.to_string(),
-                    _ => format!("{}-{}", a.start, a.end - 1),
-                };
+                let mut s = hmas_runtime::agent::range_text(&h.agents);
                 if let Some(c) = &h.cpus {
                     let c: Vec<String> = c.iter().map(usize::to_string).collect();
                     s += &format!("@{}", c.join("+"));

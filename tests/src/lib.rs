@@ -16,6 +16,14 @@ pub fn root() -> PathBuf {
         .to_path_buf()
 }
 
+/// A fresh directory for the files of test `tag` of suite `suite`, under the system's
+/// temporary directory and apart from other test processes.
+pub fn out_dir(suite: &str, tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hmas-{suite}-{tag}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
 /// A shipped scenario file.
 pub fn scenario(name: &str) -> PathBuf {
     root().join("scenarios").join(name)

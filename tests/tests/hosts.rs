@@ -9,9 +9,7 @@ use hmas_tests::{assert_nothing_left, assert_same_recording, hmas, scenario, sim
 use std::path::{Path, PathBuf};
 
 fn out_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hmas-hosts-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    hmas_tests::out_dir("hosts", tag)
 }
 
 /// Runs `file` as processes with `k` agents a process and checks the recording against

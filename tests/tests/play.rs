@@ -18,9 +18,7 @@ const DETERMINISTIC: [&str; 4] = [
 ];
 
 fn out_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hmas-play-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    hmas_tests::out_dir("play", tag)
 }
 
 /// `hmas sim SCENARIO --out` into `dir`, with `extra` options.

@@ -11,9 +11,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 fn out_dir(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hmas-runtime-{tag}-{}", std::process::id()));
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    hmas_tests::out_dir("runtime", tag)
 }
 
 fn sim_recording(name: &str, dir: &Path) -> PathBuf {
