@@ -53,9 +53,7 @@ pub fn run(
         newest: common.mode == LoopMode::Realtime,
         on_tick,
     };
-    let end = common.over(&run, loaded.model.agents(), loaded.hash, host);
-    hmas_bus::liveness::done();
-    end
+    common.over(&run, loaded.model.agents(), loaded.hash, host)
 }
 
 /// The host's role: its ports, and its loop on them.
@@ -73,10 +71,13 @@ impl Role for Host<'_> {
     fn over<L: ProcessLink>(self, link: L) -> Self::Out {
         let mut ports = link.agents(self.agents)?;
         let on_tick = self.on_tick;
-        hmas_runtime::agent::run(&mut ports, self.tasks, self.newest, &mut |k| {
+        let out = hmas_runtime::agent::run(&mut ports, self.tasks, self.newest, &mut |k| {
             on_tick(k);
             hmas_bus::liveness::progress(k);
-        })
+        });
+        // Done before the ports close: that may wait on a busy machine.
+        hmas_bus::liveness::done();
+        out
     }
 }
 

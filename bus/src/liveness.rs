@@ -1,6 +1,6 @@
 //! Liveness: every process of a run tells the supervisor (`hmas run`) that it is alive and
 //! where it is — a datagram on `<run root>/supervisor.sock` at most every [`BEAT`] with its
-//! tick and whether it is working or waiting for a peer. A process that stops (SIGSTOP, a
+//! pid, its tick and whether it is working or waiting for a peer. A process that stops (SIGSTOP, a
 //! debugger, a loop that never ends) falls silent, so the supervisor knows within a bound it
 //! sets which process it is, instead of learning of it from whichever peer times out first.
 //!
@@ -8,15 +8,26 @@
 //! loop ([`progress`]) and from every wait ([`waiting`], called by the wait strategies and the
 //! back-pressure handler), so a process blocked on a peer keeps beating. Nothing here blocks:
 //! a supervisor that does not read (or is gone) costs the beats only.
+//!
+//! A datagram socket queues few datagrams (`net.unix.max_dgram_qlen`, 10 by default) and a
+//! sender meets a full queue as an error, not a wait, so neither side may count on one beat
+//! arriving: a beat that was not sent is tried again [`RETRY`] later rather than a [`BEAT`]
+//! later, and the supervisor reads the socket on a thread of its own that wakes as beats
+//! arrive ([`Watch`]), not when its loop comes round. (Seen in CI: a plant declared stalled
+//! after 1 s with its beats lost, seven processes beating into a queue of ten.)
 
+use std::collections::BTreeMap;
 use std::os::unix::net::UnixDatagram;
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU32, AtomicU64, Ordering};
-use std::sync::{Mutex, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 use std::time::{Duration, Instant};
 
 /// The most time between two beats of a live process.
 pub const BEAT: Duration = Duration::from_millis(10);
+
+/// How soon a beat that could not be sent (the supervisor's queue full) is tried again.
+pub const RETRY: Duration = Duration::from_millis(1);
 
 /// What a process was doing when it beat.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,6 +57,9 @@ impl Phase {
 pub struct Beat {
     /// The process (its node name: `plant`, `agent-2`, …).
     pub name: String,
+    /// Its pid: a beat of a process that was started again in its place, still queued, is
+    /// not taken for one of its successor.
+    pub pid: u32,
     /// The last tick it finished.
     pub tick: u64,
     /// Controls it replaced so far (the plant in real time; 0 for the others).
@@ -56,11 +70,12 @@ pub struct Beat {
 
 impl Beat {
     /// The datagram: tick (8 bytes, little-endian), phase (1 byte), misses (4 bytes,
-    /// little-endian), name.
+    /// little-endian), pid (4 bytes, little-endian), name.
     fn encode(&self) -> Vec<u8> {
         let mut b = self.tick.to_le_bytes().to_vec();
         b.push(self.phase.code());
         b.extend_from_slice(&self.misses.to_le_bytes());
+        b.extend_from_slice(&self.pid.to_le_bytes());
         b.extend_from_slice(self.name.as_bytes());
         b
     }
@@ -75,9 +90,11 @@ impl Beat {
             _ => return None,
         };
         let misses = u32::from_le_bytes(b.get(9..13)?.try_into().ok()?);
-        let name = std::str::from_utf8(b.get(13..)?).ok()?.to_string();
+        let pid = u32::from_le_bytes(b.get(13..17)?.try_into().ok()?);
+        let name = std::str::from_utf8(b.get(17..)?).ok()?.to_string();
         Some(Beat {
             name,
+            pid,
             tick,
             misses,
             phase,
@@ -116,6 +133,7 @@ pub fn start(root: &Path, name: &str) {
         to: hmas_runtime::RunDir::new(root).socket(),
         datagram: Beat {
             name: name.to_string(),
+            pid: std::process::id(),
             tick: 0,
             misses: 0,
             phase: Phase::Working,
@@ -142,9 +160,15 @@ pub fn waiting() {
 }
 
 /// Says, now, that this process is done with the run and ending: from here on it is not
-/// expected to beat (its last files, its exit may take a while on a busy disk).
+/// expected to beat (its last files, its exit may take a while on a busy disk). The one beat
+/// that says it is tried for up to [`BEAT`] while the supervisor's queue is full.
 pub fn done() {
-    beat(Phase::Done);
+    for _ in 0..BEAT.as_micros() / RETRY.as_micros() {
+        if beat(Phase::Done) != Sent::Full {
+            return;
+        }
+        std::thread::sleep(RETRY);
+    }
 }
 
 fn beat_if_due(phase: Phase) {
@@ -153,31 +177,54 @@ fn beat_if_due(phase: Phase) {
     };
     let now = epoch.elapsed().as_nanos() as u64;
     if now.saturating_sub(LAST.load(Ordering::Relaxed)) >= BEAT.as_nanos() as u64 {
-        LAST.store(now, Ordering::Relaxed);
-        beat(phase);
+        // Not sent: due again after RETRY, as if the last beat had been that much earlier.
+        let last = match beat(phase) {
+            Sent::Full => now.saturating_sub((BEAT - RETRY).as_nanos() as u64),
+            Sent::Yes | Sent::Nowhere => now,
+        };
+        LAST.store(last, Ordering::Relaxed);
     }
 }
 
+/// What became of a beat.
+#[derive(PartialEq)]
+enum Sent {
+    Yes,
+    /// The supervisor's queue is full: worth trying again soon.
+    Full,
+    /// No supervisor (a process run by hand, or one that is gone), or not started.
+    Nowhere,
+}
+
 /// Sends one beat now.
-fn beat(phase: Phase) {
+fn beat(phase: Phase) -> Sent {
     let Some(b) = BEATER.get() else {
-        return;
+        return Sent::Nowhere;
     };
     let Ok(mut b) = b.lock() else {
-        return;
+        return Sent::Nowhere;
     };
     let b = &mut *b;
     b.datagram[..8].copy_from_slice(&TICK.load(Ordering::Relaxed).to_le_bytes());
     b.datagram[8] = phase.code();
     b.datagram[9..13].copy_from_slice(&MISSES.load(Ordering::Relaxed).to_le_bytes());
-    let _ = b.socket.send_to(&b.datagram, &b.to);
+    match b.socket.send_to(&b.datagram, &b.to) {
+        Ok(_) => Sent::Yes,
+        Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => Sent::Full,
+        Err(_) => Sent::Nowhere,
+    }
 }
 
-/// The supervisor's side: the socket the beats arrive on, and the last beat of each process.
+/// The last beat of each process, and when it arrived.
+type Board = Arc<Mutex<BTreeMap<String, (Instant, Beat)>>>;
+
+/// The supervisor's side: the socket the beats arrive on, read by a thread of its own, and the
+/// last beat of each process.
 pub struct Watch {
     socket: UnixDatagram,
     path: PathBuf,
-    seen: std::collections::BTreeMap<String, (Instant, Beat)>,
+    seen: Board,
+    reader: Option<std::thread::JoinHandle<()>>,
 }
 
 /// What the supervisor knows of one process.
@@ -191,48 +238,54 @@ pub struct Seen {
 
 impl Watch {
     /// Binds `<root>/supervisor.sock` (readable and writable by the run's user only, as the
-    /// root is).
+    /// root is) and starts reading it.
     pub fn bind(root: &Path) -> std::io::Result<Self> {
         let path = hmas_runtime::RunDir::new(root).socket();
         let _ = std::fs::remove_file(&path);
         let socket = UnixDatagram::bind(&path)?;
         std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o600))?;
-        socket.set_nonblocking(true)?;
+        let seen = Board::default();
+        let reader = {
+            let (socket, seen) = (socket.try_clone()?, seen.clone());
+            std::thread::Builder::new()
+                .name("liveness".into())
+                .spawn(move || read(&socket, &seen))?
+        };
         Ok(Watch {
             socket,
             path,
-            seen: std::collections::BTreeMap::new(),
+            seen,
+            reader: Some(reader),
         })
-    }
-
-    /// Reads every beat that arrived.
-    pub fn collect(&mut self) {
-        let mut buf = [0u8; 256];
-        while let Ok(n) = self.socket.recv(&mut buf) {
-            if let Some(beat) = Beat::decode(&buf[..n]) {
-                self.seen.insert(beat.name.clone(), (Instant::now(), beat));
-            }
-        }
-    }
-
-    /// Forgets `name` (a process started again in its place), and every beat its predecessor
-    /// sent before it ended.
-    pub fn forget(&mut self, name: &str) {
-        self.collect();
-        self.seen.remove(name);
     }
 
     /// What is known of `name`, if it ever beat.
     pub fn seen(&self, name: &str) -> Option<Seen> {
-        self.seen.get(name).map(|(at, beat)| Seen {
+        let seen = self.seen.lock().ok()?;
+        seen.get(name).map(|(at, beat)| Seen {
             beat: beat.clone(),
             ago: at.elapsed(),
         })
     }
 }
 
+/// Reads beats into `seen` as they arrive, until the socket is shut down.
+fn read(socket: &UnixDatagram, seen: &Board) {
+    let mut buf = [0u8; 256];
+    while let Ok(n @ 1..) = socket.recv(&mut buf) {
+        if let (Some(beat), Ok(mut seen)) = (Beat::decode(&buf[..n]), seen.lock()) {
+            seen.insert(beat.name.clone(), (Instant::now(), beat));
+        }
+    }
+}
+
 impl Drop for Watch {
     fn drop(&mut self) {
+        // Wakes the reader with an end of input.
+        let _ = self.socket.shutdown(std::net::Shutdown::Both);
+        if let Some(r) = self.reader.take() {
+            let _ = r.join();
+        }
         let _ = std::fs::remove_file(&self.path);
     }
 }
@@ -246,6 +299,7 @@ mod tests {
         for phase in [Phase::Working, Phase::Waiting, Phase::Done] {
             let b = Beat {
                 name: "agent-12".into(),
+                pid: 4_000_000,
                 tick: 1 << 40,
                 misses: 70_000,
                 phase,
@@ -257,23 +311,48 @@ mod tests {
         assert_eq!(Beat::decode(&[0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0]), None);
     }
 
+    /// The one test that starts this process's beats (once a process): a beat that met a
+    /// full queue goes out as soon as there is room, and the watch sees who beats, and when.
     #[test]
-    fn the_watch_sees_who_beats_and_when() {
+    fn beats_reach_the_watch_through_a_full_queue() {
         let dir = std::env::temp_dir().join(format!("hmas-liveness-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let mut w = Watch::bind(&dir).unwrap();
+        let path = hmas_runtime::RunDir::new(&dir).socket();
+        // A supervisor that does not read, its queue filled.
+        let slow = UnixDatagram::bind(&path).unwrap();
+        let filler = UnixDatagram::unbound().unwrap();
+        filler.set_nonblocking(true).unwrap();
+        while filler.send_to(b"x", &path).is_ok() {}
         start(&dir, "plant");
-        progress(41);
+        std::thread::sleep(BEAT);
+        progress(7);
+        // Room again: the lost beat is due a RETRY on, not a BEAT on.
+        slow.set_nonblocking(true).unwrap();
+        while slow.recv(&mut [0; 64]).is_ok() {}
+        std::thread::sleep(2 * RETRY);
+        progress(8);
+        let mut buf = [0; 256];
+        let n = slow
+            .recv(&mut buf)
+            .expect("the beat lost to the full queue, sent again");
+        let beat = Beat::decode(&buf[..n]).unwrap();
+        assert_eq!((beat.tick, beat.pid), (8, std::process::id()));
+        drop(slow);
+
+        let w = Watch::bind(&dir).unwrap();
         std::thread::sleep(BEAT);
         progress(42);
-        std::thread::sleep(Duration::from_millis(2));
-        w.collect();
-        let s = w.seen("plant").unwrap();
-        assert_eq!((s.beat.tick, s.beat.phase), (42, Phase::Working));
+        let seen = || w.seen("plant").filter(|s| s.beat.tick == 42);
+        let until = Instant::now() + Duration::from_secs(5);
+        while seen().is_none() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        let s = seen().expect("the watch read the beat on its own");
+        assert_eq!(s.beat.phase, Phase::Working);
         assert!(s.ago < Duration::from_secs(1));
         assert_eq!(w.seen("agent-0"), None);
         drop(w);
-        assert!(!hmas_runtime::RunDir::new(&dir).socket().exists());
+        assert!(!path.exists());
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -251,8 +251,14 @@ fn quiet_global_config() {
     });
 }
 
+/// How long a process opening a service waits for another that is creating it
+/// (`global.creation_timeout`; iceoryx2's default is 1 s). On two CPUs with eight runs
+/// starting at once an agent opening `control.ready` while the plant created it met
+/// `DoesNotExist` after that second; a run's processes start together, so they wait longer.
+const CREATION_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+
 /// The iceoryx2 configuration of a run: [`Config::default`] (no config file is read) with the
-/// given root path and prefix.
+/// given root path and prefix, and [`CREATION_TIMEOUT`].
 fn config_for(root: &Path, prefix: &str) -> Result<Config, BusError> {
     quiet_global_config();
     let mut config = Config::default();
@@ -265,6 +271,7 @@ fn config_for(root: &Path, prefix: &str) -> Result<Config, BusError> {
     config.global.set_root_path(&root_path);
     config.global.prefix =
         FileName::new(prefix.as_bytes()).map_err(|e| BusError::ice("prefix", e))?;
+    config.global.creation_timeout = CREATION_TIMEOUT;
     Ok(config)
 }
 
@@ -421,7 +428,13 @@ pub fn cleanup_stale(base: &Path) -> Result<Cleanup, BusError> {
             let (removed, alive) = remove_dead_nodes(&config).unwrap_or((0, 1));
             report.dead_nodes += removed;
             if alive == 0 && !creator_alive(&id, &root) {
-                fs::remove_dir_all(&root).map_err(|e| BusError::io(&root, e))?;
+                // Another run starting at the same time may be removing it too (a file gone
+                // under this walk fails it): it is an error only if the directory stays.
+                if let Err(e) = fs::remove_dir_all(&root).or_else(|_| fs::remove_dir_all(&root)) {
+                    if root.exists() {
+                        return Err(BusError::io(&root, e));
+                    }
+                }
                 for p in prefixed_in(Path::new(SHM_DIR), &prefix_of(&id)) {
                     if fs::remove_file(&p).is_ok() {
                         report.shm_files += 1;

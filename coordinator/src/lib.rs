@@ -23,9 +23,7 @@ pub fn run(
         task: &mut task,
         on_tick,
     };
-    let end = common.over(&run, model.agents(), loaded.hash, coordinator);
-    hmas_bus::liveness::done();
-    end
+    common.over(&run, model.agents(), loaded.hash, coordinator)
 }
 
 /// The coordinator's role: its ports, and its loop on them.
@@ -40,9 +38,12 @@ impl Role for Coordinator<'_, '_> {
     fn over<L: ProcessLink>(self, link: L) -> Self::Out {
         let mut ports = link.coordinator()?;
         let on_tick = self.on_tick;
-        hmas_runtime::coordinator::run(&mut ports, self.task, &mut |k| {
+        let out = hmas_runtime::coordinator::run(&mut ports, self.task, &mut |k| {
             on_tick(k);
             hmas_bus::liveness::progress(k);
-        })
+        });
+        // Done before the ports close: that may wait on a busy machine.
+        hmas_bus::liveness::done();
+        out
     }
 }

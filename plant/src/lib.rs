@@ -32,7 +32,6 @@ pub fn run(
         on_tick,
     };
     let (end, stats) = common.over(&run, model.agents(), loaded.hash, plant);
-    hmas_bus::liveness::done();
     let _ = run.dir().write_stats(&stats);
     end
 }
@@ -55,7 +54,7 @@ impl Role for Plant<'_, '_> {
             Err(e) => return (Err(e), LoopStats::default()),
         };
         let on_tick = self.on_tick;
-        hmas_runtime::plant::run(
+        let out = hmas_runtime::plant::run(
             &mut ports,
             self.task,
             self.readers,
@@ -66,6 +65,9 @@ impl Role for Plant<'_, '_> {
                 hmas_bus::liveness::misses(misses);
                 hmas_bus::liveness::progress(k);
             },
-        )
+        );
+        // Done before the ports close: that may wait on a busy machine (seen: 2 s in close).
+        hmas_bus::liveness::done();
+        out
     }
 }

@@ -454,6 +454,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         bound: watch::liveness_bound(config, model.dt),
         startup: config.startup,
         holding: None,
+        suspects: Default::default(),
         faults: Faults::open(&run, config, n)?,
         launch: Launch {
             bins: &bins,

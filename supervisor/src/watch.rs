@@ -129,14 +129,38 @@ fn in_words(state: Option<char>) -> &'static str {
     }
 }
 
-/// How many liveness bounds a silent process that is not stopped may stay silent. One the
-/// kernel calls stopped (SIGSTOP, a debugger) is a fault after the bound; one it still runs,
-/// or that waits in the kernel, on a busy machine most likely waits for a CPU, the disk or a
-/// lock a peer's cleanup holds (seen on two CPUs: 118 ms runnable with seven runs at once,
-/// 103 ms in `D` for a recorder ending, 102 ms asleep for a plant while an agent was started
-/// again), so it is a fault only after this much longer. A loop or a lock that never ends is
-/// still found, later.
-const RUNNABLE_GRACE: u32 = 10;
+/// The CPU time process `pid` has used so far, all its threads, user and system
+/// (`/proc/<pid>/stat`, in clock ticks: 10 ms on Linux).
+fn cpu_time(pid: u32) -> Option<Duration> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    let (_, rest) = stat.rsplit_once(')')?;
+    // After the name: state (field 3), …, utime (14), stime (15).
+    let mut fields = rest.split_whitespace().skip(11);
+    let ticks: u64 = fields.next()?.parse::<u64>().ok()? + fields.next()?.parse::<u64>().ok()?;
+    let hz = nix::unistd::sysconf(nix::unistd::SysconfVar::CLK_TCK).ok()??;
+    Some(Duration::from_secs_f64(ticks as f64 / hz as f64))
+}
+
+/// How many liveness bounds a silent process that sleeps or waits in the kernel may stay
+/// silent: on a busy machine it most likely waits for the disk or a lock a peer's cleanup holds
+/// (seen on two CPUs: 103 ms in `D` for a recorder ending, 102 ms asleep for a plant while an
+/// agent was started again), so it is a fault only after this much longer. A lock that never
+/// ends is still found, later. One the kernel calls stopped (SIGSTOP, a debugger) is a fault
+/// after the bound; one it calls runnable, see [`Suspect`].
+const ASLEEP_GRACE: u32 = 10;
+
+/// A runnable process found silent, watched for evidence: a runnable process that does not
+/// beat either runs a loop that never beats (a fault) or waits for a CPU (on an overloaded
+/// machine: seen on two CPUs with eight runs at once, processes runnable and silent for over a
+/// second while they got no CPU). So it is a fault once it has run for a liveness bound on a
+/// CPU since it was found silent without beating, or once it was silent for the start-up
+/// bound (`--timeout-ms`) whatever it ran.
+pub(crate) struct Suspect {
+    /// When it was found silent.
+    since: Instant,
+    /// Its CPU time then.
+    cpu: Duration,
+}
 
 /// How long a process that said it is done with the run ([`Phase::Done`]: finishing its
 /// files, releasing its ports) may take to exit before that is a fault.
@@ -209,6 +233,8 @@ pub(crate) struct Watching<'a> {
     pub(crate) startup: Duration,
     /// The process held for (policy hold), and since when.
     pub(crate) holding: Option<(String, Instant)>,
+    /// Runnable processes found silent, by pid.
+    pub(crate) suspects: std::collections::BTreeMap<u32, Suspect>,
     /// Where actions are reported.
     pub(crate) faults: Faults,
     /// How to start a child again.
@@ -218,33 +244,61 @@ pub(crate) struct Watching<'a> {
 impl Watching<'_> {
     /// The first child that stopped making progress, if one did: its index and the fault.
     fn fault(&mut self, procs: &[Proc]) -> Option<(usize, Fault)> {
-        self.watch.collect();
         procs.iter().enumerate().find_map(|(j, p)| {
             if p.status.is_some() {
                 return None;
             }
-            let seen = self.watch.seen(&p.name);
+            // A beat of a predecessor (started again in its place) is not one of this process.
+            let seen = self
+                .watch
+                .seen(&p.name)
+                .filter(|s| s.beat.pid == p.child.id());
             let late = match &seen {
                 None => p.launched.elapsed() > self.startup,
                 Some(s) if s.beat.phase == Phase::Done => s.ago > DONE_GRACE,
                 Some(s) => s.ago > self.bound,
             };
             if !late {
+                self.suspects.remove(&p.child.id());
                 return None;
             }
-            let (state, words) = described(p.child.id());
-            let starved = !matches!(state, Some('T' | 't'))
-                && seen
-                    .as_ref()
-                    .is_some_and(|s| s.ago <= self.bound * RUNNABLE_GRACE);
-            let f = Fault {
-                name: p.name.clone(),
-                pid: p.child.id(),
-                seen,
-                state: words,
+            let pid = p.child.id();
+            let (state, mut words) = described(pid);
+            let fault = match (&seen, state) {
+                (None, _) | (_, Some('T' | 't')) => true,
+                (Some(s), _) if s.beat.phase == Phase::Done => true,
+                (Some(s), Some('R')) => {
+                    let (ran, since) = self.ran_since_silent(pid);
+                    words = format!(
+                        "{words}: it ran {} ms on a CPU in the {} ms since it was found silent",
+                        ran.as_millis(),
+                        since.as_millis()
+                    );
+                    ran >= self.bound || s.ago > self.startup
+                }
+                (Some(s), _) => s.ago > self.bound * ASLEEP_GRACE,
             };
-            (!starved).then_some((j, f))
+            fault.then(|| {
+                let f = Fault {
+                    name: p.name.clone(),
+                    pid,
+                    seen,
+                    state: words,
+                };
+                (j, f)
+            })
         })
+    }
+
+    /// How long runnable process `pid` has run on a CPU since it was first found silent, and
+    /// how long ago that was (from now on, if it is now).
+    fn ran_since_silent(&mut self, pid: u32) -> (Duration, Duration) {
+        let cpu = cpu_time(pid).unwrap_or_default();
+        let s = self.suspects.entry(pid).or_insert(Suspect {
+            since: Instant::now(),
+            cpu,
+        });
+        (cpu.saturating_sub(s.cpu), s.since.elapsed())
     }
 
     /// Looks at the children and acts on a fault by its process's policy: a fault to stop the
@@ -344,7 +398,6 @@ impl Watching<'_> {
             .map_err(|e| format!("{why}; {e:#}: stopping the run"))?;
         let restarts = p.restarts + 1;
         *p = Proc { restarts, ..fresh };
-        self.watch.forget(&p.name);
         let what = format!(
             "{why}; started it again as pid {} (--on-fault restart, {restarts} of {MAX_RESTARTS})",
             p.child.id()
@@ -431,6 +484,24 @@ pub(crate) fn supervise(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A process's CPU time is read as it grows: spinning here shows, in clock ticks.
+    #[test]
+    fn cpu_time_counts_what_a_process_ran() {
+        let pid = std::process::id();
+        let before = cpu_time(pid).unwrap();
+        let start = Instant::now();
+        while cpu_time(pid).unwrap() < before + Duration::from_millis(50) {
+            assert!(
+                start.elapsed() < Duration::from_secs(60),
+                "no CPU time counted"
+            );
+            for _ in 0..100_000 {
+                std::hint::black_box(0u64);
+            }
+        }
+        assert_eq!(cpu_time(u32::MAX), None);
+    }
 
     /// A process asleep on a timer is described as such, with the call it sleeps in.
     #[test]
