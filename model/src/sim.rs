@@ -1,6 +1,6 @@
 //! The in-process reference simulator, built from the three pure steps that the multi-process
-//! runtime calls too: the per-agent control ([`agent_control`], or [`controls`] for all agents
-//! at once), the coordinator step ([`coordinator_step`]) and the plant step ([`plant_step`]).
+//! runtime calls too: the per-agent control ([`agent_control`], or [`controls_of`] for several
+//! agents at once, [`controls`] for all), the coordinator step ([`coordinator_step`]) and the plant step ([`plant_step`]).
 //! Tick k: every control is computed from State(k) and Mode(k); the coordinator decides
 //! Mode(k+1) from State(k); the plant integrates `[t_k, t_k + dt)` with the controls held
 //! (docs/model.md, "The sampled loop and its time"; docs/architecture.md, "One tick").
@@ -180,9 +180,8 @@ pub fn agent_control(
     out
 }
 
-/// Every agent's control at once, each pair computed once (φ_ij = φ_ji). Bit for bit equal
-/// to calling [`agent_control`] for every agent: agent i receives its pair terms in the same
-/// order j = 0, 1, …, and a pair's terms for j are the exact negatives of those for i.
+/// Every agent's control at once, each pair computed once (φ_ij = φ_ji): [`controls_of`]
+/// every agent.
 pub fn controls(
     model: &Model,
     x: &[Vec3],
@@ -191,30 +190,60 @@ pub fn controls(
     coupling: usize,
     out: &mut [AgentControl],
 ) {
+    controls_of(model, x, t, formation, coupling, 0..x.len(), out);
+}
+
+/// The controls of agents `agents` (`out[k]` is agent `agents.start + k`'s), each pair of
+/// them computed once (φ_ij = φ_ji): what a host of several agents computes. Bit for bit
+/// equal to calling [`agent_control`] for each: agent i receives its pair terms in the same
+/// order j = 0, 1, … — first those with the agents before the range, then those of its hosts'
+/// earlier rows, then its own row — and a pair's terms for j are the exact negatives of those
+/// for i.
+pub fn controls_of(
+    model: &Model,
+    x: &[Vec3],
+    t: f64,
+    formation: usize,
+    coupling: usize,
+    agents: std::ops::Range<usize>,
+    out: &mut [AgentControl],
+) {
     let pairs = Pairs::new(model, x, formation, coupling);
     let mut chunk = Chunk::new();
-    let n = x.len();
+    let (n, first) = (x.len(), agents.start);
+    let out = &mut out[..agents.len()];
     out.fill(AgentControl {
         phi_min: f64::INFINITY,
         ..Default::default()
     });
-    let out = &mut out[..n];
-    for i in 0..n {
-        let (head, tail) = out.split_at_mut(i + 1);
-        let me = &mut head[i];
-        // Agent i's sums stay in registers over its row; the pairs (i', i), i' < i, are
+    for (i, me) in agents.clone().zip(out.iter_mut()) {
+        pairs.terms(i, 0..first, &mut chunk, |_, p| {
+            me.u += p.phi_e;
+            if p.coupled {
+                me.coupling += p.j_d;
+            }
+            me.phi_min = me.phi_min.min(p.phi);
+        });
+    }
+    for i in agents.clone() {
+        let (head, tail) = out.split_at_mut(i - first + 1);
+        let me = &mut head[i - first];
+        // Agent i's sums stay in registers over its row; the pairs (i', i) of earlier rows are
         // already in `me`, so the order of the additions is unchanged.
         let (mut u, mut c, mut phi_min) = (me.u, me.coupling, me.phi_min);
         pairs.terms(i, i + 1..n, &mut chunk, |j, p| {
-            let other = &mut tail[j - i - 1];
             u += p.phi_e;
-            other.u -= p.phi_e;
             if p.coupled {
                 c += p.j_d;
-                other.coupling -= p.j_d;
             }
             phi_min = phi_min.min(p.phi);
-            other.phi_min = other.phi_min.min(p.phi);
+            if let Some(other) = tail.get_mut(j - i - 1) {
+                other.u -= p.phi_e;
+                if p.coupled {
+                    other.coupling -= p.j_d;
+                }
+                other.phi_min = other.phi_min.min(p.phi);
+            }
         });
         (me.u, me.coupling, me.phi_min) = (u, c, phi_min);
         me.w = obstacle_term(model, &x[i], t);

@@ -1,7 +1,7 @@
 //! The simulator against hand computation, and the per-agent control against the all-agents
 //! control, bit for bit.
 
-use hmas_model::sim::{agent_control, controls, AgentControl};
+use hmas_model::sim::{agent_control, controls, controls_of, AgentControl};
 use hmas_model::{Model, Simulation, Vec3};
 use proptest::prelude::*;
 
@@ -111,9 +111,10 @@ fn one_tick_of_fig3_by_hand() {
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(64))]
-    /// What one agent process computes equals what the simulator computes for it, to the bit.
+    /// What one agent process computes equals what the simulator and every host of it compute
+    /// for it, to the bit.
     #[test]
-    fn agent_control_equals_all_controls_bitwise(
+    fn agent_control_equals_all_controls_and_every_hosts_bitwise(
         pts in prop::collection::vec((-3.0f64..3.0, -3.0f64..3.0), 4),
         t in 0.0f64..30.0,
         coupling in 0usize..2,
@@ -122,7 +123,17 @@ proptest! {
         let x: Vec<Vec3> = pts.iter().map(|&(a, b)| Vec3::new(a, b + 5.0, 0.0)).collect();
         let mut all = vec![AgentControl::default(); 4];
         controls(&m, &x, t, 0, coupling, &mut all);
-        for (i, c) in all.iter().enumerate() {
+        // And what a host of agents a..b computes, for every range.
+        let mut hosted = Vec::new();
+        for a in 0..4 {
+            for b in a + 1..=4 {
+                let mut out = vec![AgentControl::default(); b - a];
+                controls_of(&m, &x, t, 0, coupling, a..b, &mut out);
+                hosted.extend((a..b).zip(out));
+            }
+        }
+        let all = all.iter().enumerate().chain(hosted.iter().map(|(i, c)| (*i, c)));
+        for (i, c) in all {
             let one = agent_control(&m, i, &x, t, 0, coupling);
             for (a, b) in [(one.u, c.u), (one.coupling, c.coupling), (one.w, c.w)] {
                 for k in 0..3 {

@@ -3,11 +3,13 @@
 //! Control(k). [`AgentTask`] is one state in, one control out, with no transport; [`run`] is
 //! the loop of a host of one or more agents over any [`AgentPorts`]: each state is read once
 //! and every hosted agent answers it, so K agents in a process cost one wake-up a tick, not K
-//! (the context switches of N + 2 processes on two CPUs are what bounds a run's tick).
+//! (the context switches of N + 2 processes on two CPUs are what bounds a run's tick), and
+//! each pair of hosted agents is computed once ([`hmas_model::sim::controls_of`], bit for bit
+//! the same controls).
 
 use crate::msg::{now_ns, Control, StateHeader};
 use crate::ports::{AgentPorts, LinkError};
-use hmas_model::sim::agent_control;
+use hmas_model::sim::{agent_control, controls_of, AgentControl};
 use hmas_model::{Model, Vec3};
 use std::ops::Range;
 
@@ -41,6 +43,9 @@ pub enum AgentError {
         /// N.
         want: usize,
     },
+    /// A host given agents that do not follow one another.
+    #[error("a host runs consecutive agents, not {0}")]
+    Scattered(String),
     /// The link failed.
     #[error(transparent)]
     Link(#[from] LinkError),
@@ -119,20 +124,8 @@ impl<'m> AgentTask<'m> {
 
     /// The control for one state: `None` when the state says the run is over.
     pub fn process(&self, header: &StateHeader, x: &[Vec3]) -> Result<Option<Control>, AgentError> {
-        if header.scenario_hash != self.hash {
-            return Err(AgentError::OtherScenario {
-                plant: hex(&header.scenario_hash),
-                own: hex(&self.hash),
-            });
-        }
-        if header.stopped() {
+        if !self.answers(header, x)? {
             return Ok(None);
-        }
-        if x.len() != self.model.agents() {
-            return Err(AgentError::WrongSize {
-                got: x.len(),
-                want: self.model.agents(),
-            });
         }
         let c = agent_control(
             self.model,
@@ -145,15 +138,36 @@ impl<'m> AgentTask<'m> {
         Ok(Some(Control::new(header.tick, self.index as u32, &c)))
     }
 
+    /// Whether a state is one to answer (`false`: it says the run is over); an error when it
+    /// is not one of this agent's scenario.
+    fn answers(&self, header: &StateHeader, x: &[Vec3]) -> Result<bool, AgentError> {
+        if header.scenario_hash != self.hash {
+            return Err(AgentError::OtherScenario {
+                plant: hex(&header.scenario_hash),
+                own: hex(&self.hash),
+            });
+        }
+        if header.stopped() {
+            return Ok(false);
+        }
+        if x.len() != self.model.agents() {
+            return Err(AgentError::WrongSize {
+                got: x.len(),
+                want: self.model.agents(),
+            });
+        }
+        Ok(true)
+    }
+
     /// Whether `tick` is the last one (the horizon): the agent ends after its control.
     pub fn is_last(&self, tick: u64) -> bool {
         tick >= self.model.ticks
     }
 }
 
-/// The loop of a host of `tasks` (one or more agents of one run): answers every state until the
-/// horizon or the end of the run; `newest` (real time) answers the newest state that came;
-/// `on_tick` sees each tick answered.
+/// The loop of a host of `tasks` (one or more consecutive agents of one run, as [`hosts`]
+/// makes them): answers every state until the horizon or the end of the run; `newest` (real
+/// time) answers the newest state that came; `on_tick` sees each tick answered.
 pub fn run(
     ports: &mut impl AgentPorts,
     tasks: &[AgentTask],
@@ -163,17 +177,24 @@ pub fn run(
     let Some(first) = tasks.first() else {
         return Ok(());
     };
-    let mut controls = Vec::with_capacity(tasks.len());
+    let agents = first.index..first.index + tasks.len();
+    if tasks.iter().zip(agents.clone()).any(|(t, i)| t.index != i) {
+        let indices: Vec<String> = tasks.iter().map(|t| t.index.to_string()).collect();
+        return Err(AgentError::Scattered(indices.join(", ")));
+    }
+    let mut computed = vec![AgentControl::default(); agents.len()];
+    let mut controls = Vec::with_capacity(agents.len());
     loop {
         controls.clear();
         let woke_ns = ports.state(newest, |(h, x)| {
             let woke_ns = now_ns();
-            for task in tasks {
-                match task.process(h, x)? {
-                    Some(c) => controls.push(c),
-                    None => return Ok(None),
-                }
+            if !first.answers(h, x)? {
+                return Ok(None);
             }
+            let (formation, coupling) = (h.formation as usize, h.coupling as usize);
+            controls_of(first.model, x, h.t, formation, coupling, agents.clone(), &mut computed);
+            let each = agents.clone().zip(&computed);
+            controls.extend(each.map(|(i, c)| Control::new(h.tick, i as u32, c)));
             Ok::<_, AgentError>(Some(woke_ns))
         })??;
         let Some(woke_ns) = woke_ns else {
