@@ -3,10 +3,11 @@
 //! first, so that a script can take it (`hmas run … | head -1`), a progress line on a
 //! terminal while the run goes, and how it ended.
 
-use anyhow::Result;
+use anyhow::{anyhow, Result};
 use hmas_bus::process::LoopMode;
 use hmas_bus::wait::WaitStrategy;
 use hmas_links::Link;
+use hmas_supervisor::hosts::{Hosts, HostsError};
 use hmas_supervisor::{Config, End, FaultPolicies, Outcome, Placement};
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -53,15 +54,17 @@ pub struct Options {
     /// Agents per agent process: agents 0 to K − 1 share the first, and so on (the last takes
     /// the rest). A host reads each state once and wakes the plant once a tick, so fewer
     /// processes switch on the CPUs; the results are the same bits for every K. A host is
-    /// placed by --cpus as one process. iceoryx2 link only.
-    #[arg(long, value_name = "K", default_value_t = 1, value_parser = agents_per_process)]
-    pub agents_per_process: usize,
+    /// placed by --cpus as one process. iceoryx2 link only. Default: the scenario's
+    /// `[launch]` (agents_per_process or hosts), else 1.
+    #[arg(long, value_name = "K", value_parser = agents_per_process)]
+    pub agents_per_process: Option<usize>,
     /// Which agents share a process, and where each runs: hosts separated by commas, each
     /// `I-J` (agents I to J, 0-based) or `I`, with `@C` or `@C+C…` to pin it to those CPUs
     /// (else --cpus places it): `--hosts 0-127@0,128-255@1`. Every agent in exactly one host.
-    /// iceoryx2 link only for hosts of several agents.
+    /// iceoryx2 link only for hosts of several agents. Given either of the two, the
+    /// scenario's `[launch]` is not used.
     #[arg(long, value_name = "LAYOUT", conflicts_with = "agents_per_process")]
-    pub hosts: Option<hmas_supervisor::hosts::Hosts>,
+    pub hosts: Option<Hosts>,
     /// What to do when a process stops making progress (silent for longer than
     /// --liveness-ms: stopped, hung) or dies: `stop` ends the run (finishes the file, exits 1
     /// naming it); `hold` waits for a silent process, saying so, and the run goes on when it
@@ -107,30 +110,33 @@ pub fn agents_per_process(s: &str) -> Result<usize, String> {
 }
 
 impl Options {
-    /// The supervisor's config for these options, with the wait strategy and placement not
-    /// given taken from what is measured fastest ([`hmas_supervisor::best`]), and the sentence
-    /// that says so. A scenario that does not load gets the library's defaults here: the run
-    /// then refuses it with the loader's error.
-    pub fn config(&self) -> (Config, Option<String>) {
+    /// The supervisor's config for these options: the agents laid out as the command line
+    /// says, else as the scenario's `[launch]`; the wait strategy and placement not given
+    /// taken from what is measured fastest ([`hmas_supervisor::best`]), and the sentence that
+    /// says so. A scenario that does not load gets the library's defaults here: the run then
+    /// refuses it with the loader's error.
+    pub fn config(&self) -> Result<(Config, Option<String>)> {
         let defaults = Config::new(self.scenario.clone());
-        let agents = match (self.wait, &self.cpus) {
-            (Some(_), Some(_)) => None,
-            _ => hmas_bus::process::load(&self.scenario)
-                .ok()
-                .map(|l| l.model.agents()),
-        };
-        let (wait, cpus, chosen) = match agents {
-            Some(agents) => {
+        let model = hmas_bus::process::load(&self.scenario)
+            .ok()
+            .map(|l| l.model);
+        let (agents_per_process, hosts) = self.layout(model.as_ref())?;
+        let (wait, cpus, chosen) = match (&model, self.wait, &self.cpus) {
+            (Some(m), _, _) if self.wait.is_none() || self.cpus.is_none() => {
                 let recorder = self.out.is_some() || self.live.is_some();
-                let hosts = self
-                    .hosts
+                let hosts = hosts
                     .as_ref()
-                    .map_or(agents.div_ceil(self.agents_per_process), |h| h.0.len());
+                    .map_or(m.agents().div_ceil(agents_per_process), |h| h.0.len());
                 let processes = hosts + 2 + usize::from(recorder);
-                let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
-                hmas_supervisor::best::choose(self.wait, self.cpus.clone(), hosts, processes, cpus)
+                hmas_supervisor::best::choose(
+                    self.wait,
+                    self.cpus.clone(),
+                    hosts,
+                    processes,
+                    Placement::cpus(),
+                )
             }
-            None => (
+            _ => (
                 self.wait.unwrap_or(defaults.wait),
                 self.cpus.clone().unwrap_or_else(|| defaults.cpus.clone()),
                 None,
@@ -144,8 +150,8 @@ impl Options {
             wait,
             link: self.link,
             cpus,
-            agents_per_process: self.agents_per_process,
-            hosts: self.hosts.clone(),
+            agents_per_process,
+            hosts,
             on_fault: self.on_fault,
             liveness: self.liveness_ms.map(Duration::from_millis),
             speed: self.speed,
@@ -156,14 +162,36 @@ impl Options {
                 .unwrap_or(&hmas_supervisor::DEFAULT_MAX_TICKS),
             ..defaults
         };
-        (config, chosen)
+        Ok((config, chosen))
+    }
+
+    /// Agents per process and the hosts' layout: the command line's, else the scenario's
+    /// `[launch]` (a layout there checked against the scenario and this machine, the error
+    /// naming the file and the field).
+    fn layout(&self, model: Option<&hmas_model::Model>) -> Result<(usize, Option<Hosts>)> {
+        let model = match model {
+            Some(m) if self.agents_per_process.is_none() && self.hosts.is_none() => m,
+            _ => return Ok((self.agents_per_process.unwrap_or(1), self.hosts.clone())),
+        };
+        let launch = &model.launch;
+        let hosts = launch.hosts.as_ref().map(|text| {
+            let at = || format!("{}: launch.hosts = \"{text}\"", self.scenario.display());
+            let hosts: Hosts = text
+                .parse()
+                .map_err(|e: HostsError| anyhow!("{}: {}", at(), e.why()))?;
+            hosts
+                .check(model.agents(), Placement::cpus())
+                .map_err(|e| anyhow!("{}: {}", at(), e.why()))?;
+            Ok::<_, anyhow::Error>(hosts)
+        });
+        Ok((launch.agents_per_process.unwrap_or(1), hosts.transpose()?))
     }
 }
 
 /// Runs `hmas run` with `opts`.
 pub fn run(opts: &Options) -> Result<ExitCode> {
     let progress = std::sync::Arc::new(hmas_supervisor::Progress::default());
-    let (config, chosen) = opts.config();
+    let (config, chosen) = opts.config()?;
     let config = Config {
         progress: Some(progress.clone()),
         ..config

@@ -63,6 +63,9 @@ pub struct Model {
     pub formations: Vec<Formation>,
     /// The automaton.
     pub automaton: Automaton,
+    /// Where `hmas run` runs the agents unless told otherwise (`[launch]`; not part of the
+    /// model's dynamics).
+    pub launch: LaunchSpec,
 }
 
 /// The SHA-256 of a scenario text: what the processes of one run compare to be sure they run
@@ -141,6 +144,7 @@ impl Model {
             obstacles,
             formations,
             automaton,
+            launch: launch(&s.launch)?,
         };
         let bound = crate::stability::dt_bound(
             model.agents(),
@@ -341,6 +345,25 @@ fn vector(field: &str, v: &[f64], dim: usize) -> Result<Vec3> {
     let mut out = Vec3::zeros();
     out.as_mut_slice()[..dim].copy_from_slice(v);
     Ok(out)
+}
+
+/// `[launch]`: a whole number of agents per process, and one way of saying it.
+fn launch(l: &LaunchSpec) -> Result<LaunchSpec> {
+    if l.agents_per_process == Some(0) {
+        return Err(ScenarioError::at(
+            "launch.agents_per_process",
+            0,
+            "a whole number from 1 (1 is a process per agent)",
+        ));
+    }
+    if let (Some(k), Some(_)) = (l.agents_per_process, &l.hosts) {
+        return Err(ScenarioError::at(
+            "launch.agents_per_process",
+            k,
+            "either agents_per_process or hosts, not both (hosts says which agents share a process)",
+        ));
+    }
+    Ok(l.clone())
 }
 
 fn law(l: &LawSpec) -> Result<Law> {

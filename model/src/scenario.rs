@@ -42,6 +42,21 @@ pub struct ScenarioFile {
     pub formations: BTreeMap<String, FormationSpec>,
     /// The hybrid automaton (1).
     pub automaton: AutomatonSpec,
+    /// Where `hmas run` runs the agents (nothing of the model: `hmas sim` ignores it).
+    #[serde(default)]
+    pub launch: LaunchSpec,
+}
+
+/// Where `hmas run` runs the agents, when its command line does not say: the defaults of
+/// `--agents-per-process` and `--hosts` for this scenario.
+#[derive(Debug, Deserialize, Clone, Default, PartialEq, Eq)]
+#[serde(deny_unknown_fields)]
+pub struct LaunchSpec {
+    /// Agents per agent process (`--agents-per-process K`).
+    pub agents_per_process: Option<usize>,
+    /// Which agents share a process, pinned to which CPUs (`--hosts`, e.g.
+    /// `"0-127@0,128-255@1"`).
+    pub hosts: Option<String>,
 }
 
 /// Where the path `f(t, ·)` is evaluated (docs/model.md, "The path f").

@@ -192,7 +192,15 @@ pub fn run(
                 return Ok(None);
             }
             let (formation, coupling) = (h.formation as usize, h.coupling as usize);
-            controls_of(first.model, x, h.t, formation, coupling, agents.clone(), &mut computed);
+            controls_of(
+                first.model,
+                x,
+                h.t,
+                formation,
+                coupling,
+                agents.clone(),
+                &mut computed,
+            );
             let each = agents.clone().zip(&computed);
             controls.extend(each.map(|(i, c)| Control::new(h.tick, i as u32, c)));
             Ok::<_, AgentError>(Some(woke_ns))

@@ -29,6 +29,13 @@ pub struct HostsError {
     why: String,
 }
 
+impl HostsError {
+    /// What is wrong, without the layout.
+    pub fn why(&self) -> &str {
+        &self.why
+    }
+}
+
 impl FromStr for Hosts {
     type Err = HostsError;
 

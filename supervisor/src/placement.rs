@@ -24,7 +24,8 @@ impl Placement {
     /// The names and forms `--cpus` accepts.
     pub const HELP: &'static str = "unpinned, spread, split, or a CPU list such as 0 or 0,1 or 0-1";
 
-    pub(crate) fn cpus() -> usize {
+    /// The CPUs this process may run on (what pinning can choose from).
+    pub fn cpus() -> usize {
         std::thread::available_parallelism().map_or(1, |n| n.get())
     }
 

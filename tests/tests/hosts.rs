@@ -154,3 +154,72 @@ fn an_explicit_layout_pins_each_host_and_equals_sim() {
     let err = String::from_utf8_lossy(&gap.stderr);
     assert!(err.contains("agent 2 is in no host"), "{err}");
 }
+
+/// A scenario's `[launch]` lays the agents out when the command line does not; a layout there
+/// that is wrong is refused naming the file and the field.
+#[test]
+fn a_scenarios_launch_section_lays_out_the_agents_unless_the_command_line_does() {
+    let dir = out_dir("launch");
+    // Paper-fig1 up to its second event (the later triggers left out): the layout is what is
+    // looked at.
+    let trigger_at = |l: &str| {
+        let at = l.split(", at = ").nth(1)?;
+        at.trim_end_matches([' ', '}', ',']).parse::<f64>().ok()
+    };
+    let text: String = std::fs::read_to_string(scenario("paper-fig1.toml"))
+        .unwrap()
+        .replace("duration = 24.0", "duration = 2.5")
+        .lines()
+        .filter(|l| trigger_at(l).is_none_or(|t| t < 2.5))
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let with = |name: &str, launch: &str| {
+        let f = dir.join(name);
+        std::fs::write(&f, format!("{text}\n[launch]\n{launch}\n")).unwrap();
+        f
+    };
+    let processes = |file: &Path, extra: &[&str]| {
+        let mut args = vec![file.to_str().unwrap()];
+        args.extend_from_slice(extra);
+        let run = Running::start(&args);
+        let id = run.id.clone();
+        let (status, text) = run.finish();
+        assert!(status.success(), "{text}");
+        assert_nothing_left(&id);
+        text
+    };
+    let one_host = with("one-host.toml", "agents_per_process = 4");
+    // Plant, coordinator and one host of the four agents.
+    let text = processes(&one_host, &[]);
+    assert!(text.contains("with 3 processes"), "{text}");
+    let text = processes(&one_host, &["--agents-per-process", "2"]);
+    assert!(text.contains("with 4 processes"), "{text}");
+    let text = processes(&with("layout.toml", "hosts = \"0-2,3\""), &[]);
+    assert!(text.contains("with 4 processes"), "{text}");
+
+    for (name, launch, says) in [
+        (
+            "gap.toml",
+            "hosts = \"0-1,3\"",
+            "launch.hosts = \"0-1,3\": agent 2 is in no host",
+        ),
+        (
+            "zero.toml",
+            "agents_per_process = 0",
+            "launch.agents_per_process",
+        ),
+        (
+            "both.toml",
+            "agents_per_process = 2\nhosts = \"0-3\"",
+            "not both",
+        ),
+        ("typo.toml", "agents_per_proces = 2", "agents_per_proces"),
+    ] {
+        let f = with(name, launch);
+        let o = hmas(&["run", f.to_str().unwrap()]);
+        assert!(!o.status.success(), "{name}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(name) && err.contains(says), "{name}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{name}: {err}");
+    }
+}
