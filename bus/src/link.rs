@@ -113,6 +113,7 @@ impl AgentPorts for AgentLink {
 
     /// One sample holds the host's controls of the tick.
     fn controls(&mut self, cs: &[Control]) -> Result<(), LinkError> {
+        crate::wait::check_stop()?;
         let sample = self
             .control
             .loan_slice_uninit(cs.len())
@@ -159,6 +160,10 @@ impl PlantPorts for PlantLink {
     }
 
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
+        // Nothing more once the run is being stopped: a subscriber that is ending (the recorder
+        // finishing its file) would lose this state to back-pressure and take a later one, a
+        // gap in the recording (seen in CI with a stopped plant). Stopping here keeps a prefix.
+        crate::wait::check_stop()?;
         let mut sample = self
             .states
             .loan_slice(x.len())
@@ -292,6 +297,7 @@ impl CoordinatorPorts for CoordinatorLink {
     }
 
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
+        crate::wait::check_stop()?;
         for r in records {
             self.events
                 .send_copy(EventWire::new(&EventFrame::of(r)))
@@ -304,6 +310,7 @@ impl CoordinatorPorts for CoordinatorLink {
     }
 
     fn mode(&mut self, mode: &Mode) -> Result<(), LinkError> {
+        crate::wait::check_stop()?;
         self.mode
             .send_copy(ModeWire::new(mode))
             .map_err(|e| BusError::ice("send mode", e))?;
