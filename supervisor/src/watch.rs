@@ -141,12 +141,14 @@ fn cpu_time(pid: u32) -> Option<Duration> {
     Some(Duration::from_secs_f64(ticks as f64 / hz as f64))
 }
 
-/// How many liveness bounds a silent process that sleeps or waits in the kernel may stay
-/// silent: on a busy machine it most likely waits for the disk or a lock a peer's cleanup holds
-/// (seen on two CPUs: 103 ms in `D` for a recorder ending, 102 ms asleep for a plant while an
-/// agent was started again), so it is a fault only after this much longer. A lock that never
-/// ends is still found, later. One the kernel calls stopped (SIGSTOP, a debugger) is a fault
-/// after the bound; one it calls runnable, see [`Suspect`].
+/// How many liveness bounds a silent process that sleeps in the kernel may stay silent: on a
+/// busy machine it most likely waits for a lock a peer's cleanup holds (seen on two CPUs: 102 ms
+/// asleep for a plant while an agent was started again), so it is a fault only after this much
+/// longer. A lock that never ends is still found, later. One the kernel calls stopped
+/// (SIGSTOP, a debugger) is a fault after the bound; one in uninterruptible sleep (`D`: the
+/// kernel's own I/O, seen from 103 ms for a recorder ending to 4 s in `rmdir` for 258 processes
+/// ending at once) after the start-up bound (`--timeout-ms`); one it calls runnable, see
+/// [`Suspect`].
 const ASLEEP_GRACE: u32 = 10;
 
 /// A runnable process found silent, watched for evidence: a runnable process that does not
@@ -276,6 +278,9 @@ impl Watching<'_> {
                     );
                     ran >= self.bound || s.ago > self.startup
                 }
+                // Uninterruptible: the kernel's own I/O (seen: 4 s in `rmdir` with 258
+                // processes ending at once), not a wait of the process's making.
+                (Some(s), Some('D')) => s.ago > self.startup,
                 (Some(s), _) => s.ago > self.bound * ASLEEP_GRACE,
             };
             fault.then(|| {
