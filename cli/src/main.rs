@@ -236,7 +236,53 @@ fn main() -> ExitCode {
         Command::Completions { shell } => Ok(completions::print(shell)),
     };
     result.unwrap_or_else(|e| {
-        eprintln!("hmas: error: {e:#}");
+        eprintln!("hmas: error: {}", in_words(&e));
         ExitCode::FAILURE
     })
+}
+
+/// An error and its causes on one line, each cause once: an error that already says its
+/// cause (`path: No such file or directory`) is not followed by it again.
+fn in_words(e: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in e.chain().map(ToString::to_string) {
+        if !line.ends_with(&cause) {
+            if !line.is_empty() {
+                line += ": ";
+            }
+            line += &cause;
+        }
+    }
+    line
+}
+
+#[cfg(test)]
+mod tests {
+    /// An error that says its cause, as `hmas_bus::BusError::Io` does.
+    #[derive(Debug)]
+    struct AtPath(std::io::Error);
+
+    impl std::fmt::Display for AtPath {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            write!(f, "/tmp/hmas/1-a: {}", self.0)
+        }
+    }
+
+    impl std::error::Error for AtPath {
+        fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+            Some(&self.0)
+        }
+    }
+
+    #[test]
+    fn each_cause_is_said_once() {
+        let io = std::io::Error::from(std::io::ErrorKind::NotFound);
+        let e = anyhow::Error::new(AtPath(io)).context("cannot start the run");
+        assert_eq!(
+            super::in_words(&e),
+            "cannot start the run: /tmp/hmas/1-a: entity not found"
+        );
+        let plain = anyhow::anyhow!("inner").context("outer");
+        assert_eq!(super::in_words(&plain), "outer: inner");
+    }
 }
