@@ -486,12 +486,14 @@ pub fn observe(
         hmas_bus::liveness::progress(header.tick);
         drain(ports, &mut task)?;
         // Rare: a control still on its way (see `awaiting_controls`); it comes within
-        // microseconds, so poll for it, yielding.
+        // microseconds, so poll for it, yielding, and beating (on a busy machine the agent that
+        // sends it may wait long for a CPU: this process waits for a peer, it is not stalled).
         let start = std::time::Instant::now();
         while lockstep && task.awaiting_controls(&header) {
             if start.elapsed() > timeout || hmas_bus::wait::termination_requested() {
                 return Err(LiveError::ControlLost);
             }
+            hmas_bus::liveness::waiting();
             std::thread::yield_now();
             drain(ports, &mut task)?;
         }
