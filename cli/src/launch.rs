@@ -77,8 +77,10 @@ pub struct Options {
     pub on_fault: FaultPolicies,
     /// How long a process may go without a sign of life before it is a fault, ms (default:
     /// 100 in lockstep; in real time the larger of 100 and five periods), when the kernel
-    /// says it is stopped; one it still runs, or that waits in the kernel, gets ten times as
-    /// long (on a busy machine it most likely waits for a CPU, the disk or a lock).
+    /// says it is stopped. One it still runs is a fault once it has run that long on a CPU
+    /// without a sign of life (one that gets no CPU waits for one: a fault after
+    /// --timeout-ms); one asleep in the kernel gets ten times as long (most likely a lock), one
+    /// in uninterruptible sleep (the disk) --timeout-ms.
     #[arg(long, value_name = "MS")]
     pub liveness_ms: Option<u64>,
     /// Real time: simulated seconds per wall-clock second.
