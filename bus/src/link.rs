@@ -36,6 +36,17 @@ impl From<BusError> for LinkError {
 
 pub use hmas_runtime::wait::Waiting;
 
+/// [`LinkError::Interrupted`] once the run is being stopped, checked before every publish:
+/// nothing is published after that. A subscriber that is ending (the recorder finishing its
+/// file) would otherwise lose one sample to back-pressure and take a later one, a gap in the
+/// recording (seen in CI with a stopped plant); stopping here keeps a prefix.
+fn unless_stopping() -> Result<(), LinkError> {
+    match crate::wait::termination_requested() {
+        true => Err(LinkError::Interrupted),
+        false => Ok(()),
+    }
+}
+
 /// Notifies `n` when the strategy may block (a reader that never blocks polls instead).
 fn notify(w: &Waiting, n: &Notifier, what: &'static str) -> Result<(), LinkError> {
     if w.strategy.may_block() {
@@ -113,7 +124,7 @@ impl AgentPorts for AgentLink {
 
     /// One sample holds the host's controls of the tick.
     fn controls(&mut self, cs: &[Control]) -> Result<(), LinkError> {
-        crate::wait::check_stop()?;
+        unless_stopping()?;
         let sample = self
             .control
             .loan_slice_uninit(cs.len())
@@ -160,10 +171,7 @@ impl PlantPorts for PlantLink {
     }
 
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
-        // Nothing more once the run is being stopped: a subscriber that is ending (the recorder
-        // finishing its file) would lose this state to back-pressure and take a later one, a
-        // gap in the recording (seen in CI with a stopped plant). Stopping here keeps a prefix.
-        crate::wait::check_stop()?;
+        unless_stopping()?;
         let mut sample = self
             .states
             .loan_slice(x.len())
@@ -297,7 +305,7 @@ impl CoordinatorPorts for CoordinatorLink {
     }
 
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
-        crate::wait::check_stop()?;
+        unless_stopping()?;
         for r in records {
             self.events
                 .send_copy(EventWire::new(&EventFrame::of(r)))
@@ -310,7 +318,7 @@ impl CoordinatorPorts for CoordinatorLink {
     }
 
     fn mode(&mut self, mode: &Mode) -> Result<(), LinkError> {
-        crate::wait::check_stop()?;
+        unless_stopping()?;
         self.mode
             .send_copy(ModeWire::new(mode))
             .map_err(|e| BusError::ice("send mode", e))?;

@@ -224,8 +224,25 @@ fn service_name(name: &str) -> Result<ServiceName, BusError> {
     ServiceName::new(name).map_err(|e| BusError::ice(format!("service name {name}"), e))
 }
 
-type PortFactory<T> =
-    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, ()>;
+type PortFactory<T, H = ()> =
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, H>;
+
+/// A subscriber of `service` (`name`) with a buffer of `buffer` samples.
+fn subscriber<T, H>(
+    service: PortFactory<T, H>,
+    buffer: usize,
+    name: &str,
+) -> Result<iceoryx2::port::subscriber::Subscriber<Service, T, H>, BusError>
+where
+    T: core::fmt::Debug + iceoryx2::prelude::IceoryxSend + ?Sized,
+    H: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
+{
+    service
+        .subscriber_builder()
+        .buffer_size(buffer)
+        .create()
+        .map_err(|e| BusError::ice(format!("subscriber {name}"), e))
+}
 
 macro_rules! pubsub {
     ($fn_svc:ident, $fn_pub:ident, $fn_sub:ident, $name:expr, $payload:ty, $pubty:ty,
@@ -249,11 +266,7 @@ macro_rules! pubsub {
 
         /// A subscriber of this service, with the buffer of [`Limits`].
         pub fn $fn_sub(&self) -> Result<$subty, BusError> {
-            self.$fn_svc()?
-                .subscriber_builder()
-                .buffer_size(self.limits.$buf)
-                .create()
-                .map_err(|e| BusError::ice(format!("subscriber {}", $name), e))
+            subscriber(self.$fn_svc()?, self.limits.$buf, $name)
         }
     };
 }
@@ -294,24 +307,38 @@ impl Bus {
 
     /// The `state` publisher (the plant): slices of exactly N agents, preallocated.
     pub fn state_publisher(&self) -> Result<StatePublisher, BusError> {
-        let l = &self.limits;
-        let bound = l.backpressure_timeout;
-        self.state_service()?
-            .publisher_builder()
-            .initial_max_slice_len(l.agents)
-            .allocation_strategy(AllocationStrategy::Static)
-            .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
-            .create()
-            .map_err(|e| BusError::ice("publisher state", e))
+        self.slice_publisher(self.state_service()?, self.limits.agents, names::STATE)
     }
 
     /// A `state` subscriber, with a buffer of [`Limits::state_buffer`].
     pub fn state_subscriber(&self) -> Result<StateSubscriber, BusError> {
-        self.state_service()?
-            .subscriber_builder()
-            .buffer_size(self.limits.state_buffer)
+        subscriber(
+            self.state_service()?,
+            self.limits.state_buffer,
+            names::STATE,
+        )
+    }
+
+    /// A publisher of slices of up to `len` on `service` (`name`), preallocated, with the
+    /// run's back-pressure.
+    fn slice_publisher<T, H>(
+        &self,
+        service: PortFactory<[T], H>,
+        len: usize,
+        name: &str,
+    ) -> Result<iceoryx2::port::publisher::Publisher<Service, [T], H>, BusError>
+    where
+        T: core::fmt::Debug + iceoryx2::prelude::IceoryxSend + iceoryx2::prelude::ZeroCopySend,
+        H: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
+    {
+        let bound = self.limits.backpressure_timeout;
+        service
+            .publisher_builder()
+            .initial_max_slice_len(len.max(1))
+            .allocation_strategy(AllocationStrategy::Static)
+            .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
             .create()
-            .map_err(|e| BusError::ice("subscriber state", e))
+            .map_err(|e| BusError::ice(format!("publisher {name}"), e))
     }
 
     /// Opens (or creates) the publish-subscribe service `name` with payload `T` and the run's
@@ -337,70 +364,57 @@ impl Bus {
             .map_err(|e| BusError::ice(format!("open service {name}"), e))
     }
 
-    fn state_service(
+    /// Opens (or creates) the publish-subscribe service `name` of slices of `T` with the user
+    /// header `H` and the run's limits, as [`Bus::pubsub_service`] does for one `T`.
+    fn slice_service<T, H>(
         &self,
-    ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<
-            Service,
-            [AgentState],
-            StateHeader,
-        >,
-        BusError,
-    > {
+        name: &str,
+        (publishers, subscribers): (usize, usize),
+        history: usize,
+        buffer: usize,
+    ) -> Result<PortFactory<[T], H>, BusError>
+    where
+        T: core::fmt::Debug + iceoryx2::prelude::IceoryxSend + iceoryx2::prelude::ZeroCopySend,
+        H: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
+    {
         let l = &self.limits;
         self.node
-            .service_builder(&service_name(names::STATE)?)
-            .publish_subscribe::<[AgentState]>()
-            .user_header::<StateHeader>()
-            .max_publishers(2)
-            .max_subscribers(l.readers())
+            .service_builder(&service_name(name)?)
+            .publish_subscribe::<[T]>()
+            .user_header::<H>()
+            .max_publishers(publishers)
+            .max_subscribers(subscribers)
             .max_nodes(l.max_nodes())
-            .history_size(1)
-            .subscriber_max_buffer_size(l.state_buffer)
+            .history_size(history)
+            .subscriber_max_buffer_size(buffer)
             .enable_safe_overflow(l.safe_overflow)
             .open_or_create()
-            .map_err(|e| BusError::ice("open service state", e))
+            .map_err(|e| BusError::ice(format!("open service {name}"), e))
     }
 
-    fn control_service(
-        &self,
-    ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, [Control], ()>,
-        BusError,
-    > {
+    fn state_service(&self) -> Result<PortFactory<[AgentState], StateHeader>, BusError> {
         let l = &self.limits;
-        self.node
-            .service_builder(&service_name(names::CONTROL)?)
-            .publish_subscribe::<[Control]>()
-            .max_publishers(l.agents + 1)
-            .max_subscribers(l.control_readers())
-            .max_nodes(l.max_nodes())
-            .history_size(0)
-            .subscriber_max_buffer_size(l.control_buffer)
-            .enable_safe_overflow(l.safe_overflow)
-            .open_or_create()
-            .map_err(|e| BusError::ice("open service control", e))
+        self.slice_service(names::STATE, (2, l.readers()), 1, l.state_buffer)
+    }
+
+    fn control_service(&self) -> Result<PortFactory<[Control]>, BusError> {
+        let l = &self.limits;
+        let ports = (l.agents + 1, l.control_readers());
+        self.slice_service(names::CONTROL, ports, 0, l.control_buffer)
     }
 
     /// A `control` publisher (an agent host), for samples of up to `agents` controls.
     pub fn control_publisher(&self, agents: usize) -> Result<ControlPublisher, BusError> {
-        let bound = self.limits.backpressure_timeout;
-        self.control_service()?
-            .publisher_builder()
-            .initial_max_slice_len(agents.max(1))
-            .allocation_strategy(AllocationStrategy::Static)
-            .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
-            .create()
-            .map_err(|e| BusError::ice("publisher control", e))
+        self.slice_publisher(self.control_service()?, agents, names::CONTROL)
     }
 
     /// A `control` subscriber, with a buffer of [`Limits::control_buffer`].
     pub fn control_subscriber(&self) -> Result<ControlSubscriber, BusError> {
-        self.control_service()?
-            .subscriber_builder()
-            .buffer_size(self.limits.control_buffer)
-            .create()
-            .map_err(|e| BusError::ice("subscriber control", e))
+        subscriber(
+            self.control_service()?,
+            self.limits.control_buffer,
+            names::CONTROL,
+        )
     }
     pubsub!(mode_service, mode_publisher, mode_subscriber, names::MODE, Mode, ModePublisher,
         ModeSubscriber,

@@ -126,9 +126,7 @@ impl Options {
         let (wait, cpus, chosen) = match (&model, self.wait, &self.cpus) {
             (Some(m), _, _) if self.wait.is_none() || self.cpus.is_none() => {
                 let recorder = self.out.is_some() || self.live.is_some();
-                let hosts = hosts
-                    .as_ref()
-                    .map_or(m.agents().div_ceil(agents_per_process), |h| h.0.len());
+                let hosts = Hosts::ranges(hosts.as_ref(), agents_per_process, m.agents()).len();
                 let processes = hosts + 2 + usize::from(recorder);
                 hmas_supervisor::best::choose(
                     self.wait,

@@ -125,6 +125,15 @@ impl Hosts {
         }
     }
 
+    /// The agents of each host of a run of `n` agents laid out by `layout`, else `k` to a
+    /// process ([`hmas_runtime::agent::hosts`]).
+    pub fn ranges(layout: Option<&Hosts>, k: usize, n: usize) -> Vec<Range<usize>> {
+        match layout {
+            Some(h) => h.0.iter().map(|h| h.agents.clone()).collect(),
+            None => hmas_runtime::agent::hosts(n, k),
+        }
+    }
+
     /// The host named `name` (`agent-3`, `agents-0-3`), if it is one of these.
     pub fn named(&self, name: &str) -> Option<&Host> {
         self.0

@@ -1,6 +1,7 @@
 //! Starting the processes of a run: the binaries beside `hmas`, their command lines, their
 //! CPUs, and stopping them by signal.
 
+use crate::hosts::Hosts;
 use crate::Config;
 use anyhow::{bail, Context, Result};
 use hmas_bus::process::EXIT_DIVERGED;
@@ -85,16 +86,8 @@ pub(crate) fn names(config: &Config, n: usize) -> Vec<String> {
     if config.recorder() {
         names.push("recorder".into());
     }
-    match &config.hosts {
-        Some(h) => names.extend(
-            h.0.iter()
-                .map(|h| hmas_runtime::agent::host_name(&h.agents)),
-        ),
-        None => {
-            let hosts = hmas_runtime::agent::hosts(n, config.agents_per_process);
-            names.extend(hosts.iter().map(hmas_runtime::agent::host_name));
-        }
-    }
+    let hosts = Hosts::ranges(config.hosts.as_ref(), config.agents_per_process, n);
+    names.extend(hosts.iter().map(hmas_runtime::agent::host_name));
     names
 }
 

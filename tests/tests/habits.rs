@@ -165,17 +165,20 @@ fn on_a_terminal(command: &str) -> Option<String> {
     Some(String::from_utf8_lossy(&o.stdout).into_owned())
 }
 
+/// `hmas run` of paper-fig3 in real time at ten times (about three seconds, longer than the
+/// second a bar waits), with `extra` arguments, on a terminal ([`on_a_terminal`]).
+fn fig3_in_real_time_on_a_terminal(extra: &str) -> Option<String> {
+    let command = format!(
+        "{} run {} --mode realtime --speed 10{extra}",
+        hmas_tests::hmas_bin().display(),
+        scenario("paper-fig3.toml").display()
+    );
+    on_a_terminal(&command)
+}
+
 #[test]
 fn run_shows_a_progress_line_on_a_terminal() {
-    let bin = hmas_tests::hmas_bin();
-    let file = scenario("paper-fig3.toml");
-    // Real time at ten times: about three seconds, longer than the second a bar waits.
-    let command = format!(
-        "{} run {} --mode realtime --speed 10",
-        bin.display(),
-        file.display()
-    );
-    let Some(shown) = on_a_terminal(&command) else {
+    let Some(shown) = fig3_in_real_time_on_a_terminal("") else {
         return;
     };
     // The terminal shows stdout and stderr as one: the id is on a line of its own.
@@ -202,14 +205,7 @@ fn run_shows_a_progress_line_on_a_terminal() {
 /// misses nearly every one (the plant replaces them and says so in its beats).
 #[test]
 fn a_real_time_progress_line_counts_the_missed_controls() {
-    let bin = hmas_tests::hmas_bin();
-    let file = scenario("paper-fig3.toml");
-    let command = format!(
-        "{} run {} --mode realtime --speed 10 --deadline-us 1",
-        bin.display(),
-        file.display()
-    );
-    let Some(shown) = on_a_terminal(&command) else {
+    let Some(shown) = fig3_in_real_time_on_a_terminal(" --deadline-us 1") else {
         return;
     };
     let missed = shown
