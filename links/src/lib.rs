@@ -49,11 +49,18 @@ pub enum Link {
     /// Unix domain sockets through a hub at the plant (`hmas-uds`); no event requests from
     /// outside the run (`hmas event`).
     Uds,
+    /// zenoh publishers and subscribers over TCP (`hmas-zenoh`), the link to other hosts; no
+    /// event requests from outside the run.
+    Zenoh,
 }
 
 impl Link {
     /// Every link, by its name on the command line.
-    pub const ALL: [(Self, &'static str); 2] = [(Self::Iceoryx2, "iceoryx2"), (Self::Uds, "uds")];
+    pub const ALL: [(Self, &'static str); 3] = [
+        (Self::Iceoryx2, "iceoryx2"),
+        (Self::Uds, "uds"),
+        (Self::Zenoh, "zenoh"),
+    ];
 
     /// Its name on the command line.
     pub fn name(self) -> &'static str {
@@ -112,6 +119,12 @@ pub struct Common {
     /// The link the run's processes talk over.
     #[arg(long, default_value = "iceoryx2")]
     pub link: Link,
+    /// zenoh: endpoints this process's session listens on (`tcp/127.0.0.1:7447`).
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh_listen: Vec<String>,
+    /// zenoh: endpoints this process's session connects to.
+    #[arg(long, value_name = "ENDPOINT")]
+    pub zenoh_connect: Vec<String>,
 }
 
 impl Common {
@@ -140,6 +153,15 @@ impl Common {
         Ok(run)
     }
 
+    /// How the socket links' ports wait: stopped by the termination flag, beating between polls.
+    fn stoppable(&self) -> hmas_uds::Waiting {
+        hmas_uds::Waiting {
+            stop: hmas_bus::wait::termination_flag(),
+            between: hmas_bus::liveness::waiting,
+            ..hmas_uds::Waiting::new(self.wait, self.timeout())
+        }
+    }
+
     /// Runs `role` over the link of `run`, a run of `agents` agents on the scenario whose text
     /// hashes to `hash`.
     pub fn over<R: Role>(&self, run: &Run, agents: usize, hash: [u8; 32], role: R) -> R::Out {
@@ -153,11 +175,16 @@ impl Common {
                 path: run.root().join(UDS_SOCKET),
                 agents,
                 hash,
-                waiting: hmas_uds::Waiting {
-                    stop: hmas_bus::wait::termination_flag(),
-                    between: hmas_bus::liveness::waiting,
-                    ..hmas_uds::Waiting::new(self.wait, self.timeout())
+                waiting: self.stoppable(),
+            }),
+            Link::Zenoh => role.over(hmas_zenoh::Processes {
+                endpoints: hmas_zenoh::Endpoints {
+                    listen: self.zenoh_listen.clone(),
+                    connect: self.zenoh_connect.clone(),
                 },
+                run: run.id().to_owned(),
+                name: format!("p{}", std::process::id()),
+                waiting: self.stoppable(),
             }),
         }
     }

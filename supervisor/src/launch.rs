@@ -108,6 +108,16 @@ pub(crate) struct Launch<'a> {
     pub(crate) scenario: &'a Path,
     /// Only these processes, by name; the caller plays the others ([`crate::execute_beside`]).
     pub(crate) only: Option<&'a [String]>,
+    /// The zenoh link: the endpoint the plant listens on and the others connect to.
+    pub(crate) zenoh: Option<String>,
+}
+
+/// A TCP endpoint on this machine for a run's zenoh sessions: a port the kernel has free now.
+pub(crate) fn zenoh_endpoint() -> std::io::Result<String> {
+    let port = std::net::TcpListener::bind("127.0.0.1:0")?
+        .local_addr()?
+        .port();
+    Ok(format!("tcp/127.0.0.1:{port}"))
 }
 
 impl Launch<'_> {
@@ -145,6 +155,14 @@ impl Launch<'_> {
             .arg(config.mode.to_string())
             .arg("--timeout-ms")
             .arg(CHILD_TIMEOUT_MS.to_string());
+        if let Some(e) = &self.zenoh {
+            let side = if name == "plant" {
+                "--zenoh-listen"
+            } else {
+                "--zenoh-connect"
+            };
+            c.arg(side).arg(e);
+        }
         // Their own process group: a terminal's Ctrl-C reaches `hmas run` only.
         c.process_group(0);
         match name {

@@ -463,6 +463,9 @@ fn host<T: Send, E: std::fmt::Display + Send>(
             n,
             scenario: &scenario,
             only: beside.as_ref().map(|(b, _)| b.only.as_slice()),
+            zenoh: (config.link == Link::Zenoh)
+                .then(launch::zenoh_endpoint)
+                .transpose()?,
         },
     };
     let started = Instant::now();

@@ -101,8 +101,9 @@ impl Waiting {
         self.stop.store(true, Ordering::Relaxed);
     }
 
-    /// [`LinkError::Interrupted`] once stopped.
-    fn check(&self) -> Result<(), LinkError> {
+    /// [`LinkError::Interrupted`] once stopped; calls [`Waiting::between`] first (a wait's
+    /// `check`).
+    pub fn check(&self) -> Result<(), LinkError> {
         (self.between)();
         if self.stop.load(Ordering::Relaxed) {
             Err(LinkError::Interrupted)

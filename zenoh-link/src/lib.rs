@@ -1,0 +1,465 @@
+//! zenoh as a link: the runtime's port traits ([`hmas_runtime::ports`]) as zenoh publishers and
+//! subscribers, so that the roles of a run can be processes on other hosts — the fourth link,
+//! beside iceoryx2 (`hmas-bus`), threads over channels and Unix sockets (`hmas-uds`), and held
+//! to the same conformance test (`tests/tests/links.rs`).
+//!
+//! # Keys
+//!
+//! Every key starts with `hmas/<run>/`, so that two runs on one zenoh network never see each
+//! other. The messages travel in the protocol's own layouts ([`hmas_runtime::msg`], the bytes
+//! of the `Pod` types, little-endian on the hosts hmas runs on), so nothing is rounded and a
+//! lockstep run stays bit for bit the simulator's.
+//!
+//! | key | payload | from → to |
+//! | --- | --- | --- |
+//! | `state` | [`StateHeader`] and N × [`Vec3`] | the plant → every role |
+//! | `control/<process>` | the host's [`Control`]s of one tick | an agent host → the plant, the observers |
+//! | `mode` | [`Mode`] | the coordinator → the plant |
+//! | `event` | one [`EventFrame`] | the coordinator → the observers |
+//! | `ready/<process>` | a liveliness token | every role but the plant, once its ports are up |
+//!
+//! Publishers block when a subscriber's queue is full (`CongestionControl::Block`, reliable),
+//! lockstep's back-pressure as over the other links. The plant's start barrier
+//! ([`PlantPorts::await_peers`]) waits for the `ready` tokens; a role declares its token after
+//! its subscribers, on the same session, so the plant's first state reaches it.
+//!
+//! # Left out
+//!
+//! Event requests from outside (`hmas event`) do not travel over this link, as over the Unix
+//! sockets: the coordinator's ports hand it no labels.
+
+use core::ops::Range;
+use core::time::Duration;
+use hmas_model::automaton::EventRecord;
+use hmas_model::Vec3;
+use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply};
+use hmas_runtime::ports::ProcessLink;
+use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, StateView};
+use hmas_runtime::wait::Wait;
+use hmas_runtime::LinkError;
+pub use hmas_uds::Waiting;
+use std::cell::Cell;
+use std::time::Instant;
+use zenoh::handlers::FifoChannelHandler;
+use zenoh::liveliness::LivelinessToken;
+use zenoh::pubsub::{Publisher, Subscriber};
+use zenoh::qos::CongestionControl;
+use zenoh::sample::Sample;
+use zenoh::{Session, Wait as _};
+
+/// Where a process's zenoh session listens and whom it connects to: zenoh endpoints such as
+/// `tcp/10.77.0.1:7447`.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct Endpoints {
+    /// Endpoints to listen on.
+    pub listen: Vec<String>,
+    /// Endpoints to connect to.
+    pub connect: Vec<String>,
+}
+
+/// One process of a run over zenoh: what it needs to open its role's ports.
+#[derive(Clone, Debug)]
+pub struct Processes {
+    /// Its session's endpoints.
+    pub endpoints: Endpoints,
+    /// The run id: every key starts with `hmas/<run>/`.
+    pub run: String,
+    /// The process's name in the run (`plant`, `agents-0-3`): its control key and its token.
+    pub name: String,
+    /// How its ports wait.
+    pub waiting: Waiting,
+}
+
+/// A zenoh error as a link error.
+fn transport(e: zenoh::Error) -> LinkError {
+    LinkError::Transport(e)
+}
+
+impl Processes {
+    /// The key `hmas/<run>/<what>`.
+    fn key(&self, what: &str) -> String {
+        format!("hmas/{}/{what}", self.run)
+    }
+
+    /// Opens a session on the endpoints, scouting off: it meets only whom it is told. One that
+    /// listens (the plant) is a router, the others its clients: a zenoh peer forwards nothing
+    /// between two others, and the observers must see the agents' controls.
+    fn session(&self) -> Result<Session, LinkError> {
+        let list = |v: &[String]| {
+            let quoted: Vec<String> = v.iter().map(|e| format!("\"{e}\"")).collect();
+            format!("[{}]", quoted.join(","))
+        };
+        let mode = match self.endpoints.listen.is_empty() {
+            true => "\"client\"",
+            false => "\"router\"",
+        };
+        let mut c = zenoh::Config::default();
+        for (key, value) in [
+            ("mode", mode.to_owned()),
+            ("listen/endpoints", list(&self.endpoints.listen)),
+            ("connect/endpoints", list(&self.endpoints.connect)),
+            ("scouting/multicast/enabled", "false".to_owned()),
+            ("scouting/gossip/enabled", "false".to_owned()),
+        ] {
+            c.insert_json5(key, &value)
+                .map_err(|e| LinkError::Transport(format!("zenoh config {key}: {e}").into()))?;
+        }
+        zenoh::open(c).wait().map_err(transport)
+    }
+
+    /// A publisher of `what` that waits for room.
+    fn publisher(&self, s: &Session, what: &str) -> Result<Publisher<'static>, LinkError> {
+        s.declare_publisher(self.key(what))
+            .congestion_control(CongestionControl::Block)
+            .express(true)
+            .wait()
+            .map_err(transport)
+    }
+
+    /// A subscriber of `what`.
+    fn subscriber(&self, s: &Session, what: &str) -> Result<Reader, LinkError> {
+        let sub = s
+            .declare_subscriber(self.key(what))
+            .wait()
+            .map_err(transport)?;
+        Ok(Reader {
+            queue: Queue {
+                sub,
+                pending: Cell::new(None),
+            },
+            inbox: Vec::new(),
+        })
+    }
+
+    /// Says this process's ports are up: its `ready` token, for the plant's barrier.
+    fn ready(&self, s: &Session) -> Result<LivelinessToken, LinkError> {
+        let key = self.key(&format!("ready/{}", self.name));
+        s.liveliness().declare_token(key).wait().map_err(transport)
+    }
+}
+
+/// A subscriber's queue, and the sample a blocking wait took off it for the next poll.
+struct Queue {
+    sub: Subscriber<FifoChannelHandler<Sample>>,
+    pending: Cell<Option<Sample>>,
+}
+
+impl Queue {
+    /// The next sample that came, if one did.
+    fn try_next(&self) -> Result<Option<Sample>, LinkError> {
+        match self.pending.take() {
+            Some(s) => Ok(Some(s)),
+            None => self.sub.try_recv().map_err(transport),
+        }
+    }
+
+    /// Sleeps until a sample comes (kept for the next poll), at most `d`.
+    fn block(&self, d: Duration) -> Result<(), LinkError> {
+        self.pending
+            .set(self.sub.recv_timeout(d).map_err(transport)?);
+        Ok(())
+    }
+}
+
+/// A subscriber read with a wait strategy, each payload copied to an 8-aligned inbox so that
+/// it is read in place as the protocol's types (the inbox grows to the largest payload once).
+struct Reader {
+    queue: Queue,
+    inbox: Vec<u64>,
+}
+
+impl Reader {
+    /// Waits with `w` (at most `timeout`, for `what`) until `take` makes something of a sample.
+    fn wait<T>(
+        &mut self,
+        w: &Waiting,
+        timeout: Duration,
+        what: &'static str,
+        mut take: impl FnMut(&[u8]) -> Result<Option<T>, LinkError>,
+    ) -> Result<T, LinkError> {
+        let Self { queue, inbox } = self;
+        w.strategy.wait_for(
+            timeout,
+            what,
+            Wait {
+                poll: || {
+                    while let Some(s) = queue.try_next()? {
+                        if let Some(v) = take(aligned(inbox, &s))? {
+                            return Ok(Some(v));
+                        }
+                    }
+                    Ok(None)
+                },
+                check: || w.check(),
+                block: |d| queue.block(d),
+            },
+        )
+    }
+
+    /// Hands every payload that came to `each`.
+    fn drain(&mut self, mut each: impl FnMut(&[u8])) -> Result<(), LinkError> {
+        while let Some(s) = self.queue.try_next()? {
+            each(aligned(&mut self.inbox, &s));
+        }
+        Ok(())
+    }
+
+    /// The first `len` bytes of the inbox: the last payload read, of that length.
+    fn last(&self, len: usize) -> &[u8] {
+        &bytemuck::cast_slice(&self.inbox)[..len]
+    }
+}
+
+/// `s`'s payload in `inbox`, 8-aligned.
+fn aligned<'a>(inbox: &'a mut Vec<u64>, s: &Sample) -> &'a [u8] {
+    let bytes = s.payload().to_bytes();
+    inbox.resize(bytes.len().div_ceil(8), 0);
+    let buf = bytemuck::cast_slice_mut::<u64, u8>(inbox);
+    buf[..bytes.len()].copy_from_slice(&bytes);
+    &buf[..bytes.len()]
+}
+
+/// A state payload as the protocol's types, if it is one.
+fn state(b: &[u8]) -> Option<StateView<'_>> {
+    let split = size_of::<StateHeader>();
+    let header = bytemuck::try_from_bytes(b.get(..split)?).ok()?;
+    let x = bytemuck::try_cast_slice(&b[split..]).ok()?;
+    Some((header, x))
+}
+
+/// A payload that is not what its key carries.
+fn garbled(what: &'static str, len: usize) -> LinkError {
+    LinkError::Transport(format!("a {what} payload of {len} bytes does not hold one").into())
+}
+
+/// Waits for the next state on `r` (with `newest`, the newest that came) and hands it to `f`.
+fn next_state<R>(
+    r: &mut Reader,
+    w: &Waiting,
+    newest: bool,
+    f: impl FnOnce(StateView) -> R,
+) -> Result<R, LinkError> {
+    let mut len = r.wait(w, w.timeout, "state", |b| Ok(Some(b.len())))?;
+    if newest {
+        r.drain(|b| len = b.len())?;
+    }
+    let view = state(r.last(len)).ok_or_else(|| garbled("state", len))?;
+    Ok(f(view))
+}
+
+/// A host of agents' ports over zenoh.
+pub struct AgentLink {
+    state: Reader,
+    control: Publisher<'static>,
+    waiting: Waiting,
+    _ready: LivelinessToken,
+    _session: Session,
+}
+
+impl AgentPorts for AgentLink {
+    fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
+        next_state(&mut self.state, &self.waiting, newest, f)
+    }
+
+    fn controls(&mut self, c: &[Control]) -> Result<(), LinkError> {
+        self.waiting.check()?;
+        let bytes: &[u8] = bytemuck::cast_slice(c);
+        self.control.put(bytes.to_vec()).wait().map_err(transport)
+    }
+}
+
+/// The plant's ports over zenoh.
+pub struct PlantLink {
+    state: Publisher<'static>,
+    controls: Reader,
+    modes: Reader,
+    processes: Processes,
+    session: Session,
+}
+
+impl PlantPorts for PlantLink {
+    fn await_peers(&mut self, readers: usize) -> Result<(), LinkError> {
+        let w = &self.processes.waiting;
+        let key = self.processes.key("ready/*");
+        let start = Instant::now();
+        loop {
+            w.check()?;
+            let replies = self
+                .session
+                .liveliness()
+                .get(&key)
+                .wait()
+                .map_err(transport)?;
+            let up = replies.iter().filter(|r| r.result().is_ok()).count();
+            if up >= readers {
+                return Ok(());
+            }
+            if start.elapsed() > w.timeout {
+                return Err(LinkError::Startup(format!(
+                    "{up} of the {readers} other processes came up over zenoh within {:?}",
+                    w.timeout
+                )));
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+    }
+
+    fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
+        self.processes.waiting.check()?;
+        let mut bytes = bytemuck::bytes_of(header).to_vec();
+        bytes.extend_from_slice(bytemuck::cast_slice(x));
+        self.state.put(bytes).wait().map_err(transport)
+    }
+
+    fn controls(
+        &mut self,
+        bound: Duration,
+        mut take: impl FnMut(&Control) -> bool,
+    ) -> Result<(), LinkError> {
+        let w = &self.processes.waiting;
+        self.controls.wait(w, bound, "controls", |b| {
+            let cs: &[Control] =
+                bytemuck::try_cast_slice(b).map_err(|_| garbled("control", b.len()))?;
+            let mut complete = false;
+            for c in cs {
+                complete = take(c);
+            }
+            Ok(complete.then_some(()))
+        })
+    }
+
+    fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
+        let w = &self.processes.waiting;
+        self.modes.wait(w, w.timeout, "mode", |b| {
+            let m: &Mode = bytemuck::try_from_bytes(b).map_err(|_| garbled("mode", b.len()))?;
+            Ok((m.effective_tick == effective_tick).then_some(*m))
+        })
+    }
+}
+
+/// The coordinator's ports over zenoh.
+pub struct CoordinatorLink {
+    state: Reader,
+    mode: Publisher<'static>,
+    events: Publisher<'static>,
+    waiting: Waiting,
+    _ready: LivelinessToken,
+    _session: Session,
+}
+
+impl CoordinatorPorts for CoordinatorLink {
+    fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
+        next_state(&mut self.state, &self.waiting, false, |v| f(v, &[]))
+    }
+
+    fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
+        self.waiting.check()?;
+        for r in records {
+            let frame = EventFrame::of(r);
+            let bytes = bytemuck::bytes_of(&frame).to_vec();
+            self.events.put(bytes).wait().map_err(transport)?;
+        }
+        Ok(())
+    }
+
+    fn mode(&mut self, mode: &Mode) -> Result<(), LinkError> {
+        self.waiting.check()?;
+        let bytes = bytemuck::bytes_of(mode).to_vec();
+        self.mode.put(bytes).wait().map_err(transport)
+    }
+
+    fn reply(
+        &mut self,
+        _reply: impl FnMut(usize, &[String]) -> TriggerReply,
+    ) -> Result<(), LinkError> {
+        Ok(())
+    }
+}
+
+/// An observer's ports over zenoh.
+pub struct ObserverLink {
+    state: Reader,
+    controls: Reader,
+    events: Reader,
+    waiting: Waiting,
+    _ready: LivelinessToken,
+    _session: Session,
+}
+
+impl ObserverPorts for ObserverLink {
+    fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
+        next_state(&mut self.state, &self.waiting, false, f)
+    }
+
+    fn drain(
+        &mut self,
+        mut control: impl FnMut(&Control),
+        mut event: impl FnMut(&EventFrame),
+    ) -> Result<(), LinkError> {
+        let mut bad = None;
+        self.controls
+            .drain(|b| match bytemuck::try_cast_slice::<u8, Control>(b) {
+                Ok(cs) => cs.iter().for_each(&mut control),
+                Err(_) => bad = Some(garbled("control", b.len())),
+            })?;
+        self.events
+            .drain(|b| match bytemuck::try_from_bytes::<EventFrame>(b) {
+                Ok(e) => event(e),
+                Err(_) => bad = Some(garbled("event", b.len())),
+            })?;
+        bad.map_or(Ok(()), Err)
+    }
+}
+
+impl ProcessLink for Processes {
+    type Agent = AgentLink;
+    type Plant = PlantLink;
+    type Coordinator = CoordinatorLink;
+    type Observer = ObserverLink;
+
+    fn agents(self, _agents: Range<usize>) -> Result<AgentLink, LinkError> {
+        let session = self.session()?;
+        Ok(AgentLink {
+            state: self.subscriber(&session, "state")?,
+            control: self.publisher(&session, &format!("control/{}", self.name))?,
+            _ready: self.ready(&session)?,
+            waiting: self.waiting,
+            _session: session,
+        })
+    }
+
+    fn plant(self) -> Result<PlantLink, LinkError> {
+        let session = self.session()?;
+        Ok(PlantLink {
+            state: self.publisher(&session, "state")?,
+            controls: self.subscriber(&session, "control/*")?,
+            modes: self.subscriber(&session, "mode")?,
+            processes: self,
+            session,
+        })
+    }
+
+    fn coordinator(self) -> Result<CoordinatorLink, LinkError> {
+        let session = self.session()?;
+        Ok(CoordinatorLink {
+            state: self.subscriber(&session, "state")?,
+            mode: self.publisher(&session, "mode")?,
+            events: self.publisher(&session, "event")?,
+            _ready: self.ready(&session)?,
+            waiting: self.waiting,
+            _session: session,
+        })
+    }
+
+    fn observer(self) -> Result<ObserverLink, LinkError> {
+        let session = self.session()?;
+        Ok(ObserverLink {
+            state: self.subscriber(&session, "state")?,
+            controls: self.subscriber(&session, "control/*")?,
+            events: self.subscriber(&session, "event")?,
+            _ready: self.ready(&session)?,
+            waiting: self.waiting,
+            _session: session,
+        })
+    }
+}
