@@ -19,7 +19,12 @@
 //! | `ready/<process>` | a liveliness token | every role but the plant, once its ports are up |
 //!
 //! Publishers block when a subscriber's queue is full (`CongestionControl::Block`, reliable),
-//! lockstep's back-pressure as over the other links. The plant's start barrier
+//! lockstep's back-pressure as over the other links. Only the `state` queue is bounded
+//! ([`STATE_QUEUE`]): a full queue stalls the session's receiving thread, and with it every
+//! key behind it on the connection. Were the controls' queue bounded too, a recorder waiting
+//! for tick k's controls behind a full state queue would wait forever (seen at tick 15 230 of
+//! paper-fig3); unbounded, they are always already in (they come before State(k + 1)), and
+//! their number stays bounded by the state queue's depth times the agent hosts. The plant's start barrier
 //! ([`PlantPorts::await_peers`]) waits for the `ready` tokens; a role declares its token after
 //! its subscribers, on the same session, so the plant's first state reaches it.
 //!
@@ -30,6 +35,7 @@
 
 use core::ops::Range;
 use core::time::Duration;
+use crossbeam::channel;
 use hmas_model::automaton::EventRecord;
 use hmas_model::Vec3;
 use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply};
@@ -40,12 +46,14 @@ use hmas_runtime::LinkError;
 pub use hmas_uds::Waiting;
 use std::cell::Cell;
 use std::time::Instant;
-use zenoh::handlers::FifoChannelHandler;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait as _};
+
+/// How many states a subscriber holds before the publisher waits: lockstep's back-pressure.
+pub const STATE_QUEUE: usize = 256;
 
 /// Where a process's zenoh session listens and whom it connects to: zenoh endpoints such as
 /// `tcp/10.77.0.1:7447`.
@@ -116,15 +124,26 @@ impl Processes {
             .map_err(transport)
     }
 
-    /// A subscriber of `what`.
-    fn subscriber(&self, s: &Session, what: &str) -> Result<Reader, LinkError> {
+    /// A subscriber of `what`, its queue bounded to `bound` samples (`None`: unbounded).
+    fn subscriber(
+        &self,
+        s: &Session,
+        what: &str,
+        bound: Option<usize>,
+    ) -> Result<Reader, LinkError> {
+        let (tx, rx) = bound.map_or_else(channel::unbounded, channel::bounded);
         let sub = s
             .declare_subscriber(self.key(what))
+            .callback(move |sample| {
+                // The receiver is gone only once the ports are dropped.
+                let _ = tx.send(sample);
+            })
             .wait()
             .map_err(transport)?;
         Ok(Reader {
             queue: Queue {
-                sub,
+                _sub: sub,
+                rx,
                 pending: Cell::new(None),
             },
             inbox: Vec::new(),
@@ -140,7 +159,8 @@ impl Processes {
 
 /// A subscriber's queue, and the sample a blocking wait took off it for the next poll.
 struct Queue {
-    sub: Subscriber<FifoChannelHandler<Sample>>,
+    _sub: Subscriber<()>,
+    rx: channel::Receiver<Sample>,
     pending: Cell<Option<Sample>>,
 }
 
@@ -149,14 +169,21 @@ impl Queue {
     fn try_next(&self) -> Result<Option<Sample>, LinkError> {
         match self.pending.take() {
             Some(s) => Ok(Some(s)),
-            None => self.sub.try_recv().map_err(transport),
+            None => match self.rx.try_recv() {
+                Ok(s) => Ok(Some(s)),
+                Err(channel::TryRecvError::Empty) => Ok(None),
+                Err(channel::TryRecvError::Disconnected) => Err(gone()),
+            },
         }
     }
 
     /// Sleeps until a sample comes (kept for the next poll), at most `d`.
     fn block(&self, d: Duration) -> Result<(), LinkError> {
-        self.pending
-            .set(self.sub.recv_timeout(d).map_err(transport)?);
+        match self.rx.recv_timeout(d) {
+            Ok(s) => self.pending.set(Some(s)),
+            Err(channel::RecvTimeoutError::Timeout) => {}
+            Err(channel::RecvTimeoutError::Disconnected) => return Err(gone()),
+        }
         Ok(())
     }
 }
@@ -225,6 +252,11 @@ fn state(b: &[u8]) -> Option<StateView<'_>> {
     let header = bytemuck::try_from_bytes(b.get(..split)?).ok()?;
     let x = bytemuck::try_cast_slice(&b[split..]).ok()?;
     Some((header, x))
+}
+
+/// The session dropped a subscriber's sender: it is closing.
+fn gone() -> LinkError {
+    LinkError::Transport("the zenoh session closed".into())
 }
 
 /// A payload that is not what its key carries.
@@ -420,7 +452,7 @@ impl ProcessLink for Processes {
     fn agents(self, _agents: Range<usize>) -> Result<AgentLink, LinkError> {
         let session = self.session()?;
         Ok(AgentLink {
-            state: self.subscriber(&session, "state")?,
+            state: self.subscriber(&session, "state", Some(STATE_QUEUE))?,
             control: self.publisher(&session, &format!("control/{}", self.name))?,
             _ready: self.ready(&session)?,
             waiting: self.waiting,
@@ -432,8 +464,8 @@ impl ProcessLink for Processes {
         let session = self.session()?;
         Ok(PlantLink {
             state: self.publisher(&session, "state")?,
-            controls: self.subscriber(&session, "control/*")?,
-            modes: self.subscriber(&session, "mode")?,
+            controls: self.subscriber(&session, "control/*", None)?,
+            modes: self.subscriber(&session, "mode", None)?,
             processes: self,
             session,
         })
@@ -442,7 +474,7 @@ impl ProcessLink for Processes {
     fn coordinator(self) -> Result<CoordinatorLink, LinkError> {
         let session = self.session()?;
         Ok(CoordinatorLink {
-            state: self.subscriber(&session, "state")?,
+            state: self.subscriber(&session, "state", Some(STATE_QUEUE))?,
             mode: self.publisher(&session, "mode")?,
             events: self.publisher(&session, "event")?,
             _ready: self.ready(&session)?,
@@ -454,9 +486,9 @@ impl ProcessLink for Processes {
     fn observer(self) -> Result<ObserverLink, LinkError> {
         let session = self.session()?;
         Ok(ObserverLink {
-            state: self.subscriber(&session, "state")?,
-            controls: self.subscriber(&session, "control/*")?,
-            events: self.subscriber(&session, "event")?,
+            state: self.subscriber(&session, "state", Some(STATE_QUEUE))?,
+            controls: self.subscriber(&session, "control/*", None)?,
+            events: self.subscriber(&session, "event", None)?,
             _ready: self.ready(&session)?,
             waiting: self.waiting,
             _session: session,
