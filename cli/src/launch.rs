@@ -3,7 +3,7 @@
 //! first, so that a script can take it (`hmas run … | head -1`), a progress line on a
 //! terminal while the run goes, and how it ended.
 
-use anyhow::{anyhow, Result};
+use anyhow::{anyhow, Context, Result};
 use hmas_bus::process::LoopMode;
 use hmas_bus::wait::WaitStrategy;
 use hmas_links::Link;
@@ -65,6 +65,16 @@ pub struct Options {
     /// scenario's `[launch]` is not used.
     #[arg(long, value_name = "LAYOUT", conflicts_with = "agents_per_process")]
     pub hosts: Option<Hosts>,
+    /// A run spanning machines: the file (the same on every machine) that says which agents
+    /// run on which host and where the first host's bridge listens for the others' (zenoh,
+    /// TCP); with --host, this machine's part of the run is started. The first host runs the
+    /// plant, the coordinator and the recorder (--out there) and waits for every host;
+    /// DISTRIBUTED.md.
+    #[arg(long, value_name = "FILE", requires = "host")]
+    pub machines: Option<PathBuf>,
+    /// With --machines: which of its hosts this machine is.
+    #[arg(long, value_name = "NAME", requires = "machines")]
+    pub host: Option<String>,
     /// What to do when a process stops making progress (silent for longer than
     /// --liveness-ms: stopped, hung) or dies: `stop` ends the run (finishes the file, exits 1
     /// naming it); `hold` waits for a silent process, saying so, and the run goes on when it
@@ -142,7 +152,16 @@ impl Options {
                 None,
             ),
         };
+        let machines = match (&self.machines, &self.host) {
+            (Some(file), Some(host)) => {
+                let text = std::fs::read_to_string(&self.scenario)
+                    .with_context(|| format!("cannot read {}", self.scenario.display()))?;
+                Some(hmas_supervisor::machines::Machines::load(file, host, &text)?)
+            }
+            _ => None,
+        };
         let config = Config {
+            machines,
             out: self.out.clone(),
             live: self.live,
             record_every: self.record_every,

@@ -153,8 +153,9 @@ impl Common {
         Ok(run)
     }
 
-    /// How the socket links' ports wait: stopped by the termination flag, beating between polls.
-    fn stoppable(&self) -> hmas_uds::Waiting {
+    /// How the socket links' ports (Unix sockets, zenoh) wait: stopped by the termination
+    /// flag, beating between polls.
+    pub fn stoppable(&self) -> hmas_uds::Waiting {
         hmas_uds::Waiting {
             stop: hmas_bus::wait::termination_flag(),
             between: hmas_bus::liveness::waiting,

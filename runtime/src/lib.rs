@@ -9,6 +9,7 @@
 //! that were spread over the bus, the plant and the CLI.
 
 pub mod agent;
+pub mod bridge;
 pub mod coordinator;
 pub mod mode;
 pub mod msg;

@@ -2,6 +2,7 @@
 //! CPUs, and stopping them by signal.
 
 use crate::hosts::Hosts;
+use crate::machines::Machines;
 use crate::Config;
 use anyhow::{bail, Context, Result};
 use hmas_bus::process::EXIT_DIVERGED;
@@ -66,6 +67,7 @@ pub(crate) struct Bins {
     plant: PathBuf,
     coordinator: PathBuf,
     recorder: PathBuf,
+    bridge: PathBuf,
 }
 
 impl Bins {
@@ -75,20 +77,59 @@ impl Bins {
             plant: sibling("hmas-plant")?,
             coordinator: sibling("hmas-coordinator")?,
             recorder: sibling("hmas-recorder")?,
+            bridge: sibling("hmas-bridge")?,
         })
     }
 }
 
-/// Every process of a run of `config` with `n` agents, in launch order: plant, coordinator,
-/// recorder, agent hosts (`agent-3`, or `agents-0-3` for several in one process).
+/// Every process of a run of `config` with `n` agents on this machine, in launch order:
+/// plant, coordinator, recorder (on the first host), agent hosts (`agent-3`, or `agents-0-3`
+/// for several in one process), the bridge (a run spanning machines).
 pub(crate) fn names(config: &Config, n: usize) -> Vec<String> {
-    let mut names = vec!["plant".to_string(), "coordinator".to_string()];
-    if config.recorder() {
-        names.push("recorder".into());
+    let mut names = Vec::new();
+    if config.machines.as_ref().is_none_or(Machines::main) {
+        names.extend(["plant".to_string(), "coordinator".to_string()]);
+        if config.recorder() {
+            names.push("recorder".into());
+        }
     }
-    let hosts = Hosts::ranges(config.hosts.as_ref(), config.agents_per_process, n);
+    let hosts = agent_hosts(config, n);
     names.extend(hosts.iter().map(hmas_runtime::agent::host_name));
+    if config.machines.as_ref().is_some_and(|m| m.hosts.len() > 1) {
+        names.push("bridge".into());
+    }
     names
+}
+
+/// The agent hosts on this machine: this machine's agents of a run spanning machines, K to a
+/// process; else every agent, as the layout says.
+fn agent_hosts(config: &Config, n: usize) -> Vec<core::ops::Range<usize>> {
+    let k = config.agents_per_process;
+    match &config.machines {
+        Some(m) => {
+            let mine = m.here().agents.clone();
+            let hosts = hmas_runtime::agent::hosts(mine.len(), k).into_iter();
+            hosts.map(|h| h.start + mine.start..h.end + mine.start).collect()
+        }
+        None => Hosts::ranges(config.hosts.as_ref(), k, n),
+    }
+}
+
+/// The bridge's own arguments: its host, the run's key, and the first host's endpoint (which
+/// it listens on, there, or connects to) with the remote agents (there) or its own.
+fn bridge_args(c: &mut Command, m: &Machines, local_processes: usize) {
+    let text = hmas_runtime::agent::range_text;
+    c.arg("--host").arg(&m.here().name).arg("--key").arg(&m.key);
+    if m.main() {
+        c.arg("--zenoh-listen").arg(&m.listen);
+        for h in m.others() {
+            c.arg("--remote").arg(text(&h.agents));
+        }
+    } else {
+        c.arg("--zenoh-connect").arg(&m.listen);
+        c.arg("--local").arg(text(&m.here().agents));
+        c.arg("--processes").arg(local_processes.to_string());
+    }
 }
 
 /// The processes of a run that read its states: every one but the plant.
@@ -138,6 +179,7 @@ impl Launch<'_> {
             "plant" => &bins.plant,
             "coordinator" => &bins.coordinator,
             "recorder" => &bins.recorder,
+            "bridge" => &bins.bridge,
             _ => &bins.agent,
         };
         let mut c = Command::new(bin);
@@ -181,6 +223,11 @@ impl Launch<'_> {
                     c.arg("--live").arg(addr.to_string());
                 }
                 c.arg("--record-every").arg(config.record_every.to_string());
+            }
+            "bridge" => {
+                if let Some(m) = &config.machines {
+                    bridge_args(&mut c, m, agent_hosts(config, self.n).len());
+                }
             }
             host => {
                 // `agent-3` hosts agent 3, `agents-0-3` agents 0 to 3: `--index 3`, `--index 0-3`.

@@ -25,6 +25,7 @@ pub mod best;
 pub mod hosts;
 mod launch;
 pub mod logs;
+pub mod machines;
 pub mod placement;
 pub mod policy;
 mod watch;
@@ -89,6 +90,9 @@ pub struct Config {
     /// Which agents share a process, and the CPUs of each (`--hosts`); `Some` overrides
     /// `agents_per_process`, and a host's CPUs override `cpus` for it.
     pub hosts: Option<hosts::Hosts>,
+    /// A run spanning machines (`--machines FILE --host NAME`): this machine's part, and
+    /// a bridge to the others over zenoh.
+    pub machines: Option<machines::Machines>,
     /// Where the run says how far it is while it goes (`hmas run`'s run id on stdout and its
     /// progress line); `None`: nobody asks.
     pub progress: Option<std::sync::Arc<Progress>>,
@@ -158,6 +162,7 @@ impl Config {
             time_limit: None,
             agents_per_process: 1,
             hosts: None,
+            machines: None,
             progress: None,
         }
     }
@@ -374,6 +379,9 @@ fn host<T: Send, E: std::fmt::Display + Send>(
     if let Some(h) = &config.hosts {
         h.check(n, Placement::cpus())?;
     }
+    if let Some(m) = &config.machines {
+        m.check(n)?;
+    }
     if let Some((b, _)) = &beside {
         let names = launch::names(config, n);
         if let Some(unknown) = b.only.iter().find(|o| !names.contains(o)) {
@@ -420,10 +428,17 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         "hmas: run {} — {}: {n} agents{}, {} ticks, {}, link {}, wait {}, cpus {}",
         run.id(),
         label.unwrap_or(&model.name),
-        match (&config.hosts, config.agents_per_process) {
-            (Some(h), _) => format!(" (hosts {h})"),
-            (None, 1) => String::new(),
-            (None, k) => format!(" ({k} a process)"),
+        match (&config.machines, &config.hosts, config.agents_per_process) {
+            (Some(m), _, _) => format!(
+                " (host {} of {}: agents {}, run {} on zenoh)",
+                m.here().name,
+                m.hosts.len(),
+                hmas_runtime::agent::range_text(&m.here().agents),
+                m.key
+            ),
+            (None, Some(h), _) => format!(" (hosts {h})"),
+            (None, None, 1) => String::new(),
+            (None, None, k) => format!(" ({k} a process)"),
         },
         model.ticks,
         config.mode,
@@ -566,6 +581,25 @@ fn check(config: &Config) -> Result<()> {
              waits for every agent, so use hold",
             config.on_fault
         );
+    }
+    if let Some(m) = &config.machines {
+        let wrong = if config.link != Link::Iceoryx2 {
+            Some(format!("--link {}: each host's processes talk over iceoryx2", config.link))
+        } else if config.hosts.is_some() {
+            Some("--hosts: a host's agents share processes by --agents-per-process".to_owned())
+        } else if !m.main() && config.recorder() {
+            Some(format!(
+                "--out/--live: the recorder runs on the first host ({})",
+                m.hosts[0].name
+            ))
+        } else if config.on_fault.restarts() {
+            Some(format!("--on-fault {}: no restart across hosts", config.on_fault))
+        } else {
+            None
+        };
+        if let Some(why) = wrong {
+            bail!("--machines {}: {why}", m.file.display());
+        }
     }
     if config.agents_per_process == 0 {
         bail!("--agents-per-process 0: a process hosts at least one agent");

@@ -17,6 +17,16 @@
 //! | `mode` | [`Mode`] | the coordinator → the plant |
 //! | `event` | one [`EventFrame`] | the coordinator → the observers |
 //! | `ready/<process>` | a liveliness token | every role but the plant, once its ports are up |
+//! | `main` | a liveliness token | the plant, while its ports are open |
+//!
+//! # A peer that disappears
+//!
+//! A token disappears when its session closes: at once when its process ends (the TCP
+//! connection closes), after the lease ([`LEASE_MS`]) when its host stops answering. The
+//! plant's wait for controls fails when a `ready` token has gone, and a wait for a state when
+//! `main` has, naming who left: a dead host is a fault rather than a wait without end. The
+//! error comes only once nothing is left to read and [`GONE_GRACE`] has passed, since a
+//! process that ends at the horizon closes right after its last message.
 //!
 //! Publishers block when a subscriber's queue is full (`CongestionControl::Block`, reliable),
 //! lockstep's back-pressure as over the other links. Only the `state` queue is bounded
@@ -45,15 +55,23 @@ use hmas_runtime::wait::Wait;
 use hmas_runtime::LinkError;
 pub use hmas_uds::Waiting;
 use std::cell::Cell;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use zenoh::liveliness::LivelinessToken;
 use zenoh::pubsub::{Publisher, Subscriber};
 use zenoh::qos::CongestionControl;
-use zenoh::sample::Sample;
+use zenoh::sample::{Sample, SampleKind};
 use zenoh::{Session, Wait as _};
 
 /// How many states a subscriber holds before the publisher waits: lockstep's back-pressure.
 pub const STATE_QUEUE: usize = 256;
+
+/// How long a zenoh link may go unanswered before its peer counts as gone (ms; zenoh's
+/// default is 10 000); keep-alives go four times within it.
+pub const LEASE_MS: u64 = 2_000;
+
+/// How long after a peer's token went a wait still waits for what it sent before it.
+pub const GONE_GRACE: Duration = Duration::from_millis(250);
 
 /// Where a process's zenoh session listens and whom it connects to: zenoh endpoints such as
 /// `tcp/10.77.0.1:7447`.
@@ -108,6 +126,14 @@ impl Processes {
             ("connect/endpoints", list(&self.endpoints.connect)),
             ("scouting/multicast/enabled", "false".to_owned()),
             ("scouting/gossip/enabled", "false".to_owned()),
+            ("transport/link/tx/lease", LEASE_MS.to_string()),
+            // A client waits for its router (started elsewhere, maybe later) as long as any
+            // wait of the run, trying again every 50 ms to 1 s.
+            ("connect/timeout_ms", self.waiting.timeout.as_millis().to_string()),
+            (
+                "connect/retry",
+                "{period_init_ms: 50, period_max_ms: 1000, period_increase_factor: 2}".to_owned(),
+            ),
         ] {
             c.insert_json5(key, &value)
                 .map_err(|e| LinkError::Transport(format!("zenoh config {key}: {e}").into()))?;
@@ -155,6 +181,59 @@ impl Processes {
         let key = self.key(&format!("ready/{}", self.name));
         s.liveliness().declare_token(key).wait().map_err(transport)
     }
+
+    /// Notes which of the tokens `what` (`main`, `ready/*`) disappears.
+    fn lost(&self, s: &Session, what: &str) -> Result<Lost, LinkError> {
+        let gone = Arc::new(Mutex::new(None));
+        let note = Arc::clone(&gone);
+        let sub = s
+            .liveliness()
+            .declare_subscriber(self.key(what))
+            .callback(move |sample| {
+                if sample.kind() == SampleKind::Delete {
+                    let name = sample.key_expr().as_str().rsplit('/').next();
+                    let mut g = note.lock().unwrap_or_else(|p| p.into_inner());
+                    g.get_or_insert((name.unwrap_or("?").to_owned(), Instant::now()));
+                }
+            })
+            .wait()
+            .map_err(transport)?;
+        Ok(Lost { gone, _sub: sub })
+    }
+}
+
+/// The first of the tokens a process depends on that disappeared, and when.
+struct Lost {
+    gone: Arc<Mutex<Option<(String, Instant)>>>,
+    _sub: Subscriber<()>,
+}
+
+impl Lost {
+    /// An error once a token has been gone for [`GONE_GRACE`] and `queue` holds nothing.
+    fn check(&self, queue: &Queue) -> Result<(), LinkError> {
+        let g = self.gone.lock().unwrap_or_else(|p| p.into_inner());
+        match &*g {
+            Some((name, since)) if since.elapsed() > GONE_GRACE && queue.is_empty() => {
+                Err(LinkError::Transport(
+                    format!(
+                        "{} left the run (its zenoh session closed, or its host did not \
+                         answer for {LEASE_MS} ms)",
+                        who(name)
+                    )
+                    .into(),
+                ))
+            }
+            _ => Ok(()),
+        }
+    }
+}
+
+/// A process's name in words: a bridge's `host-b` is host b.
+fn who(name: &str) -> String {
+    match name.strip_prefix("host-") {
+        Some(h) => format!("host {h}"),
+        None => name.to_owned(),
+    }
 }
 
 /// A subscriber's queue, and the sample a blocking wait took off it for the next poll.
@@ -165,6 +244,14 @@ struct Queue {
 }
 
 impl Queue {
+    /// Whether nothing is waiting to be read.
+    fn is_empty(&self) -> bool {
+        let pending = self.pending.take();
+        let empty = pending.is_none() && self.rx.is_empty();
+        self.pending.set(pending);
+        empty
+    }
+
     /// The next sample that came, if one did.
     fn try_next(&self) -> Result<Option<Sample>, LinkError> {
         match self.pending.take() {
@@ -197,11 +284,12 @@ struct Reader {
 
 impl Reader {
     /// Waits with `w` (at most `timeout`, for `what`) until `take` makes something of a sample.
+    /// A token in `lost` that disappeared ends the wait in an error.
     fn wait<T>(
         &mut self,
         w: &Waiting,
-        timeout: Duration,
-        what: &'static str,
+        (timeout, what): (Duration, &'static str),
+        lost: Option<&Lost>,
         mut take: impl FnMut(&[u8]) -> Result<Option<T>, LinkError>,
     ) -> Result<T, LinkError> {
         let Self { queue, inbox } = self;
@@ -217,7 +305,10 @@ impl Reader {
                     }
                     Ok(None)
                 },
-                check: || w.check(),
+                check: || {
+                    w.check()?;
+                    lost.map_or(Ok(()), |l| l.check(queue))
+                },
                 block: |d| queue.block(d),
             },
         )
@@ -266,12 +357,12 @@ fn garbled(what: &'static str, len: usize) -> LinkError {
 
 /// Waits for the next state on `r` (with `newest`, the newest that came) and hands it to `f`.
 fn next_state<R>(
-    r: &mut Reader,
+    (r, lost): (&mut Reader, &Lost),
     w: &Waiting,
     newest: bool,
     f: impl FnOnce(StateView) -> R,
 ) -> Result<R, LinkError> {
-    let mut len = r.wait(w, w.timeout, "state", |b| Ok(Some(b.len())))?;
+    let mut len = r.wait(w, (w.timeout, "state"), Some(lost), |b| Ok(Some(b.len())))?;
     if newest {
         r.drain(|b| len = b.len())?;
     }
@@ -284,13 +375,14 @@ pub struct AgentLink {
     state: Reader,
     control: Publisher<'static>,
     waiting: Waiting,
+    plant: Lost,
     _ready: LivelinessToken,
     _session: Session,
 }
 
 impl AgentPorts for AgentLink {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        next_state(&mut self.state, &self.waiting, newest, f)
+        next_state((&mut self.state, &self.plant), &self.waiting, newest, f)
     }
 
     fn controls(&mut self, c: &[Control]) -> Result<(), LinkError> {
@@ -305,7 +397,9 @@ pub struct PlantLink {
     state: Publisher<'static>,
     controls: Reader,
     modes: Reader,
+    lost: Lost,
     processes: Processes,
+    _main: LivelinessToken,
     session: Session,
 }
 
@@ -349,7 +443,7 @@ impl PlantPorts for PlantLink {
         mut take: impl FnMut(&Control) -> bool,
     ) -> Result<(), LinkError> {
         let w = &self.processes.waiting;
-        self.controls.wait(w, bound, "controls", |b| {
+        self.controls.wait(w, (bound, "controls"), Some(&self.lost), |b| {
             let cs: &[Control] =
                 bytemuck::try_cast_slice(b).map_err(|_| garbled("control", b.len()))?;
             let mut complete = false;
@@ -362,7 +456,7 @@ impl PlantPorts for PlantLink {
 
     fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
         let w = &self.processes.waiting;
-        self.modes.wait(w, w.timeout, "mode", |b| {
+        self.modes.wait(w, (w.timeout, "mode"), None, |b| {
             let m: &Mode = bytemuck::try_from_bytes(b).map_err(|_| garbled("mode", b.len()))?;
             Ok((m.effective_tick == effective_tick).then_some(*m))
         })
@@ -375,13 +469,14 @@ pub struct CoordinatorLink {
     mode: Publisher<'static>,
     events: Publisher<'static>,
     waiting: Waiting,
+    plant: Lost,
     _ready: LivelinessToken,
     _session: Session,
 }
 
 impl CoordinatorPorts for CoordinatorLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
-        next_state(&mut self.state, &self.waiting, false, |v| f(v, &[]))
+        next_state((&mut self.state, &self.plant), &self.waiting, false, |v| f(v, &[]))
     }
 
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
@@ -414,13 +509,14 @@ pub struct ObserverLink {
     controls: Reader,
     events: Reader,
     waiting: Waiting,
+    plant: Lost,
     _ready: LivelinessToken,
     _session: Session,
 }
 
 impl ObserverPorts for ObserverLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        next_state(&mut self.state, &self.waiting, false, f)
+        next_state((&mut self.state, &self.plant), &self.waiting, false, f)
     }
 
     fn drain(
@@ -454,6 +550,7 @@ impl ProcessLink for Processes {
         Ok(AgentLink {
             state: self.subscriber(&session, "state", Some(STATE_QUEUE))?,
             control: self.publisher(&session, &format!("control/{}", self.name))?,
+            plant: self.lost(&session, "main")?,
             _ready: self.ready(&session)?,
             waiting: self.waiting,
             _session: session,
@@ -466,6 +563,12 @@ impl ProcessLink for Processes {
             state: self.publisher(&session, "state")?,
             controls: self.subscriber(&session, "control/*", None)?,
             modes: self.subscriber(&session, "mode", None)?,
+            lost: self.lost(&session, "ready/*")?,
+            _main: session
+                .liveliness()
+                .declare_token(self.key("main"))
+                .wait()
+                .map_err(transport)?,
             processes: self,
             session,
         })
@@ -477,6 +580,7 @@ impl ProcessLink for Processes {
             state: self.subscriber(&session, "state", Some(STATE_QUEUE))?,
             mode: self.publisher(&session, "mode")?,
             events: self.publisher(&session, "event")?,
+            plant: self.lost(&session, "main")?,
             _ready: self.ready(&session)?,
             waiting: self.waiting,
             _session: session,
@@ -489,6 +593,7 @@ impl ProcessLink for Processes {
             state: self.subscriber(&session, "state", Some(STATE_QUEUE))?,
             controls: self.subscriber(&session, "control/*", None)?,
             events: self.subscriber(&session, "event", None)?,
+            plant: self.lost(&session, "main")?,
             _ready: self.ready(&session)?,
             waiting: self.waiting,
             _session: session,

@@ -1,0 +1,160 @@
+//! hmas-bridge — the process that joins one host's part of a run to the others over zenoh
+//! ([`hmas_runtime::bridge`]: states one way, each tick's controls the other, unchanged), so
+//! the processes on each host keep talking over their local bus, zero-copy, and only what
+//! crosses hosts goes over the network. The first host's bridge ([`Main`]) is, on its bus, one
+//! agent host of every remote agent, and the plant of the zenoh side; another host's bridge
+//! ([`Remote`]) is the plant of its bus, and an agent host on the zenoh side.
+//!
+//! The start barrier spans the hosts: a remote bridge declares its zenoh token only once its
+//! local agents are up, and the first host's bridge announces itself to its plant only once
+//! every remote token is up.
+
+use hmas_bus::process::{Loaded, LoopMode};
+use hmas_links::Common;
+use hmas_runtime::bridge::Bridge;
+use hmas_runtime::ports::{PlantPorts, ProcessLink, Role};
+use hmas_runtime::LinkError;
+use std::ops::Range;
+
+/// The zenoh side of a bridge: its session and its name.
+#[derive(Clone, Debug)]
+pub struct Zenoh {
+    /// The run's key on zenoh (`hmas/<key>/…`), the same on every host.
+    pub key: String,
+    /// This host's name in the launch file.
+    pub host: String,
+    /// Where the session listens (the first host) or connects to (the others).
+    pub endpoints: hmas_zenoh::Endpoints,
+}
+
+impl Zenoh {
+    /// The zenoh link of this host's bridge, waiting as `common` says.
+    fn processes(&self, common: &Common) -> hmas_zenoh::Processes {
+        hmas_zenoh::Processes {
+            endpoints: self.endpoints.clone(),
+            run: self.key.clone(),
+            name: format!("host-{}", self.host),
+            waiting: common.stoppable(),
+        }
+    }
+}
+
+/// The first host's bridge: the remote agents' host on the local bus.
+#[derive(Clone, Debug)]
+pub struct Main {
+    /// The zenoh side.
+    pub zenoh: Zenoh,
+    /// The remote agents (the local bus sees one host of their span).
+    pub remote: Range<usize>,
+    /// How many agents of `remote` there are (a span may hold the first host's own).
+    pub agents: usize,
+    /// How many other hosts there are: the barrier waits for each one's bridge.
+    pub hosts: usize,
+}
+
+/// Another host's bridge: the plant of its local bus.
+#[derive(Clone, Debug)]
+pub struct Remote {
+    /// The zenoh side.
+    pub zenoh: Zenoh,
+    /// This host's agents.
+    pub local: Range<usize>,
+    /// How many agent processes this host runs: the local barrier waits for them.
+    pub processes: usize,
+}
+
+/// Which bridge a process is.
+#[derive(Clone, Debug)]
+pub enum Side {
+    /// The first host's.
+    Main(Main),
+    /// Another host's.
+    Remote(Remote),
+}
+
+/// The bridge process: joins the run as `bridge`, opens both sides in the barrier's order
+/// and hands the run on until the horizon or a stop.
+pub fn run(common: &Common, side: Side, loaded: &Loaded) -> Result<(), LinkError> {
+    let run = common.start("bridge")?;
+    let newest = common.mode == LoopMode::Realtime;
+    let bridge = |agents| Bridge {
+        agents,
+        last: loaded.model.ticks,
+        bound: match newest {
+            true => core::time::Duration::from_secs_f64(loaded.model.dt),
+            false => common.timeout(),
+        },
+        newest,
+    };
+    let n = loaded.model.agents();
+    match side {
+        Side::Main(m) => {
+            let role = MainRole {
+                far: m.zenoh.processes(common),
+                bridge: bridge(m.agents),
+                hosts: m.hosts,
+                remote: m.remote,
+            };
+            common.over(&run, n, loaded.hash, role)
+        }
+        Side::Remote(r) => {
+            let far = r.zenoh.processes(common);
+            let role = RemoteRole {
+                near: far,
+                bridge: bridge(r.local.len()),
+                processes: r.processes,
+                local: r.local,
+            };
+            common.over(&run, n, loaded.hash, role)
+        }
+    }
+}
+
+/// Hands the run on between `near` and `far`, beating each tick; done before the ports close.
+fn forward(
+    near: &mut impl hmas_runtime::ports::AgentPorts,
+    far: &mut impl PlantPorts,
+    bridge: &Bridge,
+) -> Result<(), LinkError> {
+    let out = hmas_runtime::bridge::run(near, far, bridge, &mut hmas_bus::liveness::progress);
+    hmas_bus::liveness::done();
+    out
+}
+
+/// [`Main`]'s ports: zenoh's plant side first, its barrier, then the local agent host.
+struct MainRole {
+    far: hmas_zenoh::Processes,
+    bridge: Bridge,
+    hosts: usize,
+    remote: Range<usize>,
+}
+
+impl Role for MainRole {
+    type Out = Result<(), LinkError>;
+
+    fn over<L: ProcessLink>(self, local: L) -> Self::Out {
+        let mut far = self.far.plant()?;
+        far.await_peers(self.hosts)?;
+        let mut near = local.agents(self.remote)?;
+        forward(&mut near, &mut far, &self.bridge)
+    }
+}
+
+/// [`Remote`]'s ports: the local plant side first, its barrier, then zenoh's agent host.
+struct RemoteRole {
+    near: hmas_zenoh::Processes,
+    bridge: Bridge,
+    processes: usize,
+    local: Range<usize>,
+}
+
+impl Role for RemoteRole {
+    type Out = Result<(), LinkError>;
+
+    fn over<L: ProcessLink>(self, local: L) -> Self::Out {
+        let mut far = local.plant()?;
+        far.await_peers(self.processes)?;
+        let mut near = self.near.agents(self.local)?;
+        forward(&mut near, &mut far, &self.bridge)
+    }
+}

@@ -1,0 +1,67 @@
+//! `hmas-bridge`: joins a host's part of a run to the other hosts over zenoh, started by
+//! `hmas run --launch FILE --host NAME` (see the crate documentation).
+
+use clap::Parser;
+use hmas_agent::Agents;
+use hmas_bridge::{Main, Remote, Side, Zenoh};
+use hmas_bus::process;
+use hmas_links::Common;
+use std::process::ExitCode;
+
+/// The bridge of one host of an hmas run spanning hosts: hands the plant's states to the
+/// agents of the other hosts and their controls back, over zenoh. Started by `hmas run`.
+#[derive(Parser, Debug)]
+#[command(name = "hmas-bridge", version)]
+struct Args {
+    #[command(flatten)]
+    common: Common,
+    /// This host's name in the launch file.
+    #[arg(long)]
+    host: String,
+    /// The run's key on zenoh, the same on every host.
+    #[arg(long)]
+    key: String,
+    /// The first host: the other hosts' agents, one `I-J` per host (repeat the flag).
+    #[arg(long, value_name = "I|I-J", conflicts_with = "local")]
+    remote: Vec<Agents>,
+    /// Another host: its own agents.
+    #[arg(long, value_name = "I|I-J")]
+    local: Option<Agents>,
+    /// Another host: how many agent processes it runs.
+    #[arg(long, default_value_t = 1)]
+    processes: usize,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    let zenoh = Zenoh {
+        key: args.key.clone(),
+        host: args.host.clone(),
+        endpoints: hmas_zenoh::Endpoints {
+            listen: args.common.zenoh_listen.clone(),
+            connect: args.common.zenoh_connect.clone(),
+        },
+    };
+    let side = match (&args.local, args.remote.as_slice()) {
+        (Some(local), _) => Side::Remote(Remote {
+            zenoh,
+            local: local.0.clone(),
+            processes: args.processes,
+        }),
+        (None, []) => {
+            return process::exit("hmas-bridge", Err("give --remote (the first host) or --local"))
+        }
+        (None, remote) => Side::Main(Main {
+            zenoh,
+            remote: remote.iter().map(|a| a.0.start).min().unwrap_or(0)
+                ..remote.iter().map(|a| a.0.end).max().unwrap_or(0),
+            agents: remote.iter().map(|a| a.0.len()).sum(),
+            hosts: remote.len(),
+        }),
+    };
+    let name = format!("hmas-bridge[{}]", args.host);
+    let result = process::load(&args.common.scenario)
+        .map_err(|e| e.to_string())
+        .and_then(|l| hmas_bridge::run(&args.common, side, &l).map_err(|e| e.to_string()));
+    process::exit(&name, result)
+}
