@@ -49,7 +49,10 @@ fn main() -> ExitCode {
             processes: args.processes,
         }),
         (None, []) => {
-            return process::exit("hmas-bridge", Err("give --remote (the first host) or --local"))
+            return process::exit(
+                "hmas-bridge",
+                Err("give --remote (the first host) or --local"),
+            )
         }
         (None, remote) => Side::Main(Main {
             zenoh,

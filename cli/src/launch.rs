@@ -156,7 +156,9 @@ impl Options {
             (Some(file), Some(host)) => {
                 let text = std::fs::read_to_string(&self.scenario)
                     .with_context(|| format!("cannot read {}", self.scenario.display()))?;
-                Some(hmas_supervisor::machines::Machines::load(file, host, &text)?)
+                Some(hmas_supervisor::machines::Machines::load(
+                    file, host, &text,
+                )?)
             }
             _ => None,
         };

@@ -109,7 +109,9 @@ fn agent_hosts(config: &Config, n: usize) -> Vec<core::ops::Range<usize>> {
         Some(m) => {
             let mine = m.here().agents.clone();
             let hosts = hmas_runtime::agent::hosts(mine.len(), k).into_iter();
-            hosts.map(|h| h.start + mine.start..h.end + mine.start).collect()
+            hosts
+                .map(|h| h.start + mine.start..h.end + mine.start)
+                .collect()
         }
         None => Hosts::ranges(config.hosts.as_ref(), k, n),
     }

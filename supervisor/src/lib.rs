@@ -534,11 +534,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         None | Some(Stop::PlayDone) => End::Finished,
         Some(Stop::Signal(sig)) => End::Signal(sig),
         Some(Stop::TimeLimit) => End::TimeLimit,
-        Some(Stop::Died(name, pid, status)) => End::Died {
-            name,
-            pid,
-            how: launch::describe(&status),
-        },
+        Some(Stop::Died(name, pid, how)) => End::Died { name, pid, how },
         Some(Stop::Fault(f)) => End::Fault(f.describe()),
         Some(Stop::Played(why)) => End::Played(why),
     };
@@ -584,7 +580,10 @@ fn check(config: &Config) -> Result<()> {
     }
     if let Some(m) = &config.machines {
         let wrong = if config.link != Link::Iceoryx2 {
-            Some(format!("--link {}: each host's processes talk over iceoryx2", config.link))
+            Some(format!(
+                "--link {}: each host's processes talk over iceoryx2",
+                config.link
+            ))
         } else if config.hosts.is_some() {
             Some("--hosts: a host's agents share processes by --agents-per-process".to_owned())
         } else if !m.main() && config.recorder() {
@@ -593,7 +592,10 @@ fn check(config: &Config) -> Result<()> {
                 m.hosts[0].name
             ))
         } else if config.on_fault.restarts() {
-            Some(format!("--on-fault {}: no restart across hosts", config.on_fault))
+            Some(format!(
+                "--on-fault {}: no restart across hosts",
+                config.on_fault
+            ))
         } else {
             None
         };

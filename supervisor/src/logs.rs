@@ -255,6 +255,27 @@ pub fn prefixed(name: &str, bytes: &[u8]) -> Vec<u8> {
     out
 }
 
+/// The error process `name` of the run rooted at `root` ended with: its last line on stderr
+/// if that is one (`hmas-bridge[a]: error: host b left the run …`), once its copier has
+/// drained the pipe (200 ms at most).
+pub(crate) fn last_words(root: &Path, name: &str) -> Option<String> {
+    let thread = format!("log-{name}");
+    let deadline = Instant::now() + Duration::from_millis(200);
+    let copying = || {
+        let copiers = COPIERS.lock().unwrap_or_else(|p| p.into_inner());
+        copiers.iter().any(|(r, h)| {
+            r == root && h.thread().name() == Some(thread.as_str()) && !h.is_finished()
+        })
+    };
+    while copying() && Instant::now() < deadline {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let bytes = fs::read(root.join(DIR).join(format!("{name}.log"))).ok()?;
+    let text = String::from_utf8_lossy(&bytes);
+    let line = text.lines().rev().find(|l| !l.trim().is_empty())?;
+    line.contains(": error: ").then(|| line.trim().to_owned())
+}
+
 /// At the end of the run rooted at `root` (every child has ended): waits for the copiers to
 /// drain the children's last words (a second at most), then, when the run recorded to `out`,
 /// writes every process's log into [`beside`]`(out)`, each line prefixed with the process's

@@ -67,15 +67,21 @@ impl Machines {
     pub fn load(path: &Path, host: &str, scenario: &str) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("cannot read {}", path.display()))?;
-        let file: File =
-            toml::from_str(&text).with_context(|| format!("{}: not a machines file", path.display()))?;
+        let file: File = toml::from_str(&text)
+            .with_context(|| format!("{}: not a machines file", path.display()))?;
         let at = |i: usize, field: &str| format!("{}: host[{i}].{field}", path.display());
         let mut hosts = Vec::new();
         for (i, e) in file.host.iter().enumerate() {
             let name_ok = !e.name.is_empty()
-                && e.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+                && e.name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
             if !name_ok {
-                bail!("{} = {:?}: a name is letters, digits, `-` and `_`", at(i, "name"), e.name);
+                bail!(
+                    "{} = {:?}: a name is letters, digits, `-` and `_`",
+                    at(i, "name"),
+                    e.name
+                );
             }
             if hosts.iter().any(|h: &Machine| h.name == e.name) {
                 bail!("{} = {:?}: two hosts have this name", at(i, "name"), e.name);
@@ -83,12 +89,21 @@ impl Machines {
             let agents = hmas_runtime::agent::parse_range(&e.agents)
                 .map_err(|why| anyhow::anyhow!("{} = {:?}: {why}", at(i, "agents"), e.agents))?;
             if i > 0 && e.listen.is_some() {
-                bail!("{}: only the first host listens; the others connect to it", at(i, "listen"));
+                bail!(
+                    "{}: only the first host listens; the others connect to it",
+                    at(i, "listen")
+                );
             }
-            hosts.push(Machine { name: e.name.clone(), agents });
+            hosts.push(Machine {
+                name: e.name.clone(),
+                agents,
+            });
         }
         let Some(listen) = file.host.first().map(|h| h.listen.clone()) else {
-            bail!("{}: no [[host]]: name at least the first host", path.display());
+            bail!(
+                "{}: no [[host]]: name at least the first host",
+                path.display()
+            );
         };
         let Some(listen) = listen else {
             bail!(
@@ -99,13 +114,23 @@ impl Machines {
         };
         let Some(this) = hosts.iter().position(|h| h.name == host) else {
             let names: Vec<&str> = hosts.iter().map(|h| h.name.as_str()).collect();
-            bail!("--host {host}: {} names {}", path.display(), names.join(", "));
+            bail!(
+                "--host {host}: {} names {}",
+                path.display(),
+                names.join(", ")
+            );
         };
         let key = file.run.unwrap_or_else(|| {
             let hash = hmas_model::model::scenario_hash(&format!("{text}\n{scenario}"));
             hash[..8].iter().map(|b| format!("{b:02x}")).collect()
         });
-        Ok(Self { file: path.to_owned(), key, listen, hosts, this })
+        Ok(Self {
+            file: path.to_owned(),
+            key,
+            listen,
+            hosts,
+            this,
+        })
     }
 
     /// Refuses a layout that does not put each of the `n` agents on exactly one host.
@@ -125,7 +150,10 @@ impl Machines {
         }
         if let Some(i) = on.iter().position(|&c| c != 1) {
             let how = if on[i] == 0 { "no host" } else { "two hosts" };
-            bail!("{}: agent {i} is on {how}; each agent runs on one", self.file.display());
+            bail!(
+                "{}: agent {i} is on {how}; each agent runs on one",
+                self.file.display()
+            );
         }
         Ok(())
     }
@@ -174,21 +202,37 @@ mod tests {
         let e = a.check(5).unwrap_err().to_string();
         assert!(e.contains("agent 4 is on no host"), "{e}");
         let e = a.check(3).unwrap_err().to_string();
-        assert!(e.contains("host b runs agents 2-3") && e.contains("has 3"), "{e}");
+        assert!(
+            e.contains("host b runs agents 2-3") && e.contains("has 3"),
+            "{e}"
+        );
     }
 
     #[test]
     fn a_bad_file_is_named_with_its_field_and_value() {
         let e = load(TWO, "c").unwrap_err().to_string();
         assert!(e.contains("--host c") && e.contains("a, b"), "{e}");
-        let e = load(&TWO.replace("2-3", "3-2"), "a").unwrap_err().to_string();
-        assert!(e.contains("host[1].agents = \"3-2\"") && e.contains("ends before"), "{e}");
+        let e = load(&TWO.replace("2-3", "3-2"), "a")
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("host[1].agents = \"3-2\"") && e.contains("ends before"),
+            "{e}"
+        );
         let e = load(&TWO.replace("listen = \"tcp/10.0.0.1:7447\"\n", ""), "a");
         assert!(e.unwrap_err().to_string().contains("host[0].listen"));
-        let e = load(&TWO.replace("\"b\"", "\"a\""), "a").unwrap_err().to_string();
+        let e = load(&TWO.replace("\"b\"", "\"a\""), "a")
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("two hosts have this name"), "{e}");
-        let e = load(&TWO.replace("agents = \"2-3\"", "agents = \"2-3\"\nlisten = \"x\""), "a");
-        assert!(e.unwrap_err().to_string().contains("only the first host listens"));
+        let e = load(
+            &TWO.replace("agents = \"2-3\"", "agents = \"2-3\"\nlisten = \"x\""),
+            "a",
+        );
+        assert!(e
+            .unwrap_err()
+            .to_string()
+            .contains("only the first host listens"));
         let e = load(&format!("{TWO}colour = 1\n"), "a").unwrap_err();
         assert!(format!("{e:#}").contains("colour"), "{e:#}");
     }

@@ -19,7 +19,7 @@ pub(crate) enum Stop {
     /// ([`crate::Beside::stop_after`]).
     PlayDone,
     Signal(i32),
-    Died(String, u32, ExitStatus),
+    Died(String, u32, String),
     TimeLimit,
     Fault(Fault),
     /// The caller's play failed: why.
@@ -369,7 +369,11 @@ impl Watching<'_> {
             return None;
         }
         let (pid, tick) = (p.child.id(), self.tick_of(&p.name));
-        let why = format!("{} (pid {pid}) {}", p.name, describe(&status));
+        let mut how = describe(&status);
+        if let Some(words) = crate::logs::last_words(self.launch.run.root(), &p.name) {
+            how = format!("{how} ({words})");
+        }
+        let why = format!("{} (pid {pid}) {how}", p.name);
         if self.launch.config.on_fault.of(&p.name) == FaultPolicy::Restart {
             match self.restart(&mut procs[j], &why, tick) {
                 Ok(()) => return None,
@@ -379,7 +383,7 @@ impl Watching<'_> {
             self.faults
                 .note("stop", tick, &format!("{why}; stopping the run"));
         }
-        Some(Stop::Died(procs[j].name.clone(), pid, status))
+        Some(Stop::Died(procs[j].name.clone(), pid, how))
     }
 
     /// Starts `p` again (`why`: its fault), killing it first if it still runs; the reason to

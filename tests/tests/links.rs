@@ -16,7 +16,7 @@ use hmas_model::{Model, Simulation};
 use hmas_runtime::agent::AgentTask;
 use hmas_runtime::coordinator::CoordinatorTask;
 use hmas_runtime::plant::{Pacing, PlantTask};
-use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts};
+use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, ProcessLink};
 use hmas_runtime::threads::{AgentThread, CoordinatorThread, ObserverThread, PlantThread};
 use hmas_runtime::{LinkError, LoopMode};
 use hmas_tests::{scenario, seen, Seen};
@@ -41,6 +41,10 @@ trait Link: Sync {
     fn agent(&self, i: usize) -> impl AgentPorts;
     /// The observer's.
     fn observer(&self) -> impl ObserverPorts;
+    /// A host of `agents`' (their controls in one message a tick).
+    fn host(&self, agents: std::ops::Range<usize>) -> impl AgentPorts {
+        self.agent(agents.start)
+    }
 }
 
 /// iceoryx2: one run, a node per role.
@@ -82,6 +86,10 @@ impl Link for Iceoryx {
     fn observer(&self) -> impl ObserverPorts {
         ObserverLink::open(self.bus("observer"), WAITING).unwrap()
     }
+    fn host(&self, agents: std::ops::Range<usize>) -> impl AgentPorts {
+        let name = hmas_runtime::agent::host_name(&agents);
+        AgentLink::open(self.bus(&name), agents.len(), WAITING).unwrap()
+    }
 }
 
 /// Threads: the ports made at once, each handed out once.
@@ -94,11 +102,29 @@ struct Threads {
 
 impl Threads {
     fn new(n: usize) -> Self {
-        let l = hmas_runtime::threads::Link::new(n, 1, WAITING);
+        Self::of(hmas_runtime::threads::Link::new(n, 1, WAITING), 0)
+    }
+
+    /// A far link of `n` agents, seen through a bridge: agent i's ports in slot i − 2, since
+    /// agents 0 and 1 are on the near link; no observer, and no coordinator (its end dropped,
+    /// so that no state waits for it).
+    fn far(n: usize) -> Self {
+        let far = Self::of(hmas_runtime::threads::Link::new(n - 2, 0, WAITING), 2);
+        drop(far.coordinator.lock().unwrap().take());
+        far
+    }
+
+    /// The ports of `l`, its agents' from slot `skip` on.
+    fn of(l: hmas_runtime::threads::Link, skip: usize) -> Self {
         Self {
             plant: Mutex::new(Some(l.plant)),
             coordinator: Mutex::new(Some(l.coordinator)),
-            agents: Mutex::new(l.agents.into_iter().map(Some).collect()),
+            agents: Mutex::new(
+                (0..skip)
+                    .map(|_| None)
+                    .chain(l.agents.into_iter().map(Some))
+                    .collect(),
+            ),
             observer: Mutex::new(l.observers.into_iter().next()),
         }
     }
@@ -182,6 +208,66 @@ impl Link for Uds {
     }
 }
 
+/// zenoh: the plant's session a router listening on a free port of 127.0.0.1, every other
+/// role's a client of it (as `hmas run --link zenoh` makes them), one run key per instance.
+struct Zenoh {
+    endpoint: String,
+    run: String,
+}
+
+impl Zenoh {
+    fn new() -> Self {
+        static RUNS: AtomicUsize = AtomicUsize::new(0);
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let k = RUNS.fetch_add(1, Ordering::Relaxed);
+        Self {
+            endpoint: format!("tcp/127.0.0.1:{port}"),
+            run: format!("links-{}-{k}", std::process::id()),
+        }
+    }
+
+    /// The link of role `name`; the plant's `listen`s.
+    fn processes(&self, name: &str, listen: bool) -> hmas_zenoh::Processes {
+        let endpoints = vec![self.endpoint.clone()];
+        hmas_zenoh::Processes {
+            endpoints: match listen {
+                true => hmas_zenoh::Endpoints {
+                    listen: endpoints,
+                    connect: vec![],
+                },
+                false => hmas_zenoh::Endpoints {
+                    listen: vec![],
+                    connect: endpoints,
+                },
+            },
+            run: self.run.clone(),
+            name: name.to_owned(),
+            waiting: hmas_uds::Waiting::new(WaitStrategy::Block, TIMEOUT),
+        }
+    }
+}
+
+impl Link for Zenoh {
+    fn plant(&self) -> impl PlantPorts {
+        self.processes("plant", true).plant().unwrap()
+    }
+    fn coordinator(&self) -> impl CoordinatorPorts {
+        self.processes("coordinator", false).coordinator().unwrap()
+    }
+    fn agent(&self, i: usize) -> impl AgentPorts {
+        self.processes(&format!("agent-{i}"), false)
+            .agents(i..i + 1)
+            .unwrap()
+    }
+    fn observer(&self) -> impl ObserverPorts {
+        self.processes("observer", false).observer().unwrap()
+    }
+}
+
 fn model(name: &str) -> (Model, [u8; 32]) {
     let text = std::fs::read_to_string(scenario(name)).unwrap();
     (
@@ -193,7 +279,19 @@ fn model(name: &str) -> (Model, [u8; 32]) {
 /// Runs every role of `m` over `link`, each on its own thread (the plant on this one), in
 /// lockstep; what the observer saw.
 fn run_over(link: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
+    run_beside(link, (m, hash), 0..m.agents(), || {})
+}
+
+/// [`run_over`] with only the agents `local` on `link`, and `beside` on a thread of its own
+/// (the others' way in: a bridge).
+fn run_beside(
+    link: &impl Link,
+    (m, hash): (&Model, [u8; 32]),
+    local: std::ops::Range<usize>,
+    beside: impl FnOnce() + Send,
+) -> Vec<Seen> {
     let lockstep = Pacing::LOCKSTEP;
+    let bridged = usize::from(local.len() < m.agents());
     std::thread::scope(|s| {
         let observer = s.spawn(|| {
             let mut ports = link.observer();
@@ -210,7 +308,7 @@ fn run_over(link: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
             hmas_runtime::coordinator::run(&mut ports, &mut CoordinatorTask::new(m), &mut |_| {})
                 .unwrap()
         });
-        for i in 0..m.agents() {
+        for i in local.clone() {
             s.spawn(move || {
                 let mut ports = link.agent(i);
                 let task = AgentTask::new(m, i, hash).unwrap();
@@ -223,9 +321,10 @@ fn run_over(link: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
                 .unwrap()
             });
         }
+        s.spawn(beside);
         let mut ports = link.plant();
         let mut task = PlantTask::new(m, hash);
-        let readers = m.agents() + 2;
+        let readers = local.len() + bridged + 2;
         let (end, stats) = hmas_runtime::plant::run(
             &mut ports,
             &mut task,
@@ -270,6 +369,54 @@ fn the_tasks_over_threads_are_the_simulator_bit_for_bit() {
 #[test]
 fn the_tasks_over_unix_sockets_are_the_simulator_bit_for_bit() {
     conforms(|n| Box::new(move |m, hash| run_over(&Uds::new(n, hash, TIMEOUT), m, hash)));
+}
+
+#[test]
+fn the_tasks_over_zenoh_are_the_simulator_bit_for_bit() {
+    conforms(|_| Box::new(move |m, hash| run_over(&Zenoh::new(), m, hash)));
+}
+
+/// Agents 0 and 1 on a near link with the plant; the others on a far one, joined to it by a
+/// bridge ([`hmas_runtime::bridge`]) that is a host of them on the near link and the plant
+/// on the far one.
+fn run_bridged(near: &impl Link, far: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
+    let (local, remote) = (0..2, 2..m.agents());
+    let bridge = || {
+        std::thread::scope(|s| {
+            for i in remote.clone() {
+                s.spawn(move || {
+                    let mut ports = far.agent(i);
+                    let task = AgentTask::new(m, i, hash).unwrap();
+                    let tasks = std::slice::from_ref(&task);
+                    hmas_runtime::agent::run(&mut ports, tasks, false, &mut |_| {}).unwrap()
+                });
+            }
+            let mut far_plant = far.plant();
+            far_plant.await_peers(remote.len()).unwrap();
+            let mut near_host = near.host(remote.clone());
+            let b = hmas_runtime::bridge::Bridge {
+                agents: remote.len(),
+                last: m.ticks,
+                bound: TIMEOUT,
+                newest: false,
+            };
+            hmas_runtime::bridge::run(&mut near_host, &mut far_plant, &b, &mut |_| {}).unwrap();
+        })
+    };
+    run_beside(near, (m, hash), local, bridge)
+}
+
+#[test]
+fn a_bridge_between_two_links_is_the_simulator_bit_for_bit() {
+    // Threads on both sides: the near link has a slot for each local agent and the bridge's.
+    conforms(|n| {
+        Box::new(move |m, hash| {
+            let far = Threads::far(n);
+            run_bridged(&Threads::new(3), &far, m, hash)
+        })
+    });
+    // iceoryx2 near, zenoh far: what a run across hosts does on its first host.
+    conforms(|n| Box::new(move |m, hash| run_bridged(&Iceoryx::new(n), &Zenoh::new(), m, hash)));
 }
 
 /// The start barrier over `link`: a plant whose readers never come up says so, in time.

@@ -129,7 +129,10 @@ impl Processes {
             ("transport/link/tx/lease", LEASE_MS.to_string()),
             // A client waits for its router (started elsewhere, maybe later) as long as any
             // wait of the run, trying again every 50 ms to 1 s.
-            ("connect/timeout_ms", self.waiting.timeout.as_millis().to_string()),
+            (
+                "connect/timeout_ms",
+                self.waiting.timeout.as_millis().to_string(),
+            ),
             (
                 "connect/retry",
                 "{period_init_ms: 50, period_max_ms: 1000, period_increase_factor: 2}".to_owned(),
@@ -228,11 +231,12 @@ impl Lost {
     }
 }
 
-/// A process's name in words: a bridge's `host-b` is host b.
+/// A process's name in words: a bridge's `host-b` is host b, `main` the plant's side.
 fn who(name: &str) -> String {
-    match name.strip_prefix("host-") {
-        Some(h) => format!("host {h}"),
-        None => name.to_owned(),
+    match (name, name.strip_prefix("host-")) {
+        ("main", _) => "the plant's side of the run".to_owned(),
+        (_, Some(h)) => format!("host {h}"),
+        (_, None) => name.to_owned(),
     }
 }
 
@@ -264,9 +268,11 @@ impl Queue {
         }
     }
 
-    /// Sleeps until a sample comes (kept for the next poll), at most `d`.
+    /// Sleeps until a sample comes (kept for the next poll), at most `d` and at most
+    /// [`hmas_uds::STOP_SLICE`]: between two sleeps the wait beats, looks at the stop flag
+    /// and at who left.
     fn block(&self, d: Duration) -> Result<(), LinkError> {
-        match self.rx.recv_timeout(d) {
+        match self.rx.recv_timeout(d.min(hmas_uds::STOP_SLICE)) {
             Ok(s) => self.pending.set(Some(s)),
             Err(channel::RecvTimeoutError::Timeout) => {}
             Err(channel::RecvTimeoutError::Disconnected) => return Err(gone()),
@@ -443,15 +449,16 @@ impl PlantPorts for PlantLink {
         mut take: impl FnMut(&Control) -> bool,
     ) -> Result<(), LinkError> {
         let w = &self.processes.waiting;
-        self.controls.wait(w, (bound, "controls"), Some(&self.lost), |b| {
-            let cs: &[Control] =
-                bytemuck::try_cast_slice(b).map_err(|_| garbled("control", b.len()))?;
-            let mut complete = false;
-            for c in cs {
-                complete = take(c);
-            }
-            Ok(complete.then_some(()))
-        })
+        self.controls
+            .wait(w, (bound, "controls"), Some(&self.lost), |b| {
+                let cs: &[Control] =
+                    bytemuck::try_cast_slice(b).map_err(|_| garbled("control", b.len()))?;
+                let mut complete = false;
+                for c in cs {
+                    complete = take(c);
+                }
+                Ok(complete.then_some(()))
+            })
     }
 
     fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
@@ -476,7 +483,9 @@ pub struct CoordinatorLink {
 
 impl CoordinatorPorts for CoordinatorLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
-        next_state((&mut self.state, &self.plant), &self.waiting, false, |v| f(v, &[]))
+        next_state((&mut self.state, &self.plant), &self.waiting, false, |v| {
+            f(v, &[])
+        })
     }
 
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
