@@ -112,6 +112,8 @@ fn the_loops_allocate_nothing_per_tick() {
         mode: LoopMode::Lockstep,
         timeout_ms: 20_000,
         link: Link::Iceoryx2,
+        zenoh_listen: Vec::new(),
+        zenoh_connect: Vec::new(),
     };
     let counted: Vec<(String, u64, u64)> = std::thread::scope(|s| {
         let (common, loaded) = (&common, &loaded);

@@ -1,0 +1,496 @@
+//! Two machines on one: the multi-host mode (`hmas run SCENARIO --machines FILE --host NAME`, a
+//! `bridge` process per host joining the hosts over zenoh) tested across a real network
+//! boundary, with each host's iceoryx2 state apart, as on two computers.
+//!
+//! Each host is a Linux network namespace of its own (a veth pair between them: host a at
+//! 10.77.0.1, host b at 10.77.0.2, `lo` up in both), and each host's `hmas run` runs in a mount
+//! namespace of its own with a private tmpfs on `/dev/shm` and on `/tmp`: neither host sees the
+//! other's shared memory, run directory (`/tmp/hmas`) or loopback, so nothing can pass between
+//! them but the bridges' TCP. Paper-fig3 with agents 0-1 on host a (with the plant, the
+//! coordinator and the recorder) and 2-3 on host b records what `hmas sim` does on every
+//! deterministic channel, with either host started first; a host's bridge killed stops the
+//! run, host a's `hmas run` names the host, and the recording is finished and verifies as far
+//! as it goes.
+//!
+//! Making namespaces needs root, `ip` (iproute2), `unshare` and `mount` (util-linux): without them
+//! each test says it is skipped and passes. CI runs as root. The recordings are written under
+//! `CARGO_TARGET_TMPDIR`, not `/tmp`, which is private to each host.
+
+use hmas_tests::{assert_same_recording, hmas, hmas_bin, scenario, sim_record};
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+/// Every wait of the runs' processes (`--timeout-ms`): generous, CI machines are slow.
+const TIMEOUT_MS: &str = "20000";
+
+/// The flags of every host's `hmas run` besides the launch, the host and the recording: both
+/// hosts share this machine's CPUs, so no pinning (which would put both on CPU 0).
+const RUN_FLAGS: [&str; 6] = [
+    "--wait",
+    "block",
+    "--cpus",
+    "unpinned",
+    "--timeout-ms",
+    TIMEOUT_MS,
+];
+
+/// The bound on a whole run of paper-fig3 over two hosts (30 000 ticks, a debug build, two
+/// hosts' processes sharing this machine's CPUs): only a backstop, each process's own waits
+/// end at `TIMEOUT_MS`.
+const RUN_WITHIN: Duration = Duration::from_secs(600);
+
+/// The bound on a run's getting going (its recording written to `GOING_BYTES`).
+const GOING_WITHIN: Duration = Duration::from_secs(120);
+
+/// The bytes of recording that show a run under way: its first chunks closed.
+const GOING_BYTES: u64 = 100_000;
+
+/// How long after a host's bridge is killed every host's `hmas run` must have ended: the
+/// longest wait of a process (`TIMEOUT_MS`) and as much again for a loaded machine.
+const LOST_WITHIN: Duration = Duration::from_secs(45);
+
+/// The launch file of the tests: host a (the plant, the coordinator and the recorder) listens
+/// at its address in its namespace; host b's bridge connects to it.
+const LAUNCH: &str = r#"[[host]]
+name = "a"
+listen = "tcp/10.77.0.1:7447"
+agents = "0-1"
+
+[[host]]
+name = "b"
+agents = "2-3"
+"#;
+
+/// Why this machine cannot make the tests' namespaces, if it cannot.
+fn unsupported() -> Option<String> {
+    if !nix::unistd::geteuid().is_root() {
+        return Some("not running as root".to_owned());
+    }
+    for (tool, arg) in [
+        ("ip", "-V"),
+        ("unshare", "--version"),
+        ("mount", "--version"),
+    ] {
+        let ran = Command::new(tool)
+            .arg(arg)
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status();
+        if let Err(e) = ran {
+            return Some(format!("`{tool}` cannot be run ({e})"));
+        }
+    }
+    None
+}
+
+/// Whether test `name` is to be skipped here; says so on stderr if it is.
+fn skipped(name: &str) -> bool {
+    let Some(why) = unsupported() else {
+        return false;
+    };
+    eprintln!(
+        "SKIPPED {name}: {why}; it needs root, `ip` (iproute2), `unshare` and `mount` \
+         (util-linux) to make network and mount namespaces"
+    );
+    true
+}
+
+/// A fresh directory for test `tag`'s files under `CARGO_TARGET_TMPDIR` (outside `/tmp`, which
+/// each host has a private one of).
+fn out_dir(tag: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("machines-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs `ip ARGS…`; fails the test with its stderr if it fails.
+fn ip(args: &[&str]) {
+    let o = Command::new("ip").args(args).output().expect("`ip` runs");
+    assert!(
+        o.status.success(),
+        "ip {}: {}",
+        args.join(" "),
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
+/// The processes in network namespace `ns` (`ip netns pids`: every process whose network
+/// namespace it is; none if it is not there).
+fn pids_in(ns: &str) -> Vec<Pid> {
+    Command::new("ip")
+        .args(["netns", "pids", ns])
+        .stderr(Stdio::null())
+        .output()
+        .map(|o| {
+            String::from_utf8_lossy(&o.stdout)
+                .split_whitespace()
+                .filter_map(|p| p.parse().ok())
+                .map(Pid::from_raw)
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The name the kernel gives process `pid` (`/proc/PID/comm`: its executable's file name,
+/// whatever its arguments; empty if it is gone).
+fn comm(pid: Pid) -> String {
+    std::fs::read_to_string(format!("/proc/{pid}/comm"))
+        .unwrap_or_default()
+        .trim_end()
+        .to_owned()
+}
+
+/// Where each host's private tmpfs for temporary files goes: `/tmp`, unless the build or the
+/// test's files live under it (a `CARGO_TARGET_DIR` in `/tmp`), which a private `/tmp` would
+/// hide; then `/tmp/hmas`, the base of every run's iceoryx2 files outside `/dev/shm`
+/// (bus/src/run.rs), which is what must not be shared.
+fn private_tmp(dir: &Path) -> &'static str {
+    let bin = hmas_bin();
+    if bin.starts_with("/tmp") || dir.starts_with("/tmp") {
+        "/tmp/hmas"
+    } else {
+        "/tmp"
+    }
+}
+
+/// The two hosts' network namespaces, a and b, joined by a veth pair. Dropped (also when a
+/// test panics), it kills every process left in them and deletes them.
+struct Machines {
+    /// Host a's namespace and host b's: unique to the test and this process, since the tests
+    /// of this file run in parallel (each pair has a network of its own, so both can use the
+    /// same addresses and port).
+    names: [String; 2],
+}
+
+impl Machines {
+    /// Makes the namespaces of test `tag`: the veth pair, the addresses, `lo` and the veth up.
+    fn new(tag: &str) -> Machines {
+        let pid = std::process::id();
+        let m = Machines {
+            names: [format!("hmas-{tag}-{pid}-a"), format!("hmas-{tag}-{pid}-b")],
+        };
+        // From here on a failure unwinds through `m`'s drop, which deletes what was made.
+        let [a, b] = &m.names;
+        for ns in [a, b] {
+            ip(&["netns", "add", ns]);
+            // Loopback: a host's own processes may talk to each other over 127.0.0.1.
+            ip(&["-n", ns, "link", "set", "lo", "up"]);
+        }
+        // Made in a, its peer in b: the short fixed names never meet those of the root
+        // namespace or of another test's pair.
+        ip(&[
+            "-n", a, "link", "add", "veth-a", "type", "veth", "peer", "name", "veth-b", "netns", b,
+        ]);
+        for (ns, dev, addr) in [(a, "veth-a", "10.77.0.1/24"), (b, "veth-b", "10.77.0.2/24")] {
+            ip(&["-n", ns, "addr", "add", addr, "dev", dev]);
+            ip(&["-n", ns, "link", "set", dev, "up"]);
+        }
+        m
+    }
+
+    /// The namespace of host `host` (`a` or `b`).
+    fn ns(&self, host: &str) -> &str {
+        match host {
+            "a" => &self.names[0],
+            "b" => &self.names[1],
+            _ => panic!("no host {host}"),
+        }
+    }
+
+    /// Starts host `host`'s `hmas run` of `scenario` as `launch` says, recording to `out` if
+    /// given (host a only): in the host's namespace, in a mount namespace of its own with a
+    /// private tmpfs on `/dev/shm` and on [`private_tmp`]`(dir)`.
+    fn run(
+        &self,
+        host: &'static str,
+        scenario: &Path,
+        launch: &Path,
+        out: Option<&Path>,
+        dir: &Path,
+    ) -> Host {
+        let mut args = vec![
+            "run".to_owned(),
+            scenario.display().to_string(),
+            "--machines".to_owned(),
+            launch.display().to_string(),
+            "--host".to_owned(),
+            host.to_owned(),
+        ];
+        if let Some(out) = out {
+            args.extend(["--out".to_owned(), out.display().to_string()]);
+        }
+        args.extend(RUN_FLAGS.map(str::to_owned));
+        // `unshare` and `sh` exec in turn: the child's pid is `hmas run`'s. `--propagation
+        // private` keeps the tmpfs mounts from reaching the root namespace where `/` is a shared
+        // mount (systemd's default; `ip netns exec` makes it a slave already).
+        let tmp = private_tmp(dir);
+        let private = format!(
+            "mkdir -p {tmp} && mount -t tmpfs -o mode=1777 hmas-shm /dev/shm \
+             && mount -t tmpfs -o mode=1777 hmas-tmp {tmp} && exec \"$@\""
+        );
+        let mut child = Command::new("ip")
+            .args(["netns", "exec", self.ns(host), "unshare", "--mount"])
+            .args(["--propagation", "private", "sh", "-c", &private, "sh"])
+            .arg(hmas_bin())
+            .args(&args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("`ip netns exec` starts");
+        let stderr = Arc::new(Mutex::new(Vec::new()));
+        let mut pipe = child.stderr.take().unwrap();
+        let sink = Arc::clone(&stderr);
+        std::thread::spawn(move || {
+            let mut buf = [0u8; 4096];
+            while let Ok(n @ 1..) = pipe.read(&mut buf) {
+                sink.lock().unwrap().extend_from_slice(&buf[..n]);
+            }
+        });
+        Host {
+            name: host,
+            child,
+            status: None,
+            stderr,
+        }
+    }
+
+    /// The pid of host `host`'s bridge: the one process named `hmas-bridge` in the host's
+    /// network namespace (found by namespace, not by command line, which needs no knowledge of
+    /// the bridge's arguments and cannot pick host a's); waits up to 10 s for it.
+    fn bridge_of(&self, host: &str) -> Pid {
+        let start = Instant::now();
+        loop {
+            let bridges: Vec<Pid> = pids_in(self.ns(host))
+                .into_iter()
+                .filter(|&p| comm(p) == "hmas-bridge")
+                .collect();
+            match bridges[..] {
+                [one] => return one,
+                [] if start.elapsed() < Duration::from_secs(10) => {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                _ => panic!("host {host} runs {} bridges, not one", bridges.len()),
+            }
+        }
+    }
+
+    /// Nothing is left running on either host.
+    fn assert_nothing_left(&self) {
+        for ns in &self.names {
+            let left: Vec<String> = pids_in(ns)
+                .into_iter()
+                .map(|p| format!("{p} {}", comm(p)))
+                .collect();
+            assert!(left.is_empty(), "left running in {ns}: {left:?}");
+        }
+    }
+}
+
+impl Drop for Machines {
+    fn drop(&mut self) {
+        for ns in &self.names {
+            // A namespace with processes in it outlives its name: kill them first, again while
+            // any is left (one may have started another meanwhile, or not have died yet).
+            for _ in 0..100 {
+                let left = pids_in(ns);
+                if left.is_empty() {
+                    break;
+                }
+                for p in left {
+                    let _ = kill(p, Signal::SIGKILL);
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            }
+            let _ = Command::new("ip")
+                .args(["netns", "delete", ns])
+                .stderr(Stdio::null())
+                .status();
+        }
+    }
+}
+
+/// One host's `hmas run`, its stderr collected as it comes. The pipe is shared by every process
+/// the run starts (the bridge, the agents…), so it may stay open after `hmas run` ends: what
+/// was read so far is what is looked at, never the pipe's end. Dropped while running, it is
+/// killed (the processes it started are [`Machines`]' to kill).
+struct Host {
+    /// `a` or `b`.
+    name: &'static str,
+    /// `hmas run` (exec'd by `ip netns exec`, `unshare` and `sh` in turn).
+    child: Child,
+    /// Its exit status, once it has ended.
+    status: Option<ExitStatus>,
+    /// Everything it and its processes printed on stderr so far.
+    stderr: Arc<Mutex<Vec<u8>>>,
+}
+
+impl Host {
+    /// What it printed on stderr so far.
+    fn stderr(&self) -> String {
+        String::from_utf8_lossy(&self.stderr.lock().unwrap()).into_owned()
+    }
+
+    /// Its exit status if it has ended.
+    fn poll(&mut self) -> Option<ExitStatus> {
+        if self.status.is_none() {
+            self.status = self
+                .child
+                .try_wait()
+                .expect("the host's run can be waited for");
+        }
+        self.status
+    }
+}
+
+impl Drop for Host {
+    fn drop(&mut self) {
+        if self.poll().is_none() {
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Every host's exit status (or that it still runs) and stderr, and the log of the processes
+/// of the run recording to `out` (`OUT.log`) if there is one: what a failure shows.
+fn report(hosts: &mut [&mut Host], out: &Path) -> String {
+    let mut text = String::new();
+    for h in hosts.iter_mut() {
+        let status = h
+            .poll()
+            .map_or_else(|| "still running".to_owned(), |s| s.to_string());
+        text += &format!("\n--- host {} ({status}), stderr:\n{}", h.name, h.stderr());
+    }
+    let log = PathBuf::from(format!("{}.log", out.display()));
+    if let Ok(l) = std::fs::read_to_string(&log) {
+        text += &format!("\n--- {}:\n{l}", log.display());
+    }
+    text
+}
+
+/// Waits until every one of `hosts` has ended, `within` in all; their exit statuses in order.
+/// Fails with [`report`] if one is still running then (the hosts and [`Machines`] are killed as
+/// the test unwinds).
+fn finish<const N: usize>(
+    mut hosts: [&mut Host; N],
+    within: Duration,
+    out: &Path,
+) -> [ExitStatus; N] {
+    let start = Instant::now();
+    while hosts.iter_mut().any(|h| h.poll().is_none()) {
+        if start.elapsed() > within {
+            panic!(
+                "not every host's run ended within {within:?}:{}",
+                report(&mut hosts, out)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    hosts.map(|h| h.status.expect("it ended"))
+}
+
+/// Waits until the recording `out` has [`GOING_BYTES`] (the run is under way); fails with
+/// [`report`] if a host's run ends first or it takes longer than [`GOING_WITHIN`].
+fn wait_until_going(hosts: &mut [&mut Host], out: &Path) {
+    let start = Instant::now();
+    while std::fs::metadata(out).map_or(0, |m| m.len()) < GOING_BYTES {
+        let ended = hosts.iter_mut().any(|h| h.poll().is_some());
+        if ended || start.elapsed() > GOING_WITHIN {
+            panic!(
+                "the run did not get going ({} is not {GOING_BYTES} bytes after {:?}):{}",
+                out.display(),
+                start.elapsed(),
+                report(hosts, out)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Paper-fig3, its launch file and where host a records it, in test `tag`'s directory; fails
+/// early if the bridge is not built beside `hmas`.
+fn setup(tag: &str) -> (PathBuf, PathBuf, PathBuf, PathBuf) {
+    let bridge = hmas_bin().with_file_name("hmas-bridge");
+    assert!(
+        bridge.exists(),
+        "{} is missing: run `cargo build --workspace --bins` first",
+        bridge.display()
+    );
+    let dir = out_dir(tag);
+    let launch = dir.join("hosts.toml");
+    std::fs::write(&launch, LAUNCH).unwrap();
+    let out = dir.join("run.mcap");
+    (dir, scenario("paper-fig3.toml"), launch, out)
+}
+
+/// Agents 0-1 on host a, 2-3 on host b, b started first (its bridge waits for a's to listen):
+/// both runs end well and the recording is `hmas sim`'s on every deterministic channel.
+#[test]
+fn paper_fig3_on_two_hosts_records_what_the_simulator_does() {
+    if skipped("paper_fig3_on_two_hosts_records_what_the_simulator_does") {
+        return;
+    }
+    let (dir, file, launch, out) = setup("fig3");
+    let sim = dir.join("sim.mcap");
+    sim_record(&file, &sim);
+    let machines = Machines::new("fig3");
+    let mut b = machines.run("b", &file, &launch, None, &dir);
+    let mut a = machines.run("a", &file, &launch, Some(&out), &dir);
+    let [sa, sb] = finish([&mut a, &mut b], RUN_WITHIN, &out);
+    assert!(
+        sa.success() && sb.success(),
+        "a host's run failed:{}",
+        report(&mut [&mut a, &mut b], &out)
+    );
+    assert_same_recording(&sim, &out);
+    machines.assert_nothing_left();
+}
+
+/// Host a started first this time; once the run is under way host b's bridge is killed
+/// (SIGKILL): every host's run ends, failing, host a's naming host b, and its recording is
+/// finished (its summary reads) and verifies as far as it goes.
+#[test]
+fn killing_a_hosts_bridge_stops_the_run_and_names_the_host() {
+    if skipped("killing_a_hosts_bridge_stops_the_run_and_names_the_host") {
+        return;
+    }
+    let (dir, file, launch, out) = setup("kill");
+    let machines = Machines::new("kill");
+    let mut a = machines.run("a", &file, &launch, Some(&out), &dir);
+    let mut b = machines.run("b", &file, &launch, None, &dir);
+    wait_until_going(&mut [&mut a, &mut b], &out);
+    let bridge = machines.bridge_of("b");
+    kill(bridge, Signal::SIGKILL).expect("host b's bridge can be killed");
+    let [sa, sb] = finish([&mut a, &mut b], LOST_WITHIN, &out);
+    let text = report(&mut [&mut a, &mut b], &out);
+    assert!(!sa.success(), "host a's run did not fail:{text}");
+    assert!(!sb.success(), "host b's run did not fail:{text}");
+    assert!(
+        a.stderr().contains("host b"),
+        "host a's run does not name host b:{text}"
+    );
+    let path = out.to_str().unwrap();
+    let info = hmas(&["replay", "info", path]);
+    assert!(
+        info.status.success(),
+        "the recording is not finished: {}{text}",
+        String::from_utf8_lossy(&info.stderr)
+    );
+    let v = hmas(&["replay", "verify", path]);
+    let said = String::from_utf8_lossy(&v.stdout);
+    assert!(
+        v.status.success(),
+        "verify: {}{said}{text}",
+        String::from_utf8_lossy(&v.stderr)
+    );
+    assert!(said.contains("the recording stops at tick"), "{said}");
+    machines.assert_nothing_left();
+}
