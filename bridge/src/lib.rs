@@ -28,15 +28,21 @@ pub struct Zenoh {
 }
 
 impl Zenoh {
-    /// The zenoh link of this host's bridge, waiting as `common` says.
-    fn processes(&self, common: &Common) -> hmas_zenoh::Processes {
+    /// The zenoh link of this host's bridge, waiting as `common` says, on the `bridged` side.
+    fn processes(&self, common: &Common, bridged: hmas_zenoh::Bridged) -> hmas_zenoh::Processes {
         hmas_zenoh::Processes {
             endpoints: self.endpoints.clone(),
             run: self.key.clone(),
-            name: format!("host-{}", self.host),
+            name: process_name(&self.host),
             waiting: common.stoppable(),
+            bridged: Some(bridged),
         }
     }
+}
+
+/// The zenoh name of host `host`'s bridge: `host-b`.
+fn process_name(host: &str) -> String {
+    format!("host-{host}")
 }
 
 /// The first host's bridge: the remote agents' host on the local bus.
@@ -44,12 +50,18 @@ impl Zenoh {
 pub struct Main {
     /// The zenoh side.
     pub zenoh: Zenoh,
-    /// The remote agents (the local bus sees one host of their span).
-    pub remote: Range<usize>,
-    /// How many agents of `remote` there are (a span may hold the first host's own).
-    pub agents: usize,
-    /// How many other hosts there are: the barrier waits for each one's bridge.
-    pub hosts: usize,
+    /// Every other host, by name, and its agents: the barrier waits for each one's bridge,
+    /// and each gets its own state, cut to what its agents can reach.
+    pub hosts: Vec<(String, Range<usize>)>,
+}
+
+impl Main {
+    /// The span of the remote agents: the local bus sees one host of them.
+    fn span(&self) -> Range<usize> {
+        let starts = self.hosts.iter().map(|(_, a)| a.start);
+        let ends = self.hosts.iter().map(|(_, a)| a.end);
+        starts.min().unwrap_or(0)..ends.max().unwrap_or(0)
+    }
 }
 
 /// Another host's bridge: the plant of its local bus.
@@ -89,16 +101,21 @@ pub fn run(common: &Common, side: Side, loaded: &Loaded) -> Result<(), LinkError
     let n = loaded.model.agents();
     match side {
         Side::Main(m) => {
+            let hosts = m.hosts.iter();
+            let cut = hmas_zenoh::Bridged::Plant {
+                hosts: hosts.map(|(h, a)| (process_name(h), a.clone())).collect(),
+                range_sq: loaded.model.coupling.range_sq,
+            };
             let role = MainRole {
-                far: m.zenoh.processes(common),
-                bridge: bridge(m.agents),
-                hosts: m.hosts,
-                remote: m.remote,
+                far: m.zenoh.processes(common, cut),
+                bridge: bridge(m.hosts.iter().map(|(_, a)| a.len()).sum()),
+                hosts: m.hosts.len(),
+                remote: m.span(),
             };
             common.over(&run, n, loaded.hash, role)
         }
         Side::Remote(r) => {
-            let far = r.zenoh.processes(common);
+            let far = r.zenoh.processes(common, hmas_zenoh::Bridged::Host);
             let role = RemoteRole {
                 near: far,
                 bridge: bridge(r.local.len()),

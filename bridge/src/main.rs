@@ -21,15 +21,23 @@ struct Args {
     /// The run's key on zenoh, the same on every host.
     #[arg(long)]
     key: String,
-    /// The first host: the other hosts' agents, one `I-J` per host (repeat the flag).
-    #[arg(long, value_name = "I|I-J", conflicts_with = "local")]
-    remote: Vec<Agents>,
+    /// The first host: each other host and its agents, `NAME=I-J` (repeat the flag).
+    #[arg(long, value_name = "NAME=I-J", conflicts_with = "local", value_parser = remote)]
+    remote: Vec<(String, Agents)>,
     /// Another host: its own agents.
     #[arg(long, value_name = "I|I-J")]
     local: Option<Agents>,
     /// Another host: how many agent processes it runs.
     #[arg(long, default_value_t = 1)]
     processes: usize,
+}
+
+/// `--remote NAME=I-J`.
+fn remote(s: &str) -> Result<(String, Agents), String> {
+    let (name, agents) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected NAME=I-J (a host and its agents)"))?;
+    Ok((name.to_owned(), agents.parse()?))
 }
 
 fn main() -> ExitCode {
@@ -56,10 +64,10 @@ fn main() -> ExitCode {
         }
         (None, remote) => Side::Main(Main {
             zenoh,
-            remote: remote.iter().map(|a| a.0.start).min().unwrap_or(0)
-                ..remote.iter().map(|a| a.0.end).max().unwrap_or(0),
-            agents: remote.iter().map(|a| a.0.len()).sum(),
-            hosts: remote.len(),
+            hosts: remote
+                .iter()
+                .map(|(h, a)| (h.clone(), a.0.clone()))
+                .collect(),
         }),
     };
     let name = format!("hmas-bridge[{}]", args.host);

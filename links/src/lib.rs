@@ -186,6 +186,7 @@ impl Common {
                 run: run.id().to_owned(),
                 name: format!("p{}", std::process::id()),
                 waiting: self.stoppable(),
+                bridged: None,
             }),
         }
     }

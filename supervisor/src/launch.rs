@@ -125,7 +125,8 @@ fn bridge_args(c: &mut Command, m: &Machines, local_processes: usize) {
     if m.main() {
         c.arg("--zenoh-listen").arg(&m.listen);
         for h in m.others() {
-            c.arg("--remote").arg(text(&h.agents));
+            c.arg("--remote")
+                .arg(format!("{}={}", h.name, text(&h.agents)));
         }
     } else {
         c.arg("--zenoh-connect").arg(&m.listen);

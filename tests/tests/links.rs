@@ -15,7 +15,9 @@ use hmas_bus::wait::WaitStrategy;
 use hmas_model::{Model, Simulation};
 use hmas_runtime::agent::AgentTask;
 use hmas_runtime::coordinator::CoordinatorTask;
+use hmas_runtime::msg::Control;
 use hmas_runtime::plant::{Pacing, PlantTask};
+use hmas_runtime::ports::StateView;
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, ProcessLink};
 use hmas_runtime::threads::{AgentThread, CoordinatorThread, ObserverThread, PlantThread};
 use hmas_runtime::{LinkError, LoopMode};
@@ -24,7 +26,7 @@ use hmas_uds::{AgentLink as UdsAgent, CoordinatorLink as UdsCoordinator, Hub};
 use hmas_uds::{ObserverLink as UdsObserver, UdsError};
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
 /// Every wait's bound in these runs (generous: a loaded CI machine).
@@ -213,6 +215,9 @@ impl Link for Uds {
 struct Zenoh {
     endpoint: String,
     run: String,
+    /// States cut per agent to `range_sq` (as a bridge's plant side sends them to hosts), if
+    /// set; each agent reads its own.
+    cut: Option<Option<f64>>,
 }
 
 impl Zenoh {
@@ -227,12 +232,30 @@ impl Zenoh {
         Self {
             endpoint: format!("tcp/127.0.0.1:{port}"),
             run: format!("links-{}-{k}", std::process::id()),
+            cut: None,
+        }
+    }
+
+    /// A far link of `n` agents whose states are cut to each agent's reach within `range_sq`.
+    fn cut(range_sq: Option<f64>) -> Self {
+        Self {
+            cut: Some(range_sq),
+            ..Self::new()
         }
     }
 
     /// The link of role `name`; the plant's `listen`s.
     fn processes(&self, name: &str, listen: bool) -> hmas_zenoh::Processes {
         let endpoints = vec![self.endpoint.clone()];
+        let bridged = self.cut.map(|range_sq| match listen {
+            true => hmas_zenoh::Bridged::Plant {
+                hosts: (0..MAX_AGENTS)
+                    .map(|i| (format!("agent-{i}"), i..i + 1))
+                    .collect(),
+                range_sq,
+            },
+            false => hmas_zenoh::Bridged::Host,
+        });
         hmas_zenoh::Processes {
             endpoints: match listen {
                 true => hmas_zenoh::Endpoints {
@@ -247,6 +270,7 @@ impl Zenoh {
             run: self.run.clone(),
             name: name.to_owned(),
             waiting: hmas_uds::Waiting::new(WaitStrategy::Block, TIMEOUT),
+            bridged,
         }
     }
 }
@@ -380,12 +404,23 @@ fn the_tasks_over_zenoh_are_the_simulator_bit_for_bit() {
 /// bridge ([`hmas_runtime::bridge`]) that is a host of them on the near link and the plant
 /// on the far one.
 fn run_bridged(near: &impl Link, far: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
+    run_bridged_with(near, far, (m, hash), |i| far.agent(i))
+}
+
+/// [`run_bridged`], far agent i's ports made by `far_agent(i)`.
+fn run_bridged_with<P: AgentPorts>(
+    near: &impl Link,
+    far: &impl Link,
+    (m, hash): (&Model, [u8; 32]),
+    far_agent: impl Fn(usize) -> P + Sync,
+) -> Vec<Seen> {
     let (local, remote) = (0..2, 2..m.agents());
     let bridge = || {
         std::thread::scope(|s| {
             for i in remote.clone() {
+                let far_agent = &far_agent;
                 s.spawn(move || {
-                    let mut ports = far.agent(i);
+                    let mut ports = far_agent(i);
                     let task = AgentTask::new(m, i, hash).unwrap();
                     let tasks = std::slice::from_ref(&task);
                     hmas_runtime::agent::run(&mut ports, tasks, false, &mut |_| {}).unwrap()
@@ -404,6 +439,59 @@ fn run_bridged(near: &impl Link, far: &impl Link, m: &Model, hash: [u8; 32]) -> 
         })
     };
     run_beside(near, (m, hash), local, bridge)
+}
+
+/// The agents a cut-state plant sends to (more than any scenario here has: the others' keys
+/// have no subscriber).
+const MAX_AGENTS: usize = 8;
+
+/// Agent ports that count the positions a state left out (+∞).
+struct Counting<P> {
+    ports: P,
+    cut: Arc<AtomicUsize>,
+}
+
+impl<P: AgentPorts> AgentPorts for Counting<P> {
+    fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
+        let cut = &self.cut;
+        self.ports.state(newest, |(h, x)| {
+            let out = x.iter().filter(|p| p.x.is_infinite()).count();
+            cut.fetch_add(out, Ordering::Relaxed);
+            f((h, x))
+        })
+    }
+    fn controls(&mut self, c: &[Control]) -> Result<(), LinkError> {
+        self.ports.controls(c)
+    }
+}
+
+#[test]
+fn states_cut_to_a_hosts_reach_give_the_same_bits() {
+    // paper-fig3 with a communication range that its agents start well beyond.
+    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
+    let text = text.replace("duration = 30.0", "duration = 5.0").replacen(
+        "[coupling]\n",
+        "[coupling]\nrange = 0.8\n",
+        1,
+    );
+    let (m, hash) = (
+        Model::load(&text, "ranged").unwrap(),
+        hmas_model::model::scenario_hash(&text),
+    );
+    assert!(m.coupling.range_sq.is_some());
+    let mut sim = Vec::new();
+    Simulation::new(&m).run(|v| sim.push(seen(v)));
+    let cut = Arc::new(AtomicUsize::new(0));
+    let far = Zenoh::cut(m.coupling.range_sq);
+    let got = run_bridged_with(&Threads::new(3), &far, (&m, hash), |i| Counting {
+        ports: far.agent(i),
+        cut: Arc::clone(&cut),
+    });
+    assert!(
+        cut.load(Ordering::Relaxed) > 0,
+        "no position was ever left out"
+    );
+    assert_eq!(got, sim, "through cut states");
 }
 
 #[test]

@@ -54,6 +54,8 @@ use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPort
 use hmas_runtime::wait::Wait;
 use hmas_runtime::LinkError;
 pub use hmas_uds::Waiting;
+
+mod cut;
 use std::cell::Cell;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -94,6 +96,24 @@ pub struct Processes {
     pub name: String,
     /// How its ports wait.
     pub waiting: Waiting,
+    /// The side of a bridge between hosts, if it is one: states then go per host, cut to
+    /// what each host's agents can reach ([`cut`]).
+    pub bridged: Option<Bridged>,
+}
+
+/// The zenoh side of a bridge of a run spanning machines.
+#[derive(Clone, Debug)]
+pub enum Bridged {
+    /// The plant's side (the first host's bridge): each host's state on `state/<name>`, cut
+    /// to the positions within `range_sq` of its agents (all of them with no range).
+    Plant {
+        /// Each host's process name and agents.
+        hosts: Vec<(String, Range<usize>)>,
+        /// The scenario's communication range, squared.
+        range_sq: Option<f64>,
+    },
+    /// An agent host's side (another host's bridge): reads `state/<its name>`.
+    Host,
 }
 
 /// A zenoh error as a link error.
@@ -368,17 +388,29 @@ fn next_state<R>(
     newest: bool,
     f: impl FnOnce(StateView) -> R,
 ) -> Result<R, LinkError> {
+    let bytes = next_payload((r, lost), w, newest)?;
+    let view = state(bytes).ok_or_else(|| garbled("state", bytes.len()))?;
+    Ok(f(view))
+}
+
+/// Waits for the next state's payload on `r` (with `newest`, the newest that came).
+fn next_payload<'r>(
+    (r, lost): (&'r mut Reader, &Lost),
+    w: &Waiting,
+    newest: bool,
+) -> Result<&'r [u8], LinkError> {
     let mut len = r.wait(w, (w.timeout, "state"), Some(lost), |b| Ok(Some(b.len())))?;
     if newest {
         r.drain(|b| len = b.len())?;
     }
-    let view = state(r.last(len)).ok_or_else(|| garbled("state", len))?;
-    Ok(f(view))
+    Ok(r.last(len))
 }
 
 /// A host of agents' ports over zenoh.
 pub struct AgentLink {
     state: Reader,
+    /// A bridge's host side: the positions of the last cut state, read back.
+    uncut: Option<Vec<Vec3>>,
     control: Publisher<'static>,
     waiting: Waiting,
     plant: Lost,
@@ -388,7 +420,12 @@ pub struct AgentLink {
 
 impl AgentPorts for AgentLink {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        next_state((&mut self.state, &self.plant), &self.waiting, newest, f)
+        let Some(x) = &mut self.uncut else {
+            return next_state((&mut self.state, &self.plant), &self.waiting, newest, f);
+        };
+        let bytes = next_payload((&mut self.state, &self.plant), &self.waiting, newest)?;
+        let header = cut::uncut(bytes, x).ok_or_else(|| garbled("state", bytes.len()))?;
+        Ok(f((header, x)))
     }
 
     fn controls(&mut self, c: &[Control]) -> Result<(), LinkError> {
@@ -401,6 +438,10 @@ impl AgentPorts for AgentLink {
 /// The plant's ports over zenoh.
 pub struct PlantLink {
     state: Publisher<'static>,
+    /// A bridge's plant side: a publisher per host, its agents, and the payload's buffer.
+    hosts: Vec<(Publisher<'static>, Range<usize>)>,
+    range_sq: Option<f64>,
+    cut: Vec<u8>,
     controls: Reader,
     modes: Reader,
     lost: Lost,
@@ -438,6 +479,13 @@ impl PlantPorts for PlantLink {
 
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
         self.processes.waiting.check()?;
+        if !self.hosts.is_empty() {
+            for (p, agents) in &self.hosts {
+                cut::cut(header, x, agents, self.range_sq, &mut self.cut);
+                p.put(self.cut.clone()).wait().map_err(transport)?;
+            }
+            return Ok(());
+        }
         let mut bytes = bytemuck::bytes_of(header).to_vec();
         bytes.extend_from_slice(bytemuck::cast_slice(x));
         self.state.put(bytes).wait().map_err(transport)
@@ -556,8 +604,14 @@ impl ProcessLink for Processes {
 
     fn agents(self, _agents: Range<usize>) -> Result<AgentLink, LinkError> {
         let session = self.session()?;
+        let cut = matches!(self.bridged, Some(Bridged::Host));
+        let key = match cut {
+            true => format!("state/{}", self.name),
+            false => "state".to_owned(),
+        };
         Ok(AgentLink {
-            state: self.subscriber(&session, "state", Some(STATE_QUEUE))?,
+            state: self.subscriber(&session, &key, Some(STATE_QUEUE))?,
+            uncut: cut.then(Vec::new),
             control: self.publisher(&session, &format!("control/{}", self.name))?,
             plant: self.lost(&session, "main")?,
             _ready: self.ready(&session)?,
@@ -568,8 +622,19 @@ impl ProcessLink for Processes {
 
     fn plant(self) -> Result<PlantLink, LinkError> {
         let session = self.session()?;
+        let (hosts, range_sq) = match &self.bridged {
+            Some(Bridged::Plant { hosts, range_sq }) => (hosts.clone(), *range_sq),
+            _ => (Vec::new(), None),
+        };
+        let hosts = hosts
+            .into_iter()
+            .map(|(name, agents)| Ok((self.publisher(&session, &format!("state/{name}"))?, agents)))
+            .collect::<Result<_, LinkError>>()?;
         Ok(PlantLink {
             state: self.publisher(&session, "state")?,
+            hosts,
+            range_sq,
+            cut: Vec::new(),
             controls: self.subscriber(&session, "control/*", None)?,
             modes: self.subscriber(&session, "mode", None)?,
             lost: self.lost(&session, "ready/*")?,
