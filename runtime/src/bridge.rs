@@ -24,7 +24,8 @@ pub struct Bridge {
 }
 
 /// Hands states from `near` to `far` and the far agents' controls back, tick by tick, until
-/// the horizon or a state that stops the run; `on_tick` sees each tick handed on. The far
+/// the horizon or a state that stops the run, at most one control an agent in each message;
+/// `on_tick` sees each tick handed on. The far
 /// link's barrier ([`PlantPorts::await_peers`]) is the caller's, before `near`'s ports open,
 /// so that the near plant's barrier covers the far agents.
 pub fn run(
@@ -44,6 +45,8 @@ pub fn run(
         controls.clear();
         let mut of_tick = 0;
         let waited = far.controls(bridge.bound, |c| {
+            // One control an agent: a late one (real time) gives way to its newer one.
+            controls.retain(|old| old.agent != c.agent);
             controls.push(*c);
             of_tick += usize::from(c.tick == tick);
             of_tick == bridge.agents

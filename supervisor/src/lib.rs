@@ -381,6 +381,14 @@ fn host<T: Send, E: std::fmt::Display + Send>(
     }
     if let Some(m) = &config.machines {
         m.check(n)?;
+        if config.on_fault != FaultPolicies::STOP && m.hosts.len() > 1 {
+            say!(
+                config,
+                "hmas: warning: --on-fault {}: a host that leaves the run stops it whatever the \
+                 policy (holding for a host is not built; DISTRIBUTED.md)",
+                config.on_fault
+            );
+        }
     }
     if let Some((b, _)) = &beside {
         let names = launch::names(config, n);

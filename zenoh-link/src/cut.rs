@@ -40,7 +40,13 @@ fn reaches(x: &[Vec3], j: usize, agents: &Range<usize>, range_sq: Option<f64>) -
         return true;
     };
     let mine = agents.start.min(x.len())..agents.end.min(x.len());
-    mine.contains(&j) || x[mine].iter().any(|xi| !((x[j] - xi).norm_squared() > r2))
+    mine.contains(&j) || x[mine].iter().any(|xi| !rejects(&x[j], xi, r2))
+}
+
+/// The pair terms' range test: the link from agent i (at `xi`) to j (at `xj`) is broken.
+/// Written as they write it, so that NaN is kept, as they keep it.
+fn rejects(xj: &Vec3, xi: &Vec3, r2: f64) -> bool {
+    (xj - xi).norm_squared() > r2
 }
 
 /// A cut state read back: its header, and its positions into `x` (+∞ where left out); `None`

@@ -52,6 +52,7 @@ use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply};
 use hmas_runtime::ports::ProcessLink;
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, StateView};
 use hmas_runtime::wait::Wait;
+pub use hmas_runtime::wait::WaitStrategy;
 use hmas_runtime::LinkError;
 pub use hmas_uds::Waiting;
 
@@ -130,7 +131,7 @@ impl Processes {
     /// Opens a session on the endpoints, scouting off: it meets only whom it is told. One that
     /// listens (the plant) is a router, the others its clients: a zenoh peer forwards nothing
     /// between two others, and the observers must see the agents' controls.
-    fn session(&self) -> Result<Session, LinkError> {
+    pub fn session(&self) -> Result<Session, LinkError> {
         let list = |v: &[String]| {
             let quoted: Vec<String> = v.iter().map(|e| format!("\"{e}\"")).collect();
             format!("[{}]", quoted.join(","))
