@@ -42,8 +42,10 @@ pub struct Options {
     /// stderr.
     #[arg(long, value_name = "STRATEGY")]
     pub wait: Option<WaitStrategy>,
-    /// What the processes talk over: iceoryx2 (shared memory, zero-copy) or uds (Unix domain
-    /// sockets through the plant; no `hmas event`, no restart).
+    /// What the processes talk over: iceoryx2 (shared memory, zero-copy), uds (Unix domain
+    /// sockets through the plant) or zenoh (TCP through a router at the plant, every process a
+    /// session of its own); the last two take no `hmas event` and no restart. Across machines
+    /// see --machines.
     #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
     pub link: Link,
     /// Where the processes run: unpinned, spread, split (plant, coordinator and recorder
