@@ -115,9 +115,8 @@ pub fn run(common: &Common, side: Side, loaded: &Loaded) -> Result<(), LinkError
             common.over(&run, n, loaded.hash, role)
         }
         Side::Remote(r) => {
-            let far = r.zenoh.processes(common, hmas_zenoh::Bridged::Host);
             let role = RemoteRole {
-                near: far,
+                near: r.zenoh.processes(common, hmas_zenoh::Bridged::Host),
                 bridge: bridge(r.local.len()),
                 processes: r.processes,
                 local: r.local,

@@ -59,7 +59,10 @@ fn run() -> Result<(), Box<dyn std::error::Error + Send + Sync>> {
         endpoints,
         run: "ping-pong".into(),
         name: role.clone(),
-        waiting: Waiting::new(hmas_zenoh::WaitStrategy::Block, Duration::from_secs(30)),
+        waiting: Waiting::new(
+            hmas_runtime::wait::WaitStrategy::Block,
+            Duration::from_secs(30),
+        ),
         bridged: None,
     };
     let session = link.session()?;

@@ -438,11 +438,12 @@ impl AgentPorts for AgentLink {
 
 /// The plant's ports over zenoh.
 pub struct PlantLink {
-    state: Publisher<'static>,
-    /// A bridge's plant side: a publisher per host, its agents, and the payload's buffer.
-    hosts: Vec<(Publisher<'static>, Range<usize>)>,
+    /// Where states go: `state`, whole; or a bridge's plant side, each host's
+    /// `state/<host>` with its agents, cut to their reach within `range_sq`.
+    states: Vec<(Publisher<'static>, Option<Range<usize>>)>,
     range_sq: Option<f64>,
-    cut: Vec<u8>,
+    /// A state payload, made anew for each publisher.
+    payload: Vec<u8>,
     controls: Reader,
     modes: Reader,
     lost: Lost,
@@ -480,16 +481,19 @@ impl PlantPorts for PlantLink {
 
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
         self.processes.waiting.check()?;
-        if !self.hosts.is_empty() {
-            for (p, agents) in &self.hosts {
-                cut::cut(header, x, agents, self.range_sq, &mut self.cut);
-                p.put(self.cut.clone()).wait().map_err(transport)?;
+        let b = &mut self.payload;
+        for (p, agents) in &self.states {
+            match agents {
+                Some(agents) => cut::cut(header, x, agents, self.range_sq, b),
+                None => {
+                    b.clear();
+                    b.extend_from_slice(bytemuck::bytes_of(header));
+                    b.extend_from_slice(bytemuck::cast_slice(x));
+                }
             }
-            return Ok(());
+            p.put(b.clone()).wait().map_err(transport)?;
         }
-        let mut bytes = bytemuck::bytes_of(header).to_vec();
-        bytes.extend_from_slice(bytemuck::cast_slice(x));
-        self.state.put(bytes).wait().map_err(transport)
+        Ok(())
     }
 
     fn controls(
@@ -623,19 +627,20 @@ impl ProcessLink for Processes {
 
     fn plant(self) -> Result<PlantLink, LinkError> {
         let session = self.session()?;
-        let (hosts, range_sq) = match &self.bridged {
-            Some(Bridged::Plant { hosts, range_sq }) => (hosts.clone(), *range_sq),
-            _ => (Vec::new(), None),
+        let (states, range_sq) = match &self.bridged {
+            Some(Bridged::Plant { hosts, range_sq }) => {
+                let each = hosts.iter().map(|(name, agents)| {
+                    let p = self.publisher(&session, &format!("state/{name}"))?;
+                    Ok((p, Some(agents.clone())))
+                });
+                (each.collect::<Result<_, LinkError>>()?, *range_sq)
+            }
+            _ => (vec![(self.publisher(&session, "state")?, None)], None),
         };
-        let hosts = hosts
-            .into_iter()
-            .map(|(name, agents)| Ok((self.publisher(&session, &format!("state/{name}"))?, agents)))
-            .collect::<Result<_, LinkError>>()?;
         Ok(PlantLink {
-            state: self.publisher(&session, "state")?,
-            hosts,
+            states,
             range_sq,
-            cut: Vec::new(),
+            payload: Vec::new(),
             controls: self.subscriber(&session, "control/*", None)?,
             modes: self.subscriber(&session, "mode", None)?,
             lost: self.lost(&session, "ready/*")?,
