@@ -33,6 +33,7 @@ use hmas_runtime::plant::End;
 use hmas_runtime::{LinkError, LoopStats};
 use nix::sched::CpuSet;
 
+pub mod netns;
 pub mod scenario;
 pub mod stalls;
 pub mod threads;

@@ -8,12 +8,18 @@
 //! The start barrier spans the hosts: a remote bridge declares its zenoh token only once its
 //! local agents are up, and the first host's bridge announces itself to its plant only once
 //! every remote token is up.
+//!
+//! A host that leaves the run (its bridge's token gone) stops it, or with [`Main::hold`] is
+//! held for: the first host's bridge says so on stderr and on the run's `events` (as the
+//! supervisor says a hold), waits for the host's bridge to come back, and hands it the last
+//! state again.
 
 use hmas_bus::process::{Loaded, LoopMode};
 use hmas_links::Common;
 use hmas_runtime::bridge::Bridge;
 use hmas_runtime::ports::{PlantPorts, ProcessLink, Role};
 use hmas_runtime::LinkError;
+use std::cell::OnceCell;
 use std::ops::Range;
 
 /// The zenoh side of a bridge: its session and its name.
@@ -53,6 +59,8 @@ pub struct Main {
     /// Every other host, by name, and its agents: the barrier waits for each one's bridge,
     /// and each gets its own state, cut to what its agents can reach.
     pub hosts: Vec<(String, Range<usize>)>,
+    /// Hold for a host that leaves the run until it is back, rather than stop the run.
+    pub hold: bool,
 }
 
 impl Main {
@@ -101,10 +109,14 @@ pub fn run(common: &Common, side: Side, loaded: &Loaded) -> Result<(), LinkError
     let n = loaded.model.agents();
     match side {
         Side::Main(m) => {
+            if m.hold {
+                reports(&run, common, n)?;
+            }
             let hosts = m.hosts.iter();
             let cut = hmas_zenoh::Bridged::Plant {
                 hosts: hosts.map(|(h, a)| (process_name(h), a.clone())).collect(),
                 range_sq: loaded.model.coupling.range_sq,
+                hold: m.hold.then_some(note as hmas_zenoh::Note),
             };
             let role = MainRole {
                 far: m.zenoh.processes(common, cut),
@@ -124,6 +136,28 @@ pub fn run(common: &Common, side: Side, loaded: &Loaded) -> Result<(), LinkError
             common.over(&run, n, loaded.hash, role)
         }
     }
+}
+
+thread_local! {
+    /// Where the bridge reports a hold and a resume: the run's `events`, as the supervisor.
+    static REPORTS: OnceCell<hmas_bus::link::Reports> = const { OnceCell::new() };
+}
+
+/// Opens the bridge's reports on the run's bus (on the iceoryx2 link, the only one a run
+/// spanning machines runs on locally).
+fn reports(run: &hmas_bus::run::Run, common: &Common, n: usize) -> Result<(), LinkError> {
+    let limits = hmas_bus::services::Limits::of(common.mode, n);
+    let bus = hmas_bus::services::Bus::new(run, "bridge-reports", limits)?;
+    let reports = hmas_bus::link::Reports::open(bus)?;
+    REPORTS.with(|r| r.set(reports).ok());
+    Ok(())
+}
+
+/// Says `what` on stderr and reports it on the run's `events` as fault `action` at `tick`.
+fn note(action: &str, tick: u64, what: &str) {
+    eprintln!("hmas: {what}");
+    let frame = hmas_runtime::msg::EventFrame::fault(tick, action, what);
+    REPORTS.with(|r| r.get().map(|r| r.report(&frame)));
 }
 
 /// Hands the run on between `near` and `far`, beating each tick; done before the ports close.

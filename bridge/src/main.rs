@@ -30,6 +30,10 @@ struct Args {
     /// Another host: how many agent processes it runs.
     #[arg(long, default_value_t = 1)]
     processes: usize,
+    /// The first host: hold for a host that leaves the run until its bridge is back, rather
+    /// than stop the run (`hmas run --on-fault agent=hold`).
+    #[arg(long, conflicts_with = "local")]
+    hold: bool,
 }
 
 /// `--remote NAME=I-J`.
@@ -68,6 +72,7 @@ fn main() -> ExitCode {
                 .iter()
                 .map(|(h, a)| (h.clone(), a.0.clone()))
                 .collect(),
+            hold: args.hold,
         }),
     };
     let name = format!("hmas-bridge[{}]", args.host);

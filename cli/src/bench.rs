@@ -16,7 +16,10 @@
 //! table as JSON and markdown and the latency-against-N plots into `--out`. Ctrl-C stops the
 //! sweep after the current measurement and still writes what was measured.
 
+mod hosts;
 mod report;
+
+pub use hosts::zenoh;
 
 use anyhow::{anyhow, bail, Context, Result};
 use hmas_bus::pingpong;
@@ -71,6 +74,17 @@ pub struct Args {
     /// outnumbering the CPUs) is cut short and says so.
     #[arg(long = "budget-s", default_value = "20", value_name = "S", value_parser = seconds)]
     pub budget: Duration,
+    /// Measure a run spanning two hosts, made of this machine (needs root): two network
+    /// namespaces joined by a veth pair, each with its own shared memory. Agents N/2 to N − 1
+    /// go to host b, the rest stay with the plant on host a (`hmas run --machines`); measured
+    /// against every agent on one host and against the zenoh round trip over the same pair
+    /// (the floor), interleaved, --rounds times. Lockstep, --wait block, unpinned: both hosts
+    /// share the CPUs.
+    #[arg(long, conflicts_with_all = ["sweep", "agents_per_process", "mode"])]
+    pub hosts: bool,
+    /// With --hosts: how many times each is measured.
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..), requires = "hosts")]
+    pub rounds: u32,
     /// Where `--sweep` writes its files.
     #[arg(long, default_value = "out/bench", value_name = "DIR")]
     pub out: PathBuf,
@@ -215,6 +229,9 @@ const PILOT: u64 = 50;
 
 /// Runs `hmas bench`.
 pub fn run(args: &Args) -> Result<ExitCode> {
+    if args.hosts {
+        return hosts::run(args);
+    }
     let interrupt = crate::interrupt::Interrupt::listen()?;
     let rows = if args.sweep {
         sweep(args, &interrupt)?

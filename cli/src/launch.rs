@@ -70,8 +70,9 @@ pub struct Options {
     /// A run spanning machines: the file (the same on every machine) that says which agents
     /// run on which host and where the first host's bridge listens for the others' (zenoh,
     /// TCP); with --host, this machine's part of the run is started. The first host runs the
-    /// plant, the coordinator and the recorder (--out there) and waits for every host;
-    /// DISTRIBUTED.md.
+    /// plant, the coordinator and the recorder (--out there) and waits for every host. A host
+    /// that leaves the run is its agents lost: `--on-fault agent=hold` (or restart) on the
+    /// first host waits until its part is started again, and it rejoins; DISTRIBUTED.md.
     #[arg(long, value_name = "FILE", requires = "host")]
     pub machines: Option<PathBuf>,
     /// With --machines: which of its hosts this machine is.

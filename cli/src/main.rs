@@ -90,6 +90,15 @@ enum Command {
         #[arg(long)]
         wait: hmas_bus::wait::WaitStrategy,
     },
+    /// A side of `hmas bench --hosts`'s floor: `pong ENDPOINT` listens and answers, `ping
+    /// ENDPOINT` connects and prints the zenoh round trips' percentiles as JSON.
+    #[command(hide = true)]
+    BenchZenoh {
+        /// ping or pong.
+        role: String,
+        /// The zenoh endpoint (`tcp/10.77.0.2:7448`).
+        endpoint: String,
+    },
     /// Sends an event to a running run and prints the coordinator's reply.
     ///
     /// The coordinator decides it on the next tick: taken (in force from which tick), refused
@@ -210,6 +219,7 @@ fn main() -> ExitCode {
         ),
         Command::Bench(args) => bench::run(&args),
         Command::BenchPong { run, wait } => bench::pong(&run, wait),
+        Command::BenchZenoh { role, endpoint } => bench::zenoh(&role, &endpoint),
         Command::Ps { json } => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE), json),
         Command::Stop { run, timeout_s } => Duration::try_from_secs_f64(timeout_s)
             .map_err(|_| {

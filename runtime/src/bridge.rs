@@ -45,8 +45,11 @@ pub fn run(
         controls.clear();
         let mut of_tick = 0;
         let waited = far.controls(bridge.bound, |c| {
-            // One control an agent: a late one (real time) gives way to its newer one.
-            controls.retain(|old| old.agent != c.agent);
+            // One control an agent: a late one (real time) gives way to its newer one, and one
+            // sent again (a host back in the run answers the state again) counts once.
+            if let Some(i) = controls.iter().position(|old| old.agent == c.agent) {
+                of_tick -= usize::from(controls.remove(i).tick == tick);
+            }
             controls.push(*c);
             of_tick += usize::from(c.tick == tick);
             of_tick == bridge.agents

@@ -364,6 +364,21 @@ impl EventFrame {
         f
     }
 
+    /// The frame of a fault noted at `tick` (cause fault, outcome noted; RELIABILITY.md):
+    /// `action` (stop, hold, resume, restart) as its label, the sentence `what` as its reason.
+    pub fn fault(tick: u64, action: &str, what: &str) -> Self {
+        Self::new(
+            tick,
+            0.0,
+            action,
+            "",
+            "",
+            Cause::Fault,
+            Outcome::Noted,
+            what,
+        )
+    }
+
     /// The frame of what the automaton did, `r`.
     pub fn of(r: &EventRecord) -> Self {
         Self::new(

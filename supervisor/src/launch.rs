@@ -3,6 +3,7 @@
 
 use crate::hosts::Hosts;
 use crate::machines::Machines;
+use crate::policy::FaultPolicy;
 use crate::Config;
 use anyhow::{bail, Context, Result};
 use hmas_bus::process::EXIT_DIVERGED;
@@ -119,11 +120,16 @@ fn agent_hosts(config: &Config, n: usize) -> Vec<core::ops::Range<usize>> {
 
 /// The bridge's own arguments: its host, the run's key, and the first host's endpoint (which
 /// it listens on, there, or connects to) with the remote agents (there) or its own.
-fn bridge_args(c: &mut Command, m: &Machines, local_processes: usize) {
+fn bridge_args(c: &mut Command, config: &Config, m: &Machines, local_processes: usize) {
     let text = hmas_runtime::agent::range_text;
     c.arg("--host").arg(&m.here().name).arg("--key").arg(&m.key);
     if m.main() {
         c.arg("--zenoh-listen").arg(&m.listen);
+        // A lost host is its agents lost: held for as they would be (restarting them is up to
+        // their own machine, so that holds too).
+        if config.on_fault.of("agent") != FaultPolicy::Stop {
+            c.arg("--hold");
+        }
         for h in m.others() {
             c.arg("--remote")
                 .arg(format!("{}={}", h.name, text(&h.agents)));
@@ -229,7 +235,7 @@ impl Launch<'_> {
             }
             "bridge" => {
                 if let Some(m) = &config.machines {
-                    bridge_args(&mut c, m, agent_hosts(config, self.n).len());
+                    bridge_args(&mut c, config, m, agent_hosts(config, self.n).len());
                 }
             }
             host => {

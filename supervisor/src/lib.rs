@@ -381,12 +381,12 @@ fn host<T: Send, E: std::fmt::Display + Send>(
     }
     if let Some(m) = &config.machines {
         m.check(n)?;
-        if config.on_fault != FaultPolicies::STOP && m.hosts.len() > 1 {
+        if m.main() && config.on_fault.of("agent") == FaultPolicy::Restart {
             say!(
                 config,
-                "hmas: warning: --on-fault {}: a host that leaves the run stops it whatever the \
-                 policy (holding for a host is not built; DISTRIBUTED.md)",
-                config.on_fault
+                "hmas: warning: --on-fault agent=restart: a host that leaves the run is held for \
+                 (its agents cannot be started again from here); start its part again on its \
+                 machine and it rejoins"
             );
         }
     }

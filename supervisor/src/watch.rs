@@ -206,20 +206,10 @@ impl Faults {
     /// on stderr unless quiet (a stop the final report says); `tick`: the last tick of the
     /// process concerned.
     fn note(&self, action: &str, tick: u64, what: &str) {
-        use hmas_model::automaton::{Cause, Outcome};
         if !self.quiet && action != "stop" {
             eprintln!("hmas: {what}");
         }
-        let frame = hmas_runtime::msg::EventFrame::new(
-            tick,
-            0.0,
-            action,
-            "",
-            "",
-            Cause::Fault,
-            Outcome::Noted,
-            what,
-        );
+        let frame = hmas_runtime::msg::EventFrame::fault(tick, action, what);
         // A recording without the report is the lesser loss than a supervisor that stalls.
         self.reports.report(&frame);
     }

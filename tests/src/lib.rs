@@ -254,10 +254,9 @@ pub fn sim_record(scenario: &Path, out: &Path) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
-/// Every deterministic channel of `run` equals that of `sim`, record for record; the run
-/// also has one latency figure per tick, and `replay verify` vouches for it.
-pub fn assert_same_recording(sim: &Path, run: &Path) {
-    for topic in DETERMINISTIC {
+/// Each of `topics` of `run` equals that of `sim`, record for record.
+pub fn assert_same_topics(sim: &Path, run: &Path, topics: &[&str]) {
+    for topic in topics {
         let (x, y) = (recorded(sim, topic), recorded(run, topic));
         assert_eq!(x.len(), y.len(), "{topic}: message counts differ");
         if let Some(i) = (0..x.len()).find(|&i| x[i] != y[i]) {
@@ -267,6 +266,12 @@ pub fn assert_same_recording(sim: &Path, run: &Path) {
             );
         }
     }
+}
+
+/// Every deterministic channel of `run` equals that of `sim`, record for record; the run
+/// also has one latency figure per tick, and `replay verify` vouches for it.
+pub fn assert_same_recording(sim: &Path, run: &Path) {
+    assert_same_topics(sim, run, &DETERMINISTIC);
     let states = recorded(sim, "/hmas/state").len();
     assert_eq!(recorded(run, "/hmas/latency").len(), states);
     assert!(recorded(sim, "/hmas/latency").is_empty());

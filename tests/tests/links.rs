@@ -253,6 +253,7 @@ impl Zenoh {
                     .map(|i| (format!("agent-{i}"), i..i + 1))
                     .collect(),
                 range_sq,
+                hold: None,
             },
             false => hmas_zenoh::Bridged::Host,
         });

@@ -2,26 +2,28 @@
 //! `bridge` process per host joining the hosts over zenoh) tested across a real network
 //! boundary, with each host's iceoryx2 state apart, as on two computers.
 //!
-//! Each host is a Linux network namespace of its own (a veth pair between them: host a at
-//! 10.77.0.1, host b at 10.77.0.2, `lo` up in both), and each host's `hmas run` runs in a mount
-//! namespace of its own with a private tmpfs on `/dev/shm` and on `/tmp`: neither host sees the
-//! other's shared memory, run directory (`/tmp/hmas`) or loopback, so nothing can pass between
-//! them but the bridges' TCP. Paper-fig3 with agents 0-1 on host a (with the plant, the
+//! Each host is a Linux network namespace of its own (`hmas_bench::netns`: a veth pair between
+//! them, host a at 10.77.0.1, host b at 10.77.0.2, `lo` up in both), and each host's `hmas run`
+//! runs in a mount namespace of its own with a private tmpfs on `/dev/shm` and on `/tmp/hmas`:
+//! neither host sees the other's shared memory, run directory or loopback, so nothing can pass
+//! between them but the bridges' TCP. Paper-fig3 with agents 0-1 on host a (with the plant, the
 //! coordinator and the recorder) and 2-3 on host b records what `hmas sim` does on every
 //! deterministic channel, with either host started first; a host's bridge killed stops the
 //! run, host a's `hmas run` names the host, and the recording is finished and verifies as far
-//! as it goes.
+//! as it goes; under `--on-fault agent=hold` host a holds for host b instead, and host b's part
+//! started again rejoins with nothing lost.
 //!
 //! Making namespaces needs root, `ip` (iproute2), `unshare` and `mount` (util-linux): without them
 //! each test says it is skipped and passes. CI runs as root. The recordings are written under
-//! `CARGO_TARGET_TMPDIR`, not `/tmp`, which is private to each host.
+//! `CARGO_TARGET_TMPDIR`.
 
-use hmas_tests::{assert_same_recording, hmas, hmas_bin, scenario, sim_record};
+use hmas_bench::netns;
+use hmas_tests::{assert_same_recording, assert_same_topics, hmas, hmas_bin, scenario, sim_record};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
+use std::process::{Child, ExitStatus, Stdio};
 use std::sync::{Arc, Mutex};
 use std::time::{Duration, Instant};
 
@@ -66,31 +68,9 @@ name = "b"
 agents = "2-3"
 "#;
 
-/// Why this machine cannot make the tests' namespaces, if it cannot.
-fn unsupported() -> Option<String> {
-    if !nix::unistd::geteuid().is_root() {
-        return Some("not running as root".to_owned());
-    }
-    for (tool, arg) in [
-        ("ip", "-V"),
-        ("unshare", "--version"),
-        ("mount", "--version"),
-    ] {
-        let ran = Command::new(tool)
-            .arg(arg)
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .status();
-        if let Err(e) = ran {
-            return Some(format!("`{tool}` cannot be run ({e})"));
-        }
-    }
-    None
-}
-
 /// Whether test `name` is to be skipped here; says so on stderr if it is.
 fn skipped(name: &str) -> bool {
-    let Some(why) = unsupported() else {
+    let Some(why) = netns::unsupported() else {
         return false;
     };
     eprintln!(
@@ -100,8 +80,7 @@ fn skipped(name: &str) -> bool {
     true
 }
 
-/// A fresh directory for test `tag`'s files under `CARGO_TARGET_TMPDIR` (outside `/tmp`, which
-/// each host has a private one of).
+/// A fresh directory for test `tag`'s files under `CARGO_TARGET_TMPDIR`.
 fn out_dir(tag: &str) -> PathBuf {
     let d = Path::new(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("machines-{tag}-{}", std::process::id()));
@@ -110,110 +89,26 @@ fn out_dir(tag: &str) -> PathBuf {
     d
 }
 
-/// Runs `ip ARGS…`; fails the test with its stderr if it fails.
-fn ip(args: &[&str]) {
-    let o = Command::new("ip").args(args).output().expect("`ip` runs");
-    assert!(
-        o.status.success(),
-        "ip {}: {}",
-        args.join(" "),
-        String::from_utf8_lossy(&o.stderr)
-    );
-}
-
-/// The processes in network namespace `ns` (`ip netns pids`: every process whose network
-/// namespace it is; none if it is not there).
-fn pids_in(ns: &str) -> Vec<Pid> {
-    Command::new("ip")
-        .args(["netns", "pids", ns])
-        .stderr(Stdio::null())
-        .output()
-        .map(|o| {
-            String::from_utf8_lossy(&o.stdout)
-                .split_whitespace()
-                .filter_map(|p| p.parse().ok())
-                .map(Pid::from_raw)
-                .collect()
-        })
-        .unwrap_or_default()
-}
-
-/// The name the kernel gives process `pid` (`/proc/PID/comm`: its executable's file name,
-/// whatever its arguments; empty if it is gone).
-fn comm(pid: Pid) -> String {
-    std::fs::read_to_string(format!("/proc/{pid}/comm"))
-        .unwrap_or_default()
-        .trim_end()
-        .to_owned()
-}
-
-/// Where each host's private tmpfs for temporary files goes: `/tmp`, unless the build or the
-/// test's files live under it (a `CARGO_TARGET_DIR` in `/tmp`), which a private `/tmp` would
-/// hide; then `/tmp/hmas`, the base of every run's iceoryx2 files outside `/dev/shm`
-/// (bus/src/run.rs), which is what must not be shared.
-fn private_tmp(dir: &Path) -> &'static str {
-    let bin = hmas_bin();
-    if bin.starts_with("/tmp") || dir.starts_with("/tmp") {
-        "/tmp/hmas"
-    } else {
-        "/tmp"
-    }
-}
-
-/// The two hosts' network namespaces, a and b, joined by a veth pair. Dropped (also when a
-/// test panics), it kills every process left in them and deletes them.
+/// The two hosts of a test, a and b ([`netns::Pair`]).
 struct Machines {
-    /// Host a's namespace and host b's: unique to the test and this process, since the tests
-    /// of this file run in parallel (each pair has a network of its own, so both can use the
-    /// same addresses and port).
-    names: [String; 2],
+    pair: netns::Pair,
 }
 
 impl Machines {
-    /// Makes the namespaces of test `tag`: the veth pair, the addresses, `lo` and the veth up.
+    /// Makes the hosts of test `tag`.
     fn new(tag: &str) -> Machines {
-        let pid = std::process::id();
-        let m = Machines {
-            names: [format!("hmas-{tag}-{pid}-a"), format!("hmas-{tag}-{pid}-b")],
-        };
-        // From here on a failure unwinds through `m`'s drop, which deletes what was made.
-        let [a, b] = &m.names;
-        for ns in [a, b] {
-            ip(&["netns", "add", ns]);
-            // Loopback: a host's own processes may talk to each other over 127.0.0.1.
-            ip(&["-n", ns, "link", "set", "lo", "up"]);
-        }
-        // Made in a, its peer in b: the short fixed names never meet those of the root
-        // namespace or of another test's pair.
-        ip(&[
-            "-n", a, "link", "add", "veth-a", "type", "veth", "peer", "name", "veth-b", "netns", b,
-        ]);
-        for (ns, dev, addr) in [(a, "veth-a", "10.77.0.1/24"), (b, "veth-b", "10.77.0.2/24")] {
-            ip(&["-n", ns, "addr", "add", addr, "dev", dev]);
-            ip(&["-n", ns, "link", "set", dev, "up"]);
-        }
-        m
-    }
-
-    /// The namespace of host `host` (`a` or `b`).
-    fn ns(&self, host: &str) -> &str {
-        match host {
-            "a" => &self.names[0],
-            "b" => &self.names[1],
-            _ => panic!("no host {host}"),
-        }
+        let pair = netns::Pair::new(tag).expect("the test's namespaces can be made");
+        Machines { pair }
     }
 
     /// Starts host `host`'s `hmas run` of `scenario` as `launch` says, recording to `out` if
-    /// given (host a only): in the host's namespace, in a mount namespace of its own with a
-    /// private tmpfs on `/dev/shm` and on [`private_tmp`]`(dir)`.
+    /// given (host a only), with `flags` besides [`RUN_FLAGS`].
     fn run(
         &self,
         host: &'static str,
-        scenario: &Path,
-        launch: &Path,
+        (scenario, launch): (&Path, &Path),
         out: Option<&Path>,
-        dir: &Path,
+        flags: &[&str],
     ) -> Host {
         let mut args = vec![
             "run".to_owned(),
@@ -226,19 +121,10 @@ impl Machines {
         if let Some(out) = out {
             args.extend(["--out".to_owned(), out.display().to_string()]);
         }
-        args.extend(RUN_FLAGS.map(str::to_owned));
-        // `unshare` and `sh` exec in turn: the child's pid is `hmas run`'s. `--propagation
-        // private` keeps the tmpfs mounts from reaching the root namespace where `/` is a shared
-        // mount (systemd's default; `ip netns exec` makes it a slave already).
-        let tmp = private_tmp(dir);
-        let private = format!(
-            "mkdir -p {tmp} && mount -t tmpfs -o mode=1777 hmas-shm /dev/shm \
-             && mount -t tmpfs -o mode=1777 hmas-tmp {tmp} && exec \"$@\""
-        );
-        let mut child = Command::new("ip")
-            .args(["netns", "exec", self.ns(host), "unshare", "--mount"])
-            .args(["--propagation", "private", "sh", "-c", &private, "sh"])
-            .arg(hmas_bin())
+        args.extend(RUN_FLAGS.iter().chain(flags).map(|f| f.to_string()));
+        let mut child = self
+            .pair
+            .command(host, &hmas_bin())
             .args(&args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -268,9 +154,11 @@ impl Machines {
     fn bridge_of(&self, host: &str) -> Pid {
         let start = Instant::now();
         loop {
-            let bridges: Vec<Pid> = pids_in(self.ns(host))
+            let bridges: Vec<Pid> = self
+                .pair
+                .pids(host)
                 .into_iter()
-                .filter(|&p| comm(p) == "hmas-bridge")
+                .filter(|&p| netns::comm(p) == "hmas-bridge")
                 .collect();
             match bridges[..] {
                 [one] => return one,
@@ -284,36 +172,8 @@ impl Machines {
 
     /// Nothing is left running on either host.
     fn assert_nothing_left(&self) {
-        for ns in &self.names {
-            let left: Vec<String> = pids_in(ns)
-                .into_iter()
-                .map(|p| format!("{p} {}", comm(p)))
-                .collect();
-            assert!(left.is_empty(), "left running in {ns}: {left:?}");
-        }
-    }
-}
-
-impl Drop for Machines {
-    fn drop(&mut self) {
-        for ns in &self.names {
-            // A namespace with processes in it outlives its name: kill them first, again while
-            // any is left (one may have started another meanwhile, or not have died yet).
-            for _ in 0..100 {
-                let left = pids_in(ns);
-                if left.is_empty() {
-                    break;
-                }
-                for p in left {
-                    let _ = kill(p, Signal::SIGKILL);
-                }
-                std::thread::sleep(Duration::from_millis(20));
-            }
-            let _ = Command::new("ip")
-                .args(["netns", "delete", ns])
-                .stderr(Stdio::null())
-                .status();
-        }
+        let left = self.pair.left();
+        assert!(left.is_empty(), "left running: {left:?}");
     }
 }
 
@@ -442,8 +302,8 @@ fn paper_fig3_on_two_hosts_records_what_the_simulator_does() {
     let sim = dir.join("sim.mcap");
     sim_record(&file, &sim);
     let machines = Machines::new("fig3");
-    let mut b = machines.run("b", &file, &launch, None, &dir);
-    let mut a = machines.run("a", &file, &launch, Some(&out), &dir);
+    let mut b = machines.run("b", (&file, &launch), None, &[]);
+    let mut a = machines.run("a", (&file, &launch), Some(&out), &[]);
     let [sa, sb] = finish([&mut a, &mut b], RUN_WITHIN, &out);
     assert!(
         sa.success() && sb.success(),
@@ -462,10 +322,10 @@ fn killing_a_hosts_bridge_stops_the_run_and_names_the_host() {
     if skipped("killing_a_hosts_bridge_stops_the_run_and_names_the_host") {
         return;
     }
-    let (dir, file, launch, out) = setup("kill");
+    let (_, file, launch, out) = setup("kill");
     let machines = Machines::new("kill");
-    let mut a = machines.run("a", &file, &launch, Some(&out), &dir);
-    let mut b = machines.run("b", &file, &launch, None, &dir);
+    let mut a = machines.run("a", (&file, &launch), Some(&out), &[]);
+    let mut b = machines.run("b", (&file, &launch), None, &[]);
     wait_until_going(&mut [&mut a, &mut b], &out);
     let bridge = machines.bridge_of("b");
     kill(bridge, Signal::SIGKILL).expect("host b's bridge can be killed");
@@ -493,4 +353,129 @@ fn killing_a_hosts_bridge_stops_the_run_and_names_the_host() {
     );
     assert!(said.contains("the recording stops at tick"), "{said}");
     machines.assert_nothing_left();
+}
+
+/// Waits until host `h`'s stderr says `words`, [`LOST_WITHIN`] at most; fails with
+/// [`report`] if it ends first or does not say it in time.
+fn wait_until_said(h: &mut Host, words: &str, out: &Path) {
+    let start = Instant::now();
+    while !h.stderr().contains(words) {
+        if h.poll().is_some() || start.elapsed() > LOST_WITHIN {
+            let name = h.name;
+            panic!(
+                "host {name} did not say `{words}`:{}",
+                report(&mut [h], out)
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Under `--on-fault agent=hold`, host b's bridge killed once the run is under way: host b's
+/// run ends (a death stops it there), host a's says it holds for host b and goes on waiting;
+/// host b's part started again rejoins, host a's says so, both end well, and the recording
+/// is `hmas sim`'s on every channel but the events — nothing lost — with the hold and the
+/// resume, naming host b, as its only fault events.
+#[test]
+fn a_host_held_for_rejoins_and_the_run_loses_nothing() {
+    if skipped("a_host_held_for_rejoins_and_the_run_loses_nothing") {
+        return;
+    }
+    let (dir, file, launch, out) = setup("hold");
+    let sim = dir.join("sim.mcap");
+    sim_record(&file, &sim);
+    let machines = Machines::new("hold");
+    let hold = ["--on-fault", "agent=hold"];
+    let mut a = machines.run("a", (&file, &launch), Some(&out), &hold);
+    let mut b = machines.run("b", (&file, &launch), None, &[]);
+    wait_until_going(&mut [&mut a, &mut b], &out);
+    kill(machines.bridge_of("b"), Signal::SIGKILL).expect("host b's bridge can be killed");
+    let [sb] = finish([&mut b], LOST_WITHIN, &out);
+    assert!(
+        !sb.success(),
+        "host b's run did not fail:{}",
+        report(&mut [&mut b], &out)
+    );
+    wait_until_said(&mut a, "holding the run for it", &out);
+    let mut again = machines.run("b", (&file, &launch), None, &[]);
+    let [sa, sb] = finish([&mut a, &mut again], RUN_WITHIN, &out);
+    let text = report(&mut [&mut a, &mut again], &out);
+    assert!(sa.success() && sb.success(), "a host's run failed:{text}");
+    assert!(a.stderr().contains("host b is back in the run"), "{text}");
+    assert_same_topics(
+        &sim,
+        &out,
+        &["/hmas/state", "/hmas/metrics", "/foxglove/scene"],
+    );
+    let v = hmas(&["replay", "verify", out.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&v.stdout);
+    assert!(
+        v.status.success(),
+        "verify: {}{said}",
+        String::from_utf8_lossy(&v.stderr)
+    );
+    assert!(said.contains("and 2 fault event(s)"), "{said}");
+    let faults = fault_events(&out);
+    assert!(
+        matches!(&faults[..], [(h, why), (r, back)] if h == "hold" && r == "resume"
+            && why.starts_with("host b left the run") && back.starts_with("host b is back")),
+        "{faults:?}"
+    );
+    machines.assert_nothing_left();
+}
+
+/// The fault events of recording `out` (`replay cat`): each one's action and reason.
+fn fault_events(out: &Path) -> Vec<(String, String)> {
+    let c = hmas(&[
+        "replay",
+        "cat",
+        out.to_str().unwrap(),
+        "--topics",
+        "/hmas/events",
+    ]);
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    let events = String::from_utf8_lossy(&c.stdout)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["data"].clone())
+        .collect::<Vec<_>>();
+    let text = |e: &serde_json::Value, k: &str| e[k].as_str().unwrap_or_default().to_owned();
+    events
+        .iter()
+        .filter(|e| e["cause"] == "fault")
+        .map(|e| (text(e, "event"), text(e, "reason")))
+        .collect()
+}
+
+/// `hmas bench --hosts` (a short one): it makes its own two hosts, measures the floor and both
+/// runs, and reports each as percentiles in µs that are there and ordered.
+#[test]
+fn bench_hosts_measures_the_floor_and_both_runs() {
+    if skipped("bench_hosts_measures_the_floor_and_both_runs") {
+        return;
+    }
+    let o = hmas(&[
+        "bench", "--hosts", "--ticks", "500", "--rounds", "1", "--json",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    let r: serde_json::Value = serde_json::from_slice(&o.stdout).expect("one JSON object");
+    assert_eq!(
+        (r["agents"].as_u64(), r["remote"].as_str()),
+        (Some(4), Some("2-3")),
+        "{r}"
+    );
+    let rounds = r["rounds"].as_array().expect("rounds");
+    assert_eq!(rounds.len(), 1, "{r}");
+    for what in ["floor_rtt_us", "one_host_loop_us", "two_hosts_loop_us"] {
+        let p = &rounds[0][what];
+        let q: Vec<f64> = ["p50", "p90", "p99", "max"]
+            .iter()
+            .map(|k| p[k].as_f64().unwrap_or(f64::NAN))
+            .collect();
+        assert!(
+            q[0] > 0.0 && q.windows(2).all(|w| w[0] <= w[1]),
+            "{what}: {p}"
+        );
+    }
+    assert!(err.contains("round 1 of 1: zenoh round trip p50"), "{err}");
 }

@@ -26,7 +26,11 @@
 //! plant's wait for controls fails when a `ready` token has gone, and a wait for a state when
 //! `main` has, naming who left: a dead host is a fault rather than a wait without end. The
 //! error comes only once nothing is left to read and [`GONE_GRACE`] has passed, since a
-//! process that ends at the horizon closes right after its last message.
+//! process that ends at the horizon closes right after its last message. A bridge's plant side
+//! may hold for a host instead ([`Bridged::Plant`]'s `hold`): it says so, waits for the
+//! host's token to come back, and then publishes the last state to it again, since zenoh keeps
+//! nothing for a late subscriber; agents hold no state between ticks, so the host rejoins
+//! there and a lockstep run loses nothing.
 //!
 //! Publishers block when a subscriber's queue is full (`CongestionControl::Block`, reliable),
 //! lockstep's back-pressure as over the other links. Only the `state` queue is bounded
@@ -57,6 +61,7 @@ use hmas_runtime::LinkError;
 pub use hmas_uds::Waiting;
 
 mod cut;
+pub mod pingpong;
 use std::cell::Cell;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -102,6 +107,10 @@ pub struct Processes {
     pub bridged: Option<Bridged>,
 }
 
+/// How a bridge's plant side says that it holds for a host that left the run, and that the
+/// host is back: the action (`hold`, `resume`), the last tick handed on, and the sentence.
+pub type Note = fn(action: &str, tick: u64, what: &str);
+
 /// The zenoh side of a bridge of a run spanning machines.
 #[derive(Clone, Debug)]
 pub enum Bridged {
@@ -112,6 +121,10 @@ pub enum Bridged {
         hosts: Vec<(String, Range<usize>)>,
         /// The scenario's communication range, squared.
         range_sq: Option<f64>,
+        /// What a host that left the run meets: `None`, the wait for controls fails, naming
+        /// it (`--on-fault stop`); a note, the wait goes on until the host is back, saying
+        /// each hold and resume with the note (`--on-fault hold`).
+        hold: Option<Note>,
     },
     /// An agent host's side (another host's bridge): reads `state/<its name>`.
     Host,
@@ -206,49 +219,96 @@ impl Processes {
         s.liveliness().declare_token(key).wait().map_err(transport)
     }
 
-    /// Notes which of the tokens `what` (`main`, `ready/*`) disappears.
+    /// Notes which of the tokens `what` (`main`, `ready/*`) disappear, and come back.
     fn lost(&self, s: &Session, what: &str) -> Result<Lost, LinkError> {
-        let gone = Arc::new(Mutex::new(None));
-        let note = Arc::clone(&gone);
+        let absent = Arc::new(Mutex::new(Absent::default()));
+        let seen = Arc::clone(&absent);
         let sub = s
             .liveliness()
             .declare_subscriber(self.key(what))
             .callback(move |sample| {
-                if sample.kind() == SampleKind::Delete {
-                    let name = sample.key_expr().as_str().rsplit('/').next();
-                    let mut g = note.lock().unwrap_or_else(|p| p.into_inner());
-                    g.get_or_insert((name.unwrap_or("?").to_owned(), Instant::now()));
-                }
+                let name = sample.key_expr().as_str().rsplit('/').next().unwrap_or("?");
+                let mut a = seen.lock().unwrap_or_else(|p| p.into_inner());
+                a.saw(name, sample.kind());
             })
             .wait()
             .map_err(transport)?;
-        Ok(Lost { gone, _sub: sub })
+        Ok(Lost { absent, _sub: sub })
     }
 }
 
-/// The first of the tokens a process depends on that disappeared, and when.
+/// The tokens a process depends on that disappeared, and those of them that came back.
+#[derive(Default)]
+struct Absent {
+    /// Who left, since when, and whether it is held for (said).
+    gone: Vec<(String, Instant, bool)>,
+    /// Who, held for, came back, and after how long.
+    back: Vec<(String, Duration)>,
+}
+
+impl Absent {
+    /// Notes token `name` put or deleted.
+    fn saw(&mut self, name: &str, kind: SampleKind) {
+        let at = self.gone.iter().position(|(n, ..)| n == name);
+        match (kind, at) {
+            (SampleKind::Delete, None) => self.gone.push((name.to_owned(), Instant::now(), false)),
+            (SampleKind::Put, Some(i)) => {
+                let (name, since, held) = self.gone.remove(i);
+                if held {
+                    self.back.push((name, since.elapsed()));
+                }
+            }
+            _ => {}
+        }
+    }
+}
+
+/// What became of the tokens a process depends on.
 struct Lost {
-    gone: Arc<Mutex<Option<(String, Instant)>>>,
+    absent: Arc<Mutex<Absent>>,
     _sub: Subscriber<()>,
 }
 
 impl Lost {
-    /// An error once a token has been gone for [`GONE_GRACE`] and `queue` holds nothing.
-    fn check(&self, queue: &Queue) -> Result<(), LinkError> {
-        let g = self.gone.lock().unwrap_or_else(|p| p.into_inner());
-        match &*g {
-            Some((name, since)) if since.elapsed() > GONE_GRACE && queue.is_empty() => {
-                Err(LinkError::Transport(
-                    format!(
-                        "{} left the run (its zenoh session closed, or its host did not \
-                         answer for {LEASE_MS} ms)",
-                        who(name)
-                    )
-                    .into(),
-                ))
+    /// Who left the run for good: once a token has been gone for [`GONE_GRACE`] and `queue`
+    /// holds nothing, an error, or with `hold` (its note, and the last tick handed on) a
+    /// hold said. With `hold`, those back after a hold, each said.
+    fn check(&self, queue: &Queue, hold: Option<(Note, u64)>) -> Result<Vec<String>, LinkError> {
+        let mut a = self.absent.lock().unwrap_or_else(|p| p.into_inner());
+        for (name, since, held) in &mut a.gone {
+            if *held || since.elapsed() <= GONE_GRACE || !queue.is_empty() {
+                continue;
             }
-            _ => Ok(()),
+            let left = format!(
+                "{} left the run (its zenoh session closed, or its host did not answer for \
+                 {LEASE_MS} ms)",
+                who(name)
+            );
+            let Some((note, tick)) = hold else {
+                return Err(LinkError::Transport(left.into()));
+            };
+            note(
+                "hold",
+                tick,
+                &format!("{left}; holding the run for it (--on-fault hold)"),
+            );
+            *held = true;
         }
+        let back = a.back.drain(..);
+        Ok(back
+            .map(|(name, after)| {
+                if let Some((note, tick)) = hold {
+                    let what = format!(
+                        "{} is back in the run after {:.1} s; the state of tick {tick} went to \
+                         it again and the run goes on",
+                        who(&name),
+                        after.as_secs_f64()
+                    );
+                    note("resume", tick, &what);
+                }
+                name
+            })
+            .collect())
     }
 }
 
@@ -310,13 +370,13 @@ struct Reader {
 }
 
 impl Reader {
-    /// Waits with `w` (at most `timeout`, for `what`) until `take` makes something of a sample.
-    /// A token in `lost` that disappeared ends the wait in an error.
+    /// Waits with `w` (at most `timeout`, for `what`) until `take` makes something of a sample;
+    /// `gone` looks at who left between polls (an error ends the wait).
     fn wait<T>(
         &mut self,
         w: &Waiting,
         (timeout, what): (Duration, &'static str),
-        lost: Option<&Lost>,
+        mut gone: impl FnMut(&Queue) -> Result<(), LinkError>,
         mut take: impl FnMut(&[u8]) -> Result<Option<T>, LinkError>,
     ) -> Result<T, LinkError> {
         let Self { queue, inbox } = self;
@@ -334,7 +394,7 @@ impl Reader {
                 },
                 check: || {
                     w.check()?;
-                    lost.map_or(Ok(()), |l| l.check(queue))
+                    gone(queue)
                 },
                 block: |d| queue.block(d),
             },
@@ -400,7 +460,8 @@ fn next_payload<'r>(
     w: &Waiting,
     newest: bool,
 ) -> Result<&'r [u8], LinkError> {
-    let mut len = r.wait(w, (w.timeout, "state"), Some(lost), |b| Ok(Some(b.len())))?;
+    let gone = |q: &Queue| lost.check(q, None).map(drop);
+    let mut len = r.wait(w, (w.timeout, "state"), gone, |b| Ok(Some(b.len())))?;
     if newest {
         r.drain(|b| len = b.len())?;
     }
@@ -436,14 +497,21 @@ impl AgentPorts for AgentLink {
     }
 }
 
+/// A host of a bridge's plant side: its process name and its agents.
+type Host = (String, Range<usize>);
+
 /// The plant's ports over zenoh.
 pub struct PlantLink {
     /// Where states go: `state`, whole; or a bridge's plant side, each host's
     /// `state/<host>` with its agents, cut to their reach within `range_sq`.
-    states: Vec<(Publisher<'static>, Option<Range<usize>>)>,
+    states: Vec<(Publisher<'static>, Option<Host>)>,
     range_sq: Option<f64>,
     /// A state payload, made anew for each publisher.
     payload: Vec<u8>,
+    /// The last state published: a host back in the run gets it again.
+    last: (StateHeader, Vec<Vec3>),
+    /// What a host that left meets ([`Bridged::Plant`]).
+    hold: Option<Note>,
     controls: Reader,
     modes: Reader,
     lost: Lost,
@@ -481,17 +549,14 @@ impl PlantPorts for PlantLink {
 
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
         self.processes.waiting.check()?;
-        let b = &mut self.payload;
-        for (p, agents) in &self.states {
-            match agents {
-                Some(agents) => cut::cut(header, x, agents, self.range_sq, b),
-                None => {
-                    b.clear();
-                    b.extend_from_slice(bytemuck::bytes_of(header));
-                    b.extend_from_slice(bytemuck::cast_slice(x));
-                }
-            }
-            p.put(b.clone()).wait().map_err(transport)?;
+        for (p, host) in &self.states {
+            let agents = host.as_ref().map(|(_, a)| a);
+            send(p, (header, x), (agents, self.range_sq), &mut self.payload)?;
+        }
+        if self.hold.is_some() {
+            self.last.0 = *header;
+            self.last.1.clear();
+            self.last.1.extend_from_slice(x);
         }
         Ok(())
     }
@@ -501,26 +566,73 @@ impl PlantPorts for PlantLink {
         bound: Duration,
         mut take: impl FnMut(&Control) -> bool,
     ) -> Result<(), LinkError> {
-        let w = &self.processes.waiting;
-        self.controls
-            .wait(w, (bound, "controls"), Some(&self.lost), |b| {
-                let cs: &[Control] =
-                    bytemuck::try_cast_slice(b).map_err(|_| garbled("control", b.len()))?;
-                let mut complete = false;
-                for c in cs {
-                    complete = take(c);
+        let Self {
+            states,
+            range_sq,
+            payload,
+            last,
+            hold,
+            lost,
+            processes,
+            controls,
+            ..
+        } = self;
+        let w = &processes.waiting;
+        // A host back after a hold gets the last state again.
+        let gone = |q: &Queue| {
+            for name in lost.check(q, hold.map(|n| (n, last.0.tick)))? {
+                for (p, host) in states
+                    .iter()
+                    .filter(|(_, h)| h.as_ref().is_some_and(|h| h.0 == name))
+                {
+                    let agents = host.as_ref().map(|(_, a)| a);
+                    send(p, (&last.0, &last.1), (agents, *range_sq), payload)?;
                 }
-                Ok(complete.then_some(()))
-            })
+            }
+            Ok(())
+        };
+        controls.wait(w, (bound, "controls"), gone, |b| {
+            let cs: &[Control] =
+                bytemuck::try_cast_slice(b).map_err(|_| garbled("control", b.len()))?;
+            let mut complete = false;
+            for c in cs {
+                complete = take(c);
+            }
+            Ok(complete.then_some(()))
+        })
     }
 
     fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
         let w = &self.processes.waiting;
-        self.modes.wait(w, (w.timeout, "mode"), None, |b| {
-            let m: &Mode = bytemuck::try_from_bytes(b).map_err(|_| garbled("mode", b.len()))?;
-            Ok((m.effective_tick == effective_tick).then_some(*m))
-        })
+        self.modes.wait(
+            w,
+            (w.timeout, "mode"),
+            |_| Ok(()),
+            |b| {
+                let m: &Mode = bytemuck::try_from_bytes(b).map_err(|_| garbled("mode", b.len()))?;
+                Ok((m.effective_tick == effective_tick).then_some(*m))
+            },
+        )
     }
+}
+
+/// Publishes the state `(header, x)` on `p`: whole, or cut to `agents`' reach within
+/// `range_sq` ([`cut`]), made in `payload`.
+fn send(
+    p: &Publisher<'static>,
+    (header, x): (&StateHeader, &[Vec3]),
+    (agents, range_sq): (Option<&Range<usize>>, Option<f64>),
+    payload: &mut Vec<u8>,
+) -> Result<(), LinkError> {
+    match agents {
+        Some(agents) => cut::cut(header, x, agents, range_sq, payload),
+        None => {
+            payload.clear();
+            payload.extend_from_slice(bytemuck::bytes_of(header));
+            payload.extend_from_slice(bytemuck::cast_slice(x));
+        }
+    }
+    p.put(payload.clone()).wait().map_err(transport)
 }
 
 /// The coordinator's ports over zenoh.
@@ -627,20 +739,26 @@ impl ProcessLink for Processes {
 
     fn plant(self) -> Result<PlantLink, LinkError> {
         let session = self.session()?;
-        let (states, range_sq) = match &self.bridged {
-            Some(Bridged::Plant { hosts, range_sq }) => {
-                let each = hosts.iter().map(|(name, agents)| {
-                    let p = self.publisher(&session, &format!("state/{name}"))?;
-                    Ok((p, Some(agents.clone())))
+        let (states, range_sq, hold) = match &self.bridged {
+            Some(Bridged::Plant {
+                hosts,
+                range_sq,
+                hold,
+            }) => {
+                let each = hosts.iter().map(|host| {
+                    let p = self.publisher(&session, &format!("state/{}", host.0))?;
+                    Ok((p, Some(host.clone())))
                 });
-                (each.collect::<Result<_, LinkError>>()?, *range_sq)
+                (each.collect::<Result<_, LinkError>>()?, *range_sq, *hold)
             }
-            _ => (vec![(self.publisher(&session, "state")?, None)], None),
+            _ => (vec![(self.publisher(&session, "state")?, None)], None, None),
         };
         Ok(PlantLink {
             states,
             range_sq,
             payload: Vec::new(),
+            last: (bytemuck::Zeroable::zeroed(), Vec::new()),
+            hold,
             controls: self.subscriber(&session, "control/*", None)?,
             modes: self.subscriber(&session, "mode", None)?,
             lost: self.lost(&session, "ready/*")?,
