@@ -563,7 +563,7 @@ impl Bus {
                     }
                 )));
             };
-            match hello.timed_wait(|_| {}, left.min(crate::wait::STOP_SLICE)) {
+            match hello.timed_wait(|_| {}, crate::wait::slice(left)) {
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
                 Err(e) => return Err(BusError::ice("wait hello", e)),
             }

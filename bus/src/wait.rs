@@ -34,6 +34,15 @@ use iceoryx2::port::listener::{Listener, ListenerWaitError};
 /// The longest a blocking wait sleeps before it looks at the termination flag again.
 pub const STOP_SLICE: Duration = Duration::from_millis(10);
 
+/// How long one sleep of a blocking wait with `left` to go may be: at most [`STOP_SLICE`], and
+/// at least 1 µs. iceoryx2 0.10's listener sets its socket's `SO_RCVTIMEO` to the timeout in
+/// whole µs, and a zero timeout there means none: a wait with under 1 µs left slept until the
+/// next notification, and one that came from nowhere stalled the process (a real-time plant
+/// across hosts, silent for a second in `recvfrom`, at tick 11 083).
+pub fn slice(left: Duration) -> Duration {
+    left.clamp(Duration::from_micros(1), STOP_SLICE)
+}
+
 static STOP: OnceLock<Arc<AtomicBool>> = OnceLock::new();
 
 /// Makes SIGINT and SIGTERM set this process's termination flag instead of ending it (call it
@@ -95,7 +104,7 @@ where
         Wait {
             poll: move || poll().map_err(|e| BusError::ice(what, e)),
             check: check_stop,
-            block: |left: Duration| match listener.timed_wait(|_| {}, left.min(STOP_SLICE)) {
+            block: |left: Duration| match listener.timed_wait(|_| {}, slice(left)) {
                 // A signal (SIGCONT after SIGSTOP, SIGCHLD, …) woke the wait: look again.
                 Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
                 Err(e) => Err(BusError::ice(what, e)),

@@ -216,3 +216,30 @@ fn the_start_barrier_waits_for_announced_processes_not_observers() {
     assert!(run.close().is_empty());
     let _ = std::fs::remove_dir_all(&base);
 }
+
+/// A blocking wait's sleep with less than 1 µs to go still ends: iceoryx2 0.10's listener takes
+/// a timeout under 1 µs for none (`SO_RCVTIMEO` of zero: `timed_wait` of 500 ns with no
+/// notification coming never ends, seen here), so every sleep is at least 1 µs
+/// (`hmas_bus::wait::slice`).
+#[test]
+fn a_wait_with_under_a_microsecond_left_times_out() {
+    let base = base("slice");
+    let dir = base.clone();
+    let (tx, rx) = std::sync::mpsc::channel();
+    // The iceoryx2 ports stay on the thread that made them.
+    std::thread::spawn(move || {
+        let run = Run::create(&dir).unwrap();
+        let bus = Bus::new(&run, "waiter", Limits::for_agents(1)).unwrap();
+        let listener = bus.listener(Ready::Control).unwrap();
+        let left = hmas_bus::wait::slice(Duration::from_nanos(500));
+        let _ = tx.send(listener.timed_wait(|_| {}, left).is_ok());
+    });
+    // A wait that hangs fails the test here; one that ends must say it timed out.
+    let ended = rx.recv_timeout(Duration::from_secs(10));
+    let _ = std::fs::remove_dir_all(&base);
+    assert_eq!(
+        ended,
+        Ok(true),
+        "the sleep with 500 ns left did not end within 10 s"
+    );
+}

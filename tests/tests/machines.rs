@@ -371,23 +371,18 @@ fn wait_until_said(h: &mut Host, words: &str, out: &Path) {
     }
 }
 
-/// Under `--on-fault agent=hold`, host b's bridge killed once the run is under way: host b's
-/// run ends (a death stops it there), host a's says it holds for host b and goes on waiting;
-/// host b's part started again rejoins, host a's says so, both end well, and the recording
-/// is `hmas sim`'s on every channel but the events — nothing lost — with the hold and the
-/// resume, naming host b, as its only fault events.
-#[test]
-fn a_host_held_for_rejoins_and_the_run_loses_nothing() {
-    if skipped("a_host_held_for_rejoins_and_the_run_loses_nothing") {
-        return;
-    }
-    let (dir, file, launch, out) = setup("hold");
-    let sim = dir.join("sim.mcap");
-    sim_record(&file, &sim);
-    let machines = Machines::new("hold");
-    let hold = ["--on-fault", "agent=hold"];
+/// Under `--on-fault agent=hold` (and `--mode mode`), host b's bridge killed once the run is
+/// under way: host b's run ends (a death stops it there), host a's says it holds for host b and
+/// goes on waiting (lockstep) or running without it (real time); host b's part started again
+/// rejoins, host a's says so, both end well, and the recording verifies with the hold and the
+/// resume, naming host b, as its only fault events. Returns the recording.
+fn held_for(tag: &str, mode: &str) -> (PathBuf, PathBuf) {
+    let (dir, file, launch, out) = setup(tag);
+    let machines = Machines::new(tag);
+    let flags = ["--mode", mode];
+    let hold = ["--on-fault", "agent=hold", "--mode", mode];
     let mut a = machines.run("a", (&file, &launch), Some(&out), &hold);
-    let mut b = machines.run("b", (&file, &launch), None, &[]);
+    let mut b = machines.run("b", (&file, &launch), None, &flags);
     wait_until_going(&mut [&mut a, &mut b], &out);
     kill(machines.bridge_of("b"), Signal::SIGKILL).expect("host b's bridge can be killed");
     let [sb] = finish([&mut b], LOST_WITHIN, &out);
@@ -397,16 +392,11 @@ fn a_host_held_for_rejoins_and_the_run_loses_nothing() {
         report(&mut [&mut b], &out)
     );
     wait_until_said(&mut a, "holding the run for it", &out);
-    let mut again = machines.run("b", (&file, &launch), None, &[]);
+    let mut again = machines.run("b", (&file, &launch), None, &flags);
     let [sa, sb] = finish([&mut a, &mut again], RUN_WITHIN, &out);
     let text = report(&mut [&mut a, &mut again], &out);
     assert!(sa.success() && sb.success(), "a host's run failed:{text}");
     assert!(a.stderr().contains("host b is back in the run"), "{text}");
-    assert_same_topics(
-        &sim,
-        &out,
-        &["/hmas/state", "/hmas/metrics", "/foxglove/scene"],
-    );
     let v = hmas(&["replay", "verify", out.to_str().unwrap()]);
     let said = String::from_utf8_lossy(&v.stdout);
     assert!(
@@ -414,7 +404,7 @@ fn a_host_held_for_rejoins_and_the_run_loses_nothing() {
         "verify: {}{said}",
         String::from_utf8_lossy(&v.stderr)
     );
-    assert!(said.contains("and 2 fault event(s)"), "{said}");
+    assert!(!said.contains("stops at tick"), "{said}");
     let faults = fault_events(&out);
     assert!(
         matches!(&faults[..], [(h, why), (r, back)] if h == "hold" && r == "resume"
@@ -422,6 +412,39 @@ fn a_host_held_for_rejoins_and_the_run_loses_nothing() {
         "{faults:?}"
     );
     machines.assert_nothing_left();
+    (dir, out)
+}
+
+/// Lockstep: the held run loses nothing; its recording is `hmas sim`'s on every channel but
+/// the events.
+#[test]
+fn a_host_held_for_rejoins_and_the_run_loses_nothing() {
+    if skipped("a_host_held_for_rejoins_and_the_run_loses_nothing") {
+        return;
+    }
+    let (dir, out) = held_for("hold", "lockstep");
+    let sim = dir.join("sim.mcap");
+    sim_record(&scenario("paper-fig3.toml"), &sim);
+    assert_same_topics(
+        &sim,
+        &out,
+        &["/hmas/state", "/hmas/metrics", "/foxglove/scene"],
+    );
+}
+
+/// Real time: the run goes on without host b's agents while it is gone (their controls are
+/// misses) and with them once it is back, to the horizon.
+#[test]
+fn a_host_held_for_in_real_time_rejoins_and_the_run_ends_at_the_horizon() {
+    if skipped("a_host_held_for_in_real_time_rejoins_and_the_run_ends_at_the_horizon") {
+        return;
+    }
+    let (_, out) = held_for("hold-rt", "realtime");
+    let states = hmas_tests::recorded(&out, "/hmas/state").len();
+    assert_eq!(
+        states, 30_001,
+        "paper-fig3 has 30 001 states to its horizon"
+    );
 }
 
 /// The fault events of recording `out` (`replay cat`): each one's action and reason.
