@@ -80,7 +80,7 @@ pub struct Args {
     /// against every agent on one host and against the zenoh round trip over the same pair
     /// (the floor), interleaved, --rounds times. Lockstep, --wait block, unpinned: both hosts
     /// share the CPUs.
-    #[arg(long, conflicts_with_all = ["sweep", "agents_per_process", "mode"])]
+    #[arg(long, conflicts_with_all = ["sweep", "agents_per_process", "mode", "wait", "cpus"])]
     pub hosts: bool,
     /// With --hosts: how many times each is measured.
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(1..), requires = "hosts")]
