@@ -254,6 +254,16 @@ pub fn sim_record(scenario: &Path, out: &Path) {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
+/// The messages on `topic` of recording `out` as `replay cat` prints them (their `data`).
+pub fn cat(out: &Path, topic: &str) -> Vec<serde_json::Value> {
+    let c = hmas(&["replay", "cat", out.to_str().unwrap(), "--topics", topic]);
+    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
+    String::from_utf8_lossy(&c.stdout)
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["data"].clone())
+        .collect()
+}
+
 /// Each of `topics` of `run` equals that of `sim`, record for record.
 pub fn assert_same_topics(sim: &Path, run: &Path, topics: &[&str]) {
     for topic in topics {

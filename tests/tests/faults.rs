@@ -6,7 +6,7 @@
 //! Every fault and what was done about it is an event (cause fault) in the recording.
 //! The cases run one after another (a lock), so one run's load does not delay another's beats.
 
-use hmas_tests::{assert_nothing_left, hmas, scenario, wait_for_recording, Running};
+use hmas_tests::{assert_nothing_left, cat, hmas, scenario, wait_for_recording, Running};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use std::path::{Path, PathBuf};
@@ -61,16 +61,6 @@ fn verify(out: &Path) -> String {
         String::from_utf8_lossy(&v.stderr)
     );
     said
-}
-
-/// The messages on `topic` of `out` as `replay cat` prints them (their `data`).
-fn cat(out: &Path, topic: &str) -> Vec<serde_json::Value> {
-    let c = hmas(&["replay", "cat", out.to_str().unwrap(), "--topics", topic]);
-    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
-    String::from_utf8_lossy(&c.stdout)
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["data"].clone())
-        .collect()
 }
 
 /// The fault events of `out` (cause fault): action and reason; every one noted, from a

@@ -18,7 +18,9 @@
 //! `CARGO_TARGET_TMPDIR`.
 
 use hmas_bench::netns;
-use hmas_tests::{assert_same_recording, assert_same_topics, hmas, hmas_bin, scenario, sim_record};
+use hmas_tests::{
+    assert_same_recording, assert_same_topics, cat, hmas, hmas_bin, scenario, sim_record,
+};
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use std::io::Read;
@@ -449,20 +451,8 @@ fn a_host_held_for_in_real_time_rejoins_and_the_run_ends_at_the_horizon() {
 
 /// The fault events of recording `out` (`replay cat`): each one's action and reason.
 fn fault_events(out: &Path) -> Vec<(String, String)> {
-    let c = hmas(&[
-        "replay",
-        "cat",
-        out.to_str().unwrap(),
-        "--topics",
-        "/hmas/events",
-    ]);
-    assert!(c.status.success(), "{}", String::from_utf8_lossy(&c.stderr));
-    let events = String::from_utf8_lossy(&c.stdout)
-        .lines()
-        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["data"].clone())
-        .collect::<Vec<_>>();
     let text = |e: &serde_json::Value, k: &str| e[k].as_str().unwrap_or_default().to_owned();
-    events
+    cat(out, "/hmas/events")
         .iter()
         .filter(|e| e["cause"] == "fault")
         .map(|e| (text(e, "event"), text(e, "reason")))

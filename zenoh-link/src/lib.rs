@@ -56,7 +56,6 @@ use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply};
 use hmas_runtime::ports::ProcessLink;
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, StateView};
 use hmas_runtime::wait::Wait;
-pub use hmas_runtime::wait::WaitStrategy;
 use hmas_runtime::LinkError;
 pub use hmas_uds::Waiting;
 

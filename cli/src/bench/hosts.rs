@@ -11,7 +11,7 @@
 //! Both hosts share this machine's CPUs, so the runs wait with `block`, unpinned.
 
 use super::Args;
-use anyhow::{anyhow, bail, Context, Result};
+use anyhow::{bail, Context, Result};
 use hmas_bench::netns::{self, Pair, ADDRESSES};
 use hmas_runtime::Percentiles;
 use serde::Serialize;
@@ -61,7 +61,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
     if n < 2 {
         bail!("--hosts: --agents {n}: half the agents go to host b, so at least 2 are needed");
     }
-    let dir = Files::write(n, args.ticks)?;
+    let files = Files::write(n, args.ticks)?;
     let interrupt = crate::interrupt::Interrupt::listen()?;
     let pair = Pair::new("bench")?;
     let mut report = Report {
@@ -74,8 +74,8 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         let measured = (|| {
             Ok::<_, anyhow::Error>(Round {
                 floor_rtt_us: floor(&pair)?,
-                one_host_loop_us: dir.one_host(&pair)?,
-                two_hosts_loop_us: dir.two_hosts(&pair)?,
+                one_host_loop_us: files.one_host(&pair)?,
+                two_hosts_loop_us: files.two_hosts(&pair)?,
             })
         })();
         // Ctrl-C reaches the runs too, which then fail: the rounds before are still reported.
@@ -101,8 +101,6 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         );
         report.rounds.push(round);
     }
-    drop(pair);
-    let _ = std::fs::remove_dir_all(&dir.dir);
     match args.json {
         true => println!("{}", serde_json::to_string(&report)?),
         false => print!("{}", markdown(&report)),
@@ -111,11 +109,15 @@ pub fn run(args: &Args) -> Result<ExitCode> {
 }
 
 /// The scenario and the launch file the runs share, in a directory of their own (outside
-/// `/tmp/hmas`, which each host has a private one of).
+/// `/tmp/hmas`, which each host has a private one of), removed when dropped.
 struct Files {
     dir: PathBuf,
-    scenario: PathBuf,
-    machines: PathBuf,
+}
+
+impl Drop for Files {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+    }
 }
 
 impl Files {
@@ -126,11 +128,7 @@ impl Files {
         let dir = std::env::temp_dir().join(format!("hmas-bench-hosts-{}", std::process::id()));
         std::fs::create_dir_all(&dir)
             .with_context(|| format!("cannot create {}", dir.display()))?;
-        let files = Self {
-            scenario: dir.join("bench.toml"),
-            machines: dir.join("hosts.toml"),
-            dir,
-        };
+        let files = Self { dir };
         let launch = format!(
             "[[host]]\nname = \"a\"\nlisten = \"tcp/{}:7447\"\nagents = \"0-{}\"\n\n\
              [[host]]\nname = \"b\"\nagents = \"{}-{}\"\n",
@@ -139,17 +137,27 @@ impl Files {
             n / 2,
             n - 1
         );
-        for (path, text) in [(&files.scenario, text), (&files.machines, launch)] {
-            std::fs::write(path, text)
+        for (path, text) in [(files.scenario(), text), (files.machines(), launch)] {
+            std::fs::write(&path, text)
                 .with_context(|| format!("cannot write {}", path.display()))?;
         }
         Ok(files)
     }
 
-    /// `hmas run` of the scenario on host `host` with `more` flags, printing its loop figures.
-    fn run(&self, pair: &Pair, host: &str, more: &[&str]) -> Result<Command> {
+    /// The scenario.
+    fn scenario(&self) -> PathBuf {
+        self.dir.join("bench.toml")
+    }
+
+    /// The launch file of the run on two hosts.
+    fn machines(&self) -> PathBuf {
+        self.dir.join("hosts.toml")
+    }
+
+    /// `hmas run` of the scenario on host `host`, printing its loop figures.
+    fn run(&self, pair: &Pair, host: &str) -> Result<Command> {
         let mut c = pair.command(host, &hmas()?);
-        c.arg("run").arg(&self.scenario).args(more);
+        c.arg("run").arg(self.scenario());
         c.args(["--stats", "--wait", "block", "--cpus", "unpinned"]);
         c.args(["--timeout-ms", TIMEOUT_MS]).stdin(Stdio::null());
         Ok(c)
@@ -157,17 +165,17 @@ impl Files {
 
     /// The loop latency of the run with every agent on host a.
     fn one_host(&self, pair: &Pair) -> Result<Percentiles> {
-        loop_of(self.run(pair, "a", &[])?.output(), "the run on one host")
+        loop_of(self.run(pair, "a")?.output(), "the run on one host")
     }
 
     /// The loop latency of the run with host b's agents there.
     fn two_hosts(&self, pair: &Pair) -> Result<Percentiles> {
         let on = |host: &str| -> Result<Command> {
-            let machines = self
-                .machines
-                .to_str()
-                .ok_or_else(|| anyhow!("a path not UTF-8"))?;
-            self.run(pair, host, &["--machines", machines, "--host", host])
+            let mut c = self.run(pair, host)?;
+            c.arg("--machines")
+                .arg(self.machines())
+                .args(["--host", host]);
+            Ok(c)
         };
         let b = on("b")?
             .stdout(Stdio::null())
