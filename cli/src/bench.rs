@@ -123,7 +123,7 @@ pub struct Row {
     pub ticks_per_s: f64,
     /// Controls replaced by the previous one (real time: not in by the deadline).
     pub missed: u32,
-    /// Ticks whose deadline passed before every control was in (real time).
+    /// Ticks whose deadline passed before the plant held every control (real time).
     pub late: u32,
     /// Controls the plant rejected (not finite, another tick, unknown agent).
     pub rejected: u32,

@@ -152,6 +152,13 @@ impl<'m> PlantTask<'m> {
         self.waiting = 0;
     }
 
+    /// Every control came, but the plant saw them only after the deadline (it was not running
+    /// when the deadline passed): the tick is late, and its controls are used, since the
+    /// plant could not act before it saw them.
+    pub fn overran(&mut self) {
+        self.late += 1;
+    }
+
     /// Integrates tick k with the held controls and moves to k + 1 in `next` (Mode(k + 1)).
     pub fn step(&mut self, next: Mode) -> Stepped {
         let f = self.mode.formation as usize;
@@ -309,14 +316,21 @@ pub fn run(
             }
             task.complete()
         });
-        match got {
-            Ok(()) => {}
+        let complete = match got {
+            Ok(()) => true,
             Err(LinkError::Timeout { .. }) if pacing.mode == LoopMode::Realtime => {
-                task.fill_missing()
+                task.fill_missing();
+                false
             }
             Err(e) => break Err(e),
-        }
+        };
         loop_ns = now_ns().saturating_sub(t0);
+        if complete
+            && pacing.mode == LoopMode::Realtime
+            && loop_ns > pacing.deadline.as_nanos() as u64
+        {
+            task.overran();
+        }
         meter.tick(loop_ns);
         on_tick(task.tick(), task.missed);
         if task.at_horizon() {

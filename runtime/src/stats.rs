@@ -43,7 +43,8 @@ pub struct LoopStats {
     pub seconds: f64,
     /// Controls replaced by the agent's previous one.
     pub missed: u32,
-    /// Ticks whose deadline passed before every control was in (real time).
+    /// Ticks whose deadline passed before the plant held every control (real time): some
+    /// were missing at the deadline, or the plant saw them only after it.
     pub late: u32,
     /// Controls rejected.
     pub rejected: u32,
