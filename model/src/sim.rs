@@ -17,13 +17,79 @@ use serde::Serialize;
 pub use crate::control::AgentControl;
 pub use crate::coordinator::step as coordinator_step;
 
+/// A vector of the scenario's dimension `D` (2 or 3) in the pair loop. In 2D the third
+/// component of every pair term is ±0.0 and every sum of them +0.0, so it is left out rather
+/// than computed; each other component is the same IEEE operation as on a [`Vec3`].
+type V<const D: usize> = [f64; D];
+
+/// The first `D` components of `a`.
+#[inline(always)]
+fn v<const D: usize>(a: &Vec3) -> V<D> {
+    std::array::from_fn(|k| a[k])
+}
+
+/// `a − b`, component by component.
+#[inline(always)]
+fn sub<const D: usize>(a: V<D>, b: V<D>) -> V<D> {
+    std::array::from_fn(|k| a[k] - b[k])
+}
+
+/// `a · s`, component by component.
+#[inline(always)]
+fn scale<const D: usize>(a: V<D>, s: f64) -> V<D> {
+    a.map(|c| c * s)
+}
+
+/// `‖a‖²` as `Vec3::norm_squared` sums it, `(x² + y²) + z²` (the fold's leading `0.0 + x²` is
+/// exact); in 2D z² is +0.0 and adds nothing.
+#[inline(always)]
+fn norm2<const D: usize>(a: V<D>) -> f64 {
+    a.iter().fold(0.0, |s, c| s + c * c)
+}
+
 /// The terms one pair (i, j) adds to agent i.
-struct PairTerms {
-    phi_e: Vec3,
-    j_d: Vec3,
+struct PairTerms<const D: usize> {
+    phi_e: V<D>,
+    j_d: V<D>,
     phi: f64,
     /// `J_ij ≠ 0`: the coupling term counts.
     coupled: bool,
+}
+
+/// A control before any pair: sums zero, φ_min ∞.
+const NO_PAIRS: AgentControl = AgentControl {
+    coupling: Vec3::new(0.0, 0.0, 0.0),
+    u: Vec3::new(0.0, 0.0, 0.0),
+    w: Vec3::new(0.0, 0.0, 0.0),
+    phi_min: f64::INFINITY,
+};
+
+/// Adds the terms of a pair (i, j) to agent i's sums in `c`, in `D` components.
+#[inline(always)]
+fn add<const D: usize>(c: &mut AgentControl, p: &PairTerms<D>) {
+    for k in 0..D {
+        c.u[k] += p.phi_e[k];
+    }
+    if p.coupled {
+        for k in 0..D {
+            c.coupling[k] += p.j_d[k];
+        }
+    }
+    c.phi_min = c.phi_min.min(p.phi);
+}
+
+/// Adds the terms of a pair (i, j) to agent j's sums in `c`: their exact negatives.
+#[inline(always)]
+fn add_mirrored<const D: usize>(c: &mut AgentControl, p: &PairTerms<D>) {
+    for k in 0..D {
+        c.u[k] -= p.phi_e[k];
+    }
+    if p.coupled {
+        for k in 0..D {
+            c.coupling[k] -= p.j_d[k];
+        }
+    }
+    c.phi_min = c.phi_min.min(p.phi);
 }
 
 /// Partners are taken this many at a time: first the ‖e_ij‖² of the whole chunk, then every
@@ -31,16 +97,18 @@ struct PairTerms {
 /// each operation runs changes, not the operation, its operands or the order of the sums.
 const CHUNK: usize = 128;
 
-/// Room for one chunk: the partners that interact, and ‖e_ij‖², then φ_ij, of each.
-struct Chunk {
+/// Room for one chunk: the partners that interact, their e_ij, and ‖e_ij‖², then φ_ij, of each.
+struct Chunk<const D: usize> {
     j: [usize; CHUNK],
+    e: [V<D>; CHUNK],
     phi: [f64; CHUNK],
 }
 
-impl Chunk {
+impl<const D: usize> Chunk<D> {
     fn new() -> Self {
         Chunk {
             j: [0; CHUNK],
+            e: [[0.0; D]; CHUNK],
             phi: [0.0; CHUNK],
         }
     }
@@ -76,17 +144,17 @@ impl<'a> Pairs<'a> {
     /// φ_ji, and `J_ji = J_ij` bitwise, so each term for (j, i) is the exact negative of the
     /// one for (i, j), which lets [`controls`] compute each pair once.
     #[inline(always)]
-    fn terms(
+    fn terms<const D: usize>(
         &self,
         i: usize,
         partners: std::ops::Range<usize>,
-        chunk: &mut Chunk,
-        mut sink: impl FnMut(usize, &PairTerms),
+        chunk: &mut Chunk<D>,
+        mut sink: impl FnMut(usize, &PairTerms<D>),
     ) {
         let (x, offsets) = (self.x, self.offsets);
         let row = &self.jm.entries[i * self.jm.n..][..x.len()];
-        let (xi, gi) = (x[i], self.group_of[i]);
-        let yi = xi - offsets[i];
+        let (xi, gi) = (v::<D>(&x[i]), self.group_of[i]);
+        let yi = sub(xi, v(&offsets[i]));
         let (law, range_sq, variant) = (
             &self.model.law,
             self.model.coupling.range_sq,
@@ -101,29 +169,30 @@ impl<'a> Pairs<'a> {
                 .zip(&offsets[start..end])
                 .zip(&self.group_of[start..end]);
             for (k, ((xj, oj), &gj)) in candidates.enumerate() {
-                if gj != gi || range_sq.is_some_and(|r2| (xj - xi).norm_squared() > r2) {
+                let xj = v::<D>(xj);
+                if gj != gi || range_sq.is_some_and(|r2| norm2(sub(xj, xi)) > r2) {
                     continue;
                 }
+                let e = sub(sub(xj, v(oj)), yi);
                 chunk.j[m] = start + k;
-                chunk.phi[m] = ((xj - oj) - yi).norm_squared();
+                chunk.e[m] = e;
+                chunk.phi[m] = norm2(e);
                 m += 1;
             }
-            for v in &mut chunk.phi[..m] {
-                *v = law.phi(*v);
+            for s in &mut chunk.phi[..m] {
+                *s = law.phi(*s);
             }
-            for (&j, &phi) in chunk.j[..m].iter().zip(&chunk.phi[..m]) {
-                let (xj, jij) = (x[j], row[j]);
-                let dx = xj - xi;
-                let e = (xj - offsets[j]) - yi;
+            for ((&j, &e), &phi) in chunk.j[..m].iter().zip(&chunk.e[..m]).zip(&chunk.phi[..m]) {
+                let jij = row[j];
                 let j_d = match variant {
-                    _ if jij == 0.0 => Vec3::zeros(),
-                    CouplingVariant::RelativePosition => dx * jij,
-                    CouplingVariant::FormationError => e * jij,
+                    _ if jij == 0.0 => [0.0; D],
+                    CouplingVariant::RelativePosition => scale(sub(v(&x[j]), xi), jij),
+                    CouplingVariant::FormationError => scale(e, jij),
                 };
                 sink(
                     j,
                     &PairTerms {
-                        phi_e: e * phi,
+                        phi_e: scale(e, phi),
                         j_d,
                         phi,
                         coupled: jij != 0.0,
@@ -132,6 +201,15 @@ impl<'a> Pairs<'a> {
             }
             start = end;
         }
+    }
+
+    /// Agent i's sums over every partner, in the order j = 0, 1, … (its `w` left zero).
+    fn control<const D: usize>(&self, i: usize) -> AgentControl {
+        let mut chunk = Chunk::<D>::new();
+        let mut out = NO_PAIRS;
+        self.terms(i, 0..i, &mut chunk, |_, p| add(&mut out, p));
+        self.terms(i, i + 1..self.x.len(), &mut chunk, |_, p| add(&mut out, p));
+        out
     }
 }
 
@@ -162,20 +240,10 @@ pub fn agent_control(
     coupling: usize,
 ) -> AgentControl {
     let pairs = Pairs::new(model, x, formation, coupling);
-    let mut chunk = Chunk::new();
-    let mut out = AgentControl {
-        phi_min: f64::INFINITY,
-        ..Default::default()
+    let mut out = match model.dim {
+        2 => pairs.control::<2>(i),
+        _ => pairs.control::<3>(i),
     };
-    let mut add = |_: usize, p: &PairTerms| {
-        out.u += p.phi_e;
-        if p.coupled {
-            out.coupling += p.j_d;
-        }
-        out.phi_min = out.phi_min.min(p.phi);
-    };
-    pairs.terms(i, 0..i, &mut chunk, &mut add);
-    pairs.terms(i, i + 1..x.len(), &mut chunk, &mut add);
     out.w = obstacle_term(model, &x[i], t);
     out
 }
@@ -209,44 +277,40 @@ pub fn controls_of(
     out: &mut [AgentControl],
 ) {
     let pairs = Pairs::new(model, x, formation, coupling);
-    let mut chunk = Chunk::new();
-    let (n, first) = (x.len(), agents.start);
     let out = &mut out[..agents.len()];
-    out.fill(AgentControl {
-        phi_min: f64::INFINITY,
-        ..Default::default()
-    });
-    for (i, me) in agents.clone().zip(out.iter_mut()) {
-        pairs.terms(i, 0..first, &mut chunk, |_, p| {
-            me.u += p.phi_e;
-            if p.coupled {
-                me.coupling += p.j_d;
-            }
-            me.phi_min = me.phi_min.min(p.phi);
-        });
+    match model.dim {
+        2 => host_sums::<2>(&pairs, agents.clone(), out),
+        _ => host_sums::<3>(&pairs, agents.clone(), out),
     }
-    for i in agents.clone() {
+    for (i, me) in agents.zip(out.iter_mut()) {
+        me.w = obstacle_term(model, &x[i], t);
+    }
+}
+
+/// [`controls_of`]'s pair sums in dimension `D`, into `out` (their `w` left zero).
+fn host_sums<const D: usize>(
+    pairs: &Pairs,
+    agents: std::ops::Range<usize>,
+    out: &mut [AgentControl],
+) {
+    let mut chunk = Chunk::<D>::new();
+    let (n, first) = (pairs.x.len(), agents.start);
+    out.fill(NO_PAIRS);
+    for (i, me) in agents.clone().zip(out.iter_mut()) {
+        pairs.terms(i, 0..first, &mut chunk, |_, p| add(me, p));
+    }
+    for i in agents {
         let (head, tail) = out.split_at_mut(i - first + 1);
-        let me = &mut head[i - first];
         // Agent i's sums stay in registers over its row; the pairs (i', i) of earlier rows are
-        // already in `me`, so the order of the additions is unchanged.
-        let (mut u, mut c, mut phi_min) = (me.u, me.coupling, me.phi_min);
+        // already in them, so the order of the additions is unchanged.
+        let mut me = head[i - first];
         pairs.terms(i, i + 1..n, &mut chunk, |j, p| {
-            u += p.phi_e;
-            if p.coupled {
-                c += p.j_d;
-            }
-            phi_min = phi_min.min(p.phi);
+            add(&mut me, p);
             if let Some(other) = tail.get_mut(j - i - 1) {
-                other.u -= p.phi_e;
-                if p.coupled {
-                    other.coupling -= p.j_d;
-                }
-                other.phi_min = other.phi_min.min(p.phi);
+                add_mirrored(other, p);
             }
         });
-        (me.u, me.coupling, me.phi_min) = (u, c, phi_min);
-        me.w = obstacle_term(model, &x[i], t);
+        head[i - first] = me;
     }
 }
 
