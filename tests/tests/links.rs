@@ -364,9 +364,18 @@ fn run_beside(
     })
 }
 
+/// Whole runs take turns: each runs every role on a thread of its own, waiting by yielding, and
+/// several at once on two CPUs starved a zenoh session's keep-alives past its 2 s lease (a CI
+/// dry run: "observer left the run").
+fn one_run() -> std::sync::MutexGuard<'static, ()> {
+    static ONE: Mutex<()> = Mutex::new(());
+    ONE.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 /// Over the links `make` makes (for N agents), the tasks show each scenario exactly as
 /// `Simulation` does.
 fn conforms(make: impl Fn(usize) -> Box<dyn FnOnce(&Model, [u8; 32]) -> Vec<Seen>>) {
+    let _one = one_run();
     for name in ["paper-fig3.toml", "paper-fig8.toml", "paper-fig1.toml"] {
         let (m, hash) = model(name);
         let mut sim = Vec::new();
@@ -468,6 +477,7 @@ impl<P: AgentPorts> AgentPorts for Counting<P> {
 
 #[test]
 fn states_cut_to_a_hosts_reach_give_the_same_bits() {
+    let _one = one_run();
     // paper-fig3 with a communication range that its agents start well beyond.
     let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
     let text = text.replace("duration = 30.0", "duration = 5.0").replacen(
