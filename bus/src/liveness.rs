@@ -154,6 +154,12 @@ pub fn misses(n: u32) {
     MISSES.store(n, Ordering::Relaxed);
 }
 
+/// Beats, if one is due, as a process at work between ticks (the recorder waiting for its own
+/// writer thread): not waiting for a peer.
+pub fn busy() {
+    beat_if_due(Phase::Working);
+}
+
 /// Beats, if one is due, as a process waiting for a peer.
 pub fn waiting() {
     beat_if_due(Phase::Waiting);

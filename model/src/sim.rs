@@ -64,32 +64,31 @@ const NO_PAIRS: AgentControl = AgentControl {
     phi_min: f64::INFINITY,
 };
 
-/// Adds the terms of a pair (i, j) to agent i's sums in `c`, in `D` components.
+/// Adds the terms of a pair (i, j) to agent i's sums in `c` (`op` is `+=`), or to agent j's
+/// (`op` is `-=`: their exact negatives), in `D` components.
 #[inline(always)]
-fn add<const D: usize>(c: &mut AgentControl, p: &PairTerms<D>) {
+fn fold<const D: usize>(c: &mut AgentControl, p: &PairTerms<D>, op: impl Fn(&mut f64, f64)) {
     for k in 0..D {
-        c.u[k] += p.phi_e[k];
+        op(&mut c.u[k], p.phi_e[k]);
     }
     if p.coupled {
         for k in 0..D {
-            c.coupling[k] += p.j_d[k];
+            op(&mut c.coupling[k], p.j_d[k]);
         }
     }
     c.phi_min = c.phi_min.min(p.phi);
 }
 
-/// Adds the terms of a pair (i, j) to agent j's sums in `c`: their exact negatives.
+/// Agent i's side of a pair's terms, for [`fold`].
 #[inline(always)]
-fn add_mirrored<const D: usize>(c: &mut AgentControl, p: &PairTerms<D>) {
-    for k in 0..D {
-        c.u[k] -= p.phi_e[k];
-    }
-    if p.coupled {
-        for k in 0..D {
-            c.coupling[k] -= p.j_d[k];
-        }
-    }
-    c.phi_min = c.phi_min.min(p.phi);
+fn plus(s: &mut f64, a: f64) {
+    *s += a;
+}
+
+/// Agent j's side of a pair's terms, for [`fold`].
+#[inline(always)]
+fn minus(s: &mut f64, a: f64) {
+    *s -= a;
 }
 
 /// Partners are taken this many at a time: first the ‖e_ij‖² of the whole chunk, then every
@@ -207,8 +206,10 @@ impl<'a> Pairs<'a> {
     fn control<const D: usize>(&self, i: usize) -> AgentControl {
         let mut chunk = Chunk::<D>::new();
         let mut out = NO_PAIRS;
-        self.terms(i, 0..i, &mut chunk, |_, p| add(&mut out, p));
-        self.terms(i, i + 1..self.x.len(), &mut chunk, |_, p| add(&mut out, p));
+        self.terms(i, 0..i, &mut chunk, |_, p| fold(&mut out, p, plus));
+        self.terms(i, i + 1..self.x.len(), &mut chunk, |_, p| {
+            fold(&mut out, p, plus)
+        });
         out
     }
 }
@@ -297,7 +298,7 @@ fn host_sums<const D: usize>(
     let (n, first) = (pairs.x.len(), agents.start);
     out.fill(NO_PAIRS);
     for (i, me) in agents.clone().zip(out.iter_mut()) {
-        pairs.terms(i, 0..first, &mut chunk, |_, p| add(me, p));
+        pairs.terms(i, 0..first, &mut chunk, |_, p| fold(me, p, plus));
     }
     for i in agents {
         let (head, tail) = out.split_at_mut(i - first + 1);
@@ -305,9 +306,9 @@ fn host_sums<const D: usize>(
         // already in them, so the order of the additions is unchanged.
         let mut me = head[i - first];
         pairs.terms(i, i + 1..n, &mut chunk, |j, p| {
-            add(&mut me, p);
+            fold(&mut me, p, plus);
             if let Some(other) = tail.get_mut(j - i - 1) {
-                add_mirrored(other, p);
+                fold(other, p, minus);
             }
         });
         head[i - first] = me;

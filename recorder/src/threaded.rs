@@ -230,13 +230,13 @@ impl Background {
         };
         let to_writer = self.to_writer.as_ref().ok_or_else(stopped)?;
         let mut batch = full;
-        // A writer behind (a slow disk) holds the run back; meanwhile this thread, waiting,
-        // still beats to the supervisor.
+        // A writer behind (a slow disk) holds the run back; meanwhile this thread still beats
+        // to the supervisor, as busy (it waits for its own writer, not for a peer).
         loop {
             match to_writer.send_timeout(batch, hmas_bus::liveness::BEAT) {
                 Ok(()) => return Ok(()),
                 Err(crossbeam::channel::SendTimeoutError::Timeout(back)) => {
-                    hmas_bus::liveness::waiting();
+                    hmas_bus::liveness::busy();
                     batch = back;
                 }
                 Err(crossbeam::channel::SendTimeoutError::Disconnected(_)) => return Err(stopped()),

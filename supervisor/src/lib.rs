@@ -472,6 +472,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         }
     });
     let mut watching = Watching {
+        plant_ended: None,
         watch: hmas_bus::liveness::Watch::bind(run.root())
             .with_context(|| format!("cannot listen in {}", run.root().display()))?,
         bound: watch::liveness_bound(config, model.dt),

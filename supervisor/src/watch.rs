@@ -34,17 +34,29 @@ pub(crate) struct Fault {
     seen: Option<hmas_bus::liveness::Seen>,
     /// What the kernel says it is doing, in words (and in which system call it waits).
     state: String,
+    /// How long ago the plant ended, when this process still waits for a peer: nothing will
+    /// come ([`stranded`]).
+    stranded: Option<Duration>,
 }
 
 impl Fault {
     /// The fault in words: who, since when, at which tick, in which state.
     pub(crate) fn describe(&self) -> String {
-        match &self.seen {
-            None => format!(
+        match (&self.seen, self.stranded) {
+            (Some(s), Some(ago)) => format!(
+                "{} (pid {}) still waits for a peer after tick {}, but the plant ended {} ms ago \
+                 and nothing more will come ({})",
+                self.name,
+                self.pid,
+                s.beat.tick,
+                ago.as_millis(),
+                self.state
+            ),
+            (None, _) => format!(
                 "{} (pid {}) did not start: no sign of life since it was launched ({})",
                 self.name, self.pid, self.state
             ),
-            Some(s) if s.beat.phase == Phase::Done => format!(
+            (Some(s), _) if s.beat.phase == Phase::Done => format!(
                 "{} (pid {}) said it was done after tick {} but has not exited for {} s ({})",
                 self.name,
                 self.pid,
@@ -52,7 +64,7 @@ impl Fault {
                 s.ago.as_secs(),
                 self.state
             ),
-            Some(s) => format!(
+            (Some(s), None) => format!(
                 "{} (pid {}) stopped making progress after tick {}: no sign of life for {} ms ({})",
                 self.name,
                 self.pid,
@@ -182,6 +194,22 @@ pub(crate) fn liveness_bound(config: &Config, dt: f64) -> Duration {
     }
 }
 
+/// How long ago the plant ended (`plant_ended`), if a process whose last beat is `seen` still
+/// waits for a peer more than `bound` after that: every process waits, in the end, for the
+/// plant's next state or what it causes, so one still waiting then is stuck (seen once: a
+/// recorder waiting for a control that never came, with a day left of its own bound).
+fn stranded(
+    plant_ended: Option<Instant>,
+    seen: &Option<hmas_bus::liveness::Seen>,
+    bound: Duration,
+) -> Option<Duration> {
+    let ago = plant_ended?.elapsed();
+    let waits = seen
+        .as_ref()
+        .is_some_and(|s| s.beat.phase == Phase::Waiting);
+    (waits && ago > bound).then_some(ago)
+}
+
 /// How often one agent is started again before its faults stop the run.
 const MAX_RESTARTS: u32 = 5;
 
@@ -217,6 +245,8 @@ impl Faults {
 
 /// How the supervisor watches the children.
 pub(crate) struct Watching<'a> {
+    /// When the plant ended (none while it runs): after it, no process has a peer to wait for.
+    pub(crate) plant_ended: Option<Instant>,
     /// The children's beats.
     pub(crate) watch: hmas_bus::liveness::Watch,
     /// The liveness bound.
@@ -245,7 +275,9 @@ impl Watching<'_> {
                 .watch
                 .seen(&p.name)
                 .filter(|s| s.beat.pid == p.child.id());
+            let stranded = stranded(self.plant_ended, &seen, self.startup);
             let late = match &seen {
+                _ if stranded.is_some() => true,
                 None => p.launched.elapsed() > self.startup,
                 Some(s) if s.beat.phase == Phase::Done => s.ago > DONE_GRACE,
                 Some(s) => s.ago > self.bound,
@@ -257,6 +289,7 @@ impl Watching<'_> {
             let pid = p.child.id();
             let (state, mut words) = described(pid);
             let fault = match (&seen, state) {
+                _ if stranded.is_some() => true,
                 (None, _) | (_, Some('T' | 't')) => true,
                 (Some(s), _) if s.beat.phase == Phase::Done => true,
                 (Some(s), Some('R')) => {
@@ -279,6 +312,7 @@ impl Watching<'_> {
                     pid,
                     seen,
                     state: words,
+                    stranded,
                 };
                 (j, f)
             })
@@ -312,8 +346,9 @@ impl Watching<'_> {
         let tick = f.seen.as_ref().map_or(0, |s| s.beat.tick);
         let policy = self.launch.config.on_fault.of(&f.name);
         match policy {
-            // One that never started will not start by waiting or starting it again.
-            _ if f.seen.is_none() => return self.stop(f, tick),
+            // One that never started will not start by waiting or starting it again, nor will
+            // one whose plant ended get what it waits for.
+            _ if f.seen.is_none() || f.stranded.is_some() => return self.stop(f, tick),
             FaultPolicy::Stop => return self.stop(f, tick),
             FaultPolicy::Hold if self.holding.is_none() => {
                 let what = format!("{}; holding the run for it (--on-fault hold)", f.describe());
@@ -397,6 +432,9 @@ impl Watching<'_> {
             .map_err(|e| format!("{why}; {e:#}: stopping the run"))?;
         let restarts = p.restarts + 1;
         *p = Proc { restarts, ..fresh };
+        if p.name == "plant" {
+            self.plant_ended = None;
+        }
         let what = format!(
             "{why}; started it again as pid {} (--on-fault restart, {restarts} of {MAX_RESTARTS})",
             p.child.id()
@@ -427,6 +465,9 @@ pub(crate) fn supervise(
                 continue;
             };
             p.status = Some(status);
+            if p.name == "plant" {
+                watching.plant_ended = Some(Instant::now());
+            }
             if stop.is_none() {
                 stop = watching.ended(procs, j, status);
             }
@@ -483,6 +524,38 @@ pub(crate) fn supervise(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A process still waiting for a peer once the plant has ended is stuck after the bound;
+    /// one at work (a recorder whose writer is behind), one done, or any while the plant runs
+    /// is not.
+    #[test]
+    fn one_waiting_after_the_plant_ended_is_stranded_after_the_bound() {
+        let seen = |phase| {
+            Some(hmas_bus::liveness::Seen {
+                beat: hmas_bus::liveness::Beat {
+                    name: "recorder".into(),
+                    pid: 1,
+                    tick: 7,
+                    misses: 0,
+                    phase,
+                },
+                ago: Duration::ZERO,
+            })
+        };
+        let bound = Duration::from_millis(50);
+        let long_ago = Instant::now().checked_sub(Duration::from_millis(80));
+        let found = stranded(long_ago, &seen(Phase::Waiting), bound);
+        assert!(found.is_some_and(|ago| ago >= Duration::from_millis(80)));
+        assert_eq!(
+            stranded(Some(Instant::now()), &seen(Phase::Waiting), bound),
+            None
+        );
+        assert_eq!(stranded(None, &seen(Phase::Waiting), bound), None);
+        for phase in [Phase::Working, Phase::Done] {
+            assert_eq!(stranded(long_ago, &seen(phase), bound), None);
+        }
+        assert_eq!(stranded(long_ago, &None, bound), None);
+    }
 
     /// A process's CPU time is read as it grows: spinning here shows, in clock ticks.
     #[test]

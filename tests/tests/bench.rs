@@ -53,7 +53,8 @@ fn a_short_real_time_bench_counts_its_misses() {
     // A missed control makes its tick late; a late tick misses at most every control (or
     // none, when the plant saw them all only after the deadline).
     let (late, missed) = (v["late"].as_u64().unwrap(), v["missed"].as_u64().unwrap());
-    assert!(missed <= 2 * late, "{v}");
+    assert_eq!(v["agents"], 2, "{v}");
+    assert!(missed <= v["agents"].as_u64().unwrap() * late, "{v}");
     assert!(v["misses_per_100k"].as_f64().unwrap() <= 1e5, "{v}");
     assert!(v.get("baselines").is_none(), "{v}");
     // The machine's floor, probed on every CPU for as long as the run (0.3 s).
