@@ -7,12 +7,16 @@
 //! - `ticks`: whole ticks through [`Simulation::advance`] (metrics, controls, coordinator,
 //!   plant); throughput in ticks. ns per agent pair = 1e9 / (ticks/s · N(N−1)/2).
 //! - `controls`: the all-pairs control [`controls`] alone; throughput in agent pairs.
+//! - `phi`: the law's φ over a chunk of 128 squared distances, one call of the library's `exp`
+//!   at a time (`library`, [`Law::phi`]) against the pair loop's (`inline`, [`Law::phi_each`]),
+//!   which gives the same bits; throughput in φ values.
 //!
 //! Run with `cargo bench -p hmas-model --bench sim`.
 
 use criterion::{
     criterion_group, criterion_main, BatchSize, BenchmarkId, Criterion, SamplingMode, Throughput,
 };
+use hmas_model::law::Law;
 use hmas_model::sim::{controls, AgentControl};
 use hmas_model::{Model, Simulation, Vec3};
 use rand::rngs::StdRng;
@@ -198,5 +202,35 @@ fn all_controls(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, fig3, generated, all_controls);
+/// φ of the paper's law over 128 squared distances: near the formation (s up to 1, both
+/// exponentials count) and spread out (s up to 100, most repulsions skipped).
+fn phi(c: &mut Criterion) {
+    let mut g = c.benchmark_group("phi");
+    g.sample_size(20).measurement_time(Duration::from_secs(2));
+    g.throughput(Throughput::Elements(128));
+    let law = Law::paper();
+    let mut rng = StdRng::seed_from_u64(5);
+    for (name, top) in [("near", 1.0), ("spread", 100.0)] {
+        let s: Vec<f64> = (0..128).map(|_| rng.random_range(0.0..top)).collect();
+        let mut out = s.clone();
+        g.bench_function(BenchmarkId::new("library", name), |b| {
+            b.iter(|| {
+                for (o, &v) in out.iter_mut().zip(black_box(&s)) {
+                    *o = law.phi(v);
+                }
+                black_box(&out);
+            })
+        });
+        g.bench_function(BenchmarkId::new("inline", name), |b| {
+            b.iter(|| {
+                out.copy_from_slice(black_box(&s));
+                law.phi_each(&mut out);
+                black_box(&out);
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, fig3, generated, all_controls, phi);
 criterion_main!(benches);

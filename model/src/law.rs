@@ -81,13 +81,60 @@ impl Law {
     pub fn phi(&self, s: f64) -> f64 {
         let (a, r) = (s * self.inv_la2, s * self.inv_lr2);
         let ea = exp_neg(a);
-        let n = &self.negligible_r;
-        let er = if a <= n.a_max && r - a >= n.gap && r >= n.r_min {
+        let er = if self.repulsion_negligible(a, r) {
             0.0
         } else {
             exp_neg(r)
         };
         self.k_a * ea - self.k_r * er + self.k_c * (ea * er)
+    }
+
+    /// φ of each `s` in place, bit for bit [`Law::phi`]'s: the pair loop's, with `exp` inline
+    /// on fused instructions where that is the library's `exp` exactly ([`crate::exp`]).
+    pub fn phi_each(&self, s: &mut [f64]) {
+        #[cfg(target_arch = "x86_64")]
+        if crate::exp::inline_exact() {
+            // SAFETY: `inline_exact` holds only on a CPU with FMA and AVX2, the features the
+            // function is compiled for.
+            #[allow(unsafe_code)]
+            return unsafe { self.phi_each_fused(s) };
+        }
+        for v in s {
+            *v = self.phi(*v);
+        }
+    }
+
+    /// [`Law::phi_each`] on a CPU with FMA and AVX2: [`Law::phi`]'s operations with the
+    /// inline `exp`, compiled to fused instructions. (A branch-free pass computing both
+    /// exponentials of every pair on vectors, then fixing those out of range, was slower on
+    /// the AMD EPYC host: 4.3 against 2.5 µs a chunk near the formation.)
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn phi_each_fused(&self, s: &mut [f64]) {
+        let exp_neg = |a: f64| {
+            if a > EXP_UNDERFLOW {
+                0.0
+            } else {
+                crate::exp::exp(-a)
+            }
+        };
+        for v in s {
+            let (a, r) = (*v * self.inv_la2, *v * self.inv_lr2);
+            let ea = exp_neg(a);
+            let er = if self.repulsion_negligible(a, r) {
+                0.0
+            } else {
+                exp_neg(r)
+            };
+            *v = self.k_a * ea - self.k_r * er + self.k_c * (ea * er);
+        }
+    }
+
+    /// Whether `e^{−r}` cannot change φ's bits at exponents `a`, `r` ([`NegligibleRepulsion`]).
+    #[inline(always)]
+    fn repulsion_negligible(&self, a: f64, r: f64) -> bool {
+        let n = &self.negligible_r;
+        a <= n.a_max && r - a >= n.gap && r >= n.r_min
     }
 
     /// φ(0) = 2(S_a + S_r)/L_a², the largest gain of the law per neighbour (docs/model.md,

@@ -11,6 +11,7 @@ pub mod control;
 pub mod coordinator;
 pub mod coupling;
 pub mod error;
+mod exp;
 pub mod expr;
 pub mod formation;
 pub mod law;

@@ -178,9 +178,7 @@ impl<'a> Pairs<'a> {
                 chunk.phi[m] = norm2(e);
                 m += 1;
             }
-            for s in &mut chunk.phi[..m] {
-                *s = law.phi(*s);
-            }
+            law.phi_each(&mut chunk.phi[..m]);
             for ((&j, &e), &phi) in chunk.j[..m].iter().zip(&chunk.e[..m]).zip(&chunk.phi[..m]) {
                 let jij = row[j];
                 let j_d = match variant {
