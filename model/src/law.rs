@@ -79,14 +79,7 @@ impl Law {
     /// where `e^{−a}` underflows to exactly 0 anyway (see [`exp_neg`]).
     #[inline]
     pub fn phi(&self, s: f64) -> f64 {
-        let (a, r) = (s * self.inv_la2, s * self.inv_lr2);
-        let ea = exp_neg(a);
-        let er = if self.repulsion_negligible(a, r) {
-            0.0
-        } else {
-            exp_neg(r)
-        };
-        self.k_a * ea - self.k_r * er + self.k_c * (ea * er)
+        self.phi_with(s, f64::exp)
     }
 
     /// φ of each `s` in place, bit for bit [`Law::phi`]'s: the pair loop's, with `exp` inline
@@ -111,23 +104,22 @@ impl Law {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn phi_each_fused(&self, s: &mut [f64]) {
-        let exp_neg = |a: f64| {
-            if a > EXP_UNDERFLOW {
-                0.0
-            } else {
-                crate::exp::exp(-a)
-            }
-        };
         for v in s {
-            let (a, r) = (*v * self.inv_la2, *v * self.inv_lr2);
-            let ea = exp_neg(a);
-            let er = if self.repulsion_negligible(a, r) {
-                0.0
-            } else {
-                exp_neg(r)
-            };
-            *v = self.k_a * ea - self.k_r * er + self.k_c * (ea * er);
+            *v = self.phi_with(*v, crate::exp::exp);
         }
+    }
+
+    /// φ(s) with `exp` for e^x: the library's, or the inline copy of it.
+    #[inline(always)]
+    fn phi_with(&self, s: f64, exp: impl Fn(f64) -> f64) -> f64 {
+        let (a, r) = (s * self.inv_la2, s * self.inv_lr2);
+        let ea = exp_neg(a, &exp);
+        let er = if self.repulsion_negligible(a, r) {
+            0.0
+        } else {
+            exp_neg(r, &exp)
+        };
+        self.k_a * ea - self.k_r * er + self.k_c * (ea * er)
     }
 
     /// Whether `e^{−r}` cannot change φ's bits at exponents `a`, `r` ([`NegligibleRepulsion`]).
@@ -160,15 +152,15 @@ impl Law {
 /// exactly +0.0: the largest `a` with `exp(−a) ≠ 0` is 745.1332191019411.
 const EXP_UNDERFLOW: f64 = 746.0;
 
-/// `e^{−a}`, bit for bit `(−a).exp()`, skipping the call where the result is exactly 0. Far
-/// pairs of a large swarm land there, and that is `exp`'s slowest path (underflow, errno).
-/// `−(a)` is exact, so `(−s)·c` and `−(s·c)` are the same number; NaN still gives NaN.
+/// `e^{−a}` by `exp`, skipping the call where the result is exactly 0. Far pairs of a large
+/// swarm land there, and that is `exp`'s slowest path (underflow, errno). `−(a)` is exact, so
+/// `(−s)·c` and `−(s·c)` are the same number; NaN still gives NaN.
 #[inline(always)]
-fn exp_neg(a: f64) -> f64 {
+fn exp_neg(a: f64, exp: impl Fn(f64) -> f64) -> f64 {
     if a > EXP_UNDERFLOW {
         0.0
     } else {
-        (-a).exp()
+        exp(-a)
     }
 }
 
