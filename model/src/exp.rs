@@ -330,8 +330,8 @@ pub(crate) fn exp(x: f64) -> f64 {
 }
 
 /// Whether [`exp`] is the library's `exp` bit for bit on this machine, checked once: an
-/// x86-64 CPU with FMA and AVX2 (where glibc picks `__exp_fma`), and every input of a probe
-/// equal — each table entry from both sides, across the whole main range, and its edges.
+/// x86-64 CPU with FMA and AVX2 (where glibc picks `__exp_fma`), and every input of
+/// [`probe`] equal.
 pub(crate) fn inline_exact() -> bool {
     static EXACT: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
     *EXACT.get_or_init(|| fused() && probe().all(|x| exp(x).to_bits() == x.exp().to_bits()))
@@ -349,8 +349,8 @@ fn fused() -> bool {
     }
 }
 
-/// The inputs [`inline_exact`] checks: 2^−54 and 512 with their neighbours, then 8192 points
-/// of −745…0 and 0…709 (each table index, every few steps of the exponent).
+/// The inputs [`inline_exact`] checks: ±2^−54 and ±512 with their neighbours (the main range's
+/// edges), then 8192 evenly spaced points each of −745…0, 0…709 and −1/128…0.
 fn probe() -> impl Iterator<Item = f64> {
     let edges = [2f64.powi(-54), 512.0].into_iter().flat_map(|e| {
         [

@@ -83,7 +83,7 @@ impl Law {
     }
 
     /// φ of each `s` in place, bit for bit [`Law::phi`]'s: the pair loop's, with `exp` inline
-    /// on fused instructions where that is the library's `exp` exactly ([`crate::exp`]).
+    /// on fused instructions where that is the library's `exp` exactly (`model/src/exp.rs`).
     pub fn phi_each(&self, s: &mut [f64]) {
         #[cfg(target_arch = "x86_64")]
         if crate::exp::inline_exact() {
