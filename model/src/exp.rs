@@ -310,6 +310,50 @@ fn exp_main(x: f64) -> f64 {
     scale.mul_add(tmp, scale)
 }
 
+/// [`exp_main`] on four lanes at once (AVX2 and FMA): each lane the same operations on the
+/// same operands, so the same bits. The table is read a lane at a time (on the AMD EPYC host
+/// that beats a gather).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+pub(crate) fn exp_main4(x: std::arch::x86_64::__m256d) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    let kd = _mm256_fmadd_pd(x, _mm256_set1_pd(INV_LN2_N), _mm256_set1_pd(SHIFT));
+    let ki = _mm256_castpd_si256(kd);
+    let kd = _mm256_sub_pd(kd, _mm256_set1_pd(SHIFT));
+    let r = _mm256_fmadd_pd(kd, _mm256_set1_pd(NEG_LN2_HI_N), x);
+    let r = _mm256_fmadd_pd(kd, _mm256_set1_pd(NEG_LN2_LO_N), r);
+    let idx = |k: i64| 2 * (k as u64 % 128) as usize;
+    let (i0, i1, i2, i3) = (
+        idx(_mm256_extract_epi64::<0>(ki)),
+        idx(_mm256_extract_epi64::<1>(ki)),
+        idx(_mm256_extract_epi64::<2>(ki)),
+        idx(_mm256_extract_epi64::<3>(ki)),
+    );
+    let word = |i: usize| TAB[i] as i64;
+    let tail = _mm256_castsi256_pd(_mm256_set_epi64x(word(i3), word(i2), word(i1), word(i0)));
+    let head = _mm256_set_epi64x(word(i3 + 1), word(i2 + 1), word(i1 + 1), word(i0 + 1));
+    let scale = _mm256_castsi256_pd(_mm256_add_epi64(head, _mm256_slli_epi64::<45>(ki)));
+    let r2 = _mm256_mul_pd(r, r);
+    let p23 = _mm256_fmadd_pd(r, _mm256_set1_pd(C[1]), _mm256_set1_pd(C[0]));
+    let p45 = _mm256_fmadd_pd(r, _mm256_set1_pd(C[3]), _mm256_set1_pd(C[2]));
+    let low = _mm256_fmadd_pd(p23, r2, _mm256_add_pd(r, tail));
+    let tmp = _mm256_fmadd_pd(_mm256_mul_pd(r2, r2), p45, low);
+    _mm256_fmadd_pd(scale, tmp, scale)
+}
+
+/// Lanes of `a` (all ≥ 0 or NaN) where `−a` is in [`exp_main`]'s range, 2^−54 ≤ a < 512
+/// ([`in_main`]'s exponent test on doubles: NaN is in no range), as an all-ones mask.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[inline]
+pub(crate) fn in_main4(a: std::arch::x86_64::__m256d) -> std::arch::x86_64::__m256d {
+    use std::arch::x86_64::*;
+    let low = _mm256_cmp_pd::<_CMP_GE_OQ>(a, _mm256_set1_pd(f64::from_bits(0x3c90000000000000)));
+    let high = _mm256_cmp_pd::<_CMP_LT_OQ>(a, _mm256_set1_pd(512.0));
+    _mm256_and_pd(low, high)
+}
+
 /// Whether `x` is in [`exp_main`]'s range, 2^−54 ≤ |x| < 512, tested on the exponent bits of
 /// |x| as glibc tests it.
 #[inline(always)]

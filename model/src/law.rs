@@ -97,16 +97,73 @@ impl Law {
         }
     }
 
-    /// [`Law::phi_each`] on a CPU with FMA and AVX2: [`Law::phi`]'s operations with the
-    /// inline `exp`, compiled to fused instructions. (A branch-free pass computing both
-    /// exponentials of every pair on vectors, then fixing those out of range, was slower on
-    /// the AMD EPYC host: 4.3 against 2.5 µs a chunk near the formation.)
+    /// [`Law::phi_each`] on a CPU with FMA and AVX2: four φ at a time on vectors
+    /// ([`Law::phi4`]), and one at a time, with the inline `exp` on fused instructions, in the
+    /// lanes off its path and the last few. (On the AMD EPYC host, near the formation, that
+    /// is 0.48 µs a chunk of 128 against 1.8 for the library's `exp`; reading the table by
+    /// gathers instead, and redoing out-of-range lanes after, was slower than one at a time.)
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn phi_each_fused(&self, s: &mut [f64]) {
-        for v in s {
+        let mut quads = s.chunks_exact_mut(4);
+        for q in &mut quads {
+            let q: &mut [f64; 4] = q.try_into().expect("chunks of four");
+            let s = *q;
+            let fast = self.phi4(q);
+            for (k, v) in q.iter_mut().enumerate() {
+                if fast & (1 << k) == 0 {
+                    *v = self.phi_with(s[k], crate::exp::exp);
+                }
+            }
+        }
+        for v in quads.into_remainder() {
             *v = self.phi_with(*v, crate::exp::exp);
         }
+    }
+
+    /// φ of four `s` at once on vectors, in place, in the lanes where both exponentials are
+    /// on the inline `exp`'s main path (or the repulsion is negligible): [`Law::phi_with`]'s
+    /// operations lane by lane, so the same bits. Returns those lanes as bits 0–3; the other
+    /// lanes of `q` hold no φ (and where there are no such lanes, `q` is untouched).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn phi4(&self, q: &mut [f64; 4]) -> i32 {
+        use crate::exp::{exp_main4, in_main4};
+        use std::arch::x86_64::*;
+        let n = &self.negligible_r;
+        // SAFETY: `q` is four f64, the 32 bytes an unaligned load reads.
+        #[allow(unsafe_code)]
+        let s = unsafe { _mm256_loadu_pd(q.as_ptr()) };
+        let a = _mm256_mul_pd(s, _mm256_set1_pd(self.inv_la2));
+        let r = _mm256_mul_pd(s, _mm256_set1_pd(self.inv_lr2));
+        let negligible = _mm256_and_pd(
+            _mm256_and_pd(
+                _mm256_cmp_pd::<_CMP_LE_OQ>(a, _mm256_set1_pd(n.a_max)),
+                _mm256_cmp_pd::<_CMP_GE_OQ>(_mm256_sub_pd(r, a), _mm256_set1_pd(n.gap)),
+            ),
+            _mm256_cmp_pd::<_CMP_GE_OQ>(r, _mm256_set1_pd(n.r_min)),
+        );
+        let fast = _mm256_and_pd(in_main4(a), _mm256_or_pd(negligible, in_main4(r)));
+        let lanes = _mm256_movemask_pd(fast);
+        if lanes == 0 {
+            return 0;
+        }
+        let minus = _mm256_set1_pd(-0.0);
+        let ea = exp_main4(_mm256_xor_pd(a, minus));
+        let er = _mm256_andnot_pd(negligible, exp_main4(_mm256_xor_pd(r, minus)));
+        let phi = _mm256_add_pd(
+            _mm256_sub_pd(
+                _mm256_mul_pd(_mm256_set1_pd(self.k_a), ea),
+                _mm256_mul_pd(_mm256_set1_pd(self.k_r), er),
+            ),
+            _mm256_mul_pd(_mm256_set1_pd(self.k_c), _mm256_mul_pd(ea, er)),
+        );
+        // SAFETY: `q` is four f64, the 32 bytes an unaligned store writes.
+        #[allow(unsafe_code)]
+        unsafe {
+            _mm256_storeu_pd(q.as_mut_ptr(), phi)
+        };
+        lanes
     }
 
     /// φ(s) with `exp` for e^x: the library's, or the inline copy of it.
@@ -198,6 +255,29 @@ mod tests {
     fn strong_repulsion_violates_constraint_5() {
         let s = Law::new(0.1, 0.31, 5.0, 0.3).constraint_violation();
         assert!(s.is_some());
+    }
+
+    /// The pair loop's `phi_each` (four at a time on vectors where it can) gives `phi`'s bits
+    /// for every input, in runs that mix lanes on and off the vector path in one group of
+    /// four: s near the formation, spread out, tiny, huge, zero and NaN.
+    #[test]
+    fn phi_each_is_phi_bit_for_bit() {
+        let laws = [Law::paper(), Law::new(30.0, 3.0, 5.0, 0.1)];
+        let mut s: Vec<f64> = (0..40_000)
+            .map(|k| 1e-20 * 10f64.powf(26.0 * k as f64 / 40_000.0))
+            .collect();
+        s.extend((0..40_000).map(|k| k as f64 * 1e-4));
+        s.extend([0.0, f64::NAN, f64::INFINITY, 1e300, 5e-324]);
+        for stride in [1, 3, 4097] {
+            let mixed: Vec<f64> = (0..s.len()).map(|k| s[k * stride % s.len()]).collect();
+            for law in &laws {
+                let mut each = mixed.clone();
+                law.phi_each(&mut each);
+                for (&v, &p) in mixed.iter().zip(&each) {
+                    assert_eq!(p.to_bits(), law.phi(v).to_bits(), "s = {v:e}, law {law:?}");
+                }
+            }
+        }
     }
 
     /// The shortcuts of `phi` (an underflowing `exp` skipped, a negligible `e^{−r}` dropped)
