@@ -6,7 +6,8 @@
 //! Groups:
 //! - `ticks`: whole ticks through [`Simulation::advance`] (metrics, controls, coordinator,
 //!   plant); throughput in ticks. ns per agent pair = 1e9 / (ticks/s · N(N−1)/2).
-//! - `controls`: the all-pairs control [`controls`] alone; throughput in agent pairs.
+//! - `controls`: the all-pairs control [`controls`] alone, at the start of a run (spread out)
+//!   and near the formation, complete and ring coupling; throughput in agent pairs.
 //! - `phi`: the law's φ over a chunk of 128 squared distances, one call of the library's `exp`
 //!   at a time (`library`, [`Law::phi`]) against the pair loop's (`inline`, [`Law::phi_each`]),
 //!   which gives the same bits; throughput in φ values.
@@ -176,8 +177,14 @@ fn all_controls(c: &mut Criterion) {
     let mut g = c.benchmark_group("controls");
     g.sample_size(20).measurement_time(Duration::from_secs(2));
     let mut rng = StdRng::seed_from_u64(37);
-    for (n, near) in [(16, false), (64, false), (256, false), (256, true)] {
-        let graph = Graph::Complete;
+    let cases = [
+        (16, false, Graph::Complete),
+        (64, false, Graph::Complete),
+        (256, false, Graph::Complete),
+        (256, true, Graph::Complete),
+        (256, true, Graph::Ring),
+    ];
+    for (n, near, graph) in cases {
         let m = load(n, graph);
         let x: Vec<Vec3> = if near {
             let jitter = |rng: &mut StdRng| rng.random_range(-0.1..0.1);

@@ -50,10 +50,9 @@ fn norm2<const D: usize>(a: V<D>) -> f64 {
 /// The terms one pair (i, j) adds to agent i.
 struct PairTerms<const D: usize> {
     phi_e: V<D>,
+    /// The coupling term, +0.0 where `J_ij = 0`.
     j_d: V<D>,
     phi: f64,
-    /// `J_ij ≠ 0`: the coupling term counts.
-    coupled: bool,
 }
 
 /// A control before any pair: sums zero, φ_min ∞.
@@ -66,17 +65,19 @@ const NO_PAIRS: AgentControl = AgentControl {
 
 /// Adds the terms of a pair (i, j) to agent i's sums in `c` (`op` is `+=`), or to agent j's
 /// (`op` is `-=`: their exact negatives), in `D` components.
+///
+/// Branch-free, and the same bits as skipping an uncoupled pair's coupling term and taking
+/// `f64::min`: a sum that starts at +0.0 and only adds and subtracts is never −0.0, so ±0.0
+/// leaves it as it is; and φ_min starts at ∞ (never NaN) and φ is never −0.0 (with
+/// `S_a > 0`, which constraint (5) needs, `k_a e^{−a} − k_r e^{−r}` is +0.0 at worst, and
+/// adding the third term keeps it so), so `φ < φ_min` picks what `min` does, NaN φ included.
 #[inline(always)]
 fn fold<const D: usize>(c: &mut AgentControl, p: &PairTerms<D>, op: impl Fn(&mut f64, f64)) {
     for k in 0..D {
         op(&mut c.u[k], p.phi_e[k]);
+        op(&mut c.coupling[k], p.j_d[k]);
     }
-    if p.coupled {
-        for k in 0..D {
-            op(&mut c.coupling[k], p.j_d[k]);
-        }
-    }
-    c.phi_min = c.phi_min.min(p.phi);
+    c.phi_min = if p.phi < c.phi_min { p.phi } else { c.phi_min };
 }
 
 /// Agent i's side of a pair's terms, for [`fold`].
@@ -192,7 +193,6 @@ impl<'a> Pairs<'a> {
                         phi_e: scale(e, phi),
                         j_d,
                         phi,
-                        coupled: jij != 0.0,
                     },
                 );
             }
