@@ -76,7 +76,7 @@ impl Law {
     /// `φ(s) = 2[(S_a/L_a²)e^{−s/L_a²} − (S_r/L_r²)e^{−s/L_r²} + S_r(1/L_r² + 1/L_a²)e^{−(1/L_r²+1/L_a²)s}]`
     ///
     /// The third exponential is the product of the first two, so φ costs two `exp`, and none
-    /// where `e^{−a}` underflows to exactly 0 anyway (see [`exp_neg`]).
+    /// where `e^{−a}` underflows to exactly 0 anyway.
     #[inline]
     pub fn phi(&self, s: f64) -> f64 {
         self.phi_with(s, f64::exp)
