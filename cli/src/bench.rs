@@ -200,6 +200,10 @@ pub struct StallFloor {
     pub max_us: f64,
     /// Per CPU, the share of the time lost in gaps over 20 µs, %.
     pub lost_pct: Vec<f64>,
+    /// The run's late ticks per 100 000 ÷ `per_100k_ms`: how many misses the run adds to those
+    /// no strategy can avoid (BENCHMARKS.md's real-time target is ≤ 0.1). None when no stall
+    /// was counted.
+    pub late_over_stalls: Option<f64>,
 }
 
 impl StallFloor {
@@ -217,7 +221,17 @@ impl StallFloor {
             per_100k_ms: s.over_deadline_per_100k_ms(),
             max_us: s.max_us(),
             lost_pct: s.cpus.iter().map(|c| c.lost_pct).collect(),
+            late_over_stalls: None,
         })
+    }
+
+    /// This floor held against a run's late ticks per 100 000.
+    fn against(self, late_per_100k: f64) -> Self {
+        let late_over_stalls = (self.per_100k_ms > 0.0).then(|| late_per_100k / self.per_100k_ms);
+        Self {
+            late_over_stalls,
+            ..self
+        }
     }
 }
 
@@ -434,7 +448,7 @@ fn measure(args: &Args, at: &Combination, ticks: u64) -> Result<Option<Row>> {
     };
     let limited = outcome.end == End::TimeLimit;
     let mut row = row(&config, n, &stats, limited, baselines);
-    row.stalls = stalls;
+    row.stalls = stalls.map(|f| f.against(row.misses_per_100k));
     Ok(Some(row))
 }
 

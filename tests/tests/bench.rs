@@ -67,8 +67,34 @@ fn a_short_real_time_bench_counts_its_misses() {
         Some(cpus),
         "{v}"
     );
+    // The run held against the floor: late ticks per 100 000 ÷ stalls per 100 000 ms, when
+    // the probe counted any stall.
+    let stalls = floor["per_100k_ms"].as_f64().unwrap();
+    if stalls > 0.0 {
+        let over = floor["late_over_stalls"].as_f64().unwrap();
+        let expected = v["misses_per_100k"].as_f64().unwrap() / stalls;
+        assert!((over - expected).abs() <= 1e-9 * expected.max(1.0), "{v}");
+    } else {
+        assert!(floor["late_over_stalls"].is_null(), "{v}");
+    }
     // 1 kHz: 301 ticks take at least 0.3 s, so fewer than ~1000 ticks/s.
     assert!(v["ticks_per_s"].as_f64().unwrap() < 1100.0, "{v}");
+}
+
+#[test]
+fn a_real_time_bench_table_has_a_cell_for_every_column() {
+    let o = hmas(&[
+        "bench", "--agents", "2", "--ticks", "300", "--mode", "realtime", "--wait", "block",
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    let table: Vec<&str> = out.lines().filter(|l| l.starts_with('|')).collect();
+    let cells = |l: &str| l.matches(" |").count();
+    assert!(table.len() >= 3, "{out}");
+    assert!(table[0].contains("late ÷ stalls"), "{out}");
+    for line in &table[1..] {
+        assert_eq!(cells(line), cells(table[0]), "{line}\nin\n{out}");
+    }
 }
 
 #[test]

@@ -24,11 +24,11 @@ pub fn markdown(rows: &[Row]) -> String {
 fn combinations(rows: &[Row]) -> String {
     let mut s = String::from(
         "| N | K | mode | wait | cpus | ticks | ticks/s | loop p50 µs | p90 | p99 | p99.9 | max | \
-         wake p50 | reply p50 | misses/100k | stalls/100k ms | hop p50 µs | threads p50 | uds p50 | ÷hop | \
+         wake p50 | reply p50 | misses/100k | stalls/100k ms | late ÷ stalls | hop p50 µs | threads p50 | uds p50 | ÷hop | \
          ≤1.5(N+1)hop | ÷threads | ÷uds |\n",
     );
     s += "| ---: | ---: | --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | \
-          ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |\n";
+          ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | --- | ---: | ---: |\n";
     for r in rows {
         if r.ticks == 0 {
             s += &format!(
@@ -40,7 +40,7 @@ fn combinations(rows: &[Row]) -> String {
                 r.wait,
                 r.cpus,
                 r.ticks_per_s,
-                " — |".repeat(16)
+                " — |".repeat(17)
             );
             continue;
         }
@@ -50,7 +50,7 @@ fn combinations(rows: &[Row]) -> String {
         s +=
             &format!(
             "| {} | {} | {} | {} | {} | {}{cut} | {:.0} | {:.1} | {:.1} | {:.1} | {:.1} | {:.0} | \
-             {:.1} | {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
+             {:.1} | {:.1} | {:.1} | {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
             r.agents,
             r.agents_per_process,
             r.mode,
@@ -67,6 +67,7 @@ fn combinations(rows: &[Row]) -> String {
             r.reply_us.p50,
             r.misses_per_100k,
             r.stalls.as_ref().map_or("—".into(), |f| format!("{:.1}", f.per_100k_ms)),
+            ratio(r.stalls.as_ref().and_then(|f| f.late_over_stalls)),
             b.map_or("—".into(), |b| format!("{:.1}", b.hop_us.p50)),
             b.and_then(|b| b.threads.as_ref())
                 .map_or("—".into(), |t| format!("{:.1}", t.loop_us.p50)),
