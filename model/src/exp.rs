@@ -288,6 +288,14 @@ const TAB: [u64; 256] = [
     0x3feff3c22b8f71f1,
 ];
 
+/// The table entry for `ki`, the bits of `x·N/ln 2 + shift` (its low 7 bits are k): the bits of
+/// `T_k` and of `H_k` less `k << 45`.
+#[inline(always)]
+fn entry(ki: u64) -> (u64, u64) {
+    let idx = 2 * (ki % 128) as usize;
+    (TAB[idx], TAB[idx + 1])
+}
+
 /// glibc's main path of `exp(x)` on a CPU with FMA (`__exp_fma`), for 2^−54 ≤ |x| < 512: the
 /// same operations, fused where it fuses them, in the same order. `mul_add` is one fused
 /// operation (exact, then rounded once) whether or not the CPU has the instruction.
@@ -298,10 +306,10 @@ fn exp_main(x: f64) -> f64 {
     let kd = kd - SHIFT;
     let r = kd.mul_add(NEG_LN2_HI_N, x);
     let r = kd.mul_add(NEG_LN2_LO_N, r);
-    let idx = 2 * (ki % 128) as usize;
+    let (tail, head) = entry(ki);
     let top = ki << 45;
-    let tail = f64::from_bits(TAB[idx]);
-    let sbits = TAB[idx + 1].wrapping_add(top);
+    let tail = f64::from_bits(tail);
+    let sbits = head.wrapping_add(top);
     let r2 = r * r;
     let p23 = r.mul_add(C[1], C[0]);
     let p45 = r.mul_add(C[3], C[2]);
@@ -323,16 +331,16 @@ pub(crate) fn exp_main4(x: std::arch::x86_64::__m256d) -> std::arch::x86_64::__m
     let kd = _mm256_sub_pd(kd, _mm256_set1_pd(SHIFT));
     let r = _mm256_fmadd_pd(kd, _mm256_set1_pd(NEG_LN2_HI_N), x);
     let r = _mm256_fmadd_pd(kd, _mm256_set1_pd(NEG_LN2_LO_N), r);
-    let idx = |k: i64| 2 * (k as u64 % 128) as usize;
-    let (i0, i1, i2, i3) = (
-        idx(_mm256_extract_epi64::<0>(ki)),
-        idx(_mm256_extract_epi64::<1>(ki)),
-        idx(_mm256_extract_epi64::<2>(ki)),
-        idx(_mm256_extract_epi64::<3>(ki)),
+    let lane = |k: i64| entry(k as u64);
+    let (e0, e1, e2, e3) = (
+        lane(_mm256_extract_epi64::<0>(ki)),
+        lane(_mm256_extract_epi64::<1>(ki)),
+        lane(_mm256_extract_epi64::<2>(ki)),
+        lane(_mm256_extract_epi64::<3>(ki)),
     );
-    let word = |i: usize| TAB[i] as i64;
-    let tail = _mm256_castsi256_pd(_mm256_set_epi64x(word(i3), word(i2), word(i1), word(i0)));
-    let head = _mm256_set_epi64x(word(i3 + 1), word(i2 + 1), word(i1 + 1), word(i0 + 1));
+    let words = |w: [u64; 4]| _mm256_set_epi64x(w[3] as i64, w[2] as i64, w[1] as i64, w[0] as i64);
+    let tail = _mm256_castsi256_pd(words([e0.0, e1.0, e2.0, e3.0]));
+    let head = words([e0.1, e1.1, e2.1, e3.1]);
     let scale = _mm256_castsi256_pd(_mm256_add_epi64(head, _mm256_slli_epi64::<45>(ki)));
     let r2 = _mm256_mul_pd(r, r);
     let p23 = _mm256_fmadd_pd(r, _mm256_set1_pd(C[1]), _mm256_set1_pd(C[0]));
