@@ -42,6 +42,7 @@ impl Zenoh {
             name: process_name(&self.host),
             waiting: common.stoppable(),
             bridged: Some(bridged),
+            lease: hmas_zenoh::LEASE,
         }
     }
 }

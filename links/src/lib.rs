@@ -187,6 +187,7 @@ impl Common {
                 name: format!("p{}", std::process::id()),
                 waiting: self.stoppable(),
                 bridged: None,
+                lease: hmas_zenoh::LEASE,
             }),
         }
     }

@@ -49,6 +49,13 @@ trait Link: Sync {
     }
 }
 
+/// The lease of these runs' zenoh sessions: zenoh's default, not a run's 2 s. Here every role's
+/// session lives in this one (unoptimised) process, on two CPUs beside the other tests, and a CI
+/// run saw a session go unanswered past 2 s ("observer left the run") with whole runs already
+/// taking turns. What a lease detects, a host gone, is tested with processes of their own
+/// (`machines.rs`) with the run's lease.
+const ZENOH_LEASE: Duration = Duration::from_secs(10);
+
 /// iceoryx2: one run, a node per role.
 struct Iceoryx {
     run: Run,
@@ -272,6 +279,7 @@ impl Zenoh {
             name: name.to_owned(),
             waiting: hmas_uds::Waiting::new(WaitStrategy::Block, TIMEOUT),
             bridged,
+            lease: ZENOH_LEASE,
         }
     }
 }

@@ -22,7 +22,7 @@
 //! # A peer that disappears
 //!
 //! A token disappears when its session closes: at once when its process ends (the TCP
-//! connection closes), after the lease ([`LEASE_MS`]) when its host stops answering. The
+//! connection closes), after the lease ([`LEASE`]) when its host stops answering. The
 //! plant's wait for controls fails when a `ready` token has gone, and a wait for a state when
 //! `main` has, naming who left: a dead host is a fault rather than a wait without end. The
 //! error comes only once nothing is left to read and [`GONE_GRACE`] has passed, since a
@@ -73,9 +73,10 @@ use zenoh::{Session, Wait as _};
 /// How many states a subscriber holds before the publisher waits: lockstep's back-pressure.
 pub const STATE_QUEUE: usize = 256;
 
-/// How long a zenoh link may go unanswered before its peer counts as gone (ms; zenoh's
-/// default is 10 000); keep-alives go four times within it.
-pub const LEASE_MS: u64 = 2_000;
+/// How long a zenoh link may go unanswered before its peer counts as gone, unless
+/// [`Processes::lease`] says otherwise (zenoh's default is 10 s); keep-alives go four times
+/// within it.
+pub const LEASE: Duration = Duration::from_secs(2);
 
 /// How long after a peer's token went a wait still waits for what it sent before it.
 pub const GONE_GRACE: Duration = Duration::from_millis(250);
@@ -104,6 +105,9 @@ pub struct Processes {
     /// The side of a bridge between hosts, if it is one: states then go per host, cut to
     /// what each host's agents can reach ([`cut`]).
     pub bridged: Option<Bridged>,
+    /// How long its links may go unanswered before a peer counts as gone ([`LEASE`] in a
+    /// run; longer where many sessions share one process on a loaded machine, as in tests).
+    pub lease: Duration,
 }
 
 /// How a bridge's plant side says that it holds for a host that left the run, and that the
@@ -159,7 +163,7 @@ impl Processes {
             ("connect/endpoints", list(&self.endpoints.connect)),
             ("scouting/multicast/enabled", "false".to_owned()),
             ("scouting/gossip/enabled", "false".to_owned()),
-            ("transport/link/tx/lease", LEASE_MS.to_string()),
+            ("transport/link/tx/lease", self.lease.as_millis().to_string()),
             // A client waits for its router (started elsewhere, maybe later) as long as any
             // wait of the run, trying again every 50 ms to 1 s.
             (
@@ -232,7 +236,11 @@ impl Processes {
             })
             .wait()
             .map_err(transport)?;
-        Ok(Lost { absent, _sub: sub })
+        Ok(Lost {
+            absent,
+            lease: self.lease,
+            _sub: sub,
+        })
     }
 }
 
@@ -265,6 +273,8 @@ impl Absent {
 /// What became of the tokens a process depends on.
 struct Lost {
     absent: Arc<Mutex<Absent>>,
+    /// The session's lease, for the message.
+    lease: Duration,
     _sub: Subscriber<()>,
 }
 
@@ -280,8 +290,9 @@ impl Lost {
             }
             let left = format!(
                 "{} left the run (its zenoh session closed, or its host did not answer for \
-                 {LEASE_MS} ms)",
-                who(name)
+                 {} ms)",
+                who(name),
+                self.lease.as_millis()
             );
             let Some((note, tick)) = hold else {
                 return Err(LinkError::Transport(left.into()));

@@ -48,6 +48,7 @@ fn open(
         name: name.to_owned(),
         waiting: Waiting::new(WaitStrategy::Block, Duration::from_secs(30)),
         bridged: None,
+        lease: crate::LEASE,
     };
     let (out, inbox) = match name {
         "ping" => ("ping", "pong"),
