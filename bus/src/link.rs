@@ -55,6 +55,16 @@ fn notify(w: &Waiting, n: &Notifier, what: &'static str) -> Result<(), LinkError
     Ok(())
 }
 
+/// Says once (the first time `said` is false) that this process took State(0) and joined
+/// its subscribers ([`Bus::attached`]): the plant waits for that before State(1).
+fn attached(bus: &Bus, said: &mut bool) -> Result<(), LinkError> {
+    if !*said {
+        bus.attached()?;
+        *said = true;
+    }
+    Ok(())
+}
+
 /// The reading side of `state`: the subscriber and its wake-up.
 struct StateReader {
     ready: Listener,
@@ -99,7 +109,9 @@ pub struct AgentLink {
     control_ready: Notifier,
     state: StateReader,
     waiting: Waiting,
-    _bus: Bus,
+    bus: Bus,
+    /// Whether it said it is attached.
+    said: bool,
 }
 
 impl AgentLink {
@@ -110,16 +122,19 @@ impl AgentLink {
             control_ready: bus.notifier(Ready::Control)?,
             state: StateReader::open(&bus)?,
             waiting,
-            _bus: bus,
+            bus,
+            said: false,
         };
-        link._bus.announce()?;
+        link.bus.announce()?;
         Ok(link)
     }
 }
 
 impl AgentPorts for AgentLink {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        self.state.next(&self.waiting, newest, f)
+        let r = self.state.next(&self.waiting, newest, f)?;
+        attached(&self.bus, &mut self.said)?;
+        Ok(r)
     }
 
     /// One sample holds the host's controls of the tick.
@@ -147,6 +162,10 @@ pub struct PlantLink {
     mode_ready: Listener,
     waiting: Waiting,
     bus: Bus,
+    /// In lockstep, the barrier's readers, until State(1) waits for them to be attached.
+    attach: Option<usize>,
+    /// Whether State(0) has gone.
+    published: bool,
 }
 
 impl PlantLink {
@@ -161,17 +180,29 @@ impl PlantLink {
             mode_ready: bus.listener(Ready::Mode)?,
             waiting,
             bus,
+            attach: None,
+            published: false,
         })
     }
 }
 
 impl PlantPorts for PlantLink {
     fn await_peers(&mut self, readers: usize) -> Result<(), LinkError> {
-        Ok(self.bus.await_peers(readers, self.waiting.timeout)?)
+        self.bus.await_peers(readers, self.waiting.timeout)?;
+        self.attach = (!self.bus.limits().safe_overflow).then_some(readers);
+        Ok(())
     }
 
+    /// In lockstep, State(1) waits until every reader the start barrier counted is
+    /// [`Bus::attached`]: until then a full buffer would drop states rather than wait.
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
         unless_stopping()?;
+        if self.published {
+            if let Some(readers) = self.attach.take() {
+                self.bus.await_attached(readers, self.waiting.timeout)?;
+            }
+        }
+        self.published = true;
         let mut sample = self
             .states
             .loan_slice(x.len())
@@ -240,7 +271,9 @@ pub struct CoordinatorLink {
     requests: Vec<Request>,
     labels: Vec<String>,
     waiting: Waiting,
-    _bus: Bus,
+    bus: Bus,
+    /// Whether it said it is attached.
+    said: bool,
 }
 
 impl CoordinatorLink {
@@ -256,9 +289,10 @@ impl CoordinatorLink {
             requests: Vec::new(),
             labels: Vec::new(),
             waiting,
-            _bus: bus,
+            bus,
+            said: false,
         };
-        link._bus.announce()?;
+        link.bus.announce()?;
         Ok(link)
     }
 }
@@ -292,7 +326,7 @@ impl CoordinatorLink {
 impl CoordinatorPorts for CoordinatorLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
         let (server, requests, labels) = (&self.server, &mut self.requests, &mut self.labels);
-        self.state.next(&self.waiting, false, |view| {
+        let r = self.state.next(&self.waiting, false, |view| {
             while let Some(req) = server
                 .receive()
                 .map_err(|e| BusError::ice("receive trigger", e))?
@@ -301,7 +335,9 @@ impl CoordinatorPorts for CoordinatorLink {
                 requests.push(req);
             }
             Ok::<_, LinkError>(f(view, labels))
-        })?
+        })??;
+        attached(&self.bus, &mut self.said)?;
+        Ok(r)
     }
 
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
@@ -344,7 +380,9 @@ pub struct ObserverLink {
     events: EventsSubscriber,
     state: StateReader,
     waiting: Waiting,
-    _bus: Bus,
+    bus: Bus,
+    /// Whether it said it is attached.
+    said: bool,
 }
 
 impl ObserverLink {
@@ -355,16 +393,26 @@ impl ObserverLink {
             events: bus.events_subscriber()?,
             state: StateReader::open(&bus)?,
             waiting,
-            _bus: bus,
+            bus,
+            said: false,
         };
-        link._bus.announce()?;
+        link.bus.announce()?;
         Ok(link)
     }
 }
 
 impl ObserverPorts for ObserverLink {
+    /// The first state also joins the controls' and the events' subscribers to their
+    /// publishers (all up once the plant published), before it says it is attached.
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        self.state.next(&self.waiting, false, f)
+        let r = self.state.next(&self.waiting, false, f)?;
+        if !self.said {
+            let joined = |e| BusError::ice("join the publishers", e);
+            self.controls.has_samples().map_err(joined)?;
+            self.events.has_samples().map_err(joined)?;
+        }
+        attached(&self.bus, &mut self.said)?;
+        Ok(r)
     }
 
     fn drain(

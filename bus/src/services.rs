@@ -9,7 +9,7 @@
 //! | `events` | pub-sub [`EventFrame`] | what the automaton did; faults and what the supervisor did | coordinator, `hmas run` → recorder, observers |
 //! | `trigger` | request-response [`TriggerRequest`] → [`TriggerReply`] | an event label in, the outcome out | any client → coordinator |
 //! | `state.ready`, `control.ready`, `mode.ready`, `events.ready` | event | wake-ups after a publish | as the service of the same stem |
-//! | `hello` | event | "my ports are up" (and a file in `<run root>/ready`) | every run process → plant (the start barrier, [`Bus::await_peers`]) |
+//! | `hello` | event | "my ports are up" (and a file in `<run root>/ready`); "I took State(0)" (and a file in `<run root>/attached`) | every run process → plant (the start barriers, [`Bus::await_peers`], [`Bus::await_attached`]) |
 //!
 //! The names are plain (the run prefix, not the name, isolates runs), so a foreign client
 //! opens e.g. `"state"` with the run's prefix and root path in its config. Every process of a
@@ -524,10 +524,31 @@ impl Bus {
     /// them): leaves a file named after the process in `<run root>/ready`, then wakes the
     /// plant on `hello`.
     pub fn announce(&self) -> Result<(), BusError> {
+        self.say(RunDir::READY)
+    }
+
+    /// Tells the plant that this process took State(0) and then joined every one of its
+    /// subscribers to the run's publishers (call it after [`Subscriber::has_samples`] or a
+    /// receive on each): a file in `<run root>/attached`, then a wake on `hello`.
+    ///
+    /// Why a second barrier: an iceoryx2 subscriber made before its publisher joins the
+    /// connection only at its next receive. Until then a publisher that finds the
+    /// subscriber's buffer full drops the sample without calling the back-pressure handler
+    /// (it counts the subscriber as not connected), so a recorder slow to take its first
+    /// state lost ticks 8 to 12 of a lockstep run (a buffer of 8 full, then dropped until it
+    /// joined). Once joined, a full buffer makes the publisher wait, as lockstep needs.
+    ///
+    /// [`Subscriber::has_samples`]: iceoryx2::port::subscriber::Subscriber::has_samples
+    pub fn attached(&self) -> Result<(), BusError> {
+        self.say(RunDir::ATTACHED)
+    }
+
+    /// Leaves this process's file in `barrier` and wakes the plant on `hello`.
+    fn say(&self, barrier: &str) -> Result<(), BusError> {
         let name = self.node.name().as_str();
         self.dir
-            .announce(name)
-            .map_err(|e| BusError::io(&self.dir.root().join(RunDir::READY).join(name), e))?;
+            .announce(barrier, name)
+            .map_err(|e| BusError::io(&self.dir.root().join(barrier).join(name), e))?;
         self.notifier(Ready::Hello)?
             .notify()
             .map_err(|e| BusError::ice("notify hello", e))?;
@@ -541,10 +562,28 @@ impl Bus {
     /// not stand in for a run process whose ports are not up yet, which would then miss
     /// State(0). Gives up after `timeout`, naming who announced.
     pub fn await_peers(&self, readers: usize, timeout: Duration) -> Result<(), BusError> {
+        self.await_barrier(RunDir::READY, readers, timeout, "have their ports up")
+    }
+
+    /// The second barrier (the plant, after State(0), before State(1)): waits until `readers`
+    /// processes said they are [`Bus::attached`], as [`Bus::await_peers`] waits.
+    pub fn await_attached(&self, readers: usize, timeout: Duration) -> Result<(), BusError> {
+        self.await_barrier(RunDir::ATTACHED, readers, timeout, "took State(0)")
+    }
+
+    /// Waits until `readers` processes left their file in `barrier`, naming those that did
+    /// (they `did` it) when `timeout` has passed.
+    fn await_barrier(
+        &self,
+        barrier: &str,
+        readers: usize,
+        timeout: Duration,
+        did: &str,
+    ) -> Result<(), BusError> {
         let hello = self.listener(Ready::Hello)?;
         let start = std::time::Instant::now();
         loop {
-            let ready = self.dir.announced();
+            let ready = self.dir.announced(barrier);
             if ready.len() >= readers {
                 return Ok(());
             }
@@ -554,7 +593,7 @@ impl Bus {
                 .filter(|d| !d.is_zero());
             let Some(left) = left else {
                 return Err(BusError::Startup(format!(
-                    "after {timeout:?}: {} of {readers} processes have their ports up ({})",
+                    "after {timeout:?}: {} of {readers} processes {did} ({})",
                     ready.len(),
                     if ready.is_empty() {
                         "none".to_string()

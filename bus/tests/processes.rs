@@ -212,6 +212,11 @@ fn the_start_barrier_waits_for_announced_processes_not_observers() {
         e.contains("1 of 2 processes") && e.contains("agent-0"),
         "{e}"
     );
+    // The second barrier counts those that took State(0), apart from the first.
+    let e = plant.await_attached(1, short).unwrap_err().to_string();
+    assert!(e.contains("0 of 1 processes took State(0) (none)"), "{e}");
+    agent.attached().unwrap();
+    plant.await_attached(1, Duration::from_secs(10)).unwrap();
     drop((_ports, agent, _observing, observer, plant));
     assert!(run.close().is_empty());
     let _ = std::fs::remove_dir_all(&base);

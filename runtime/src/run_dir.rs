@@ -8,6 +8,7 @@
 //! | `owner` | the run's creator | `<pid> <start time>`: whose run it is, alive or not |
 //! | `info` | `hmas run` | what it runs ([`RunInfo`]) |
 //! | `ready/<process>` | each process, once its ports are up | nothing: the start barrier counts them |
+//! | `attached/<process>` | each process but the plant, once it took State(0) | nothing: the plant counts them before State(1) |
 //! | `supervisor.sock` | `hmas run` | the socket the processes beat to |
 //! | `plant-stats.json` | the plant, at its end | its [`LoopStats`] |
 //! | `scenario.toml` | `hmas replay play` | the played recording's scenario, for the recorder |
@@ -46,8 +47,11 @@ impl RunDir {
     pub const OWNER: &'static str = "owner";
     /// The file saying what the run is.
     pub const INFO: &'static str = "info";
-    /// The directory of the processes whose ports are up.
+    /// The directory of the processes whose ports are up (the start barrier).
     pub const READY: &'static str = "ready";
+    /// The directory of the processes that took State(0), every one of their subscribers
+    /// then joined to every publisher of the run (the second barrier, before State(1)).
+    pub const ATTACHED: &'static str = "attached";
     /// The supervisor's socket.
     pub const SOCKET: &'static str = "supervisor.sock";
     /// The plant's figures.
@@ -78,9 +82,10 @@ impl RunDir {
         self.root.join(Self::SOCKET)
     }
 
-    /// Says that the process `name` has its ports up: an empty file in `ready/`.
-    pub fn announce(&self, name: &str) -> io::Result<PathBuf> {
-        let dir = self.root.join(Self::READY);
+    /// Says that the process `name` has passed `barrier` ([`RunDir::READY`] or
+    /// [`RunDir::ATTACHED`]): an empty file in that directory.
+    pub fn announce(&self, barrier: &str, name: &str) -> io::Result<PathBuf> {
+        let dir = self.root.join(barrier);
         match private_dir(&dir) {
             Err(e) if e.kind() != io::ErrorKind::AlreadyExists => return Err(e),
             _ => {}
@@ -90,9 +95,9 @@ impl RunDir {
         Ok(file)
     }
 
-    /// The processes that have said their ports are up, sorted.
-    pub fn announced(&self) -> Vec<String> {
-        let mut names: Vec<String> = fs::read_dir(self.root.join(Self::READY))
+    /// The processes that have said they passed `barrier`, sorted.
+    pub fn announced(&self, barrier: &str) -> Vec<String> {
+        let mut names: Vec<String> = fs::read_dir(self.root.join(barrier))
             .map(|d| {
                 d.filter_map(|e| e.ok())
                     .map(|e| e.file_name().to_string_lossy().into_owned())
@@ -204,10 +209,12 @@ mod tests {
         };
         run.write_info(&info).unwrap();
         assert_eq!(run.info(), info);
-        assert_eq!(run.announced(), Vec::<String>::new());
-        run.announce("plant").unwrap();
-        run.announce("agent-0").unwrap();
-        assert_eq!(run.announced(), ["agent-0", "plant"]);
+        assert_eq!(run.announced(RunDir::READY), Vec::<String>::new());
+        run.announce(RunDir::READY, "plant").unwrap();
+        run.announce(RunDir::READY, "agent-0").unwrap();
+        run.announce(RunDir::ATTACHED, "agent-0").unwrap();
+        assert_eq!(run.announced(RunDir::READY), ["agent-0", "plant"]);
+        assert_eq!(run.announced(RunDir::ATTACHED), ["agent-0"]);
         assert_eq!(run.stats(), None);
         let stats = LoopStats {
             ticks: 7,

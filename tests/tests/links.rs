@@ -312,22 +312,27 @@ fn model(name: &str) -> (Model, [u8; 32]) {
 /// Runs every role of `m` over `link`, each on its own thread (the plant on this one), in
 /// lockstep; what the observer saw.
 fn run_over(link: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
-    run_beside(link, (m, hash), 0..m.agents(), || {})
+    run_beside(link, (m, hash), 0..m.agents(), || {}, Duration::ZERO)
 }
 
 /// [`run_over`] with only the agents `local` on `link`, and `beside` on a thread of its own
-/// (the others' way in: a bridge).
+/// (the others' way in: a bridge). With a `late` observer, the plant's ports open only after
+/// the observer's, and the observer waits `late` before it takes its first state.
 fn run_beside(
     link: &impl Link,
     (m, hash): (&Model, [u8; 32]),
     local: std::ops::Range<usize>,
     beside: impl FnOnce() + Send,
+    late: Duration,
 ) -> Vec<Seen> {
     let lockstep = Pacing::LOCKSTEP;
     let bridged = usize::from(local.len() < m.agents());
+    let (opened, observing) = std::sync::mpsc::channel();
     std::thread::scope(|s| {
-        let observer = s.spawn(|| {
+        let observer = s.spawn(move || {
             let mut ports = link.observer();
+            let _ = opened.send(());
+            std::thread::sleep(late);
             let mut out = Vec::new();
             let (r, _) = hmas_recorder::live::observe(&mut ports, m, true, TIMEOUT, |v, _| {
                 out.push(seen(v));
@@ -355,6 +360,9 @@ fn run_beside(
             });
         }
         s.spawn(beside);
+        if !late.is_zero() {
+            observing.recv().unwrap();
+        }
         let mut ports = link.plant();
         let mut task = PlantTask::new(m, hash);
         let readers = local.len() + bridged + 2;
@@ -396,6 +404,39 @@ fn conforms(make: impl Fn(usize) -> Box<dyn FnOnce(&Model, [u8; 32]) -> Vec<Seen
         let switches = sim.iter().any(|s| !s.events.is_empty());
         assert!(switches || name == "paper-fig3.toml", "{name} has events");
     }
+}
+
+/// An observer whose ports opened before the plant's, and that takes its first state late,
+/// still sees every tick of paper-fig8 over `link`, as `Simulation` shows them. Over iceoryx2
+/// it lost ticks 8 to 12 (its buffer of 8 full, then states dropped while its subscriber had
+/// not yet joined the plant's publisher), until the plant waited for it before State(1).
+fn a_late_observer_misses_nothing<L: Link>(link: impl FnOnce(usize, [u8; 32]) -> L) {
+    let _one = one_run();
+    let (m, hash) = model("paper-fig8.toml");
+    let mut sim = Vec::new();
+    Simulation::new(&m).run(|v| sim.push(seen(v)));
+    let late = Duration::from_millis(300);
+    let link = link(m.agents(), hash);
+    let got = run_beside(&link, (&m, hash), 0..m.agents(), || {}, late);
+    let seen: std::collections::HashSet<u64> = got.iter().map(|s| s.k).collect();
+    let missed: Vec<u64> = sim
+        .iter()
+        .map(|s| s.k)
+        .filter(|k| !seen.contains(k))
+        .collect();
+    assert_eq!(missed, Vec::<u64>::new(), "ticks the observer missed");
+    assert_eq!(got, sim);
+}
+
+#[test]
+fn a_late_observer_misses_nothing_over_iceoryx2() {
+    a_late_observer_misses_nothing(|n, _| Iceoryx::new(n));
+}
+
+/// (Over Unix sockets an observer cannot open before the plant's hub listens.)
+#[test]
+fn a_late_observer_misses_nothing_over_threads() {
+    a_late_observer_misses_nothing(|n, _| Threads::new(n));
 }
 
 #[test]
@@ -456,7 +497,7 @@ fn run_bridged_with<P: AgentPorts>(
             hmas_runtime::bridge::run(&mut near_host, &mut far_plant, &b, &mut |_| {}).unwrap();
         })
     };
-    run_beside(near, (m, hash), local, bridge)
+    run_beside(near, (m, hash), local, bridge, Duration::ZERO)
 }
 
 /// The agents a cut-state plant sends to (more than any scenario here has: the others' keys

@@ -163,7 +163,10 @@ impl Processes {
             ("connect/endpoints", list(&self.endpoints.connect)),
             ("scouting/multicast/enabled", "false".to_owned()),
             ("scouting/gossip/enabled", "false".to_owned()),
-            ("transport/link/tx/lease", self.lease.as_millis().to_string()),
+            (
+                "transport/link/tx/lease",
+                self.lease.as_millis().to_string(),
+            ),
             // A client waits for its router (started elsewhere, maybe later) as long as any
             // wait of the run, trying again every 50 ms to 1 s.
             (
