@@ -272,6 +272,18 @@ pub enum LiveError {
     /// In lockstep, a control the plant held did not come to the recorder in time.
     #[error("a control the plant held never reached the recorder")]
     ControlLost,
+    /// In lockstep, a state never came to the recorder: the recording would have a gap.
+    #[error(
+        "the state of tick {} never reached the recorder (the next one was of tick {next}); \
+         in lockstep nothing may be dropped, so the recording stops at tick {after}",
+        after + 1
+    )]
+    StateLost {
+        /// The last tick whose state came.
+        after: u64,
+        /// The tick of the state that came next.
+        next: u64,
+    },
     /// Writing the recording failed.
     #[error(transparent)]
     Record(#[from] crate::Error),
@@ -460,7 +472,8 @@ fn record(
 
 /// Shows every tick the run shows `ports` to `out`, as the simulator shows it, until the run
 /// stops, is being stopped, or `out` fails; then the faults no tick was left to carry.
-/// `lockstep`: every control of a tick comes (waited for up to `timeout`).
+/// `lockstep`: every control of a tick comes (waited for up to `timeout`), and every state
+/// (a tick missing is an error, [`LiveError::StateLost`]).
 pub fn observe(
     ports: &mut impl ObserverPorts,
     model: &Model,
@@ -472,6 +485,7 @@ pub fn observe(
     // The state's positions, copied out of the port's view (no allocation once warm), so that
     // the controls can be drained while the state waits to be shown.
     let mut x: Vec<Vec3> = Vec::with_capacity(model.agents());
+    let mut last: Option<u64> = None;
     let result = (|| loop {
         let got = ports.state(|(header, view)| {
             x.clear();
@@ -484,6 +498,13 @@ pub fn observe(
             Err(e) => return Err(e.into()),
         };
         hmas_bus::liveness::progress(header.tick);
+        match last {
+            Some(after) if lockstep && !header.stopped() && header.tick != after + 1 => {
+                let next = header.tick;
+                return Err(LiveError::StateLost { after, next });
+            }
+            _ => last = Some(header.tick),
+        }
         drain(ports, &mut task)?;
         // Rare: a control still on its way (see `awaiting_controls`); it comes within
         // microseconds, so poll for it, yielding, and beating (on a busy machine the agent that
@@ -522,4 +543,89 @@ fn drain(ports: &mut impl ObserverPorts, task: &mut LiveTask) -> Result<(), Link
         |c| task.borrow_mut().control(c),
         |e| task.borrow_mut().event(e),
     )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hmas_model::sim::AgentControl;
+    use hmas_runtime::msg::{Control, StateHeader, STATUS_RUNNING};
+    use hmas_runtime::ports::StateView;
+
+    /// An observer's ports that show the states of `ticks` in turn, each with every agent's
+    /// control of the tick before: what a run shows a recorder, here with a tick left out.
+    struct Shown {
+        ticks: Vec<u64>,
+        at: usize,
+        agents: u32,
+        x: Vec<Vec3>,
+    }
+
+    impl ObserverPorts for Shown {
+        fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
+            let Some(&tick) = self.ticks.get(self.at) else {
+                return Err(LinkError::Interrupted);
+            };
+            self.at += 1;
+            let header = StateHeader {
+                tick,
+                t: tick as f64 * 1e-3,
+                status: STATUS_RUNNING,
+                ..StateHeader::default()
+            };
+            Ok(f((&header, &self.x)))
+        }
+
+        fn drain(
+            &mut self,
+            mut control: impl FnMut(&Control),
+            _event: impl FnMut(&EventFrame),
+        ) -> Result<(), LinkError> {
+            let tick = self.ticks[self.at - 1];
+            for i in 0..self.agents {
+                control(&Control::new(tick, i, &AgentControl::default()));
+            }
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_state_missing_in_lockstep_is_an_error_that_names_it() {
+        let text = include_str!("../../scenarios/paper-fig3.toml");
+        let model = Model::load(text, "paper-fig3").unwrap();
+        let n = model.agents();
+        let shown = |ticks: Vec<u64>| Shown {
+            ticks,
+            at: 0,
+            agents: n as u32,
+            x: model.x0.clone(),
+        };
+        let timeout = std::time::Duration::from_secs(5);
+        let mut ticks = 0;
+        let mut ports = shown(vec![0, 1, 2, 3, 5, 6]);
+        let (r, _) = observe(&mut ports, &model, true, timeout, |_, _| {
+            ticks += 1;
+            Ok(())
+        });
+        let e = r.unwrap_err();
+        assert!(
+            matches!(e, LiveError::StateLost { after: 3, next: 5 }),
+            "{e}"
+        );
+        assert!(
+            e.to_string()
+                .starts_with("the state of tick 4 never reached"),
+            "{e}"
+        );
+        assert_eq!(ticks, 3, "ticks 0 to 2 shown, 3 waits for State(4)");
+        // In real time the same gap is a tick counted as dropped, and the run goes on.
+        let mut dropped = 0;
+        let mut ports = shown(vec![0, 1, 2, 3, 5, 6]);
+        let (r, _) = observe(&mut ports, &model, false, timeout, |_, l| {
+            dropped = l.dropped;
+            Ok(())
+        });
+        r.unwrap();
+        assert_eq!(dropped, 1);
+    }
 }
