@@ -55,20 +55,12 @@ fn notify(w: &Waiting, n: &Notifier, what: &'static str) -> Result<(), LinkError
     Ok(())
 }
 
-/// Says once (the first time `said` is false) that this process took State(0) and joined
-/// its subscribers ([`Bus::attached`]): the plant waits for that before State(1).
-fn attached(bus: &Bus, said: &mut bool) -> Result<(), LinkError> {
-    if !*said {
-        bus.attached()?;
-        *said = true;
-    }
-    Ok(())
-}
-
 /// The reading side of `state`: the subscriber and its wake-up.
 struct StateReader {
     ready: Listener,
     states: StateSubscriber,
+    /// Whether this process said it took State(0) ([`Bus::attached`]).
+    said: bool,
 }
 
 impl StateReader {
@@ -76,7 +68,24 @@ impl StateReader {
         Ok(Self {
             ready: bus.listener(Ready::State)?,
             states: bus.state_subscriber()?,
+            said: false,
         })
+    }
+
+    /// After a state was taken: says once that this process took State(0), `join` having
+    /// first joined its other subscribers to their publishers. The plant waits for that
+    /// before State(1).
+    fn attached(
+        &mut self,
+        bus: &Bus,
+        join: impl FnOnce() -> Result<(), LinkError>,
+    ) -> Result<(), LinkError> {
+        if !self.said {
+            join()?;
+            bus.attached()?;
+            self.said = true;
+        }
+        Ok(())
     }
 
     /// Waits for the next sample and hands it to `f`; with `newest`, the newest of those
@@ -110,8 +119,6 @@ pub struct AgentLink {
     state: StateReader,
     waiting: Waiting,
     bus: Bus,
-    /// Whether it said it is attached.
-    said: bool,
 }
 
 impl AgentLink {
@@ -123,7 +130,6 @@ impl AgentLink {
             state: StateReader::open(&bus)?,
             waiting,
             bus,
-            said: false,
         };
         link.bus.announce()?;
         Ok(link)
@@ -133,7 +139,7 @@ impl AgentLink {
 impl AgentPorts for AgentLink {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
         let r = self.state.next(&self.waiting, newest, f)?;
-        attached(&self.bus, &mut self.said)?;
+        self.state.attached(&self.bus, || Ok(()))?;
         Ok(r)
     }
 
@@ -272,8 +278,6 @@ pub struct CoordinatorLink {
     labels: Vec<String>,
     waiting: Waiting,
     bus: Bus,
-    /// Whether it said it is attached.
-    said: bool,
 }
 
 impl CoordinatorLink {
@@ -290,7 +294,6 @@ impl CoordinatorLink {
             labels: Vec::new(),
             waiting,
             bus,
-            said: false,
         };
         link.bus.announce()?;
         Ok(link)
@@ -336,7 +339,7 @@ impl CoordinatorPorts for CoordinatorLink {
             }
             Ok::<_, LinkError>(f(view, labels))
         })??;
-        attached(&self.bus, &mut self.said)?;
+        self.state.attached(&self.bus, || Ok(()))?;
         Ok(r)
     }
 
@@ -381,8 +384,6 @@ pub struct ObserverLink {
     state: StateReader,
     waiting: Waiting,
     bus: Bus,
-    /// Whether it said it is attached.
-    said: bool,
 }
 
 impl ObserverLink {
@@ -394,7 +395,6 @@ impl ObserverLink {
             state: StateReader::open(&bus)?,
             waiting,
             bus,
-            said: false,
         };
         link.bus.announce()?;
         Ok(link)
@@ -406,12 +406,13 @@ impl ObserverPorts for ObserverLink {
     /// publishers (all up once the plant published), before it says it is attached.
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
         let r = self.state.next(&self.waiting, false, f)?;
-        if !self.said {
+        let (controls, events) = (&self.controls, &self.events);
+        self.state.attached(&self.bus, || {
             let joined = |e| BusError::ice("join the publishers", e);
-            self.controls.has_samples().map_err(joined)?;
-            self.events.has_samples().map_err(joined)?;
-        }
-        attached(&self.bus, &mut self.said)?;
+            controls.has_samples().map_err(joined)?;
+            events.has_samples().map_err(joined)?;
+            Ok(())
+        })?;
         Ok(r)
     }
 

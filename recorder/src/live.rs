@@ -275,7 +275,7 @@ pub enum LiveError {
     /// In lockstep, a state never came to the recorder: the recording would have a gap.
     #[error(
         "the state of tick {} never reached the recorder (the next one was of tick {next}); \
-         in lockstep nothing may be dropped, so the recording stops at tick {after}",
+         in lockstep nothing may be dropped, so the recording holds the ticks before {after}",
         after + 1
     )]
     StateLost {
