@@ -1,8 +1,9 @@
 //! The plant: owns the state x, publishes State(k) (with Mode(k) in its header), collects
 //! every agent's Control(k), integrates `[t_k, t_k + dt)` with
 //! [`hmas_model::sim::plant_step`] — the simulator's own step — and paces the run: a barrier
-//! in lockstep, a wall-clock period with a deadline in real time (a missed control is
-//! replaced by that agent's previous one and counted). A control that is not finite, is for
+//! in lockstep, a wall-clock period with a deadline in real time from tick 1 on (a missed
+//! control is replaced by that agent's previous one and counted; tick 0, the start, waits for
+//! every control as in lockstep). A control that is not finite, is for
 //! another tick or comes from an unknown agent is rejected and counted; the counts travel in
 //! the next state's header to the recorder. [`PlantTask`] is the plant with no transport;
 //! [`run`] is its loop over any [`PlantPorts`], measuring every tick.
@@ -291,11 +292,12 @@ pub fn run(
         return (Err(e), LoopStats::default());
     }
     let mut meter = Meter::new();
-    let start = Instant::now();
+    // Real time: when State(1) went out, the clock of every later tick (see `bound`).
+    let mut clock: Option<Instant> = None;
     let mut loop_ns = 0;
     let result = loop {
-        if pacing.mode == LoopMode::Realtime {
-            let due = start + pacing.period.mul_f64(task.tick() as f64);
+        if let Some(start) = clock {
+            let due = start + pacing.period.mul_f64(task.tick() as f64 - 1.0);
             if let Some(d) = due.checked_duration_since(Instant::now()) {
                 std::thread::sleep(d);
             }
@@ -306,9 +308,14 @@ pub fn run(
         if let Err(e) = ports.publish(&header, task.x()) {
             break Err(e);
         }
-        let bound = match pacing.mode {
-            LoopMode::Lockstep => timeout,
-            LoopMode::Realtime => pacing.deadline,
+        // Tick 0 is the start, in real time too: every control within `timeout`, as in
+        // lockstep, so that no host is still starting (a host's first tick costs it ten), and
+        // the clock starts with State(1).
+        let on_the_clock = pacing.mode == LoopMode::Realtime && task.tick() > 0;
+        let bound = if on_the_clock {
+            pacing.deadline
+        } else {
+            timeout
         };
         let got = ports.controls(bound, |c| {
             if task.accept(c) == Accept::Held {
@@ -325,11 +332,11 @@ pub fn run(
             Err(e) => break Err(e),
         };
         loop_ns = now_ns().saturating_sub(t0);
-        if complete
-            && pacing.mode == LoopMode::Realtime
-            && loop_ns > pacing.deadline.as_nanos() as u64
-        {
+        if complete && on_the_clock && loop_ns > bound.as_nanos() as u64 {
             task.overran();
+        }
+        if pacing.mode == LoopMode::Realtime && task.tick() == 0 {
+            clock = Some(Instant::now());
         }
         meter.tick(loop_ns);
         on_tick(task.tick(), task.missed);

@@ -439,6 +439,73 @@ fn a_late_observer_misses_nothing_over_threads() {
     a_late_observer_misses_nothing(|n, _| Threads::new(n));
 }
 
+/// A real-time run of paper-fig8 cut to 6 ticks of 100 ms (deadline 80 ms) in which agent 0
+/// takes 300 ms before it reads its first state, as a host does whose first tick is slow (256
+/// agents: 2.4 to 4 ms against 0.3). Tick 0 is the start, waited for in full as in lockstep,
+/// and the clock starts with State(1), so no control is missed and no tick is late. With the
+/// clock started at State(0) the test failed: 3 controls missed over threads, 1 missed and 2
+/// ticks late over iceoryx2.
+fn a_slow_start_costs_real_time_nothing(link: &impl Link) -> hmas_runtime::stats::LoopStats {
+    let (mut m, hash) = model("paper-fig8.toml");
+    m.ticks = 6;
+    let m = &m;
+    let realtime = Pacing {
+        mode: LoopMode::Realtime,
+        period: Duration::from_millis(100),
+        deadline: Duration::from_millis(80),
+    };
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            let mut ports = link.observer();
+            let (r, _) = hmas_recorder::live::observe(&mut ports, m, false, TIMEOUT, |_, _| Ok(()));
+            r.unwrap()
+        });
+        s.spawn(|| {
+            let mut ports = link.coordinator();
+            hmas_runtime::coordinator::run(&mut ports, &mut CoordinatorTask::new(m), &mut |_| {})
+                .unwrap()
+        });
+        for i in 0..m.agents() {
+            s.spawn(move || {
+                let mut ports = link.agent(i);
+                if i == 0 {
+                    std::thread::sleep(Duration::from_millis(300));
+                }
+                let task = AgentTask::new(m, i, hash).unwrap();
+                hmas_runtime::agent::run(&mut ports, std::slice::from_ref(&task), true, &mut |_| {})
+                    .unwrap()
+            });
+        }
+        let mut ports = link.plant();
+        let mut task = PlantTask::new(m, hash);
+        let (end, stats) = hmas_runtime::plant::run(
+            &mut ports,
+            &mut task,
+            m.agents() + 2,
+            realtime,
+            TIMEOUT,
+            &mut |_, _| {},
+        );
+        end.unwrap();
+        assert_eq!(stats.ticks, m.ticks + 1);
+        stats
+    })
+}
+
+#[test]
+fn a_slow_start_costs_real_time_nothing_over_threads() {
+    let _one = one_run();
+    let stats = a_slow_start_costs_real_time_nothing(&Threads::new(4));
+    assert_eq!((stats.missed, stats.late), (0, 0), "{stats:?}");
+}
+
+#[test]
+fn a_slow_start_costs_real_time_nothing_over_iceoryx2() {
+    let _one = one_run();
+    let stats = a_slow_start_costs_real_time_nothing(&Iceoryx::new(4));
+    assert_eq!((stats.missed, stats.late), (0, 0), "{stats:?}");
+}
+
 #[test]
 fn the_tasks_over_iceoryx2_are_the_simulator_bit_for_bit() {
     conforms(|n| Box::new(move |m, hash| run_over(&Iceoryx::new(n), m, hash)));
