@@ -122,6 +122,7 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
     let waiting = Waiting {
         strategy: s.wait,
         timeout: s.timeout,
+        peers_block: false,
     };
     let Link {
         mut plant,

@@ -49,7 +49,7 @@ fn unless_stopping() -> Result<(), LinkError> {
 
 /// Notifies `n` when the strategy may block (a reader that never blocks polls instead).
 fn notify(w: &Waiting, n: &Notifier, what: &'static str) -> Result<(), LinkError> {
-    if w.strategy.may_block() {
+    if w.strategy.may_block() || w.peers_block {
         n.notify().map_err(|e| BusError::ice(what, e))?;
     }
     Ok(())

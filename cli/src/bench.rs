@@ -50,6 +50,10 @@ pub struct Args {
     /// How every process waits (the default is the fastest on this 2-vCPU machine).
     #[arg(long, default_value = "yield", value_name = "STRATEGY")]
     pub wait: WaitStrategy,
+    /// How the coordinator waits (`hmas run --coordinator-wait`). Default: block in real time,
+    /// else as --wait.
+    #[arg(long, value_name = "STRATEGY")]
+    pub coordinator_wait: Option<WaitStrategy>,
     /// Where the processes run: unpinned, spread, split, or a CPU list (the default is the
     /// best on this 2-vCPU machine).
     #[arg(long, default_value = "spread", value_name = "PLACEMENT")]
@@ -111,6 +115,8 @@ pub struct Row {
     pub mode: String,
     /// The wait strategy.
     pub wait: String,
+    /// The coordinator's wait strategy.
+    pub coordinator_wait: String,
     /// The placement.
     pub cpus: String,
     /// The runtime's loop latency.
@@ -409,6 +415,7 @@ fn measure(args: &Args, at: &Combination, ticks: u64) -> Result<Option<Row>> {
     let config = Config {
         mode: args.mode,
         wait,
+        coordinator_wait: args.coordinator_wait,
         cpus: cpus.clone(),
         agents_per_process: at.k,
         // Real time at 1 kHz whatever dt the scenario needed.
@@ -467,6 +474,7 @@ pub fn row(
         ticks: s.measured,
         mode: config.mode.to_string(),
         wait: config.wait.to_string(),
+        coordinator_wait: config.coordinator_wait().to_string(),
         cpus: config.cpus.to_string(),
         loop_us: s.loop_us,
         wake_us: s.wake_us,

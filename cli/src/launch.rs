@@ -42,6 +42,11 @@ pub struct Options {
     /// stderr.
     #[arg(long, value_name = "STRATEGY")]
     pub wait: Option<WaitStrategy>,
+    /// How the coordinator waits, if not as the others. Default: block in real time (it is
+    /// off the tick's critical path there, and an idle CPU keeps the machine's own threads and
+    /// the hypervisor off the busy ones: BENCHMARKS.md), else as --wait.
+    #[arg(long, value_name = "STRATEGY")]
+    pub coordinator_wait: Option<WaitStrategy>,
     /// What the processes talk over: iceoryx2 (shared memory, zero-copy), uds (Unix domain
     /// sockets through the plant) or zenoh (TCP through a router at the plant, every process a
     /// session of its own); the last two take no `hmas event` and no restart. Across machines
@@ -172,6 +177,7 @@ impl Options {
             record_every: self.record_every,
             mode: self.mode,
             wait,
+            coordinator_wait: self.coordinator_wait,
             link: self.link,
             cpus,
             agents_per_process,

@@ -110,6 +110,10 @@ pub struct Common {
     /// How to wait for input: block, spin-then-block[:N], yield or spin.
     #[arg(long, default_value = "block")]
     pub wait: WaitStrategy,
+    /// Another process of the run may block (`hmas run --coordinator-wait`): wake readers
+    /// after every sample, whatever --wait says.
+    #[arg(long)]
+    pub peers_block: bool,
     /// lockstep or realtime.
     #[arg(long, default_value = "lockstep")]
     pub mode: LoopMode,
@@ -138,6 +142,7 @@ impl Common {
         Waiting {
             strategy: self.wait,
             timeout: self.timeout(),
+            peers_block: self.peers_block,
         }
     }
 

@@ -586,6 +586,7 @@ impl Player<'_> {
             waiting: Waiting {
                 strategy: self.config.wait,
                 timeout: WAIT,
+                peers_block: false,
             },
         };
         let mut ports = Ports {

@@ -452,6 +452,7 @@ impl Harness<'_> {
             waiting: Waiting {
                 strategy: self.wait,
                 timeout: SLICE,
+                peers_block: false,
             },
         }
     }

@@ -537,6 +537,7 @@ mod tests {
         Waiting {
             strategy,
             timeout: Duration::from_secs(20),
+            peers_block: false,
         }
     }
 

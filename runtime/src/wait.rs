@@ -41,6 +41,10 @@ pub struct Waiting {
     pub strategy: WaitStrategy,
     /// The bound of every wait but the plant's real-time deadline.
     pub timeout: Duration,
+    /// Whether another process of the run may block, whatever this one's strategy: then a
+    /// link that wakes blocked readers (iceoryx2's listeners) wakes them after every sample
+    /// (`hmas run --coordinator-wait block` beside busy-polling others).
+    pub peers_block: bool,
 }
 
 /// How one wait reaches its input: the link's part of [`WaitStrategy::wait_for`].

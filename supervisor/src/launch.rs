@@ -199,7 +199,13 @@ impl Launch<'_> {
             .arg("--scenario")
             .arg(self.scenario)
             .arg("--wait")
-            .arg(config.wait.to_string())
+            .arg(
+                match name {
+                    "coordinator" => config.coordinator_wait(),
+                    _ => config.wait,
+                }
+                .to_string(),
+            )
             .arg("--link")
             .arg(config.link.to_string())
             .arg("--mode")
@@ -213,6 +219,9 @@ impl Launch<'_> {
                 "--zenoh-connect"
             };
             c.arg(side).arg(e);
+        }
+        if config.peers_block() {
+            c.arg("--peers-block");
         }
         // Their own process group: a terminal's Ctrl-C reaches `hmas run` only.
         c.process_group(0);

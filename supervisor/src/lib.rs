@@ -58,8 +58,10 @@ pub struct Config {
     pub record_every: u64,
     /// Lockstep or real time.
     pub mode: LoopMode,
-    /// How every process waits for its input.
+    /// How every process waits for its input (the coordinator: see `coordinator_wait`).
     pub wait: WaitStrategy,
+    /// How the coordinator waits, if not as the others (`None`: [`Config::coordinator_wait`]).
+    pub coordinator_wait: Option<WaitStrategy>,
     /// What the processes talk over.
     pub link: Link,
     /// Where the processes run.
@@ -139,6 +141,28 @@ impl Progress {
 }
 
 impl Config {
+    /// How the coordinator waits: as asked, else in real time `block`, else as the others.
+    ///
+    /// The coordinator is off the tick's critical path in real time (the plant needs Mode(k+1)
+    /// only after the controls, and no deadline holds it), and a coordinator that busy-polls
+    /// keeps both vCPUs of this machine busy all the time. That made most of the late ticks at
+    /// N = 256: a kernel thread waking on a busy CPU takes it from the plant or the host, and
+    /// the hypervisor takes a vCPU away far more often from a VM that never idles
+    /// (BENCHMARKS.md, session 16: 70 to 90 late ticks per 100 000 against 35 to 85).
+    pub fn coordinator_wait(&self) -> WaitStrategy {
+        match (self.coordinator_wait, self.mode) {
+            (Some(w), _) => w,
+            (None, LoopMode::Realtime) => WaitStrategy::Block,
+            (None, LoopMode::Lockstep) => self.wait,
+        }
+    }
+
+    /// Whether a process of the run may block while another does not: then every process
+    /// wakes the readers of what it sends (`--peers-block`).
+    pub fn peers_block(&self) -> bool {
+        self.coordinator_wait().may_block() != self.wait.may_block()
+    }
+
     /// `hmas run SCENARIO` with every default: lockstep, blocking waits, unpinned, no
     /// recording, a fault stops the run.
     pub fn new(scenario: PathBuf) -> Self {
@@ -149,6 +173,7 @@ impl Config {
             record_every: 1,
             mode: LoopMode::Lockstep,
             wait: WaitStrategy::Block,
+            coordinator_wait: None,
             link: Link::Iceoryx2,
             cpus: Placement::Unpinned,
             on_fault: FaultPolicies::STOP,
@@ -677,5 +702,42 @@ fn recording_state(out: &Path) -> String {
             let _ = std::fs::remove_file(&fixed);
             format!("{} could not be recovered: {e}", out.display())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_coordinator_blocks_in_real_time_unless_told_and_then_the_others_wake_it() {
+        let realtime = |wait, coordinator_wait| Config {
+            mode: LoopMode::Realtime,
+            wait,
+            coordinator_wait,
+            ..Config::new(PathBuf::from("s.toml"))
+        };
+        let c = realtime(WaitStrategy::Yield, None);
+        assert_eq!(
+            (c.coordinator_wait(), c.peers_block()),
+            (WaitStrategy::Block, true)
+        );
+        let c = realtime(WaitStrategy::Yield, Some(WaitStrategy::Yield));
+        assert_eq!(
+            (c.coordinator_wait(), c.peers_block()),
+            (WaitStrategy::Yield, false)
+        );
+        // Everyone blocking already wakes everyone.
+        let c = realtime(WaitStrategy::Block, None);
+        assert!(!c.peers_block());
+        // In lockstep the coordinator is in every tick's barrier: it waits as the others.
+        let c = Config {
+            wait: WaitStrategy::Spin,
+            ..Config::new(PathBuf::from("s.toml"))
+        };
+        assert_eq!(
+            (c.coordinator_wait(), c.peers_block()),
+            (WaitStrategy::Spin, false)
+        );
     }
 }

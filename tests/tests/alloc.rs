@@ -109,6 +109,7 @@ fn the_loops_allocate_nothing_per_tick() {
         base: base.clone(),
         scenario: file.clone(),
         wait: WaitStrategy::Block,
+        peers_block: false,
         mode: LoopMode::Lockstep,
         timeout_ms: 20_000,
         link: Link::Iceoryx2,

@@ -1,7 +1,7 @@
 //! The habits users bring from rosbag2, the mcap CLI and dora, through the real binary:
 //! shell completions, `hmas ps --json`, `hmas stop`, the run id on stdout, the run's logs.
 
-use hmas_tests::{assert_nothing_left, hmas, scenario, wait_for_recording, Running};
+use hmas_tests::{assert_nothing_left, hmas, processes_of, scenario, wait_for_recording, Running};
 use std::io::Write;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
@@ -287,7 +287,10 @@ fn logs_follow_a_run_to_its_end_and_its_recorders_last_words() {
         .stderr(Stdio::piped())
         .spawn()
         .unwrap();
-    wait_for_recording(&out, 16 * 1024);
+    // Past the file's header (64 KiB, written as the recorder opens it): ticks are being
+    // recorded, so the recorder is past its start. Stopped while it still opens its ports, it
+    // ends without a word (its file finished), which is not what this test is about.
+    wait_for_recording(&out, 96 * 1024);
     let o = hmas(&["stop", &run.id]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let (status, text) = run.finish();
@@ -391,4 +394,39 @@ fn replay_info_prints_the_final_metrics_as_labelled_lines() {
     ));
     assert_eq!(line("penetrations:"), m["penetrations"].to_string());
     assert!(line("e (40):").contains("|e|"), "{text}");
+}
+
+#[test]
+fn in_real_time_the_coordinator_blocks_and_the_others_wake_it() {
+    let file = scenario("paper-fig3.toml");
+    let run = Running::start(&[
+        file.to_str().unwrap(),
+        "--mode",
+        "realtime",
+        "--wait",
+        "yield",
+    ]);
+    let role = |name: &str| {
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+        loop {
+            if let Some((_, cmd)) = processes_of(&run.id)
+                .into_iter()
+                .find(|(_, cmd)| cmd.split(' ').next().is_some_and(|b| b.ends_with(name)))
+            {
+                return cmd;
+            }
+            assert!(std::time::Instant::now() < deadline, "no {name} in the run");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+    };
+    let (coordinator, plant) = (role("hmas-coordinator"), role("hmas-plant"));
+    assert!(coordinator.contains("--wait block"), "{coordinator}");
+    assert!(
+        plant.contains("--wait yield") && plant.contains("--peers-block"),
+        "{plant}"
+    );
+    assert!(hmas(&["stop", &run.id]).status.success());
+    let id = run.id.clone();
+    let _ = run.finish();
+    assert_nothing_left(&id);
 }

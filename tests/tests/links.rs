@@ -80,6 +80,7 @@ impl Iceoryx {
 const WAITING: Waiting = Waiting {
     strategy: WaitStrategy::Block,
     timeout: TIMEOUT,
+    peers_block: false,
 };
 
 impl Link for Iceoryx {

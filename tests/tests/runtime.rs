@@ -21,19 +21,18 @@ fn sim_recording(name: &str, dir: &Path) -> PathBuf {
 }
 
 fn run_and_compare(name: &str, wait: &str, link: &str) {
-    let dir = out_dir(&format!("{name}-{link}"));
+    run_and_compare_with(name, &["--wait", wait, "--link", link]);
+}
+
+/// `hmas run` of scenario `name` with `args` records what `hmas sim` records.
+fn run_and_compare_with(name: &str, args: &[&str]) {
+    let dir = out_dir(&format!("{name}-{}", args.join("").replace('-', "")));
     let sim = sim_recording(name, &dir);
     let out = dir.join(format!("run-{name}.mcap"));
     let file = scenario(&format!("{name}.toml"));
-    let run = Running::start(&[
-        file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--wait",
-        wait,
-        "--link",
-        link,
-    ]);
+    let mut all = vec![file.to_str().unwrap(), "--out", out.to_str().unwrap()];
+    all.extend_from_slice(args);
+    let run = Running::start(&all);
     let id = run.id.clone();
     let (status, text) = run.finish();
     assert!(status.success(), "{text}");
@@ -50,6 +49,16 @@ fn paper_fig8_as_processes_equals_sim() {
 #[test]
 fn paper_fig8_as_processes_over_unix_sockets_equals_sim() {
     run_and_compare("paper-fig8", "yield", "uds");
+}
+
+/// The coordinator blocking beside busy-polling others (what real time does by default):
+/// they wake it after every sample (`--peers-block`), and the run is `hmas sim`'s.
+#[test]
+fn paper_fig8_with_a_blocking_coordinator_equals_sim() {
+    run_and_compare_with(
+        "paper-fig8",
+        &["--wait", "yield", "--coordinator-wait", "block"],
+    );
 }
 
 #[test]
