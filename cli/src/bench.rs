@@ -296,14 +296,21 @@ struct Combination<'a> {
 /// Ticks of each pilot that [`best_k`] runs.
 const K_PILOT: u64 = 2_000;
 
-/// The K (agents per process) with the lowest loop p50 for `n` agents with `args`' wait and
-/// placement, each candidate measured on a pilot of [`K_PILOT`] ticks without baselines.
+/// The K (agents per process) for `n` agents with `args`' wait and placement, each candidate
+/// measured on a pilot of [`K_PILOT`] ticks without baselines: in lockstep the lowest loop p50;
+/// in real time the fewest late ticks, then the lowest p99. (At N = 256 two hosts of 128 have
+/// the lower p50, 246 against 300 µs, but a tick then needs both CPUs, and it is late ten
+/// times as often as with one host of 256: BENCHMARKS.md, session 16.)
 fn best_k(args: &Args, n: usize) -> Result<usize> {
     let quiet = Args {
         no_baselines: true,
         ..args.clone()
     };
-    let mut best: Option<(usize, f64)> = None;
+    let rank = |r: &Row| match args.mode {
+        LoopMode::Lockstep => (0, r.loop_us.p50),
+        LoopMode::Realtime => (r.late, r.loop_us.p99),
+    };
+    let mut best: Option<(usize, (u32, f64))> = None;
     let mut said = Vec::new();
     for k in k_candidates(n) {
         let at = Combination {
@@ -319,9 +326,14 @@ fn best_k(args: &Args, n: usize) -> Result<usize> {
             said.push(format!("K = {k}: no tick within the budget"));
             continue;
         }
-        said.push(format!("K = {k}: p50 {:.1} µs", row.loop_us.p50));
-        if best.is_none_or(|(_, p50)| row.loop_us.p50 < p50) {
-            best = Some((k, row.loop_us.p50));
+        said.push(match args.mode {
+            LoopMode::Lockstep => format!("K = {k}: p50 {:.1} µs", row.loop_us.p50),
+            LoopMode::Realtime => {
+                format!("K = {k}: {} late, p99 {:.1} µs", row.late, row.loop_us.p99)
+            }
+        });
+        if best.is_none_or(|(_, b)| rank(&row) < b) {
+            best = Some((k, rank(&row)));
         }
     }
     let (k, _) = best.ok_or_else(|| anyhow!("no K ran a tick: {}", said.join("; ")))?;
