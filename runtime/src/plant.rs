@@ -3,7 +3,7 @@
 //! [`hmas_model::sim::plant_step`] — the simulator's own step — and paces the run: a barrier
 //! in lockstep, a wall-clock period with a deadline in real time from tick 1 on (a missed
 //! control is replaced by that agent's previous one and counted; tick 0, the start, waits for
-//! every control as in lockstep). A control that is not finite, is for
+//! every control up to [`START`]). A control that is not finite, is for
 //! another tick or comes from an unknown agent is rejected and counted; the counts travel in
 //! the next state's header to the recorder. [`PlantTask`] is the plant with no transport;
 //! [`run`] is its loop over any [`PlantPorts`], measuring every tick.
@@ -183,6 +183,11 @@ impl<'m> PlantTask<'m> {
     }
 }
 
+/// Real time: how long tick 0, the start, waits for its controls before the clock starts. A
+/// host's first tick takes 2.4 to 4 ms at N = 256 (release build); an agent that joins later
+/// (another host's, a restarted one) costs the start no more than this.
+pub const START: Duration = Duration::from_secs(1);
+
 /// How the plant paces the run.
 #[derive(Clone, Copy, Debug)]
 pub struct Pacing {
@@ -308,14 +313,14 @@ pub fn run(
         if let Err(e) = ports.publish(&header, task.x()) {
             break Err(e);
         }
-        // Tick 0 is the start, in real time too: every control within `timeout`, as in
-        // lockstep, so that no host is still starting (a host's first tick costs it ten), and
-        // the clock starts with State(1).
+        // Tick 0 is the start, in real time too: every control within [`START`], so that no
+        // host is still starting (a host's first tick costs it ten), and the clock starts with
+        // State(1).
         let on_the_clock = pacing.mode == LoopMode::Realtime && task.tick() > 0;
-        let bound = if on_the_clock {
-            pacing.deadline
-        } else {
-            timeout
+        let bound = match pacing.mode {
+            LoopMode::Lockstep => timeout,
+            LoopMode::Realtime if on_the_clock => pacing.deadline,
+            LoopMode::Realtime => START.min(timeout),
         };
         let got = ports.controls(bound, |c| {
             if task.accept(c) == Accept::Held {
