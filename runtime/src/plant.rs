@@ -316,7 +316,7 @@ pub fn run(
         // Tick 0 is the start, in real time too: every control within [`START`], so that no
         // host is still starting (a host's first tick costs it ten), and the clock starts with
         // State(1).
-        let on_the_clock = pacing.mode == LoopMode::Realtime && task.tick() > 0;
+        let on_the_clock = clock.is_some();
         let bound = match pacing.mode {
             LoopMode::Lockstep => timeout,
             LoopMode::Realtime if on_the_clock => pacing.deadline,
@@ -340,7 +340,7 @@ pub fn run(
         if complete && on_the_clock && loop_ns > bound.as_nanos() as u64 {
             task.overran();
         }
-        if pacing.mode == LoopMode::Realtime && task.tick() == 0 {
+        if pacing.mode == LoopMode::Realtime && !on_the_clock {
             clock = Some(Instant::now());
         }
         meter.tick(loop_ns);

@@ -220,7 +220,7 @@ impl Launch<'_> {
             };
             c.arg(side).arg(e);
         }
-        if config.peers_block() {
+        if config.peers_block() && matches!(name, "plant" | "coordinator") {
             c.arg("--peers-block");
         }
         // Their own process group: a terminal's Ctrl-C reaches `hmas run` only.

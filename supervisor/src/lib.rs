@@ -148,7 +148,8 @@ impl Config {
     /// keeps both vCPUs of this machine busy all the time. That made most of the late ticks at
     /// N = 256: a kernel thread waking on a busy CPU takes it from the plant or the host, and
     /// the hypervisor takes a vCPU away far more often from a VM that never idles
-    /// (BENCHMARKS.md, session 16: 70 to 90 late ticks per 100 000 against 35 to 85).
+    /// (BENCHMARKS.md, session 16: late ÷ stalls 0.00 to 0.13 with it blocking, 0.00 to 1.18
+    /// with it yielding).
     pub fn coordinator_wait(&self) -> WaitStrategy {
         match (self.coordinator_wait, self.mode) {
             (Some(w), _) => w,
@@ -157,8 +158,9 @@ impl Config {
         }
     }
 
-    /// Whether a process of the run may block while another does not: then every process
-    /// wakes the readers of what it sends (`--peers-block`).
+    /// Whether the coordinator may block while the others do not, or the other way round:
+    /// then the plant and the coordinator, whose samples the other side reads, wake their
+    /// readers (`--peers-block`). The hosts' readers (the plant, the recorder) wait as they do.
     pub fn peers_block(&self) -> bool {
         self.coordinator_wait().may_block() != self.wait.may_block()
     }
