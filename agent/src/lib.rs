@@ -1,16 +1,16 @@
 //! hmas-agent — an agent host process: one or more agents of a run ([`hmas_runtime::agent`]: on
 //! State(k) the simulator's own `agent_control` for each, then their Control(k)) over the run's
-//! link ([`hmas_links::Common::over`]), beating to the run's supervisor every tick. A host of
+//! link ([`hmas_links::Args::over`]), beating to the run's supervisor every tick. A host of
 //! several agents reads each state once and wakes the plant once a tick (`hmas run
 //! --agents-per-process K`).
 
 use core::fmt;
 use core::str::FromStr;
-use hmas_bus::process::{Loaded, LoopMode};
-use hmas_links::Common;
+use hmas_links::Args;
+use hmas_plumbing::{liveness, Loaded};
 use hmas_runtime::agent::{AgentError, AgentTask};
 use hmas_runtime::ports::{ProcessLink, Role};
-use hmas_runtime::LinkError;
+use hmas_runtime::{LinkError, LoopMode};
 use std::ops::Range;
 
 /// The agents a host runs, on the command line `I` (one) or `I-J` (I to J, both included).
@@ -34,7 +34,7 @@ impl fmt::Display for Agents {
 /// The host process: joins the run, opens its ports, announces itself, then answers every
 /// state until the horizon or a stop; `on_tick` sees each tick answered (tests count there).
 pub fn run(
-    common: &Common,
+    args: &Args,
     agents: &Agents,
     loaded: &Loaded,
     on_tick: &mut dyn FnMut(u64),
@@ -44,16 +44,17 @@ pub fn run(
         .clone()
         .map(|i| AgentTask::new(&loaded.model, i, loaded.hash))
         .collect::<Result<Vec<_>, _>>()?;
-    let run = common
+    let run = args
+        .common
         .start(&hmas_runtime::agent::host_name(&agents.0))
         .map_err(LinkError::from)?;
     let host = Host {
         agents: agents.0.clone(),
         tasks: &tasks,
-        newest: common.mode == LoopMode::Realtime,
+        newest: args.common.mode == LoopMode::Realtime,
         on_tick,
     };
-    common.over(&run, loaded.model.agents(), loaded.hash, host)
+    args.over(&run, loaded.model.agents(), loaded.hash, host)
 }
 
 /// The host's role: its ports, and its loop on them.
@@ -73,10 +74,10 @@ impl Role for Host<'_> {
         let on_tick = self.on_tick;
         let out = hmas_runtime::agent::run(&mut ports, self.tasks, self.newest, &mut |k| {
             on_tick(k);
-            hmas_bus::liveness::progress(k);
+            liveness::progress(k);
         });
         // Done before the ports close: that may wait on a busy machine.
-        hmas_bus::liveness::done();
+        liveness::done();
         out
     }
 }

@@ -1,8 +1,6 @@
 //! `hmas-agent`: one agent of a run, started by `hmas run` (see the crate documentation).
 
 use clap::Parser;
-use hmas_bus::process;
-use hmas_links::Common;
 use std::process::ExitCode;
 
 /// One or more agents of an hmas run: reads State(k), publishes their Control(k). Started by
@@ -11,7 +9,7 @@ use std::process::ExitCode;
 #[command(name = "hmas-agent", version)]
 struct Args {
     #[command(flatten)]
-    common: Common,
+    run: hmas_links::Args,
     /// Which agents this process hosts (0-based, scenario order): `3`, or `0-3` for agents 0 to
     /// 3 in one process.
     #[arg(long, value_name = "I|I-J")]
@@ -21,10 +19,15 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     let name = format!("hmas-agent[{}]", args.index);
-    let result = process::load(&args.common.scenario)
-        .map_err(|e| e.to_string())
-        .and_then(|l| {
-            hmas_agent::run(&args.common, &args.index, &l, &mut |_| {}).map_err(|e| e.to_string())
-        });
-    process::exit(&name, result)
+    hmas_plumbing::process::main(&name, &args.run.common.scenario, |loaded| {
+        hmas_agent::run(&args.run, &args.index, loaded, &mut |_| {})
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_arguments_are_well_formed() {
+        <super::Args as clap::CommandFactory>::command().debug_assert();
+    }
 }

@@ -33,7 +33,7 @@ fn run() -> Result<(), String> {
     };
     let place = move |_: &str| cpus.clone();
     let path = Path::new(scenario);
-    let loaded = hmas_bus::process::load(path).map_err(|e| e.to_string())?;
+    let loaded = hmas_plumbing::load(path).map_err(|e| e.to_string())?;
     let b: Baseline = threads(&loaded.model, &s, &place).map_err(|e| e.to_string())?;
     let (st, l) = (&b.stats, &b.stats.loop_us);
     println!(

@@ -26,10 +26,10 @@
 
 use std::time::Duration;
 
-use hmas_bus::wait::WaitStrategy;
 use hmas_model::Vec3;
 use hmas_runtime::agent::AgentError;
 use hmas_runtime::plant::End;
+use hmas_runtime::wait::WaitStrategy;
 use hmas_runtime::{LinkError, LoopStats};
 use nix::sched::CpuSet;
 

@@ -2,7 +2,7 @@
 //! by a veth pair (host a at [`ADDRESSES`]`[0]`, host b at `[1]`, `lo` up in both), and
 //! commands run in a host's namespace and in a mount namespace of their own, with a private
 //! tmpfs on `/dev/shm` and on `/tmp/hmas` (the base of every run's iceoryx2 files,
-//! `hmas_bus::run::DEFAULT_BASE`): the hosts share nothing but the network, as two computers.
+//! `hmas_plumbing::DEFAULT_BASE`): the hosts share nothing but the network, as two computers.
 //! `hmas bench --hosts` and the tests of runs spanning machines stand on it. It needs root,
 //! `ip` (iproute2), `unshare` and `mount` (util-linux).
 

@@ -19,7 +19,7 @@ use hmas_model::Model;
 use hmas_runtime::agent::{self, AgentError, AgentTask};
 use hmas_runtime::coordinator::{self, CoordinatorTask};
 use hmas_runtime::plant::{self, Pacing, PlantTask};
-use hmas_runtime::threads::{Link, Shared};
+use hmas_runtime::threads::Link;
 use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
 
@@ -32,7 +32,7 @@ use crate::{
 const HASH: [u8; 32] = [0; 32];
 
 /// Stops the link when the thread it lives on unwinds, so that the other roles end at once.
-struct StopOnPanic<'a>(&'a Shared);
+struct StopOnPanic<'a>(&'a Waiting);
 
 impl Drop for StopOnPanic<'_> {
     fn drop(&mut self) {
@@ -45,15 +45,15 @@ impl Drop for StopOnPanic<'_> {
 /// Runs `body` as `role` on the calling thread, pinned to `place`; an error (or a panic)
 /// stops the link.
 fn as_role<T>(
-    shared: &Shared,
+    waiting: &Waiting,
     role: &str,
     place: &Option<CpuPlace>,
     body: impl FnOnce() -> Result<T, BenchError>,
 ) -> Result<T, BenchError> {
-    let _stop = StopOnPanic(shared);
+    let _stop = StopOnPanic(waiting);
     let r = pin(0, role, place).and_then(|()| body());
     if r.is_err() {
-        shared.stop();
+        waiting.stop();
     }
     r
 }
@@ -62,7 +62,7 @@ fn as_role<T>(
 /// thread that cannot be started stops the link.
 fn start<'scope, T: Send + 'scope>(
     scope: &'scope Scope<'scope, '_>,
-    shared: &'scope Shared,
+    waiting: &'scope Waiting,
     role: String,
     place: Option<CpuPlace>,
     body: impl FnOnce() -> Result<T, BenchError> + Send + 'scope,
@@ -70,9 +70,9 @@ fn start<'scope, T: Send + 'scope>(
     let name = role.clone();
     std::thread::Builder::new()
         .name(name.clone())
-        .spawn_scoped(scope, move || as_role(shared, &role, &place, body))
+        .spawn_scoped(scope, move || as_role(waiting, &role, &place, body))
         .map_err(|source| {
-            shared.stop();
+            waiting.stop();
             BenchError::Spawn { role: name, source }
         })
 }
@@ -119,19 +119,14 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
     let agent_places = (0..n)
         .map(|i| cpu_set(place, &agent_role(i)))
         .collect::<Result<Vec<_>, _>>()?;
-    let waiting = Waiting {
-        strategy: s.wait,
-        timeout: s.timeout,
-        peers_block: false,
-    };
     let Link {
         mut plant,
         mut coordinator,
         agents,
-        shared,
+        waiting,
         ..
-    } = Link::new(n, 0, waiting);
-    let shared = &shared;
+    } = Link::new(n, 0, Waiting::new(s.wait, s.timeout));
+    let waiting = &waiting;
     let lockstep = Pacing::LOCKSTEP;
     std::thread::scope(|scope| {
         let mut roles = Vec::with_capacity(n + 1);
@@ -146,7 +141,7 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
                 agent::run(&mut ports, std::slice::from_ref(&task), false, &mut |_| {})
                     .map_err(agent)
             };
-            match start(scope, shared, agent_role(i), place, body) {
+            match start(scope, waiting, agent_role(i), place, body) {
                 Ok(h) => roles.push((agent_role(i), h)),
                 Err(e) => {
                     started = Err(e);
@@ -166,7 +161,7 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
             };
             started = start(
                 scope,
-                shared,
+                waiting,
                 COORDINATOR_ROLE.into(),
                 coordinator_place,
                 body,
@@ -195,7 +190,7 @@ pub fn threads(model: &Model, s: &Settings, place: &Placement) -> Result<Baselin
                     end,
                 })
             };
-            let h = start(scope, shared, PLANT_ROLE.into(), plant_place, body)?;
+            let h = start(scope, waiting, PLANT_ROLE.into(), plant_place, body)?;
             join(PLANT_ROLE.into(), h)
         });
         let mut errors: Vec<BenchError> = roles

@@ -8,11 +8,11 @@ use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use hmas_bench::{threads, unpinned, Baseline, BenchError, Settings};
-use hmas_bus::process::{load, Loaded};
-use hmas_bus::wait::WaitStrategy;
 use hmas_model::{Model, Simulation, Vec3};
+use hmas_plumbing::{load, Loaded};
 use hmas_runtime::plant::End;
 use hmas_runtime::stats::WARMUP;
+use hmas_runtime::wait::WaitStrategy;
 use hmas_runtime::Percentiles;
 
 const WAITS: [WaitStrategy; 4] = [

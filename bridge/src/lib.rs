@@ -14,11 +14,11 @@
 //! supervisor says a hold), waits for the host's bridge to come back, and hands it the last
 //! state again.
 
-use hmas_bus::process::{Loaded, LoopMode};
-use hmas_links::Common;
+use hmas_links::{remote, Args};
+use hmas_plumbing::{liveness, Loaded};
 use hmas_runtime::bridge::Bridge;
 use hmas_runtime::ports::{PlantPorts, ProcessLink, Role};
-use hmas_runtime::LinkError;
+use hmas_runtime::{LinkError, LoopMode};
 use std::cell::OnceCell;
 use std::ops::Range;
 
@@ -30,19 +30,19 @@ pub struct Zenoh {
     /// This host's name in the launch file.
     pub host: String,
     /// Where the session listens (the first host) or connects to (the others).
-    pub endpoints: hmas_zenoh::Endpoints,
+    pub endpoints: remote::Endpoints,
 }
 
 impl Zenoh {
-    /// The zenoh link of this host's bridge, waiting as `common` says, on the `bridged` side.
-    fn processes(&self, common: &Common, bridged: hmas_zenoh::Bridged) -> hmas_zenoh::Processes {
-        hmas_zenoh::Processes {
+    /// The zenoh link of this host's bridge, waiting as `args` say, on the `bridged` side.
+    fn processes(&self, args: &Args, bridged: remote::Bridged) -> remote::Processes {
+        remote::Processes {
             endpoints: self.endpoints.clone(),
             run: self.key.clone(),
             name: process_name(&self.host),
-            waiting: common.stoppable(),
+            waiting: args.common.waiting(),
             bridged: Some(bridged),
-            lease: hmas_zenoh::LEASE,
+            lease: remote::LEASE,
         }
     }
 }
@@ -95,7 +95,8 @@ pub enum Side {
 
 /// The bridge process: joins the run as `bridge`, opens both sides in the barrier's order
 /// and hands the run on until the horizon or a stop.
-pub fn run(common: &Common, side: Side, loaded: &Loaded) -> Result<(), LinkError> {
+pub fn run(args: &Args, side: Side, loaded: &Loaded) -> Result<(), LinkError> {
+    let common = &args.common;
     let run = common.start("bridge")?;
     let newest = common.mode == LoopMode::Realtime;
     let bridge = |agents| Bridge {
@@ -111,45 +112,48 @@ pub fn run(common: &Common, side: Side, loaded: &Loaded) -> Result<(), LinkError
     match side {
         Side::Main(m) => {
             if m.hold {
-                reports(&run, common, n)?;
+                reports(&run, args, n)?;
             }
             let hosts = m.hosts.iter();
-            let cut = hmas_zenoh::Bridged::Plant {
+            let cut = remote::Bridged::Plant {
                 hosts: hosts.map(|(h, a)| (process_name(h), a.clone())).collect(),
                 range_sq: loaded.model.coupling.range_sq,
-                hold: m.hold.then_some(note as hmas_zenoh::Note),
+                hold: m.hold.then_some(note as remote::Note),
             };
             let role = MainRole {
-                far: m.zenoh.processes(common, cut),
+                far: m.zenoh.processes(args, cut),
                 bridge: bridge(m.hosts.iter().map(|(_, a)| a.len()).sum()),
                 hosts: m.hosts.len(),
                 remote: m.span(),
             };
-            common.over(&run, n, loaded.hash, role)
+            args.over(&run, n, loaded.hash, role)
         }
         Side::Remote(r) => {
             let role = RemoteRole {
-                near: r.zenoh.processes(common, hmas_zenoh::Bridged::Host),
+                near: r.zenoh.processes(args, remote::Bridged::Host),
                 bridge: bridge(r.local.len()),
                 processes: r.processes,
                 local: r.local,
             };
-            common.over(&run, n, loaded.hash, role)
+            args.over(&run, n, loaded.hash, role)
         }
     }
 }
 
 thread_local! {
     /// Where the bridge reports a hold and a resume: the run's `events`, as the supervisor.
-    static REPORTS: OnceCell<hmas_bus::link::Reports> = const { OnceCell::new() };
+    static REPORTS: OnceCell<hmas_links::Reports> = const { OnceCell::new() };
 }
 
-/// Opens the bridge's reports on the run's bus (on the iceoryx2 link, the only one a run
-/// spanning machines runs on locally).
-fn reports(run: &hmas_bus::run::Run, common: &Common, n: usize) -> Result<(), LinkError> {
-    let limits = hmas_bus::services::Limits::of(common.mode, n);
-    let bus = hmas_bus::services::Bus::new(run, "bridge-reports", limits)?;
-    let reports = hmas_bus::link::Reports::open(bus)?;
+/// Opens the bridge's reports on the run's local link.
+fn reports(run: &hmas_plumbing::Run, args: &Args, n: usize) -> Result<(), LinkError> {
+    let to = hmas_links::Outside {
+        run,
+        link: args.link.link,
+        mode: args.common.mode,
+        agents: n,
+    };
+    let reports = hmas_links::Reports::open(&to, "bridge-reports")?;
     REPORTS.with(|r| r.set(reports).ok());
     Ok(())
 }
@@ -167,14 +171,14 @@ fn forward(
     far: &mut impl PlantPorts,
     bridge: &Bridge,
 ) -> Result<(), LinkError> {
-    let out = hmas_runtime::bridge::run(near, far, bridge, &mut hmas_bus::liveness::progress);
-    hmas_bus::liveness::done();
+    let out = hmas_runtime::bridge::run(near, far, bridge, &mut liveness::progress);
+    liveness::done();
     out
 }
 
 /// [`Main`]'s ports: zenoh's plant side first, its barrier, then the local agent host.
 struct MainRole {
-    far: hmas_zenoh::Processes,
+    far: remote::Processes,
     bridge: Bridge,
     hosts: usize,
     remote: Range<usize>,
@@ -193,7 +197,7 @@ impl Role for MainRole {
 
 /// [`Remote`]'s ports: the local plant side first, its barrier, then zenoh's agent host.
 struct RemoteRole {
-    near: hmas_zenoh::Processes,
+    near: remote::Processes,
     bridge: Bridge,
     processes: usize,
     local: Range<usize>,

@@ -1,11 +1,9 @@
 //! `hmas-bridge`: joins a host's part of a run to the other hosts over zenoh, started by
-//! `hmas run --launch FILE --host NAME` (see the crate documentation).
+//! `hmas run --machines FILE --host NAME` (see the crate documentation).
 
 use clap::Parser;
 use hmas_agent::Agents;
 use hmas_bridge::{Main, Remote, Side, Zenoh};
-use hmas_bus::process;
-use hmas_links::Common;
 use std::process::ExitCode;
 
 /// The bridge of one host of an hmas run spanning hosts: hands the plant's states to the
@@ -14,7 +12,7 @@ use std::process::ExitCode;
 #[command(name = "hmas-bridge", version)]
 struct Args {
     #[command(flatten)]
-    common: Common,
+    run: hmas_links::Args,
     /// This host's name in the launch file.
     #[arg(long)]
     host: String,
@@ -22,7 +20,7 @@ struct Args {
     #[arg(long)]
     key: String,
     /// The first host: each other host and its agents, `NAME=I-J` (repeat the flag).
-    #[arg(long, value_name = "NAME=I-J", conflicts_with = "local", value_parser = remote)]
+    #[arg(long, value_name = "NAME=I-J", conflicts_with = "local", required_unless_present = "local", value_parser = remote)]
     remote: Vec<(String, Agents)>,
     /// Another host: its own agents.
     #[arg(long, value_name = "I|I-J")]
@@ -49,35 +47,32 @@ fn main() -> ExitCode {
     let zenoh = Zenoh {
         key: args.key.clone(),
         host: args.host.clone(),
-        endpoints: hmas_zenoh::Endpoints {
-            listen: args.common.zenoh_listen.clone(),
-            connect: args.common.zenoh_connect.clone(),
-        },
+        endpoints: args.run.link.endpoints(),
     };
-    let side = match (&args.local, args.remote.as_slice()) {
-        (Some(local), _) => Side::Remote(Remote {
+    let side = match &args.local {
+        Some(local) => Side::Remote(Remote {
             zenoh,
             local: local.0.clone(),
             processes: args.processes,
         }),
-        (None, []) => {
-            return process::exit(
-                "hmas-bridge",
-                Err("give --remote (the first host) or --local"),
-            )
-        }
-        (None, remote) => Side::Main(Main {
+        None => Side::Main(Main {
             zenoh,
-            hosts: remote
-                .iter()
+            hosts: (args.remote.iter())
                 .map(|(h, a)| (h.clone(), a.0.clone()))
                 .collect(),
             hold: args.hold,
         }),
     };
     let name = format!("hmas-bridge[{}]", args.host);
-    let result = process::load(&args.common.scenario)
-        .map_err(|e| e.to_string())
-        .and_then(|l| hmas_bridge::run(&args.common, side, &l).map_err(|e| e.to_string()));
-    process::exit(&name, result)
+    hmas_plumbing::process::main(&name, &args.run.common.scenario, |l| {
+        hmas_bridge::run(&args.run, side, l)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_arguments_are_well_formed() {
+        <super::Args as clap::CommandFactory>::command().debug_assert();
+    }
 }

@@ -22,12 +22,12 @@ mod report;
 pub use hosts::zenoh;
 
 use anyhow::{anyhow, bail, Context, Result};
-use hmas_bus::pingpong;
-use hmas_bus::process::LoopMode;
-use hmas_bus::run::{cleanup_stale, Run};
-use hmas_bus::wait::WaitStrategy;
-use hmas_links::Link;
+use hmas_iceoryx2::pingpong;
+use hmas_links::{cleanup_stale, Link};
+use hmas_plumbing::Run;
 use hmas_runtime::stats::WARMUP;
+use hmas_runtime::wait::WaitStrategy;
+use hmas_runtime::LoopMode;
 use hmas_runtime::{LoopStats, Percentiles};
 use hmas_supervisor::{Config, End, Placement};
 use serde::Serialize;
@@ -299,8 +299,8 @@ const K_PILOT: u64 = 2_000;
 /// The K (agents per process) for `n` agents with `args`' wait and placement, each candidate
 /// measured on a pilot of [`K_PILOT`] ticks without baselines: in lockstep the lowest loop p50;
 /// in real time the fewest late ticks, then the lowest p99. (At N = 256 two hosts of 128 have
-/// the lower p50, 246 against 300 µs, but a tick then needs both CPUs, and it is late ten
-/// times as often as with one host of 256: BENCHMARKS.md, session 16.)
+/// the lower p50, 246 against 291 to 307 µs, but a tick then needs both CPUs, and it is late ten
+/// times as often as with one host of 256: BENCHMARKS.md, "Real time at 1 kHz".)
 fn best_k(args: &Args, n: usize) -> Result<usize> {
     let quiet = Args {
         no_baselines: true,
@@ -513,7 +513,7 @@ fn baselines(
 ) -> Result<Baselines> {
     let (wait, cpus) = (config.wait, &config.cpus);
     let hop = floor(wait, cpus, budget)?;
-    let loaded = hmas_bus::process::load(&config.scenario)?;
+    let loaded = hmas_plumbing::load(&config.scenario)?;
     let owned = cpus.clone();
     let place = move |role: &str| owned.cpus_of_role(role);
     let settings = |ticks: u64| hmas_bench::Settings {
@@ -590,9 +590,9 @@ fn ping_pong(
     rounds: usize,
     warmup: usize,
 ) -> Result<pingpong::Stats> {
-    let base = PathBuf::from(hmas_bus::run::DEFAULT_BASE);
+    let base = PathBuf::from(hmas_plumbing::DEFAULT_BASE);
     cleanup_stale(&base)?;
-    let run = Run::create(&base)?;
+    let run = hmas_links::create_run(&base)?;
     let exe = std::env::current_exe().context("cannot locate the hmas binary")?;
     let mut pong = Command::new(exe)
         .args(["bench-pong", "--run", run.id(), "--wait", &wait.to_string()])
@@ -620,7 +620,7 @@ fn ping_pong(
 
 /// `hmas bench-pong --run ID --wait W`: the floor's second process.
 pub fn pong(run_id: &str, wait: WaitStrategy) -> Result<ExitCode> {
-    let run = Run::join(Path::new(hmas_bus::run::DEFAULT_BASE), run_id)?;
+    let run = Run::join(Path::new(hmas_plumbing::DEFAULT_BASE), run_id)?;
     let settings = pingpong::Settings {
         wait,
         timeout: Duration::from_secs(30),

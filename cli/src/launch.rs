@@ -4,9 +4,9 @@
 //! terminal while the run goes, and how it ended.
 
 use anyhow::{anyhow, Context, Result};
-use hmas_bus::process::LoopMode;
-use hmas_bus::wait::WaitStrategy;
 use hmas_links::Link;
+use hmas_runtime::wait::WaitStrategy;
+use hmas_runtime::LoopMode;
 use hmas_supervisor::hosts::{Hosts, HostsError};
 use hmas_supervisor::{Config, End, FaultPolicies, Outcome, Placement};
 use std::net::SocketAddr;
@@ -24,7 +24,8 @@ pub struct Options {
     pub out: Option<PathBuf>,
     /// Serve the run live over the Foxglove WebSocket protocol (Foxglove, Lichtblick: open
     /// ws://ADDR): the scene, state, metrics and events channels as recorded, the simulated
-    /// time, and the service /hmas/event (iceoryx2 link only). Without a value:
+    /// time, and the service /hmas/event (on a link that takes event requests from outside
+    /// the run: iceoryx2). Without a value:
     /// 127.0.0.1:8765. A viewer never slows the run: what a client cannot take is dropped
     /// and counted, and the counts are printed at the end.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = hmas_view::DEFAULT_ADDR)]
@@ -49,8 +50,8 @@ pub struct Options {
     pub coordinator_wait: Option<WaitStrategy>,
     /// What the processes talk over: iceoryx2 (shared memory, zero-copy), uds (Unix domain
     /// sockets through the plant) or zenoh (TCP through a router at the plant, every process a
-    /// session of its own); the last two take no `hmas event` and no restart. Across machines
-    /// see --machines.
+    /// session of its own); the last two take no `hmas event` and no restart, and uds hosts
+    /// one agent a process. Across machines see --machines.
     #[arg(long, default_value = "iceoryx2", value_name = "LINK")]
     pub link: Link,
     /// Where the processes run: unpinned, spread, split (plant, coordinator and recorder
@@ -61,14 +62,15 @@ pub struct Options {
     /// Agents per agent process: agents 0 to K − 1 share the first, and so on (the last takes
     /// the rest). A host reads each state once and wakes the plant once a tick, so fewer
     /// processes switch on the CPUs; the results are the same bits for every K. A host is
-    /// placed by --cpus as one process. iceoryx2 link only. Default: the scenario's
+    /// placed by --cpus as one process. iceoryx2 and zenoh (uds takes one agent a
+    /// connection). Default: the scenario's
     /// `[launch]` (agents_per_process or hosts), else 1.
     #[arg(long, value_name = "K", value_parser = agents_per_process)]
     pub agents_per_process: Option<usize>,
     /// Which agents share a process, and where each runs: hosts separated by commas, each
     /// `I-J` (agents I to J, 0-based) or `I`, with `@C` or `@C+C…` to pin it to those CPUs
     /// (else --cpus places it): `--hosts 0-127@0,128-255@1`. Every agent in exactly one host.
-    /// iceoryx2 link only for hosts of several agents. Given either of the two, the
+    /// Hosts of several agents need iceoryx2 or zenoh. Given either of the two, the
     /// scenario's `[launch]` is not used.
     #[arg(long, value_name = "LAYOUT", conflicts_with = "agents_per_process")]
     pub hosts: Option<Hosts>,
@@ -137,9 +139,7 @@ impl Options {
     /// refuses it with the loader's error.
     pub fn config(&self) -> Result<(Config, Option<String>)> {
         let defaults = Config::new(self.scenario.clone());
-        let model = hmas_bus::process::load(&self.scenario)
-            .ok()
-            .map(|l| l.model);
+        let model = hmas_plumbing::load(&self.scenario).ok().map(|l| l.model);
         let (agents_per_process, hosts) = self.layout(model.as_ref())?;
         let (wait, cpus, chosen) = match (&model, self.wait, &self.cpus) {
             (Some(m), _, _) if self.wait.is_none() || self.cpus.is_none() => {

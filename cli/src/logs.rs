@@ -4,7 +4,7 @@
 //! process (`agent-2: …`), so the output greps like one log.
 
 use anyhow::{bail, Context, Result};
-use hmas_bus::run::live_runs;
+use hmas_plumbing::run::live_runs;
 use hmas_supervisor::logs;
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -78,7 +78,7 @@ pub fn run(base: &Path, run: Option<&str>, role: Option<&str>, follow: bool) -> 
     };
     let root = base.join(&id);
     // Read now: the run's directory goes when it ends.
-    let recording = hmas_runtime::RunDir::new(&root).info().out;
+    let recording = hmas_plumbing::RunDir::new(&root).info().out;
     let mut out = std::io::stdout().lock();
     let mut tail = logs::Tail::new(&root);
     let mut any = false;

@@ -1,5 +1,6 @@
 //! `hmas`: the command line of hmas. Thin on purpose: it parses arguments, reads files and
-//! prints; the model, recorder and plot crates do the work.
+//! prints; the libraries do the work (the model, the supervisor, the recording format, the
+//! replay, the plots, the bench).
 
 mod bench;
 mod check;
@@ -88,7 +89,7 @@ enum Command {
         run: String,
         /// The wait strategy.
         #[arg(long)]
-        wait: hmas_bus::wait::WaitStrategy,
+        wait: hmas_runtime::wait::WaitStrategy,
     },
     /// A side of `hmas bench --hosts`'s floor: `pong ENDPOINT` listens and answers, `ping
     /// ENDPOINT` connects and prints the zenoh round trips' percentiles as JSON.
@@ -212,7 +213,7 @@ fn main() -> ExitCode {
             run,
             timeout_ms,
         } => runs::event(
-            Path::new(hmas_bus::run::DEFAULT_BASE),
+            Path::new(hmas_plumbing::DEFAULT_BASE),
             &label,
             run.as_deref(),
             Duration::from_millis(timeout_ms),
@@ -220,20 +221,20 @@ fn main() -> ExitCode {
         Command::Bench(args) => bench::run(&args),
         Command::BenchPong { run, wait } => bench::pong(&run, wait),
         Command::BenchZenoh { role, endpoint } => bench::zenoh(&role, &endpoint),
-        Command::Ps { json } => runs::ps(Path::new(hmas_bus::run::DEFAULT_BASE), json),
+        Command::Ps { json } => runs::ps(Path::new(hmas_plumbing::DEFAULT_BASE), json),
         Command::Stop { run, timeout_s } => Duration::try_from_secs_f64(timeout_s)
             .map_err(|_| {
                 anyhow::anyhow!("--timeout-s {timeout_s}: must be a number of seconds, 0 or more")
             })
             .and_then(|timeout| {
                 runs::stop(
-                    Path::new(hmas_bus::run::DEFAULT_BASE),
+                    Path::new(hmas_plumbing::DEFAULT_BASE),
                     run.as_deref(),
                     timeout,
                 )
             }),
         Command::Logs { run, role, follow } => logs::run(
-            Path::new(hmas_bus::run::DEFAULT_BASE),
+            Path::new(hmas_plumbing::DEFAULT_BASE),
             run.as_deref(),
             role.as_deref(),
             follow,
@@ -268,7 +269,7 @@ fn in_words(e: &anyhow::Error) -> String {
 
 #[cfg(test)]
 mod tests {
-    /// An error that says its cause, as `hmas_bus::BusError::Io` does.
+    /// An error that says its cause, as `hmas_plumbing::RunError::Io` does.
     #[derive(Debug)]
     struct AtPath(std::io::Error);
 

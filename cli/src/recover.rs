@@ -11,7 +11,7 @@ pub fn run(broken: &Path, fixed: &Path) -> Result<()> {
             fixed.display()
         );
     }
-    let kept = hmas_recorder::recover(broken, fixed)?;
+    let kept = hmas_format::recover(broken, fixed)?;
     println!(
         "recovered {} messages and {} attachment(s) from {} into {}",
         kept.messages,

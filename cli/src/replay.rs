@@ -6,12 +6,12 @@
 use crate::progress::Progress;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
+use hmas_format::dynamic::{Decoder, Json};
+use hmas_format::proto;
+use hmas_format::read::{self, Stored};
+use hmas_format::schemas::{ATTACHMENT, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_STATE};
+use hmas_format::Recording;
 use hmas_model::Model;
-use hmas_recorder::dynamic::{Decoder, Json};
-use hmas_recorder::proto;
-use hmas_recorder::read::{self, Stored};
-use hmas_recorder::schemas::{ATTACHMENT, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_STATE};
-use hmas_recorder::Recording;
 use hmas_replay::play::{PlayConfig, Rate, Topics};
 use hmas_supervisor::End;
 use std::collections::BTreeMap;
@@ -121,7 +121,7 @@ pub struct Rerun {
     /// How the process and the harness wait for their input: block, spin-then-block[:N],
     /// yield or spin.
     #[arg(long, default_value = "block")]
-    wait: hmas_bus::wait::WaitStrategy,
+    wait: hmas_runtime::wait::WaitStrategy,
     /// How long to wait for an output of a process that is alive but does not answer, in
     /// milliseconds (one that dies is named at once, one that stops within 100 ms).
     #[arg(long, default_value_t = 10_000, value_name = "MS")]
@@ -175,7 +175,7 @@ pub struct Play {
     /// How every port of the run waits for its input: block, spin-then-block[:SPINS], yield,
     /// spin (as `hmas run --wait`; yield is the fastest on two CPUs).
     #[arg(long, default_value = "block", value_name = "STRATEGY")]
-    wait: hmas_bus::wait::WaitStrategy,
+    wait: hmas_runtime::wait::WaitStrategy,
 }
 
 /// Which messages `cat` prints.
@@ -439,7 +439,7 @@ fn cat(file: &Path, select: &Select) -> Result<ExitCode> {
         let data =
             decoder
                 .decode(m.channel, m.data)
-                .map_err(|why| hmas_recorder::Error::Invalid {
+                .map_err(|why| hmas_format::Error::Invalid {
                     path: rec.path().to_string(),
                     why: format!("{why} (log time {} ns)", m.header.log_time),
                 })?;
@@ -456,7 +456,7 @@ fn cat(file: &Path, select: &Select) -> Result<ExitCode> {
         if let Err(e) = written {
             gone = e.kind() == std::io::ErrorKind::BrokenPipe;
             if !gone {
-                return Err(hmas_recorder::Error::Io {
+                return Err(hmas_format::Error::Io {
                     path: "stdout".into(),
                     cause: e,
                 });
@@ -516,7 +516,7 @@ fn verify(file: &Path) -> Result<ExitCode> {
     let rec = Recording::open(file)?;
     let messages: u64 = read::info(file).map_or(0, |i| i.channels.values().sum());
     let progress = Progress::new(2 * messages, "verify (messages read, twice)");
-    let v = hmas_recorder::verify_with(&rec, &|n| progress.set(n));
+    let v = hmas_format::verify_with(&rec, &|n| progress.set(n));
     progress.finish();
     let v = v?;
     let total: u64 = v.compared.values().sum();
@@ -628,11 +628,11 @@ impl Csv {
     }
 
     /// Writes the rows of message `m`, if its topic is exported.
-    fn row(&mut self, rec: &Recording, m: &Stored) -> hmas_recorder::Result<()> {
+    fn row(&mut self, rec: &Recording, m: &Stored) -> hmas_format::Result<()> {
         let Some((path, w, rows)) = self.files.get_mut(m.channel.topic.as_str()) else {
             return Ok(());
         };
-        let io = |cause| hmas_recorder::Error::Io {
+        let io = |cause| hmas_format::Error::Io {
             path: path.display().to_string(),
             cause,
         };

@@ -5,12 +5,12 @@
 //! process that supervises it, which `hmas stop` signals).
 
 use anyhow::{anyhow, bail, Result};
-use hmas_bus::process::LoopMode;
-use hmas_bus::run::{live_runs, Run};
-use hmas_bus::services::Bus;
+use hmas_links::Link;
 use hmas_model::automaton::Outcome;
+use hmas_plumbing::run::live_runs;
+use hmas_plumbing::{Run, RunDir, RunInfo};
 use hmas_runtime::msg::LABEL_CAP;
-use hmas_runtime::{RunDir, RunInfo};
+use hmas_runtime::LoopMode;
 use std::path::Path;
 use std::process::ExitCode;
 use std::time::Duration;
@@ -125,13 +125,21 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
         .mode
         .and_then(|m| m.parse().ok())
         .unwrap_or(LoopMode::Lockstep);
-    let bus = Bus::new(
-        &run,
-        &format!("event-{}", std::process::id()),
-        hmas_bus::services::Limits::of(mode, agents),
-    )?;
+    // A run that does not say its link is of an hmas before links were named: iceoryx2.
+    let link: Link = i
+        .link
+        .as_deref()
+        .map_or(Ok(Link::Iceoryx2), str::parse)
+        .map_err(|e| anyhow!("run {id}: its info file names {e}"))?;
+    let to = hmas_links::Outside {
+        run: &run,
+        link,
+        mode,
+        agents,
+    };
+    let name = format!("event-{}", std::process::id());
     let reply =
-        hmas_bus::link::raise(&bus, label, timeout).map_err(|e| anyhow!("run {id}: {e}"))?;
+        hmas_links::raise(&to, &name, label, timeout).map_err(|e| anyhow!("run {id}: {e}"))?;
     let (word, code) = match reply.outcome() {
         Some(Outcome::Taken) => ("taken", ExitCode::SUCCESS),
         Some(Outcome::Deferred) => ("deferred", ExitCode::SUCCESS),

@@ -1,8 +1,6 @@
 //! `hmas-coordinator`: the hybrid automaton of a run, started by `hmas run`.
 
 use clap::Parser;
-use hmas_bus::process;
-use hmas_links::Common;
 use std::process::ExitCode;
 
 /// The hybrid automaton of an hmas run: State(k) in, Mode(k + 1) and events out, and the
@@ -11,15 +9,20 @@ use std::process::ExitCode;
 #[command(name = "hmas-coordinator", version)]
 struct Args {
     #[command(flatten)]
-    common: Common,
+    run: hmas_links::Args,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let result = process::load(&args.common.scenario)
-        .map_err(|e| e.to_string())
-        .and_then(|l| {
-            hmas_coordinator::run(&args.common, &l, &mut |_| {}).map_err(|e| e.to_string())
-        });
-    process::exit("hmas-coordinator", result)
+    hmas_plumbing::process::main("hmas-coordinator", &args.run.common.scenario, |loaded| {
+        hmas_coordinator::run(&args.run, loaded, &mut |_| {})
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_arguments_are_well_formed() {
+        <super::Args as clap::CommandFactory>::command().debug_assert();
+    }
 }

@@ -714,7 +714,8 @@ fn motion(field: &str, o: &ObstacleSpec, dim: usize) -> Result<Motion> {
 }
 
 /// The longest formation name or event label, in bytes: names travel between the processes of
-/// a run in fixed-size frames (`hmas_bus::frames`), and a longer one would be cut there.
+/// a run in fixed-size frames (`hmas_runtime::msg`, on every link), and a longer one would be
+/// cut there.
 pub const NAME_MAX: usize = 64;
 
 /// A formation name or event label: 1 to [`NAME_MAX`] bytes.

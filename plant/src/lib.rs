@@ -1,11 +1,11 @@
 //! hmas-plant — the plant process: the runtime's plant ([`hmas_runtime::plant`]: it owns the
 //! state, paces the ticks — a barrier in lockstep, a period with a deadline in real time — and
 //! integrates with the simulator's own step) over the run's link
-//! ([`hmas_links::Common::over`]), beating to the run's supervisor every tick and leaving its
+//! ([`hmas_links::Args::over`]), beating to the run's supervisor every tick and leaving its
 //! loop figures in the run's directory for `hmas run`.
 
-use hmas_bus::process::Loaded;
-use hmas_links::Common;
+use hmas_links::Args;
+use hmas_plumbing::{liveness, Loaded};
 use hmas_runtime::plant::{End, Pacing, PlantTask};
 use hmas_runtime::ports::{ProcessLink, Role};
 use hmas_runtime::{LinkError, LoopStats};
@@ -15,7 +15,7 @@ use std::time::Duration;
 /// theirs, then runs the loop of [`hmas_runtime::plant::run`]; `on_tick` sees each tick whose
 /// controls are in. Leaves its loop figures in the run's directory either way.
 pub fn run(
-    common: &Common,
+    args: &Args,
     loaded: &Loaded,
     readers: usize,
     pacing: Pacing,
@@ -23,15 +23,15 @@ pub fn run(
 ) -> Result<End, LinkError> {
     let model = &loaded.model;
     let mut task = PlantTask::new(model, loaded.hash);
-    let run = common.start("plant")?;
+    let run = args.common.start("plant")?;
     let plant = Plant {
         task: &mut task,
         readers,
         pacing,
-        timeout: common.timeout(),
+        timeout: args.common.timeout(),
         on_tick,
     };
-    let (end, stats) = common.over(&run, model.agents(), loaded.hash, plant);
+    let (end, stats) = args.over(&run, model.agents(), loaded.hash, plant);
     let _ = run.dir().write_stats(&stats);
     end
 }
@@ -62,12 +62,12 @@ impl Role for Plant<'_, '_> {
             self.timeout,
             &mut |k, misses| {
                 on_tick(k);
-                hmas_bus::liveness::misses(misses);
-                hmas_bus::liveness::progress(k);
+                liveness::misses(misses);
+                liveness::progress(k);
             },
         );
         // Done before the ports close: that may wait on a busy machine (seen: 2 s in close).
-        hmas_bus::liveness::done();
+        liveness::done();
         out
     }
 }

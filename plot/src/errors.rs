@@ -9,8 +9,8 @@
 
 use super::style::{self, DARK, EVENT};
 use super::{DrawResult, Figure};
+use hmas_format::proto::{Event as EventMsg, Metrics as MetricsMsg, State as StateMsg};
 use hmas_model::{Model, Vec3};
-use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg, State as StateMsg};
 use plotters::coord::ranged1d::{AsRangedCoord, Ranged, ValueFormatter};
 use plotters::coord::types::RangedCoordf64;
 use plotters::coord::Shift;

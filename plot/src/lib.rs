@@ -33,10 +33,10 @@ mod style;
 mod trajectories;
 
 use anyhow::{anyhow, Context, Result};
+use hmas_format::proto::{Event as EventMsg, Metrics as MetricsMsg, State as StateMsg};
+use hmas_format::schemas::ATTACHMENT;
+use hmas_format::Recording;
 use hmas_model::Model;
-use hmas_recorder::proto::{Event as EventMsg, Metrics as MetricsMsg, State as StateMsg};
-use hmas_recorder::schemas::ATTACHMENT;
-use hmas_recorder::Recording;
 use plotters::coord::Shift;
 use plotters::prelude::*;
 use std::path::{Path, PathBuf};

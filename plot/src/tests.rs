@@ -2,7 +2,7 @@
 //! descriptions and legends, the PNGs are PNGs of the figure's size.
 
 use super::*;
-use hmas_recorder::proto::Agent as AgentMsg;
+use hmas_format::proto::Agent as AgentMsg;
 
 const SCENARIO: &str = r#"
 name = "tiny"
@@ -328,8 +328,8 @@ fn plots_a_recording_and_a_sweep_table() {
     std::fs::create_dir_all(&dir).unwrap();
     let model = Model::load(SCENARIO, "tiny.toml").unwrap();
     let file = dir.join("tiny.mcap");
-    let opts = hmas_recorder::RecordOptions::default();
-    let mut rec = hmas_recorder::Recorder::create(&file, &model, SCENARIO, opts).unwrap();
+    let opts = hmas_format::RecordOptions::default();
+    let mut rec = hmas_format::Recorder::create(&file, &model, SCENARIO, opts).unwrap();
     hmas_model::Simulation::new(&model).run(|tick| rec.tick(tick).unwrap());
     rec.finish().unwrap();
     let written = plot_recording(&file, &dir.join("run")).unwrap();

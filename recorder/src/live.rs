@@ -12,21 +12,19 @@
 //!
 //! With a live view ([`Outputs::live`]) the writer thread also serves every body it made on a
 //! Foxglove WebSocket server ([`crate::view`]), file or no file; the view drops what a client
-//! cannot take, so it never holds the run back. Over iceoryx2 the view offers the service
-//! `/hmas/event`, which raises events as `hmas event` does; over the Unix-socket link nobody can
-//! send the coordinator an event, so the service is not offered.
+//! cannot take, so it never holds the run back. On a link that takes event requests from
+//! outside the run (iceoryx2) the view offers the service `/hmas/event`, which raises events as
+//! `hmas event` does; on the others nobody can send the coordinator an event, so the service is
+//! not offered.
 
-use crate::encode::{Latency, RecordOptions};
-use crate::nanos;
-use crate::threaded::Background;
 use crate::view::{EventAnswer, Events, LiveView, MakeEvents};
-use crate::writer::{Recorder, Written};
-use hmas_bus::process::Loaded;
-use hmas_links::Common;
+use hmas_format::{nanos, Background, Latency, RecordOptions, Recorder, Written};
+use hmas_links::Args;
 use hmas_model::automaton::{Cause, EventRecord, ModeState};
 use hmas_model::metrics::tick_metrics;
 use hmas_model::sim::{AgentControl, TickView};
 use hmas_model::{Model, Vec3};
+use hmas_plumbing::{liveness, Loaded};
 use hmas_runtime::msg::{Control, EventFrame, StateHeader};
 use hmas_runtime::ports::{ObserverPorts, ProcessLink, Role};
 use hmas_runtime::LinkError;
@@ -263,9 +261,9 @@ const QUEUE: usize = 4096;
 /// Why recording a live run stopped short.
 #[derive(Debug, thiserror::Error)]
 pub enum LiveError {
-    /// Joining the run's bus failed.
+    /// Joining the run failed.
     #[error("joining the run: {0}")]
-    Join(#[from] hmas_bus::BusError),
+    Join(#[from] hmas_plumbing::StartError),
     /// A port failed (a peer gone, a timeout, the transport).
     #[error("receiving: {0}")]
     Link(#[from] LinkError),
@@ -286,7 +284,7 @@ pub enum LiveError {
     },
     /// Writing the recording failed.
     #[error(transparent)]
-    Record(#[from] crate::Error),
+    Record(#[from] hmas_format::Error),
     /// The live view could not listen.
     #[error("live view on {addr}: {cause}")]
     View {
@@ -321,10 +319,11 @@ pub struct Outputs<'a> {
 const LIVE_BATCH_INTERVAL: std::time::Duration = std::time::Duration::from_millis(20);
 
 /// The recorder process: joins the run, opens its ports, announces itself, and records until
-/// the run stops (or this process is asked to stop: the file is finished either way). The
-/// live view's figures go to the run's directory too (`RunDir::VIEW`), for `hmas run`.
+/// the run stops (or this process is asked to stop: the file is finished either way, and that
+/// is a success). The live view's figures go to the run's directory too (`RunDir::VIEW`), for
+/// `hmas run`.
 pub fn run(
-    common: &Common,
+    args: &Args,
     loaded: &Loaded,
     outputs: Outputs,
     opts: RecordOptions,
@@ -332,8 +331,13 @@ pub fn run(
     if outputs.out.is_none() && outputs.live.is_none() {
         return Err(LiveError::Nothing);
     }
+    let common = &args.common;
     let run = common.start("recorder")?;
-    let events = (common.link == hmas_links::Link::Iceoryx2).then(|| trigger(common, loaded));
+    let events = args
+        .link
+        .link
+        .outside_events()
+        .then(|| trigger(args, loaded));
     let recording = Recording {
         loaded,
         outputs,
@@ -341,28 +345,37 @@ pub fn run(
         name: format!("hmas {} (run {})", loaded.model.name, common.run),
         root: run.root().to_owned(),
         opts,
-        lockstep: common.mode == hmas_bus::process::LoopMode::Lockstep,
+        lockstep: common.mode == hmas_runtime::LoopMode::Lockstep,
         timeout: common.timeout(),
     };
-    common.over(&run, loaded.model.agents(), loaded.hash, recording)
+    args.over(&run, loaded.model.agents(), loaded.hash, recording)
 }
 
-/// How the live view raises events over iceoryx2: a node of its own in the run, made on the
-/// view's event thread, asking the coordinator's `trigger` service as `hmas event` does.
-fn trigger(common: &Common, loaded: &Loaded) -> MakeEvents {
-    let (base, id, mode) = (common.base.clone(), common.run.clone(), common.mode);
-    let agents = loaded.model.agents();
+/// How the live view raises events: as a client of the run from outside its processes, a
+/// node of its own made on the view's event thread, asking the coordinator as `hmas event`
+/// does ([`hmas_links::raise`]).
+fn trigger(args: &Args, loaded: &Loaded) -> MakeEvents {
+    let (base, id) = (args.common.base.clone(), args.common.run.clone());
+    let (link, mode, agents) = (args.link.link, args.common.mode, loaded.model.agents());
     Box::new(move || -> Box<dyn Events> {
-        let bus = hmas_bus::run::Run::join(&base, &id).and_then(|run| {
-            let limits = hmas_bus::services::Limits::of(mode, agents);
-            hmas_bus::services::Bus::new(&run, "recorder-view", limits).map(|bus| (run, bus))
-        });
-        Box::new(Trigger(bus.map_err(|e| e.to_string())))
+        let run = hmas_plumbing::Run::join(&base, &id).map_err(|e| e.to_string());
+        Box::new(Trigger {
+            run,
+            link,
+            mode,
+            agents,
+        })
     })
 }
 
-/// The live view's way to the coordinator: the run and its node, or why there is none.
-struct Trigger(Result<(hmas_bus::run::Run, hmas_bus::services::Bus), String>);
+/// The live view's way to the coordinator: the run (or why it cannot be reached), its link,
+/// mode and N.
+struct Trigger {
+    run: Result<hmas_plumbing::Run, String>,
+    link: hmas_links::Link,
+    mode: hmas_runtime::LoopMode,
+    agents: usize,
+}
 
 /// How long a call of `/hmas/event` waits for the coordinator (as `hmas event` by default).
 const EVENT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
@@ -370,11 +383,18 @@ const EVENT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
 impl Events for Trigger {
     fn raise(&mut self, label: &str) -> Result<EventAnswer, String> {
         use hmas_model::automaton::Outcome;
-        let (_, bus) = self
-            .0
+        let run = self
+            .run
             .as_ref()
             .map_err(|e| format!("cannot reach the run: {e}"))?;
-        let reply = hmas_bus::link::raise(bus, label, EVENT_TIMEOUT).map_err(|e| e.to_string())?;
+        let to = hmas_links::Outside {
+            run,
+            link: self.link,
+            mode: self.mode,
+            agents: self.agents,
+        };
+        let reply = hmas_links::raise(&to, "recorder-view", label, EVENT_TIMEOUT)
+            .map_err(|e| e.to_string())?;
         let outcome = match reply.outcome() {
             Some(o @ (Outcome::Taken | Outcome::Deferred | Outcome::Refused)) => o.as_str(),
             Some(Outcome::Noted) | None => {
@@ -422,27 +442,29 @@ impl Role for Recording<'_> {
             (Some(out), view) => {
                 let rec = Recorder::create(out, model, &self.loaded.text, self.opts)?;
                 match view {
-                    Some(v) => rec.with_view(v),
+                    Some(v) => rec.with_tap(Box::new(v)),
                     None => rec,
                 }
             }
-            (None, Some(view)) => Recorder::view_only(model, &self.opts, view),
+            (None, Some(view)) => Recorder::tap_only(model, &self.opts, Box::new(view)),
             (None, None) => return Err(LiveError::Nothing),
         };
-        let mut rec = Background::spawn(rec, QUEUE);
+        let mut rec = Background::spawn(rec, QUEUE).while_waiting(liveness::busy);
         if self.outputs.live.is_some() {
             rec = rec.every(LIVE_BATCH_INTERVAL);
         }
         let failed = record(&mut ports, model, &mut rec, self.lockstep, self.timeout).err();
         // Finishing the file may take a while on a busy disk: the supervisor waits for the exit.
-        hmas_bus::liveness::done();
+        liveness::done();
         let written = rec.finish()?;
-        if let Some(stats) = &written.view {
-            let text = serde_json::to_string(stats).unwrap_or_default();
-            if let Err(e) = hmas_runtime::RunDir::new(&self.root).write_view(&text) {
-                eprintln!("hmas-recorder: cannot leave the live view's figures: {e}; {stats}");
+        if let Some(stats) = &written.tap {
+            let text = stats.to_string();
+            if let Err(e) = hmas_plumbing::RunDir::new(&self.root).write_view(&text) {
+                eprintln!("hmas-recorder: cannot leave the live view's figures: {e}; {text}");
             }
         }
+        // Asked to stop, the recorder finished its file all the same: that is a success.
+        let failed = failed.filter(|_| !hmas_plumbing::stop::requested());
         match (failed, self.outputs.out) {
             (Some(cause), Some(out)) => Err(LiveError::Finished {
                 cause: Box::new(cause),
@@ -479,7 +501,7 @@ pub fn observe(
     model: &Model,
     lockstep: bool,
     timeout: std::time::Duration,
-    mut out: impl FnMut(&TickView, Latency) -> crate::Result<()>,
+    mut out: impl FnMut(&TickView, Latency) -> hmas_format::Result<()>,
 ) -> (Result<(), LiveError>, Vec<EventRecord>) {
     let mut task = LiveTask::new(model);
     // The state's positions, copied out of the port's view (no allocation once warm), so that
@@ -497,7 +519,7 @@ pub fn observe(
             Err(LinkError::Interrupted) => return Ok(()),
             Err(e) => return Err(e.into()),
         };
-        hmas_bus::liveness::progress(header.tick);
+        liveness::progress(header.tick);
         match last {
             Some(after) if lockstep && !header.stopped() && header.tick != after + 1 => {
                 let next = header.tick;
@@ -511,10 +533,10 @@ pub fn observe(
         // sends it may wait long for a CPU: this process waits for a peer, it is not stalled).
         let start = std::time::Instant::now();
         while lockstep && task.awaiting_controls(&header) {
-            if start.elapsed() > timeout || hmas_bus::wait::termination_requested() {
+            if start.elapsed() > timeout || hmas_plumbing::stop::requested() {
                 return Err(LiveError::ControlLost);
             }
-            hmas_bus::liveness::waiting();
+            liveness::waiting();
             std::thread::yield_now();
             drain(ports, &mut task)?;
         }

@@ -2,9 +2,8 @@
 //! `hmas run --live ADDR`.
 
 use clap::Parser;
-use hmas_bus::process;
-use hmas_links::Common;
-use hmas_recorder::RecordOptions;
+use hmas_format::RecordOptions;
+use hmas_links::Args as LinkArgs;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -16,7 +15,7 @@ use std::process::ExitCode;
 #[command(group = clap::ArgGroup::new("outputs").required(true).multiple(true).args(["out", "live"]))]
 struct Args {
     #[command(flatten)]
-    common: Common,
+    run: LinkArgs,
     /// The MCAP file to write (replaced if it exists).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -32,31 +31,31 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let opts = RecordOptions {
         record_every: args.record_every,
-        run: Some(args.common.mode),
+        run: Some(args.run.common.mode),
         ..RecordOptions::default()
     };
-    let result = process::load(&args.common.scenario)
-        .map_err(|e| e.to_string())
-        .and_then(|l| {
-            let outputs = hmas_recorder::live::Outputs {
-                out: args.out.as_deref(),
-                live: args.live,
-            };
-            let w = hmas_recorder::live::run(&args.common, &l, outputs, opts)
-                .map_err(|e| e.to_string())?;
-            if let Some(out) = &args.out {
-                eprintln!(
-                    "hmas-recorder: wrote {} ({} messages, {} bytes)",
-                    out.display(),
-                    w.messages,
-                    w.bytes
-                );
-            }
-            Ok(())
-        });
-    // Asked to stop, the recorder still finished its file: that is a success.
-    match result {
-        Err(_) if hmas_bus::wait::termination_requested() => ExitCode::SUCCESS,
-        r => process::exit("hmas-recorder", r),
+    let outputs = hmas_recorder::live::Outputs {
+        out: args.out.as_deref(),
+        live: args.live,
+    };
+    hmas_plumbing::process::main("hmas-recorder", &args.run.common.scenario, |loaded| {
+        let w = hmas_recorder::live::run(&args.run, loaded, outputs, opts)?;
+        if let Some(out) = &args.out {
+            eprintln!(
+                "hmas-recorder: wrote {} ({} messages, {} bytes)",
+                out.display(),
+                w.messages,
+                w.bytes
+            );
+        }
+        Ok::<(), hmas_recorder::live::LiveError>(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn the_arguments_are_well_formed() {
+        <super::Args as clap::CommandFactory>::command().debug_assert();
     }
 }

@@ -1,7 +1,7 @@
 //! The live view: a run served over the Foxglove WebSocket protocol ([`hmas_view`]) while it
 //! goes, so that the Foxglove app or Lichtblick can watch it. It serves the recording's
 //! channels `/foxglove/scene`, `/hmas/state`, `/hmas/metrics` and `/hmas/events` with the
-//! recording's own schemas and bodies — the bytes the [`crate::Encoder`] made for the file, not a
+//! recording's own schemas and bodies — the bytes the [`hmas_format::Encoder`] made for the file, not a
 //! second encoding — and the simulated time of the latest tick as the server's time. With an
 //! [`Events`] raiser it offers the service `/hmas/event`: a request names an event label, the
 //! response says taken, refused or deferred, from which tick, and why, as `hmas event` prints.
@@ -12,11 +12,11 @@
 //! Two ways in: [`LiveView::encoded`] serves what an encoder made (the recorder process does
 //! this on its writer thread, after writing the file), and [`LiveView::message`] serves a
 //! message as stored in a recording (a caller with ticks and no file makes a
-//! [`crate::Recorder::view_only`]).
+//! [`hmas_format::Recorder::tap_only`]). It is the recorder's [`Tap`].
 
-use crate::encode::Encoded;
-use crate::schemas::{self, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_SCENE, TOPIC_STATE};
 use crossbeam::channel::{unbounded, Sender};
+use hmas_format::schemas::{self, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_SCENE, TOPIC_STATE};
+use hmas_format::{Encoded, Tap};
 use hmas_view::{Call, ChannelId, Options, Responder, Server, Service, ServiceSchema, Stats};
 use serde_json::json;
 use std::net::SocketAddr;
@@ -222,6 +222,18 @@ fn answer(events: &mut dyn Events, label: &str, r: Responder) {
             r.respond(body.to_string().as_bytes());
         }
         Err(why) => r.fail(&format!("{label}: {why}")),
+    }
+}
+
+/// The live view serves every body a recorder writes; its figures, when it closes, are its
+/// [`Stats`] as JSON.
+impl Tap for LiveView {
+    fn encoded(&self, e: &Encoded) {
+        LiveView::encoded(self, e);
+    }
+
+    fn close(self: Box<Self>) -> Option<serde_json::Value> {
+        serde_json::to_value(LiveView::close(*self)).ok()
     }
 }
 

@@ -1,9 +1,9 @@
 //! The live view serves the bytes the file holds: a recording made with a view attached, and a
 //! WebSocket client subscribed to every channel, get the same bodies at the same log times.
 
-use hmas_recorder::read::Recording;
+use hmas_format::read::Recording;
+use hmas_format::{RecordOptions, Recorder};
 use hmas_recorder::view::{LiveView, TOPICS};
-use hmas_recorder::{RecordOptions, Recorder};
 use std::collections::BTreeMap;
 use std::net::TcpStream;
 use std::path::Path;
@@ -16,7 +16,7 @@ const TICKS: u64 = 200;
 #[test]
 fn the_view_serves_the_bytes_the_file_holds() {
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-fig8.toml");
-    let loaded = hmas_bus::process::load(&scenario).unwrap();
+    let loaded = hmas_plumbing::load(&scenario).unwrap();
     let model = &loaded.model;
     let view = LiveView::serve("127.0.0.1:0".parse().unwrap(), "test", None).unwrap();
 
@@ -63,14 +63,15 @@ fn the_view_serves_the_bytes_the_file_holds() {
     std::fs::create_dir_all(&dir).unwrap();
     let file = dir.join("viewed.mcap");
     let rec = Recorder::create(&file, model, &loaded.text, RecordOptions::default()).unwrap();
-    let mut rec = rec.with_view(view);
+    let mut rec = rec.with_tap(Box::new(view));
     hmas_model::Simulation::new(model).run(|v| {
         if v.k < TICKS {
             rec.tick(v).unwrap();
         }
     });
     let written = rec.finish().unwrap();
-    let stats = written.view.expect("the view's figures");
+    let stats: hmas_view::Stats =
+        serde_json::from_value(written.tap.expect("the view's figures")).unwrap();
     assert_eq!(stats.clients.len(), 1);
     assert_eq!(stats.dropped(), 0, "{stats}");
 

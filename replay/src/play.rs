@@ -1,5 +1,5 @@
 //! `hmas replay play`: a recording published onto a live bus as a run of its own. A
-//! recording holds every frame of its run ([`crate::frames`]); this module opens, in one
+//! recording holds every frame of its run ([`hmas_format::frames`]); this module opens, in one
 //! process, the plant's, the coordinator's and every agent's ports of the iceoryx2 link and
 //! sends those frames in the run's own order — State(k), every Control(k), the events of k,
 //! Mode(k + 1) — then the stopped frame, under a run that the supervisor creates, records
@@ -12,15 +12,16 @@
 //! of the frames, and the tick numbers of `--loop`'s passes) and [`Pacer`] (the recording's
 //! simulated time × `--rate`, pause and step).
 
-use crate::frames::{Recorded, TickFrames};
 use anyhow::{bail, Context, Result};
-use hmas_bus::link::{AgentLink, CoordinatorLink, PlantLink, Processes, Waiting};
-use hmas_bus::run::Run;
-use hmas_bus::services::Limits;
-use hmas_bus::wait::{termination_requested, WaitStrategy};
+use hmas_format::frames::{Recorded, TickFrames};
+use hmas_iceoryx2::link::{AgentLink, CoordinatorLink, PlantLink, Processes};
+use hmas_iceoryx2::services::Limits;
 use hmas_model::automaton::{EventRecord, Outcome as EventOutcome};
+use hmas_plumbing::stop::requested as termination_requested;
+use hmas_plumbing::Run;
 use hmas_runtime::msg::{Control, Mode, StateHeader, TriggerReply, STATUS_ABORTED, STATUS_STOPPED};
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, PlantPorts, ProcessLink};
+use hmas_runtime::wait::WaitStrategy;
 use hmas_runtime::{LinkError, LoopMode};
 use std::path::PathBuf;
 use std::str::FromStr;
@@ -190,7 +191,7 @@ impl PlayConfig {
             topics: Topics::ALL,
             recording: Recording::default(),
             wait: WaitStrategy::Block,
-            base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
+            base: PathBuf::from(hmas_plumbing::DEFAULT_BASE),
             quiet: false,
             max_ticks: hmas_supervisor::DEFAULT_MAX_TICKS,
         }
@@ -583,11 +584,7 @@ impl Player<'_> {
         let link = || Processes {
             run,
             limits: Limits::of(LoopMode::Lockstep, n),
-            waiting: Waiting {
-                strategy: self.config.wait,
-                timeout: WAIT,
-                peers_block: false,
-            },
+            waiting: hmas_plumbing::stop::waiting(self.config.wait, WAIT, false),
         };
         let mut ports = Ports {
             plant: link().plant()?,

@@ -3,7 +3,7 @@
 //! inputs, open loop, its outputs compared with the recorded outputs bit for bit. It is how a
 //! new build, or a changed law parameter (`--set`), is checked against a known recording.
 //!
-//! This thread plays the other roles' ports from the recording ([`crate::frames`]):
+//! This thread plays the other roles' ports from the recording ([`hmas_format::frames`]):
 //!
 //! * agents: State(k) with Mode(k) in its header out; every rerun agent's Control(k) in,
 //!   compared term by term (coupling, u, w, phi_min). Without an index every agent's process
@@ -20,19 +20,19 @@
 //! bound, and one that lives but does not answer within [`Config::timeout`]; Ctrl-C stops it,
 //! and the run's shared memory and directory are removed whatever happens.
 
-use crate::frames::{Recorded, ReplayError, TickFrames};
 use crate::set::{self, SetError};
 use core::fmt;
 use core::str::FromStr;
 use core::time::Duration;
-use hmas_bus::link::{Client, Processes, Waiting};
-use hmas_bus::run::Run;
-use hmas_bus::services::{Bus, Limits};
-use hmas_bus::wait::WaitStrategy;
+use hmas_format::frames::{Recorded, ReplayError, TickFrames};
+use hmas_iceoryx2::link::{Client, Processes};
+use hmas_iceoryx2::services::{Bus, Limits};
 use hmas_model::automaton::{Cause, Outcome};
 use hmas_model::{Model, Vec3};
+use hmas_plumbing::Run;
 use hmas_runtime::msg::{Control, EventFrame, StateHeader, STATUS_STOPPED};
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, PlantPorts, ProcessLink};
+use hmas_runtime::wait::WaitStrategy;
 use hmas_runtime::{LinkError, LoopMode};
 use hmas_supervisor::End;
 use std::path::PathBuf;
@@ -115,7 +115,7 @@ impl Config {
             ticks: None,
             wait: WaitStrategy::Block,
             timeout: Duration::from_secs(10),
-            base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
+            base: PathBuf::from(hmas_plumbing::DEFAULT_BASE),
             max_ticks: hmas_supervisor::DEFAULT_MAX_TICKS,
         }
     }
@@ -449,11 +449,7 @@ impl Harness<'_> {
         Processes {
             run,
             limits: Limits::of(LoopMode::Lockstep, self.model.agents()),
-            waiting: Waiting {
-                strategy: self.wait,
-                timeout: SLICE,
-                peers_block: false,
-            },
+            waiting: hmas_plumbing::stop::waiting(self.wait, SLICE, false),
         }
     }
 
@@ -524,7 +520,8 @@ impl Harness<'_> {
     fn coordinator(&self, run: &Run, p: &Patience) -> Result<Verdict, Halt> {
         let mut plant = self.link(run).plant()?;
         let limits = Limits::of(LoopMode::Lockstep, self.model.agents());
-        let bus = Bus::new(run, "rerun", limits).map_err(LinkError::from)?;
+        let waiting = hmas_plumbing::stop::waiting(self.wait, SLICE, false);
+        let bus = Bus::new(run, "rerun", limits, waiting).map_err(LinkError::from)?;
         let mut client = Client::open(bus).map_err(LinkError::from)?;
         p.forever(|| plant.await_peers(1))?;
         let raised = external(self.rec, self.model.automaton.dwell);
@@ -825,7 +822,7 @@ impl Patience {
                 Err(LinkError::Timeout { .. }) => {}
                 Err(e) => return Err(e.into()),
             }
-            if hmas_bus::wait::termination_requested() {
+            if hmas_plumbing::stop::requested() {
                 return Err(Halt::Stopped);
             }
             if start.elapsed() >= self.bound {
@@ -843,7 +840,7 @@ impl Patience {
                 Err(LinkError::Startup(_) | LinkError::Timeout { .. }) => {}
                 Err(e) => return Err(e.into()),
             }
-            if hmas_bus::wait::termination_requested() {
+            if hmas_plumbing::stop::requested() {
                 return Err(Halt::Stopped);
             }
         }

@@ -1,12 +1,14 @@
-//! hmas-runtime: what a run of hmas is, apart from the transport its processes talk over. A
-//! run has a directory whose files say who made it, which processes are up, what it runs and
-//! how its loop went ([`run_dir`]); the plant measures that loop and the supervisor reports it
-//! ([`stats`]). Neither needs iceoryx2: the bus crate builds the transport on top, and the CLI
-//! reads a run's files without joining its bus.
+//! hmas-runtime: the tick protocol of a run, free of any transport and of any process. It
+//! holds the protocol's messages ([`msg`]), the ports each role reads and writes, as traits a
+//! link implements ([`ports`]), the tasks of the roles and the loops that drive them over any
+//! link ([`agent`], [`plant`], [`coordinator`], [`bridge`]), how every link waits ([`wait`]:
+//! one [`wait::Waiting`], one stop slice), the loop figures the plant measures ([`stats`]) and
+//! the threads link, every role a thread of one process ([`threads`]), which is the protocol's
+//! in-process reference.
 //!
-//! This is where the transport-neutral runtime of docs/architecture.md grows (the tick
-//! protocol's messages, the port traits and the tasks come next); today it holds the parts
-//! that were spread over the bus, the plant and the CLI.
+//! What a run process shares besides (its run directory, beats, stop flag, arguments) is
+//! `hmas-plumbing`; the links over processes are their own crates (`hmas-iceoryx2`, `hmas-uds`,
+//! `hmas-zenoh`), picked by `hmas-links`. This crate depends on the model only.
 
 pub mod agent;
 pub mod bridge;
@@ -15,12 +17,10 @@ pub mod mode;
 pub mod msg;
 pub mod plant;
 pub mod ports;
-pub mod run_dir;
 pub mod stats;
 pub mod threads;
 pub mod wait;
 
 pub use mode::LoopMode;
 pub use ports::LinkError;
-pub use run_dir::{RunDir, RunInfo};
 pub use stats::{LoopStats, Percentiles};

@@ -1,5 +1,5 @@
 //! The seam between the tasks and a transport: what each role reads and writes, as traits a
-//! link implements (iceoryx2 in `hmas-bus`, threads over channels in [`crate::threads`]). The
+//! link implements (iceoryx2 in `hmas-iceoryx2`, threads over channels in [`crate::threads`]). The
 //! loops of [`crate::agent`], [`crate::plant`], [`crate::coordinator`] drive any of them, so
 //! every link runs the very same protocol. A link owns how it waits (block, spin, …), how the
 //! start barrier is met and how a stop request reaches a wait ([`LinkError::Interrupted`]).
@@ -24,11 +24,15 @@ pub enum LinkError {
     /// The run is being stopped (a termination request reached the wait).
     #[error("interrupted by a termination request")]
     Interrupted,
-    /// The peer at the other end is gone (its end of the link was dropped).
-    #[error("the peer sending {what} is gone")]
+    /// The peer at the other end is gone (its end of the link was dropped, its session
+    /// closed, its host stopped answering).
+    #[error("{}", who.as_deref().map_or_else(|| format!("the peer sending {what} is gone"), str::to_owned))]
     PeerGone {
         /// What it sent.
         what: &'static str,
+        /// Who left and how, in words, where the link can tell (zenoh's tokens name the
+        /// process).
+        who: Option<String>,
     },
     /// The run's processes did not all come up.
     #[error("the run did not start: {0}")]

@@ -4,18 +4,18 @@
 //! baseline a transport is measured against. States are shared (`Arc`, the plant reusing a
 //! state's buffer once every reader dropped it), the rest is copied; a full channel makes the
 //! sender wait, as lockstep's back-pressure does; a stop flag shared by all the ports
-//! interrupts every wait.
+//! interrupts every wait (the [`Waiting::stop`] the link was made with).
 //!
 //! Every wait — for a message, for room in a full channel, at the start barrier — is
 //! [`WaitStrategy::wait_for`](crate::wait::WaitStrategy::wait_for) with the link's
 //! [`Waiting`]: polling is `try_recv` (`try_send`), the check between polls is the stop flag,
-//! blocking is `recv_timeout` (`send_timeout`) for at most `SLICE`, so a stop is seen within
-//! a slice. A message a blocking receive got is kept for the poll that follows it: none is
+//! blocking is `recv_timeout` (`send_timeout`) for at most a [`slice`](crate::wait::slice), so a
+//! stop is seen within one. A message a blocking receive got is kept for the poll that follows it: none is
 //! lost between the two.
 
 use crate::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply, TriggerRequest};
 use crate::ports::{AgentPorts, CoordinatorPorts, LinkError, ObserverPorts, PlantPorts, StateView};
-use crate::wait::{Wait, Waiting};
+use crate::wait::Waiting;
 use core::cell::Cell;
 use core::time::Duration;
 use crossbeam::channel::{
@@ -23,7 +23,7 @@ use crossbeam::channel::{
 };
 use hmas_model::automaton::EventRecord;
 use hmas_model::Vec3;
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -32,8 +32,6 @@ const CAPACITY: usize = 64;
 /// States a reader's channel holds before the plant waits: at most this many ticks ahead of
 /// its slowest reader, as over iceoryx2 (the recorder's assembly keeps 16 ticks of controls).
 const STATE_CAPACITY: usize = 8;
-/// The longest a blocking wait sleeps before it looks at the stop flag again.
-const SLICE: Duration = Duration::from_millis(10);
 /// How often the start barrier looks at the readers while it blocks.
 const BARRIER_SLICE: Duration = Duration::from_millis(1);
 
@@ -45,33 +43,9 @@ fn channel<T>() -> (Sender<T>, Receiver<T>) {
 /// State(k), shared by its readers.
 type State = Arc<(StateHeader, Vec<Vec3>)>;
 
-/// What the ports of one link share: the stop flag and how many ports are up.
-#[derive(Clone, Debug, Default)]
-pub struct Shared {
-    stop: Arc<AtomicBool>,
-    up: Arc<AtomicUsize>,
-}
-
-impl Shared {
-    /// Asks every wait of the link to end ([`LinkError::Interrupted`]).
-    pub fn stop(&self) {
-        self.stop.store(true, Ordering::Relaxed);
-    }
-
-    /// [`LinkError::Interrupted`] once [`Shared::stop`] was called: the check between polls.
-    fn check(&self) -> Result<(), LinkError> {
-        if self.stop.load(Ordering::Relaxed) {
-            Err(LinkError::Interrupted)
-        } else {
-            Ok(())
-        }
-    }
-}
-
 /// Waits as `w` says, at most `timeout`, for a message on `rx`, looking at the stop flag
 /// between polls.
 fn recv<T>(
-    shared: &Shared,
     w: &Waiting,
     rx: &Receiver<T>,
     timeout: Duration,
@@ -79,27 +53,24 @@ fn recv<T>(
 ) -> Result<T, LinkError> {
     // What a blocking receive got, for the poll that follows it.
     let got = Cell::new(None);
-    w.strategy.wait_for(
+    w.until(
         timeout,
         what,
-        Wait {
-            poll: || match got.take() {
-                Some(v) => Ok(Some(v)),
-                None => match rx.try_recv() {
-                    Ok(v) => Ok(Some(v)),
-                    Err(TryRecvError::Empty) => Ok(None),
-                    Err(TryRecvError::Disconnected) => Err(LinkError::PeerGone { what }),
-                },
+        || match got.take() {
+            Some(v) => Ok(Some(v)),
+            None => match rx.try_recv() {
+                Ok(v) => Ok(Some(v)),
+                Err(TryRecvError::Empty) => Ok(None),
+                Err(TryRecvError::Disconnected) => Err(LinkError::PeerGone { what, who: None }),
             },
-            check: || shared.check(),
-            block: |left: Duration| match rx.recv_timeout(left.min(SLICE)) {
-                Ok(v) => {
-                    got.set(Some(v));
-                    Ok(())
-                }
-                Err(RecvTimeoutError::Timeout) => Ok(()),
-                Err(RecvTimeoutError::Disconnected) => Err(LinkError::PeerGone { what }),
-            },
+        },
+        |slice| match rx.recv_timeout(slice) {
+            Ok(v) => {
+                got.set(Some(v));
+                Ok(())
+            }
+            Err(RecvTimeoutError::Timeout) => Ok(()),
+            Err(RecvTimeoutError::Disconnected) => Err(LinkError::PeerGone { what, who: None }),
         },
     )
 }
@@ -114,44 +85,35 @@ enum Sending<T> {
 
 /// Sends `v` on `tx`, waiting as `w` says while the channel is full; `false` when the reader
 /// is gone (no error of the sender: an observer may leave). `what` names the wait.
-fn send<T>(
-    shared: &Shared,
-    w: &Waiting,
-    tx: &Sender<T>,
-    v: T,
-    what: &'static str,
-) -> Result<bool, LinkError> {
+fn send<T>(w: &Waiting, tx: &Sender<T>, v: T, what: &'static str) -> Result<bool, LinkError> {
     // Always `Some` between the closures' calls: the message, or what became of it.
     let slot = Cell::new(Some(Sending::Pending(v)));
-    w.strategy.wait_for(
+    w.until(
         w.timeout,
         what,
-        Wait {
-            poll: || match slot.take() {
-                Some(Sending::Pending(v)) => match tx.try_send(v) {
-                    Ok(()) => Ok(Some(true)),
-                    Err(TrySendError::Full(back)) => {
-                        slot.set(Some(Sending::Pending(back)));
-                        Ok(None)
-                    }
-                    Err(TrySendError::Disconnected(_)) => Ok(Some(false)),
-                },
-                Some(Sending::Done(sent)) => Ok(Some(sent)),
-                None => unreachable!("a message is sent once"),
+        || match slot.take() {
+            Some(Sending::Pending(v)) => match tx.try_send(v) {
+                Ok(()) => Ok(Some(true)),
+                Err(TrySendError::Full(back)) => {
+                    slot.set(Some(Sending::Pending(back)));
+                    Ok(None)
+                }
+                Err(TrySendError::Disconnected(_)) => Ok(Some(false)),
             },
-            check: || shared.check(),
-            block: |left: Duration| {
-                let next = match slot.take() {
-                    Some(Sending::Pending(v)) => Some(match tx.send_timeout(v, left.min(SLICE)) {
-                        Ok(()) => Sending::Done(true),
-                        Err(SendTimeoutError::Timeout(back)) => Sending::Pending(back),
-                        Err(SendTimeoutError::Disconnected(_)) => Sending::Done(false),
-                    }),
-                    done => done,
-                };
-                slot.set(next);
-                Ok(())
-            },
+            Some(Sending::Done(sent)) => Ok(Some(sent)),
+            None => unreachable!("a message is sent once"),
+        },
+        |slice| {
+            let next = match slot.take() {
+                Some(Sending::Pending(v)) => Some(match tx.send_timeout(v, slice) {
+                    Ok(()) => Sending::Done(true),
+                    Err(SendTimeoutError::Timeout(back)) => Sending::Pending(back),
+                    Err(SendTimeoutError::Disconnected(_)) => Sending::Done(false),
+                }),
+                done => done,
+            };
+            slot.set(next);
+            Ok(())
         },
     )
 }
@@ -165,12 +127,11 @@ struct StateIn {
 impl StateIn {
     fn next<R>(
         &self,
-        shared: &Shared,
         w: &Waiting,
         newest: bool,
         f: impl FnOnce(StateView) -> R,
     ) -> Result<R, LinkError> {
-        let mut s = recv(shared, w, &self.rx, w.timeout, "state")?;
+        let mut s = recv(w, &self.rx, w.timeout, "state")?;
         if newest {
             while let Ok(newer) = self.rx.try_recv() {
                 s = newer;
@@ -186,19 +147,18 @@ impl StateIn {
 pub struct AgentThread {
     state: StateIn,
     controls: Vec<Sender<Control>>,
-    shared: Shared,
     waiting: Waiting,
 }
 
 impl AgentPorts for AgentThread {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        self.state.next(&self.shared, &self.waiting, newest, f)
+        self.state.next(&self.waiting, newest, f)
     }
 
     fn controls(&mut self, cs: &[Control]) -> Result<(), LinkError> {
         for c in cs {
             for tx in &self.controls {
-                send(&self.shared, &self.waiting, tx, *c, "room for a control")?;
+                send(&self.waiting, tx, *c, "room for a control")?;
             }
         }
         Ok(())
@@ -215,7 +175,8 @@ pub struct PlantThread {
     pool: Vec<State>,
     controls: Receiver<Control>,
     modes: Receiver<Mode>,
-    shared: Shared,
+    /// How many readers are up (all of them, at once).
+    up: Arc<AtomicUsize>,
     waiting: Waiting,
 }
 
@@ -244,40 +205,29 @@ impl PlantThread {
 
 impl PlantPorts for PlantThread {
     fn await_peers(&mut self, readers: usize) -> Result<(), LinkError> {
-        let up = &self.shared.up;
-        let w = self.waiting;
-        w.strategy
-            .wait_for(
-                w.timeout,
-                "the readers",
-                Wait {
-                    poll: || Ok((up.load(Ordering::Relaxed) >= readers).then_some(())),
-                    check: || self.shared.check(),
-                    block: |left: Duration| {
-                        std::thread::sleep(left.min(BARRIER_SLICE));
-                        Ok(())
-                    },
-                },
-            )
-            .map_err(|e| match e {
-                LinkError::Timeout { after, .. } => LinkError::Startup(format!(
-                    "after {after:?}: {} of {readers} readers are up",
-                    up.load(Ordering::Relaxed)
-                )),
-                e => e,
-            })
+        let (up, w) = (&self.up, &self.waiting);
+        w.until(
+            w.timeout,
+            "the readers",
+            || Ok((up.load(Ordering::Relaxed) >= readers).then_some(())),
+            |slice| {
+                std::thread::sleep(slice.min(BARRIER_SLICE));
+                Ok(())
+            },
+        )
+        .map_err(|e| match e {
+            LinkError::Timeout { after, .. } => LinkError::Startup(format!(
+                "after {after:?}: {} of {readers} readers are up",
+                up.load(Ordering::Relaxed)
+            )),
+            e => e,
+        })
     }
 
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
         let s = self.state(header, x);
         for tx in &self.states {
-            send(
-                &self.shared,
-                &self.waiting,
-                tx,
-                Arc::clone(&s),
-                "room for a state",
-            )?;
+            send(&self.waiting, tx, Arc::clone(&s), "room for a state")?;
         }
         Ok(())
     }
@@ -290,13 +240,7 @@ impl PlantPorts for PlantThread {
         let start = Instant::now();
         loop {
             let left = bound.saturating_sub(start.elapsed());
-            let c = recv(
-                &self.shared,
-                &self.waiting,
-                &self.controls,
-                left,
-                "controls",
-            )?;
+            let c = recv(&self.waiting, &self.controls, left, "controls")?;
             if take(&c) {
                 // What else came is part of this tick too (a duplicate).
                 while let Ok(c) = self.controls.try_recv() {
@@ -310,7 +254,7 @@ impl PlantPorts for PlantThread {
     fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
         loop {
             let w = &self.waiting;
-            let m = recv(&self.shared, w, &self.modes, w.timeout, "mode")?;
+            let m = recv(w, &self.modes, w.timeout, "mode")?;
             if m.effective_tick == effective_tick {
                 return Ok(m);
             }
@@ -330,7 +274,6 @@ pub struct CoordinatorThread {
     labels: Vec<String>,
     modes: Sender<Mode>,
     events: Vec<Sender<EventFrame>>,
-    shared: Shared,
     waiting: Waiting,
 }
 
@@ -338,7 +281,7 @@ impl CoordinatorPorts for CoordinatorThread {
     fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
         let (requests, replies, labels) =
             (&self.requests, &mut self.waiting_replies, &mut self.labels);
-        self.state.next(&self.shared, &self.waiting, false, |view| {
+        self.state.next(&self.waiting, false, |view| {
             while let Ok((req, reply)) = requests.try_recv() {
                 labels.push(req.label().to_owned());
                 replies.push(reply);
@@ -350,26 +293,14 @@ impl CoordinatorPorts for CoordinatorThread {
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
         for r in records {
             for tx in &self.events {
-                send(
-                    &self.shared,
-                    &self.waiting,
-                    tx,
-                    EventFrame::of(r),
-                    "room for an event",
-                )?;
+                send(&self.waiting, tx, EventFrame::of(r), "room for an event")?;
             }
         }
         Ok(())
     }
 
     fn mode(&mut self, mode: &Mode) -> Result<(), LinkError> {
-        send(
-            &self.shared,
-            &self.waiting,
-            &self.modes,
-            *mode,
-            "room for a mode",
-        )?;
+        send(&self.waiting, &self.modes, *mode, "room for a mode")?;
         Ok(())
     }
 
@@ -391,13 +322,12 @@ pub struct ObserverThread {
     state: StateIn,
     controls: Receiver<Control>,
     events: Receiver<EventFrame>,
-    shared: Shared,
     waiting: Waiting,
 }
 
 impl ObserverPorts for ObserverThread {
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        self.state.next(&self.shared, &self.waiting, false, f)
+        self.state.next(&self.waiting, false, f)
     }
 
     fn drain(
@@ -419,7 +349,6 @@ impl ObserverPorts for ObserverThread {
 #[derive(Clone, Debug)]
 pub struct Trigger {
     tx: Sender<Request>,
-    shared: Shared,
     waiting: Waiting,
 }
 
@@ -428,11 +357,14 @@ impl Trigger {
     pub fn raise(&self, label: &str, timeout: Duration) -> Result<TriggerReply, LinkError> {
         let (reply, answer) = bounded(1);
         let request = (TriggerRequest::new(label), reply);
-        let (shared, w) = (&self.shared, &self.waiting);
-        if !send(shared, w, &self.tx, request, "room for a request")? {
-            return Err(LinkError::PeerGone { what: "trigger" });
+        let w = &self.waiting;
+        if !send(w, &self.tx, request, "room for a request")? {
+            return Err(LinkError::PeerGone {
+                what: "trigger",
+                who: None,
+            });
         }
-        recv(shared, w, &answer, timeout, "the reply")
+        recv(w, &answer, timeout, "the reply")
     }
 }
 
@@ -449,8 +381,8 @@ pub struct Link {
     pub observers: Vec<ObserverThread>,
     /// Raises events.
     pub trigger: Trigger,
-    /// The stop flag.
-    pub shared: Shared,
+    /// How every port waits; [`Waiting::stop`] ends every wait of the link.
+    pub waiting: Waiting,
 }
 
 impl Link {
@@ -459,7 +391,6 @@ impl Link {
     /// Every reader counts as up at once (the plant's barrier is for `n + 1 + observers` of
     /// them).
     pub fn new(n: usize, observers: usize, waiting: Waiting) -> Self {
-        let shared = Shared::default();
         let readers = n + 1 + observers;
         let (state_tx, state_rx): (Vec<_>, Vec<_>) =
             (0..readers).map(|_| bounded(STATE_CAPACITY)).unzip();
@@ -474,8 +405,7 @@ impl Link {
             .map(|_| AgentThread {
                 state: state_rx.next().expect("one state reader per agent"),
                 controls: control_txs.clone(),
-                shared: shared.clone(),
-                waiting,
+                waiting: waiting.clone(),
             })
             .collect();
         let coordinator = CoordinatorThread {
@@ -485,8 +415,7 @@ impl Link {
             labels: Vec::new(),
             modes: modes_tx,
             events: observer_ends.iter().map(|(_, (e, _))| e.clone()).collect(),
-            shared: shared.clone(),
-            waiting,
+            waiting: waiting.clone(),
         };
         let observers = observer_ends
             .into_iter()
@@ -494,29 +423,26 @@ impl Link {
                 state: state_rx.next().expect("a state reader per observer"),
                 controls,
                 events,
-                shared: shared.clone(),
-                waiting,
+                waiting: waiting.clone(),
             })
             .collect();
-        shared.up.store(readers, Ordering::Relaxed);
         Link {
             plant: PlantThread {
                 states: state_tx,
                 pool: Vec::new(),
                 controls: plant_controls_rx,
                 modes: modes_rx,
-                shared: shared.clone(),
-                waiting,
+                up: Arc::new(AtomicUsize::new(readers)),
+                waiting: waiting.clone(),
             },
             coordinator,
             agents,
             observers,
             trigger: Trigger {
                 tx: requests_tx,
-                shared: shared.clone(),
-                waiting,
+                waiting: waiting.clone(),
             },
-            shared,
+            waiting,
         }
     }
 }
@@ -534,17 +460,13 @@ mod tests {
     ];
 
     fn waiting(strategy: WaitStrategy) -> Waiting {
-        Waiting {
-            strategy,
-            timeout: Duration::from_secs(20),
-            peers_block: false,
-        }
+        Waiting::new(strategy, Duration::from_secs(20))
     }
 
     #[test]
     fn every_strategy_delivers_every_message_once_in_order() {
         for strategy in STRATEGIES {
-            let (shared, w) = (Shared::default(), waiting(strategy));
+            let w = waiting(strategy);
             let (tx, rx) = bounded(2);
             let got: Vec<u32> = std::thread::scope(|s| {
                 s.spawn(|| {
@@ -553,7 +475,7 @@ mod tests {
                         if i % 40 == 0 {
                             std::thread::sleep(Duration::from_millis(2));
                         }
-                        assert!(send(&shared, &w, &tx, i, "room").unwrap(), "{strategy}");
+                        assert!(send(&w, &tx, i, "room").unwrap(), "{strategy}");
                     }
                 });
                 (0..400u32)
@@ -562,13 +484,13 @@ mod tests {
                         if i % 40 == 20 {
                             std::thread::sleep(Duration::from_millis(2));
                         }
-                        recv(&shared, &w, &rx, w.timeout, "a message").unwrap()
+                        recv(&w, &rx, w.timeout, "a message").unwrap()
                     })
                     .collect()
             });
             assert_eq!(got, (0..400).collect::<Vec<_>>(), "{strategy}");
             drop(tx);
-            let e = recv(&shared, &w, &rx, w.timeout, "a message").unwrap_err();
+            let e = recv(&w, &rx, w.timeout, "a message").unwrap_err();
             assert!(matches!(e, LinkError::PeerGone { .. }), "{strategy}: {e}");
         }
     }
@@ -576,17 +498,17 @@ mod tests {
     #[test]
     fn a_wait_ends_on_its_timeout_or_a_stop() {
         for strategy in STRATEGIES {
-            let (shared, w) = (Shared::default(), waiting(strategy));
+            let w = waiting(strategy);
             let (tx, rx) = bounded::<u32>(1);
             let short = Duration::from_millis(30);
-            let e = recv(&shared, &w, &rx, short, "nothing").unwrap_err();
+            let e = recv(&w, &rx, short, "nothing").unwrap_err();
             assert!(
                 matches!(e, LinkError::Timeout { after, what: "nothing" } if after == short),
                 "{strategy}: {e}"
             );
-            assert!(send(&shared, &w, &tx, 1, "room").unwrap());
-            shared.stop();
-            let e = send(&shared, &w, &tx, 2, "room").unwrap_err();
+            assert!(send(&w, &tx, 1, "room").unwrap());
+            w.stop();
+            let e = send(&w, &tx, 2, "room").unwrap_err();
             assert!(matches!(e, LinkError::Interrupted), "{strategy}: {e}");
         }
     }

@@ -8,11 +8,15 @@
 //! the user's choice, and it means the same over every link: [`WaitStrategy::wait_for`] is
 //! given how to look for the input (`poll`), how to sleep until it may have come (`block`: a
 //! listener, a channel, `poll(2)` on a socket) and how to tell a stop (`check`); only how the
-//! time between polls is spent differs between the strategies.
+//! time between polls is spent differs between the strategies. [`Waiting`] is what every link
+//! is given: the strategy, the timeout, the stop flag and the beat between polls, and
+//! [`Waiting::until`] is the one wait of every link.
 
 use core::fmt;
 use core::str::FromStr;
 use core::time::Duration;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 use std::time::Instant;
 
 /// A wait that ran out of time: after how long, waiting for what.
@@ -33,18 +37,105 @@ impl From<TimedOut> for crate::LinkError {
     }
 }
 
-/// How a link waits: the strategy, and how long before a peer counts as gone. Every link
-/// takes one (iceoryx2's in `hmas-bus`, threads over channels in [`crate::threads`]).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+/// The longest a blocking wait of any link sleeps before it looks at the stop flag (and beats)
+/// again: a stop request is seen within this long, whatever the link.
+pub const STOP_SLICE: Duration = Duration::from_millis(10);
+
+/// How long one sleep of a blocking wait with `left` to go may be: at most [`STOP_SLICE`], and
+/// at least 1 µs. (iceoryx2 0.10's listener sets its socket's `SO_RCVTIMEO` to the timeout in
+/// whole µs, and a zero timeout there means none: a wait with under 1 µs left slept until the
+/// next notification, and one that came from nowhere stalled the process — a real-time plant
+/// across hosts, silent for a second in `recvfrom`, at tick 11 083. The floor costs the other
+/// links nothing.)
+pub fn slice(left: Duration) -> Duration {
+    left.clamp(Duration::from_micros(1), STOP_SLICE)
+}
+
+/// How the ports of a link wait: the strategy, how long before a peer counts as gone, whether
+/// a peer may block, the flag that stops every wait, and what to do between polls. Every link
+/// takes one (iceoryx2, threads over channels in [`crate::threads`], Unix sockets, zenoh); a
+/// run process makes its own from its arguments, with the process's termination flag as
+/// `stop` and its liveness beat as `between`.
+#[derive(Clone, Debug)]
 pub struct Waiting {
     /// Block, spin, …
     pub strategy: WaitStrategy,
-    /// The bound of every wait but the plant's real-time deadline.
+    /// The bound of every wait but the plant's control deadline (given per call).
     pub timeout: Duration,
     /// Whether another process of the run may block, whatever this one's strategy: then a
     /// link that wakes blocked readers (iceoryx2's listeners) wakes them after every sample
     /// (`hmas run --coordinator-wait block` beside busy-polling others).
     pub peers_block: bool,
+    /// Set, every wait of every port opened with (a clone of) this returns
+    /// [`LinkError::Interrupted`](crate::LinkError::Interrupted), and nothing more is
+    /// published; a process shares it with its SIGINT/SIGTERM handler.
+    pub stop: Arc<AtomicBool>,
+    /// Called between the polls of every wait (a process beats to its supervisor there).
+    pub between: fn(),
+}
+
+impl Waiting {
+    /// Waiting with `strategy`, giving up after `timeout`, with a stop flag of its own, no
+    /// peer that blocks unless the strategy does, and nothing between polls.
+    pub fn new(strategy: WaitStrategy, timeout: Duration) -> Self {
+        Self {
+            strategy,
+            timeout,
+            peers_block: false,
+            stop: Arc::default(),
+            between: || {},
+        }
+    }
+
+    /// Asks every wait of the ports opened with this flag to end
+    /// ([`LinkError::Interrupted`](crate::LinkError::Interrupted)).
+    pub fn stop(&self) {
+        self.stop.store(true, Ordering::Relaxed);
+    }
+
+    /// Whether a stop was asked for: a link publishes nothing after that (a reader that is
+    /// ending, the recorder finishing its file, would lose one sample to back-pressure and
+    /// take a later one: a gap; stopping keeps a prefix).
+    pub fn stopping(&self) -> bool {
+        self.stop.load(Ordering::Relaxed)
+    }
+
+    /// [`LinkError::Interrupted`](crate::LinkError::Interrupted) once stopped; calls
+    /// [`Waiting::between`] first (every wait's `check`).
+    pub fn check(&self) -> Result<(), crate::LinkError> {
+        (self.between)();
+        match self.stopping() {
+            true => Err(crate::LinkError::Interrupted),
+            false => Ok(()),
+        }
+    }
+
+    /// Whether a publisher wakes its readers after each sample: when this process may block
+    /// (its peers wait as it does) or a peer may ([`Waiting::peers_block`]).
+    pub fn wakes_readers(&self) -> bool {
+        self.strategy.may_block() || self.peers_block
+    }
+
+    /// Waits with this strategy until `poll` yields, at most `timeout`, checking for a stop
+    /// between polls and sleeping with `block` (at most the time given: a
+    /// [`slice`] of what is left).
+    pub fn until<T>(
+        &self,
+        timeout: Duration,
+        what: &'static str,
+        poll: impl FnMut() -> Result<Option<T>, crate::LinkError>,
+        mut block: impl FnMut(Duration) -> Result<(), crate::LinkError>,
+    ) -> Result<T, crate::LinkError> {
+        self.strategy.wait_for(
+            timeout,
+            what,
+            Wait {
+                poll,
+                check: || self.check(),
+                block: |left| block(slice(left)),
+            },
+        )
+    }
 }
 
 /// How one wait reaches its input: the link's part of [`WaitStrategy::wait_for`].

@@ -6,7 +6,7 @@
 //! choice, said to be measured on 2 CPUs.
 
 use crate::Placement;
-use hmas_bus::wait::WaitStrategy;
+use hmas_runtime::wait::WaitStrategy;
 
 /// The N that the sweep measured.
 const MEASURED: [usize; 4] = [1, 4, 16, 64];

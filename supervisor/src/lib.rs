@@ -2,7 +2,8 @@
 //! (plant, coordinator, recorder, N agents: the binaries beside `hmas`), watches that each
 //! makes progress, acts on a fault by the run's policy, and stops them all cleanly.
 //!
-//! The children share a new run (its own iceoryx2 prefix and root, [`Run::create`]) and start
+//! The children share a new run (its own directory, and on iceoryx2 its own prefix,
+//! [`hmas_links::create_run`]) and start
 //! in their own process group, so a Ctrl-C on the terminal reaches the supervisor alone; it
 //! then sends SIGTERM to every child, each ends at its next wait, and the recorder finishes
 //! its file. A child that dies (any signal, any non-zero exit) stops the run the same way
@@ -34,10 +35,10 @@ pub use placement::Placement;
 pub use policy::{FaultPolicies, FaultPolicy};
 
 use anyhow::{bail, Context, Result};
-use hmas_bus::process::LoopMode;
-use hmas_bus::run::{cleanup_stale, Run};
-use hmas_bus::wait::WaitStrategy;
-use hmas_links::Link;
+use hmas_links::{Capability, Link};
+use hmas_plumbing::Run;
+use hmas_runtime::wait::WaitStrategy;
+use hmas_runtime::LoopMode;
 use launch::{Bins, Launch};
 use signal_hook::consts::{SIGCHLD, SIGINT, SIGTERM};
 use std::path::{Path, PathBuf};
@@ -148,8 +149,8 @@ impl Config {
     /// keeps both vCPUs of this machine busy all the time. That made most of the late ticks at
     /// N = 256: a kernel thread waking on a busy CPU takes it from the plant or the host, and
     /// the hypervisor takes a vCPU away far more often from a VM that never idles
-    /// (BENCHMARKS.md, session 16: late ÷ stalls 0.00 to 0.13 with it blocking, 0.00 to 1.18
-    /// with it yielding).
+    /// (BENCHMARKS.md, "Real time at 1 kHz": late ÷ stalls 0.00 to 0.13 with it blocking,
+    /// 0.00 to 1.18 with it yielding).
     pub fn coordinator_wait(&self) -> WaitStrategy {
         match (self.coordinator_wait, self.mode) {
             (Some(w), _) => w,
@@ -183,7 +184,7 @@ impl Config {
             speed: 1.0,
             deadline: None,
             startup: Duration::from_secs(10),
-            base: PathBuf::from(hmas_bus::run::DEFAULT_BASE),
+            base: PathBuf::from(hmas_plumbing::DEFAULT_BASE),
             max_ticks: DEFAULT_MAX_TICKS,
             quiet: false,
             time_limit: None,
@@ -293,7 +294,7 @@ macro_rules! say {
 /// Runs the processes of a run with `config` to the end; what it gave. An error is a run
 /// that could not start (a bad scenario or config, a missing binary, no room for its files).
 pub fn execute(config: &Config) -> Result<Outcome> {
-    let loaded = hmas_bus::process::load(&config.scenario)?;
+    let loaded = hmas_plumbing::load(&config.scenario)?;
     let (outcome, _) = host(config, &loaded.model, None::<(&Beside, NoPlay)>)?;
     Ok(outcome)
 }
@@ -309,7 +310,7 @@ pub struct Beside<'a> {
     /// `agent-0` … `agent-<N−1>`); the caller plays the others' ports.
     pub only: Vec<String>,
     /// The scenario's text, when it is not `config.scenario`'s file (a played recording's):
-    /// it is written in the run's directory ([`hmas_runtime::RunDir::SCENARIO`]) and the
+    /// it is written in the run's directory ([`hmas_plumbing::RunDir::SCENARIO`]) and the
     /// processes load it from there.
     pub scenario: Option<&'a str>,
     /// What the run is, said by `hmas ps` in place of a scenario file (`replay of FILE`).
@@ -356,8 +357,8 @@ impl Played {
 /// silent process within the liveness bound), stops the run on SIGINT, SIGTERM, the time
 /// limit or a fault, and removes the run's files at the end — and runs `play` on a thread of
 /// its own with the run, from the launch to the end. `play` is to stop when
-/// [`hmas_bus::wait::termination_requested`] says so (the supervisor sets the flag on any
-/// stop, not only a signal: a wait of the bus then ends with
+/// [`hmas_plumbing::stop::requested`] says so (the supervisor sets the flag on any
+/// stop, not only a signal: a wait of the link then ends with
 /// [`hmas_runtime::LinkError::Interrupted`]); an error of `play` stops the run.
 pub fn execute_beside<T: Send, E: std::fmt::Display + Send>(
     config: &Config,
@@ -366,7 +367,7 @@ pub fn execute_beside<T: Send, E: std::fmt::Display + Send>(
 ) -> Result<(Outcome, std::result::Result<T, E>)> {
     let model = match beside.scenario {
         Some(text) => hmas_model::Model::load(text, &beside.name(config))?,
-        None => hmas_bus::process::load(&config.scenario)?.model,
+        None => hmas_plumbing::load(&config.scenario)?.model,
     };
     let (outcome, played) = host(config, &model, Some((beside, play)))?;
     let played = played.context("the play did not run")?;
@@ -374,7 +375,8 @@ pub fn execute_beside<T: Send, E: std::fmt::Display + Send>(
 }
 
 /// What [`execute`] and [`execute_beside`] share: the run from its start to its cleanup, with
-/// the caller's play beside the processes, if there is one.
+/// the caller's play beside the processes, if there is one. It reads as the run goes: refuse
+/// what cannot run, make the run, start and watch its processes (and the play), then end it.
 fn host<T: Send, E: std::fmt::Display + Send>(
     config: &Config,
     model: &hmas_model::Model,
@@ -383,15 +385,60 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         impl FnOnce(&Run) -> std::result::Result<T, E> + Send,
     )>,
 ) -> Result<(Outcome, Option<std::result::Result<T, E>>)> {
+    let about = beside.as_ref().map(|(b, _)| *b);
+    refuse(config, model, about)?;
+    let bins = Bins::find()?;
+    if beside.is_some() {
+        // The play's waits and back-pressure look at this flag; set on the same signals.
+        hmas_plumbing::stop::handle_termination()?;
+    }
+    let (run, scenario) = make_run(config, model, about)?;
+    let signals = Signals::forward()?;
+    let n = model.agents();
+    let mut watching = Watching {
+        plant_ended: None,
+        watch: hmas_plumbing::liveness::Watch::bind(run.root())
+            .with_context(|| format!("cannot listen in {}", run.root().display()))?,
+        bound: watch::liveness_bound(config, model.dt),
+        startup: config.startup,
+        holding: None,
+        suspects: Default::default(),
+        faults: Faults::open(&run, config, n)?,
+        launch: Launch {
+            bins: &bins,
+            config,
+            run: &run,
+            n,
+            scenario: &scenario,
+            only: about.map(|b| b.only.as_slice()),
+            zenoh: config
+                .link
+                .multi_host()
+                .then(launch::zenoh_endpoint)
+                .transpose()?,
+        },
+    };
+    let started = Instant::now();
+    let (watched, played) = watch_and_play(config, &mut watching, &signals.rx, beside);
+    drop(watching);
+    signals.close();
+    let logs = logs::keep(run.root(), config.out.as_deref());
+    let (procs, stop) = watched?;
+    let outcome = end(config, run, (&procs, stop), started.elapsed(), logs, n);
+    Ok((outcome, played))
+}
+
+/// Refuses, before anything starts, what cannot be run: a scenario of too many ticks, a
+/// config the link or the mode cannot do ([`check`]), a layout of hosts or machines that
+/// does not fit the scenario, a play of processes the run does not have. Says the scenario's
+/// warnings.
+fn refuse(config: &Config, model: &hmas_model::Model, beside: Option<&Beside>) -> Result<()> {
     if model.ticks > config.max_ticks {
         bail!(
             "{}: `duration` / `dt` = {} ticks, more than the limit of {}: lengthen `dt` \
              (it is {:e} s), shorten `duration` (it is {:.3} s), or raise the limit with \
              `hmas --max-ticks N`",
-            beside.as_ref().map_or_else(
-                || config.scenario.display().to_string(),
-                |(b, _)| b.name(config)
-            ),
+            beside.map_or_else(|| config.scenario.display().to_string(), |b| b.name(config)),
             model.ticks,
             config.max_ticks,
             model.dt,
@@ -417,7 +464,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
             );
         }
     }
-    if let Some((b, _)) = &beside {
+    if let Some(b) = beside {
         let names = launch::names(config, n);
         if let Some(unknown) = b.only.iter().find(|o| !names.contains(o)) {
             bail!(
@@ -432,12 +479,18 @@ fn host<T: Send, E: std::fmt::Display + Send>(
                 .with_context(|| format!("cannot create directory {}", dir.display()))?;
         }
     }
-    let bins = Bins::find()?;
-    if beside.is_some() {
-        // The play's waits and back-pressure look at this flag; set on the same signals.
-        hmas_bus::wait::handle_termination()?;
-    }
-    let cleaned = cleanup_stale(&config.base)?;
+    Ok(())
+}
+
+/// Makes the run: removes what dead runs left, creates the run with its info file (and, for a
+/// play, its scenario's text in the run's directory), says on stderr what it runs, and tells
+/// the caller's [`Progress`] its id. The run, and the scenario file its processes load.
+fn make_run(
+    config: &Config,
+    model: &hmas_model::Model,
+    beside: Option<&Beside>,
+) -> Result<(Run, PathBuf)> {
+    let cleaned = hmas_links::cleanup_stale(&config.base)?;
     if !cleaned.runs.is_empty() {
         say!(
             config,
@@ -446,13 +499,14 @@ fn host<T: Send, E: std::fmt::Display + Send>(
             cleaned.runs.join(", ")
         );
     }
-    let run = Run::create(&config.base)?;
-    let label = beside.as_ref().and_then(|(b, _)| b.label.as_deref());
+    let run = hmas_links::create_run(&config.base)?;
+    let n = model.agents();
+    let label = beside.and_then(|b| b.label.as_deref());
     write_info(&run, config, n, label)?;
-    let scenario = match beside.as_ref().and_then(|(b, _)| b.scenario) {
+    let scenario = match beside.and_then(|b| b.scenario) {
         Some(text) => {
-            let path = run.root().join(hmas_runtime::RunDir::SCENARIO);
-            hmas_runtime::run_dir::write_private(&path, text.as_bytes())
+            let path = run.root().join(hmas_plumbing::RunDir::SCENARIO);
+            hmas_plumbing::run_dir::write_private(&path, text.as_bytes())
                 .with_context(|| format!("cannot write {}", path.display()))?;
             path
         }
@@ -463,18 +517,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         "hmas: run {} — {}: {n} agents{}, {} ticks, {}, link {}, wait {}, cpus {}",
         run.id(),
         label.unwrap_or(&model.name),
-        match (&config.machines, &config.hosts, config.agents_per_process) {
-            (Some(m), _, _) => format!(
-                " (host {} of {}: agents {}, run {} on zenoh)",
-                m.here().name,
-                m.hosts.len(),
-                hmas_runtime::agent::range_text(&m.here().agents),
-                m.key
-            ),
-            (None, Some(h), _) => format!(" (hosts {h})"),
-            (None, None, 1) => String::new(),
-            (None, None, k) => format!(" ({k} a process)"),
-        },
+        layout(config),
         model.ticks,
         config.mode,
         config.link,
@@ -487,38 +530,75 @@ fn host<T: Send, E: std::fmt::Display + Send>(
             .store(model.ticks, std::sync::atomic::Ordering::Relaxed);
         let _ = p.id.set(run.id().to_owned());
     }
-    // Signals first, so that no SIGCHLD of an early child is missed.
-    let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGCHLD])?;
-    let handle = signals.handle();
-    let (tx, rx) = crossbeam::channel::unbounded();
-    let forwarder = std::thread::spawn(move || {
-        for sig in signals.forever() {
-            if tx.send(sig).is_err() {
-                break;
+    Ok((run, scenario))
+}
+
+/// How the run's agents are laid out, as the line that names the run says it.
+fn layout(config: &Config) -> String {
+    match (&config.machines, &config.hosts, config.agents_per_process) {
+        (Some(m), _, _) => format!(
+            " (host {} of {}: agents {}, run {} on zenoh)",
+            m.here().name,
+            m.hosts.len(),
+            hmas_runtime::agent::range_text(&m.here().agents),
+            m.key
+        ),
+        (None, Some(h), _) => format!(" (hosts {h})"),
+        (None, None, 1) => String::new(),
+        (None, None, k) => format!(" ({k} a process)"),
+    }
+}
+
+/// SIGINT, SIGTERM and SIGCHLD, forwarded to the supervisor's loop from a thread of their
+/// own. Made before the first child is started, so that no SIGCHLD of an early child is
+/// missed.
+struct Signals {
+    rx: crossbeam::channel::Receiver<i32>,
+    handle: signal_hook::iterator::Handle,
+    forwarder: std::thread::JoinHandle<()>,
+}
+
+impl Signals {
+    fn forward() -> Result<Self> {
+        let mut signals = signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGCHLD])?;
+        let handle = signals.handle();
+        let (tx, rx) = crossbeam::channel::unbounded();
+        let forwarder = std::thread::spawn(move || {
+            for sig in signals.forever() {
+                if tx.send(sig).is_err() {
+                    break;
+                }
             }
-        }
-    });
-    let mut watching = Watching {
-        plant_ended: None,
-        watch: hmas_bus::liveness::Watch::bind(run.root())
-            .with_context(|| format!("cannot listen in {}", run.root().display()))?,
-        bound: watch::liveness_bound(config, model.dt),
-        startup: config.startup,
-        holding: None,
-        suspects: Default::default(),
-        faults: Faults::open(&run, config, n)?,
-        launch: Launch {
-            bins: &bins,
-            config,
-            run: &run,
-            n,
-            scenario: &scenario,
-            only: beside.as_ref().map(|(b, _)| b.only.as_slice()),
-            zenoh: (config.link == Link::Zenoh)
-                .then(launch::zenoh_endpoint)
-                .transpose()?,
-        },
-    };
+        });
+        Ok(Self {
+            rx,
+            handle,
+            forwarder,
+        })
+    }
+
+    /// Stops forwarding (the signals go back to their handling before).
+    fn close(self) {
+        self.handle.close();
+        let _ = self.forwarder.join();
+    }
+}
+
+/// The processes watched, and how the watch stopped.
+type Watched = (Vec<launch::Proc>, Option<Stop>);
+
+/// Starts every process of the run and the caller's play (on a thread of its own, from the
+/// launch to the end), and watches them until the run ends ([`watch::supervise`]); how the
+/// processes ended, and what the play gave.
+fn watch_and_play<T: Send, E: std::fmt::Display + Send>(
+    config: &Config,
+    watching: &mut Watching,
+    signals: &crossbeam::channel::Receiver<i32>,
+    beside: Option<(
+        &Beside,
+        impl FnOnce(&Run) -> std::result::Result<T, E> + Send,
+    )>,
+) -> (Result<Watched>, Option<std::result::Result<T, E>>) {
     let started = Instant::now();
     let spawned = watching.launch.all();
     let played = Played {
@@ -526,10 +606,11 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         failed: std::sync::OnceLock::new(),
         stop_after: beside.as_ref().is_some_and(|(b, _)| b.stop_after),
     };
-    let (result, play_result) = std::thread::scope(|s| {
-        let (play, result) = match (beside, spawned) {
+    let run = watching.launch.run;
+    std::thread::scope(|s| {
+        let (play, spawned) = match (beside, spawned) {
             (Some((_, play)), Ok(procs)) => {
-                let (run, played) = (&run, &played);
+                let played = &played;
                 let thread = s.spawn(move || {
                     let r = play(run);
                     if let Err(e) = &r {
@@ -545,20 +626,26 @@ fn host<T: Send, E: std::fmt::Display + Send>(
             (_, spawned) => (None, spawned),
         };
         let watched = play.as_ref().map(|_| &played);
-        let result = result.map(|mut procs| {
+        let result = spawned.map(|mut procs| {
             let limit = config.time_limit.map(|d| started + d);
-            let stop = watch::supervise(&mut procs, &rx, limit, &mut watching, watched);
+            let stop = watch::supervise(&mut procs, signals, limit, watching, watched);
             (procs, stop)
         });
         let play_result = play.map(|t| t.join().unwrap_or_else(|p| std::panic::resume_unwind(p)));
         (result, play_result)
-    });
-    drop(watching);
-    handle.close();
-    let _ = forwarder.join();
-    let logs = logs::keep(run.root(), config.out.as_deref());
-    let (procs, stop) = result?;
-    let elapsed = started.elapsed();
+    })
+}
+
+/// Ends the run once its processes have: reads the plant's and the live view's figures,
+/// removes the run's files, and says how it ended and what the recording holds.
+fn end(
+    config: &Config,
+    run: Run,
+    (procs, stop): (&[launch::Proc], Option<Stop>),
+    elapsed: Duration,
+    logs: Option<std::result::Result<PathBuf, String>>,
+    agents: usize,
+) -> Outcome {
     let stats = run.dir().stats();
     let live = config
         .live
@@ -574,12 +661,12 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         Some(Stop::Fault(f)) => End::Fault(f.describe()),
         Some(Stop::Played(why)) => End::Played(why),
     };
-    let outcome = Outcome {
+    Outcome {
         end,
         stats,
         elapsed,
         processes: procs.len(),
-        agents: n,
+        agents,
         recording: config.out.as_deref().map(|out| {
             let logs = match logs {
                 Some(Ok(path)) => format!(" (its processes' stderr: {})", path.display()),
@@ -590,37 +677,35 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         }),
         live,
         leftovers,
-    };
-    Ok((outcome, play_result))
+    }
 }
 
-/// Refuses what `config` asks that cannot be run, before anything starts.
+/// Refuses what `config` asks that cannot be run, before anything starts: what the run's
+/// link cannot do is refused in the link's own words ([`Link::refuse`]).
 fn check(config: &Config) -> Result<()> {
     if config.mode == LoopMode::Realtime && !(config.speed.is_finite() && config.speed > 0.0) {
         bail!("--speed {}: must be a positive number", config.speed);
     }
-    if config.link != Link::Iceoryx2 && config.on_fault.restarts() {
-        bail!(
-            "--on-fault {}: restart needs --link iceoryx2 (the {} link lets nobody join a run \
-             that has started)",
-            config.on_fault,
-            config.link
-        );
-    }
-    if config.mode == LoopMode::Lockstep && config.on_fault.restarts() {
-        bail!(
-            "--on-fault {}: restart is for real time (--mode realtime); in lockstep every tick \
-             waits for every agent, so use hold",
-            config.on_fault
-        );
+    if config.on_fault.restarts() {
+        let on_fault = format!("--on-fault {}", config.on_fault);
+        config
+            .link
+            .refuse(Capability::Rejoin)
+            .with_context(|| on_fault.clone())?;
+        if config.mode == LoopMode::Lockstep {
+            bail!(
+                "{on_fault}: restart is for real time (--mode realtime); in lockstep every tick \
+                 waits for every agent, so use hold"
+            );
+        }
     }
     if let Some(m) = &config.machines {
-        let wrong = if config.link != Link::Iceoryx2 {
-            Some(format!(
-                "--link {}: each host's processes talk over iceoryx2",
-                config.link
-            ))
-        } else if config.hosts.is_some() {
+        let machines = format!("--machines {}", m.file.display());
+        config
+            .link
+            .refuse(Capability::UnderBridge)
+            .with_context(|| format!("{machines}: --link {}", config.link))?;
+        let wrong = if config.hosts.is_some() {
             Some("--hosts: a host's agents share processes by --agents-per-process".to_owned())
         } else if !m.main() && config.recorder() {
             Some(format!(
@@ -636,7 +721,7 @@ fn check(config: &Config) -> Result<()> {
             None
         };
         if let Some(why) = wrong {
-            bail!("--machines {}: {why}", m.file.display());
+            bail!("{machines}: {why}");
         }
     }
     if config.agents_per_process == 0 {
@@ -647,16 +732,15 @@ fn check(config: &Config) -> Result<()> {
             .hosts
             .as_ref()
             .is_some_and(|h| h.0.iter().any(|h| h.agents.len() > 1));
-    if config.link != Link::Iceoryx2 && hosted {
+    if hosted {
         let asked = match &config.hosts {
             Some(h) => format!("--hosts {h}"),
             None => format!("--agents-per-process {}", config.agents_per_process),
         };
-        bail!(
-            "{asked}: several agents in a process need --link iceoryx2 (the {} link takes one \
-             agent a connection)",
-            config.link
-        );
+        config
+            .link
+            .refuse(Capability::AgentHosts)
+            .with_context(|| asked)?;
     }
     Ok(())
 }
@@ -664,17 +748,18 @@ fn check(config: &Config) -> Result<()> {
 /// Says in the run's directory what it runs, for `hmas runs` and clients: the scenario
 /// file, or the `label` of a run played beside.
 fn write_info(run: &Run, config: &Config, n: usize, label: Option<&str>) -> Result<()> {
-    let info = hmas_runtime::RunInfo {
+    let info = hmas_plumbing::RunInfo {
         scenario: Some(label.map_or_else(|| config.scenario.display().to_string(), str::to_owned)),
         agents: Some(n),
         mode: Some(config.mode.to_string()),
         wait: Some(config.wait.to_string()),
+        link: Some(config.link.to_string()),
         out: config.out.as_deref().map(|p| p.display().to_string()),
     };
     run.dir().write_info(&info).with_context(|| {
         format!(
             "cannot write {}",
-            run.root().join(hmas_runtime::RunDir::INFO).display()
+            run.root().join(hmas_plumbing::RunDir::INFO).display()
         )
     })
 }
@@ -683,16 +768,16 @@ fn write_info(run: &Run, config: &Config, n: usize, label: Option<&str>) -> Resu
 /// here (a recorder that died leaves a file without its summary: `hmas recover` runs on it in
 /// place), or what is wrong with it.
 fn recording_state(out: &Path) -> String {
-    if hmas_recorder::read::info(out).is_ok() {
+    if hmas_format::read::info(out).is_ok() {
         return format!("{} is finished", out.display());
     }
     let fixed = out.with_extension("recovering.mcap");
-    let recovered = hmas_recorder::recover(out, &fixed).and_then(|_| {
-        std::fs::rename(&fixed, out).map_err(|cause| hmas_recorder::Error::Io {
+    let recovered = hmas_format::recover(out, &fixed).and_then(|_| {
+        std::fs::rename(&fixed, out).map_err(|cause| hmas_format::Error::Io {
             path: out.display().to_string(),
             cause,
         })?;
-        hmas_recorder::read::info(out)
+        hmas_format::read::info(out)
     });
     match recovered {
         Ok(info) => format!(

@@ -93,7 +93,7 @@ impl Log {
             fs::rename(&path, self.dir.join(format!("{}.log.1", self.name)))?;
         }
         if self.file.is_none() {
-            match hmas_runtime::run_dir::private_dir(&self.dir) {
+            match hmas_plumbing::run_dir::private_dir(&self.dir) {
                 Err(e) if e.kind() != io::ErrorKind::AlreadyExists => return Err(e),
                 _ => {}
             }

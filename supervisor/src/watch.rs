@@ -6,9 +6,10 @@ use crate::launch::{describe, terminate, Launch, Proc, GRACE};
 use crate::policy::FaultPolicy;
 use crate::Config;
 use anyhow::Result;
-use hmas_bus::liveness::Phase;
-use hmas_bus::process::{LoopMode, EXIT_DIVERGED};
-use hmas_bus::run::Run;
+use hmas_plumbing::liveness::Phase;
+use hmas_plumbing::process::EXIT_DIVERGED;
+use hmas_plumbing::Run;
+use hmas_runtime::LoopMode;
 use signal_hook::consts::{SIGINT, SIGTERM};
 use std::process::ExitStatus;
 use std::time::{Duration, Instant};
@@ -31,7 +32,7 @@ pub(crate) struct Fault {
     name: String,
     pid: u32,
     /// Its last beat (none: it never started).
-    seen: Option<hmas_bus::liveness::Seen>,
+    seen: Option<hmas_plumbing::liveness::Seen>,
     /// What the kernel says it is doing, in words (and in which system call it waits).
     state: String,
     /// How long ago the plant ended, when this process still waits for a peer: nothing will
@@ -200,7 +201,7 @@ pub(crate) fn liveness_bound(config: &Config, dt: f64) -> Duration {
 /// recorder waiting for a control that never came, with a day left of its own bound).
 fn stranded(
     plant_ended: Option<Instant>,
-    seen: &Option<hmas_bus::liveness::Seen>,
+    seen: &Option<hmas_plumbing::liveness::Seen>,
     bound: Duration,
 ) -> Option<Duration> {
     let ago = plant_ended?.elapsed();
@@ -215,17 +216,22 @@ const MAX_RESTARTS: u32 = 5;
 
 /// The supervisor's reports on `events` (cause fault), which the recorder records.
 pub(crate) struct Faults {
-    reports: hmas_bus::link::Reports,
+    reports: hmas_links::Reports,
     quiet: bool,
 }
 
 impl Faults {
-    /// Joins the run's bus as `hmas-run` to report faults.
+    /// Joins the run as `hmas-run` to report faults (on a link that carries no reports, they
+    /// go to stderr only).
     pub(crate) fn open(run: &Run, config: &Config, n: usize) -> Result<Self> {
-        let limits = hmas_bus::services::Limits::of(config.mode, n);
-        let bus = hmas_bus::services::Bus::new(run, "hmas-run", limits)?;
+        let to = hmas_links::Outside {
+            run,
+            link: config.link,
+            mode: config.mode,
+            agents: n,
+        };
         Ok(Self {
-            reports: hmas_bus::link::Reports::open(bus)?,
+            reports: hmas_links::Reports::open(&to, "hmas-run")?,
             quiet: config.quiet,
         })
     }
@@ -248,7 +254,7 @@ pub(crate) struct Watching<'a> {
     /// When the plant ended (none while it runs): after it, no process has a peer to wait for.
     pub(crate) plant_ended: Option<Instant>,
     /// The children's beats.
-    pub(crate) watch: hmas_bus::liveness::Watch,
+    pub(crate) watch: hmas_plumbing::liveness::Watch,
     /// The liveness bound.
     pub(crate) bound: Duration,
     /// How long a child may take to its first beat.
@@ -424,7 +430,7 @@ impl Watching<'_> {
             let _ = p.child.wait();
         }
         // The dead process's ports, so that its successor finds room in every service.
-        let _ = self.launch.run.release_dead_nodes();
+        let _ = hmas_links::release_dead(self.launch.config.link, self.launch.run);
         let j = self.launch.names().iter().position(|n| *n == p.name);
         let fresh = self
             .launch
@@ -447,7 +453,7 @@ impl Watching<'_> {
 /// Waits until every child has ended, and the caller's play beside them if there is one;
 /// stops them all as soon as one fails (unless it is started again), stops making progress
 /// (by its policy), the play fails, or a signal comes. A stop stops the play too (its
-/// termination flag, [`hmas_bus::wait::termination_flag`]).
+/// termination flag, [`hmas_plumbing::stop::flag`]).
 pub(crate) fn supervise(
     procs: &mut [Proc],
     signals: &crossbeam::channel::Receiver<i32>,
@@ -495,8 +501,7 @@ pub(crate) fn supervise(
         }
         if stop.is_some() && kill_at.is_none() {
             if beside.is_some() {
-                hmas_bus::wait::termination_flag()
-                    .store(true, std::sync::atomic::Ordering::Relaxed);
+                hmas_plumbing::stop::flag().store(true, std::sync::atomic::Ordering::Relaxed);
             }
             terminate(procs, Signal::SIGTERM);
             // A stopped process acts on SIGTERM only once it runs again.
@@ -531,8 +536,8 @@ mod tests {
     #[test]
     fn one_waiting_after_the_plant_ended_is_stranded_after_the_bound() {
         let seen = |phase| {
-            Some(hmas_bus::liveness::Seen {
-                beat: hmas_bus::liveness::Beat {
+            Some(hmas_plumbing::liveness::Seen {
+                beat: hmas_plumbing::liveness::Beat {
                     name: "recorder".into(),
                     pid: 1,
                     tick: 7,

@@ -185,7 +185,7 @@ describe("the checker catches damaged files", () => {
 
 test("Lichtblick's decode: proto3 optional absent stays undefined, present 0 stays 0", async () => {
   // hmas.proto compiled by protobufjs into a FileDescriptorSet, then decoded the Lichtblick way.
-  const text = await fs.readFile(path.join(REPO, "recorder", "proto", "hmas.proto"), "utf8");
+  const text = await fs.readFile(path.join(REPO, "format", "proto", "hmas.proto"), "utf8");
   const root = protobufjs.parse(text, { keepCase: true }).root;
   const fds = protobufjs.descriptor.FileDescriptorSet.encode(root.toDescriptor("proto3")).finish();
   const { deserialize, rootType } = parseProtobufSchema("hmas.Metrics", fds);

@@ -16,7 +16,7 @@ What is checked:
 * Every channel has message encoding `protobuf` and a `protobuf` schema named as its topic
   requires; every schema's FileDescriptorSet is self-contained (every import is in it) and
   defines the schema's message. An `hmas.*` schema defines that message, and every hmas
-  message it refers to, with the fields of recorder/proto/hmas.proto (names, numbers, types,
+  message it refers to, with the fields of format/proto/hmas.proto (names, numbers, types,
   repeated / proto3 `optional`); the scene's schema is `foxglove.SceneUpdate`, defined by the
   file `foxglove/SceneUpdate.proto` of the set (Foxglove's own published schema).
 * The channels /hmas/state, /hmas/metrics, /hmas/events and /foxglove/scene exist (events may
@@ -87,7 +87,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap_protobuf.decoder import DecoderFactory
 
 REPO = Path(__file__).resolve().parents[2]
-PROTO_FILE = REPO / "recorder" / "proto" / "hmas.proto"
+PROTO_FILE = REPO / "format" / "proto" / "hmas.proto"
 
 ENCODING = "protobuf"
 # Topic -> schema name, for the channels every recording must have (docs/recording.md).
@@ -308,7 +308,7 @@ _PROTO: tuple[str, dict[str, list[FieldSpec]]] | None = None
 
 
 def hmas_proto() -> tuple[str, dict[str, list[FieldSpec]]]:
-    """recorder/proto/hmas.proto, parsed once."""
+    """format/proto/hmas.proto, parsed once."""
     global _PROTO
     if _PROTO is None:
         _PROTO = parse_proto(PROTO_FILE.read_text(encoding="utf-8"))

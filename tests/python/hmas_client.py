@@ -7,7 +7,7 @@
         reply = run.trigger("transform1", timeout=10)
         print(reply.outcome_name, reply.tick, reply.reason)
 
-What it mirrors (bus/src/frames.rs, bus/src/services.rs, bus/src/run.rs):
+What it mirrors (iceoryx2-link/src/frames.rs, iceoryx2-link/src/services.rs, iceoryx2-link/src/run.rs, plumbing/src/run.rs):
 
 * the frames as `ctypes` structures with the Rust side's type names (`hmas_AgentState`,
   `hmas_StateHeader`, `hmas_TriggerRequest`, `hmas_TriggerReply`); their sizes and field
@@ -47,7 +47,7 @@ from pathlib import Path
 
 import iceoryx2 as iox2
 
-# The default base directory of the per-run root paths (bus/src/run.rs DEFAULT_BASE).
+# The default base directory of the per-run root paths (plumbing/src/run.rs DEFAULT_BASE).
 DEFAULT_BASE = Path("/tmp/hmas")
 # Where POSIX shared memory lives on Linux.
 SHM_DIR = Path("/dev/shm")
@@ -128,7 +128,7 @@ class TriggerReply(ctypes.Structure):
         return "hmas_TriggerReply"
 
 
-# The layout tables of bus/src/frames.rs: (type, size, align, {field: offset}).
+# The layout tables of iceoryx2-link/src/frames.rs: (type, size, align, {field: offset}).
 LAYOUTS = [
     (AgentState, 24, 8, {"x": 0}),
     (

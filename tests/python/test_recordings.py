@@ -3,7 +3,7 @@
 Each test runs the binary (target/debug/hmas under the repository root, or $HMAS_BIN) and
 checks its output with check_recording.py: every channel read, every protobuf message decoded
 from the FileDescriptorSet the file carries (mcap_protobuf's DecoderFactory), the schemas held
-to recorder/proto/hmas.proto and Foxglove's SceneUpdate, the scenario attached byte for byte.
+to format/proto/hmas.proto and Foxglove's SceneUpdate, the scenario attached byte for byte.
 The CLI these tests drive:
 
     hmas sim SCENARIO --out FILE [--record-every K] [--json]

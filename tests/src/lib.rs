@@ -58,7 +58,7 @@ pub type Recorded = (u32, u64, u64, Vec<u8>);
 
 /// Every message on `topic` of the recording `path`, in file order (every CRC checked).
 pub fn recorded(path: &std::path::Path, topic: &str) -> Vec<Recorded> {
-    let rec = hmas_recorder::Recording::open(path).expect("the recording opens");
+    let rec = hmas_format::Recording::open(path).expect("the recording opens");
     let mut out = Vec::new();
     rec.scan(|m| {
         if m.channel.topic == topic {

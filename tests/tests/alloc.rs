@@ -9,14 +9,14 @@
 // and counts.
 #![allow(unsafe_code)]
 
-use hmas_bus::process::LoopMode;
-use hmas_bus::run::{cleanup_stale, Run};
-use hmas_bus::wait::WaitStrategy;
-use hmas_links::{Common, Link};
+use hmas_links::{cleanup_stale, Args, Link, LinkArgs};
 use hmas_model::Model;
+use hmas_plumbing::Common;
 use hmas_runtime::agent::AgentTask;
 use hmas_runtime::coordinator::CoordinatorTask;
 use hmas_runtime::plant::{Pacing, PlantTask};
+use hmas_runtime::wait::{WaitStrategy, Waiting};
+use hmas_runtime::LoopMode;
 use hmas_tests::scenario;
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -98,23 +98,27 @@ fn the_loops_allocate_nothing_per_tick() {
     std::fs::create_dir_all(&dir).unwrap();
     let base = dir.join("runs");
     cleanup_stale(&base).unwrap();
-    let run = Run::create(&base).unwrap();
+    let run = hmas_links::create_run(&base).unwrap();
     let file = dir.join("fig3.toml");
     let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
     std::fs::write(&file, text.replace("duration = 30.0", "duration = 3.0")).unwrap();
-    let loaded = hmas_bus::process::load(&file).unwrap();
+    let loaded = hmas_plumbing::load(&file).unwrap();
     let n = loaded.model.agents();
-    let common = Common {
-        run: run.id().to_owned(),
-        base: base.clone(),
-        scenario: file.clone(),
-        wait: WaitStrategy::Block,
-        peers_block: false,
-        mode: LoopMode::Lockstep,
-        timeout_ms: 20_000,
-        link: Link::Iceoryx2,
-        zenoh_listen: Vec::new(),
-        zenoh_connect: Vec::new(),
+    let common = Args {
+        common: Common {
+            run: run.id().to_owned(),
+            base: base.clone(),
+            scenario: file.clone(),
+            wait: WaitStrategy::Block,
+            peers_block: false,
+            mode: LoopMode::Lockstep,
+            timeout_ms: 20_000,
+        },
+        link: LinkArgs {
+            link: Link::Iceoryx2,
+            zenoh_listen: Vec::new(),
+            zenoh_connect: Vec::new(),
+        },
     };
     let counted: Vec<(String, u64, u64)> = std::thread::scope(|s| {
         let (common, loaded) = (&common, &loaded);
@@ -168,7 +172,7 @@ fn the_loops_over_unix_sockets_allocate_nothing_per_tick() {
     let n = model.agents();
     let path = std::env::temp_dir().join(format!("hmas-alloc-{}.sock", std::process::id()));
     let timeout = Duration::from_secs(20);
-    let waiting = hmas_uds::Waiting::new(WaitStrategy::Block, timeout);
+    let waiting = Waiting::new(WaitStrategy::Block, timeout);
     let counted: Vec<(String, u64, u64)> = std::thread::scope(|s| {
         let (model, path, waiting) = (&model, &path, &waiting);
         let coordinator = s.spawn(move || {

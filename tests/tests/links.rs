@@ -1,29 +1,33 @@
-//! The conformance test of the links, written once and run over each of the three: iceoryx2
-//! (every role a thread of this process, each with its own node, over the real services),
-//! threads over channels, and Unix domain sockets (`hmas-uds`: the plant's hub on a socket of
-//! its own, every other role connecting to it from its own thread). Over any link the runtime's
-//! tasks must show every tick exactly as `Simulation` does (events included) on paper-fig3,
-//! -fig8 and -fig1; the plant's start barrier must say who is missing; a missing agent must
-//! end the plant's wait in an error rather than hang. A stop reaching every wait is checked
-//! over threads and Unix sockets here, and over iceoryx2 by the process tests (`faults.rs`: its
-//! stop is a signal to the whole process).
+//! The conformance suite of the links, written once: every property is a function generic over
+//! the link ([`Link`]), and [`every_link!`] instantiates each for all four — iceoryx2 (every
+//! role a thread of this process, each with its own node, over the real services), threads
+//! over channels, Unix domain sockets (`hmas-uds`: the plant's hub on a socket of its own,
+//! every other role connecting to it from its own thread) and zenoh (the plant's session a
+//! router on loopback, every other role a client) — as iceoryx2's own `generic_tests` are
+//! instantiated for every service type. Each link appears in the test names
+//! (`iceoryx2::bit_for_bit`, `uds::agent_hosts`, …).
+//!
+//! A property a link cannot have is a capability it refuses ([`hmas_links::Capability`],
+//! [`Link::LINK`]): the property then checks that the refusal is clear (it names the link, why
+//! not, and the links that can), instead of skipping the link.
 
-use hmas_bus::link::{AgentLink, CoordinatorLink, ObserverLink, PlantLink, Waiting};
-use hmas_bus::run::Run;
-use hmas_bus::services::{Bus, Limits};
-use hmas_bus::wait::WaitStrategy;
+use hmas_iceoryx2::link::{AgentLink, CoordinatorLink, ObserverLink, PlantLink};
+use hmas_iceoryx2::services::{Bus, Limits};
+use hmas_links::Capability;
 use hmas_model::{Model, Simulation};
+use hmas_plumbing::Run;
 use hmas_runtime::agent::AgentTask;
 use hmas_runtime::coordinator::CoordinatorTask;
 use hmas_runtime::msg::Control;
 use hmas_runtime::plant::{Pacing, PlantTask};
-use hmas_runtime::ports::StateView;
-use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, ProcessLink};
+use hmas_runtime::ports::{
+    AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, ProcessLink, StateView,
+};
 use hmas_runtime::threads::{AgentThread, CoordinatorThread, ObserverThread, PlantThread};
+use hmas_runtime::wait::{WaitStrategy, Waiting};
 use hmas_runtime::{LinkError, LoopMode};
 use hmas_tests::{scenario, seen, Seen};
-use hmas_uds::{AgentLink as UdsAgent, CoordinatorLink as UdsCoordinator, Hub};
-use hmas_uds::{ObserverLink as UdsObserver, UdsError};
+use std::ops::Range;
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
@@ -32,73 +36,98 @@ use std::time::{Duration, Instant};
 /// Every wait's bound in these runs (generous: a loaded CI machine).
 const TIMEOUT: Duration = Duration::from_secs(20);
 
-/// A link's ports for a run of `n` agents: made on the thread that uses them (iceoryx2's are
-/// bound to their thread).
-trait Link: Sync {
-    /// The plant's.
+/// A link's ports for one run, made on the thread that uses them (iceoryx2's are bound to
+/// their thread).
+trait Link: Sync + Sized {
+    /// The link as `hmas run --link` names it, when it is one (threads are not: every role is
+    /// a thread of one process); its capabilities say what it refuses.
+    const LINK: Option<hmas_links::Link>;
+    /// A run of `n` agents on the scenario hashing to `hash`, every wait bounded by `timeout`.
+    fn new(n: usize, hash: [u8; 32], timeout: Duration) -> Self;
+    /// The plant's ports.
     fn plant(&self) -> impl PlantPorts;
     /// The coordinator's.
     fn coordinator(&self) -> impl CoordinatorPorts;
-    /// Agent `i`'s.
-    fn agent(&self, i: usize) -> impl AgentPorts;
+    /// Agent `i`'s, loaded with the scenario hashing to `hash`.
+    fn agent_of(&self, i: usize, hash: [u8; 32]) -> Result<impl AgentPorts, LinkError>;
     /// The observer's.
     fn observer(&self) -> impl ObserverPorts;
-    /// A host of `agents`' (their controls in one message a tick).
-    fn host(&self, agents: std::ops::Range<usize>) -> impl AgentPorts {
-        self.agent(agents.start)
+    /// A host of `agents`' (their controls in one message a tick), or the link's refusal.
+    fn host(&self, agents: Range<usize>) -> Result<impl AgentPorts, LinkError>;
+    /// Whether an observer's ports can open before the plant's (a role of the socket links
+    /// connects to the plant: it is up only once the plant listens).
+    const OPENS_BEFORE_PLANT: bool;
+    /// Asks every wait of the run's ports to end.
+    fn stop(&self);
+    /// The hash of the run.
+    fn hash(&self) -> [u8; 32];
+
+    /// Agent `i`'s ports.
+    fn agent(&self, i: usize) -> impl AgentPorts {
+        self.agent_of(i, self.hash()).unwrap()
+    }
+    /// Whether the link can do `c` (threads can do what the runtime can).
+    fn can(c: Capability) -> bool {
+        Self::LINK.is_none_or(|l| l.can(c))
     }
 }
 
-/// The lease of these runs' zenoh sessions: zenoh's default, not a run's 2 s. Here every role's
-/// session lives in this one (unoptimised) process, on two CPUs beside the other tests, and a CI
-/// run saw a session go unanswered past 2 s ("observer left the run") with whole runs already
-/// taking turns. What a lease detects, a host gone, is tested with processes of their own
-/// (`machines.rs`) with the run's lease.
-const ZENOH_LEASE: Duration = Duration::from_secs(10);
+/// How every port of a test run waits: blocking, bounded by `timeout`, with a stop flag of
+/// the run's own.
+fn waiting(timeout: Duration) -> Waiting {
+    Waiting::new(WaitStrategy::Block, timeout)
+}
 
 /// iceoryx2: one run, a node per role.
 struct Iceoryx {
     run: Run,
     n: usize,
+    hash: [u8; 32],
+    waiting: Waiting,
 }
 
 impl Iceoryx {
-    fn new(n: usize) -> Self {
-        let base = std::env::temp_dir().join(format!("hmas-links-{}", std::process::id()));
-        Self {
-            run: Run::create(&base).unwrap(),
-            n,
-        }
-    }
-
     fn bus(&self, name: &str) -> Bus {
         let run = Run::join(self.run.base(), self.run.id()).unwrap();
-        Bus::new(&run, name, Limits::of(LoopMode::Lockstep, self.n)).unwrap()
+        let limits = Limits::of(LoopMode::Lockstep, self.n);
+        Bus::new(&run, name, limits, self.waiting.clone()).unwrap()
     }
 }
 
-const WAITING: Waiting = Waiting {
-    strategy: WaitStrategy::Block,
-    timeout: TIMEOUT,
-    peers_block: false,
-};
-
 impl Link for Iceoryx {
+    const LINK: Option<hmas_links::Link> = Some(hmas_links::Link::Iceoryx2);
+    const OPENS_BEFORE_PLANT: bool = true;
+
+    fn new(n: usize, hash: [u8; 32], timeout: Duration) -> Self {
+        let base = std::env::temp_dir().join(format!("hmas-links-{}", std::process::id()));
+        Self {
+            run: hmas_links::create_run(&base).unwrap(),
+            n,
+            hash,
+            waiting: waiting(timeout),
+        }
+    }
     fn plant(&self) -> impl PlantPorts {
-        PlantLink::open(self.bus("plant"), WAITING).unwrap()
+        PlantLink::open(self.bus("plant")).unwrap()
     }
     fn coordinator(&self) -> impl CoordinatorPorts {
-        CoordinatorLink::open(self.bus("coordinator"), WAITING).unwrap()
+        CoordinatorLink::open(self.bus("coordinator")).unwrap()
     }
-    fn agent(&self, i: usize) -> impl AgentPorts {
-        AgentLink::open(self.bus(&format!("agent-{i}")), 1, WAITING).unwrap()
+    fn agent_of(&self, i: usize, _: [u8; 32]) -> Result<impl AgentPorts, LinkError> {
+        Ok(AgentLink::open(self.bus(&format!("agent-{i}")), 1)?)
     }
     fn observer(&self) -> impl ObserverPorts {
-        ObserverLink::open(self.bus("observer"), WAITING).unwrap()
+        ObserverLink::open(self.bus("observer")).unwrap()
     }
-    fn host(&self, agents: std::ops::Range<usize>) -> impl AgentPorts {
+    fn host(&self, agents: Range<usize>) -> Result<impl AgentPorts, LinkError> {
         let name = hmas_runtime::agent::host_name(&agents);
-        AgentLink::open(self.bus(&name), agents.len(), WAITING).unwrap()
+        Ok(AgentLink::open(self.bus(&name), agents.len())?)
+    }
+    fn stop(&self) {
+        self.waiting.stop();
+    }
+    fn hash(&self) -> [u8; 32] {
+        self.hash
     }
 }
 
@@ -108,24 +137,23 @@ struct Threads {
     coordinator: Mutex<Option<CoordinatorThread>>,
     agents: Mutex<Vec<Option<AgentThread>>>,
     observer: Mutex<Option<ObserverThread>>,
+    waiting: Waiting,
+    hash: [u8; 32],
 }
 
 impl Threads {
-    fn new(n: usize) -> Self {
-        Self::of(hmas_runtime::threads::Link::new(n, 1, WAITING), 0)
-    }
-
     /// A far link of `n` agents, seen through a bridge: agent i's ports in slot i − 2, since
     /// agents 0 and 1 are on the near link; no observer, and no coordinator (its end dropped,
     /// so that no state waits for it).
-    fn far(n: usize) -> Self {
-        let far = Self::of(hmas_runtime::threads::Link::new(n - 2, 0, WAITING), 2);
+    fn far(n: usize, hash: [u8; 32]) -> Self {
+        let w = Waiting::new(WaitStrategy::Block, TIMEOUT);
+        let far = Self::of(hmas_runtime::threads::Link::new(n - 2, 0, w), 2, hash);
         drop(far.coordinator.lock().unwrap().take());
         far
     }
 
     /// The ports of `l`, its agents' from slot `skip` on.
-    fn of(l: hmas_runtime::threads::Link, skip: usize) -> Self {
+    fn of(l: hmas_runtime::threads::Link, skip: usize, hash: [u8; 32]) -> Self {
         Self {
             plant: Mutex::new(Some(l.plant)),
             coordinator: Mutex::new(Some(l.coordinator)),
@@ -136,6 +164,8 @@ impl Threads {
                     .collect(),
             ),
             observer: Mutex::new(l.observers.into_iter().next()),
+            waiting: l.waiting,
+            hash,
         }
     }
 }
@@ -146,17 +176,39 @@ fn once<T>(slot: &mut Option<T>) -> T {
 }
 
 impl Link for Threads {
+    const LINK: Option<hmas_links::Link> = None;
+    const OPENS_BEFORE_PLANT: bool = true;
+
+    fn new(n: usize, hash: [u8; 32], timeout: Duration) -> Self {
+        let w = Waiting::new(WaitStrategy::Block, timeout);
+        Self::of(hmas_runtime::threads::Link::new(n, 1, w), 0, hash)
+    }
     fn plant(&self) -> impl PlantPorts {
         once(&mut self.plant.lock().unwrap())
     }
     fn coordinator(&self) -> impl CoordinatorPorts {
         once(&mut self.coordinator.lock().unwrap())
     }
-    fn agent(&self, i: usize) -> impl AgentPorts {
-        once(&mut self.agents.lock().unwrap()[i])
+    fn agent_of(&self, i: usize, _: [u8; 32]) -> Result<impl AgentPorts, LinkError> {
+        Ok(once(&mut self.agents.lock().unwrap()[i]))
     }
     fn observer(&self) -> impl ObserverPorts {
         once(&mut self.observer.lock().unwrap())
+    }
+    /// A host's controls go out on its first agent's ports (every control names its agent);
+    /// the others' ports are left unused.
+    fn host(&self, agents: Range<usize>) -> Result<impl AgentPorts, LinkError> {
+        let mut slots = self.agents.lock().unwrap();
+        for i in agents.start + 1..agents.end {
+            drop(slots[i].take());
+        }
+        Ok(once(&mut slots[agents.start]))
+    }
+    fn stop(&self) {
+        self.waiting.stop();
+    }
+    fn hash(&self) -> [u8; 32] {
+        self.hash
     }
 }
 
@@ -165,12 +217,25 @@ struct Uds {
     path: PathBuf,
     n: usize,
     hash: [u8; 32],
-    waiting: hmas_uds::Waiting,
+    waiting: Waiting,
 }
 
 impl Uds {
-    /// A run of `n` agents on the scenario hashing to `hash`; every wait gives up after
-    /// `timeout`.
+    /// The link of one role, as a process of a run over Unix sockets opens it.
+    fn processes(&self, hash: [u8; 32]) -> hmas_uds::Processes {
+        hmas_uds::Processes {
+            path: self.path.clone(),
+            agents: self.n,
+            hash,
+            waiting: self.waiting.clone(),
+        }
+    }
+}
+
+impl Link for Uds {
+    const LINK: Option<hmas_links::Link> = Some(hmas_links::Link::Uds);
+    const OPENS_BEFORE_PLANT: bool = false;
+
     fn new(n: usize, hash: [u8; 32], timeout: Duration) -> Self {
         static SEQ: AtomicUsize = AtomicUsize::new(0);
         let name = format!(
@@ -182,41 +247,38 @@ impl Uds {
             path: std::env::temp_dir().join(name),
             n,
             hash,
-            waiting: hmas_uds::Waiting::new(WaitStrategy::Block, timeout),
+            waiting: waiting(timeout),
         }
     }
-
-    fn hub(&self) -> Hub {
-        Hub::bind(&self.path, self.n, self.hash, self.waiting.clone()).unwrap()
-    }
-
-    fn agent_link(&self, i: usize) -> UdsAgent {
-        UdsAgent::connect(&self.path, i, self.hash, self.waiting.clone()).unwrap()
-    }
-
-    fn coordinator_link(&self) -> UdsCoordinator {
-        UdsCoordinator::connect(&self.path, self.hash, self.waiting.clone()).unwrap()
-    }
-
-    fn observer_link(&self) -> UdsObserver {
-        UdsObserver::connect(&self.path, self.hash, self.waiting.clone()).unwrap()
-    }
-}
-
-impl Link for Uds {
     fn plant(&self) -> impl PlantPorts {
-        self.hub()
+        self.processes(self.hash).plant().unwrap()
     }
     fn coordinator(&self) -> impl CoordinatorPorts {
-        self.coordinator_link()
+        self.processes(self.hash).coordinator().unwrap()
     }
-    fn agent(&self, i: usize) -> impl AgentPorts {
-        self.agent_link(i)
+    fn agent_of(&self, i: usize, hash: [u8; 32]) -> Result<impl AgentPorts, LinkError> {
+        self.processes(hash).agents(i..i + 1)
     }
     fn observer(&self) -> impl ObserverPorts {
-        self.observer_link()
+        self.processes(self.hash).observer().unwrap()
+    }
+    fn host(&self, agents: Range<usize>) -> Result<impl AgentPorts, LinkError> {
+        self.processes(self.hash).agents(agents)
+    }
+    fn stop(&self) {
+        self.waiting.stop();
+    }
+    fn hash(&self) -> [u8; 32] {
+        self.hash
     }
 }
+
+/// The lease of these runs' zenoh sessions: zenoh's default, not a run's 2 s. Here every role's
+/// session lives in this one (unoptimised) process, on two CPUs beside the other tests, and a CI
+/// run saw a session go unanswered past 2 s ("observer left the run") with whole runs already
+/// taking turns. What a lease detects, a host gone, is tested with processes of their own
+/// (`machines.rs`) with the run's lease.
+const ZENOH_LEASE: Duration = Duration::from_secs(10);
 
 /// zenoh: the plant's session a router listening on a free port of 127.0.0.1, every other
 /// role's a client of it (as `hmas run --link zenoh` makes them), one run key per instance.
@@ -226,29 +288,16 @@ struct Zenoh {
     /// States cut per agent to `range_sq` (as a bridge's plant side sends them to hosts), if
     /// set; each agent reads its own.
     cut: Option<Option<f64>>,
+    waiting: Waiting,
+    hash: [u8; 32],
 }
 
 impl Zenoh {
-    fn new() -> Self {
-        static RUNS: AtomicUsize = AtomicUsize::new(0);
-        let port = std::net::TcpListener::bind("127.0.0.1:0")
-            .unwrap()
-            .local_addr()
-            .unwrap()
-            .port();
-        let k = RUNS.fetch_add(1, Ordering::Relaxed);
-        Self {
-            endpoint: format!("tcp/127.0.0.1:{port}"),
-            run: format!("links-{}-{k}", std::process::id()),
-            cut: None,
-        }
-    }
-
-    /// A far link of `n` agents whose states are cut to each agent's reach within `range_sq`.
-    fn cut(range_sq: Option<f64>) -> Self {
+    /// A far link of agents whose states are cut to each agent's reach within `range_sq`.
+    fn cut(range_sq: Option<f64>, hash: [u8; 32]) -> Self {
         Self {
             cut: Some(range_sq),
-            ..Self::new()
+            ..Self::new(0, hash, TIMEOUT)
         }
     }
 
@@ -265,20 +314,15 @@ impl Zenoh {
             },
             false => hmas_zenoh::Bridged::Host,
         });
+        let (listen, connect) = match listen {
+            true => (endpoints, vec![]),
+            false => (vec![], endpoints),
+        };
         hmas_zenoh::Processes {
-            endpoints: match listen {
-                true => hmas_zenoh::Endpoints {
-                    listen: endpoints,
-                    connect: vec![],
-                },
-                false => hmas_zenoh::Endpoints {
-                    listen: vec![],
-                    connect: endpoints,
-                },
-            },
+            endpoints: hmas_zenoh::Endpoints { listen, connect },
             run: self.run.clone(),
             name: name.to_owned(),
-            waiting: hmas_uds::Waiting::new(WaitStrategy::Block, TIMEOUT),
+            waiting: self.waiting.clone(),
             bridged,
             lease: ZENOH_LEASE,
         }
@@ -286,19 +330,47 @@ impl Zenoh {
 }
 
 impl Link for Zenoh {
+    const LINK: Option<hmas_links::Link> = Some(hmas_links::Link::Zenoh);
+    const OPENS_BEFORE_PLANT: bool = false;
+
+    fn new(_: usize, hash: [u8; 32], timeout: Duration) -> Self {
+        static RUNS: AtomicUsize = AtomicUsize::new(0);
+        let port = std::net::TcpListener::bind("127.0.0.1:0")
+            .unwrap()
+            .local_addr()
+            .unwrap()
+            .port();
+        let k = RUNS.fetch_add(1, Ordering::Relaxed);
+        Self {
+            endpoint: format!("tcp/127.0.0.1:{port}"),
+            run: format!("links-{}-{k}", std::process::id()),
+            cut: None,
+            waiting: waiting(timeout),
+            hash,
+        }
+    }
     fn plant(&self) -> impl PlantPorts {
         self.processes("plant", true).plant().unwrap()
     }
     fn coordinator(&self) -> impl CoordinatorPorts {
         self.processes("coordinator", false).coordinator().unwrap()
     }
-    fn agent(&self, i: usize) -> impl AgentPorts {
+    fn agent_of(&self, i: usize, _: [u8; 32]) -> Result<impl AgentPorts, LinkError> {
         self.processes(&format!("agent-{i}"), false)
             .agents(i..i + 1)
-            .unwrap()
     }
     fn observer(&self) -> impl ObserverPorts {
         self.processes("observer", false).observer().unwrap()
+    }
+    fn host(&self, agents: Range<usize>) -> Result<impl AgentPorts, LinkError> {
+        let name = hmas_runtime::agent::host_name(&agents);
+        self.processes(&name, false).agents(agents)
+    }
+    fn stop(&self) {
+        self.waiting.stop();
+    }
+    fn hash(&self) -> [u8; 32] {
+        self.hash
     }
 }
 
@@ -310,29 +382,54 @@ fn model(name: &str) -> (Model, [u8; 32]) {
     )
 }
 
-/// Runs every role of `m` over `link`, each on its own thread (the plant on this one), in
-/// lockstep; what the observer saw.
-fn run_over(link: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
-    run_beside(link, (m, hash), 0..m.agents(), || {}, Duration::ZERO)
+/// Every tick of `m` as `Simulation` shows it.
+fn simulated(m: &Model) -> Vec<Seen> {
+    let mut sim = Vec::new();
+    Simulation::new(m).run(|v| sim.push(seen(v)));
+    sim
 }
 
-/// [`run_over`] with only the agents `local` on `link`, and `beside` on a thread of its own
-/// (the others' way in: a bridge). With a `late` observer, the plant's ports open only after
-/// the observer's, and the observer waits `late` before it takes its first state.
-fn run_beside(
-    link: &impl Link,
-    (m, hash): (&Model, [u8; 32]),
-    local: std::ops::Range<usize>,
+/// How the agents of a run are laid out: one a process, in hosts of `k`, or only some of them
+/// on this link (the others' way in is `beside`: a bridge).
+#[derive(Clone)]
+enum Agents {
+    /// Each agent its own ports.
+    Each(Range<usize>),
+    /// Hosts of up to this many.
+    Hosts(usize),
+}
+
+/// What the observer saw of a run: every role of `m` over `link`, each on its own thread (the
+/// plant on this one), in lockstep, the agents laid out as `agents`, and `beside` on a
+/// thread of its own. With a `late` observer, the plant's ports open only once the observer's
+/// are opening (opened, on a link where they can open first), and the observer waits `late`
+/// before it takes its first state.
+fn run_beside<L: Link>(
+    link: &L,
+    m: &Model,
+    agents: Agents,
     beside: impl FnOnce() + Send,
     late: Duration,
 ) -> Vec<Seen> {
-    let lockstep = Pacing::LOCKSTEP;
-    let bridged = usize::from(local.len() < m.agents());
+    let hash = link.hash();
     let (opened, observing) = std::sync::mpsc::channel();
+    let hosts: Vec<Range<usize>> = match &agents {
+        Agents::Each(r) => r.clone().map(|i| i..i + 1).collect(),
+        Agents::Hosts(k) => (0..m.agents())
+            .step_by(*k)
+            .map(|i| i..(i + k).min(m.agents()))
+            .collect(),
+    };
+    let bridged = usize::from(matches!(&agents, Agents::Each(r) if r.len() < m.agents()));
     std::thread::scope(|s| {
         let observer = s.spawn(move || {
+            if !L::OPENS_BEFORE_PLANT {
+                let _ = opened.send(());
+            }
             let mut ports = link.observer();
-            let _ = opened.send(());
+            if L::OPENS_BEFORE_PLANT {
+                let _ = opened.send(());
+            }
             std::thread::sleep(late);
             let mut out = Vec::new();
             let (r, _) = hmas_recorder::live::observe(&mut ports, m, true, TIMEOUT, |v, _| {
@@ -347,17 +444,25 @@ fn run_beside(
             hmas_runtime::coordinator::run(&mut ports, &mut CoordinatorTask::new(m), &mut |_| {})
                 .unwrap()
         });
-        for i in local.clone() {
+        for h in hosts.iter().cloned() {
             s.spawn(move || {
-                let mut ports = link.agent(i);
-                let task = AgentTask::new(m, i, hash).unwrap();
-                hmas_runtime::agent::run(
-                    &mut ports,
-                    std::slice::from_ref(&task),
-                    false,
-                    &mut |_| {},
-                )
-                .unwrap()
+                let tasks: Vec<AgentTask> = h
+                    .clone()
+                    .map(|i| AgentTask::new(m, i, hash).unwrap())
+                    .collect();
+                let ran = match h.len() {
+                    1 => hmas_runtime::agent::run(
+                        &mut link.agent(h.start),
+                        &tasks,
+                        false,
+                        &mut |_| {},
+                    ),
+                    _ => {
+                        let mut ports = link.host(h.clone()).unwrap();
+                        hmas_runtime::agent::run(&mut ports, &tasks, false, &mut |_| {})
+                    }
+                };
+                ran.unwrap()
             });
         }
         s.spawn(beside);
@@ -366,12 +471,12 @@ fn run_beside(
         }
         let mut ports = link.plant();
         let mut task = PlantTask::new(m, hash);
-        let readers = local.len() + bridged + 2;
+        let readers = hosts.len() + bridged + 2;
         let (end, stats) = hmas_runtime::plant::run(
             &mut ports,
             &mut task,
             readers,
-            lockstep,
+            Pacing::LOCKSTEP,
             TIMEOUT,
             &mut |_, _| {},
         );
@@ -381,23 +486,29 @@ fn run_beside(
     })
 }
 
-/// Whole runs take turns: each runs every role on a thread of its own, waiting by yielding, and
-/// several at once on two CPUs starved a zenoh session's keep-alives past its 2 s lease (a CI
-/// dry run: "observer left the run").
+/// Whole runs take turns: each runs every role on a thread of its own, and several at once on
+/// two CPUs starved a zenoh session's keep-alives past its 2 s lease (a CI dry run: "observer
+/// left the run").
 fn one_run() -> std::sync::MutexGuard<'static, ()> {
     static ONE: Mutex<()> = Mutex::new(());
     ONE.lock().unwrap_or_else(|e| e.into_inner())
 }
 
-/// Over the links `make` makes (for N agents), the tasks show each scenario exactly as
-/// `Simulation` does.
-fn conforms(make: impl Fn(usize) -> Box<dyn FnOnce(&Model, [u8; 32]) -> Vec<Seen>>) {
+/// Over `L`, the tasks show paper-fig3, -fig8 and -fig1 exactly as `Simulation` does, every
+/// tick and event.
+fn bit_for_bit<L: Link>() {
     let _one = one_run();
     for name in ["paper-fig3.toml", "paper-fig8.toml", "paper-fig1.toml"] {
         let (m, hash) = model(name);
-        let mut sim = Vec::new();
-        Simulation::new(&m).run(|v| sim.push(seen(v)));
-        let got = make(m.agents())(&m, hash);
+        let sim = simulated(&m);
+        let link = L::new(m.agents(), hash, TIMEOUT);
+        let got = run_beside(
+            &link,
+            &m,
+            Agents::Each(0..m.agents()),
+            || {},
+            Duration::ZERO,
+        );
         assert_eq!(got.len(), sim.len(), "{name}: ticks shown");
         for (a, b) in got.iter().zip(&sim) {
             assert_eq!(a, b, "{name}: tick {}", b.k);
@@ -407,18 +518,47 @@ fn conforms(make: impl Fn(usize) -> Box<dyn FnOnce(&Model, [u8; 32]) -> Vec<Seen
     }
 }
 
-/// An observer whose ports opened before the plant's, and that takes its first state late,
-/// still sees every tick of paper-fig8 over `link`, as `Simulation` shows them. Over iceoryx2
-/// it lost ticks 8 to 12 (its buffer of 8 full, then states dropped while its subscriber had
-/// not yet joined the plant's publisher), until the plant waited for it before State(1).
-fn a_late_observer_misses_nothing<L: Link>(link: impl FnOnce(usize, [u8; 32]) -> L) {
+/// The refusal of `c` by `L`'s link, `e` being what opening the ports gave: a
+/// [`LinkError::Startup`] that says what the registry says (the link cannot, and who can).
+fn refused<L: Link>(c: Capability, e: LinkError) {
+    let link = L::LINK.expect("threads refuse nothing");
+    assert!(!link.can(c), "{link} can {c:?} but refused: {e}");
+    let said = e.to_string();
+    let Some(can) = hmas_links::Link::with(c).first().map(ToString::to_string) else {
+        panic!("no link can {c:?}");
+    };
+    assert!(
+        matches!(e, LinkError::Startup(_)) && said.contains(&format!("--link {can}")),
+        "{link}'s refusal of {c:?} does not say which link can: {said}"
+    );
+}
+
+/// Agents in hosts of two (their controls in one message a tick) give the very ticks of
+/// paper-fig8 that `Simulation` gives; a link without agent hosts refuses a host clearly.
+fn agent_hosts<L: Link>() {
     let _one = one_run();
     let (m, hash) = model("paper-fig8.toml");
-    let mut sim = Vec::new();
-    Simulation::new(&m).run(|v| sim.push(seen(v)));
+    let link = L::new(m.agents(), hash, TIMEOUT);
+    if !L::can(Capability::AgentHosts) {
+        let e = link.host(0..2).map(drop).unwrap_err();
+        return refused::<L>(Capability::AgentHosts, e);
+    }
+    let got = run_beside(&link, &m, Agents::Hosts(2), || {}, Duration::ZERO);
+    assert_eq!(got, simulated(&m));
+}
+
+/// An observer whose ports opened before the plant's (on a link where they can), and that takes
+/// its first state late, still sees every tick of paper-fig8, as `Simulation` shows them.
+/// Over iceoryx2 it lost ticks 8 to 12 (its buffer of 8 full, then states dropped while its
+/// subscriber had not yet joined the plant's publisher), until the plant waited for it before
+/// State(1).
+fn a_late_observer_misses_nothing<L: Link>() {
+    let _one = one_run();
+    let (m, hash) = model("paper-fig8.toml");
+    let sim = simulated(&m);
+    let link = L::new(m.agents(), hash, TIMEOUT);
     let late = Duration::from_millis(300);
-    let link = link(m.agents(), hash);
-    let got = run_beside(&link, (&m, hash), 0..m.agents(), || {}, late);
+    let got = run_beside(&link, &m, Agents::Each(0..m.agents()), || {}, late);
     let seen: std::collections::HashSet<u64> = got.iter().map(|s| s.k).collect();
     let missed: Vec<u64> = sim
         .iter()
@@ -429,33 +569,24 @@ fn a_late_observer_misses_nothing<L: Link>(link: impl FnOnce(usize, [u8; 32]) ->
     assert_eq!(got, sim);
 }
 
-#[test]
-fn a_late_observer_misses_nothing_over_iceoryx2() {
-    a_late_observer_misses_nothing(|n, _| Iceoryx::new(n));
-}
-
-/// (Over Unix sockets an observer cannot open before the plant's hub listens.)
-#[test]
-fn a_late_observer_misses_nothing_over_threads() {
-    a_late_observer_misses_nothing(|n, _| Threads::new(n));
-}
-
 /// A real-time run of paper-fig8 cut to 6 ticks of 100 ms (deadline 80 ms) in which agent 0
 /// takes 300 ms before it reads its first state, as a host does whose first tick is slow (256
 /// agents: 2.4 to 4 ms against 0.3). Tick 0 is the start, waited for in full as in lockstep,
 /// and the clock starts with State(1), so no control is missed and no tick is late. With the
 /// clock started at State(0) the test failed: 3 controls missed over threads, 1 missed and 2
 /// ticks late over iceoryx2.
-fn a_slow_start_costs_real_time_nothing(link: &impl Link) -> hmas_runtime::stats::LoopStats {
+fn a_slow_start_costs_real_time_nothing<L: Link>() {
+    let _one = one_run();
     let (mut m, hash) = model("paper-fig8.toml");
     m.ticks = 6;
     let m = &m;
+    let link = &L::new(m.agents(), hash, TIMEOUT);
     let realtime = Pacing {
         mode: LoopMode::Realtime,
         period: Duration::from_millis(100),
         deadline: Duration::from_millis(80),
     };
-    std::thread::scope(|s| {
+    let stats = std::thread::scope(|s| {
         s.spawn(|| {
             let mut ports = link.observer();
             let (r, _) = hmas_recorder::live::observe(&mut ports, m, false, TIMEOUT, |_, _| Ok(()));
@@ -488,59 +619,197 @@ fn a_slow_start_costs_real_time_nothing(link: &impl Link) -> hmas_runtime::stats
             &mut |_, _| {},
         );
         end.unwrap();
-        assert_eq!(stats.ticks, m.ticks + 1);
         stats
-    })
-}
-
-#[test]
-fn a_slow_start_costs_real_time_nothing_over_threads() {
-    let _one = one_run();
-    let stats = a_slow_start_costs_real_time_nothing(&Threads::new(4));
+    });
+    assert_eq!(stats.ticks, m.ticks + 1);
     assert_eq!((stats.missed, stats.late), (0, 0), "{stats:?}");
 }
 
-#[test]
-fn a_slow_start_costs_real_time_nothing_over_iceoryx2() {
+/// The start barrier: a plant whose readers do not all come up says how many of how many did,
+/// in time (with agent 1 alone up of five readers: "1 of 5"; over threads, where every port
+/// is up at once, "4 of 5").
+fn the_start_barrier_says_who_is_missing<L: Link>() {
     let _one = one_run();
-    let stats = a_slow_start_costs_real_time_nothing(&Iceoryx::new(4));
-    assert_eq!((stats.missed, stats.late), (0, 0), "{stats:?}");
+    let link = L::new(2, [7; 32], Duration::from_millis(600));
+    let done = std::sync::Barrier::new(2);
+    std::thread::scope(|s| {
+        s.spawn(|| {
+            // Over a socket link the agent's wait for its welcome may end with the barrier's.
+            let _ports = link.agent_of(1, [7; 32]);
+            done.wait();
+        });
+        let mut plant = link.plant();
+        let e = plant.await_peers(5).unwrap_err();
+        done.wait();
+        assert!(matches!(e, LinkError::Startup(_)), "{e}");
+        let up = if L::LINK.is_none() { 4 } else { 1 };
+        assert!(e.to_string().contains(&format!("{up} of 5")), "{e}");
+    });
 }
 
-#[test]
-fn the_tasks_over_iceoryx2_are_the_simulator_bit_for_bit() {
-    conforms(|n| Box::new(move |m, hash| run_over(&Iceoryx::new(n), m, hash)));
+/// An agent that loaded another scenario than the plant does not take part: the link refuses
+/// it at its hello (the Unix-socket hub: the barrier names the agent, the agent names both
+/// hashes), or the agent refuses the plant's first state, naming both hashes.
+fn another_scenario_is_refused<L: Link>() {
+    let _one = one_run();
+    let (m, hash) = model("paper-fig3.toml");
+    let link = L::new(m.agents(), hash, Duration::from_secs(3));
+    let other = [2; 32];
+    std::thread::scope(|s| {
+        let agent = s.spawn(|| {
+            let mut ports = link.agent_of(0, other)?;
+            let task = AgentTask::new(&m, 0, other).unwrap();
+            let tasks = std::slice::from_ref(&task);
+            hmas_runtime::agent::run(&mut ports, tasks, false, &mut |_| {})
+                .map_err(|e| LinkError::Startup(e.to_string()))
+        });
+        let mut plant = link.plant();
+        let task = PlantTask::new(&m, hash);
+        let refused_at_hello = match plant.await_peers(1) {
+            Ok(()) => {
+                plant.publish(&task.header(false, 0), task.x()).unwrap();
+                false
+            }
+            Err(e) => {
+                let said = e.to_string();
+                assert!(said.contains("agent 0 loaded another scenario"), "{said}");
+                true
+            }
+        };
+        let said = agent.join().unwrap().unwrap_err().to_string();
+        let (own, plants) = ("02".repeat(32), hmas_runtime::agent::hex(&hash));
+        assert!(
+            said.contains(&own) && said.contains(&plants),
+            "the agent's refusal names neither hash (at hello: {refused_at_hello}): {said}"
+        );
+        link.stop();
+    });
 }
 
-#[test]
-fn the_tasks_over_threads_are_the_simulator_bit_for_bit() {
-    conforms(|n| Box::new(move |m, hash| run_over(&Threads::new(n), m, hash)));
+/// A plant waiting for a control that never comes ends in an error, from agents that are up
+/// and silent (a timeout) and from agents that left (a timeout, or where the link sees a peer
+/// leave, the peer gone).
+fn a_missing_agent_ends_the_plants_wait<L: Link>() {
+    let _one = one_run();
+    let (m, hash) = model("paper-fig3.toml");
+    let n = m.agents();
+    for leave in [false, true] {
+        let link = L::new(n, hash, TIMEOUT);
+        let (published, done) = (
+            std::sync::Barrier::new(n + 1),
+            std::sync::Barrier::new(n + 1),
+        );
+        let e = std::thread::scope(|s| {
+            for i in 0..n {
+                let (link, published, done) = (&link, &published, &done);
+                s.spawn(move || {
+                    let ports = link.agent(i);
+                    published.wait();
+                    if leave {
+                        drop(ports);
+                        done.wait();
+                    } else {
+                        done.wait();
+                        drop(ports);
+                    }
+                });
+            }
+            let mut plant = link.plant();
+            plant.await_peers(n).unwrap();
+            let task = PlantTask::new(&m, hash);
+            plant.publish(&task.header(false, 0), task.x()).unwrap();
+            published.wait();
+            let e = plant
+                .controls(Duration::from_millis(300), |_| false)
+                .unwrap_err();
+            done.wait();
+            e
+        });
+        assert!(
+            matches!(e, LinkError::Timeout { .. } | LinkError::PeerGone { .. }),
+            "leave {leave}: {e}"
+        );
+    }
 }
 
-#[test]
-fn the_tasks_over_unix_sockets_are_the_simulator_bit_for_bit() {
-    conforms(|n| Box::new(move |m, hash| run_over(&Uds::new(n, hash, TIMEOUT), m, hash)));
+/// A stop reaches every wait: the agents', the coordinator's and the observer's state waits,
+/// the plant's waits for controls and a mode, and its start barrier end with
+/// [`LinkError::Interrupted`], a wait asleep when the stop came within a slice.
+fn a_stop_reaches_every_wait<L: Link>() {
+    let _one = one_run();
+    let link = L::new(1, [3; 32], TIMEOUT);
+    let stopped = |r: &Result<(), LinkError>| matches!(r, Err(LinkError::Interrupted));
+    let done = std::sync::Barrier::new(4);
+    let start = Instant::now();
+    std::thread::scope(|s| {
+        // Each role holds its ports until the plant's waits are checked too.
+        let agent = s.spawn(|| {
+            let mut ports = link.agent(0);
+            let r = ports.state(false, |_| ()).map(drop);
+            done.wait();
+            r
+        });
+        let coordinator = s.spawn(|| {
+            let mut ports = link.coordinator();
+            let r = ports.state(|_, _| ()).map(drop);
+            done.wait();
+            r
+        });
+        let observer = s.spawn(|| {
+            let mut ports = link.observer();
+            let r = ports.state(|_| ()).map(drop);
+            done.wait();
+            r
+        });
+        let mut plant = link.plant();
+        plant.await_peers(3).unwrap();
+        std::thread::sleep(Duration::from_millis(100));
+        link.stop();
+        assert!(
+            stopped(&plant.controls(TIMEOUT, |_| false)),
+            "the plant's controls"
+        );
+        assert!(stopped(&plant.mode(1).map(drop)), "the plant's mode");
+        assert!(stopped(&plant.await_peers(4)), "the plant's barrier");
+        done.wait();
+        for (who, r) in [
+            ("agent", agent),
+            ("coordinator", coordinator),
+            ("observer", observer),
+        ] {
+            let r = r.join().unwrap();
+            assert!(stopped(&r), "the {who}'s wait: {r:?}");
+        }
+    });
+    assert!(start.elapsed() < TIMEOUT / 4, "{:?}", start.elapsed());
 }
 
-#[test]
-fn the_tasks_over_zenoh_are_the_simulator_bit_for_bit() {
-    conforms(|_| Box::new(move |m, hash| run_over(&Zenoh::new(), m, hash)));
+/// Agents 0 and 1 on `L` with the plant; the others on a zenoh link (the link between
+/// machines), joined to it by a bridge ([`hmas_runtime::bridge`]) that is a host of them on
+/// `L` and the plant on zenoh: what a run across hosts does on its first host. The run is
+/// `Simulation`'s bit for bit; a link that cannot host the bridge's agents refuses clearly.
+fn a_bridge_to_zenoh_is_the_simulator_bit_for_bit<L: Link>() {
+    let _one = one_run();
+    let (m, hash) = model("paper-fig8.toml");
+    let near = L::new(m.agents(), hash, TIMEOUT);
+    if !L::can(Capability::AgentHosts) {
+        let e = near.host(2..m.agents()).map(drop).unwrap_err();
+        return refused::<L>(Capability::AgentHosts, e);
+    }
+    let far = Zenoh::new(m.agents(), hash, TIMEOUT);
+    let got = run_bridged(&near, &far, &m, |i| far.agent(i));
+    assert_eq!(got, simulated(&m));
 }
 
-/// Agents 0 and 1 on a near link with the plant; the others on a far one, joined to it by a
-/// bridge ([`hmas_runtime::bridge`]) that is a host of them on the near link and the plant
-/// on the far one.
-fn run_bridged(near: &impl Link, far: &impl Link, m: &Model, hash: [u8; 32]) -> Vec<Seen> {
-    run_bridged_with(near, far, (m, hash), |i| far.agent(i))
-}
-
-/// [`run_bridged`], far agent i's ports made by `far_agent(i)`.
-fn run_bridged_with<P: AgentPorts>(
+/// [`a_bridge_to_zenoh_is_the_simulator_bit_for_bit`]'s run, far agent i's ports made by
+/// `far_agent(i)`.
+fn run_bridged<P: AgentPorts>(
     near: &impl Link,
     far: &impl Link,
-    (m, hash): (&Model, [u8; 32]),
+    m: &Model,
     far_agent: impl Fn(usize) -> P + Sync,
 ) -> Vec<Seen> {
+    let hash = near.hash();
     let (local, remote) = (0..2, 2..m.agents());
     let bridge = || {
         std::thread::scope(|s| {
@@ -555,7 +824,7 @@ fn run_bridged_with<P: AgentPorts>(
             }
             let mut far_plant = far.plant();
             far_plant.await_peers(remote.len()).unwrap();
-            let mut near_host = near.host(remote.clone());
+            let mut near_host = near.host(remote.clone()).unwrap();
             let b = hmas_runtime::bridge::Bridge {
                 agents: remote.len(),
                 last: m.ticks,
@@ -565,8 +834,38 @@ fn run_bridged_with<P: AgentPorts>(
             hmas_runtime::bridge::run(&mut near_host, &mut far_plant, &b, &mut |_| {}).unwrap();
         })
     };
-    run_beside(near, (m, hash), local, bridge, Duration::ZERO)
+    run_beside(near, m, Agents::Each(local), bridge, Duration::ZERO)
 }
+
+/// Instantiates every property for every link: a module per link, a test per property.
+macro_rules! every_link {
+    ($($property:ident),* $(,)?) => {
+        mod iceoryx2 {
+            $(#[test] fn $property() { super::$property::<super::Iceoryx>(); })*
+        }
+        mod threads {
+            $(#[test] fn $property() { super::$property::<super::Threads>(); })*
+        }
+        mod uds {
+            $(#[test] fn $property() { super::$property::<super::Uds>(); })*
+        }
+        mod zenoh {
+            $(#[test] fn $property() { super::$property::<super::Zenoh>(); })*
+        }
+    };
+}
+
+every_link!(
+    bit_for_bit,
+    agent_hosts,
+    a_late_observer_misses_nothing,
+    a_slow_start_costs_real_time_nothing,
+    the_start_barrier_says_who_is_missing,
+    another_scenario_is_refused,
+    a_missing_agent_ends_the_plants_wait,
+    a_stop_reaches_every_wait,
+    a_bridge_to_zenoh_is_the_simulator_bit_for_bit,
+);
 
 /// The agents a cut-state plant sends to (more than any scenario here has: the others' keys
 /// have no subscriber).
@@ -592,6 +891,8 @@ impl<P: AgentPorts> AgentPorts for Counting<P> {
     }
 }
 
+/// Only the link between machines cuts a host's states to what its agents can reach, so this
+/// one is zenoh's alone (the near side threads).
 #[test]
 fn states_cut_to_a_hosts_reach_give_the_same_bits() {
     let _one = one_run();
@@ -607,11 +908,10 @@ fn states_cut_to_a_hosts_reach_give_the_same_bits() {
         hmas_model::model::scenario_hash(&text),
     );
     assert!(m.coupling.range_sq.is_some());
-    let mut sim = Vec::new();
-    Simulation::new(&m).run(|v| sim.push(seen(v)));
     let cut = Arc::new(AtomicUsize::new(0));
-    let far = Zenoh::cut(m.coupling.range_sq);
-    let got = run_bridged_with(&Threads::new(3), &far, (&m, hash), |i| Counting {
+    let far = Zenoh::cut(m.coupling.range_sq, hash);
+    let near = Threads::new(m.agents(), hash, TIMEOUT);
+    let got = run_bridged(&near, &far, &m, |i| Counting {
         ports: far.agent(i),
         cut: Arc::clone(&cut),
     });
@@ -619,179 +919,19 @@ fn states_cut_to_a_hosts_reach_give_the_same_bits() {
         cut.load(Ordering::Relaxed) > 0,
         "no position was ever left out"
     );
-    assert_eq!(got, sim, "through cut states");
+    assert_eq!(got, simulated(&m), "through cut states");
 }
 
+/// A bridge between two in-process links: threads on both sides (the near link has a slot for
+/// each local agent and the bridge's).
 #[test]
-fn a_bridge_between_two_links_is_the_simulator_bit_for_bit() {
-    // Threads on both sides: the near link has a slot for each local agent and the bridge's.
-    conforms(|n| {
-        Box::new(move |m, hash| {
-            let far = Threads::far(n);
-            run_bridged(&Threads::new(3), &far, m, hash)
-        })
-    });
-    // iceoryx2 near, zenoh far: what a run across hosts does on its first host.
-    conforms(|n| Box::new(move |m, hash| run_bridged(&Iceoryx::new(n), &Zenoh::new(), m, hash)));
-}
-
-/// The start barrier over `link`: a plant whose readers never come up says so, in time.
-fn barrier_names_the_missing(mut plant: impl PlantPorts, readers: usize) {
-    let e = plant.await_peers(readers).unwrap_err();
-    assert!(matches!(e, LinkError::Startup(_)), "{e}");
-    assert!(e.to_string().contains(&format!("of {readers}")), "{e}");
-}
-
-#[test]
-fn the_start_barrier_says_who_is_missing() {
-    let short = Duration::from_millis(300);
-    let ice = Iceoryx::new(2);
-    let waiting = Waiting {
-        timeout: short,
-        ..WAITING
-    };
-    barrier_names_the_missing(PlantLink::open(ice.bus("plant"), waiting).unwrap(), 4);
-    barrier_names_the_missing(hmas_runtime::threads::Link::new(2, 1, waiting).plant, 5);
-    barrier_names_the_missing(Uds::new(2, [0; 32], short).hub(), 4);
-}
-
-#[test]
-fn the_start_barrier_over_unix_sockets_names_the_roles_missing() {
-    let uds = Uds::new(2, [7; 32], Duration::from_secs(2));
-    let mut hub = uds.hub();
-    std::thread::scope(|s| {
-        let agent = s.spawn(|| uds.agent_link(1));
-        hub.await_peers(1).unwrap();
-        let e = hub.await_peers(3).unwrap_err();
-        assert!(matches!(e, LinkError::Startup(_)), "{e}");
-        let e = e.to_string();
-        let says = |what: &str| e.contains(what);
-        assert!(
-            says("1 of 3") && says("agent 0") && says("the coordinator"),
-            "{e}"
-        );
-        assert!(!says("agent 1"), "{e}");
-        drop(agent.join().unwrap());
-    });
-}
-
-#[test]
-fn a_role_of_another_scenario_is_refused_over_unix_sockets() {
-    let uds = Uds::new(2, [1; 32], Duration::from_secs(2));
-    let mut hub = uds.hub();
-    std::thread::scope(|s| {
-        let agent = s.spawn(|| UdsAgent::connect(&uds.path, 0, [2; 32], uds.waiting.clone()));
-        let e = hub.await_peers(3).unwrap_err();
-        assert!(matches!(e, LinkError::Startup(_)), "{e}");
-        assert!(
-            e.to_string().contains("agent 0 loaded another scenario"),
-            "{e}"
-        );
-        let Err(LinkError::Transport(e)) = agent.join().unwrap() else {
-            panic!("the agent was let in");
-        };
-        let refused = e.downcast_ref::<UdsError>();
-        assert!(
-            matches!(refused, Some(UdsError::OtherScenario { own, plant, .. })
-                if *own == "02".repeat(32) && *plant == "01".repeat(32)),
-            "{e}"
-        );
-    });
-}
-
-/// A plant waiting for a control that never comes ends in an error (over iceoryx2, and over
-/// Unix sockets to agents that are up and silent, a timeout; over threads and Unix sockets,
-/// once the agents' ends are dropped, the peer is gone); `leave` runs once the state is out.
-fn missing_control_is_an_error(mut plant: impl PlantPorts, leave: impl FnOnce()) -> LinkError {
-    let (m, hash) = model("paper-fig3.toml");
-    let task = PlantTask::new(&m, hash);
-    plant.publish(&task.header(false, 0), task.x()).unwrap();
-    leave();
-    plant
-        .controls(Duration::from_millis(300), |_| false)
-        .unwrap_err()
-}
-
-/// The hub of `uds` past its start barrier with every agent in, and the agents' ports.
-fn with_agents(uds: &Uds) -> (Hub, Vec<UdsAgent>) {
-    let mut hub = uds.hub();
-    std::thread::scope(|s| {
-        let agents: Vec<_> = (0..uds.n)
-            .map(|i| s.spawn(move || uds.agent_link(i)))
-            .collect();
-        hub.await_peers(uds.n).unwrap();
-        let agents = agents.into_iter().map(|a| a.join().unwrap()).collect();
-        (hub, agents)
-    })
-}
-
-#[test]
-fn a_missing_agent_ends_the_plants_wait() {
-    let ice = Iceoryx::new(4);
-    let plant = PlantLink::open(ice.bus("plant"), WAITING).unwrap();
-    let e = missing_control_is_an_error(plant, || {});
-    assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
-    let hmas_runtime::threads::Link { plant, agents, .. } =
-        hmas_runtime::threads::Link::new(4, 0, WAITING);
-    drop(agents);
-    let e = missing_control_is_an_error(plant, || {});
-    assert!(matches!(e, LinkError::PeerGone { .. }), "{e}");
-    // Over Unix sockets: agents that are up and silent, and agents that left.
-    let (m, hash) = model("paper-fig3.toml");
-    let (hub, silent) = with_agents(&Uds::new(m.agents(), hash, TIMEOUT));
-    let e = missing_control_is_an_error(hub, || {});
-    assert!(matches!(e, LinkError::Timeout { .. }), "{e}");
-    drop(silent);
-    let (hub, agents) = with_agents(&Uds::new(m.agents(), hash, TIMEOUT));
-    let e = missing_control_is_an_error(hub, move || drop(agents));
-    assert!(matches!(e, LinkError::PeerGone { .. }), "{e}");
-}
-
-#[test]
-fn a_stop_reaches_every_wait_over_threads() {
-    let link = hmas_runtime::threads::Link::new(2, 1, WAITING);
-    let hmas_runtime::threads::Link {
-        mut coordinator,
-        mut agents,
-        mut observers,
-        shared,
-        ..
-    } = link;
-    shared.stop();
-    let stopped = |r: Result<(), LinkError>| matches!(r, Err(LinkError::Interrupted));
-    assert!(stopped(agents[0].state(false, |_| ())));
-    assert!(stopped(coordinator.state(|_, _| ())));
-    assert!(stopped(observers[0].state(|_| ())));
-}
-
-#[test]
-fn a_stop_reaches_every_wait_over_unix_sockets() {
-    let uds = Uds::new(1, [3; 32], TIMEOUT);
-    let mut hub = uds.hub();
-    let (mut agent, mut coordinator, mut observer) = std::thread::scope(|s| {
-        let agent = s.spawn(|| uds.agent_link(0));
-        let coordinator = s.spawn(|| uds.coordinator_link());
-        let observer = s.spawn(|| uds.observer_link());
-        hub.await_peers(3).unwrap();
-        let (a, c, o) = (agent.join(), coordinator.join(), observer.join());
-        (a.unwrap(), c.unwrap(), o.unwrap())
-    });
-    let stopped = |r: Result<(), LinkError>| matches!(r, Err(LinkError::Interrupted));
-    // A wait that is asleep when the stop comes ends within a slice.
-    let start = Instant::now();
-    std::thread::scope(|s| {
-        s.spawn(|| {
-            std::thread::sleep(Duration::from_millis(100));
-            uds.waiting.stop();
-        });
-        assert!(stopped(agent.state(false, |_| ())));
-    });
-    assert!(start.elapsed() < TIMEOUT / 4, "{:?}", start.elapsed());
-    assert!(stopped(coordinator.state(|_, _| ())));
-    assert!(stopped(observer.state(|_| ())));
-    assert!(stopped(hub.controls(TIMEOUT, |_| false)));
-    assert!(stopped(hub.mode(1).map(drop)));
-    assert!(stopped(hub.await_peers(4)));
-    let late = UdsAgent::connect(&uds.path, 0, uds.hash, uds.waiting.clone());
-    assert!(stopped(late.map(drop)));
+fn a_bridge_between_two_threads_links_is_the_simulator_bit_for_bit() {
+    let _one = one_run();
+    for name in ["paper-fig3.toml", "paper-fig8.toml", "paper-fig1.toml"] {
+        let (m, hash) = model(name);
+        let near = Threads::new(m.agents(), hash, TIMEOUT);
+        let far = Threads::far(m.agents(), hash);
+        let got = run_bridged(&near, &far, &m, |i| far.agent(i));
+        assert_eq!(got, simulated(&m), "{name}");
+    }
 }

@@ -74,7 +74,7 @@ fn a_runs_files_are_private_to_its_user() {
         "--mode",
         "realtime",
     ]);
-    let root = Path::new(hmas_bus::run::DEFAULT_BASE).join(&run.id);
+    let root = Path::new(hmas_plumbing::DEFAULT_BASE).join(&run.id);
     let start = Instant::now();
     while !root.join("ready").join("agent-0").exists() {
         assert!(

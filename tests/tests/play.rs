@@ -199,11 +199,11 @@ fn a_loop_numbers_its_ticks_on_and_a_window_keeps_its_own() {
     let id = run.id.clone();
     let (status, text) = run.finish();
     assert_eq!(status.code(), Some(130), "{text}");
-    let rec = hmas_recorder::Recording::open(&out).unwrap();
+    let rec = hmas_format::Recording::open(&out).unwrap();
     let mut states = Vec::new();
     rec.scan(|m| {
         if m.channel.topic == "/hmas/state" {
-            states.push(rec.decode::<hmas_recorder::proto::State>(&m)?);
+            states.push(rec.decode::<hmas_format::proto::State>(&m)?);
         }
         Ok(())
     })

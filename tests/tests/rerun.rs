@@ -4,9 +4,9 @@
 //! external events are raised on their recorded ticks (a deferred one too); and bad input gets
 //! one clear line.
 
+use hmas_format::{RecordOptions, Recorder};
 use hmas_model::sim::{agent_control, Simulation};
 use hmas_model::Model;
-use hmas_recorder::{RecordOptions, Recorder};
 use hmas_tests::{hmas, scenario, Running};
 use nix::sys::signal::Signal;
 use nix::unistd::Pid;

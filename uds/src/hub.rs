@@ -5,13 +5,14 @@
 
 use crate::socket::{block_on, role_of, send_all, Peer, Sent};
 use crate::wire::{self, Filled, Hello, Kind, Welcome};
-use crate::{Role, UdsError, Waiting};
+use crate::{Role, UdsError};
 use core::cell::RefCell;
 use core::time::Duration;
 use hmas_model::Vec3;
 use hmas_runtime::agent::hex;
 use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader};
 use hmas_runtime::ports::PlantPorts;
+use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
 use nix::poll::PollFlags;
 use std::io::ErrorKind;
@@ -287,7 +288,6 @@ impl PlantPorts for Hub {
         let w = self.waiting.clone();
         let this = RefCell::new(&mut *self);
         let admitted = w.until(
-            w.strategy,
             w.timeout,
             "peers",
             || this.borrow_mut().admit(readers),
@@ -331,7 +331,7 @@ impl PlantPorts for Hub {
                 false
             }
         };
-        let gone = |what| Some(LinkError::PeerGone { what });
+        let gone = |what| Some(LinkError::PeerGone { what, who: None });
         self.connected.retain(|a| {
             let sent = send_all(w, &a.peer.stream, out, "an agent to take the state");
             keep(sent, gone("controls"))
@@ -366,7 +366,6 @@ impl PlantPorts for Hub {
         let agents = RefCell::new(&mut self.connected);
         let mut complete = false;
         w.until(
-            w.strategy,
             bound,
             "controls",
             || {
@@ -403,7 +402,12 @@ impl PlantPorts for Hub {
                                 agents.swap_remove(j);
                                 continue 'agents;
                             }
-                            Filled::Closed => return Err(LinkError::PeerGone { what: "controls" }),
+                            Filled::Closed => {
+                                return Err(LinkError::PeerGone {
+                                    what: "controls",
+                                    who: None,
+                                })
+                            }
                         }
                     }
                     j += 1;
@@ -420,7 +424,6 @@ impl PlantPorts for Hub {
         let Some(coordinator) = &mut self.coordinator else {
             let none: [UnixStream; 0] = [];
             return w.until(
-                w.strategy,
                 w.timeout,
                 "mode",
                 || Ok(None),

@@ -1,7 +1,7 @@
 //! Unix domain sockets as a link: the runtime's port traits ([`hmas_runtime::ports`]) over
 //! `std::os::unix::net` stream sockets, so that the roles of a run can be threads of one
 //! process or processes of their own without shared memory or iceoryx2 — the third link, beside
-//! iceoryx2 (`hmas-bus`) and threads over channels ([`hmas_runtime::threads`]), and held to the
+//! iceoryx2 (`hmas-iceoryx2`) and threads over channels ([`hmas_runtime::threads`]), and held to the
 //! same conformance test (`tests/tests/links.rs`).
 //!
 //! # Topology: a hub at the plant
@@ -26,14 +26,17 @@
 //!
 //! # Waiting and stopping
 //!
-//! The sockets are non-blocking; every wait is [`WaitStrategy::wait_for`] with the strategy the
-//! port was opened with ([`Waiting`]): a poll reads what the socket holds, a blocking strategy
-//! sleeps in poll(2) on the sockets it waits on (at most [`STOP_SLICE`] at a time). Only a
+//! The sockets are non-blocking; every wait is [`Waiting::until`] with the [`Waiting`] the
+//! port was opened with: a poll reads what the socket holds, a blocking strategy sleeps in
+//! poll(2) on the sockets it waits on (at most [`STOP_SLICE`] at a time). Only a
 //! connect that finds no plant yet retries by sleeping whatever the strategy: busy-polling a
 //! path would only take the CPU from the processes still starting up. A full socket makes the
 //! sender wait for room (lockstep's back-pressure, as the other links have). [`Waiting::stop`]
 //! ends every wait with [`LinkError::Interrupted`]; a process can wire SIGTERM to the same
-//! flag (`signal_hook::flag::register(SIGTERM, waiting.stop.clone())`).
+//! flag (`signal_hook::flag::register(SIGTERM, waiting.stop.clone())`), as a run process does
+//! (`hmas_plumbing::stop`).
+//!
+//! [`STOP_SLICE`]: hmas_runtime::wait::STOP_SLICE
 //!
 //! A peer's end closed is [`LinkError::PeerGone`] for whoever reads from it or needs it: an
 //! agent or the coordinator gone, the plant gone. An agent that closes after its control of
@@ -59,79 +62,13 @@ pub mod wire;
 
 pub use hub::Hub;
 pub use roles::{AgentLink, CoordinatorLink, ObserverLink};
-pub use socket::{FDS_ON_STACK, STOP_SLICE};
+pub use socket::FDS_ON_STACK;
 
 use core::fmt;
 use core::ops::Range;
-use core::time::Duration;
-use hmas_runtime::wait::{Wait, WaitStrategy};
+use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
 use std::path::PathBuf;
-use std::sync::atomic::{AtomicBool, Ordering};
-use std::sync::Arc;
-
-/// How the ports of a link wait: the strategy, how long before a peer counts as gone, and the
-/// flag that stops every wait.
-#[derive(Clone, Debug)]
-pub struct Waiting {
-    /// Block, spin, …
-    pub strategy: WaitStrategy,
-    /// The bound of every wait but the plant's control deadline (given per call).
-    pub timeout: Duration,
-    /// Set, every wait of every port opened with (a clone of) this returns
-    /// [`LinkError::Interrupted`]; share it with a signal handler to stop on SIGTERM.
-    pub stop: Arc<AtomicBool>,
-    /// Called between the polls of every wait (a process beats to its supervisor there).
-    pub between: fn(),
-}
-
-impl Waiting {
-    /// Waiting with `strategy`, giving up after `timeout`, with a stop flag of its own.
-    pub fn new(strategy: WaitStrategy, timeout: Duration) -> Self {
-        Self {
-            strategy,
-            timeout,
-            stop: Arc::default(),
-            between: || {},
-        }
-    }
-
-    /// Asks every wait of the ports opened with this flag to end ([`LinkError::Interrupted`]).
-    pub fn stop(&self) {
-        self.stop.store(true, Ordering::Relaxed);
-    }
-
-    /// [`LinkError::Interrupted`] once stopped; calls [`Waiting::between`] first (a wait's
-    /// `check`).
-    pub fn check(&self) -> Result<(), LinkError> {
-        (self.between)();
-        if self.stop.load(Ordering::Relaxed) {
-            Err(LinkError::Interrupted)
-        } else {
-            Ok(())
-        }
-    }
-
-    /// Waits with `strategy` until `poll` yields, sleeping with `block`, at most `timeout`.
-    fn until<T>(
-        &self,
-        strategy: WaitStrategy,
-        timeout: Duration,
-        what: &'static str,
-        poll: impl FnMut() -> Result<Option<T>, LinkError>,
-        block: impl FnMut(Duration) -> Result<(), LinkError>,
-    ) -> Result<T, LinkError> {
-        strategy.wait_for(
-            timeout,
-            what,
-            Wait {
-                poll,
-                check: || self.check(),
-                block,
-            },
-        )
-    }
-}
 
 /// Who is at the other end of a socket of the hub, as the hello says.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -259,7 +196,7 @@ impl hmas_runtime::ports::ProcessLink for Processes {
         if agents.len() != 1 {
             return Err(LinkError::Startup(format!(
                 "{}: the Unix-socket hub takes one agent a connection; host several agents in a \
-                 process over iceoryx2 (`--link iceoryx2`)",
+                 process over iceoryx2 or zenoh (--link iceoryx2 or --link zenoh)",
                 hmas_runtime::agent::host_name(&agents)
             )));
         }

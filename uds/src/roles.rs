@@ -4,10 +4,11 @@
 
 use crate::socket::{connect, Peer};
 use crate::wire::{self, Filled, Frame, Kind};
-use crate::{Role, Waiting};
+use crate::Role;
 use hmas_model::automaton::EventRecord;
 use hmas_runtime::msg::{Control, EventFrame, Mode, TriggerReply};
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, StateView};
+use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
 use std::path::Path;
 

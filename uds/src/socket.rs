@@ -3,10 +3,11 @@
 //! so that the hub and the roles read, write and wait in one way.
 
 use crate::wire::{self, BadHead, Filled, Frame, Hello, Inbox, Kind, Welcome};
-use crate::{Role, UdsError, Waiting};
+use crate::{Role, UdsError};
 use core::time::Duration;
 use hmas_runtime::agent::hex;
 use hmas_runtime::wait::WaitStrategy;
+use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
 use nix::errno::Errno;
 use nix::poll::{PollFd, PollFlags, PollTimeout};
@@ -17,9 +18,6 @@ use std::os::unix::net::UnixStream;
 use std::path::Path;
 use std::time::Instant;
 
-/// The longest a blocking wait sleeps in poll(2) before it looks at the stop flag again.
-pub const STOP_SLICE: Duration = Duration::from_millis(10);
-
 /// The sockets a blocking wait polls without allocating its poll(2) set; above, it allocates
 /// one per sleep.
 pub const FDS_ON_STACK: usize = 32;
@@ -27,15 +25,14 @@ pub const FDS_ON_STACK: usize = 32;
 /// How long a role that finds no plant listening sleeps before it tries again.
 const CONNECT_RETRY: Duration = Duration::from_millis(2);
 
-/// Sleeps in poll(2) until one of `fds` is ready for `events` (or closed), at most `left` and
-/// [`STOP_SLICE`]; with no socket, just sleeps. A signal ends the sleep early: the wait polls
-/// again.
+/// Sleeps in poll(2) until one of `fds` is ready for `events` (or closed), at most `slice`
+/// (a wait's [`slice`](hmas_runtime::wait::slice)); with no socket, just sleeps. A signal ends
+/// the sleep early: the wait polls again.
 pub(crate) fn block_on<F: AsFd>(
     fds: &[F],
     events: PollFlags,
-    left: Duration,
+    slice: Duration,
 ) -> Result<(), LinkError> {
-    let slice = left.min(STOP_SLICE);
     let Some(last) = fds.len().checked_sub(1) else {
         std::thread::sleep(slice);
         return Ok(());
@@ -82,7 +79,6 @@ pub(crate) fn send_all(
     let mut done = 0;
     let flags = MsgFlags::MSG_NOSIGNAL | MsgFlags::MSG_DONTWAIT;
     w.until(
-        w.strategy,
         w.timeout,
         what,
         || loop {
@@ -191,7 +187,6 @@ impl Peer {
     ) -> Result<T, LinkError> {
         let this = core::cell::RefCell::new(self);
         w.until(
-            w.strategy,
             timeout,
             what,
             || {
@@ -206,7 +201,7 @@ impl Peer {
                         None => match p.fill()? {
                             Filled::More => {}
                             Filled::Empty => return Ok(None),
-                            Filled::Closed => return Err(LinkError::PeerGone { what }),
+                            Filled::Closed => return Err(LinkError::PeerGone { what, who: None }),
                         },
                     }
                 }
@@ -224,7 +219,7 @@ impl Peer {
     ) -> Result<(), LinkError> {
         match send_all(w, &self.stream, bytes, "room in the plant's socket")? {
             Sent::Delivered => Ok(()),
-            Sent::Gone => Err(LinkError::PeerGone { what }),
+            Sent::Gone => Err(LinkError::PeerGone { what, who: None }),
         }
     }
 }
@@ -268,8 +263,12 @@ pub(crate) fn connect(
     w: &Waiting,
 ) -> Result<Peer, LinkError> {
     let start = Instant::now();
-    let stream = w.until(
-        WaitStrategy::Block,
+    // Busy-polling a path would only take the CPU from the processes still starting up.
+    let blocking = Waiting {
+        strategy: WaitStrategy::Block,
+        ..w.clone()
+    };
+    let stream = blocking.until(
         w.timeout,
         "the plant to listen",
         || match UnixStream::connect(path) {

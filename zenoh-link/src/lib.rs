@@ -1,6 +1,6 @@
 //! zenoh as a link: the runtime's port traits ([`hmas_runtime::ports`]) as zenoh publishers and
 //! subscribers, so that the roles of a run can be processes on other hosts — the fourth link,
-//! beside iceoryx2 (`hmas-bus`), threads over channels and Unix sockets (`hmas-uds`), and held
+//! beside iceoryx2 (`hmas-iceoryx2`), threads over channels and Unix sockets (`hmas-uds`), and held
 //! to the same conformance test (`tests/tests/links.rs`).
 //!
 //! # Keys
@@ -56,8 +56,8 @@ use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply};
 use hmas_runtime::ports::ProcessLink;
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, StateView};
 use hmas_runtime::wait::Wait;
+use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
-pub use hmas_uds::Waiting;
 
 mod cut;
 pub mod pingpong;
@@ -298,7 +298,10 @@ impl Lost {
                 self.lease.as_millis()
             );
             let Some((note, tick)) = hold else {
-                return Err(LinkError::Transport(left.into()));
+                return Err(LinkError::PeerGone {
+                    what: "the run",
+                    who: Some(left),
+                });
             };
             note(
                 "hold",
@@ -363,10 +366,10 @@ impl Queue {
     }
 
     /// Sleeps until a sample comes (kept for the next poll), at most `d` and at most
-    /// [`hmas_uds::STOP_SLICE`]: between two sleeps the wait beats, looks at the stop flag
-    /// and at who left.
+    /// the stop slice (`d` is a wait's [`slice`](hmas_runtime::wait::slice)): between two
+    /// sleeps the wait beats, looks at the stop flag and at who left.
     fn block(&self, d: Duration) -> Result<(), LinkError> {
-        match self.rx.recv_timeout(d.min(hmas_uds::STOP_SLICE)) {
+        match self.rx.recv_timeout(d) {
             Ok(s) => self.pending.set(Some(s)),
             Err(channel::RecvTimeoutError::Timeout) => {}
             Err(channel::RecvTimeoutError::Disconnected) => return Err(gone()),
@@ -409,7 +412,7 @@ impl Reader {
                     w.check()?;
                     gone(queue)
                 },
-                block: |d| queue.block(d),
+                block: |d| queue.block(hmas_runtime::wait::slice(d)),
             },
         )
     }
@@ -552,7 +555,7 @@ impl PlantPorts for PlantLink {
             }
             if start.elapsed() > w.timeout {
                 return Err(LinkError::Startup(format!(
-                    "{up} of the {readers} other processes came up over zenoh within {:?}",
+                    "{up} of {readers} other processes came up over zenoh within {:?}",
                     w.timeout
                 )));
             }

@@ -7,7 +7,6 @@
 use crate::encode::{Encoded, Encoder, Latency, RecordOptions, Tick, Topic};
 use crate::mcap_out::McapOut;
 use crate::schemas::*;
-use crate::view::LiveView;
 use crate::{nanos, proto, Error, Result};
 use hmas_model::automaton::EventRecord;
 use hmas_model::sim::TickView;
@@ -25,8 +24,18 @@ pub struct Written {
     pub messages: u64,
     /// Size of the file in bytes.
     pub bytes: u64,
-    /// The live view's figures, when the run was served live ([`Recorder::with_view`]).
-    pub view: Option<hmas_view::Stats>,
+    /// What the tap said of itself when it closed ([`Tap::close`]), when there was one.
+    pub tap: Option<serde_json::Value>,
+}
+
+/// Where a [`Recorder`]'s bodies go besides its file: a live view serves them to viewers as
+/// they are written, with the file's own bytes (`hmas-recorder`'s live view is one).
+pub trait Tap: Send {
+    /// Serves what the encoder made of one tick (or of events outside a tick), after the
+    /// file has it.
+    fn encoded(&self, e: &Encoded);
+    /// Ends the tap once the file is finished; its figures (JSON), if it has any.
+    fn close(self: Box<Self>) -> Option<serde_json::Value>;
 }
 
 /// Channel ids of one recording.
@@ -40,11 +49,11 @@ struct Channels {
 }
 
 /// Writes one run as MCAP: an [`Encoder`] makes each tick's bodies, a [`Sink`] writes them, and
-/// a [`LiveView`], when there is one, serves the same bodies.
+/// a [`Tap`], when there is one, serves the same bodies.
 pub struct Recorder<W: Write + Seek> {
-    /// The file (none: a live view alone).
+    /// The file (none: a tap alone).
     sink: Option<Sink<W>>,
-    view: Option<LiveView>,
+    tap: Option<Box<dyn Tap>>,
     encoder: Encoder,
     scratch: Encoded,
     /// The file this one replaced, unlinked but still open (see [`replace`]).
@@ -153,12 +162,12 @@ impl Recorder<BufWriter<File>> {
         Ok(rec)
     }
 
-    /// A recorder of a run of `model` with no file: the bodies `opts` asks for go to `view`
+    /// A recorder of a run of `model` with no file: the bodies `opts` asks for go to `tap`
     /// alone.
-    pub fn view_only(model: &Model, opts: &RecordOptions, view: LiveView) -> Self {
+    pub fn tap_only(model: &Model, opts: &RecordOptions, tap: Box<dyn Tap>) -> Self {
         Recorder {
             sink: None,
-            view: Some(view),
+            tap: Some(tap),
             encoder: Encoder::new(model, opts),
             scratch: Encoded::default(),
             replaced: None,
@@ -241,7 +250,7 @@ impl<W: Write + Seek> Recorder<W> {
         };
         Ok(Recorder {
             sink: Some(sink),
-            view: None,
+            tap: None,
             encoder: Encoder::new(model, &opts),
             scratch: Encoded::default(),
             replaced: None,
@@ -254,9 +263,9 @@ impl<W: Write + Seek> Recorder<W> {
         self.replaced = None;
     }
 
-    /// Serves every body written on `view` too, after writing it.
-    pub fn with_view(mut self, view: LiveView) -> Self {
-        self.view = Some(view);
+    /// Serves every body written on `tap` too, after writing it.
+    pub fn with_tap(mut self, tap: Box<dyn Tap>) -> Self {
+        self.tap = Some(tap);
         self
     }
 
@@ -265,13 +274,13 @@ impl<W: Write + Seek> Recorder<W> {
         self.sink.as_ref().map_or("live view", |s| &s.path)
     }
 
-    /// Writes what the scratch holds to the file, then serves it on the view.
+    /// Writes what the scratch holds to the file, then serves it on the tap.
     fn emit(&mut self) -> Result<()> {
         if let Some(sink) = &mut self.sink {
             sink.write(&self.scratch)?;
         }
-        if let Some(view) = &self.view {
-            view.encoded(&self.scratch);
+        if let Some(tap) = &self.tap {
+            tap.encoded(&self.scratch);
         }
         Ok(())
     }
@@ -310,16 +319,16 @@ impl<W: Write + Seek> Recorder<W> {
     }
 
     /// Finishes the file: closes the last chunk, writes the summary and index, flushes; then
-    /// closes the live view (each client gets what waits for it, for at most a second).
+    /// closes the tap (a live view: each client gets what waits for it, for at most a second).
     pub fn finish(self) -> Result<Written> {
         let file = self.sink.map(Sink::finish).transpose();
-        let view = self.view.map(LiveView::close);
+        let tap = self.tap.and_then(Tap::close);
         let written = file?.unwrap_or(Written {
             messages: 0,
             bytes: 0,
-            view: None,
+            tap: None,
         });
-        Ok(Written { view, ..written })
+        Ok(Written { tap, ..written })
     }
 }
 
@@ -394,7 +403,7 @@ impl<W: Write + Seek> Sink<W> {
         Ok(Written {
             messages: self.messages,
             bytes,
-            view: None,
+            tap: None,
         })
     }
 }

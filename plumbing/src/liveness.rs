@@ -130,7 +130,7 @@ pub fn start(root: &Path, name: &str) {
     let _ = EPOCH.set(Instant::now());
     let _ = BEATER.set(Mutex::new(Beater {
         socket,
-        to: hmas_runtime::RunDir::new(root).socket(),
+        to: crate::RunDir::new(root).socket(),
         datagram: Beat {
             name: name.to_string(),
             pid: std::process::id(),
@@ -246,7 +246,7 @@ impl Watch {
     /// Binds `<root>/supervisor.sock` (readable and writable by the run's user only, as the
     /// root is) and starts reading it.
     pub fn bind(root: &Path) -> std::io::Result<Self> {
-        let path = hmas_runtime::RunDir::new(root).socket();
+        let path = crate::RunDir::new(root).socket();
         let _ = std::fs::remove_file(&path);
         let socket = UnixDatagram::bind(&path)?;
         std::fs::set_permissions(&path, std::os::unix::fs::PermissionsExt::from_mode(0o600))?;
@@ -323,7 +323,7 @@ mod tests {
     fn beats_reach_the_watch_through_a_full_queue() {
         let dir = std::env::temp_dir().join(format!("hmas-liveness-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let path = hmas_runtime::RunDir::new(&dir).socket();
+        let path = crate::RunDir::new(&dir).socket();
         // A supervisor that does not read, its queue filled.
         let slow = UnixDatagram::bind(&path).unwrap();
         let filler = UnixDatagram::unbound().unwrap();

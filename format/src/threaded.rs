@@ -40,7 +40,14 @@ pub struct Background {
     path: String,
     /// Hand over a batch at least this often (a live view), and when the last one went.
     every: Option<(std::time::Duration, std::time::Instant)>,
+    /// Called while the run's thread waits for the writer ([`Background::while_waiting`]).
+    waiting: fn(),
 }
+
+/// How long the run's thread waits for room in a full queue before it calls its
+/// [`Background::while_waiting`] hook again (a run process beats to its supervisor there, at
+/// least as often as its beats are due).
+const LOOK: std::time::Duration = std::time::Duration::from_millis(10);
 
 /// One tick of a [`Batch`]: its own figures, and where what it borrowed lies in the batch.
 struct Copied {
@@ -179,7 +186,16 @@ impl Background {
             writer: Some(writer),
             path,
             every: None,
+            waiting: || {},
         }
+    }
+
+    /// Calls `hook` every few milliseconds while the run's thread waits for a writer that is
+    /// behind (a run process says there that it is busy with its own writer, not waiting for
+    /// a peer: `hmas_plumbing::liveness::busy`).
+    pub fn while_waiting(mut self, hook: fn()) -> Self {
+        self.waiting = hook;
+        self
     }
 
     /// Hands the batch being filled over at least every `interval` of wall-clock time as well
@@ -230,13 +246,13 @@ impl Background {
         };
         let to_writer = self.to_writer.as_ref().ok_or_else(stopped)?;
         let mut batch = full;
-        // A writer behind (a slow disk) holds the run back; meanwhile this thread still beats
-        // to the supervisor, as busy (it waits for its own writer, not for a peer).
+        // A writer behind (a slow disk) holds the run back; meanwhile this thread still says
+        // so (a run process beats to its supervisor as busy).
         loop {
-            match to_writer.send_timeout(batch, hmas_bus::liveness::BEAT) {
+            match to_writer.send_timeout(batch, LOOK) {
                 Ok(()) => return Ok(()),
                 Err(crossbeam::channel::SendTimeoutError::Timeout(back)) => {
-                    hmas_bus::liveness::busy();
+                    (self.waiting)();
                     batch = back;
                 }
                 Err(crossbeam::channel::SendTimeoutError::Disconnected(_)) => return Err(stopped()),

@@ -1,35 +1,39 @@
-//! hmas-bus — the wire between hmas processes: frames, service names, run isolation and wait
-//! strategies. It is the only crate that touches iceoryx2 (0.10); process crates reach iceoryx2
-//! types through the re-export [`iceoryx2`] and the aliases of [`services`].
+//! hmas-iceoryx2 — iceoryx2 (0.10) as a link of hmas: the runtime's port traits over shared
+//! memory, zero-copy. It is the only crate that touches iceoryx2, and a leaf: only the link
+//! registry (`hmas-links`) and the launcher name it; the process crates reach it through the
+//! registry.
 //!
 //! * [`frames`] — the `#[repr(C)]`, `ZeroCopySend` payloads with their documented layouts;
-//! * [`run`] — a run id, the run's own iceoryx2 prefix and root path, cleanup of dead runs;
+//! * [`run`] — a run's own iceoryx2 prefix and root path, its nodes, and the cleanup of what
+//!   dead nodes left;
 //! * [`services`] — the services of docs/architecture.md, with limits sized from N;
-//! * [`wait`] — the `--wait block|spin-then-block|yield|spin` strategies;
-//! * [`liveness`] — the beats by which the supervisor knows which process stopped;
-//! * [`pingpong`] — a two-process round trip, the floor of the loop latency;
-//! * [`process`] — what every run process shares: arguments, scenario, exit codes.
+//! * [`wait`] — the wait strategies over an iceoryx2 listener;
+//! * [`link`] — the port traits of every role over those services, and the clients of a run
+//!   from outside its processes (`hmas event`, the supervisor's reports);
+//! * [`pingpong`] — a two-process round trip, the floor of the loop latency.
 //!
 //! A typical process:
 //!
 //! ```no_run
-//! use hmas_bus::{run::Run, services::{Bus, Limits}};
-//! let run = Run::join(std::path::Path::new(hmas_bus::run::DEFAULT_BASE), "41237-9f3a0c11")?;
-//! let bus = Bus::new(&run, "agent-0", Limits::for_agents(4))?;
+//! use hmas_iceoryx2::services::{Bus, Limits};
+//! use hmas_runtime::wait::{WaitStrategy, Waiting};
+//! let base = std::path::Path::new(hmas_plumbing::DEFAULT_BASE);
+//! let run = hmas_plumbing::Run::join(base, "41237-9f3a0c11")?;
+//! let waiting = Waiting::new(WaitStrategy::Block, std::time::Duration::from_secs(10));
+//! let bus = Bus::new(&run, "agent-0", Limits::for_agents(4), waiting)?;
 //! let state = bus.state_subscriber()?;
-//! # Ok::<(), hmas_bus::BusError>(())
+//! # Ok::<(), Box<dyn std::error::Error>>(())
 //! ```
 
 pub mod frames;
 pub mod link;
-pub mod liveness;
 pub mod pingpong;
-pub mod process;
 pub mod run;
 pub mod services;
 pub mod wait;
 
 pub use iceoryx2;
+pub use link::Processes;
 
 use std::path::{Path, PathBuf};
 
@@ -52,24 +56,13 @@ pub enum BusError {
         /// The error.
         source: std::io::Error,
     },
-    /// A run id that is not `<pid>-<hex>`.
-    #[error("`{0}` is not a run id (expected <pid>-<hex>, e.g. 41237-9f3a0c11)")]
-    BadRunId(String),
-    /// [`run::Run::join`] of a run that does not exist.
-    #[error("no run `{id}` (no directory {})", root.display())]
-    NoSuchRun {
-        /// The run id.
-        id: String,
-        /// The directory that is missing.
-        root: PathBuf,
-    },
     /// A wait ran out of time: the peer is dead or stuck.
     #[error("timed out after {0:?} waiting for {1}")]
     Timeout(std::time::Duration, &'static str),
     /// The run's processes did not all come up.
     #[error("the run did not start: {0}")]
     Startup(String),
-    /// SIGINT or SIGTERM arrived while waiting.
+    /// A stop was asked for while waiting.
     #[error("interrupted by a termination request")]
     Interrupted,
 }
@@ -95,5 +88,16 @@ impl BusError {
 impl From<hmas_runtime::wait::TimedOut> for BusError {
     fn from(t: hmas_runtime::wait::TimedOut) -> Self {
         Self::Timeout(t.after, t.what)
+    }
+}
+
+impl From<BusError> for hmas_runtime::LinkError {
+    fn from(e: BusError) -> Self {
+        match e {
+            BusError::Timeout(after, what) => Self::Timeout { after, what },
+            BusError::Interrupted => Self::Interrupted,
+            BusError::Startup(s) => Self::Startup(s),
+            e => Self::Transport(Box::new(e)),
+        }
     }
 }

@@ -8,11 +8,11 @@
 use crate::messages::{self, State};
 use crate::scene::Scene;
 use crate::{nanos, proto};
-use hmas_bus::process::LoopMode;
 use hmas_model::automaton::EventRecord;
 use hmas_model::metrics::TickMetrics;
 use hmas_model::sim::TickView;
 use hmas_model::Model;
+use hmas_runtime::LoopMode;
 use std::ops::Range;
 
 /// How a run is recorded.

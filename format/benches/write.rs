@@ -4,8 +4,8 @@
 //! and bytes per second.
 
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use hmas_format::{Background, Encoded, Encoder, RecordOptions, Recorder};
 use hmas_model::{Model, Simulation};
-use hmas_recorder::{Background, Encoded, Encoder, RecordOptions, Recorder};
 use std::io::Cursor;
 
 const FIG3: &str = include_str!("../../scenarios/paper-fig3.toml");

@@ -5,12 +5,12 @@
 //! need and the file lacks — a decimated state, a missing tick, an unknown formation — is an
 //! error here, before anything is played, never a silent zero.
 
+use crate::proto;
+use crate::schemas::{ATTACHMENT, METADATA, TOPIC_EVENTS, TOPIC_STATE};
+use crate::Recording;
 use hmas_model::automaton::{Cause, EventRecord, Outcome};
 use hmas_model::sim::AgentControl;
 use hmas_model::{Model, Vec3};
-use hmas_recorder::proto;
-use hmas_recorder::schemas::{ATTACHMENT, METADATA, TOPIC_EVENTS, TOPIC_STATE};
-use hmas_recorder::Recording;
 use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, STATUS_RUNNING};
 use std::path::Path;
 
@@ -19,7 +19,7 @@ use std::path::Path;
 pub enum ReplayError {
     /// The file does not read as an hmas recording.
     #[error(transparent)]
-    Recording(#[from] hmas_recorder::Error),
+    Recording(#[from] crate::Error),
     /// It reads, but cannot fill the frames of a run.
     #[error("{path}: cannot replay: {why}")]
     Unfillable {
@@ -274,8 +274,8 @@ fn event(e: &proto::Event) -> Result<EventRecord, String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::{RecordOptions, Recorder};
     use hmas_model::sim::Simulation;
-    use hmas_recorder::{RecordOptions, Recorder};
     use std::path::PathBuf;
 
     /// A paper scenario recorded by `hmas sim --out`'s writer, every `every`-th state.

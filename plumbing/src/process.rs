@@ -1,7 +1,7 @@
-//! What every process of a run shares besides its arguments (those, with the link they pick,
-//! are `hmas-links`): loading the scenario (and its hash, which the processes compare), and
-//! the exit codes the launcher reads. The process crates (`hmas-agent`, `hmas-plant`,
-//! `hmas-coordinator`, `hmas-recorder`) keep only their own loop.
+//! What every process of a run does around its loop: load the scenario (and its hash, which
+//! the processes compare), and end with the exit code the launcher reads, the reason on
+//! stderr ([`main`]). The process crates (`hmas-agent`, `hmas-plant`, `hmas-coordinator`,
+//! `hmas-recorder`, `hmas-bridge`) keep only their own loop.
 
 use std::path::{Path, PathBuf};
 
@@ -15,8 +15,6 @@ pub const EXIT_FAILED: u8 = 1;
 pub const EXIT_DIVERGED: u8 = 3;
 /// Exit code of a process that was asked to stop (SIGINT or SIGTERM) and did.
 pub const EXIT_STOPPED: u8 = 4;
-
-pub use hmas_runtime::LoopMode;
 
 /// A scenario as a process of the run loaded it.
 #[derive(Debug)]
@@ -58,17 +56,46 @@ pub fn load(path: &Path) -> Result<Loaded, LoadError> {
     Ok(Loaded { model, text, hash })
 }
 
-/// The exit of a run process named `name` (e.g. `hmas-agent[2]`): success, or the error on
-/// stderr and [`EXIT_FAILED`] — [`EXIT_STOPPED`] when the process was asked to stop.
-pub fn exit(name: &str, result: Result<(), impl std::fmt::Display>) -> std::process::ExitCode {
-    match result {
-        Ok(()) => std::process::ExitCode::from(EXIT_OK),
-        Err(_) if crate::wait::termination_requested() => {
-            std::process::ExitCode::from(EXIT_STOPPED)
+/// How the work of a run process ended, when it did not fail.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Exit {
+    /// It ran to the end (or was asked to stop and finished what it had: a recording).
+    Done,
+    /// The plant's state left the finite numbers: what happened, in words.
+    Diverged(String),
+}
+
+impl From<()> for Exit {
+    fn from((): ()) -> Self {
+        Self::Done
+    }
+}
+
+/// The whole life of a run process named `name` (e.g. `hmas-agent[2]`) after its arguments:
+/// loads the scenario file `scenario`, runs `role` on it, and exits as the launcher expects —
+/// [`EXIT_OK`] when done, [`EXIT_DIVERGED`] with what happened on stderr, [`EXIT_STOPPED`]
+/// when an error came of a request to stop (SIGINT, SIGTERM), else the error on stderr and
+/// [`EXIT_FAILED`].
+pub fn main<T: Into<Exit>, E: std::fmt::Display>(
+    name: &str,
+    scenario: &Path,
+    role: impl FnOnce(&Loaded) -> Result<T, E>,
+) -> std::process::ExitCode {
+    let ended = match load(scenario) {
+        Ok(loaded) => role(&loaded).map(Into::into).map_err(|e| e.to_string()),
+        Err(e) => Err(e.to_string()),
+    };
+    let code = match ended {
+        Ok(Exit::Done) => EXIT_OK,
+        Ok(Exit::Diverged(what)) => {
+            eprintln!("{name}: {what}");
+            EXIT_DIVERGED
         }
+        Err(_) if crate::stop::requested() => EXIT_STOPPED,
         Err(e) => {
             eprintln!("{name}: error: {e}");
-            std::process::ExitCode::from(EXIT_FAILED)
+            EXIT_FAILED
         }
-    }
+    };
+    std::process::ExitCode::from(code)
 }

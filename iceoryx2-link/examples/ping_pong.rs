@@ -1,8 +1,8 @@
-//! Round trip of one hop pair between two processes over hmas-bus, with a chosen wait
+//! Round trip of one hop pair between two processes over iceoryx2 (hmas-iceoryx2), with a chosen wait
 //! strategy: the floor under one lockstep tick.
 //!
 //! ```text
-//! cargo run --release -p hmas-bus --example ping_pong -- ping [--wait W] [--rounds N]
+//! cargo run --release -p hmas-iceoryx2 --example ping_pong -- ping [--wait W] [--rounds N]
 //!     [--warmup N] [--pong-cpu C] [--base DIR]
 //! ```
 //!
@@ -14,8 +14,9 @@
 use std::path::PathBuf;
 use std::process::{Command, ExitCode};
 
-use hmas_bus::pingpong::{self, Settings};
-use hmas_bus::run::{cleanup_stale, Run, DEFAULT_BASE};
+use hmas_iceoryx2::pingpong::{self, Settings};
+use hmas_iceoryx2::run::Leftovers;
+use hmas_plumbing::run::{cleanup_stale, Run, DEFAULT_BASE};
 
 fn usage() -> ExitCode {
     eprintln!(
@@ -77,8 +78,8 @@ fn main() -> ExitCode {
         "ping" => ping(&base, &settings, pong_cpu.as_deref()),
         "pong" => match run_id {
             Some(id) => Run::join(&base, &id)
-                .and_then(|run| pingpong::pong(&run, &settings))
-                .map_err(|e| e.to_string()),
+                .map_err(|e| e.to_string())
+                .and_then(|run| pingpong::pong(&run, &settings).map_err(|e| e.to_string())),
             None => return usage(),
         },
         _ => return usage(),
@@ -93,11 +94,11 @@ fn main() -> ExitCode {
 }
 
 fn ping(base: &std::path::Path, settings: &Settings, pong_cpu: Option<&str>) -> Result<(), String> {
-    let cleaned = cleanup_stale(base).map_err(|e| e.to_string())?;
+    let cleaned = cleanup_stale(base, &Leftovers).map_err(|e| e.to_string())?;
     if !cleaned.runs.is_empty() {
         eprintln!("cleaned dead runs {:?}", cleaned.runs);
     }
-    let run = Run::create(base).map_err(|e| e.to_string())?;
+    let run = Run::create(base, &Leftovers).map_err(|e| e.to_string())?;
     println!("run id {}", run.id());
     let exe = std::env::current_exe().map_err(|e| e.to_string())?;
     let mut cmd = match pong_cpu {

@@ -13,7 +13,7 @@
 //! | `plant-stats.json` | the plant, at its end | its [`LoopStats`] |
 //! | `scenario.toml` | `hmas replay play` | the played recording's scenario, for the recorder |
 
-use crate::stats::LoopStats;
+use hmas_runtime::LoopStats;
 use std::fs;
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -142,8 +142,8 @@ impl RunDir {
 }
 
 /// What a run is, as its info file says: `key=value` lines (`scenario`, `agents`, `mode`,
-/// `wait`, `out`), read by `hmas ps`, `hmas event` and the Python client. A key the file
-/// lacks is `None`.
+/// `wait`, `link`, `out`), read by `hmas ps`, `hmas event` and the Python client. A key the
+/// file lacks is `None`.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct RunInfo {
     /// The scenario file.
@@ -154,6 +154,8 @@ pub struct RunInfo {
     pub mode: Option<String>,
     /// The wait strategy.
     pub wait: Option<String>,
+    /// The link the run's processes talk over (`iceoryx2`, `uds`, `zenoh`).
+    pub link: Option<String>,
     /// The recording, if the run records.
     pub out: Option<String>,
 }
@@ -163,11 +165,12 @@ impl RunInfo {
     fn to_text(&self) -> String {
         let s = |v: &Option<String>| v.clone().unwrap_or_default();
         format!(
-            "scenario={}\nagents={}\nmode={}\nwait={}\nout={}\n",
+            "scenario={}\nagents={}\nmode={}\nwait={}\nlink={}\nout={}\n",
             s(&self.scenario),
             self.agents.map(|n| n.to_string()).unwrap_or_default(),
             s(&self.mode),
             s(&self.wait),
+            s(&self.link),
             s(&self.out)
         )
     }
@@ -182,6 +185,7 @@ impl RunInfo {
                 "agents" => info.agents = value.and_then(|v| v.parse().ok()),
                 "mode" => info.mode = value,
                 "wait" => info.wait = value,
+                "link" => info.link = value,
                 "out" => info.out = value,
                 _ => {}
             }
@@ -205,6 +209,7 @@ mod tests {
             agents: Some(4),
             mode: Some("lockstep".into()),
             wait: Some("block".into()),
+            link: Some("uds".into()),
             out: None,
         };
         run.write_info(&info).unwrap();

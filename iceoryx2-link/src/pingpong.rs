@@ -10,11 +10,13 @@ use std::time::Instant;
 use iceoryx2::prelude::ServiceName;
 
 use crate::frames::ControlWire;
-use crate::run::Run;
-use crate::services::{Listener, Notifier, Service};
-use crate::wait::{wait_for, WaitStrategy};
+use crate::services::{notify, Listener, Notifier, Service};
+use crate::wait::wait_for;
 use crate::BusError;
+use hmas_plumbing::Run;
 use hmas_runtime::msg::Control;
+use hmas_runtime::wait::{WaitStrategy, Waiting};
+use hmas_runtime::LinkError;
 
 /// `bench.ping`: ping → pong.
 pub const PING: &str = "bench.ping";
@@ -112,7 +114,7 @@ struct Ends {
     rx: Sub,
     notifier: Notifier,
     listener: Listener,
-    wait: WaitStrategy,
+    waiting: Waiting,
     _node: iceoryx2::node::Node<Service>,
 }
 
@@ -120,8 +122,8 @@ fn name(s: &str) -> Result<ServiceName, BusError> {
     ServiceName::new(s).map_err(|e| BusError::ice("service name", e))
 }
 
-fn ends(run: &Run, me: &str, send: &str, recv: &str, wait: WaitStrategy) -> Result<Ends, BusError> {
-    let node = run.node(me)?;
+fn ends(run: &Run, me: &str, send: &str, recv: &str, s: &Settings) -> Result<Ends, BusError> {
+    let node = crate::run::node(run, me)?;
     let pubsub = |s: &str| {
         node.service_builder(&name(s)?)
             .publish_subscribe::<ControlWire>()
@@ -163,7 +165,7 @@ fn ends(run: &Run, me: &str, send: &str, recv: &str, wait: WaitStrategy) -> Resu
         rx,
         notifier,
         listener,
-        wait,
+        waiting: Waiting::new(s.wait, s.timeout),
         _node: node,
     })
 }
@@ -177,25 +179,27 @@ impl Ends {
         self.tx
             .send_copy(ControlWire::new(&frame))
             .map_err(|e| BusError::ice("send", e))?;
-        if self.wait.may_block() {
-            self.notifier
-                .notify()
-                .map_err(|e| BusError::ice("notify", e))?;
+        if self.waiting.wakes_readers() {
+            notify(&self.notifier, "notify")?;
         }
         Ok(())
     }
 
     /// The next frame's tick.
-    fn recv(&self, timeout: Duration) -> Result<u64, BusError> {
-        wait_for(self.wait, &self.listener, timeout, "ping-pong peer", || {
-            self.rx.receive().map(|s| s.map(|s| s.payload().get().tick))
-        })
+    fn recv(&self, timeout: Duration) -> Result<u64, LinkError> {
+        wait_for(
+            &self.waiting,
+            &self.listener,
+            timeout,
+            "ping-pong peer",
+            || self.rx.receive().map(|s| s.map(|s| s.payload().get().tick)),
+        )
     }
 }
 
 /// The pong side: echoes every frame until ping says stop (or is silent for the timeout).
-pub fn pong(run: &Run, settings: &Settings) -> Result<(), BusError> {
-    let ends = ends(run, "pong", PONG, PING, settings.wait)?;
+pub fn pong(run: &Run, settings: &Settings) -> Result<(), LinkError> {
+    let ends = ends(run, "pong", PONG, PING, settings)?;
     loop {
         let tick = ends.recv(settings.timeout)?;
         if tick == STOP {
@@ -207,8 +211,8 @@ pub fn pong(run: &Run, settings: &Settings) -> Result<(), BusError> {
 
 /// The ping side: waits until pong answers, then measures `settings.rounds` round trips
 /// (after `settings.warmup`), tells pong to stop and returns the statistics.
-pub fn ping(run: &Run, settings: &Settings) -> Result<Stats, BusError> {
-    let ends = ends(run, "ping", PING, PONG, settings.wait)?;
+pub fn ping(run: &Run, settings: &Settings) -> Result<Stats, LinkError> {
+    let ends = ends(run, "ping", PING, PONG, settings)?;
     // Handshake: a frame sent before pong's subscriber exists is lost, so repeat tick 0
     // until it comes back.
     let start = Instant::now();
@@ -217,7 +221,7 @@ pub fn ping(run: &Run, settings: &Settings) -> Result<Stats, BusError> {
         match ends.recv(Duration::from_millis(20)) {
             Ok(0) => break,
             Ok(_) => {}
-            Err(BusError::Timeout(..)) if start.elapsed() < settings.timeout => {}
+            Err(LinkError::Timeout { .. }) if start.elapsed() < settings.timeout => {}
             Err(e) => return Err(e),
         }
     }

@@ -1,4 +1,4 @@
-//! Real processes on the bus: a ping-pong of 1000 round trips between this test and a child
+//! Real processes on iceoryx2: a ping-pong of 1000 round trips between this test and a child
 //! process, and the cleanup of a run whose process was SIGKILLed.
 //!
 //! The child roles are tests of this same binary that do nothing unless an environment
@@ -10,10 +10,22 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use hmas_bus::pingpong::{self, Settings};
-use hmas_bus::run::{cleanup_stale, Run, SHM_DIR};
-use hmas_bus::services::{Bus, Limits, Ready};
-use hmas_bus::wait::WaitStrategy;
+use hmas_iceoryx2::pingpong::{self, Settings};
+use hmas_iceoryx2::run::{prefix, Leftovers, SHM_DIR};
+use hmas_iceoryx2::services::{Bus, Limits, Ready};
+use hmas_plumbing::run::cleanup_stale;
+use hmas_plumbing::Run;
+use hmas_runtime::wait::{WaitStrategy, Waiting};
+
+/// What the test's ports wait with.
+fn waiting() -> Waiting {
+    Waiting::new(WaitStrategy::Block, Duration::from_secs(10))
+}
+
+/// A new run under `base`, whose iceoryx2 leftovers go with it.
+fn create(base: &Path) -> Run {
+    Run::create(base, &Leftovers).unwrap()
+}
 
 const ROLE: &str = "HMAS_BUS_TEST_ROLE";
 const RUN: &str = "HMAS_BUS_TEST_RUN";
@@ -21,7 +33,7 @@ const BASE: &str = "HMAS_BUS_TEST_BASE";
 const WAIT: &str = "HMAS_BUS_TEST_WAIT";
 
 fn base(tag: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("hmas-bus-test-{tag}-{}", std::process::id()))
+    std::env::temp_dir().join(format!("hmas-iceoryx2-test-{tag}-{}", std::process::id()))
 }
 
 fn child(role: &str) -> Command {
@@ -74,14 +86,14 @@ fn role_pong() {
 #[test]
 fn ping_pong_between_processes() {
     let base = base("pingpong");
-    cleanup_stale(&base).unwrap();
+    cleanup_stale(&base, &Leftovers).unwrap();
     for wait in [
         WaitStrategy::Block,
         WaitStrategy::SpinThenBlock { spins: 100 },
         WaitStrategy::Yield,
     ] {
-        let run = Run::create(&base).unwrap();
-        let prefix = run.prefix();
+        let run = create(&base);
+        let prefix = prefix(run.id());
         let mut pong = child("role_pong")
             .env(RUN, run.id())
             .env(BASE, &base)
@@ -130,8 +142,8 @@ fn role_victim() {
         return;
     }
     let base = PathBuf::from(std::env::var(BASE).unwrap());
-    let run = Run::create(&base).unwrap();
-    let bus = Bus::new(&run, "victim", Limits::for_agents(3)).unwrap();
+    let run = create(&base);
+    let bus = Bus::new(&run, "victim", Limits::for_agents(3), waiting()).unwrap();
     let _ports = (
         bus.state_publisher().unwrap(),
         bus.state_subscriber().unwrap(),
@@ -170,7 +182,7 @@ fn cleanup_removes_a_killed_run() {
     let id = id.expect("the victim reports its run");
     let prefix = format!("hmas_{id}_");
     // While the victim lives, cleanup leaves its run alone.
-    let report = cleanup_stale(&base).unwrap();
+    let report = cleanup_stale(&base, &Leftovers).unwrap();
     assert!(report.runs.is_empty(), "{report:?}");
     assert!(!shm_with(&prefix).is_empty());
     victim.kill().unwrap(); // SIGKILL: no destructor runs
@@ -179,7 +191,7 @@ fn cleanup_removes_a_killed_run() {
         !shm_with(&prefix).is_empty(),
         "a killed run leaves shared memory"
     );
-    let report = cleanup_stale(&base).unwrap();
+    let report = cleanup_stale(&base, &Leftovers).unwrap();
     assert_eq!(report.runs, vec![id.clone()]);
     assert!(report.dead_nodes >= 1, "{report:?}");
     assert_eq!(shm_with(&prefix), Vec::<String>::new());
@@ -192,15 +204,15 @@ fn cleanup_removes_a_killed_run() {
 #[test]
 fn the_start_barrier_waits_for_announced_processes_not_observers() {
     let base = base("barrier");
-    let run = Run::create(&base).unwrap();
+    let run = create(&base);
     let limits = Limits::for_agents(1);
-    let plant = Bus::new(&run, "plant", limits.clone()).unwrap();
-    let observer = Bus::new(&run, "observer", limits.clone()).unwrap();
+    let plant = Bus::new(&run, "plant", limits.clone(), waiting()).unwrap();
+    let observer = Bus::new(&run, "observer", limits.clone(), waiting()).unwrap();
     let _observing = observer.state_subscriber().unwrap();
     let short = Duration::from_millis(200);
     let e = plant.await_peers(1, short).unwrap_err().to_string();
     assert!(e.contains("0 of 1 processes") && e.contains("none"), "{e}");
-    let agent = Bus::new(&run, "agent-0", limits).unwrap();
+    let agent = Bus::new(&run, "agent-0", limits, waiting()).unwrap();
     let _ports = (
         agent.control_publisher(1).unwrap(),
         agent.state_subscriber().unwrap(),
@@ -225,7 +237,7 @@ fn the_start_barrier_waits_for_announced_processes_not_observers() {
 /// A blocking wait's sleep with less than 1 µs to go still ends: iceoryx2 0.10's listener takes
 /// a timeout under 1 µs for none (`SO_RCVTIMEO` of zero: `timed_wait` of 500 ns with no
 /// notification coming never ends, seen here), so every sleep is at least 1 µs
-/// (`hmas_bus::wait::slice`).
+/// (`hmas_runtime::wait::slice`).
 #[test]
 fn a_wait_with_under_a_microsecond_left_times_out() {
     let base = base("slice");
@@ -233,10 +245,10 @@ fn a_wait_with_under_a_microsecond_left_times_out() {
     let (tx, rx) = std::sync::mpsc::channel();
     // The iceoryx2 ports stay on the thread that made them.
     std::thread::spawn(move || {
-        let run = Run::create(&dir).unwrap();
-        let bus = Bus::new(&run, "waiter", Limits::for_agents(1)).unwrap();
+        let run = create(&dir);
+        let bus = Bus::new(&run, "waiter", Limits::for_agents(1), waiting()).unwrap();
         let listener = bus.listener(Ready::Control).unwrap();
-        let left = hmas_bus::wait::slice(Duration::from_nanos(500));
+        let left = hmas_runtime::wait::slice(Duration::from_nanos(500));
         let _ = tx.send(listener.timed_wait(|_| {}, left).is_ok());
     });
     // A wait that hangs fails the test here; one that ends must say it timed out.

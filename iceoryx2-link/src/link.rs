@@ -1,13 +1,15 @@
 //! iceoryx2 as a link: the port traits of [`hmas_runtime::ports`] over this crate's services,
 //! zero-copy (a state is read in place in shared memory, a control is written straight into
-//! its sample), waiting as the run's [`WaitStrategy`](crate::wait::WaitStrategy) says. One
-//! type per role; each opens its ports from a process's [`Bus`] and announces the process when
-//! they are up.
+//! its sample), waiting as the run's [`Waiting`] says. One type per role; each opens its ports
+//! from a process's [`Bus`] and announces the process when they are up. Besides the roles, the
+//! clients of a run from outside its processes: [`raise`] (`hmas event`), [`Client`] (a
+//! coordinator's rerun) and [`Reports`] (the supervisor's fault reports).
 
 use crate::frames::{
     positions, positions_mut, ControlWire, EventWire, ModeWire, StateHeaderWire, TriggerReplyWire,
     TriggerRequestWire,
 };
+use crate::services::notify as wake;
 use crate::services::{
     Bus, ControlPublisher, ControlSubscriber, EventsPublisher, EventsSubscriber, Listener,
     ModePublisher, ModeSubscriber, Notifier, Ready, Service, StatePublisher, StateSubscriber,
@@ -21,36 +23,24 @@ use hmas_model::automaton::EventRecord;
 use hmas_model::Vec3;
 use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply, TriggerRequest};
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, StateView};
+use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
-
-impl From<BusError> for LinkError {
-    fn from(e: BusError) -> Self {
-        match e {
-            BusError::Timeout(after, what) => LinkError::Timeout { after, what },
-            BusError::Interrupted => LinkError::Interrupted,
-            BusError::Startup(s) => LinkError::Startup(s),
-            e => LinkError::Transport(Box::new(e)),
-        }
-    }
-}
-
-pub use hmas_runtime::wait::Waiting;
 
 /// [`LinkError::Interrupted`] once the run is being stopped, checked before every publish:
 /// nothing is published after that. A subscriber that is ending (the recorder finishing its
 /// file) would otherwise lose one sample to back-pressure and take a later one, a gap in the
 /// recording (seen in CI with a stopped plant); stopping here keeps a prefix.
-fn unless_stopping() -> Result<(), LinkError> {
-    match crate::wait::termination_requested() {
+fn unless_stopping(w: &Waiting) -> Result<(), LinkError> {
+    match w.stopping() {
         true => Err(LinkError::Interrupted),
         false => Ok(()),
     }
 }
 
-/// Notifies `n` when the strategy may block (a reader that never blocks polls instead).
+/// Notifies `n` when a reader may block (a reader that never blocks polls instead).
 fn notify(w: &Waiting, n: &Notifier, what: &'static str) -> Result<(), LinkError> {
-    if w.strategy.may_block() || w.peers_block {
-        n.notify().map_err(|e| BusError::ice(what, e))?;
+    if w.wakes_readers() {
+        wake(n, what)?;
     }
     Ok(())
 }
@@ -97,9 +87,7 @@ impl StateReader {
         f: impl FnOnce(StateView) -> R,
     ) -> Result<R, LinkError> {
         let states = &self.states;
-        let mut sample = wait_for(w.strategy, &self.ready, w.timeout, "state", || {
-            states.receive()
-        })?;
+        let mut sample = wait_for(w, &self.ready, w.timeout, "state", || states.receive())?;
         if newest {
             while let Some(newer) = states
                 .receive()
@@ -117,18 +105,16 @@ pub struct AgentLink {
     control: ControlPublisher,
     control_ready: Notifier,
     state: StateReader,
-    waiting: Waiting,
     bus: Bus,
 }
 
 impl AgentLink {
     /// Opens the ports of a host of up to `agents` agents on `bus` and announces it.
-    pub fn open(bus: Bus, agents: usize, waiting: Waiting) -> Result<Self, BusError> {
+    pub fn open(bus: Bus, agents: usize) -> Result<Self, BusError> {
         let link = Self {
             control: bus.control_publisher(agents)?,
             control_ready: bus.notifier(Ready::Control)?,
             state: StateReader::open(&bus)?,
-            waiting,
             bus,
         };
         link.bus.announce()?;
@@ -138,14 +124,14 @@ impl AgentLink {
 
 impl AgentPorts for AgentLink {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        let r = self.state.next(&self.waiting, newest, f)?;
+        let r = self.state.next(self.bus.waiting(), newest, f)?;
         self.state.attached(&self.bus, || Ok(()))?;
         Ok(r)
     }
 
     /// One sample holds the host's controls of the tick.
     fn controls(&mut self, cs: &[Control]) -> Result<(), LinkError> {
-        unless_stopping()?;
+        unless_stopping(self.bus.waiting())?;
         let sample = self
             .control
             .loan_slice_uninit(cs.len())
@@ -154,7 +140,11 @@ impl AgentPorts for AgentLink {
         sample
             .send()
             .map_err(|e| BusError::ice("send control", e))?;
-        notify(&self.waiting, &self.control_ready, "notify control.ready")
+        notify(
+            self.bus.waiting(),
+            &self.control_ready,
+            "notify control.ready",
+        )
     }
 }
 
@@ -166,7 +156,6 @@ pub struct PlantLink {
     control_ready: Listener,
     modes: ModeSubscriber,
     mode_ready: Listener,
-    waiting: Waiting,
     bus: Bus,
     /// In lockstep, the barrier's readers, until State(1) waits for them to be attached.
     attach: Option<usize>,
@@ -176,7 +165,7 @@ pub struct PlantLink {
 
 impl PlantLink {
     /// Opens the plant's ports on `bus` (the plant is the start barrier: it announces nobody).
-    pub fn open(bus: Bus, waiting: Waiting) -> Result<Self, BusError> {
+    pub fn open(bus: Bus) -> Result<Self, BusError> {
         Ok(Self {
             states: bus.state_publisher()?,
             state_ready: bus.notifier(Ready::State)?,
@@ -184,7 +173,6 @@ impl PlantLink {
             control_ready: bus.listener(Ready::Control)?,
             modes: bus.mode_subscriber()?,
             mode_ready: bus.listener(Ready::Mode)?,
-            waiting,
             bus,
             attach: None,
             published: false,
@@ -194,7 +182,7 @@ impl PlantLink {
 
 impl PlantPorts for PlantLink {
     fn await_peers(&mut self, readers: usize) -> Result<(), LinkError> {
-        self.bus.await_peers(readers, self.waiting.timeout)?;
+        self.bus.await_peers(readers, self.bus.waiting().timeout)?;
         self.attach = (!self.bus.limits().safe_overflow).then_some(readers);
         Ok(())
     }
@@ -202,10 +190,11 @@ impl PlantPorts for PlantLink {
     /// In lockstep, State(1) waits until every reader the start barrier counted is
     /// [`Bus::attached`]: until then a full buffer would drop states rather than wait.
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
-        unless_stopping()?;
+        unless_stopping(self.bus.waiting())?;
         if self.published {
             if let Some(readers) = self.attach.take() {
-                self.bus.await_attached(readers, self.waiting.timeout)?;
+                self.bus
+                    .await_attached(readers, self.bus.waiting().timeout)?;
             }
         }
         self.published = true;
@@ -216,7 +205,7 @@ impl PlantPorts for PlantLink {
         *sample.user_header_mut() = StateHeaderWire::new(header);
         positions_mut(sample.payload_mut()).copy_from_slice(x);
         sample.send().map_err(|e| BusError::ice("send state", e))?;
-        notify(&self.waiting, &self.state_ready, "notify state.ready")
+        notify(self.bus.waiting(), &self.state_ready, "notify state.ready")
     }
 
     fn controls(
@@ -226,9 +215,8 @@ impl PlantPorts for PlantLink {
     ) -> Result<(), LinkError> {
         let controls = &self.controls;
         let mut complete = false;
-        let strategy = self.waiting.strategy;
-        Ok(wait_for(
-            strategy,
+        wait_for(
+            self.bus.waiting(),
             &self.control_ready,
             bound,
             "controls",
@@ -240,25 +228,19 @@ impl PlantPorts for PlantLink {
                 }
                 Ok::<_, iceoryx2::port::ReceiveError>(complete.then_some(()))
             },
-        )?)
+        )
     }
 
     fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError> {
-        let modes = &self.modes;
-        Ok(wait_for(
-            self.waiting.strategy,
-            &self.mode_ready,
-            self.waiting.timeout,
-            "mode",
-            || {
-                while let Some(m) = modes.receive()? {
-                    if m.payload().get().effective_tick == effective_tick {
-                        return Ok(Some(*m.payload().get()));
-                    }
+        let (modes, w) = (&self.modes, self.bus.waiting());
+        wait_for(w, &self.mode_ready, w.timeout, "mode", || {
+            while let Some(m) = modes.receive()? {
+                if m.payload().get().effective_tick == effective_tick {
+                    return Ok(Some(*m.payload().get()));
                 }
-                Ok::<_, iceoryx2::port::ReceiveError>(None)
-            },
-        )?)
+            }
+            Ok::<_, iceoryx2::port::ReceiveError>(None)
+        })
     }
 }
 
@@ -276,13 +258,12 @@ pub struct CoordinatorLink {
     state: StateReader,
     requests: Vec<Request>,
     labels: Vec<String>,
-    waiting: Waiting,
     bus: Bus,
 }
 
 impl CoordinatorLink {
     /// Opens the coordinator's ports on `bus` and announces it.
-    pub fn open(bus: Bus, waiting: Waiting) -> Result<Self, BusError> {
+    pub fn open(bus: Bus) -> Result<Self, BusError> {
         let link = Self {
             mode: bus.mode_publisher()?,
             mode_ready: bus.notifier(Ready::Mode)?,
@@ -292,7 +273,6 @@ impl CoordinatorLink {
             state: StateReader::open(&bus)?,
             requests: Vec::new(),
             labels: Vec::new(),
-            waiting,
             bus,
         };
         link.bus.announce()?;
@@ -329,7 +309,7 @@ impl CoordinatorLink {
 impl CoordinatorPorts for CoordinatorLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView, &[String]) -> R) -> Result<R, LinkError> {
         let (server, requests, labels) = (&self.server, &mut self.requests, &mut self.labels);
-        let r = self.state.next(&self.waiting, false, |view| {
+        let r = self.state.next(self.bus.waiting(), false, |view| {
             while let Some(req) = server
                 .receive()
                 .map_err(|e| BusError::ice("receive trigger", e))?
@@ -344,7 +324,7 @@ impl CoordinatorPorts for CoordinatorLink {
     }
 
     fn events(&mut self, records: &[EventRecord]) -> Result<(), LinkError> {
-        unless_stopping()?;
+        unless_stopping(self.bus.waiting())?;
         for r in records {
             self.events
                 .send_copy(EventWire::new(&EventFrame::of(r)))
@@ -353,15 +333,19 @@ impl CoordinatorPorts for CoordinatorLink {
         if records.is_empty() {
             return Ok(());
         }
-        notify(&self.waiting, &self.events_ready, "notify events.ready")
+        notify(
+            self.bus.waiting(),
+            &self.events_ready,
+            "notify events.ready",
+        )
     }
 
     fn mode(&mut self, mode: &Mode) -> Result<(), LinkError> {
-        unless_stopping()?;
+        unless_stopping(self.bus.waiting())?;
         self.mode
             .send_copy(ModeWire::new(mode))
             .map_err(|e| BusError::ice("send mode", e))?;
-        notify(&self.waiting, &self.mode_ready, "notify mode.ready")
+        notify(self.bus.waiting(), &self.mode_ready, "notify mode.ready")
     }
 
     fn reply(
@@ -382,18 +366,16 @@ pub struct ObserverLink {
     controls: ControlSubscriber,
     events: EventsSubscriber,
     state: StateReader,
-    waiting: Waiting,
     bus: Bus,
 }
 
 impl ObserverLink {
     /// Opens an observer's ports on `bus` and announces it.
-    pub fn open(bus: Bus, waiting: Waiting) -> Result<Self, BusError> {
+    pub fn open(bus: Bus) -> Result<Self, BusError> {
         let link = Self {
             controls: bus.control_subscriber()?,
             events: bus.events_subscriber()?,
             state: StateReader::open(&bus)?,
-            waiting,
             bus,
         };
         link.bus.announce()?;
@@ -405,7 +387,7 @@ impl ObserverPorts for ObserverLink {
     /// The first state also joins the controls' and the events' subscribers to their
     /// publishers (all up once the plant published), before it says it is attached.
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        let r = self.state.next(&self.waiting, false, f)?;
+        let r = self.state.next(self.bus.waiting(), false, f)?;
         let (controls, events) = (&self.controls, &self.events);
         self.state.attached(&self.bus, || {
             let joined = |e| BusError::ice("join the publishers", e);
@@ -561,7 +543,7 @@ impl Reports {
 /// own, named after the role (`plant`, `agent-3`, `recorder`, …).
 pub struct Processes<'r> {
     /// The run joined.
-    pub run: &'r crate::run::Run,
+    pub run: &'r hmas_plumbing::Run,
     /// The services' limits (from the mode and N).
     pub limits: crate::services::Limits,
     /// How every port waits.
@@ -571,7 +553,7 @@ pub struct Processes<'r> {
 impl Processes<'_> {
     /// The bus of node `name`.
     fn bus(&self, name: &str) -> Result<Bus, BusError> {
-        Bus::new(self.run, name, self.limits.clone())
+        Bus::new(self.run, name, self.limits.clone(), self.waiting.clone())
     }
 }
 
@@ -582,25 +564,19 @@ impl hmas_runtime::ports::ProcessLink for Processes<'_> {
     type Observer = ObserverLink;
 
     fn agents(self, agents: Range<usize>) -> Result<AgentLink, LinkError> {
-        Ok(AgentLink::open(
-            self.bus(&hmas_runtime::agent::host_name(&agents))?,
-            agents.len(),
-            self.waiting,
-        )?)
+        let bus = self.bus(&hmas_runtime::agent::host_name(&agents))?;
+        Ok(AgentLink::open(bus, agents.len())?)
     }
 
     fn plant(self) -> Result<PlantLink, LinkError> {
-        Ok(PlantLink::open(self.bus("plant")?, self.waiting)?)
+        Ok(PlantLink::open(self.bus("plant")?)?)
     }
 
     fn coordinator(self) -> Result<CoordinatorLink, LinkError> {
-        Ok(CoordinatorLink::open(
-            self.bus("coordinator")?,
-            self.waiting,
-        )?)
+        Ok(CoordinatorLink::open(self.bus("coordinator")?)?)
     }
 
     fn observer(self) -> Result<ObserverLink, LinkError> {
-        Ok(ObserverLink::open(self.bus("recorder")?, self.waiting)?)
+        Ok(ObserverLink::open(self.bus("recorder")?)?)
     }
 }

@@ -18,10 +18,13 @@
 //! less, but must set `enable_safe_overflow` as [`Limits::safe_overflow`] says.
 
 use core::time::Duration;
-use hmas_runtime::RunDir;
+use hmas_plumbing::RunDir;
+use hmas_runtime::wait::Waiting;
+use hmas_runtime::LinkError;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
 
 use iceoryx2::node::Node;
-use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::{AllocationStrategy, ServiceName};
 
@@ -30,8 +33,8 @@ use crate::frames::{
     StateHeaderWire as StateHeader, TriggerReplyWire as TriggerReply,
     TriggerRequestWire as TriggerRequest,
 };
-use crate::run::Run;
 use crate::BusError;
+use hmas_plumbing::Run;
 
 /// The iceoryx2 service variant hmas uses: inter-process, ports used from one thread.
 pub type Service = iceoryx2::service::ipc::Service;
@@ -207,8 +210,10 @@ pub struct Bus {
     node: Node<Service>,
     /// The run's directory: its `ready/` holds one empty file per process whose ports are up,
     /// named as its node.
-    dir: hmas_runtime::RunDir,
+    dir: RunDir,
     limits: Limits,
+    /// How this process waits: its stop flag ends a back-pressure wait, and it beats there.
+    waiting: Waiting,
 }
 
 impl core::fmt::Debug for Bus {
@@ -256,10 +261,10 @@ macro_rules! pubsub {
 
         /// A publisher of this service (see the module table).
         pub fn $fn_pub(&self) -> Result<$pubty, BusError> {
-            let bound = self.limits.backpressure_timeout;
+            let handler = self.backpressure();
             self.$fn_svc()?
                 .publisher_builder()
-                .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
+                .set_backpressure_handler(move |i: &BackpressureInfo| handler(i))
                 .create()
                 .map_err(|e| BusError::ice(format!("publisher {}", $name), e))
         }
@@ -272,27 +277,67 @@ macro_rules! pubsub {
 }
 
 /// Back-pressure (lockstep): wait for the subscriber — the sample is never dropped while the
-/// run goes on — beating meanwhile, so the supervisor sees this process waiting and the
-/// subscriber, if it is a run process, silent. Only a termination request (the run is being
+/// run goes on — beating meanwhile (`between`), so the supervisor sees this process waiting
+/// and the subscriber, if it is a run process, silent. Only a stop request (the run is being
 /// stopped: the subscriber may be dead, and its buffer never drains) or `bound` (a process run
 /// by hand, with no supervisor) gives up on that one subscriber.
-fn bounded(info: &BackpressureInfo, bound: Duration) -> BackpressureAction {
-    crate::liveness::waiting();
-    if info.elapsed_time < bound && !crate::wait::termination_requested() {
+fn bounded(
+    info: &BackpressureInfo,
+    bound: Duration,
+    stop: &AtomicBool,
+    between: fn(),
+) -> BackpressureAction {
+    between();
+    if info.elapsed_time < bound && !stop.load(Ordering::Relaxed) {
         BackpressureAction::Retry
     } else {
         BackpressureAction::DiscardData
     }
 }
 
+/// Wakes the listeners of `n`. Every notification of hmas goes through here.
+///
+/// iceoryx2 0.10.0 has a race between a listener being removed (a process ending, or the
+/// dead-node cleanup of a killed agent before its restart) and a notifier triggering it
+/// (iceoryx2 #2214, fixed in 0.10.1, which is not on crates.io yet). hmas meets that moment at
+/// every stop, restart and agent host's end, and is guarded against its outcomes: a
+/// notification lost is no loss (every wait polls its subscriber again at least every stop
+/// slice), `notify` is never retried, and in 0.10.0 a listener that is gone is dropped by
+/// iceoryx2 itself (`Disconnected`) and never an error here; the one error that names a
+/// listener (`InvalidListenerKey`, of `notify_single_listener`, which hmas does not call) is
+/// taken as benign should a later release return it from `notify`. The upgrade to 0.10.1 is
+/// `iceoryx2 = "0.10.1"` in the workspace's Cargo.toml; this function stays.
+pub fn notify(n: &Notifier, what: &'static str) -> Result<(), BusError> {
+    use iceoryx2::port::notifier::NotifierNotifyError;
+    match n.notify() {
+        Ok(_) | Err(NotifierNotifyError::InvalidListenerKey) => Ok(()),
+        Err(e) => Err(BusError::ice(what, e)),
+    }
+}
+
 impl Bus {
-    /// Joins the bus of `run` as the node `name` (e.g. `plant`, `agent-3`).
-    pub fn new(run: &Run, name: &str, limits: Limits) -> Result<Self, BusError> {
+    /// Joins the bus of `run` as the node `name` (e.g. `plant`, `agent-3`); its publishers
+    /// wait for a full subscriber as `waiting` says (stopped by its flag, beating between).
+    pub fn new(run: &Run, name: &str, limits: Limits, waiting: Waiting) -> Result<Self, BusError> {
         Ok(Self {
-            node: run.node(name)?,
+            node: crate::run::node(run, name)?,
             dir: run.dir().clone(),
             limits,
+            waiting,
         })
+    }
+
+    /// The back-pressure handler of this process's publishers ([`bounded`]).
+    fn backpressure(&self) -> impl Fn(&BackpressureInfo) -> BackpressureAction + 'static {
+        let bound = self.limits.backpressure_timeout;
+        let stop: Arc<AtomicBool> = Arc::clone(&self.waiting.stop);
+        let between = self.waiting.between;
+        move |i| bounded(i, bound, &stop, between)
+    }
+
+    /// How this process waits.
+    pub fn waiting(&self) -> &Waiting {
+        &self.waiting
     }
 
     /// The process's iceoryx2 node.
@@ -331,12 +376,12 @@ impl Bus {
         T: core::fmt::Debug + iceoryx2::prelude::IceoryxSend + iceoryx2::prelude::ZeroCopySend,
         H: core::fmt::Debug + iceoryx2::prelude::ZeroCopySend,
     {
-        let bound = self.limits.backpressure_timeout;
+        let handler = self.backpressure();
         service
             .publisher_builder()
             .initial_max_slice_len(len.max(1))
             .allocation_strategy(AllocationStrategy::Static)
-            .set_backpressure_handler(move |i: &BackpressureInfo| bounded(i, bound))
+            .set_backpressure_handler(move |i: &BackpressureInfo| handler(i))
             .create()
             .map_err(|e| BusError::ice(format!("publisher {name}"), e))
     }
@@ -549,10 +594,7 @@ impl Bus {
         self.dir
             .announce(barrier, name)
             .map_err(|e| BusError::io(&self.dir.root().join(barrier).join(name), e))?;
-        self.notifier(Ready::Hello)?
-            .notify()
-            .map_err(|e| BusError::ice("notify hello", e))?;
-        Ok(())
+        notify(&self.notifier(Ready::Hello)?, "notify hello")
     }
 
     /// The start barrier (the plant): waits until `readers` processes have announced
@@ -561,13 +603,13 @@ impl Bus {
     /// ports, are counted: an observer that subscribes to `state` early (a Python client) must
     /// not stand in for a run process whose ports are not up yet, which would then miss
     /// State(0). Gives up after `timeout`, naming who announced.
-    pub fn await_peers(&self, readers: usize, timeout: Duration) -> Result<(), BusError> {
+    pub fn await_peers(&self, readers: usize, timeout: Duration) -> Result<(), LinkError> {
         self.await_barrier(RunDir::READY, readers, timeout, "have their ports up")
     }
 
     /// The second barrier (the plant, after State(0), before State(1)): waits until `readers`
     /// processes said they are [`Bus::attached`], as [`Bus::await_peers`] waits.
-    pub fn await_attached(&self, readers: usize, timeout: Duration) -> Result<(), BusError> {
+    pub fn await_attached(&self, readers: usize, timeout: Duration) -> Result<(), LinkError> {
         self.await_barrier(RunDir::ATTACHED, readers, timeout, "took State(0)")
     }
 
@@ -579,20 +621,19 @@ impl Bus {
         readers: usize,
         timeout: Duration,
         did: &str,
-    ) -> Result<(), BusError> {
+    ) -> Result<(), LinkError> {
         let hello = self.listener(Ready::Hello)?;
-        let start = std::time::Instant::now();
-        loop {
-            let ready = self.dir.announced(barrier);
-            if ready.len() >= readers {
-                return Ok(());
-            }
-            crate::wait::check_stop()?;
-            let left = timeout
-                .checked_sub(start.elapsed())
-                .filter(|d| !d.is_zero());
-            let Some(left) = left else {
-                return Err(BusError::Startup(format!(
+        let dir = &self.dir;
+        let waited = self.waiting.until(
+            timeout,
+            "the run's processes",
+            || Ok((dir.announced(barrier).len() >= readers).then_some(())),
+            |slice| crate::wait::sleep(&hello, slice, "wait hello"),
+        );
+        waited.map_err(|e| match e {
+            LinkError::Timeout { .. } => {
+                let ready = dir.announced(barrier);
+                LinkError::Startup(format!(
                     "after {timeout:?}: {} of {readers} processes {did} ({})",
                     ready.len(),
                     if ready.is_empty() {
@@ -600,12 +641,9 @@ impl Bus {
                     } else {
                         ready.join(", ")
                     }
-                )));
-            };
-            match hello.timed_wait(|_| {}, crate::wait::slice(left)) {
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(BusError::ice("wait hello", e)),
+                ))
             }
-        }
+            e => e,
+        })
     }
 }
