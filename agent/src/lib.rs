@@ -8,7 +8,7 @@ use core::fmt;
 use core::str::FromStr;
 use hmas_links::Args;
 use hmas_plumbing::{liveness, Loaded};
-use hmas_runtime::agent::{AgentError, AgentTask};
+use hmas_runtime::agent::{AgentError, AgentTask, RangeError};
 use hmas_runtime::ports::{ProcessLink, Role};
 use hmas_runtime::{LinkError, LoopMode};
 use std::ops::Range;
@@ -18,9 +18,9 @@ use std::ops::Range;
 pub struct Agents(pub Range<usize>);
 
 impl FromStr for Agents {
-    type Err = String;
+    type Err = RangeError;
 
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, RangeError> {
         hmas_runtime::agent::parse_range(s).map(Agents)
     }
 }
@@ -84,7 +84,7 @@ impl Role for Host<'_> {
 
 #[cfg(test)]
 mod tests {
-    use super::Agents;
+    use super::{Agents, RangeError};
 
     #[test]
     fn one_agent_or_a_range_of_them() {
@@ -92,7 +92,15 @@ mod tests {
         assert_eq!("0-3".parse(), Ok(Agents(0..4)));
         assert_eq!(Agents(0..4).to_string(), "0-3");
         assert_eq!(Agents(5..6).to_string(), "5");
-        assert!("3-1".parse::<Agents>().unwrap_err().contains("ends before"));
-        assert!("x".parse::<Agents>().unwrap_err().contains("`x`"));
+        let e = "3-1".parse::<Agents>().unwrap_err();
+        assert_eq!(
+            e,
+            RangeError::Backwards {
+                range: "3-1".into()
+            }
+        );
+        assert!(e.to_string().contains("ends before"), "{e}");
+        let e = "x".parse::<Agents>().unwrap_err().to_string();
+        assert!(e.contains("`x`"), "{e}");
     }
 }

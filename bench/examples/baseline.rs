@@ -9,32 +9,55 @@
 use std::path::Path;
 use std::process::ExitCode;
 
-use hmas_bench::{threads, Baseline, Settings};
+use hmas_bench::{threads, Baseline, BenchError, Settings};
+use hmas_plumbing::process::LoadError;
+use hmas_runtime::wait::ParseWaitError;
 
-fn run() -> Result<(), String> {
+/// Why the baseline did not run.
+#[derive(Debug, thiserror::Error)]
+enum Failed {
+    /// Too few arguments.
+    #[error("usage: baseline SCENARIO TICKS WAIT [CPUS]")]
+    Usage,
+    /// TICKS is no number: as given.
+    #[error("TICKS `{0}`: not a number")]
+    Ticks(String),
+    /// WAIT is no wait strategy.
+    #[error("WAIT: {0}")]
+    Wait(#[source] ParseWaitError),
+    /// CPUS is no list of CPUs: as given.
+    #[error("CPUS `{0}`: not a CPU list")]
+    Cpus(String),
+    /// The scenario does not load.
+    #[error(transparent)]
+    Load(#[from] LoadError),
+    /// The baseline failed.
+    #[error(transparent)]
+    Bench(#[from] BenchError),
+}
+
+fn run() -> Result<(), Failed> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let [scenario, ticks, wait, rest @ ..] = args.as_slice() else {
-        return Err("usage: baseline SCENARIO TICKS WAIT [CPUS]".into());
+        return Err(Failed::Usage);
     };
     let s = Settings {
-        ticks: ticks
-            .parse()
-            .map_err(|_| format!("TICKS `{ticks}`: not a number"))?,
-        wait: wait.parse().map_err(|e| format!("WAIT: {e}"))?,
+        ticks: (ticks.parse()).map_err(|_| Failed::Ticks(ticks.clone()))?,
+        wait: wait.parse().map_err(Failed::Wait)?,
         ..Settings::default()
     };
     let cpus: Option<Vec<usize>> = match rest.first() {
         None => None,
         Some(l) => Some(
             l.split(',')
-                .map(|c| c.parse().map_err(|_| format!("CPUS `{l}`: not a CPU list")))
+                .map(|c| c.parse().map_err(|_| Failed::Cpus(l.clone())))
                 .collect::<Result<_, _>>()?,
         ),
     };
     let place = move |_: &str| cpus.clone();
     let path = Path::new(scenario);
-    let loaded = hmas_plumbing::load(path).map_err(|e| e.to_string())?;
-    let b: Baseline = threads(&loaded.model, &s, &place).map_err(|e| e.to_string())?;
+    let loaded = hmas_plumbing::load(path)?;
+    let b: Baseline = threads(&loaded.model, &s, &place)?;
     let (st, l) = (&b.stats, &b.stats.loop_us);
     println!(
         "threads wait={wait} N={} ticks={} measured={} p50={:.1}us p90={:.1}us p99={:.1}us max={:.1}us wall={:.3}s",

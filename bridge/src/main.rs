@@ -2,8 +2,10 @@
 //! `hmas run --machines FILE --host NAME` (see the crate documentation).
 
 use clap::Parser;
+use core::fmt;
 use hmas_agent::Agents;
 use hmas_bridge::{Main, Remote, Side, Zenoh};
+use hmas_runtime::agent::RangeError;
 use std::process::ExitCode;
 
 /// The bridge of one host of an hmas run spanning hosts: hands the plant's states to the
@@ -34,12 +36,39 @@ struct Args {
     hold: bool,
 }
 
+/// A `--remote` that is not `NAME=I-J`.
+#[derive(Debug)]
+enum BadRemote {
+    /// No `=`: the text given.
+    NoName(String),
+    /// The agents are no range.
+    Agents(RangeError),
+}
+
+impl fmt::Display for BadRemote {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NoName(s) => write!(f, "`{s}`: expected NAME=I-J (a host and its agents)"),
+            Self::Agents(e) => e.fmt(f),
+        }
+    }
+}
+
+impl std::error::Error for BadRemote {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            Self::NoName(_) => None,
+            // Said as its own (transparent): its source is the range's.
+            Self::Agents(e) => e.source(),
+        }
+    }
+}
+
 /// `--remote NAME=I-J`.
-fn remote(s: &str) -> Result<(String, Agents), String> {
-    let (name, agents) = s
-        .split_once('=')
-        .ok_or_else(|| format!("`{s}`: expected NAME=I-J (a host and its agents)"))?;
-    Ok((name.to_owned(), agents.parse()?))
+fn remote(s: &str) -> Result<(String, Agents), BadRemote> {
+    let (name, agents) = (s.split_once('=')).ok_or_else(|| BadRemote::NoName(s.to_owned()))?;
+    let agents = agents.parse().map_err(BadRemote::Agents)?;
+    Ok((name.to_owned(), agents))
 }
 
 fn main() -> ExitCode {

@@ -21,6 +21,7 @@ mod report;
 
 pub use hosts::zenoh;
 
+use crate::value::BadValue;
 use anyhow::{anyhow, bail, Context, Result};
 use hmas_iceoryx2::pingpong;
 use hmas_links::{cleanup_stale, Link};
@@ -95,10 +96,10 @@ pub struct Args {
 }
 
 /// A positive number of seconds.
-fn seconds(s: &str) -> Result<Duration, String> {
+fn seconds(s: &str) -> Result<Duration, BadValue> {
     match s.parse::<f64>() {
         Ok(v) if v > 0.0 && v.is_finite() => Ok(Duration::from_secs_f64(v)),
-        _ => Err(format!("`{s}` is not a positive number of seconds")),
+        _ => Err(BadValue::new(s, "is not a positive number of seconds")),
     }
 }
 

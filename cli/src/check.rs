@@ -3,7 +3,7 @@
 use crate::load;
 use crate::sim::simulate;
 use anyhow::{anyhow, bail, Result};
-use hmas_model::lmi::{certificate, lmi_14, Certificate};
+use hmas_model::lmi::{certificate, lmi_14, Certificate, Lmi14};
 use hmas_model::stability::dt_bound;
 use hmas_model::Model;
 use std::path::Path;
@@ -76,22 +76,7 @@ fn check(path: &Path, model: &Model) -> Result<()> {
     );
     let (phi_bar, gamma) = (summary.phi_bar.min(model.law.phi0()), summary.gamma);
     println!("measured on a full run: φ̄ = {phi_bar:.6e}, γ_T = {gamma:.6}");
-    let lmi = lmi_14(model, phi_bar, gamma);
-    let worst = lmi.pairs.iter().max_by(|a, b| a.2.total_cmp(&b.2));
-    let at = worst.map_or(String::new(), |(i, j, _)| {
-        format!(" (pair {}–{})", i + 1, j + 1)
-    });
-    if lmi.holds {
-        println!(
-            "LMI (14): holds — largest eigenvalue {:.6e}{at}",
-            lmi.max_eigenvalue
-        );
-    } else {
-        println!(
-            "LMI (14): does not hold — largest eigenvalue {:.6e}{at} ≥ 0: {}",
-            lmi.max_eigenvalue, lmi.reason
-        );
-    }
+    println!("{}", lmi_line(&lmi_14(model, phi_bar, gamma), gamma));
     match certificate(model, phi_bar) {
         Certificate::Gamma { gamma_star, mu } => {
             println!("certificate: γ* = {gamma_star:.6} (μ = {mu:.6}); measured γ_T = {gamma:.6} ≤ γ*: {}", gamma <= gamma_star)
@@ -102,4 +87,34 @@ fn check(path: &Path, model: &Model) -> Result<()> {
         println!("warning: {w}");
     }
     Ok(())
+}
+
+/// What `hmas check` says of LMI (14) evaluated at the measured `gamma`: its largest eigenvalue
+/// and its pair, or, where γ_T = ∞ leaves a block of (14) infinite, the largest eigenvalue of
+/// its middle block, which γ does not enter and which bounds (14)'s from below; and why.
+fn lmi_line(lmi: &Lmi14, gamma: f64) -> String {
+    let pair = |i: usize, j: usize| format!("pair {}–{}", i + 1, j + 1);
+    let Some((mi, mj, m)) = lmi.largest_middle() else {
+        return format!("LMI (14): nothing to evaluate — {}", lmi.reason);
+    };
+    match lmi.largest() {
+        Some((i, j, e)) if lmi.holds => {
+            format!(
+                "LMI (14): holds — largest eigenvalue {e:.6e} ({})",
+                pair(i, j)
+            )
+        }
+        Some((i, j, e)) => format!(
+            "LMI (14): does not hold — largest eigenvalue {e:.6e} ({}) ≥ 0: {}",
+            pair(i, j),
+            lmi.reason
+        ),
+        None => format!(
+            "LMI (14): does not hold for any γ — at γ_T = {gamma} its last block is not finite, \
+             but its middle block, which γ does not enter, has largest eigenvalue {m:.6e} ({}) \
+             ≥ 0, and (14)'s is at least that: {}",
+            pair(mi, mj),
+            lmi.reason
+        ),
+    }
 }

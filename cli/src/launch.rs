@@ -3,6 +3,7 @@
 //! first, so that a script can take it (`hmas run … | head -1`), a progress line on a
 //! terminal while the run goes, and how it ended.
 
+use crate::value::BadValue;
 use anyhow::{anyhow, Context, Result};
 use hmas_links::Link;
 use hmas_runtime::wait::WaitStrategy;
@@ -121,12 +122,13 @@ pub struct Options {
 }
 
 /// `--agents-per-process K`: a whole number, at least 1.
-pub fn agents_per_process(s: &str) -> Result<usize, String> {
+pub fn agents_per_process(s: &str) -> Result<usize, BadValue> {
     match s.parse::<usize>() {
         Ok(k) if k > 0 => Ok(k),
-        _ => Err(format!(
-            "`{s}` is no number of agents for a process: give a whole number from 1 (1 is a \
-             process per agent)"
+        _ => Err(BadValue::new(
+            s,
+            "is no number of agents for a process: give a whole number from 1 (1 is a process \
+             per agent)",
         )),
     }
 }

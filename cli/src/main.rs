@@ -15,6 +15,7 @@ mod recover;
 mod replay;
 mod runs;
 mod sim;
+mod value;
 
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};

@@ -4,6 +4,7 @@
 //! live bus as a run (`play`: the work is `hmas_replay::play`).
 
 use crate::progress::Progress;
+use crate::value::BadValue;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
 use hmas_format::dynamic::{Decoder, Json};
@@ -193,11 +194,12 @@ pub struct Select {
 }
 
 /// A time in seconds: a finite number ≥ 0.
-fn seconds(s: &str) -> std::result::Result<f64, String> {
+fn seconds(s: &str) -> std::result::Result<f64, BadValue> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
-        _ => Err(format!(
-            "`{s}` is not a time: give seconds of simulated time, a number ≥ 0 (e.g. 12.5)"
+        _ => Err(BadValue::new(
+            s,
+            "is not a time: give seconds of simulated time, a number ≥ 0 (e.g. 12.5)",
         )),
     }
 }
@@ -333,12 +335,19 @@ fn info(file: &Path, json: bool) -> Result<ExitCode> {
         if info.run.contains_key("recovered") {
             lines.push("           (rebuilt by `hmas recover`)".into());
         }
+        if let Some(dropped) = info.run.get("dropped").filter(|d| !d.is_empty()) {
+            lines.push(format!(
+                "dropped:   ticks {} (they never reached the recorder)",
+                dropped.replace('-', " to ")
+            ));
+        }
         let taken = get(&info.run, "events_taken");
         lines.push(format!(
             "events taken: {}",
             if taken.is_empty() { "none" } else { &taken }
         ));
         lines.extend(final_metrics(&get(&info.run, "final_metrics")));
+        lines.extend(least(&info.run));
     }
     lines.push("channels:".into());
     for (topic, count) in &info.channels {
@@ -356,17 +365,7 @@ fn final_metrics(json: &str) -> Vec<String> {
     };
     let num = |key: &str| m.get(key).and_then(serde_json::Value::as_f64);
     let fmt = |key: &str, undefined: &str| {
-        num(key).map_or_else(
-            || format!("undefined ({undefined})"),
-            |v| {
-                // Six significant digits, small values in scientific notation.
-                if v == 0.0 || (1e-3..1e6).contains(&v.abs()) {
-                    format!("{v:.6}")
-                } else {
-                    format!("{v:.5e}")
-                }
-            },
-        )
+        num(key).map_or_else(|| format!("undefined ({undefined})"), figure)
     };
     vec![
         format!(
@@ -380,11 +379,46 @@ fn final_metrics(json: &str) -> Vec<String> {
             fmt("e", "not recorded"),
             fmt("e_abs", "not recorded")
         ),
-        format!("  min clearance:   {}", fmt("min_clearance", "no obstacle")),
-        format!("  min separation:  {}", fmt("min_separation", "one agent")),
+        format!("  clearance:       {}", fmt("min_clearance", "no obstacle")),
+        format!("  separation:      {}", fmt("min_separation", "one agent")),
         format!(
             "  penetrations:    {}",
             m.get("penetrations").map_or("0".into(), |v| v.to_string())
+        ),
+    ]
+}
+
+/// A figure of `replay info`: six decimals, small and large values in scientific notation.
+fn figure(v: f64) -> String {
+    if v == 0.0 || (1e-3..1e6).contains(&v.abs()) {
+        format!("{v:.6}")
+    } else {
+        format!("{v:.5e}")
+    }
+}
+
+/// The least clearance and separation over the run, as the closing record says them (with
+/// the tick each was first met at), or that an older hmas did not record them.
+fn least(run: &BTreeMap<String, String>) -> Vec<String> {
+    let Some(clearance) = run.get("min_clearance") else {
+        return vec![
+            "over the run: not in this recording (written before hmas recorded it)".into(),
+        ];
+    };
+    let say = |value: &str, tick: Option<&String>, undefined: &str| match value.parse() {
+        Ok(v) => format!("{} (tick {})", figure(v), tick.map_or("?", String::as_str)),
+        Err(_) => format!("undefined ({undefined})"),
+    };
+    let separation = run.get("min_separation").map_or("none", String::as_str);
+    vec![
+        "over the run:".into(),
+        format!(
+            "  min clearance:   {}",
+            say(clearance, run.get("min_clearance_tick"), "no obstacle")
+        ),
+        format!(
+            "  min separation:  {}",
+            say(separation, run.get("min_separation_tick"), "one agent")
         ),
     ]
 }
@@ -394,7 +428,7 @@ fn print_lines(lines: impl IntoIterator<Item = String>) -> Result<ExitCode> {
     let mut out = std::io::BufWriter::new(std::io::stdout().lock());
     let written = lines
         .into_iter()
-        .try_for_each(|l| writeln!(out, "{l}"))
+        .try_for_each(|l| writeln!(out, "{}", hmas_model::error::printable(&l)))
         .and_then(|()| out.flush());
     match written {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),
@@ -534,7 +568,7 @@ fn verify(file: &Path) -> Result<ExitCode> {
         )
     } else {
         format!(
-            "{}: a real-time run, which no re-simulation reproduces (late controls were replaced by the agents' previous ones): checked the ticks and times of {total} messages in order ({}), ticks 0 to {}, and the file's summary, metadata and closing record",
+            "{}: a real-time run, which no re-simulation reproduces (late controls were replaced by the agents' previous ones): checked that every tick is there, once and in order, at its time, in {total} messages ({}), ticks 0 to {}, and the file's summary, metadata and closing record",
             file.display(),
             per.join(", "),
             v.last_tick
@@ -544,6 +578,11 @@ fn verify(file: &Path) -> Result<ExitCode> {
         lines.push(format!(
             "and {} fault event(s) of the run's supervisor (cause fault: no re-simulation has them), each checked in its place",
             v.faults
+        ));
+    }
+    for (first, last) in &v.dropped {
+        lines.push(format!(
+            "ticks {first} to {last} are not in it: the recorder recorded them as dropped (they never reached it)"
         ));
     }
     if v.partial {

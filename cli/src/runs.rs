@@ -7,6 +7,7 @@
 use anyhow::{anyhow, bail, Result};
 use hmas_links::Link;
 use hmas_model::automaton::Outcome;
+use hmas_model::error::{printable, unprintable};
 use hmas_plumbing::run::live_runs;
 use hmas_plumbing::{Run, RunDir, RunInfo};
 use hmas_runtime::msg::LABEL_CAP;
@@ -69,10 +70,12 @@ pub fn ps(base: &Path, json: bool) -> Result<ExitCode> {
         println!(
             "{id:<20} {:>6} {:<9} {:<16} {}{}",
             i.agents.map_or("?".into(), |n| n.to_string()),
-            get(&i.mode),
-            get(&i.wait),
-            get(&i.scenario),
-            i.out.map(|o| format!("  ({o})")).unwrap_or_default()
+            printable(&get(&i.mode)),
+            printable(&get(&i.wait)),
+            printable(&get(&i.scenario)),
+            i.out
+                .map(|o| format!("  ({})", printable(&o)))
+                .unwrap_or_default()
         );
     }
     Ok(ExitCode::SUCCESS)
@@ -101,6 +104,9 @@ fn pick_run(base: &Path, id: Option<&str>) -> Result<String> {
 /// `hmas event LABEL [--run ID]`: sends the event, prints the coordinator's reply. Exits 0
 /// when it was taken or deferred, 1 when refused.
 pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> Result<ExitCode> {
+    if let Some(why) = unprintable(label) {
+        bail!("event label `{}`: {why}", printable(label));
+    }
     if label.is_empty() || label.len() > LABEL_CAP {
         bail!(
             "event label `{label}`: must be 1 to {LABEL_CAP} bytes long (it is {})",
@@ -147,7 +153,11 @@ pub fn event(base: &Path, label: &str, run: Option<&str>, timeout: Duration) -> 
         // The coordinator never answers a request with a fault's outcome.
         Some(Outcome::Noted) | None => ("unknown outcome", ExitCode::FAILURE),
     };
-    println!("{label}: {word} at tick {}: {}", reply.tick, reply.reason());
+    println!(
+        "{label}: {word} at tick {}: {}",
+        reply.tick,
+        printable(reply.reason())
+    );
     Ok(code)
 }
 

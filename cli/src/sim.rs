@@ -29,7 +29,10 @@ pub fn run(path: &Path, json: bool, out: Option<&Path>, record_every: u64) -> Re
                 None => (simulate(&model, true), ExitCode::SUCCESS),
             };
             if json {
-                println!("{}", serde_json::to_string_pretty(&summary)?);
+                println!(
+                    "{}",
+                    serde_json::to_string_pretty(&summary_json(&summary)?)?
+                );
             } else {
                 print_summary(&summary, model.dim);
             }
@@ -115,8 +118,10 @@ fn record(
     }
     progress.finish();
     if let Some(e) = failed {
-        let cause = rec.finish().err().unwrap_or(e);
-        return Err(anyhow!(cause).context("the recording failed"));
+        // The tick's error is the writer's own (a full disk: what is written, what `hmas
+        // recover` keeps); finishing after it only says the writer is gone.
+        let _ = rec.finish();
+        return Err(anyhow!(e).context("the recording failed"));
     }
     let written = rec.finish()?;
     let summary = sim.summary();
@@ -241,10 +246,29 @@ fn sweep_point(
     })
 }
 
+/// `hmas sim --json`: the summary, with `gamma_infinite` beside `gamma` (README, "Using hmas").
+fn summary_json(s: &Summary) -> Result<serde_json::Value> {
+    let mut v = serde_json::to_value(s)?;
+    if let Some(o) = v.as_object_mut() {
+        o.insert("gamma_infinite".into(), gamma_infinite(s.gamma).into());
+    }
+    Ok(v)
+}
+
+/// Whether γ_T is ∞ — no finite γ satisfies (13) — which JSON writes as `null` as it writes a
+/// figure that is undefined; the flag tells the two apart.
+fn gamma_infinite(gamma: f64) -> bool {
+    gamma == f64::INFINITY
+}
+
 fn table_json(table: &[Point]) -> serde_json::Value {
     let points: Vec<_> = table
         .iter()
-        .map(|p| serde_json::json!({"rho": p.rho, "delta": p.delta, "gamma": p.summary.gamma, "file": p.file}))
+        .map(|p| {
+            let g = p.summary.gamma;
+            serde_json::json!({"rho": p.rho, "delta": p.delta, "gamma": g,
+                "gamma_infinite": gamma_infinite(g), "file": p.file})
+        })
         .collect();
     serde_json::Value::Array(points)
 }

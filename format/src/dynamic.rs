@@ -21,18 +21,18 @@ impl Decoder {
         if let Some(d) = self.types.get(&channel.topic) {
             return Ok(d.clone());
         }
-        let pool = DescriptorPool::decode(&channel.schema_data[..]).map_err(|e| {
-            Undecodable(format!(
-                "the schema of {} is not a valid FileDescriptorSet: {e}",
-                channel.topic
-            ))
+        let pool = DescriptorPool::decode(&channel.schema_data[..]).map_err(|cause| {
+            Undecodable::Descriptors {
+                topic: channel.topic.clone(),
+                cause,
+            }
         })?;
-        let d = pool.get_message_by_name(&channel.schema).ok_or_else(|| {
-            Undecodable(format!(
-                "the schema of {} does not define its message type {}",
-                channel.topic, channel.schema
-            ))
-        })?;
+        let d = pool
+            .get_message_by_name(&channel.schema)
+            .ok_or_else(|| Undecodable::NoType {
+                topic: channel.topic.clone(),
+                schema: channel.schema.clone(),
+            })?;
         self.types.insert(channel.topic.clone(), d.clone());
         Ok(d)
     }
@@ -44,11 +44,10 @@ impl Decoder {
         body: &[u8],
     ) -> Result<DynamicMessage, Undecodable> {
         let d = self.descriptor(channel)?;
-        DynamicMessage::decode(d, body).map_err(|e| {
-            Undecodable(format!(
-                "a message on {} does not decode as {}: {e}",
-                channel.topic, channel.schema
-            ))
+        DynamicMessage::decode(d, body).map_err(|cause| Undecodable::Dynamic {
+            topic: channel.topic.clone(),
+            schema: channel.schema.clone(),
+            cause,
         })
     }
 }

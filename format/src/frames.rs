@@ -26,7 +26,92 @@ pub enum ReplayError {
         /// The file.
         path: String,
         /// Which frame, and what is missing.
-        why: String,
+        why: Lack,
+    },
+}
+
+/// What a recording lacks to fill the frames of a run: which frame, and what is missing.
+#[derive(Debug, thiserror::Error)]
+pub enum Lack {
+    /// It records every `every`-th state only.
+    #[error(
+        "it records every {every}-th state (--record-every {every}): the frames of the ticks between are not in it; record with --record-every 1"
+    )]
+    Decimated {
+        /// The metadata's `record_every`, as written.
+        every: String,
+    },
+    /// Its scenario does not load.
+    #[error(transparent)]
+    Scenario(#[from] hmas_model::error::ScenarioError),
+    /// It holds no state.
+    #[error("it holds no state")]
+    NoState,
+    /// An event of a tick after the last state.
+    #[error("an event ({event}) is at tick {tick}, past the last state (tick {last})")]
+    EventPastEnd {
+        /// The event's label.
+        event: String,
+        /// Its tick.
+        tick: u64,
+        /// The tick of the last state.
+        last: u64,
+    },
+    /// A state message of another tick than its place in the file.
+    #[error(
+        "/hmas/state message {message}: holds tick {found}, expected {message} (a tick is missing or repeated)"
+    )]
+    Tick {
+        /// The message's place among the states, from 0: the tick it should hold.
+        message: u64,
+        /// The tick it holds.
+        found: u64,
+    },
+    /// A state naming a formation or coupling matrix the scenario lacks.
+    #[error("/hmas/state message {message}: {what} {name:?} is not one of the scenario's")]
+    Unknown {
+        /// The message's place among the states, from 0.
+        message: u64,
+        /// `formation` or `coupling matrix`.
+        what: &'static str,
+        /// The name it gives.
+        name: String,
+    },
+    /// A state of another number of agents than the scenario's.
+    #[error("/hmas/state message {message}: {found} agents, the scenario has {expected}")]
+    Agents {
+        /// The message's place among the states, from 0.
+        message: u64,
+        /// The agents it holds.
+        found: usize,
+        /// N.
+        expected: usize,
+    },
+    /// An agent's vector of another length than the scenario's dimension.
+    #[error(
+        "/hmas/state message {message}: agent {agent}'s {field} has {found} components, the scenario's dim is {dim}"
+    )]
+    Components {
+        /// The message's place among the states, from 0.
+        message: u64,
+        /// The agent, numbered from 1.
+        agent: usize,
+        /// `x`, `coupling`, `u` or `w`.
+        field: &'static str,
+        /// Its components.
+        found: usize,
+        /// The scenario's dimension.
+        dim: usize,
+    },
+    /// An event whose cause or outcome hmas does not write.
+    #[error("/hmas/events at tick {tick}: {field} {value:?} is not one hmas writes")]
+    EventField {
+        /// The event's tick.
+        tick: u64,
+        /// `cause` or `outcome`.
+        field: &'static str,
+        /// What it says.
+        value: String,
     },
 }
 
@@ -105,7 +190,7 @@ impl Recorded {
     /// Reads `path`: its scenario, and every tick's frames.
     pub fn load(path: &Path) -> Result<Self, ReplayError> {
         let rec = Recording::open(path)?;
-        let unfillable = |why: String| ReplayError::Unfillable {
+        let unfillable = |why: Lack| ReplayError::Unfillable {
             path: rec.path().to_string(),
             why,
         };
@@ -124,25 +209,24 @@ impl Recorded {
             .and_then(|m| m.get("record_every"))
             .map_or("1", String::as_str);
         if every != "1" {
-            return Err(unfillable(format!(
-                "it records every {every}-th state (--record-every {every}): the frames of the ticks between are not in it; record with --record-every 1"
-            )));
+            let every = every.to_owned();
+            return Err(unfillable(Lack::Decimated { every }));
         }
         let scenario = rec.scenario_in(&contents)?;
         let model = Model::load(
             &scenario,
             &format!("{} (attached {ATTACHMENT})", rec.path()),
         )
-        .map_err(|e| unfillable(e.to_string()))?;
+        .map_err(|e| unfillable(e.into()))?;
         let hash = hmas_model::model::scenario_hash(&scenario);
         let mut ticks = states
             .iter()
             .enumerate()
             .map(|(k, s)| tick(&model, k as u64, s))
-            .collect::<Result<Vec<_>, String>>()
+            .collect::<Result<Vec<_>, Lack>>()
             .map_err(unfillable)?;
         if ticks.is_empty() {
-            return Err(unfillable("it holds no state".into()));
+            return Err(unfillable(Lack::NoState));
         }
         for e in events {
             let record = event(&e).map_err(&unfillable)?;
@@ -150,12 +234,11 @@ impl Recorded {
                 continue;
             }
             let at = ticks.get_mut(record.tick as usize).ok_or_else(|| {
-                unfillable(format!(
-                    "an event ({}) is at tick {}, past the last state (tick {})",
-                    record.event,
-                    record.tick,
-                    states.len() - 1
-                ))
+                unfillable(Lack::EventPastEnd {
+                    event: record.event.clone(),
+                    tick: record.tick,
+                    last: states.len() as u64 - 1,
+                })
             })?;
             at.events.push(record);
         }
@@ -169,18 +252,19 @@ impl Recorded {
 }
 
 /// Tick `k` of `model` from its state message `s`.
-fn tick(model: &Model, k: u64, s: &proto::State) -> Result<TickFrames, String> {
-    let at = |what: String| format!("/hmas/state message {k}: {what}");
+fn tick(model: &Model, k: u64, s: &proto::State) -> Result<TickFrames, Lack> {
     if s.tick != k {
-        return Err(at(format!(
-            "holds tick {}, expected {k} (a tick is missing or repeated)",
-            s.tick
-        )));
+        return Err(Lack::Tick {
+            message: k,
+            found: s.tick,
+        });
     }
-    let index = |position: Option<usize>, name: &str, what: &str| {
-        position
-            .map(|i| i as u32)
-            .ok_or_else(|| at(format!("{what} {name:?} is not one of the scenario's")))
+    let index = |position: Option<usize>, name: &str, what| {
+        position.map(|i| i as u32).ok_or_else(|| Lack::Unknown {
+            message: k,
+            what,
+            name: name.to_owned(),
+        })
     };
     let formation = index(
         model.formations.iter().position(|f| f.name == s.formation),
@@ -197,23 +281,24 @@ fn tick(model: &Model, k: u64, s: &proto::State) -> Result<TickFrames, String> {
         "coupling matrix",
     )?;
     if s.agents.len() != model.agents() {
-        return Err(at(format!(
-            "{} agents, the scenario has {}",
-            s.agents.len(),
-            model.agents()
-        )));
+        return Err(Lack::Agents {
+            message: k,
+            found: s.agents.len(),
+            expected: model.agents(),
+        });
     }
     let mut x = Vec::with_capacity(s.agents.len());
     let mut controls = Vec::with_capacity(s.agents.len());
     for (i, a) in s.agents.iter().enumerate() {
-        let v = |field: &str, values: &[f64]| {
+        let v = |field, values: &[f64]| {
             if values.len() != model.dim {
-                return Err(at(format!(
-                    "agent {}'s {field} has {} components, the scenario's dim is {}",
-                    i + 1,
-                    values.len(),
-                    model.dim
-                )));
+                return Err(Lack::Components {
+                    message: k,
+                    agent: i + 1,
+                    field,
+                    found: values.len(),
+                    dim: model.dim,
+                });
             }
             let mut out = Vec3::zeros();
             out.as_mut_slice()[..model.dim].copy_from_slice(values);
@@ -239,12 +324,11 @@ fn tick(model: &Model, k: u64, s: &proto::State) -> Result<TickFrames, String> {
 }
 
 /// An event message as the automaton's record.
-fn event(e: &proto::Event) -> Result<EventRecord, String> {
-    let bad = |field: &str, value: &str| {
-        format!(
-            "/hmas/events at tick {}: {field} {value:?} is not one hmas writes",
-            e.tick
-        )
+fn event(e: &proto::Event) -> Result<EventRecord, Lack> {
+    let bad = |field, value: &str| Lack::EventField {
+        tick: e.tick,
+        field,
+        value: value.to_owned(),
     };
     let cause = [Cause::Time, Cause::Guard, Cause::External, Cause::Fault]
         .into_iter()

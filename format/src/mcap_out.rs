@@ -243,7 +243,12 @@ impl<W: Write + Seek> McapOut<W> {
         *t = (t.0.min(log_time), t.1.max(log_time));
     }
 
-    /// The uncompressed bytes of the open chunk.
+    /// Bytes handed to the file so far (the header, every closed chunk and record).
+    pub fn position(&self) -> u64 {
+        self.position
+    }
+
+    /// Bytes of records in the open chunk, not yet compressed.
     pub fn chunk_len(&self) -> u64 {
         self.chunk.records.len() as u64
     }

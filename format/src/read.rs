@@ -102,6 +102,17 @@ fn invalid(path: &str, why: impl Into<String>) -> Error {
     }
 }
 
+/// What is wrong with a file whose closing magic ends at byte `end` of `len`: the same words
+/// from every reader (`replay info` sees it from the end of the file, the others from its
+/// start).
+fn appended(end: u64, len: u64) -> String {
+    format!(
+        "{} bytes follow its closing magic at byte {end} of {len}: something was appended to the \
+         recording (another file, or garbage)",
+        len - end
+    )
+}
+
 /// Checks that `head` starts like an MCAP file.
 fn check_magic(path: &str, head: &[u8], len: u64) -> Result<()> {
     if len == 0 {
@@ -217,7 +228,8 @@ impl Recording {
                     schemas.insert(header.id, (header.name, header.encoding, data.into_owned()));
                 }
                 Record::Channel(c) if !in_summary => {
-                    let channel = self.channel(&c, &schemas).map_err(Stop::Damaged)?;
+                    let channel = (self.channel(&c, &schemas))
+                        .map_err(|why| Stop::Damaged(why.to_string()))?;
                     contents.channels.insert(c.id, channel);
                 }
                 Record::Channel(c) => {
@@ -257,6 +269,9 @@ impl Recording {
         if end == End::Whole && !contents.finished {
             return Err(Stop::Damaged("the file ends before its footer".into()));
         }
+        if end == End::Whole && fed < self.bytes.len() {
+            return Err(Stop::Damaged(appended(fed as u64, self.bytes.len() as u64)));
+        }
         Ok(())
     }
 
@@ -279,27 +294,23 @@ impl Recording {
         &self,
         c: &mcap::records::Channel,
         schemas: &BTreeMap<u16, (String, String, Vec<u8>)>,
-    ) -> std::result::Result<Channel, String> {
+    ) -> std::result::Result<Channel, Undecodable> {
+        let topic = || c.topic.clone();
         if c.message_encoding != ENCODING {
-            return Err(format!(
-                "channel {} has message encoding `{}`: this hmas ({}) reads recordings whose messages are protobuf; a recording with JSON messages was written by hmas 0.1 and is read by hmas 0.1",
-                c.topic,
-                c.message_encoding,
-                env!("CARGO_PKG_VERSION")
-            ));
+            return Err(Undecodable::Encoding {
+                topic: topic(),
+                encoding: c.message_encoding.clone(),
+            });
         }
-        let (name, encoding, data) = schemas.get(&c.schema_id).ok_or_else(|| {
-            format!(
-                "channel {} names schema {}, which no schema record defines",
-                c.topic, c.schema_id
-            )
-        })?;
+        let (name, encoding, data) =
+            schemas
+                .get(&c.schema_id)
+                .ok_or_else(|| Undecodable::NoSchema {
+                    topic: topic(),
+                    schema_id: c.schema_id,
+                })?;
         if name == "hmas.State" && !splits_the_control(data) {
-            return Err(format!(
-                "channel {} has an hmas.State schema whose agents have no `coupling` field: it was written by hmas 0.2, whose `u` is the coupling term plus the formation law; this hmas ({}) reads recordings of hmas 0.3 and later, and hmas 0.2 reads it",
-                c.topic,
-                env!("CARGO_PKG_VERSION")
-            ));
+            return Err(Undecodable::SplitControl { topic: topic() });
         }
         Ok(Channel {
             topic: c.topic.clone(),
@@ -347,17 +358,18 @@ impl Recording {
 
     /// The body of `m` decoded as `T`; an error names the file, the channel and the message.
     pub fn decode<T: prost::Message + Default>(&self, m: &Stored) -> Result<T> {
-        decode(m).map_err(|why| invalid(&self.path, why))
+        decode(m).map_err(|why| invalid(&self.path, why.to_string()))
     }
 }
 
 /// The body of `m` decoded as `T`; an error names the channel and the message.
 pub fn decode<T: prost::Message + Default>(m: &Stored) -> std::result::Result<T, Undecodable> {
-    T::decode(m.data).map_err(|e| {
-        Undecodable(format!(
-            "message {} on {} (log time {} ns) does not decode as {}: {e}",
-            m.header.sequence, m.channel.topic, m.header.log_time, m.channel.schema
-        ))
+    T::decode(m.data).map_err(|cause| Undecodable::Message {
+        sequence: m.header.sequence,
+        topic: m.channel.topic.clone(),
+        log_time: m.header.log_time,
+        schema: m.channel.schema.clone(),
+        cause,
     })
 }
 

@@ -240,11 +240,9 @@ impl Background {
         };
         next.clear();
         let full = std::mem::replace(&mut self.filling, next);
-        let stopped = || Error::Invalid {
-            path: self.path.clone(),
-            why: "the writer thread stopped".into(),
+        let Some(to_writer) = self.to_writer.as_ref() else {
+            return Err(self.stopped());
         };
-        let to_writer = self.to_writer.as_ref().ok_or_else(stopped)?;
         let mut batch = full;
         // A writer behind (a slow disk) holds the run back; meanwhile this thread still says
         // so (a run process beats to its supervisor as busy).
@@ -255,8 +253,26 @@ impl Background {
                     (self.waiting)();
                     batch = back;
                 }
-                Err(crossbeam::channel::SendTimeoutError::Disconnected(_)) => return Err(stopped()),
+                Err(crossbeam::channel::SendTimeoutError::Disconnected(_)) => {
+                    return Err(self.stopped())
+                }
             }
+        }
+    }
+
+    /// Why the writer thread stopped before it was asked to: its own error (a full disk, with
+    /// what of the file is written and what `hmas recover` keeps).
+    fn stopped(&mut self) -> Error {
+        drop(self.to_writer.take());
+        let why = |why: &str| Error::Invalid {
+            path: self.path.clone(),
+            why: why.into(),
+        };
+        match self.writer.take().map(JoinHandle::join) {
+            Some(Ok(Err(e))) => e,
+            Some(Ok(Ok(_))) => why("the writer thread ended before the recording"),
+            Some(Err(_)) => why("the writer thread panicked"),
+            None => why("the writer thread stopped"),
         }
     }
 

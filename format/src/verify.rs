@@ -7,7 +7,11 @@
 //! text and SHA-256, the closing record `hmas.run` to the messages, and the summary's
 //! statistics to the data. The first difference is named: channel, tick, field, both values.
 
-use crate::dynamic::{first_difference, Decoder};
+mod difference;
+
+pub use difference::{Difference, Edited, FaultProblem};
+
+use crate::dynamic::{first_difference, Decoder, FieldDifference};
 use crate::encode::{Encoded, Encoder, RecordOptions, Topic};
 use crate::read::{decode, Contents, Recording, Stored};
 use crate::schemas::*;
@@ -36,6 +40,9 @@ pub struct Verified {
     /// replaced by the wall clock. Then [`Verified::compared`] counts the messages whose ticks
     /// and times were checked in order, not re-simulated.
     pub reproducible: bool,
+    /// The ticks of a real-time run the recorder recorded as dropped (first, last), each
+    /// range checked to be missing, and every tick missing checked to be in one.
+    pub dropped: Vec<(u64, u64)>,
 }
 
 /// Checks `rec` as the module says; a difference is [`Error::Differs`].
@@ -66,27 +73,24 @@ pub fn verify_with(rec: &Recording, read: &dyn Fn(u64)) -> Result<Verified> {
         }
         Ok(())
     })?;
-    let differs = |what: String| Error::Differs {
-        path: rec.path().to_string(),
-        what,
-    };
+    let differs = |what: Difference| differs_in(rec, what);
     let text = rec.scenario_in(&contents)?;
     let opts = check_metadata(&contents, &text).map_err(differs)?;
     check_statistics(&contents).map_err(differs)?;
     let model = Model::load(&text, &format!("{} (attached {ATTACHMENT})", rec.path()))
-        .map_err(|e| differs(e.to_string()))?;
+        .map_err(|e| differs(e.into()))?;
     let name = contents.metadata(METADATA).and_then(|m| m.get("name"));
     if name != Some(&model.name) {
-        return Err(differs(format!(
-            "the metadata's name is {name:?}, the attached scenario's is {:?}",
-            model.name
-        )));
+        return Err(differs(Difference::Name {
+            metadata: name.cloned(),
+            scenario: model.name.clone(),
+        }));
     }
     check_schemas(&contents).map_err(differs)?;
     let claimed = claimed_last_tick(&contents).map_err(differs)?;
     let mode = contents.metadata(METADATA).and_then(|m| m.get("mode"));
     if mode.is_some_and(|m| m == "realtime") {
-        return in_order(rec, &contents, &model, &count).map_err(differs);
+        return in_order(rec, &contents, &model, &count);
     }
     let mut expected = Expected::new(&model, &opts, external);
     let mut check = Check::default();
@@ -99,7 +103,7 @@ pub fn verify_with(rec: &Recording, read: &dyn Fn(u64)) -> Result<Verified> {
     let last_tick = check
         .log
         .last_state()
-        .ok_or_else(|| differs(format!("holds no message on {TOPIC_STATE}")))?;
+        .ok_or_else(|| differs(Difference::NoState))?;
     Ok(Verified {
         compared: check.compared,
         faults: check.faults,
@@ -107,7 +111,16 @@ pub fn verify_with(rec: &Recording, read: &dyn Fn(u64)) -> Result<Verified> {
         horizon: model.ticks,
         partial,
         reproducible: true,
+        dropped: Vec::new(),
     })
+}
+
+/// `what`, found in `rec`.
+fn differs_in(rec: &Recording, what: Difference) -> Error {
+    Error::Differs {
+        path: rec.path().to_string(),
+        what: Box::new(what),
+    }
 }
 
 /// A recording of a real-time run: its ticks and times in order on every channel, and the
@@ -118,58 +131,37 @@ fn in_order(
     contents: &Contents,
     model: &Model,
     count: &dyn Fn(),
-) -> std::result::Result<Verified, String> {
+) -> Result<Verified> {
     let mut log = RunLog::default();
     let mut last: BTreeMap<String, u64> = BTreeMap::new();
     let mut counts: BTreeMap<String, u64> = BTreeMap::new();
     let mut faults = 0;
+    let mut gaps = Gaps::default();
     rec.scan(|m| {
         count();
         log.observe_message(&m);
         let topic = &m.channel.topic;
         *counts.entry(topic.clone()).or_insert(0) += 1;
-        if topic == TOPIC_EVENTS
-            && decode::<proto::Event>(&m).is_ok_and(|e| e.cause == "fault")
-        {
-            faults += 1;
+        if topic == TOPIC_EVENTS {
+            if let Some(e) = decode::<proto::Event>(&m)
+                .ok()
+                .filter(|e| e.cause == "fault")
+            {
+                faults += 1;
+                gaps.event(&e);
+            }
         }
-        let tick = match topic.as_str() {
-            TOPIC_LATENCY => decode::<proto::Latency>(&m).map(|l| l.tick).map_err(String::from),
-            // The scene has no tick field: the tick of its log time.
-            TOPIC_SCENE => Ok((m.header.log_time as f64 * 1e-9 / model.dt).round() as u64),
-            _ => recorded_tick(&m).ok_or_else(|| format!("{topic}: a message without a tick")),
-        };
-        let check = tick.and_then(|tick| {
-            let before = last.insert(topic.clone(), tick);
-            let events = topic == TOPIC_EVENTS;
-            if before.is_some_and(|b| if events { tick < b } else { tick <= b }) {
-                return Err(format!(
-                    "{topic}: tick {tick} follows tick {} (repeated or out of order)",
-                    before.unwrap_or_default()
-                ));
-            }
-            let want = crate::nanos(model.time(tick));
-            if m.header.log_time != want || m.header.publish_time != want {
-                return Err(format!(
-                    "{topic}: tick {tick}: log time {} ns and publish time {} ns, expected {want} ns",
-                    m.header.log_time, m.header.publish_time
-                ));
-            }
-            Ok(())
-        });
-        check.map_err(|what| Error::Differs {
-            path: rec.path().to_string(),
-            what,
-        })
-    })
-    .map_err(|e| match e {
-        Error::Differs { what, .. } => what,
-        e => e.to_string(),
+        in_place(&m, model, &mut last).map_err(|what| differs_in(rec, what))?;
+        if topic == TOPIC_METRICS {
+            gaps.tick(recorded_tick(&m).unwrap_or_default());
+        }
+        Ok(())
     })?;
-    check_run_log(contents, &log)?;
+    let dropped = gaps.accounted().map_err(|what| differs_in(rec, what))?;
+    check_run_log(contents, &log).map_err(|what| differs_in(rec, what))?;
     let last_tick = log
         .last_state()
-        .ok_or_else(|| format!("holds no message on {TOPIC_STATE}"))?;
+        .ok_or_else(|| differs_in(rec, Difference::NoState))?;
     Ok(Verified {
         compared: counts,
         faults,
@@ -177,56 +169,152 @@ fn in_order(
         horizon: model.ticks,
         partial: last_tick < model.ticks,
         reproducible: false,
+        dropped,
     })
+}
+
+/// The ticks a real-time recording lacks on `/hmas/metrics` (which holds every tick, whatever
+/// `--record-every` is), against the ranges its `dropped` events say the recorder lost.
+#[derive(Default)]
+struct Gaps {
+    /// The next tick expected.
+    next: u64,
+    /// The ranges missing, in order.
+    missing: Vec<(u64, u64)>,
+    /// The ranges recorded as dropped.
+    dropped: Vec<(u64, u64)>,
+}
+
+impl Gaps {
+    /// A metrics message of `tick` (ticks come in order: [`in_place`] holds that).
+    fn tick(&mut self, tick: u64) {
+        if tick > self.next {
+            self.missing.push((self.next, tick - 1));
+        }
+        self.next = tick + 1;
+    }
+
+    /// A fault event: a `dropped` one names its ticks.
+    fn event(&mut self, e: &proto::Event) {
+        if e.event == crate::DROPPED {
+            self.dropped.extend(crate::dropped_range(&e.reason));
+        }
+    }
+
+    /// The ranges dropped, when every range missing is recorded as dropped and every range
+    /// recorded as dropped is missing.
+    fn accounted(self) -> std::result::Result<Vec<(u64, u64)>, Difference> {
+        let topic = || TOPIC_METRICS.to_owned();
+        if let Some(&(first, last)) = self.missing.iter().find(|m| !self.dropped.contains(m)) {
+            return Err(Difference::Lacking {
+                topic: topic(),
+                first,
+                last,
+            });
+        }
+        if let Some(&(first, last)) = self.dropped.iter().find(|d| !self.missing.contains(d)) {
+            // A range dropped that is not missing whole: some tick of it is there.
+            let tick = (first..=last)
+                .find(|k| !self.missing.iter().any(|(a, b)| (a..=b).contains(&k)))
+                .unwrap_or(first);
+            return Err(Difference::NotDropped {
+                topic: topic(),
+                first,
+                last,
+                tick,
+            });
+        }
+        Ok(self.dropped)
+    }
+}
+
+/// Message `m` of a real-time run after the ticks in `last` (the last one of each topic): of a
+/// later tick (events: not an earlier one), at its tick's time.
+fn in_place(
+    m: &Stored,
+    model: &Model,
+    last: &mut BTreeMap<String, u64>,
+) -> std::result::Result<(), Difference> {
+    let topic = &m.channel.topic;
+    let tick = match topic.as_str() {
+        TOPIC_LATENCY => decode::<proto::Latency>(m).map(|l| l.tick)?,
+        // The scene has no tick field: the tick of its log time.
+        TOPIC_SCENE => (m.header.log_time as f64 * 1e-9 / model.dt).round() as u64,
+        _ => recorded_tick(m).ok_or_else(|| Difference::NoTick {
+            topic: topic.clone(),
+        })?,
+    };
+    let before = last.insert(topic.clone(), tick);
+    let events = topic == TOPIC_EVENTS;
+    if before.is_some_and(|b| if events { tick < b } else { tick <= b }) {
+        return Err(Difference::OutOfOrder {
+            topic: topic.clone(),
+            tick,
+            after: before.unwrap_or_default(),
+        });
+    }
+    let want = crate::nanos(model.time(tick));
+    if m.header.log_time != want || m.header.publish_time != want {
+        return Err(Difference::Times {
+            topic: topic.clone(),
+            tick,
+            log_time: m.header.log_time,
+            publish_time: m.header.publish_time,
+            expected: want,
+        });
+    }
+    Ok(())
 }
 
 /// The metadata record `hmas` against the attachment; what it says the recording was made
 /// with.
-fn check_metadata(contents: &Contents, text: &str) -> std::result::Result<RecordOptions, String> {
-    let meta = contents
-        .metadata(METADATA)
-        .ok_or("has no metadata record `hmas`")?;
+fn check_metadata(
+    contents: &Contents,
+    text: &str,
+) -> std::result::Result<RecordOptions, Difference> {
+    let meta = contents.metadata(METADATA).ok_or(Difference::NoMetadata)?;
     let get = |key: &str| {
-        meta.get(key)
-            .ok_or_else(|| format!("the metadata record `hmas` has no `{key}`"))
+        meta.get(key).ok_or_else(|| Difference::NoMetadataKey {
+            key: key.to_owned(),
+        })
     };
     if get("encoding")? != ENCODING {
-        return Err(format!(
-            "the metadata's encoding is {:?}; hmas writes {ENCODING:?}",
-            get("encoding")?
-        ));
+        return Err(Difference::Encoding {
+            found: get("encoding")?.clone(),
+        });
     }
     let (stored, actual) = (get("scenario_sha256")?, sha256_hex(text));
     let in_metadata = get("scenario")?;
     if in_metadata != text {
         let which = if *stored == actual {
-            "the metadata's scenario text was changed (the attachment matches scenario_sha256)"
+            Edited::Metadata
         } else if *stored == sha256_hex(in_metadata) {
-            "the attachment was changed (the metadata's text matches scenario_sha256)"
+            Edited::Attachment
         } else {
-            "neither matches scenario_sha256"
+            Edited::Both
         };
-        return Err(format!(
-            "the metadata record `hmas` holds another scenario text than the attachment `{ATTACHMENT}`: {which}"
-        ));
+        return Err(Difference::ScenarioText { which });
     }
     if *stored != actual {
-        return Err(format!(
-            "the metadata's scenario_sha256 is {stored}, the attachment's SHA-256 is {actual}"
-        ));
+        return Err(Difference::Sha256 {
+            metadata: stored.clone(),
+            attachment: actual,
+        });
     }
     let number = |key: &str| {
         get(key)?
             .parse::<f64>()
             .ok()
             .filter(|v| v.is_finite() && *v > 0.0)
-            .ok_or_else(|| format!("the metadata's `{key}` is not a positive number"))
+            .ok_or_else(|| Difference::NotPositive {
+                key: key.to_owned(),
+            })
     };
     let record_every = get("record_every")?
         .parse::<u64>()
         .ok()
         .filter(|&k| k >= 1)
-        .ok_or("the metadata's `record_every` is not a whole number from 1")?;
+        .ok_or(Difference::RecordEvery)?;
     Ok(RecordOptions {
         record_every,
         scene_hz: number("scene_hz")?,
@@ -235,11 +323,8 @@ fn check_metadata(contents: &Contents, text: &str) -> std::result::Result<Record
 }
 
 /// The summary's Statistics record against what the data section holds.
-fn check_statistics(c: &Contents) -> std::result::Result<(), String> {
-    let s = c
-        .statistics
-        .as_ref()
-        .ok_or("the summary has no statistics record")?;
+fn check_statistics(c: &Contents) -> std::result::Result<(), Difference> {
+    let s = c.statistics.as_ref().ok_or(Difference::NoStatistics)?;
     let messages: u64 = c.counts.values().sum();
     let (start, end) = c.time_range.unwrap_or((0, 0));
     let pairs: [(&str, u64, u64); 8] = [
@@ -266,9 +351,7 @@ fn check_statistics(c: &Contents) -> std::result::Result<(), String> {
     ];
     for (field, said, found) in pairs {
         if said != found {
-            return Err(format!(
-                "the summary's statistics say {field} = {said}; the data holds {found}"
-            ));
+            return Err(Difference::Statistic { field, said, found });
         }
     }
     let counts = &c.counts;
@@ -281,14 +364,11 @@ fn check_statistics(c: &Contents) -> std::result::Result<(), String> {
     for id in said.keys().chain(counts.keys()) {
         let (s, n) = (said.get(id), counts.get(id));
         if s != n {
-            return Err(format!(
-                "the summary's statistics count {} messages on {}; the data holds {}",
-                s.copied().unwrap_or(0),
-                c.channels
-                    .get(id)
-                    .map_or("an unknown channel", |ch| &ch.topic),
-                n.copied().unwrap_or(0)
-            ));
+            return Err(Difference::ChannelCount {
+                topic: c.channels.get(id).map(|ch| ch.topic.clone()),
+                said: s.copied().unwrap_or(0),
+                found: n.copied().unwrap_or(0),
+            });
         }
     }
     let topics: BTreeMap<u16, String> = c
@@ -297,61 +377,76 @@ fn check_statistics(c: &Contents) -> std::result::Result<(), String> {
         .map(|(id, ch)| (*id, ch.topic.clone()))
         .collect();
     if topics != c.summary_channels {
-        return Err("the summary's channel records differ from the data section's".into());
+        return Err(Difference::SummaryChannels);
     }
     Ok(())
 }
 
 /// Every channel's schema record against the schema hmas writes on its topic.
-fn check_schemas(contents: &Contents) -> std::result::Result<(), String> {
+fn check_schemas(contents: &Contents) -> std::result::Result<(), Difference> {
     for c in contents.channels.values() {
+        let topic = || c.topic.clone();
         let Some(want) = schema(&c.topic) else {
-            return Err(format!("holds a channel hmas does not write: {}", c.topic));
+            return Err(Difference::Foreign { topic: topic() });
         };
         if c.schema != want.name || c.schema_encoding != ENCODING {
-            return Err(format!(
-                "{}: the schema is {:?} ({}); hmas writes {:?} ({ENCODING})",
-                c.topic, c.schema, c.schema_encoding, want.name
-            ));
+            return Err(Difference::Schema {
+                topic: topic(),
+                schema: c.schema.clone(),
+                encoding: c.schema_encoding.clone(),
+                expected: want.name,
+            });
         }
         if c.schema_data != want.data[..] {
-            return Err(format!(
-                "{}: the schema's FileDescriptorSet differs from the one of {} this hmas writes",
-                c.topic, want.name
-            ));
+            return Err(Difference::Descriptors {
+                topic: topic(),
+                schema: want.name,
+            });
         }
     }
     Ok(())
 }
 
 /// The last tick the closing record `hmas.run` says the recording holds.
-fn claimed_last_tick(contents: &Contents) -> std::result::Result<u64, String> {
+fn claimed_last_tick(contents: &Contents) -> std::result::Result<u64, Difference> {
     let run = contents
         .metadata(RUN_METADATA)
-        .ok_or("has no closing record `hmas.run`")?;
+        .ok_or(Difference::NoRunRecord)?;
     match run.get("last_tick").map(String::as_str) {
-        Some("none") => Err(format!(
-            "holds no message on {TOPIC_STATE}: nothing to verify"
-        )),
-        t => t
-            .and_then(|t| t.parse().ok())
-            .ok_or_else(|| "the closing record `hmas.run` has no whole-number last_tick".into()),
+        Some("none") => Err(Difference::NothingToVerify),
+        t => t.and_then(|t| t.parse().ok()).ok_or(Difference::NoLastTick),
     }
 }
 
+/// The keys of the closing record that a recording of an older hmas lacks.
+const OLDER_WITHOUT: [&str; 5] = [
+    "min_clearance",
+    "min_clearance_tick",
+    "min_separation",
+    "min_separation_tick",
+    "dropped",
+];
+
 /// The closing record `hmas.run` against the messages.
-fn check_run_log(contents: &Contents, log: &RunLog) -> std::result::Result<(), String> {
+fn check_run_log(contents: &Contents, log: &RunLog) -> std::result::Result<(), Difference> {
     let mut said = contents
         .metadata(RUN_METADATA)
-        .ok_or("has no closing record `hmas.run`")?
+        .ok_or(Difference::NoRunRecord)?
         .clone();
     said.remove("recovered");
     for (key, value) in log.metadata() {
-        let stored = said.get(&key).map_or("(none)", String::as_str);
-        if *stored != value {
-            return Err(format!(
-                "the closing record `hmas.run` says {key} = {stored:?}; the messages give {value:?}"
-            ));
+        let stored = said.remove(&key);
+        // The run's least clearance and separation and its drops came with hmas 0.3: an older
+        // file has none.
+        if stored.is_none() && OLDER_WITHOUT.contains(&key.as_str()) {
+            continue;
+        }
+        if stored.as_deref().unwrap_or("(none)") != value {
+            return Err(Difference::RunRecord {
+                key,
+                stored,
+                messages: value,
+            });
         }
     }
     Ok(())
@@ -438,17 +533,18 @@ impl<'m> Expected<'m> {
     /// (the last tick the recording says it holds) may be missing. Returns whether the run goes
     /// on past it (the recording holds the first part of a run); runs the re-simulation no
     /// further than the tick after it.
-    fn check_end(&mut self, last_tick: u64) -> std::result::Result<bool, String> {
+    fn check_end(&mut self, last_tick: u64) -> std::result::Result<bool, Difference> {
         while !self.finished && self.sim.tick() <= last_tick {
             self.step();
         }
         for t in [TOPIC_STATE, TOPIC_METRICS, TOPIC_EVENTS, TOPIC_SCENE] {
             if let Some(w) = self.queues.get(t).and_then(|q| q.front()) {
                 if w.tick <= last_tick {
-                    return Err(format!(
-                        "{t}: the message of tick {} is missing (the recording says it holds ticks up to {last_tick})",
-                        w.tick
-                    ));
+                    return Err(Difference::MissingAtEnd {
+                        topic: t.to_owned(),
+                        tick: w.tick,
+                        last_tick,
+                    });
                 }
             }
         }
@@ -480,7 +576,11 @@ struct Check {
 
 impl Check {
     /// Compares recorded message `m` with the one the re-simulation writes next on its channel.
-    fn message(&mut self, m: &Stored, expected: &mut Expected) -> std::result::Result<(), String> {
+    fn message(
+        &mut self,
+        m: &Stored,
+        expected: &mut Expected,
+    ) -> std::result::Result<(), Difference> {
         let topic = m.channel.topic.as_str();
         self.log.observe_message(m);
         let t = match topic {
@@ -489,7 +589,10 @@ impl Check {
             TOPIC_EVENTS => TOPIC_EVENTS,
             TOPIC_SCENE => TOPIC_SCENE,
             TOPIC_LATENCY => return self.latency(m),
-            other => return Err(format!("holds a channel hmas does not write: {other}")),
+            other => {
+                let topic = other.to_owned();
+                return Err(Difference::Foreign { topic });
+            }
         };
         if t == TOPIC_EVENTS {
             let e: proto::Event = decode(m)?;
@@ -500,42 +603,13 @@ impl Check {
         let faults = if t == TOPIC_EVENTS { self.faults } else { 0 };
         let n = self.compared.entry(t.to_string()).or_insert(0);
         let Some(want) = expected.next(t) else {
-            return Err(format!(
-                "{t}: message {} (log time {} ns) is past the end of the run",
-                m.header.sequence, m.header.log_time
-            ));
-        };
-        let tick = recorded_tick(m).unwrap_or(want.tick);
-        if tick != want.tick && with_tick(m, want.tick).is_some_and(|b| b == want.body) {
-            return Err(format!(
-                "{t}: tick {}: field tick: recorded {tick}, re-simulated {}",
-                want.tick, want.tick
-            ));
-        }
-        if tick != want.tick {
-            return Err(if tick > want.tick {
-                format!("{t}: the message of tick {} is missing (the next one recorded is of tick {tick})", want.tick)
-            } else {
-                format!(
-                    "{t}: a message of tick {tick} is repeated or out of order (tick {} was due)",
-                    want.tick
-                )
+            return Err(Difference::PastEnd {
+                topic: t.to_owned(),
+                sequence: m.header.sequence,
+                log_time: m.header.log_time,
             });
-        }
-        if u64::from(m.header.sequence) != *n + faults {
-            return Err(format!(
-                "{t}: tick {tick}: the message's sequence number is {}, expected {}",
-                m.header.sequence,
-                *n + faults
-            ));
-        }
-        let h = &m.header;
-        if h.log_time != want.t_ns || h.publish_time != want.t_ns {
-            return Err(format!(
-                "{t}: tick {tick}: log time {} ns and publish time {} ns, expected {} ns",
-                h.log_time, h.publish_time, want.t_ns
-            ));
-        }
+        };
+        in_its_place(t, m, &want, *n + faults)?;
         *n += 1;
         if m.data == want.body {
             return Ok(());
@@ -544,17 +618,10 @@ impl Check {
             self.decoder.decode(m.channel, m.data)?,
             self.decoder.decode(m.channel, &want.body)?,
         );
+        let (topic, tick) = (t.to_owned(), want.tick);
         Err(match first_difference(&got, &sim) {
-            Some(d) => format!(
-                "{t}: tick {tick}: field {}{}: recorded {}, re-simulated {}",
-                d.path,
-                agent(&d.path),
-                d.left,
-                d.right
-            ),
-            None => format!(
-                "{t}: tick {tick}: the message's bytes differ from the re-simulation's, though every field is equal"
-            ),
+            Some(field) => Difference::Field { topic, tick, field },
+            None => Difference::Bytes { topic, tick },
         })
     }
 
@@ -565,58 +632,107 @@ impl Check {
         m: &Stored,
         e: &proto::Event,
         model: &Model,
-    ) -> std::result::Result<(), String> {
+    ) -> std::result::Result<(), Difference> {
         let seq = self.compared.get(TOPIC_EVENTS).copied().unwrap_or(0) + self.faults;
         let want = crate::nanos(model.time(e.tick));
         let problem = if u64::from(m.header.sequence) != seq {
-            Some(format!(
-                "its sequence number is {}, expected {seq}",
-                m.header.sequence
-            ))
+            Some(FaultProblem::Sequence {
+                found: m.header.sequence,
+                expected: seq,
+            })
         } else if m.header.log_time != want || m.header.publish_time != want {
-            Some(format!(
-                "log time {} ns and publish time {} ns, expected {want} ns",
-                m.header.log_time, m.header.publish_time
-            ))
+            Some(FaultProblem::Times {
+                log_time: m.header.log_time,
+                publish_time: m.header.publish_time,
+                expected: want,
+            })
         } else if self.log.last_state().is_none_or(|last| e.tick > last) {
-            Some("it is not of a tick the recording holds a state of".to_string())
+            Some(FaultProblem::NoState)
         } else if e.outcome != "noted" {
-            Some(format!(
-                "its outcome is {:?}, expected \"noted\"",
-                e.outcome
-            ))
+            Some(FaultProblem::Outcome {
+                found: e.outcome.clone(),
+            })
         } else {
             None
         };
-        if let Some(p) = problem {
-            return Err(format!(
-                "{TOPIC_EVENTS}: tick {}: fault event {:?}: {p}",
-                e.tick, e.event
-            ));
+        if let Some(problem) = problem {
+            return Err(Difference::Fault {
+                tick: e.tick,
+                event: e.event.clone(),
+                problem,
+            });
         }
         self.faults += 1;
         Ok(())
     }
 
     /// A latency message: not deterministic, but one per tick at most, in order.
-    fn latency(&mut self, m: &Stored) -> std::result::Result<(), String> {
+    fn latency(&mut self, m: &Stored) -> std::result::Result<(), Difference> {
         let l: proto::Latency = decode(m)?;
         if m.header.log_time != m.header.publish_time {
-            return Err(format!(
-                "{TOPIC_LATENCY}: tick {}: log time {} ns but publish time {} ns",
-                l.tick, m.header.log_time, m.header.publish_time
-            ));
+            return Err(Difference::LatencyTimes {
+                tick: l.tick,
+                log_time: m.header.log_time,
+                publish_time: m.header.publish_time,
+            });
         }
-        if self.latency_tick.is_some_and(|last| l.tick <= last) {
-            return Err(format!(
-                "{TOPIC_LATENCY}: tick {} follows tick {}",
-                l.tick,
-                self.latency_tick.unwrap_or_default()
-            ));
+        if let Some(after) = self.latency_tick.filter(|&last| l.tick <= last) {
+            return Err(Difference::LatencyOrder {
+                tick: l.tick,
+                after,
+            });
         }
         self.latency_tick = Some(l.tick);
         Ok(())
     }
+}
+
+/// Recorded message `m` on topic `t` against `want`, the one the re-simulation writes next
+/// there: its tick, its sequence number (`sequence`: its place on the channel) and its times.
+fn in_its_place(
+    t: &str,
+    m: &Stored,
+    want: &Want,
+    sequence: u64,
+) -> std::result::Result<(), Difference> {
+    let topic = t.to_owned();
+    let tick = recorded_tick(m).unwrap_or(want.tick);
+    if tick != want.tick && with_tick(m, want.tick).is_some_and(|b| b == want.body) {
+        let field = FieldDifference {
+            path: "tick".into(),
+            left: tick.to_string(),
+            right: want.tick.to_string(),
+        };
+        let tick = want.tick;
+        return Err(Difference::Field { topic, tick, field });
+    }
+    if tick > want.tick {
+        let (tick, next) = (want.tick, tick);
+        return Err(Difference::Missing { topic, tick, next });
+    }
+    if tick < want.tick {
+        let due = want.tick;
+        return Err(Difference::Repeated { topic, tick, due });
+    }
+    let h = &m.header;
+    if u64::from(h.sequence) != sequence {
+        return Err(Difference::Sequence {
+            topic,
+            tick,
+            sequence: h.sequence,
+            expected: sequence,
+        });
+    }
+    if h.log_time != want.t_ns || h.publish_time != want.t_ns {
+        return Err(Difference::Times {
+            topic,
+            tick,
+            log_time: h.log_time,
+            publish_time: h.publish_time,
+            expected: want.t_ns,
+        });
+    }
+    Ok(())
 }
 
 /// The tick a state, metrics or events message says it is of.
@@ -644,12 +760,4 @@ fn with_tick(m: &Stored, tick: u64) -> Option<Vec<u8>> {
             .map(|s| proto::Event { tick, ..s }.encode_to_vec()),
         _ => None,
     }
-}
-
-/// `" (agent N)"` for a path inside `agents[i]`, where the agents are numbered from 1.
-fn agent(path: &str) -> String {
-    path.strip_prefix("agents[")
-        .and_then(|rest| rest.split(']').next())
-        .and_then(|i| i.parse::<usize>().ok())
-        .map_or(String::new(), |i| format!(" (agent {})", i + 1))
 }

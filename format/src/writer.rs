@@ -76,16 +76,51 @@ pub(crate) struct Sink<W: Write + Seek> {
     chunk_start: Option<u64>,
     /// The tick of the last message written.
     last_tick: Option<u64>,
+    /// The last tick of the last chunk closed: what survives a writer that fails now.
+    kept: Option<u64>,
     log: RunLog,
 }
 
 /// What the closing metadata record `hmas.run` says: the last recorded tick, the final
-/// metrics and every event taken. Built from the messages, so a recovered file gets one too.
+/// metrics, the least clearance and separation over the run, and every event taken. Built
+/// from the messages, so a recovered file gets one too.
 #[derive(Default)]
 pub(crate) struct RunLog {
     last_state: Option<(u64, f64)>,
     last_metrics: Vec<u8>,
     taken: Vec<String>,
+    least: Least,
+    /// The ticks the recorder recorded as dropped (real time), as `first-last`.
+    dropped: Vec<String>,
+}
+
+/// The least agent–obstacle clearance and agent–agent separation of a run's metrics, each with
+/// the first tick it was met at (none while the figure is undefined: no obstacle, one agent).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Least {
+    clearance: Option<(f64, u64)>,
+    separation: Option<(f64, u64)>,
+}
+
+impl Least {
+    /// Notes the figures of tick `tick` (∞: undefined).
+    fn note(&mut self, tick: u64, clearance: f64, separation: f64) {
+        for (least, v) in [
+            (&mut self.clearance, clearance),
+            (&mut self.separation, separation),
+        ] {
+            if v.is_finite() && least.is_none_or(|(l, _)| v < l) {
+                *least = Some((v, tick));
+            }
+        }
+    }
+
+    /// `(value, tick)` as the run record's two keys say them: `none` when undefined.
+    fn words(least: Option<(f64, u64)>) -> (String, String) {
+        least.map_or(("none".into(), "none".into()), |(v, k)| {
+            (v.to_string(), k.to_string())
+        })
+    }
 }
 
 impl RunLog {
@@ -99,6 +134,10 @@ impl RunLog {
             }
             TOPIC_EVENTS => {
                 if let Ok(e) = proto::Event::decode(body) {
+                    let dropped = e.cause == "fault" && e.event == crate::DROPPED;
+                    if let Some((a, b)) = crate::dropped_range(&e.reason).filter(|_| dropped) {
+                        self.dropped.push(format!("{a}-{b}"));
+                    }
                     if e.outcome == "taken" {
                         self.taken.push(format!(
                             "{} at tick {} ({} -> {})",
@@ -111,8 +150,22 @@ impl RunLog {
         }
     }
 
-    /// Notes a message read back from a file (`hmas recover`).
+    /// Notes the metrics of tick `tick` (the writer, which has them as numbers: nothing is
+    /// decoded on its thread).
+    pub(crate) fn metrics(&mut self, tick: u64, m: &hmas_model::metrics::TickMetrics) {
+        self.least.note(tick, m.min_clearance, m.min_separation);
+    }
+
+    /// Notes a message read back from a file (`hmas recover`, `replay verify`).
     pub(crate) fn observe_message(&mut self, m: &crate::read::Stored) {
+        if m.channel.topic == TOPIC_METRICS {
+            if let Ok(x) = proto::Metrics::decode(m.data) {
+                let undefined = f64::INFINITY;
+                let (c, s) = (x.min_clearance, x.min_separation);
+                let (c, s) = (c.unwrap_or(undefined), s.unwrap_or(undefined));
+                self.least.note(x.tick, c, s);
+            }
+        }
         if m.channel.topic != TOPIC_STATE {
             return self.observe(&m.channel.topic, m.data);
         }
@@ -132,7 +185,10 @@ impl RunLog {
     }
 
     /// The record's key/value pairs: `final_metrics` is the last metrics message as JSON;
-    /// `last_tick` and `t_end` are `none` in a recording that holds no state.
+    /// `last_tick` and `t_end` are `none` in a recording that holds no state;
+    /// `min_clearance` and `min_separation` are the least over the run's metrics, with the
+    /// tick each was first met at (`…_tick`), `none` while undefined; `dropped` the ticks the
+    /// recorder recorded as dropped, `first-last; …`, empty when none were.
     pub(crate) fn metadata(&self) -> BTreeMap<String, String> {
         let (ticks, t_end) = self
             .last_state
@@ -143,11 +199,18 @@ impl RunLog {
         let final_metrics = last.map_or(String::new(), |m| {
             serde_json::to_string(&m).unwrap_or_default()
         });
+        let (clearance, clearance_tick) = Least::words(self.least.clearance);
+        let (separation, separation_tick) = Least::words(self.least.separation);
         BTreeMap::from([
             ("last_tick".to_string(), ticks),
             ("t_end".to_string(), t_end),
             ("final_metrics".to_string(), final_metrics),
             ("events_taken".to_string(), self.taken.join("; ")),
+            ("min_clearance".to_string(), clearance),
+            ("min_clearance_tick".to_string(), clearance_tick),
+            ("min_separation".to_string(), separation),
+            ("min_separation_tick".to_string(), separation_tick),
+            ("dropped".to_string(), self.dropped.join("; ")),
         ])
     }
 }
@@ -246,6 +309,7 @@ impl<W: Write + Seek> Recorder<W> {
             sequences: Vec::new(),
             chunk_start: None,
             last_tick: None,
+            kept: None,
             log: RunLog::default(),
         };
         Ok(Recorder {
@@ -300,6 +364,9 @@ impl<W: Write + Seek> Recorder<W> {
     pub(crate) fn tick_parts(&mut self, v: &Tick) -> Result<()> {
         self.scratch.clear();
         self.encoder.tick_parts(v, &mut self.scratch);
+        if let Some(sink) = &mut self.sink {
+            sink.log.metrics(v.state.tick, v.metrics);
+        }
         self.emit()
     }
 
@@ -356,8 +423,10 @@ impl<W: Write + Seek> Sink<W> {
                 })?,
             };
             if self.last_tick != Some(m.tick) {
-                self.last_tick = Some(m.tick);
-                self.close_if_due(m.t_ns)?;
+                let before = self.last_tick.replace(m.tick);
+                if self.close_if_due(m.t_ns)? {
+                    self.kept = before;
+                }
             }
             self.emit(channel, m.t_ns, body);
         }
@@ -366,17 +435,29 @@ impl<W: Write + Seek> Sink<W> {
 
     /// Closes the open chunk before a tick starting at `t_ns` if it is full or spans too much
     /// simulated time: chunks hold whole ticks, so a file cut after any chunk ends on a tick.
-    fn close_if_due(&mut self, t_ns: u64) -> Result<()> {
+    /// Whether it closed one.
+    fn close_if_due(&mut self, t_ns: u64) -> Result<bool> {
         let Some(start) = self.chunk_start else {
-            return Ok(());
+            return Ok(false);
         };
-        if self.out.chunk_len() >= self.chunk_bytes
-            || t_ns.saturating_sub(start) >= nanos(self.chunk_seconds)
-        {
+        let due = self.out.chunk_len() >= self.chunk_bytes
+            || t_ns.saturating_sub(start) >= nanos(self.chunk_seconds);
+        if due {
             self.chunk_start = None;
-            self.out.close_chunk().map_err(io_error(&self.path))?;
+            self.out.close_chunk().map_err(|cause| self.failed(cause))?;
         }
-        Ok(())
+        Ok(due)
+    }
+
+    /// The error of a write that failed with `cause`: the file, what of it is written and
+    /// what `hmas recover` keeps.
+    fn failed(&self, cause: std::io::Error) -> Error {
+        Error::Write {
+            path: self.path.clone(),
+            cause,
+            bytes: self.out.position(),
+            kept: self.kept,
+        }
     }
 
     /// Writes `body` on `channel` at `t_ns` into the open chunk.
@@ -395,11 +476,16 @@ impl<W: Write + Seek> Sink<W> {
     /// Finishes the file: closes the last chunk, writes the run log, the summary and index,
     /// flushes.
     pub(crate) fn finish(mut self) -> Result<Written> {
-        let err = io_error(&self.path);
-        self.out
-            .metadata(RUN_METADATA, &self.log.metadata())
-            .map_err(&err)?;
-        let (_, bytes) = self.out.finish().map_err(&err)?;
+        let kept = self.last_tick.or(self.kept);
+        let metadata = self.out.metadata(RUN_METADATA, &self.log.metadata());
+        metadata.map_err(|cause| self.failed(cause))?;
+        let (path, bytes_so_far) = (self.path.clone(), self.out.position());
+        let (_, bytes) = self.out.finish().map_err(|cause| Error::Write {
+            path,
+            cause,
+            bytes: bytes_so_far,
+            kept,
+        })?;
         Ok(Written {
             messages: self.messages,
             bytes,

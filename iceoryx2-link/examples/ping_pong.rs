@@ -12,11 +12,50 @@
 //! `taskset -c 0 …`; pong inherits that placement unless `--pong-cpu` is given.
 
 use std::path::PathBuf;
-use std::process::{Command, ExitCode};
+use std::process::{Command, ExitCode, ExitStatus};
 
 use hmas_iceoryx2::pingpong::{self, Settings};
 use hmas_iceoryx2::run::Leftovers;
-use hmas_plumbing::run::{cleanup_stale, Run, DEFAULT_BASE};
+use hmas_plumbing::run::{cleanup_stale, Run, RunError, DEFAULT_BASE};
+use hmas_runtime::wait::ParseWaitError;
+use hmas_runtime::LinkError;
+
+/// A flag's value that does not parse.
+#[derive(Debug, thiserror::Error)]
+enum BadFlag {
+    /// `--wait`: no wait strategy.
+    #[error(transparent)]
+    Wait(#[from] ParseWaitError),
+    /// `--rounds`, `--warmup`: no count.
+    #[error(transparent)]
+    Count(#[from] std::num::ParseIntError),
+    /// No such flag.
+    #[error("unknown flag {0}")]
+    Unknown(String),
+}
+
+/// Why ping or pong failed.
+#[derive(Debug, thiserror::Error)]
+enum Failed {
+    /// The run could not be cleaned up after, made or joined.
+    #[error(transparent)]
+    Run(#[from] RunError),
+    /// This executable, to start pong with, cannot be found.
+    #[error(transparent)]
+    Exe(std::io::Error),
+    /// Pong could not be started.
+    #[error("starting pong: {0}")]
+    Start(#[source] std::io::Error),
+    /// Waiting for pong failed.
+    #[error(transparent)]
+    Wait(std::io::Error),
+    /// The round trips failed.
+    #[error(transparent)]
+    Link(#[from] LinkError),
+    /// Pong failed.
+    #[error("pong ended with {0}")]
+    Pong(ExitStatus),
+}
 
 fn usage() -> ExitCode {
     eprintln!(
@@ -45,15 +84,15 @@ fn main() -> ExitCode {
             "--wait" => value
                 .parse()
                 .map(|w| settings.wait = w)
-                .map_err(|e| e.to_string()),
+                .map_err(BadFlag::from),
             "--rounds" => value
                 .parse()
                 .map(|n| settings.rounds = n)
-                .map_err(|e| format!("{e}")),
+                .map_err(BadFlag::from),
             "--warmup" => value
                 .parse()
                 .map(|n| settings.warmup = n)
-                .map_err(|e| format!("{e}")),
+                .map_err(BadFlag::from),
             "--base" => {
                 base = PathBuf::from(value);
                 Ok(())
@@ -66,7 +105,7 @@ fn main() -> ExitCode {
                 pong_cpu = Some(value.clone());
                 Ok(())
             }
-            _ => Err(format!("unknown flag {flag}")),
+            _ => Err(BadFlag::Unknown(flag.clone())),
         };
         if let Err(e) = ok {
             eprintln!("ping_pong: {flag} {value}: {e}");
@@ -78,8 +117,8 @@ fn main() -> ExitCode {
         "ping" => ping(&base, &settings, pong_cpu.as_deref()),
         "pong" => match run_id {
             Some(id) => Run::join(&base, &id)
-                .map_err(|e| e.to_string())
-                .and_then(|run| pingpong::pong(&run, &settings).map_err(|e| e.to_string())),
+                .map_err(Failed::from)
+                .and_then(|run| Ok(pingpong::pong(&run, &settings)?)),
             None => return usage(),
         },
         _ => return usage(),
@@ -93,14 +132,14 @@ fn main() -> ExitCode {
     }
 }
 
-fn ping(base: &std::path::Path, settings: &Settings, pong_cpu: Option<&str>) -> Result<(), String> {
-    let cleaned = cleanup_stale(base, &Leftovers).map_err(|e| e.to_string())?;
+fn ping(base: &std::path::Path, settings: &Settings, pong_cpu: Option<&str>) -> Result<(), Failed> {
+    let cleaned = cleanup_stale(base, &Leftovers)?;
     if !cleaned.runs.is_empty() {
         eprintln!("cleaned dead runs {:?}", cleaned.runs);
     }
-    let run = Run::create(base, &Leftovers).map_err(|e| e.to_string())?;
+    let run = Run::create(base, &Leftovers)?;
     println!("run id {}", run.id());
-    let exe = std::env::current_exe().map_err(|e| e.to_string())?;
+    let exe = std::env::current_exe().map_err(Failed::Exe)?;
     let mut cmd = match pong_cpu {
         Some(cpu) => {
             let mut c = Command::new("taskset");
@@ -120,12 +159,12 @@ fn ping(base: &std::path::Path, settings: &Settings, pong_cpu: Option<&str>) -> 
         "--base",
         &base_s,
     ]);
-    let mut child = cmd.spawn().map_err(|e| format!("starting pong: {e}"))?;
+    let mut child = cmd.spawn().map_err(Failed::Start)?;
     let stats = pingpong::ping(&run, settings);
-    let status = child.wait().map_err(|e| e.to_string())?;
-    let stats = stats.map_err(|e| e.to_string())?;
+    let status = child.wait().map_err(Failed::Wait)?;
+    let stats = stats?;
     if !status.success() {
-        return Err(format!("pong ended with {status}"));
+        return Err(Failed::Pong(status));
     }
     println!("wait {}: {stats}", settings.wait);
     Ok(())

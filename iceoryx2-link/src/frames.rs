@@ -66,6 +66,30 @@ pub fn positions_mut(states: &mut [AgentState]) -> &mut [Vec3] {
     bytemuck::cast_slice_mut(states)
 }
 
+/// One agent's part of a `record` sample (agent `i` at index `i`): its position in State(k)
+/// and the control the plant saw from it for tick k − 1 (the first one that came for that
+/// tick; an older one when none came in time, in real time; zeros at State(0)).
+///
+/// Type name `hmas_AgentRecord`. Layout (size 136, align 8):
+///
+/// | offset | size | field | type |
+/// | --- | --- | --- | --- |
+/// | 0 | 24 | `x` | [`AgentState`] |
+/// | 24 | 112 | `control` | [`ControlWire`] |
+#[derive(Clone, Copy, Debug, Default, ZeroCopySend)]
+#[type_name("hmas_AgentRecord")]
+#[repr(C)]
+pub struct AgentRecord {
+    /// The agent's position.
+    pub x: AgentState,
+    /// Its control of the tick before.
+    pub control: ControlWire,
+}
+
+const _: () = assert!(
+    core::mem::size_of::<AgentRecord>() == 136 && core::mem::align_of::<AgentRecord>() == 8
+);
+
 /// A wire type: the message `$msg` as `$word`s (its alignment), under the type name `$name`.
 macro_rules! wire {
     ($wire:ident, $msg:ty, $word:ty, $name:literal) => {
@@ -144,6 +168,7 @@ mod tests {
                 EventWire::type_name(),
                 TriggerRequestWire::type_name(),
                 TriggerReplyWire::type_name(),
+                AgentRecord::type_name(),
             ]
         };
         assert_eq!(
@@ -156,6 +181,7 @@ mod tests {
                 "hmas_EventFrame",
                 "hmas_TriggerRequest",
                 "hmas_TriggerReply",
+                "hmas_AgentRecord",
             ]
         );
     }

@@ -65,6 +65,28 @@ pub enum BusError {
     /// A stop was asked for while waiting.
     #[error("interrupted by a termination request")]
     Interrupted,
+    /// Every slot of a service for a kind of port is taken (by other clients of the run).
+    #[error("every one of the {limit} {what} is taken")]
+    Full {
+        /// What is full, e.g. `clients of \`trigger\``.
+        what: &'static str,
+        /// How many there are.
+        limit: usize,
+    },
+    /// A client waited in vain for a slot ([`BusError::Full`]) of the run's services.
+    #[error(
+        "every one of the {limit} {what} is taken by other clients of the run (as many `hmas \
+         event`s or live views at once) and none came free within {waited:?}: try again, or \
+         send the events one after another"
+    )]
+    NoSlot {
+        /// What is full.
+        what: &'static str,
+        /// How many there are.
+        limit: usize,
+        /// How long the client waited.
+        waited: std::time::Duration,
+    },
 }
 
 impl BusError {

@@ -6,14 +6,14 @@
 //! coordinator's rerun) and [`Reports`] (the supervisor's fault reports).
 
 use crate::frames::{
-    positions, positions_mut, ControlWire, EventWire, ModeWire, StateHeaderWire, TriggerReplyWire,
-    TriggerRequestWire,
+    positions, positions_mut, AgentRecord, AgentState, ControlWire, EventWire, ModeWire,
+    StateHeaderWire, TriggerReplyWire, TriggerRequestWire,
 };
 use crate::services::notify as wake;
 use crate::services::{
     Bus, ControlPublisher, ControlSubscriber, EventsPublisher, EventsSubscriber, Listener,
-    ModePublisher, ModeSubscriber, Notifier, Ready, Service, StatePublisher, StateSubscriber,
-    TriggerServer,
+    ModePublisher, ModeSubscriber, Notifier, PortFactory, Ready, RecordPublisher, RecordSubscriber,
+    Service, StatePublisher, StateSubscriber, TriggerServer,
 };
 use crate::wait::wait_for;
 use crate::BusError;
@@ -156,11 +156,81 @@ pub struct PlantLink {
     control_ready: Listener,
     modes: ModeSubscriber,
     mode_ready: Listener,
+    record: Record,
     bus: Bus,
-    /// In lockstep, the barrier's readers, until State(1) waits for them to be attached.
+    /// The barrier's readers, until State(1) waits for them to be attached.
     attach: Option<usize>,
     /// Whether State(0) has gone.
     published: bool,
+}
+
+/// The plant's side of `record`: what the recorder reads, one sample a tick, with a buffer
+/// deep enough (in real time) that a recorder held or stopped for seconds loses nothing.
+struct Record {
+    publisher: RecordPublisher,
+    service: PortFactory<[AgentRecord], StateHeaderWire>,
+    /// Whether a recorder subscribed (known once the start barrier is met): none, and no
+    /// record is published.
+    on: bool,
+    /// The tick whose controls are being collected (that of the last state published).
+    tick: u64,
+    /// Per agent, the first control seen for it for `tick`, or the last one before.
+    seen: Vec<Control>,
+    /// Per agent, whether `seen` is of `tick`.
+    fresh: Vec<bool>,
+}
+
+/// The agent index of a control slot of a `record` sample that no control ever filled.
+pub const NO_CONTROL: u32 = u32::MAX;
+
+impl Record {
+    fn open(bus: &Bus) -> Result<Self, BusError> {
+        let (publisher, service) = bus.record_publisher()?;
+        let n = bus.limits().agents;
+        let none = Control {
+            agent: NO_CONTROL,
+            ..Control::default()
+        };
+        Ok(Self {
+            publisher,
+            service,
+            on: false,
+            tick: 0,
+            seen: vec![none; n],
+            fresh: vec![false; n],
+        })
+    }
+
+    /// Notes control `c` of the tick being collected (the first of an agent counts, as for
+    /// the plant).
+    fn control(&mut self, c: &Control) {
+        let i = c.agent as usize;
+        if c.tick == self.tick && i < self.fresh.len() && !self.fresh[i] {
+            self.fresh[i] = true;
+            self.seen[i] = *c;
+        }
+    }
+
+    /// Publishes State(k) (`header`, `x`) with the controls seen for tick k − 1, and starts
+    /// collecting those of tick k.
+    fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), BusError> {
+        if self.on {
+            let seen = &self.seen;
+            let mut sample = self
+                .publisher
+                .loan_slice_uninit(x.len())
+                .map_err(|e| BusError::ice("loan record", e))?;
+            *sample.user_header_mut() = StateHeaderWire::new(header);
+            let sample = sample.write_from_fn(|i| AgentRecord {
+                x: AgentState::new(&x[i]),
+                control: ControlWire::new(&seen[i]),
+            });
+            sample.send().map_err(|e| BusError::ice("send record", e))?;
+        }
+        self.tick = header.tick;
+        self.fresh.fill(false);
+        Ok(())
+    }
 }
 
 impl PlantLink {
@@ -173,6 +243,7 @@ impl PlantLink {
             control_ready: bus.listener(Ready::Control)?,
             modes: bus.mode_subscriber()?,
             mode_ready: bus.listener(Ready::Mode)?,
+            record: Record::open(&bus)?,
             bus,
             attach: None,
             published: false,
@@ -182,13 +253,18 @@ impl PlantLink {
 
 impl PlantPorts for PlantLink {
     fn await_peers(&mut self, readers: usize) -> Result<(), LinkError> {
+        use iceoryx2::service::port_factory::PortFactory as _;
         self.bus.await_peers(readers, self.bus.waiting().timeout)?;
-        self.attach = (!self.bus.limits().safe_overflow).then_some(readers);
+        self.attach = Some(readers);
+        let subscribers = self.record.service.dynamic_config().number_of_subscribers();
+        self.record.on = subscribers > 0;
         Ok(())
     }
 
-    /// In lockstep, State(1) waits until every reader the start barrier counted is
-    /// [`Bus::attached`]: until then a full buffer would drop states rather than wait.
+    /// State(1) waits until every reader the start barrier counted is [`Bus::attached`]:
+    /// until then a full buffer would drop states rather than wait (lockstep), or a reader
+    /// would meet the run late (real time: a recorder whose file starts at tick 17). Each
+    /// state goes to the recorder first, on `record`, with the controls of the tick before.
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError> {
         unless_stopping(self.bus.waiting())?;
         if self.published {
@@ -198,6 +274,7 @@ impl PlantPorts for PlantLink {
             }
         }
         self.published = true;
+        self.record.publish(header, x)?;
         let mut sample = self
             .states
             .loan_slice(x.len())
@@ -213,7 +290,7 @@ impl PlantPorts for PlantLink {
         bound: Duration,
         mut take: impl FnMut(&Control) -> bool,
     ) -> Result<(), LinkError> {
-        let controls = &self.controls;
+        let (controls, record) = (&self.controls, &mut self.record);
         let mut complete = false;
         wait_for(
             self.bus.waiting(),
@@ -223,6 +300,7 @@ impl PlantPorts for PlantLink {
             || {
                 while let Some(sample) = controls.receive()? {
                     for c in sample.payload() {
+                        record.control(c.get());
                         complete = take(c.get());
                     }
                 }
@@ -361,21 +439,33 @@ impl CoordinatorPorts for CoordinatorLink {
     }
 }
 
-/// An observer's ports on iceoryx2 (the recorder).
+/// An observer's ports on iceoryx2: the recorder's. It reads the plant's `record` (State(k)
+/// with every Control(k − 1), one sample a tick, in a buffer deep enough in real time that a
+/// recorder held or stopped for seconds loses nothing) and the automaton's `events`.
 pub struct ObserverLink {
-    controls: ControlSubscriber,
+    records: RecordSubscriber,
+    ready: Listener,
     events: EventsSubscriber,
-    state: StateReader,
+    /// The last record's positions, contiguous (the state the observer is shown).
+    x: Vec<Vec3>,
+    /// The last record's controls, for [`ObserverPorts::drain`].
+    controls: Vec<Control>,
+    /// Whether this process said it took State(0) ([`Bus::attached`]).
+    said: bool,
     bus: Bus,
 }
 
 impl ObserverLink {
     /// Opens an observer's ports on `bus` and announces it.
     pub fn open(bus: Bus) -> Result<Self, BusError> {
+        let n = bus.limits().agents;
         let link = Self {
-            controls: bus.control_subscriber()?,
+            records: bus.record_subscriber()?,
+            ready: bus.listener(Ready::State)?,
             events: bus.events_subscriber()?,
-            state: StateReader::open(&bus)?,
+            x: Vec::with_capacity(n),
+            controls: Vec::with_capacity(n),
+            said: false,
             bus,
         };
         link.bus.announce()?;
@@ -384,18 +474,29 @@ impl ObserverLink {
 }
 
 impl ObserverPorts for ObserverLink {
-    /// The first state also joins the controls' and the events' subscribers to their
-    /// publishers (all up once the plant published), before it says it is attached.
+    /// The first state also joins the events' subscriber to its publisher (up once the plant
+    /// published), before it says it is attached.
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
-        let r = self.state.next(self.bus.waiting(), false, f)?;
-        let (controls, events) = (&self.controls, &self.events);
-        self.state.attached(&self.bus, || {
+        let (records, w) = (&self.records, self.bus.waiting());
+        let sample = wait_for(w, &self.ready, w.timeout, "state", || records.receive())?;
+        let header = *sample.user_header().get();
+        self.x.clear();
+        self.controls.clear();
+        for r in sample.payload() {
+            self.x.push(r.x.position());
+            let c = r.control.get();
+            if c.agent != NO_CONTROL {
+                self.controls.push(*c);
+            }
+        }
+        drop(sample);
+        if !self.said {
             let joined = |e| BusError::ice("join the publishers", e);
-            controls.has_samples().map_err(joined)?;
-            events.has_samples().map_err(joined)?;
-            Ok(())
-        })?;
-        Ok(r)
+            self.events.has_samples().map_err(joined)?;
+            self.bus.attached()?;
+            self.said = true;
+        }
+        Ok(f((&header, &self.x)))
     }
 
     fn drain(
@@ -403,10 +504,8 @@ impl ObserverPorts for ObserverLink {
         mut control: impl FnMut(&Control),
         mut event: impl FnMut(&EventFrame),
     ) -> Result<(), LinkError> {
+        self.controls.drain(..).for_each(|c| control(&c));
         let received = |e| BusError::ice("receive", e);
-        while let Some(sample) = self.controls.receive().map_err(received)? {
-            sample.payload().iter().for_each(|c| control(c.get()));
-        }
         while let Some(e) = self.events.receive().map_err(received)? {
             event(e.payload().get());
         }
@@ -415,21 +514,39 @@ impl ObserverPorts for ObserverLink {
 }
 
 /// Raises the event `label` in the run `bus` belongs to, as a client (what `hmas event` does):
-/// waits for the coordinator to be up, asks, and waits for its answer, all within `timeout`.
+/// waits for a client slot of the `trigger` service (other clients may hold every one), for
+/// the coordinator to be up, asks, and waits for its answer, all within `timeout`. Every
+/// outcome is an answer or an error that says what it waited for.
 pub fn raise(bus: &Bus, label: &str, timeout: Duration) -> Result<TriggerReply, LinkError> {
-    let client = bus.trigger_client()?;
     let start = std::time::Instant::now();
     let late = |what| LinkError::Timeout {
         after: timeout,
         what,
     };
-    // A run just started may not have its coordinator up yet; a one-off request from the
-    // command line: a short sleep between looks is plenty.
+    // A one-off request from the command line: a short sleep between looks is plenty.
+    let look = || std::thread::sleep(Duration::from_millis(1));
+    let client = loop {
+        match bus.trigger_client() {
+            Ok(c) => break c,
+            Err(BusError::Full { what, limit }) if start.elapsed() > timeout => {
+                let waited = timeout;
+                return Err(BusError::NoSlot {
+                    what,
+                    limit,
+                    waited,
+                }
+                .into());
+            }
+            Err(BusError::Full { .. }) => look(),
+            Err(e) => return Err(e.into()),
+        }
+    };
+    // A run just started may not have its coordinator up yet.
     while bus.trigger_servers()? == 0 {
         if start.elapsed() > timeout {
             return Err(late("the coordinator to come up"));
         }
-        std::thread::sleep(Duration::from_millis(1));
+        look();
     }
     let request = TriggerRequestWire::new(&TriggerRequest::new(label));
     let pending = client
@@ -445,7 +562,7 @@ pub fn raise(bus: &Bus, label: &str, timeout: Duration) -> Result<TriggerReply, 
         if start.elapsed() > timeout {
             return Err(late("the coordinator's reply (is the run stalled?)"));
         }
-        std::thread::sleep(Duration::from_millis(1));
+        look();
     }
 }
 

@@ -3,7 +3,8 @@
 //!
 //! | service name | pattern | payload | from → to |
 //! | --- | --- | --- | --- |
-//! | `state` | pub-sub, slice `[AgentState]` + user header [`StateHeader`] | all N states | plant → agents, coordinator, recorder, observers |
+//! | `state` | pub-sub, slice `[AgentState]` + user header [`StateHeader`] | all N states | plant → agents, coordinator, observers |
+//! | `record` | pub-sub, slice `[AgentRecord]` + user header [`StateHeader`] | State(k) and every Control(k − 1), one sample a tick, a deep buffer ([`Limits::record_buffer`]) | plant → the recorder |
 //! | `control` | pub-sub [`Control`] | one agent's control | each agent → plant, recorder |
 //! | `mode` | pub-sub [`Mode`] | the mode in force from a tick on | coordinator → agents, plant, recorder |
 //! | `events` | pub-sub [`EventFrame`] | what the automaton did; faults and what the supervisor did | coordinator, `hmas run` → recorder, observers |
@@ -29,7 +30,7 @@ use iceoryx2::port::{BackpressureAction, BackpressureInfo};
 use iceoryx2::prelude::{AllocationStrategy, ServiceName};
 
 use crate::frames::{
-    AgentState, ControlWire as Control, EventWire as EventFrame, ModeWire as Mode,
+    AgentRecord, AgentState, ControlWire as Control, EventWire as EventFrame, ModeWire as Mode,
     StateHeaderWire as StateHeader, TriggerReplyWire as TriggerReply,
     TriggerRequestWire as TriggerRequest,
 };
@@ -45,6 +46,12 @@ pub type StateSubscriber =
     iceoryx2::port::subscriber::Subscriber<Service, [AgentState], StateHeader>;
 /// A received `state` sample (header via `user_header()`, agents via `payload()`).
 pub type StateSample = iceoryx2::sample::Sample<Service, [AgentState], StateHeader>;
+/// Publishes `record` (the plant).
+pub type RecordPublisher =
+    iceoryx2::port::publisher::Publisher<Service, [AgentRecord], StateHeader>;
+/// Receives `record` (the recorder).
+pub type RecordSubscriber =
+    iceoryx2::port::subscriber::Subscriber<Service, [AgentRecord], StateHeader>;
 /// Publishes `control` (an agent host: one sample a tick, the controls of its agents).
 pub type ControlPublisher = iceoryx2::port::publisher::Publisher<Service, [Control], ()>;
 /// Receives `control`.
@@ -72,6 +79,9 @@ pub type Listener = iceoryx2::port::listener::Listener<Service>;
 pub mod names {
     /// The plant's state, slice of N [`AgentState`](crate::frames::AgentState).
     pub const STATE: &str = "state";
+    /// The plant's record of each tick for the recorder, slice of N
+    /// [`AgentRecord`](crate::frames::AgentRecord).
+    pub const RECORD: &str = "record";
     /// The agents' controls.
     pub const CONTROL: &str = "control";
     /// The coordinator's mode.
@@ -136,8 +146,11 @@ pub struct Limits {
     /// supervisor to stop it: under `hmas run` the supervisor decides long before (a silent
     /// subscriber is a fault, handled by the run's policy), so nothing is dropped.
     pub backpressure_timeout: Duration,
-    /// Buffer of a `state` subscriber (the recorder's; agents need 1–2).
+    /// Buffer of a `state` subscriber (agents need 1–2).
     pub state_buffer: usize,
+    /// Buffer of the `record` subscriber, the recorder's: in real time, how many ticks a
+    /// recorder may fall behind (held, stopped, slow) and lose none ([`Limits::real_time`]).
+    pub record_buffer: usize,
     /// Buffer of a `control` subscriber, per publisher: ten ticks of one host's sample (the
     /// recorder may lag the plant by the `state` buffer, eight ticks).
     pub control_buffer: usize,
@@ -160,6 +173,7 @@ impl Limits {
             safe_overflow: false,
             backpressure_timeout: Duration::from_secs(24 * 3600),
             state_buffer: 8,
+            record_buffer: 8,
             control_buffer: 12,
             mode_buffer: 8,
             events_buffer: 64,
@@ -174,12 +188,30 @@ impl Limits {
         }
     }
 
-    /// The real-time limits for `n` agents: overflow overwrites instead of waiting.
+    /// The real-time limits for `n` agents: overflow overwrites instead of waiting, and the
+    /// recorder's buffer holds [`Limits::RECORD_TICKS`] ticks, or as many as fit in
+    /// [`Limits::RECORD_BYTES`] for large N.
     pub fn real_time(n: usize) -> Self {
+        let sample =
+            core::mem::size_of::<StateHeader>() + n.max(1) * core::mem::size_of::<AgentRecord>();
         Self {
             safe_overflow: true,
+            record_buffer: (Self::RECORD_BYTES / sample).clamp(8, Self::RECORD_TICKS),
             ..Self::for_agents(n)
         }
+    }
+
+    /// The most ticks the recorder's buffer holds in real time: 8 s at 1 kHz.
+    pub const RECORD_TICKS: usize = 8192;
+
+    /// The most bytes of samples the recorder's buffer holds in real time (shared memory the
+    /// plant's `record` publisher maps; pages are touched only as samples fill them).
+    pub const RECORD_BYTES: usize = 64 << 20;
+
+    /// Clients of `trigger` at once: the observers and four more (`hmas event`s, a live view,
+    /// a rerun's harness); one more waits for a slot ([`crate::link::raise`]).
+    pub fn trigger_clients(&self) -> usize {
+        self.observers + 4
     }
 
     /// Nodes per service: the agents, plant, coordinator, recorder, the launcher, observers.
@@ -229,7 +261,8 @@ fn service_name(name: &str) -> Result<ServiceName, BusError> {
     ServiceName::new(name).map_err(|e| BusError::ice(format!("service name {name}"), e))
 }
 
-type PortFactory<T, H = ()> =
+/// A publish-subscribe service opened by this process.
+pub type PortFactory<T, H = ()> =
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<Service, T, H>;
 
 /// A subscriber of `service` (`name`) with a buffer of `buffer` samples.
@@ -437,6 +470,31 @@ impl Bus {
             .map_err(|e| BusError::ice(format!("open service {name}"), e))
     }
 
+    fn record_service(&self) -> Result<PortFactory<[AgentRecord], StateHeader>, BusError> {
+        let l = &self.limits;
+        self.slice_service(names::RECORD, (2, 1), 0, l.record_buffer)
+    }
+
+    /// The `record` publisher (the plant): slices of exactly N, preallocated; and its
+    /// service, which says whether a recorder subscribed.
+    pub fn record_publisher(
+        &self,
+    ) -> Result<(RecordPublisher, PortFactory<[AgentRecord], StateHeader>), BusError> {
+        let service = self.record_service()?;
+        let publisher =
+            self.slice_publisher(self.record_service()?, self.limits.agents, names::RECORD)?;
+        Ok((publisher, service))
+    }
+
+    /// The `record` subscriber (the recorder), with a buffer of [`Limits::record_buffer`].
+    pub fn record_subscriber(&self) -> Result<RecordSubscriber, BusError> {
+        subscriber(
+            self.record_service()?,
+            self.limits.record_buffer,
+            names::RECORD,
+        )
+    }
+
     fn state_service(&self) -> Result<PortFactory<[AgentState], StateHeader>, BusError> {
         let l = &self.limits;
         self.slice_service(names::STATE, (2, l.readers()), 1, l.state_buffer)
@@ -493,17 +551,28 @@ impl Bus {
         >,
         BusError,
     > {
+        use iceoryx2::service::builder::request_response::{
+            RequestResponseOpenError as Open, RequestResponseOpenOrCreateError as OpenOrCreate,
+        };
         let l = &self.limits;
         self.node
             .service_builder(&service_name(names::TRIGGER)?)
             .request_response::<TriggerRequest, TriggerReply>()
             .max_servers(2)
-            .max_clients(l.observers + 4)
+            .max_clients(l.trigger_clients())
             .max_nodes(l.max_nodes())
             .max_active_requests_per_client(4)
             .max_response_buffer_size(4)
             .open_or_create()
-            .map_err(|e| BusError::ice("open service trigger", e))
+            .map_err(|e| match e {
+                OpenOrCreate::RequestResponseOpenError(Open::ExceedsMaxNumberOfNodes) => {
+                    BusError::Full {
+                        what: "node slots of the `trigger` service",
+                        limit: l.max_nodes(),
+                    }
+                }
+                e => BusError::ice("open service trigger", e),
+            })
     }
 
     /// The `trigger` server (the coordinator).
@@ -521,12 +590,19 @@ impl Bus {
         Ok(self.trigger_service()?.dynamic_config().number_of_servers())
     }
 
-    /// A `trigger` client.
+    /// A `trigger` client ([`BusError::Full`] when every client slot is taken).
     pub fn trigger_client(&self) -> Result<TriggerClient, BusError> {
+        use iceoryx2::service::port_factory::client::ClientCreateError;
         self.trigger_service()?
             .client_builder()
             .create()
-            .map_err(|e| BusError::ice("client trigger", e))
+            .map_err(|e| match e {
+                ClientCreateError::ExceedsMaxSupportedClients => BusError::Full {
+                    what: "client slots of the `trigger` service",
+                    limit: self.limits.trigger_clients(),
+                },
+                e => BusError::ice("client trigger", e),
+            })
     }
 
     fn ready_service(

@@ -32,8 +32,11 @@ const RUN: &str = "HMAS_BUS_TEST_RUN";
 const BASE: &str = "HMAS_BUS_TEST_BASE";
 const WAIT: &str = "HMAS_BUS_TEST_WAIT";
 
+/// A base of its own for test `tag`, short: iceoryx2 puts its listeners' sockets under it,
+/// and a socket's path may hold at most 108 bytes (a longer base fails every listener with
+/// `ResourceCreationFailed`).
 fn base(tag: &str) -> PathBuf {
-    std::env::temp_dir().join(format!("hmas-iceoryx2-test-{tag}-{}", std::process::id()))
+    std::env::temp_dir().join(format!("hmas-ice-{tag}-{}", std::process::id()))
 }
 
 fn child(role: &str) -> Command {

@@ -40,8 +40,9 @@ pub enum Guard {
         normal: Vec3,
     },
     /// The centroid within `ahead` of both obstacles, the middle between them ahead (along
-    /// the agents' mean path velocity), and their gap narrower than the current formation's
-    /// smallest width.
+    /// the agents' mean path velocity), and their gap ([`crate::obstacle::Obstacle::gap`])
+    /// narrower than the current formation's smallest width
+    /// ([`crate::formation::Formation::min_width`]).
     CorridorNarrower {
         /// The two obstacles.
         between: [usize; 2],

@@ -170,20 +170,10 @@ pub fn holds(model: &Model, guard: &Guard, formation: usize, k: u64, x: &[Vec3])
     }
 }
 
-/// The gap between two convex obstacles: the least distance from a vertex of one to the
-/// other (exact in 2D, an upper bound in 3D where edges may come closer than vertices).
+/// The gap between two obstacles at time `t`: their distance, exact in 2D and 3D
+/// ([`crate::obstacle::Obstacle::gap`]).
 fn gap(model: &Model, a: usize, b: usize, t: f64) -> f64 {
-    let one_way = |from: usize, to: usize| {
-        let o = &model.obstacles[from];
-        let shift = o.motion.offset(t);
-        o.shape
-            .outline()
-            .vertices()
-            .iter()
-            .map(|v| model.obstacles[to].distance(&(v + shift), t))
-            .fold(f64::INFINITY, f64::min)
-    };
-    one_way(a, b).min(one_way(b, a))
+    model.obstacles[a].gap(&model.obstacles[b], t)
 }
 
 /// The point halfway between the vertex centroids of two obstacles: the corridor's middle.

@@ -59,14 +59,14 @@ impl ScenarioError {
 
 impl fmt::Display for ScenarioError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}", self.file)?;
+        write!(f, "{}", printable(&self.file))?;
         if !self.field.is_empty() {
-            write!(f, ": field `{}`", self.field)?;
+            write!(f, ": field `{}`", printable(&self.field))?;
         }
         if !self.value.is_empty() {
-            write!(f, " = {}", compact(&self.value))?;
+            write!(f, " = {}", printable(&compact(&self.value)))?;
         }
-        write!(f, ": {}", compact(&self.expected))
+        write!(f, ": {}", printable(&compact(&self.expected)))
     }
 }
 
@@ -93,6 +93,33 @@ fn compact(text: &str) -> String {
 }
 
 impl std::error::Error for ScenarioError {}
+
+/// `text` fit to print on a terminal: every control character (C0, DEL, C1: what would move
+/// the cursor, clear the screen or ring the bell) written as its escape, `\u{1b}`; the rest
+/// as it is. Whatever a user or a file wrote goes through here before it is printed.
+pub fn printable(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.chars().any(char::is_control) {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    let mut out = String::with_capacity(text.len() + 8);
+    for c in text.chars() {
+        match c.is_control() {
+            true => out.push_str(&format!("\\u{{{:x}}}", c as u32)),
+            false => out.push(c),
+        }
+    }
+    std::borrow::Cow::Owned(out)
+}
+
+/// Why `label` cannot be an event label or a formation name, if it holds a control character:
+/// which, and where (names are printed, recorded and echoed, and must stay plain text).
+pub fn unprintable(label: &str) -> Option<String> {
+    let (at, c) = label.char_indices().find(|(_, c)| c.is_control())?;
+    Some(format!(
+        "holds the control character U+{:04X} at byte {at}: a label is printable text",
+        c as u32
+    ))
+}
 
 /// The bytes of a scenario file as text; not UTF-8 is an error that says where.
 pub fn text(bytes: Vec<u8>) -> Result<String> {

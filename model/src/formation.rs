@@ -50,24 +50,23 @@ impl Formation {
         self.offsets.is_empty()
     }
 
-    /// The smallest width of the shape over all directions (the narrowest corridor it fits
-    /// through without reshaping), over every group's offsets. In 2D the candidate directions
-    /// are the normals of every pair's difference; in 3D the normals of every two differences.
+    /// The smallest width of the shape (docs/model.md, "Triggers": the width that
+    /// `corridor-narrower` compares with the gap): the least, over unit directions d, of the
+    /// largest extent of a group's offsets along d. The directions are those of the space the
+    /// differences Δ_ij within groups span: their plane when they lie in one (every 2D
+    /// formation, and a flat one in 3D, whatever its plane), all of space when they span it.
+    /// A line, and a formation of single agents, is 0 wide.
     pub fn min_width(&self) -> f64 {
-        let diffs: Vec<Vec3> = (0..self.len())
-            .flat_map(|i| (i + 1..self.len()).map(move |j| (i, j)))
-            .filter(|&(i, j)| self.linked(i, j))
-            .map(|(i, j)| self.delta(i, j))
-            .collect();
-        let planar = self.offsets.iter().all(|p| p.z == 0.0);
-        let mut normals: Vec<Vec3> = Vec::new();
-        for (a, da) in diffs.iter().enumerate() {
-            if planar {
-                normals.push(Vec3::new(-da.y, da.x, 0.0));
-            } else {
-                normals.extend(diffs[a + 1..].iter().map(|db| da.cross(db)));
-            }
-        }
+        let diffs = self.differences();
+        let normals: Vec<Vec3> = match span(&diffs) {
+            Span::Line => return 0.0,
+            Span::Plane(m) => diffs.iter().map(|d| in_plane_normal(&m, d)).collect(),
+            Span::Space => diffs
+                .iter()
+                .enumerate()
+                .flat_map(|(a, da)| diffs[a + 1..].iter().map(move |db| da.cross(db)))
+                .collect(),
+        };
         let width = normals
             .iter()
             .filter(|n| n.norm() > 1e-12)
@@ -78,6 +77,15 @@ impl Formation {
         } else {
             0.0
         }
+    }
+
+    /// `Δ_ij` of every pair i < j that shares a group.
+    fn differences(&self) -> Vec<Vec3> {
+        (0..self.len())
+            .flat_map(|i| (i + 1..self.len()).map(move |j| (i, j)))
+            .filter(|&(i, j)| self.linked(i, j))
+            .map(|(i, j)| self.delta(i, j))
+            .collect()
     }
 
     /// Largest extent of any group's offsets along the unit direction `d`.
@@ -92,6 +100,59 @@ impl Formation {
                 hi - lo
             })
             .fold(0.0, f64::max)
+    }
+}
+
+/// What a formation's differences span.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Span {
+    /// At most a line (or nothing): the formation has width 0.
+    Line,
+    /// A plane, with this unit normal.
+    Plane(Vec3),
+    /// All of space.
+    Space,
+}
+
+/// Relative tolerance of "the differences lie in one plane".
+const FLAT: f64 = 1e-9;
+
+/// What `diffs` span: a plane when every difference lies within [`FLAT`] of the largest
+/// one's scale off the plane of the two that span the most area; exactly the plane z = 0
+/// when every difference has z = 0.
+fn span(diffs: &[Vec3]) -> Span {
+    if diffs.iter().all(|d| d.z == 0.0) {
+        let line = diffs.iter().all(|d| d.norm() <= 1e-12);
+        return if line {
+            Span::Line
+        } else {
+            Span::Plane(Vec3::z())
+        };
+    }
+    let widest = diffs
+        .iter()
+        .enumerate()
+        .flat_map(|(a, da)| diffs[a + 1..].iter().map(move |db| da.cross(db)))
+        .max_by(|x, y| x.norm().total_cmp(&y.norm()));
+    let scale = diffs.iter().map(|d| d.norm()).fold(0.0, f64::max);
+    let Some(m) = widest.filter(|m| m.norm() > FLAT * scale * scale) else {
+        return Span::Line;
+    };
+    let m = m.normalize();
+    if diffs.iter().all(|d| d.dot(&m).abs() <= FLAT * scale) {
+        Span::Plane(m)
+    } else {
+        Span::Space
+    }
+}
+
+/// The direction within the plane of unit normal `m` perpendicular to `d`, `m × d`; for the
+/// plane z = 0 written out, `(−d_y, d_x, 0)`.
+fn in_plane_normal(m: &Vec3, d: &Vec3) -> Vec3 {
+    if *m == Vec3::z() {
+        Vec3::new(-d.y, d.x, 0.0)
+    } else {
+        m.cross(d)
     }
 }
 
@@ -132,5 +193,46 @@ mod tests {
             Vec3::new(0.0, 1.2, 0.0),
         ]);
         assert!(line.min_width().abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_flat_formation_is_as_wide_in_3d_whatever_its_plane() {
+        let square = |p: fn(f64, f64) -> Vec3| {
+            one_group(vec![p(0.0, 0.0), p(1.0, 0.0), p(1.0, 2.0), p(0.0, 2.0)]).min_width()
+        };
+        assert_eq!(square(|a, b| Vec3::new(a, b, 0.0)), 1.0);
+        assert_eq!(square(|a, b| Vec3::new(a, b, 0.5)), 1.0);
+        assert!((square(|a, b| Vec3::new(a, 0.0, b)) - 1.0).abs() < 1e-12);
+        let tilted = square(|a, b| Vec3::new(a, 0.6 * b, 0.8 * b));
+        assert!((tilted - 1.0).abs() < 1e-12, "{tilted}");
+        let line = one_group(vec![
+            Vec3::zeros(),
+            Vec3::new(1.0, 1.0, 1.0),
+            Vec3::new(2.0, 2.0, 2.0),
+        ]);
+        assert_eq!(line.min_width(), 0.0);
+    }
+
+    #[test]
+    fn a_solid_formation_is_as_wide_as_its_narrowest_slab() {
+        let octahedron = one_group(vec![
+            Vec3::new(0.6, 0.0, 0.0),
+            Vec3::new(-0.6, 0.0, 0.0),
+            Vec3::new(0.0, 0.6, 0.0),
+            Vec3::new(0.0, -0.6, 0.0),
+            Vec3::new(0.0, 0.0, 0.6),
+            Vec3::new(0.0, 0.0, -0.6),
+        ]);
+        // between opposite faces x + y + z = ±0.6
+        assert!((octahedron.min_width() - 1.2 / 3f64.sqrt()).abs() < 1e-12);
+        let slab = one_group(vec![
+            Vec3::zeros(),
+            Vec3::new(2.0, 0.0, 0.0),
+            Vec3::new(0.0, 3.0, 0.0),
+            Vec3::new(0.0, 0.0, 0.5),
+        ]);
+        // from the origin to the face x/2 + y/3 + z/0.5 = 1, below the other faces' heights
+        // (0.5, 2, 3) and the distances between opposite edges (0.485, 0.493, 1.664)
+        assert!((slab.min_width() - 6.0 / 157f64.sqrt()).abs() < 1e-12);
     }
 }

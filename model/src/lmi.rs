@@ -11,15 +11,49 @@ use nalgebra::DMatrix;
 /// The verdict on LMI (14) for one scenario.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Lmi14 {
-    /// The largest eigenvalue of (14) per agent pair (i < j, 0-based) and coupling matrix,
-    /// maximised over the coupling matrices.
-    pub pairs: Vec<(usize, usize, f64)>,
-    /// The largest of them: (14) holds only if this is < 0.
-    pub max_eigenvalue: f64,
+    /// Per agent pair (i < j, 0-based): the largest eigenvalue of (14), maximised over the
+    /// coupling matrices; `None` when a block of (14) is not finite (γ_T = ∞ makes its last
+    /// diagonal block −∞).
+    pub pairs: Vec<(usize, usize, Option<f64>)>,
+    /// Per agent pair: the largest eigenvalue of (14)'s middle block
+    /// `[[−π, (π+χ)/2], [(π+χ)/2, −χ]]`, maximised over the coupling matrices. γ does not
+    /// enter it, it is finite whenever φ̄ is, and (14)'s largest eigenvalue is at least it (a
+    /// principal block, Cauchy's interlacing): it is what decides (14) for every γ.
+    pub middle: Vec<(usize, usize, f64)>,
     /// Whether (14) holds for every pair.
     pub holds: bool,
     /// Why it does not (or cannot) hold.
     pub reason: String,
+}
+
+impl Lmi14 {
+    /// The pair with the largest eigenvalue of (14) and that eigenvalue, when every block is
+    /// finite (and there is a pair).
+    pub fn largest(&self) -> Option<(usize, usize, f64)> {
+        let all: Option<Vec<_>> = self
+            .pairs
+            .iter()
+            .map(|&(i, j, e)| Some((i, j, e?)))
+            .collect();
+        all?.into_iter().max_by(|a, b| a.2.total_cmp(&b.2))
+    }
+
+    /// The pair with the largest eigenvalue of the middle block, and that eigenvalue: a lower
+    /// bound of (14)'s largest eigenvalue whatever γ is.
+    pub fn largest_middle(&self) -> Option<(usize, usize, f64)> {
+        self.middle
+            .iter()
+            .copied()
+            .max_by(|a, b| a.2.total_cmp(&b.2))
+    }
+}
+
+/// The middle block of (14) per coordinate, `[[−π, (π+χ)/2], [(π+χ)/2, −χ]]` with (15): its
+/// largest eigenvalue, in closed form (a symmetric 2 × 2 matrix).
+pub fn middle_14(jij: f64, phi_bar: f64) -> f64 {
+    let (pi, chi) = ((phi_bar + jij) / 2.0, (phi_bar - jij) / 2.0);
+    let (a, d, b) = (-pi, -chi, (pi + chi) / 2.0);
+    (a + d) / 2.0 + (((a - d) / 2.0).powi(2) + b * b).sqrt()
 }
 
 /// The 4n × 4n matrix of (14) for `J_ij = jij`, lower bound `phi_bar`, `C_i = c I`, γ and N.
@@ -49,56 +83,61 @@ pub fn matrix_14(
     })
 }
 
-/// Evaluates (14) for every pair and coupling matrix of `model`, at `phi_bar` and `gamma`.
+/// Evaluates (14) for every pair and coupling matrix of `model`, at `phi_bar` and `gamma`,
+/// and its middle block, which γ does not enter.
 pub fn lmi_14(model: &Model, phi_bar: f64, gamma: f64) -> Lmi14 {
     let n = model.agents();
     let mut pairs = Vec::new();
+    let mut middle = Vec::new();
     for i in 0..n {
         for j in i + 1..n {
-            let top = model
-                .coupling
-                .matrices
-                .iter()
-                .map(|m| {
-                    let mat = matrix_14(model.dim, n, m.get(i, j), phi_bar, model.c[i], gamma);
-                    mat.symmetric_eigenvalues()
-                        .iter()
-                        .cloned()
-                        .fold(f64::NEG_INFINITY, f64::max)
-                })
-                .fold(f64::NEG_INFINITY, f64::max);
+            let js = model.coupling.matrices.iter().map(|m| m.get(i, j));
+            let top = js.clone().map(|jij| {
+                let mat = matrix_14(model.dim, n, jij, phi_bar, model.c[i], gamma);
+                let e = mat.symmetric_eigenvalues();
+                e.iter().all(|v| v.is_finite()).then(|| e.max())
+            });
+            let top = top
+                .collect::<Option<Vec<f64>>>()
+                .map(|v| v.into_iter().fold(f64::NEG_INFINITY, f64::max));
             pairs.push((i, j, top));
+            let mid = js
+                .map(|jij| middle_14(jij, phi_bar))
+                .fold(f64::NEG_INFINITY, f64::max);
+            middle.push((i, j, mid));
         }
     }
-    let max_eigenvalue = pairs.iter().map(|p| p.2).fold(f64::NEG_INFINITY, f64::max);
-    let finite = pairs.iter().all(|p| p.2.is_finite());
-    let holds = !pairs.is_empty() && finite && max_eigenvalue < 0.0;
-    let never = "its middle block [[−π, (π+χ)/2], [(π+χ)/2, −χ]] with (15) has determinant \
-                 −J_ij²/4 ≤ 0, so (14) is never negative definite (largest eigenvalue 0 when \
-                 J_ij = 0, positive otherwise)";
+    let finite = pairs.iter().all(|p| p.2.is_some());
+    let holds = !pairs.is_empty() && finite && pairs.iter().all(|p| p.2 < Some(0.0));
     let reason = if pairs.is_empty() {
         "there is no pair of agents, so (14) has no block to evaluate".to_string()
-    } else if !finite {
-        format!("its eigenvalues are not finite (φ̄ = {phi_bar}, γ = {gamma}): nothing to conclude")
     } else if holds {
         "every pair's matrix is negative definite".to_string()
     } else {
-        match model.coupling.variant {
-            CouplingVariant::RelativePosition => format!(
-                "{never}; with relative-position coupling V̇ has the cross term −J_ij e_ijᵀΔ_ij and \
-                 the formation settles at an offset, so (DF1) fails (docs/model.md, Errata)"
-            ),
-            CouplingVariant::FormationError => format!(
-                "{never}; with formation-error coupling (DF1) holds, but (14) still cannot: the \
-                 certificate γ* is the bound that applies (docs/model.md, Errata)"
-            ),
-        }
+        never(model.coupling.variant)
     };
     Lmi14 {
         pairs,
-        max_eigenvalue,
+        middle,
         holds,
         reason,
+    }
+}
+
+/// Why (14) never holds, for coupling `variant`: its middle block.
+fn never(variant: CouplingVariant) -> String {
+    let never = "its middle block [[−π, (π+χ)/2], [(π+χ)/2, −χ]] with (15) has determinant \
+                 −J_ij²/4 ≤ 0, so (14) is never negative definite, whatever γ is (largest \
+                 eigenvalue 0 when J_ij = 0, positive otherwise)";
+    match variant {
+        CouplingVariant::RelativePosition => format!(
+            "{never}; with relative-position coupling V̇ has the cross term −J_ij e_ijᵀΔ_ij and \
+             the formation settles at an offset, so (DF1) fails (docs/model.md, Errata)"
+        ),
+        CouplingVariant::FormationError => format!(
+            "{never}; with formation-error coupling (DF1) holds, but (14) still cannot: the \
+             certificate γ* is the bound that applies (docs/model.md, Errata)"
+        ),
     }
 }
 

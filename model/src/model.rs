@@ -8,11 +8,14 @@ use crate::error::{Result, ScenarioError};
 use crate::expr::TimeExpr;
 use crate::formation::{Formation, Group};
 use crate::law::Law;
-use crate::obstacle::{Motion, Obstacle, Shape};
+use crate::obstacle::Obstacle;
 use crate::path::Path;
 use crate::scenario::*;
 use crate::Vec3;
 use std::collections::{BTreeMap, HashSet};
+
+mod obstacles;
+pub use obstacles::default_name;
 
 /// Tolerance of the checks on J and Δ (docs/model.md, "The coupling J(t)", "Formations").
 const TOL: f64 = 1e-9;
@@ -115,7 +118,7 @@ impl Model {
             rho: non_negative("avoidance.rho", s.avoidance.rho)?,
             delta: positive("avoidance.delta", s.avoidance.delta)?,
         };
-        let obstacles = obstacles(&s.obstacles, dim)?;
+        let obstacles = obstacles::obstacles(&s.obstacles, dim)?;
         let formations = formations(&s.formations, n, dim, &path_names)?;
         let ticks = to_ticks("duration", duration, dt)?;
         let automaton = automaton(
@@ -264,12 +267,16 @@ fn toml_error(text: &str, path: String, e: toml::de::Error) -> ScenarioError {
 }
 
 /// The key whose line holds byte `at` of `text` (`table.key`, from the table header above
-/// it), for a syntax error that the parser places but does not name.
+/// it), for a syntax error that the parser places but does not name; none when `at` lies in
+/// a comment (what is wrong there is no field's).
 fn key_at(text: &str, at: usize) -> Option<String> {
     let at = (0..=at.min(text.len()))
         .rev()
         .find(|&i| text.is_char_boundary(i))?;
     let start = text[..at].rfind('\n').map_or(0, |i| i + 1);
+    if in_comment(&text[start..at]) {
+        return None;
+    }
     let line = text[start..].lines().next()?;
     let key = line.split_once('=')?.0.trim();
     if key.is_empty() || key.starts_with('[') {
@@ -285,6 +292,27 @@ fn key_at(text: &str, at: usize) -> Option<String> {
         Some(t) if !t.is_empty() => format!("{t}.{key}"),
         _ => key.to_string(),
     })
+}
+
+/// Whether the end of `line` (a line of TOML up to some byte) is inside a comment: past a `#`
+/// that no string holds.
+fn in_comment(line: &str) -> bool {
+    let mut quote = None;
+    let mut escaped = false;
+    for c in line.chars() {
+        match (quote, c) {
+            (Some('"'), '\\') if !escaped => {
+                escaped = true;
+                continue;
+            }
+            (Some(q), c) if c == q && !escaped => quote = None,
+            (None, '"' | '\'') => quote = Some(c),
+            (None, '#') => return true,
+            _ => {}
+        }
+        escaped = false;
+    }
+    false
 }
 
 fn check_dim(dim: usize) -> Result<usize> {
@@ -576,37 +604,6 @@ fn coupling_matrix(field: &str, name: &str, rows: &[Vec<f64>], n: usize) -> Resu
     })
 }
 
-fn obstacles(specs: &[ObstacleSpec], dim: usize) -> Result<Vec<Obstacle>> {
-    let mut out: Vec<Obstacle> = Vec::new();
-    for (k, o) in specs.iter().enumerate() {
-        let field = format!("obstacles[{}]", k + 1);
-        let name = o
-            .name
-            .clone()
-            .unwrap_or_else(|| format!("obstacle{}", k + 1));
-        if out.iter().any(|p| p.name == name) {
-            return Err(ScenarioError::at(
-                format!("{field}.name"),
-                format!("{name:?}"),
-                "obstacle names must be unique",
-            ));
-        }
-        let shape = shape(&field, o, dim)?;
-        let motion = motion(&field, o, dim)?;
-        out.push(Obstacle {
-            name,
-            shape,
-            motion,
-        });
-    }
-    Ok(out)
-}
-
-fn required<'a, T>(field: &str, v: &'a Option<T>, what: &str) -> Result<&'a T> {
-    v.as_ref()
-        .ok_or_else(|| ScenarioError::at(field, "missing", format!("is required: {what}")))
-}
-
 fn points(field: &str, v: &[Vec<f64>], dim: usize) -> Result<Vec<Vec3>> {
     v.iter()
         .enumerate()
@@ -614,112 +611,16 @@ fn points(field: &str, v: &[Vec<f64>], dim: usize) -> Result<Vec<Vec3>> {
         .collect()
 }
 
-fn shape(field: &str, o: &ObstacleSpec, dim: usize) -> Result<Shape> {
-    let kind_err = |need: usize| {
-        Err(ScenarioError::at(
-            format!("{field}.kind"),
-            format!("{:?}", o.kind),
-            format!("needs dim = {need} (the scenario has dim = {dim})"),
-        ))
-    };
-    let built = match o.kind {
-        ObstacleKind::Point => {
-            return Ok(Shape::Point(vector(
-                &format!("{field}.position"),
-                required(
-                    &format!("{field}.position"),
-                    &o.position,
-                    "the point's coordinates",
-                )?,
-                dim,
-            )?))
-        }
-        ObstacleKind::Polygon if dim != 2 => return kind_err(2),
-        ObstacleKind::Polyhedron | ObstacleKind::Box if dim != 3 => return kind_err(3),
-        ObstacleKind::Polygon => {
-            let v = required(
-                &format!("{field}.vertices"),
-                &o.vertices,
-                "the polygon's corners, in order",
-            )?;
-            Shape::polygon(points(&format!("{field}.vertices"), v, dim)?)
-        }
-        ObstacleKind::Polyhedron => {
-            let v = required(
-                &format!("{field}.vertices"),
-                &o.vertices,
-                "the polyhedron's corners",
-            )?;
-            let faces = required(
-                &format!("{field}.faces"),
-                &o.faces,
-                "faces as 1-based vertex loops",
-            )?;
-            let vs = points(&format!("{field}.vertices"), v, dim)?;
-            let mut zero_based = Vec::new();
-            for (f, face) in faces.iter().enumerate() {
-                if let Some(&bad) = face.iter().find(|&&i| i == 0 || i > vs.len()) {
-                    return Err(ScenarioError::at(
-                        format!("{field}.faces[{}]", f + 1),
-                        bad,
-                        format!("vertex indices run from 1 to {}", vs.len()),
-                    ));
-                }
-                zero_based.push(face.iter().map(|i| i - 1).collect());
-            }
-            Shape::polyhedron(vs, zero_based)
-        }
-        ObstacleKind::Box => {
-            let lo = vector(
-                &format!("{field}.min"),
-                required(&format!("{field}.min"), &o.min, "the lower corner")?,
-                dim,
-            )?;
-            let hi = vector(
-                &format!("{field}.max"),
-                required(&format!("{field}.max"), &o.max, "the upper corner")?,
-                dim,
-            )?;
-            Shape::cuboid(lo, hi)
-        }
-    };
-    built.map_err(|why| ScenarioError::at(field, format!("{:?}", o.kind), why))
-}
-
-fn motion(field: &str, o: &ObstacleSpec, dim: usize) -> Result<Motion> {
-    match (&o.velocity, &o.waypoints) {
-        (Some(_), Some(_)) => Err(ScenarioError::at(
-            field,
-            "velocity and waypoints",
-            "give one of `velocity` or `waypoints`, not both",
-        )),
-        (Some(v), None) => Ok(Motion::Velocity(vector(
-            &format!("{field}.velocity"),
-            v,
-            dim,
-        )?)),
-        (None, Some(w)) => {
-            let speed = *required(
-                &format!("{field}.speed"),
-                &o.speed,
-                "a moving obstacle with waypoints needs a speed",
-            )?;
-            Ok(Motion::Waypoints {
-                points: points(&format!("{field}.waypoints"), w, dim)?,
-                speed: positive(&format!("{field}.speed"), speed)?,
-            })
-        }
-        (None, None) => Ok(Motion::Static),
-    }
-}
-
 /// The longest formation name or event label, in bytes: names travel between the processes of
 /// a run in fixed-size frames (`hmas_runtime::msg`, on every link), and a longer one would be
 /// cut there.
 pub const NAME_MAX: usize = 64;
 
-/// A formation name or event label: 1 to [`NAME_MAX`] bytes.
+/// A formation name or event label: 1 to [`NAME_MAX`] bytes of printable text.
 fn name(field: &str, s: &str) -> Result<()> {
+    if let Some(why) = crate::error::unprintable(s) {
+        return Err(ScenarioError::at(field, format!("{s:?}"), why));
+    }
     if s.is_empty() || s.len() > NAME_MAX {
         return Err(ScenarioError::at(
             field,
@@ -1099,10 +1000,16 @@ fn trigger(
             .position(|o| o.name == name)
             .ok_or_else(|| {
                 let known: Vec<_> = obstacles.iter().map(|o| o.name.as_str()).collect();
+                let hint = if obstacles::is_default_form(name) {
+                    " (an obstacle without `name` is `obstacle<k>`, k its place in the file \
+                     counted from 1)"
+                } else {
+                    ""
+                };
                 ScenarioError::at(
                     f,
                     format!("{name:?}"),
-                    format!("is not an obstacle; known: {known:?}"),
+                    format!("is not an obstacle; known: {known:?}{hint}"),
                 )
             })
     };

@@ -5,6 +5,7 @@
 //! penetration count all come from one validated description of each obstacle, computed the
 //! same way (bit for bit) by the reference simulator and by the multi-process runtime.
 
+mod gap;
 mod kernel;
 mod validate;
 
@@ -13,6 +14,7 @@ mod tests;
 
 use crate::Vec3;
 use kernel::{norm, point_field};
+pub use validate::WaypointFault;
 
 /// The largest magnitude any field coefficient takes. It is only reached within about 1e-150
 /// of a boundary, where the true field (34)/(36) overflows `f64`; it keeps every result finite.
@@ -95,19 +97,38 @@ impl<'a> Outline<'a> {
             .iter()
             .flat_map(|f| (1..f.len() - 1).map(move |k| [f[0], f[k], f[k + 1]]))
     }
+
+    /// The edges, as pairs of vertex indices: none for a point, the closed loop of a
+    /// polygon, and each edge of a polyhedron once (from the lower index to the higher).
+    pub fn edges(&self) -> impl Iterator<Item = (usize, usize)> + 'a {
+        let (polygon, faces): (usize, &'a [Vec<usize>]) = match *self {
+            Outline::Point(_) => (0, &[]),
+            Outline::Polygon(v) => (v.len(), &[]),
+            Outline::Polyhedron { faces, .. } => (0, faces),
+        };
+        let around = (0..polygon).map(move |i| (i, (i + 1) % polygon));
+        let solid = faces
+            .iter()
+            .flat_map(|f| kernel::loop_pairs(f).map(|(&a, &b)| (a, b)))
+            .filter(|(a, b)| a < b);
+        around.chain(solid)
+    }
 }
 
-/// How an obstacle moves: `β_l(t) = β_l(0) + offset(t)`.
+/// How an obstacle moves (docs/model.md, "Moving obstacles"): its whole shape as given
+/// (the point's `position`, a body's `vertices` or `min`/`max`) is translated by
+/// [`Motion::offset`], `β_l(t) = β_l(0) + offset(t)` for every point β of it.
 #[derive(Clone, Debug, PartialEq)]
 pub enum Motion {
     /// Does not move.
     Static,
-    /// Moves at a constant velocity.
+    /// Moves at a constant velocity from t = 0: `offset(t) = v t`.
     Velocity(Vec3),
-    /// Moves through waypoints (the first is the offset at t = 0) at a constant speed, and
-    /// stays at the last one.
+    /// Moves along the polyline through the offsets `points` at a constant speed from t = 0,
+    /// without pausing at any, and stays at the last one. The first offset is zero (the shape
+    /// as given), and no leg has length 0 ([`Motion::waypoints`] checks both).
     Waypoints {
-        /// Offsets visited in order.
+        /// Offsets visited in order, the first zero.
         points: Vec<Vec3>,
         /// Speed along the polyline.
         speed: f64,
@@ -115,7 +136,8 @@ pub enum Motion {
 }
 
 impl Motion {
-    /// The translation of the obstacle at time `t` (waypoints: at the first point for t ≤ 0).
+    /// The translation of the obstacle at time `t`. Waypoints: the point at arc length
+    /// `speed · t` along the polyline, clamped to its ends (the first point for t ≤ 0).
     pub fn offset(&self, t: f64) -> Vec3 {
         match self {
             Motion::Static => Vec3::zeros(),
@@ -161,6 +183,13 @@ impl Obstacle {
                 kernel::polyhedron_distance(vertices, faces, &x)
             }
         }
+    }
+
+    /// The distance between this obstacle and `other` at time `t`: the least distance from
+    /// a point of one to a point of the other, 0 when they touch or overlap (docs/model.md,
+    /// "Triggers": the gap of `corridor-narrower`).
+    pub fn gap(&self, other: &Obstacle, t: f64) -> f64 {
+        gap::between(self, other, t)
     }
 
     /// Whether `x` is on the boundary of or inside the obstacle at time `t` (a penetration).

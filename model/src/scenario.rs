@@ -190,15 +190,17 @@ impl Default for AvoidanceSpec {
     }
 }
 
-/// One obstacle.
+/// One obstacle (docs/model.md, "Obstacle avoidance"). Only the shape fields of its `kind`
+/// may be given; `velocity` and `waypoints` exclude each other.
 #[derive(Debug, Deserialize, Clone)]
 #[serde(deny_unknown_fields)]
 pub struct ObstacleSpec {
-    /// Name (guards refer to it); defaults to `obstacle<k>`.
+    /// Name (guards refer to it); defaults to `obstacle<k>`, k its place in the file counted
+    /// from 1. A name of that form is allowed only as the obstacle's own default name.
     pub name: Option<String>,
     /// `point`, `polygon`, `polyhedron` or `box`.
     pub kind: ObstacleKind,
-    /// Position of a point obstacle.
+    /// Position of a point obstacle (a body has none: its vertices or corners place it).
     pub position: Option<Vec<f64>>,
     /// Vertices of a polygon or polyhedron.
     pub vertices: Option<Vec<Vec<f64>>>,
@@ -208,11 +210,12 @@ pub struct ObstacleSpec {
     pub min: Option<Vec<f64>>,
     /// Upper corner of a box.
     pub max: Option<Vec<f64>>,
-    /// Constant velocity of a moving obstacle.
+    /// Constant velocity of a moving obstacle: the shape as given moves by `velocity · t`.
     pub velocity: Option<Vec<f64>>,
-    /// Offsets visited by a moving obstacle (the first at t = 0).
+    /// Offsets (not positions) of the shape as given, visited in order at `speed` from t = 0:
+    /// at least two, the first zero, no two consecutive ones equal.
     pub waypoints: Option<Vec<Vec<f64>>>,
-    /// Speed along `waypoints`.
+    /// Speed along `waypoints` (only with them).
     pub speed: Option<f64>,
 }
 
@@ -346,8 +349,9 @@ pub enum GuardSpec {
         /// Its normal; "past" means `(x − point)·normal > 0`.
         normal: Vec<f64>,
     },
-    /// The centroid within `ahead` of both named obstacles, and the gap between them narrower
-    /// than the current formation's width across the gap.
+    /// The centroid within `ahead` of both named obstacles, the corridor's middle ahead, and
+    /// the gap between them (their distance) narrower than the current formation's smallest
+    /// width (docs/model.md, "Triggers").
     CorridorNarrower {
         /// The two obstacles that bound the corridor.
         between: Vec<String>,

@@ -1,7 +1,7 @@
 //! The H∞ side of docs/model.md: LMI (14) as printed never holds, and the certificate γ* that does
 //! hold bounds the measured γ_T on random scenarios.
 
-use hmas_model::lmi::{certificate, matrix_14, Certificate};
+use hmas_model::lmi::{certificate, matrix_14, middle_14, Certificate};
 use hmas_model::{Model, Simulation};
 use proptest::prelude::*;
 
@@ -14,6 +14,16 @@ proptest! {
         let m = matrix_14(n_dim, agents, jij, phi_bar, c, gamma);
         let top = m.symmetric_eigenvalues().iter().cloned().fold(f64::NEG_INFINITY, f64::max);
         prop_assert!(top >= -1e-12 * (1.0 + phi_bar), "largest eigenvalue {top}");
+        // The middle block's largest eigenvalue, in closed form, is the symmetric solver's of
+        // the 2 × 2 block, never negative, and bounds (14)'s from below (interlacing).
+        let (pi, chi) = ((phi_bar + jij) / 2.0, (phi_bar - jij) / 2.0);
+        let b = (pi + chi) / 2.0;
+        let block = nalgebra::Matrix2::new(-pi, b, b, -chi);
+        let solved = block.symmetric_eigenvalues().max();
+        let mid = middle_14(jij, phi_bar);
+        let tol = 1e-12 * (1.0 + phi_bar);
+        prop_assert!((mid - solved).abs() <= tol, "{mid} against {solved}");
+        prop_assert!(mid >= -tol && mid <= top + tol, "{mid} against (14)'s {top}");
     }
 }
 

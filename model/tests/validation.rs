@@ -216,3 +216,153 @@ fn names_and_labels_longer_than_a_frame_holds_are_refused() {
     );
     Model::load(&text, "test.toml").unwrap();
 }
+
+/// paper-fig3 with obstacle 2 given `extra` lines after its position.
+fn obstacle2_with(extra: &str) -> String {
+    fig3_with(
+        "position = [-0.82, 15.90]",
+        &format!("position = [-0.82, 15.90]\n{extra}"),
+    )
+}
+
+#[test]
+fn waypoints_together_with_a_velocity_are_refused() {
+    let msg = error_of(&obstacle2_with(
+        "velocity = [1.0, 0.0]\nwaypoints = [[0.0, 0.0], [2.0, 0.0]]\nspeed = 1.0",
+    ));
+    assert!(
+        msg.contains("field `obstacles[2].waypoints` = [[0.0, 0.0], [2.0, 0.0]]")
+            && msg.contains("`velocity` = [1.0, 0.0]")
+            && msg.contains("not both"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_speed_without_waypoints_is_refused() {
+    let msg = error_of(&obstacle2_with("speed = 1.5"));
+    assert!(
+        msg.contains("field `obstacles[2].speed` = 1.5") && msg.contains("no `waypoints`"),
+        "{msg}"
+    );
+    let msg = error_of(&obstacle2_with("velocity = [1.0, 0.0]\nspeed = 1.5"));
+    assert!(
+        msg.contains("field `obstacles[2].speed` = 1.5") && msg.contains("moves by `velocity`"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn fewer_than_two_waypoints_are_refused() {
+    for (list, shown) in [("[]", "[]"), ("[[0.0, 0.0]]", "[[0.0, 0.0]]")] {
+        let msg = error_of(&obstacle2_with(&format!("waypoints = {list}\nspeed = 1.0")));
+        assert!(
+            msg.contains(&format!("field `obstacles[2].waypoints` = {shown}"))
+                && msg.contains("at least 2 waypoints"),
+            "{msg}"
+        );
+    }
+}
+
+/// Absolute positions written as waypoints: the first is the point's position, not [0, 0].
+#[test]
+fn a_nonzero_first_waypoint_is_refused() {
+    let msg = error_of(&obstacle2_with(
+        "waypoints = [[-0.82, 15.9], [1.18, 15.9]]\nspeed = 1.0",
+    ));
+    assert!(
+        msg.contains("field `obstacles[2].waypoints[1]` = [-0.82, 15.9]")
+            && msg.contains("must be [0, 0]")
+            && msg.contains("offsets")
+            && msg.contains("this one is the point's `position`"),
+        "{msg}"
+    );
+    let text = format!(
+        "{FIG3}\n[[obstacles]]\nkind = \"polygon\"\nvertices = [[9.0, 0.0], [10.0, 0.0], [10.0, 1.0]]\nwaypoints = [[9.0, 0.0], [9.0, 5.0]]\nspeed = 1.0\n"
+    );
+    let msg = error_of(&text);
+    assert!(
+        msg.contains("field `obstacles[3].waypoints[1]` = [9.0, 0.0]")
+            && msg.contains("its `vertices` place it"),
+        "{msg}"
+    );
+}
+
+/// A repeated waypoint would be a leg of length 0 — not a pause, which has no duration to
+/// give — so it is refused.
+#[test]
+fn a_repeated_waypoint_is_refused() {
+    let msg = error_of(&obstacle2_with(
+        "waypoints = [[0.0, 0.0], [1.0, 0.0], [1.0, 0.0], [1.0, 2.0]]\nspeed = 1.0",
+    ));
+    assert!(
+        msg.contains("field `obstacles[2].waypoints[3]` = [1.0, 0.0]")
+            && msg.contains("repeats waypoints[2]")
+            && msg.contains("does not stop"),
+        "{msg}"
+    );
+}
+
+/// A body has no `position` (its vertices place it); a shape field of another kind is
+/// refused rather than ignored.
+#[test]
+fn a_position_on_a_body_is_refused() {
+    let text = format!(
+        "{FIG3}\n[[obstacles]]\nkind = \"polygon\"\nvertices = [[9.0, 0.0], [10.0, 0.0], [10.0, 1.0]]\nposition = [20.0, 20.0]\n"
+    );
+    let msg = error_of(&text);
+    assert!(
+        msg.contains("field `obstacles[3].position` = [20.0, 20.0]")
+            && msg.contains("a `polygon` obstacle takes `vertices` and no `position`"),
+        "{msg}"
+    );
+    let msg = error_of(&obstacle2_with("min = [0.0, 0.0]"));
+    assert!(
+        msg.contains("field `obstacles[2].min` = [0.0, 0.0]")
+            && msg.contains("a `point` obstacle takes `position` and no `min`"),
+        "{msg}"
+    );
+}
+
+/// `obstacle<k>` is the k-th obstacle's default name (k from 1); another obstacle may not
+/// take it, nor the 0-based `obstacle0`.
+#[test]
+fn a_default_name_on_another_obstacle_is_refused() {
+    let msg = error_of(&fig3_with("name = \"obstacle1\"", "name = \"obstacle2\""));
+    assert!(
+        msg.contains("field `obstacles[1].name` = \"obstacle2\"")
+            && msg.contains("counted from 1 (this one's is \"obstacle1\")"),
+        "{msg}"
+    );
+    let msg = error_of(&fig3_with("name = \"obstacle1\"", "name = \"obstacle0\""));
+    assert!(
+        msg.contains("field `obstacles[1].name` = \"obstacle0\""),
+        "{msg}"
+    );
+}
+
+#[test]
+fn duplicate_obstacle_names_name_the_first_holder() {
+    let text = fig3_with("name = \"obstacle1\"", "name = \"post\"");
+    let msg = error_of(&text.replacen("name = \"obstacle2\"", "name = \"post\"", 1));
+    assert!(
+        msg.contains("field `obstacles[2].name` = \"post\"")
+            && msg.contains("obstacles[1] has this one"),
+        "{msg}"
+    );
+}
+
+#[test]
+fn a_guard_on_a_missing_default_name_says_how_they_count() {
+    let text = fig3_with(
+        "initial = \"square\"",
+        "initial = \"square\"\ntriggers = [{ event = \"e\", guard = { kind = \"near-obstacle\", obstacle = \"obstacle0\", distance = 1.0 } }]",
+    );
+    let msg = error_of(&text);
+    assert!(
+        msg.contains("automaton.triggers[1].guard.obstacle")
+            && msg.contains("\"obstacle0\"")
+            && msg.contains("counted from 1"),
+        "{msg}"
+    );
+}

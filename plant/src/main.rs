@@ -27,11 +27,23 @@ struct Args {
     deadline_us: Option<u64>,
 }
 
+/// A `--speed` that is no positive, finite number: the text given.
+#[derive(Debug)]
+struct NotPositive(String);
+
+impl core::fmt::Display for NotPositive {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(f, "`{}`: must be a positive number", self.0)
+    }
+}
+
+impl std::error::Error for NotPositive {}
+
 /// A positive, finite number.
-fn positive(s: &str) -> Result<f64, String> {
+fn positive(s: &str) -> Result<f64, NotPositive> {
     match s.parse::<f64>() {
         Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err(format!("`{s}`: must be a positive number")),
+        _ => Err(NotPositive(s.to_owned())),
     }
 }
 

@@ -97,6 +97,16 @@ fn sweep_points(file: &Path, text: &str) -> Result<Vec<(f64, f64, f64)>> {
                     anyhow!("{}: entry {} has no number `{key}`", file.display(), k + 1)
                 })
             };
+            if p["gamma_infinite"].as_bool() == Some(true) {
+                anyhow::bail!(
+                    "{}: entry {} (ρ = {}, δ = {}) has γ_T = ∞ (no finite γ satisfies (13)), \
+                     which a plot of γ_T cannot show",
+                    file.display(),
+                    k + 1,
+                    p["rho"],
+                    p["delta"]
+                );
+            }
             Ok((num("rho")?, num("delta")?, num("gamma")?))
         })
         .collect()

@@ -12,6 +12,7 @@
 //! | `supervisor.sock` | `hmas run` | the socket the processes beat to |
 //! | `plant-stats.json` | the plant, at its end | its [`LoopStats`] |
 //! | `scenario.toml` | `hmas replay play` | the played recording's scenario, for the recorder |
+//! | `view-token` | `hmas run --live` | the live view's secret: a viewer with it may raise events |
 
 use hmas_runtime::LoopStats;
 use std::fs;
@@ -61,6 +62,10 @@ impl RunDir {
 
     /// The live view's figures (JSON, written by the recorder).
     pub const VIEW: &'static str = "view-stats.json";
+
+    /// The live view's secret (written by `hmas run`): a viewer that connects with it in its
+    /// URL may raise events; the file is the owner's alone, as the run's directory is.
+    pub const VIEW_TOKEN: &'static str = "view-token";
 
     /// The run directory at `root` (it need not exist yet).
     pub fn new(root: impl Into<PathBuf>) -> Self {
@@ -132,6 +137,22 @@ impl RunDir {
     /// The live view's figures the recorder left (JSON), if it left them.
     pub fn view(&self) -> Option<String> {
         fs::read_to_string(self.root.join(Self::VIEW)).ok()
+    }
+
+    /// Makes the live view's secret: 128 random bits, hex, left in [`RunDir::VIEW_TOKEN`].
+    pub fn new_view_token(&self) -> io::Result<String> {
+        use std::io::Read;
+        let mut bits = [0u8; 16];
+        fs::File::open("/dev/urandom")?.read_exact(&mut bits)?;
+        let token: String = bits.iter().map(|b| format!("{b:02x}")).collect();
+        write_private(&self.root.join(Self::VIEW_TOKEN), token.as_bytes())?;
+        Ok(token)
+    }
+
+    /// The live view's secret, if `hmas run` made one.
+    pub fn view_token(&self) -> Option<String> {
+        let token = fs::read_to_string(self.root.join(Self::VIEW_TOKEN)).ok()?;
+        Some(token.trim().to_owned()).filter(|t| !t.is_empty())
     }
 
     /// The figures the plant left, if it left them.

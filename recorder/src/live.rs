@@ -17,7 +17,7 @@
 //! `hmas event` does; on the others nobody can send the coordinator an event, so the service is
 //! not offered.
 
-use crate::view::{EventAnswer, Events, LiveView, MakeEvents};
+use crate::view::{EventAnswer, Events, LiveView, MakeEvents, RaiseError};
 use hmas_format::{nanos, Background, Latency, RecordOptions, Recorder, Written};
 use hmas_links::Args;
 use hmas_model::automaton::{Cause, EventRecord, ModeState};
@@ -32,8 +32,12 @@ use std::collections::VecDeque;
 use std::net::SocketAddr;
 use std::path::{Path, PathBuf};
 
-/// Ticks of controls held at once (the plant runs at most the `state` buffer ahead).
-const RING: usize = 16;
+/// Ticks of controls held at once: more than any link lets the agents run ahead of the state
+/// an observer is reading. Over zenoh a state queue of 256 lies between them, and controls
+/// that came that far ahead overwrote those of ticks not yet shown in a ring of 16 (a
+/// lockstep recording over zenoh then waited for a control it had lost: 1 run in 2 of the
+/// conformance test).
+const RING: usize = 512;
 
 /// The controls received for one tick.
 #[derive(Clone, Debug)]
@@ -180,10 +184,13 @@ impl<'m> LiveTask<'m> {
         x: &[Vec3],
         mut out: impl FnMut(&TickView, Latency),
     ) -> bool {
-        if let Some(p) = self.pending.take() {
-            self.complete(&p, header, &mut out);
-            self.dropped += header.tick.saturating_sub(p.header.tick + 1);
-            self.pending = Some(p);
+        match self.pending.take() {
+            Some(p) => {
+                self.complete(&p, header, &mut out);
+                self.lost(p.header.tick + 1, header.tick);
+                self.pending = Some(p);
+            }
+            None => self.lost(0, header.tick),
         }
         if header.stopped() {
             return true;
@@ -202,6 +209,27 @@ impl<'m> LiveTask<'m> {
             }
         }
         false
+    }
+
+    /// Ticks `from` up to `to` (excluded) never came (real time: overwritten in the buffer):
+    /// counted, and recorded as a `dropped` event with the next tick shown.
+    fn lost(&mut self, from: u64, to: u64) {
+        if to <= from {
+            return;
+        }
+        self.dropped += to - from;
+        let why = "in real time they were overwritten in its buffer (it was held, stopped or \
+                   slower than the run for longer than the buffer holds)";
+        self.faults.push(EventRecord {
+            tick: from,
+            t: 0.0,
+            event: hmas_format::DROPPED.to_owned(),
+            from: String::new(),
+            to: String::new(),
+            cause: Cause::Fault,
+            outcome: hmas_model::automaton::Outcome::Noted,
+            reason: hmas_format::dropped_reason(from, to - 1, why),
+        });
     }
 
     /// Shows pending tick `p` to `out` once `next` (the state after it) is in. A tick the run
@@ -344,6 +372,7 @@ pub fn run(
         events,
         name: format!("hmas {} (run {})", loaded.model.name, common.run),
         root: run.root().to_owned(),
+        secret: run.dir().view_token(),
         opts,
         lockstep: common.mode == hmas_runtime::LoopMode::Lockstep,
         timeout: common.timeout(),
@@ -358,7 +387,7 @@ fn trigger(args: &Args, loaded: &Loaded) -> MakeEvents {
     let (base, id) = (args.common.base.clone(), args.common.run.clone());
     let (link, mode, agents) = (args.link.link, args.common.mode, loaded.model.agents());
     Box::new(move || -> Box<dyn Events> {
-        let run = hmas_plumbing::Run::join(&base, &id).map_err(|e| e.to_string());
+        let run = hmas_plumbing::Run::join(&base, &id).map_err(std::sync::Arc::new);
         Box::new(Trigger {
             run,
             link,
@@ -371,7 +400,7 @@ fn trigger(args: &Args, loaded: &Loaded) -> MakeEvents {
 /// The live view's way to the coordinator: the run (or why it cannot be reached), its link,
 /// mode and N.
 struct Trigger {
-    run: Result<hmas_plumbing::Run, String>,
+    run: Result<hmas_plumbing::Run, std::sync::Arc<hmas_plumbing::RunError>>,
     link: hmas_links::Link,
     mode: hmas_runtime::LoopMode,
     agents: usize,
@@ -381,25 +410,19 @@ struct Trigger {
 const EVENT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
 
 impl Events for Trigger {
-    fn raise(&mut self, label: &str) -> Result<EventAnswer, String> {
+    fn raise(&mut self, label: &str) -> Result<EventAnswer, RaiseError> {
         use hmas_model::automaton::Outcome;
-        let run = self
-            .run
-            .as_ref()
-            .map_err(|e| format!("cannot reach the run: {e}"))?;
+        let run = (self.run.as_ref()).map_err(|e| RaiseError::Unreachable(e.clone()))?;
         let to = hmas_links::Outside {
             run,
             link: self.link,
             mode: self.mode,
             agents: self.agents,
         };
-        let reply = hmas_links::raise(&to, "recorder-view", label, EVENT_TIMEOUT)
-            .map_err(|e| e.to_string())?;
+        let reply = hmas_links::raise(&to, "recorder-view", label, EVENT_TIMEOUT)?;
         let outcome = match reply.outcome() {
             Some(o @ (Outcome::Taken | Outcome::Deferred | Outcome::Refused)) => o.as_str(),
-            Some(Outcome::Noted) | None => {
-                return Err("the coordinator's answer has no outcome".into())
-            }
+            Some(Outcome::Noted) | None => return Err(RaiseError::NoOutcome),
         };
         Ok(EventAnswer {
             outcome: outcome.into(),
@@ -418,6 +441,8 @@ struct Recording<'a> {
     name: String,
     /// The run's root, where the view's figures go.
     root: PathBuf,
+    /// The live view's secret (`hmas run` left it in the run's directory).
+    secret: Option<String>,
     opts: RecordOptions,
     lockstep: bool,
     timeout: std::time::Duration,
@@ -432,12 +457,14 @@ impl Role for Recording<'_> {
         // never waits for one.
         let view = match self.outputs.live {
             Some(addr) => Some(
-                LiveView::serve(addr, &self.name, self.events)
+                LiveView::serve(addr, &self.name, self.events, self.secret)
                     .map_err(|cause| LiveError::View { addr, cause })?,
             ),
             None => None,
         };
-        let mut ports = link.observer()?;
+        // The file and its writer thread are up before the ports announce the recorder, so
+        // that a run never starts while its recorder is still making its file (in real time
+        // that cost the first ticks).
         let rec = match (self.outputs.out, view) {
             (Some(out), view) => {
                 let rec = Recorder::create(out, model, &self.loaded.text, self.opts)?;
@@ -453,10 +480,17 @@ impl Role for Recording<'_> {
         if self.outputs.live.is_some() {
             rec = rec.every(LIVE_BATCH_INTERVAL);
         }
-        let failed = record(&mut ports, model, &mut rec, self.lockstep, self.timeout).err();
+        let failed = match link.observer() {
+            Ok(mut ports) => record(&mut ports, model, &mut rec, self.lockstep, self.timeout).err(),
+            Err(e) => Some(e.into()),
+        };
         // Finishing the file may take a while on a busy disk: the supervisor waits for the exit.
         liveness::done();
-        let written = rec.finish()?;
+        // A writer that failed (a full disk) said why on the way: that is the cause to report.
+        let written = match rec.finish() {
+            Ok(w) => w,
+            Err(e) => return Err(failed.unwrap_or(e.into())),
+        };
         if let Some(stats) = &written.tap {
             let text = stats.to_string();
             if let Err(e) = hmas_plumbing::RunDir::new(&self.root).write_view(&text) {
@@ -649,5 +683,32 @@ mod tests {
         });
         r.unwrap();
         assert_eq!(dropped, 1);
+    }
+
+    /// In real time every gap, a late first state included, is a `dropped` event naming its
+    /// ticks, recorded with the next tick shown.
+    #[test]
+    fn a_gap_in_real_time_is_recorded_as_dropped_with_its_ticks() {
+        let text = include_str!("../../scenarios/paper-fig3.toml");
+        let model = Model::load(text, "paper-fig3").unwrap();
+        let mut ports = Shown {
+            ticks: vec![3, 4, 8, 9, 10],
+            at: 0,
+            agents: model.agents() as u32,
+            x: model.x0.clone(),
+        };
+        let mut seen = Vec::new();
+        let timeout = std::time::Duration::from_secs(5);
+        let (r, _) = observe(&mut ports, &model, false, timeout, |v, l| {
+            let drops = v.events.iter().filter(|e| e.event == hmas_format::DROPPED);
+            seen.extend(drops.map(|e| (v.k, hmas_format::dropped_range(&e.reason), l.dropped)));
+            Ok(())
+        });
+        r.unwrap();
+        assert_eq!(
+            seen,
+            [(3, Some((0, 2)), 3), (8, Some((5, 7)), 6)],
+            "tick shown, the range its event names, drops counted so far"
+        );
     }
 }

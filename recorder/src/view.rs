@@ -49,7 +49,39 @@ pub struct EventAnswer {
 /// for the run's answer.
 pub trait Events {
     /// Raises `label`; the run's answer, or why there is none.
-    fn raise(&mut self, label: &str) -> Result<EventAnswer, String>;
+    fn raise(&mut self, label: &str) -> Result<EventAnswer, RaiseError>;
+}
+
+/// Why an event raised through the live view has no answer (the call's failure says it after
+/// the label).
+#[derive(Debug, thiserror::Error)]
+pub enum RaiseError {
+    /// The view could not join the run.
+    #[error("cannot reach the run: {0}")]
+    Unreachable(#[source] std::sync::Arc<hmas_plumbing::RunError>),
+    /// The run could not be asked, or did not answer.
+    #[error(transparent)]
+    Outside(#[from] hmas_links::OutsideError),
+    /// The coordinator answered without an outcome.
+    #[error("the coordinator's answer has no outcome")]
+    NoOutcome,
+}
+
+/// A call of `/hmas/event` that names no event label it can take.
+#[derive(Debug, thiserror::Error)]
+enum BadRequest {
+    /// The payload is no JSON.
+    #[error("a request is a JSON object {{\"event\": LABEL}}: {0}")]
+    NotJson(#[source] serde_json::Error),
+    /// No string `event`.
+    #[error("a request is a JSON object {{\"event\": LABEL}}: `event` is missing or not a string")]
+    NoEvent,
+    /// A label too short or too long for the run's frames.
+    #[error("event label `{label}`: must be 1 to {LABEL_MAX} bytes long (it is {})", label.len())]
+    Length {
+        /// The label.
+        label: String,
+    },
 }
 
 /// Makes the [`Events`] raiser on the live view's event thread.
@@ -73,10 +105,13 @@ type EventCall = (String, Responder);
 impl LiveView {
     /// Serves on `addr` (port 0: any free port, see [`LiveView::local_addr`]) under the name
     /// `name`; with `events`, the service `/hmas/event` too.
+    /// A viewer may call `/hmas/event` only with `secret` in its URL (`?token=SECRET`), when
+    /// there is one; every viewer is served the channels.
     pub fn serve(
         addr: SocketAddr,
         name: &str,
         events: Option<MakeEvents>,
+        secret: Option<String>,
     ) -> std::io::Result<Self> {
         let channels = TOPICS
             .iter()
@@ -92,6 +127,7 @@ impl LiveView {
             })
             .collect();
         let mut options = Options::new(name, channels);
+        options.secret = secret;
         options
             .metadata
             .insert("hmas".into(), env!("CARGO_PKG_VERSION").into());
@@ -185,24 +221,18 @@ fn event_service(tx: Sender<EventCall>) -> Service {
                     e.into_inner().1.fail("the live view is closing");
                 }
             }
-            Err(why) => r.fail(&why),
+            Err(why) => r.fail(&why.to_string()),
         }),
     }
 }
 
 /// The event label a request names, or why it names none.
-fn label(payload: &[u8]) -> Result<String, String> {
-    let v: serde_json::Value = serde_json::from_slice(payload)
-        .map_err(|e| format!("a request is a JSON object {{\"event\": LABEL}}: {e}"))?;
-    let label = v.get("event").and_then(|e| e.as_str()).ok_or_else(|| {
-        "a request is a JSON object {\"event\": LABEL}: `event` is missing or not a string"
-            .to_string()
-    })?;
+fn label(payload: &[u8]) -> Result<String, BadRequest> {
+    let v: serde_json::Value = serde_json::from_slice(payload).map_err(BadRequest::NotJson)?;
+    let label = (v.get("event").and_then(|e| e.as_str())).ok_or(BadRequest::NoEvent)?;
     if label.is_empty() || label.len() > LABEL_MAX {
-        return Err(format!(
-            "event label `{label}`: must be 1 to {LABEL_MAX} bytes long (it is {})",
-            label.len()
-        ));
+        let label = label.to_owned();
+        return Err(BadRequest::Length { label });
     }
     Ok(label.to_owned())
 }
@@ -243,15 +273,12 @@ mod tests {
 
     #[test]
     fn labels_are_checked_as_hmas_event_checks_them() {
-        assert_eq!(label(br#"{"event":"transform1"}"#), Ok("transform1".into()));
-        assert!(label(b"transform1").unwrap_err().contains("JSON object"));
-        assert!(label(br#"{"label":"x"}"#)
-            .unwrap_err()
-            .contains("`event` is missing"));
-        assert!(label(br#"{"event":""}"#)
-            .unwrap_err()
-            .contains("1 to 64 bytes"));
+        let why = |payload: &[u8]| label(payload).unwrap_err().to_string();
+        assert_eq!(label(br#"{"event":"transform1"}"#).unwrap(), "transform1");
+        assert!(why(b"transform1").contains("JSON object"));
+        assert!(why(br#"{"label":"x"}"#).contains("`event` is missing"));
+        assert!(why(br#"{"event":""}"#).contains("1 to 64 bytes"));
         let long = format!(r#"{{"event":"{}"}}"#, "x".repeat(65));
-        assert!(label(long.as_bytes()).unwrap_err().contains("it is 65"));
+        assert!(why(long.as_bytes()).contains("it is 65"));
     }
 }

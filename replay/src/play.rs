@@ -38,19 +38,24 @@ pub enum Rate {
     Max,
 }
 
-impl FromStr for Rate {
-    type Err = String;
+/// A `--rate` that is neither a positive number nor `max`: the text given.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "`{0}` is not a rate: expected a positive number of simulated seconds per second (1 is real \
+     time, 0.1 ten times slower) or `max`"
+)]
+pub struct NotARate(pub String);
 
-    fn from_str(s: &str) -> Result<Self, String> {
+impl FromStr for Rate {
+    type Err = NotARate;
+
+    fn from_str(s: &str) -> Result<Self, NotARate> {
         if s == "max" {
             return Ok(Self::Max);
         }
         match s.parse::<f64>() {
             Ok(x) if x.is_finite() && x > 0.0 => Ok(Self::Times(x)),
-            _ => Err(format!(
-                "`{s}` is not a rate: expected a positive number of simulated seconds per second \
-                 (1 is real time, 0.1 ten times slower) or `max`"
-            )),
+            _ => Err(NotARate(s.to_owned())),
         }
     }
 }
@@ -102,11 +107,24 @@ impl Topics {
     }
 }
 
+/// A `--topics` list naming a topic that is none of [`Topics::NAMES`].
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "unknown topic `{name}` in `{list}`: expected a comma-separated list of {}",
+    Topics::NAMES.join(", ")
+)]
+pub struct UnknownTopic {
+    /// The name.
+    pub name: String,
+    /// The list it is in, as given.
+    pub list: String,
+}
+
 impl FromStr for Topics {
-    type Err = String;
+    type Err = UnknownTopic;
 
     /// A comma-separated list of [`Topics::NAMES`].
-    fn from_str(s: &str) -> Result<Self, String> {
+    fn from_str(s: &str) -> Result<Self, UnknownTopic> {
         let mut t = Self {
             state: false,
             control: false,
@@ -120,10 +138,10 @@ impl FromStr for Topics {
                 "mode" => t.mode = true,
                 "events" => t.events = true,
                 _ => {
-                    return Err(format!(
-                        "unknown topic `{name}` in `{s}`: expected a comma-separated list of {}",
-                        Self::NAMES.join(", ")
-                    ))
+                    return Err(UnknownTopic {
+                        name: name.to_owned(),
+                        list: s.to_owned(),
+                    })
                 }
             }
         }
@@ -287,40 +305,77 @@ pub struct Window {
     pub last: usize,
 }
 
+/// A `--from`/`--to` window that selects no tick of a recording; `end` is the time of its last
+/// state, in seconds.
+#[derive(Clone, Copy, Debug, PartialEq, thiserror::Error)]
+pub enum WindowError {
+    /// A bound that is no time of the recording.
+    #[error(
+        "{flag} {value}: expected simulated seconds from 0 to {end} (the recording's last state)"
+    )]
+    NoTime {
+        /// `--from` or `--to`.
+        flag: &'static str,
+        /// The value given.
+        value: f64,
+        /// The last state's time.
+        end: f64,
+    },
+    /// `--from` after `--to`.
+    #[error("--from {from} is after --to {to}: the window would be empty")]
+    Reversed {
+        /// `--from`.
+        from: f64,
+        /// `--to`.
+        to: f64,
+    },
+    /// `--from` after the last state.
+    #[error("--from {from}: after the recording's last state (t = {end} s); expected 0 to {end}")]
+    AfterEnd {
+        /// `--from`.
+        from: f64,
+        /// The last state's time.
+        end: f64,
+    },
+    /// No state between `--from` and `--to`.
+    #[error(
+        "--from {from} --to {to}: no state of the recording lies between them (its states are \
+         {step} s apart)"
+    )]
+    Between {
+        /// `--from`.
+        from: f64,
+        /// `--to`.
+        to: f64,
+        /// The time between two states.
+        step: f64,
+    },
+}
+
 impl Window {
     /// The ticks whose time `t` (in order, as in a recording) lies in `[from, to]`; an error
     /// names the flag, the value and the range that is valid.
-    pub fn select(times: &[f64], from: Option<f64>, to: Option<f64>) -> Result<Self, String> {
+    pub fn select(times: &[f64], from: Option<f64>, to: Option<f64>) -> Result<Self, WindowError> {
         let end = times.last().copied().unwrap_or(0.0);
         for (flag, v) in [("--from", from), ("--to", to)] {
-            if let Some(v) = v {
-                if !(v.is_finite() && v >= 0.0) {
-                    return Err(format!(
-                        "{flag} {v}: expected simulated seconds from 0 to {end} (the recording's \
-                         last state)"
-                    ));
-                }
+            if let Some(value) = v.filter(|v| !(v.is_finite() && *v >= 0.0)) {
+                return Err(WindowError::NoTime { flag, value, end });
             }
         }
-        let (lo, hi) = (from.unwrap_or(0.0), to.unwrap_or(f64::INFINITY));
-        if lo > hi {
-            return Err(format!(
-                "--from {lo} is after --to {hi}: the window would be empty"
-            ));
+        let (from, to) = (from.unwrap_or(0.0), to.unwrap_or(f64::INFINITY));
+        if from > to {
+            return Err(WindowError::Reversed { from, to });
         }
-        let Some(first) = times.iter().position(|&t| t >= lo) else {
-            return Err(format!(
-                "--from {lo}: after the recording's last state (t = {end} s); expected 0 to \
-                 {end}"
-            ));
+        let Some(first) = times.iter().position(|&t| t >= from) else {
+            return Err(WindowError::AfterEnd { from, end });
         };
-        match times.iter().rposition(|&t| t <= hi) {
+        match times.iter().rposition(|&t| t <= to) {
             Some(last) if first <= last => Ok(Self { first, last }),
-            _ => Err(format!(
-                "--from {lo} --to {hi}: no state of the recording lies between them (its \
-                 states are {} s apart)",
-                times.get(1).map_or(0.0, |t1| t1 - times[0])
-            )),
+            _ => Err(WindowError::Between {
+                from,
+                to,
+                step: times.get(1).map_or(0.0, |t1| t1 - times[0]),
+            }),
         }
     }
 
@@ -805,6 +860,8 @@ mod tests {
         assert_eq!("0.5".parse::<Rate>(), Ok(Rate::Times(0.5)));
         for bad in ["0", "-1", "inf", "NaN", "fast", ""] {
             let e = bad.parse::<Rate>().unwrap_err();
+            assert_eq!(e, NotARate(bad.into()));
+            let e = e.to_string();
             assert!(e.contains(&format!("`{bad}`")) && e.contains("max"), "{e}");
         }
         assert_eq!(
@@ -815,6 +872,8 @@ mod tests {
         assert!(t.state && t.control && !t.mode && !t.events);
         assert_eq!(t.names(), "state,control");
         let e = "state,metrics".parse::<Topics>().unwrap_err();
+        assert_eq!(e.name, "metrics");
+        let e = e.to_string();
         assert!(e.contains("`metrics`") && e.contains("events"), "{e}");
     }
 
@@ -866,7 +925,7 @@ mod tests {
                 "no state of the recording lies between",
             ),
         ] {
-            let e = Window::select(&t, from, to).unwrap_err();
+            let e = Window::select(&t, from, to).unwrap_err().to_string();
             assert!(e.contains(says), "{from:?} {to:?}: {e}");
         }
     }

@@ -146,6 +146,19 @@ impl fmt::Display for Divergence {
     }
 }
 
+/// What a changed scenario has otherwise than the recorded one, which the recorded frames
+/// cannot feed: both values, as the messages write them.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("the {what} would be {changed}, the recording's are {recorded}")]
+pub struct Mismatch {
+    /// What differs: `number of agents`, `dimension`, `formations`, `coupling matrices`.
+    pub what: &'static str,
+    /// The recorded scenario's.
+    pub recorded: String,
+    /// The changed scenario's.
+    pub changed: String,
+}
+
 /// What a rerun found.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum Verdict {
@@ -187,7 +200,7 @@ pub enum RerunError {
         /// The assignments.
         set: String,
         /// What changed.
-        why: String,
+        why: Mismatch,
     },
     /// The (changed) scenario asks for more ticks than the limit.
     #[error(
@@ -339,7 +352,7 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
 
 /// Whether `changed` can be fed the frames recorded for `recorded`: the same agents,
 /// dimension, formations and coupling matrices (frames name them by index).
-fn fits(recorded: &Model, changed: &Model) -> Result<(), String> {
+fn fits(recorded: &Model, changed: &Model) -> Result<(), Mismatch> {
     let formations = |m: &Model| {
         m.formations
             .iter()
@@ -353,10 +366,12 @@ fn fits(recorded: &Model, changed: &Model) -> Result<(), String> {
             .map(|c| c.name.clone())
             .collect::<Vec<_>>()
     };
-    let same = |what: &str, a: String, b: String| {
-        (a == b)
-            .then_some(())
-            .ok_or_else(|| format!("the {what} would be {b}, the recording's are {a}"))
+    let same = |what, recorded: String, changed: String| {
+        (recorded == changed).then_some(()).ok_or(Mismatch {
+            what,
+            recorded,
+            changed,
+        })
     };
     same(
         "number of agents",

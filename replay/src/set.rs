@@ -20,12 +20,79 @@ pub enum SetError {
         /// The assignment as given.
         given: String,
         /// What is wrong and what would be valid.
-        why: String,
+        why: Unassignable,
     },
     /// The changed scenario does not load (the loader's error: file, field, value, what is
     /// valid).
     #[error(transparent)]
     Scenario(#[from] hmas_model::error::ScenarioError),
+}
+
+/// What is wrong with one `--set KEY=VALUE`, and what would be valid; `walked` is the KEY up
+/// to the step in the way.
+#[derive(Debug, thiserror::Error)]
+pub enum Unassignable {
+    /// No `=`.
+    #[error("expected KEY=VALUE, such as law.l_a=1.0 or agents[2].position=[0.0, 1.0]")]
+    NoValue,
+    /// A KEY with an empty step.
+    #[error("`{key}` has an empty key: write a dotted path such as law.l_a")]
+    EmptyKey {
+        /// The KEY.
+        key: String,
+    },
+    /// A step with brackets that is no `name[i]`, i from 1.
+    #[error("`{step}` is no array element: write name[i] with i from 1, such as agents[2]")]
+    NoElement {
+        /// The step.
+        step: String,
+    },
+    /// A KEY of no step.
+    #[error("an empty key")]
+    NoStep,
+    /// A step under a value that is no table.
+    #[error("`{walked}` is {} {kind}, not a table", article(kind))]
+    NotTable {
+        /// The KEY up to the value.
+        walked: String,
+        /// The value's TOML type.
+        kind: &'static str,
+    },
+    /// An element of an array the scenario lacks.
+    #[error("`{walked}`: the scenario has no `{key}`")]
+    NoArray {
+        /// The KEY up to the element.
+        walked: String,
+        /// The array's key.
+        key: String,
+    },
+    /// An element of a value that is no array.
+    #[error("`{walked}`: `{key}` is {} {kind}, not an array", article(kind))]
+    NotArray {
+        /// The KEY up to the element.
+        walked: String,
+        /// The value's key.
+        key: String,
+        /// Its TOML type.
+        kind: &'static str,
+    },
+    /// An element past the end of its array.
+    #[error("`{walked}`: the scenario's `{key}` has {elements} elements (1 to {elements})")]
+    NoElementThere {
+        /// The KEY up to the element.
+        walked: String,
+        /// The array's key.
+        key: String,
+        /// Its elements.
+        elements: usize,
+    },
+    /// The changed scenario cannot be written back as TOML (`cause` is not the error's
+    /// `source()`: the message already says it).
+    #[error("the changed scenario cannot be written as TOML: {cause}")]
+    Unwritable {
+        /// Why.
+        cause: toml::ser::Error,
+    },
 }
 
 /// One step of a KEY: a table's key, or the `i`-th (from 0) element of an array under a key.
@@ -35,14 +102,14 @@ enum Step<'a> {
 }
 
 /// The steps of `key` (`a.b[2].c`), or why it is no path.
-fn steps(key: &str) -> Result<Vec<Step<'_>>, String> {
+fn steps(key: &str) -> Result<Vec<Step<'_>>, Unassignable> {
     key.split('.')
         .map(|part| {
             let Some((name, rest)) = part.split_once('[') else {
                 return match part.is_empty() {
-                    true => Err(format!(
-                        "`{key}` has an empty key: write a dotted path such as law.l_a"
-                    )),
+                    true => Err(Unassignable::EmptyKey {
+                        key: key.to_owned(),
+                    }),
                     false => Ok(Step::Key(part)),
                 };
             };
@@ -50,10 +117,8 @@ fn steps(key: &str) -> Result<Vec<Step<'_>>, String> {
                 .strip_suffix(']')
                 .and_then(|i| i.parse::<usize>().ok())
                 .filter(|&i| i >= 1 && !name.is_empty())
-                .ok_or_else(|| {
-                    format!(
-                        "`{part}` is no array element: write name[i] with i from 1, such as agents[2]"
-                    )
+                .ok_or_else(|| Unassignable::NoElement {
+                    step: part.to_owned(),
                 })?;
             Ok(Step::Index(name, index - 1))
         })
@@ -74,8 +139,8 @@ fn kind(v: &toml::Value) -> &'static str {
 }
 
 /// Sets `path` in `table` to `v`, adding missing tables; what is in the way, if anything.
-fn assign(table: &mut toml::Table, path: &[Step], v: toml::Value) -> Result<(), String> {
-    let (last, up) = path.split_last().ok_or("an empty key")?;
+fn assign(table: &mut toml::Table, path: &[Step], v: toml::Value) -> Result<(), Unassignable> {
+    let (last, up) = path.split_last().ok_or(Unassignable::NoStep)?;
     let mut at = table;
     let mut walked = String::new();
     for step in up {
@@ -83,11 +148,8 @@ fn assign(table: &mut toml::Table, path: &[Step], v: toml::Value) -> Result<(), 
         at = match item {
             toml::Value::Table(t) => t,
             other => {
-                return Err(format!(
-                    "`{walked}` is {} {}, not a table",
-                    article(kind(other)),
-                    kind(other)
-                ))
+                let kind = kind(other);
+                return Err(Unassignable::NotTable { walked, kind });
             }
         };
     }
@@ -106,7 +168,7 @@ fn child<'t>(
     table: &'t mut toml::Table,
     step: &Step,
     walked: &mut String,
-) -> Result<&'t mut toml::Value, String> {
+) -> Result<&'t mut toml::Value, Unassignable> {
     if !walked.is_empty() {
         walked.push('.');
     }
@@ -119,19 +181,19 @@ fn child<'t>(
         }
         Step::Index(k, i) => {
             walked.push_str(&format!("{k}[{}]", i + 1));
+            let (walked, key) = (walked.clone(), k.to_owned());
             let Some(item) = table.get_mut(k) else {
-                return Err(format!("`{walked}`: the scenario has no `{k}`"));
+                return Err(Unassignable::NoArray { walked, key });
             };
             let kind = kind(item);
             let toml::Value::Array(items) = item else {
-                return Err(format!(
-                    "`{walked}`: `{k}` is {} {kind}, not an array",
-                    article(kind)
-                ));
+                return Err(Unassignable::NotArray { walked, key, kind });
             };
-            let n = items.len();
-            items.get_mut(i).ok_or_else(|| {
-                format!("`{walked}`: the scenario's `{k}` has {n} elements (1 to {n})")
+            let elements = items.len();
+            (items.get_mut(i)).ok_or(Unassignable::NoElementThere {
+                walked,
+                key,
+                elements,
             })
         }
     }
@@ -156,21 +218,17 @@ pub fn apply(text: &str, sets: &[String], file: &str) -> Result<(String, Model),
             .in_file(file)
     })?;
     for given in sets {
-        let malformed = |why: String| SetError::Malformed {
+        let malformed = |why: Unassignable| SetError::Malformed {
             given: given.clone(),
             why,
         };
-        let (key, v) = given.split_once('=').ok_or_else(|| {
-            malformed(
-                "expected KEY=VALUE, such as law.l_a=1.0 or agents[2].position=[0.0, 1.0]".into(),
-            )
-        })?;
+        let (key, v) = (given.split_once('=')).ok_or_else(|| malformed(Unassignable::NoValue))?;
         let path = steps(key.trim()).map_err(malformed)?;
         assign(&mut table, &path, value(v.trim())).map_err(malformed)?;
     }
-    let changed = toml::to_string(&table).map_err(|e| SetError::Malformed {
+    let changed = toml::to_string(&table).map_err(|cause| SetError::Malformed {
         given: sets.join(" "),
-        why: format!("the changed scenario cannot be written as TOML: {e}"),
+        why: Unassignable::Unwritable { cause },
     })?;
     let with = format!("{file} with --set {}", sets.join(" --set "));
     let model = Model::load(&changed, &with).map_err(|mut e| {

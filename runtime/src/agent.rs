@@ -75,19 +75,37 @@ pub fn range_text(agents: &Range<usize>) -> String {
     }
 }
 
+/// Agents written otherwise than [`range_text`] writes them.
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+pub enum RangeError {
+    /// A part that is no agent index.
+    #[error("`{part}` is no agent index (expected `3` or `0-3`)")]
+    NoIndex {
+        /// The part, as written.
+        part: String,
+    },
+    /// A range whose last agent comes before its first.
+    #[error("`{range}` ends before it starts")]
+    Backwards {
+        /// The range, as written.
+        range: String,
+    },
+}
+
 /// The agents `s` names as [`range_text`] writes them; the error says what is wrong with it.
-pub fn parse_range(s: &str) -> Result<Range<usize>, String> {
+pub fn parse_range(s: &str) -> Result<Range<usize>, RangeError> {
     let number = |t: &str| {
         t.trim()
             .parse::<usize>()
-            .map_err(|_| format!("`{t}` is no agent index (expected `3` or `0-3`)"))
+            .map_err(|_| RangeError::NoIndex { part: t.to_owned() })
     };
     let (first, last) = match s.split_once('-') {
         Some((a, b)) => (number(a)?, number(b)?),
         None => (number(s)?, number(s)?),
     };
     if last < first {
-        return Err(format!("`{s}` ends before it starts"));
+        let range = s.to_owned();
+        return Err(RangeError::Backwards { range });
     }
     Ok(first..last + 1)
 }

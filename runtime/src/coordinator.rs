@@ -8,6 +8,7 @@
 use crate::msg::{Mode, StateHeader, TriggerReply};
 use crate::ports::{CoordinatorPorts, LinkError};
 use hmas_model::automaton::{Cause, EventRecord, ModeState, Outcome};
+use hmas_model::error::unprintable;
 use hmas_model::sim::coordinator_step;
 use hmas_model::{Model, Vec3};
 
@@ -70,6 +71,20 @@ pub fn reply(records: &[EventRecord], label: &str, nth: usize, tick: u64) -> Tri
         })
 }
 
+/// The requests' `labels` the automaton takes: those of printable text; one that holds a
+/// control character (which no scenario's label can) is refused at once, never recorded or
+/// echoed. Allocates only when there is such a label.
+fn printable(labels: &[String]) -> std::borrow::Cow<'_, [String]> {
+    match labels.iter().all(|l| unprintable(l).is_none()) {
+        true => std::borrow::Cow::Borrowed(labels),
+        false => labels
+            .iter()
+            .filter(|l| unprintable(l).is_none())
+            .cloned()
+            .collect(),
+    }
+}
+
 /// The coordinator's loop: decides on every state until the horizon or the end of the run,
 /// and refuses the requests still waiting then; `on_tick` sees each tick decided.
 pub fn run(
@@ -80,7 +95,10 @@ pub fn run(
     loop {
         let (tick, decision) = ports.state(|(h, x), labels| {
             let decides = !h.stopped() && task.decides(h.tick);
-            (h.tick, decides.then(|| task.process(h, x, labels)))
+            (
+                h.tick,
+                decides.then(|| task.process(h, x, &printable(labels))),
+            )
         })?;
         let Some((records, mode)) = decision else {
             return ports
@@ -90,6 +108,9 @@ pub fn run(
         ports.mode(&mode)?;
         ports.reply(|i, labels| {
             let label = &labels[i];
+            if let Some(why) = unprintable(label) {
+                return TriggerReply::new(tick, Outcome::Refused, &format!("the label {why}"));
+            }
             let nth = labels[..i].iter().filter(|l| *l == label).count();
             reply(&records, label, nth, tick)
         })?;

@@ -307,11 +307,17 @@ pub fn run(
                 std::thread::sleep(d);
             }
         }
-        let t0 = now_ns();
+        let mut t0 = now_ns();
         let mut header = task.header(false, loop_ns);
         header.published_ns = t0;
         if let Err(e) = ports.publish(&header, task.x()) {
             break Err(e);
+        }
+        // The clock starts once State(1) is out: its publish may wait for every reader to
+        // have taken State(0) (a link's second barrier), which costs real time nothing.
+        if pacing.mode == LoopMode::Realtime && clock.is_none() && task.tick() == 1 {
+            clock = Some(Instant::now());
+            t0 = now_ns();
         }
         // Tick 0 is the start, in real time too: every control within [`START`], so that no
         // host is still starting (a host's first tick costs it ten), and the clock starts with
@@ -339,9 +345,6 @@ pub fn run(
         loop_ns = now_ns().saturating_sub(t0);
         if complete && on_the_clock && loop_ns > bound.as_nanos() as u64 {
             task.overran();
-        }
-        if pacing.mode == LoopMode::Realtime && !on_the_clock {
-            clock = Some(Instant::now());
         }
         meter.tick(loop_ns);
         on_tick(task.tick(), task.missed);

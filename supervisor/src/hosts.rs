@@ -26,21 +26,66 @@ pub struct Hosts(pub Vec<Host>);
 #[error("--hosts {text}: {why}")]
 pub struct HostsError {
     text: String,
-    why: String,
+    why: HostsFault,
 }
 
 impl HostsError {
     /// What is wrong, without the layout.
-    pub fn why(&self) -> &str {
+    pub fn why(&self) -> &HostsFault {
         &self.why
     }
+}
+
+/// What is wrong with one part of a [`Hosts`] layout.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum HostsFault {
+    /// A host's agents are no range.
+    #[error(transparent)]
+    Agents(#[from] hmas_runtime::agent::RangeError),
+    /// A CPU that is no number.
+    #[error("`{0}` is no CPU (expected e.g. `0-3@0,4-7@1`)")]
+    NoCpu(String),
+    /// An agent the scenario does not have.
+    #[error("agent {agent} is no agent of the scenario (it has {agents}, 0 to {})", agents.saturating_sub(1))]
+    NoSuchAgent {
+        /// The agent, from 0.
+        agent: usize,
+        /// N.
+        agents: usize,
+    },
+    /// An agent in two hosts.
+    #[error("agent {agent} is in host {first} and in host {second}")]
+    TwoHosts {
+        /// The agent, from 0.
+        agent: usize,
+        /// The first host it is in, from 0.
+        first: usize,
+        /// The second.
+        second: usize,
+    },
+    /// A CPU this machine does not have.
+    #[error("CPU {cpu}: this machine has {cpus} (0 to {})", cpus - 1)]
+    NoSuchCpu {
+        /// The CPU.
+        cpu: usize,
+        /// The CPUs of this machine.
+        cpus: usize,
+    },
+    /// An agent in no host.
+    #[error("agent {agent} is in no host (each of the {agents} agents must be in one)")]
+    NoHost {
+        /// The agent, from 0.
+        agent: usize,
+        /// N.
+        agents: usize,
+    },
 }
 
 impl FromStr for Hosts {
     type Err = HostsError;
 
     fn from_str(s: &str) -> Result<Self, HostsError> {
-        let fail = |why: String| HostsError {
+        let fail = |why: HostsFault| HostsError {
             text: s.to_owned(),
             why,
         };
@@ -50,14 +95,14 @@ impl FromStr for Hosts {
                 Some((a, c)) => (a, Some(c)),
                 None => (item, None),
             };
-            let agents = hmas_runtime::agent::parse_range(agents).map_err(fail)?;
+            let agents = hmas_runtime::agent::parse_range(agents).map_err(|e| fail(e.into()))?;
             let cpus = cpus
                 .map(|c| {
                     c.split('+')
                         .map(|c| {
-                            c.trim().parse::<usize>().map_err(|_| {
-                                fail(format!("`{c}` is no CPU (expected e.g. `0-3@0,4-7@1`)"))
-                            })
+                            c.trim()
+                                .parse::<usize>()
+                                .map_err(|_| fail(HostsFault::NoCpu(c.to_owned())))
                         })
                         .collect()
                 })
@@ -90,7 +135,7 @@ impl Hosts {
     /// Refuses a layout that does not put each of `n` agents in exactly one host, or that
     /// names a CPU this machine does not have.
     pub fn check(&self, n: usize, cpus: usize) -> Result<(), HostsError> {
-        let fail = |why: String| HostsError {
+        let fail = |why: HostsFault| HostsError {
             text: self.to_string(),
             why,
         };
@@ -99,28 +144,27 @@ impl Hosts {
             for i in h.agents.clone() {
                 match owner.get_mut(i) {
                     None => {
-                        return Err(fail(format!(
-                            "agent {i} is no agent of the scenario (it has {n}, 0 to {})",
-                            n.saturating_sub(1)
-                        )))
+                        return Err(fail(HostsFault::NoSuchAgent {
+                            agent: i,
+                            agents: n,
+                        }))
                     }
-                    Some(Some(k)) => {
-                        return Err(fail(format!("agent {i} is in host {k} and in host {j}")))
+                    Some(&mut Some(first)) => {
+                        return Err(fail(HostsFault::TwoHosts {
+                            agent: i,
+                            first,
+                            second: j,
+                        }))
                     }
                     Some(slot) => *slot = Some(j),
                 }
             }
-            if let Some(c) = h.cpus.iter().flatten().find(|&&c| c >= cpus) {
-                return Err(fail(format!(
-                    "CPU {c}: this machine has {cpus} (0 to {})",
-                    cpus - 1
-                )));
+            if let Some(&cpu) = h.cpus.iter().flatten().find(|&&c| c >= cpus) {
+                return Err(fail(HostsFault::NoSuchCpu { cpu, cpus }));
             }
         }
         match owner.iter().position(Option::is_none) {
-            Some(i) => Err(fail(format!(
-                "agent {i} is in no host (each of the {n} agents must be in one)"
-            ))),
+            Some(agent) => Err(fail(HostsFault::NoHost { agent, agents: n })),
             None => Ok(()),
         }
     }

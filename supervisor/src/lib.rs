@@ -524,6 +524,19 @@ fn make_run(
         config.wait,
         config.cpus
     );
+    if let Some(addr) = config.live {
+        let token = run.dir().new_view_token().with_context(|| {
+            format!(
+                "cannot write the live view's secret in {}",
+                run.root().display()
+            )
+        })?;
+        say!(
+            config,
+            "hmas: live view: ws://{addr}/?token={token} (open it in Foxglove or Lichtblick; a \
+             viewer without the token sees the run but cannot raise events)"
+        );
+    }
     // After the line that names the run: a caller's lines about it come after that one.
     if let Some(p) = &config.progress {
         p.ticks
@@ -643,7 +656,7 @@ fn end(
     run: Run,
     (procs, stop): (&[launch::Proc], Option<Stop>),
     elapsed: Duration,
-    logs: Option<std::result::Result<PathBuf, String>>,
+    logs: Option<std::result::Result<PathBuf, logs::LogsLost>>,
     agents: usize,
 ) -> Outcome {
     let stats = run.dir().stats();

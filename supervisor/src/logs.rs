@@ -24,6 +24,16 @@ pub const KEEP: u64 = 1 << 20;
 /// The size at which a process's log file is set aside as `.log.1` and a new one begun.
 pub const HALF: u64 = KEEP / 2;
 
+/// The logs of a run could not be kept beside its recording.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot write {}: {source}", path.display())]
+pub struct LogsLost {
+    /// The file they were to go to.
+    pub path: PathBuf,
+    /// Why they could not.
+    pub source: io::Error,
+}
+
 /// The threads copying a child's stderr, with the run root they write into.
 static COPIERS: Mutex<Vec<(PathBuf, JoinHandle<()>)>> = Mutex::new(Vec::new());
 
@@ -280,7 +290,7 @@ pub(crate) fn last_words(root: &Path, name: &str) -> Option<String> {
 /// drain the children's last words (a second at most), then, when the run recorded to `out`,
 /// writes every process's log into [`beside`]`(out)`, each line prefixed with the process's
 /// name, in launch order. The file written, or why it could not be.
-pub(crate) fn keep(root: &Path, out: Option<&Path>) -> Option<Result<PathBuf, String>> {
+pub(crate) fn keep(root: &Path, out: Option<&Path>) -> Option<Result<PathBuf, LogsLost>> {
     let mine: Vec<JoinHandle<()>> = {
         let mut copiers = COPIERS.lock().unwrap_or_else(|p| p.into_inner());
         let (mine, others) = copiers.drain(..).partition(|(r, _)| r == root);
@@ -304,7 +314,7 @@ pub(crate) fn keep(root: &Path, out: Option<&Path>) -> Option<Result<PathBuf, St
     Some(
         fs::write(&path, text)
             .map(|()| path.clone())
-            .map_err(|e| format!("cannot write {}: {e}", path.display())),
+            .map_err(|source| LogsLost { path, source }),
     )
 }
 

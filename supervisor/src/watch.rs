@@ -214,6 +214,18 @@ fn stranded(
 /// How often one agent is started again before its faults stop the run.
 const MAX_RESTARTS: u32 = 5;
 
+/// Why a process that failed was not started again, which stops the run; `why` is its fault.
+#[derive(Debug, thiserror::Error)]
+pub(crate) enum Unrestarted {
+    /// It was started again [`MAX_RESTARTS`] times already.
+    #[error("{why}; it was started again {MAX_RESTARTS} times already: stopping the run")]
+    TooOften { why: String },
+    /// It could not be started (`cause` is not the error's `source()`: the message says it,
+    /// with its causes, before its end).
+    #[error("{why}; {cause:#}: stopping the run")]
+    Start { why: String, cause: anyhow::Error },
+}
+
 /// The supervisor's reports on `events` (cause fault), which the recorder records.
 pub(crate) struct Faults {
     reports: hmas_links::Reports,
@@ -365,7 +377,7 @@ impl Watching<'_> {
             FaultPolicy::Restart => {
                 let why = f.describe();
                 if let Err(e) = self.restart(&mut procs[j], &why, tick) {
-                    self.faults.note("stop", tick, &e);
+                    self.faults.note("stop", tick, &e.to_string());
                     return Some(Stop::Fault(f));
                 }
             }
@@ -408,7 +420,7 @@ impl Watching<'_> {
         if self.launch.config.on_fault.of(&p.name) == FaultPolicy::Restart {
             match self.restart(&mut procs[j], &why, tick) {
                 Ok(()) => return None,
-                Err(e) => self.faults.note("stop", tick, &e),
+                Err(e) => self.faults.note("stop", tick, &e.to_string()),
             }
         } else {
             self.faults
@@ -419,11 +431,10 @@ impl Watching<'_> {
 
     /// Starts `p` again (`why`: its fault), killing it first if it still runs; the reason to
     /// stop the run instead, if it cannot be.
-    fn restart(&mut self, p: &mut Proc, why: &str, tick: u64) -> Result<(), String> {
+    fn restart(&mut self, p: &mut Proc, why: &str, tick: u64) -> Result<(), Unrestarted> {
         if p.restarts >= MAX_RESTARTS {
-            return Err(format!(
-                "{why}; it was started again {MAX_RESTARTS} times already: stopping the run"
-            ));
+            let why = why.to_owned();
+            return Err(Unrestarted::TooOften { why });
         }
         if p.status.is_none() {
             let _ = p.child.kill();
@@ -432,10 +443,13 @@ impl Watching<'_> {
         // The dead process's ports, so that its successor finds room in every service.
         let _ = hmas_links::release_dead(self.launch.config.link, self.launch.run);
         let j = self.launch.names().iter().position(|n| *n == p.name);
-        let fresh = self
-            .launch
-            .one(&p.name, j.unwrap_or(0))
-            .map_err(|e| format!("{why}; {e:#}: stopping the run"))?;
+        let fresh =
+            self.launch
+                .one(&p.name, j.unwrap_or(0))
+                .map_err(|cause| Unrestarted::Start {
+                    why: why.to_owned(),
+                    cause,
+                })?;
         let restarts = p.restarts + 1;
         *p = Proc { restarts, ..fresh };
         if p.name == "plant" {

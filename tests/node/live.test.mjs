@@ -63,6 +63,15 @@ async function listening(port, ms, child) {
 }
 
 /** The schema of an advertised protobuf channel as Lichtblick reads it: base64 bytes. */
+// The live view's URL as `hmas` printed it, with the run's token (the supervisor says it
+// before it starts the recorder, so it is there once the view listens).
+function liveUrl(stderr, port) {
+  const m = stderr.match(/live view: (ws:\/\/127\.0\.0\.1:(\d+)\/\?token=[0-9a-f]{32})/);
+  assert.ok(m, `no live view URL with a token in:\n${stderr}`);
+  assert.equal(Number(m[2]), port);
+  return m[1];
+}
+
 function schemaBytes(channel) {
   return new Uint8Array(Buffer.from(channel.schema, "base64"));
 }
@@ -71,7 +80,7 @@ function schemaBytes(channel) {
  * Watches the run on `url` offering `subprotocols`; resolves with what it saw once it has
  * enough of everything (or rejects after `ms`).
  */
-function watch(url, subprotocols, ms) {
+function watch(url, subprotocols, ms, trusted = true) {
   return new Promise((resolve, reject) => {
     const ws = new WebSocket(url, subprotocols);
     const client = new FoxgloveClient({ ws });
@@ -98,7 +107,7 @@ function watch(url, subprotocols, ms) {
       seen.scenes.length >= 2 &&
       seen.times.length >= 5 &&
       seen.answers.size + seen.failures.size >= calls.size &&
-      calls.size === 3;
+      calls.size === (trusted ? 3 : 1);
     const check = () => {
       if (done()) {
         clearTimeout(timer);
@@ -119,6 +128,12 @@ function watch(url, subprotocols, ms) {
     });
     client.on("advertise", (channels) => {
       seen.channels.push(...channels);
+      if (!trusted && calls.size === 0) {
+        // No service is advertised to a viewer without the token: call one all the same.
+        calls.set(1, "untrusted");
+        const data = new DataView(new TextEncoder().encode('{"event":"transform1"}').buffer);
+        client.sendServiceCallRequest({ serviceId: 1, callId: 1, encoding: "json", data });
+      }
       for (const ch of channels) {
         if (ch.topic !== "/foxglove/scene" && ch.topic !== "/hmas/metrics") continue;
         const { deserialize } = parseProtobufSchema(ch.schemaName, schemaBytes(ch));
@@ -264,18 +279,24 @@ test("a live hmas run, watched with FoxgloveClient over both subprotocols", asyn
   const ended = new Promise((resolve) => child.on("exit", (code, signal) => resolve({ code, signal })));
 
   await listening(port, 30_000, child);
-  const url = `ws://127.0.0.1:${port}`;
-  const [byDefault, sdk] = await Promise.all([
+  const url = liveUrl(stderr, port);
+  const [byDefault, sdk, stranger] = await Promise.all([
     watch(url, [FoxgloveClient.SUPPORTED_SUBPROTOCOL, "foxglove.sdk.v1"], 20_000),
     watch(url, ["foxglove.sdk.v1"], 20_000),
+    watch(`ws://127.0.0.1:${port}`, [FoxgloveClient.SUPPORTED_SUBPROTOCOL], 20_000, false),
   ]);
   checkSeen(byDefault, "foxglove.websocket.v1");
   checkSeen(sdk, "foxglove.sdk.v1");
+  // Without the run's token: the run is served, but no service is offered, and a call fails.
+  assert.ok(!stranger.info.capabilities.includes("services"), JSON.stringify(stranger.info));
+  assert.deepEqual(stranger.services, []);
+  assert.ok(stranger.metrics.length >= 20, summary(stranger));
+  assert.match(stranger.failures.get("untrusted"), /may not call services/);
 
   const { code, signal } = await ended;
   assert.equal(code, 0, `hmas run ended with ${code ?? signal}:\n${stderr}`);
   // The run prints what each client was sent and what it missed.
-  assert.match(stderr, new RegExp(`live view on ws://127\\.0\\.0\\.1:${port}: 2 client\\(s\\)`), stderr);
+  assert.match(stderr, new RegExp(`live view on ws://127\\.0\\.0\\.1:${port}: 3 client\\(s\\)`), stderr);
   assert.match(stderr, /#1 127\.0\.0\.1:\d+ \(foxglove\.(websocket|sdk)\.v1\): \d+ sent, \d+ dropped/, stderr);
   console.log(stderr.split("\n").find((l) => l.includes("live view")));
 });
@@ -294,7 +315,7 @@ test("a live hmas replay play, watched as a run", async () => {
   const ended = new Promise((resolve) => child.on("exit", (code, signal) => resolve({ code, signal })));
 
   await listening(port, 30_000, child);
-  const seen = await watch(`ws://127.0.0.1:${port}`, [FoxgloveClient.SUPPORTED_SUBPROTOCOL], 20_000);
+  const seen = await watch(liveUrl(stderr, port), [FoxgloveClient.SUPPORTED_SUBPROTOCOL], 20_000);
   checkSeen(seen, "foxglove.websocket.v1");
   // The play answers event requests itself: refused, the events come from the recording.
   assert.equal(seen.answers.get("transform1").body.outcome, "refused");

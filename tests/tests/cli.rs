@@ -24,6 +24,7 @@ fn sim_json_has_the_documented_keys_and_matches_the_library() {
         "t_end",
         "final_positions",
         "gamma",
+        "gamma_infinite",
         "min_clearance",
         "min_separation",
         "penetrations",
@@ -33,6 +34,7 @@ fn sim_json_has_the_documented_keys_and_matches_the_library() {
         assert!(v.get(key).is_some(), "missing key {key}");
     }
     assert_eq!(v["ticks"], 30000);
+    assert!(v["gamma"].is_f64() && v["gamma_infinite"] == false, "{v}");
     let model = hmas_model::Model::load(&std::fs::read_to_string(&path).unwrap(), "fig3").unwrap();
     let lib = hmas_model::Simulation::new(&model).run(|_| {});
     let fp = v["final_positions"].as_array().unwrap();
@@ -153,5 +155,54 @@ fn a_sweep_prints_the_gamma_table() {
         stdout(&text).contains("γ_T of paper-fig3 over ρ (rows) × δ (columns)"),
         "{}",
         stdout(&text)
+    );
+}
+
+/// paper-fig1 starts dismissed (every initial error zero, no obstacle energy) and then forms:
+/// ∫Φ dt > 0 over a denominator of 0, so γ_T = ∞ (docs/model.md). JSON writes ∞ as `null`, as
+/// it writes a clearance with no obstacle; `gamma_infinite` tells the two apart.
+#[test]
+fn an_infinite_gamma_is_told_apart_from_an_undefined_figure() {
+    let path = scenario("paper-fig1.toml");
+    let out = hmas(&["sim", path.to_str().unwrap(), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: Value = serde_json::from_str(&stdout(&out)).unwrap();
+    assert!(v["gamma"].is_null() && v["gamma_infinite"] == true, "{v}");
+    assert!(v["min_clearance"].is_null(), "no obstacle: {v}");
+}
+
+/// With γ_T = ∞ the last block of (14) is infinite, but its middle block, which γ does not
+/// enter, is finite: `hmas check` evaluates it and says (14) holds for no γ, never that −∞ ≥ 0.
+/// The figure is held to the middle block's largest eigenvalue worked out here from docs/model.md
+/// alone: its trace is −π − χ = −φ̄ and its determinant −J²/4, so λ_max = −φ̄/2 + √(φ̄² + J²)/2,
+/// at the φ̄ `hmas check` prints and the J of the pair it names (paper-fig1's J² is 0.3 off the
+/// diagonal).
+#[test]
+fn check_concludes_on_lmi_14_whatever_gamma_is() {
+    let out = hmas(&["check", scenario("paper-fig1.toml").to_str().unwrap()]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let s = stdout(&out);
+    assert!(
+        !s.contains("-inf") && !s.contains("nothing to conclude"),
+        "{s}"
+    );
+    let line = s.lines().find(|l| l.starts_with("LMI (14)")).unwrap();
+    assert!(
+        line.starts_with("LMI (14): does not hold for any γ"),
+        "{line}"
+    );
+    assert!(line.contains("determinant −J_ij²/4"), "{line}");
+    let number = |after: &str, l: &str| -> f64 {
+        let rest = &l[l.find(after).unwrap() + after.len()..];
+        let word = rest.split([',', ' ']).next().unwrap();
+        word.parse().unwrap_or_else(|e| panic!("{word}: {e}"))
+    };
+    let measured = s.lines().find(|l| l.starts_with("measured")).unwrap();
+    let (phi_bar, j) = (number("φ̄ = ", measured), 0.3);
+    let said = number("largest eigenvalue ", line);
+    let mid = -phi_bar / 2.0 + (phi_bar * phi_bar + j * j).sqrt() / 2.0;
+    assert!(
+        said > 0.0 && ((said - mid) / mid).abs() < 1e-5,
+        "{said} against {mid}"
     );
 }

@@ -170,16 +170,17 @@ fn a_stopped_plant_is_named_in_real_time() {
     stopped_is_named("plant", "realtime");
 }
 
-/// SIGSTOP, then SIGCONT after a second, under the hold policy: the run says it holds and
+/// SIGSTOP, then SIGCONT after `held`, under the hold policy: the run says it holds and
 /// that the process is back, ends normally, and the recording holds every tick (lockstep:
-/// verified bit for bit against a re-simulation).
-fn held_and_resumed(role: &str, mode: &str) {
+/// verified bit for bit against a re-simulation; real time: every tick there, in order, none
+/// dropped — a held recorder catches up from the plant's deep `record` buffer).
+fn held_and_resumed(role: &str, mode: &str, held: Duration) {
     let _one = ONE.lock().unwrap_or_else(|e| e.into_inner());
     let (code, text, _took, out) = inject(
-        &format!("hold-{role}-{mode}"),
+        &format!("hold-{role}-{mode}-{}", held.as_secs()),
         role,
         Signal::SIGSTOP,
-        Some(Duration::from_secs(1)),
+        Some(held),
         &["--mode", mode, "--on-fault", "hold"],
     );
     assert_eq!(code, Some(0), "{text}");
@@ -193,8 +194,9 @@ fn held_and_resumed(role: &str, mode: &str) {
     );
     let said = verify(&out);
     assert!(!said.contains("stops at tick"), "{said}");
+    assert!(said.contains("/hmas/state 8001"), "{said}");
+    assert!(!said.contains("dropped"), "{said}");
     if mode == "lockstep" {
-        assert!(said.contains("/hmas/state 8001"), "{said}");
         assert!(said.contains("and 2 fault event(s)"), "{said}");
     }
     let f = faults(&out);
@@ -207,17 +209,34 @@ fn held_and_resumed(role: &str, mode: &str) {
 
 #[test]
 fn a_held_recorder_resumes_and_nothing_is_lost() {
-    held_and_resumed("recorder", "lockstep");
+    held_and_resumed("recorder", "lockstep", Duration::from_secs(1));
 }
 
 #[test]
 fn a_held_plant_resumes_and_nothing_is_lost() {
-    held_and_resumed("plant", "lockstep");
+    held_and_resumed("plant", "lockstep", Duration::from_secs(1));
 }
 
 #[test]
 fn a_held_agent_resumes_in_real_time() {
-    held_and_resumed("agent-0", "realtime");
+    held_and_resumed("agent-0", "realtime", Duration::from_secs(1));
+}
+
+/// A recorder held 1 s, then 3 s, in real time at 1 kHz loses no tick (it lost 1 000 and
+/// 2 993 before the recorder read the plant's deep buffer).
+#[test]
+fn a_recorder_held_in_real_time_loses_nothing() {
+    for held in [1, 3] {
+        held_and_resumed("recorder", "realtime", Duration::from_secs(held));
+    }
+}
+
+/// A recorder stopped in real time under the stop policy leaves a file of every tick up to
+/// where the run stopped: verify holds it to be a prefix with no tick missing (it was ticks 0
+/// to 1863, then 94 missing, then 1958 to 1964).
+#[test]
+fn a_recorder_stopped_in_real_time_leaves_a_gap_free_prefix() {
+    stopped_is_named("recorder", "realtime");
 }
 
 /// SIGKILL: the run stops naming the process and the signal; the recording is finished — or,

@@ -385,15 +385,41 @@ fn replay_info_prints_the_final_metrics_as_labelled_lines() {
         "{text}\n{m}"
     );
     assert!(close(
-        value("min clearance:"),
+        value("clearance:"),
         m["min_clearance"].as_f64().unwrap()
     ));
     assert!(close(
-        value("min separation:"),
+        value("separation:"),
         m["min_separation"].as_f64().unwrap()
     ));
     assert_eq!(line("penetrations:"), m["penetrations"].to_string());
     assert!(line("e (40):").contains("|e|"), "{text}");
+    // Over the run: the least of every tick's figures, as the metrics messages hold them
+    // (paper-fig3's final clearance, 70.58, is far from its least).
+    let least = |key: &str| {
+        let metrics = hmas_tests::cat(&out, "/hmas/metrics");
+        let (v, k) = metrics
+            .iter()
+            .filter_map(|m| Some((m[key].as_f64()?, m["tick"].as_u64()?)))
+            .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
+        (v, format!("(tick {k})"))
+    };
+    for (label, key) in [
+        ("min clearance:", "min_clearance"),
+        ("min separation:", "min_separation"),
+    ] {
+        let said = line(label);
+        let (v, tick) = least(key);
+        let (number, at) = said.split_once(' ').unwrap();
+        assert!(
+            close(number.parse().unwrap(), v) && at == tick,
+            "{label} {said}, messages {v} {tick}"
+        );
+    }
+    assert!(
+        value("clearance:") > 10.0 * least("min_clearance").0,
+        "{text}"
+    );
 }
 
 #[test]

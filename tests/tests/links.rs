@@ -44,6 +44,11 @@ trait Link: Sync + Sized {
     const LINK: Option<hmas_links::Link>;
     /// A run of `n` agents on the scenario hashing to `hash`, every wait bounded by `timeout`.
     fn new(n: usize, hash: [u8; 32], timeout: Duration) -> Self;
+    /// [`Link::new`] for a real-time run (a link whose buffers behave otherwise in real time
+    /// says so here).
+    fn real_time(n: usize, hash: [u8; 32], timeout: Duration) -> Self {
+        Self::new(n, hash, timeout)
+    }
     /// The plant's ports.
     fn plant(&self) -> impl PlantPorts;
     /// The coordinator's.
@@ -84,12 +89,14 @@ struct Iceoryx {
     n: usize,
     hash: [u8; 32],
     waiting: Waiting,
+    /// The run's mode: its services' limits (real time overwrites a full buffer's oldest).
+    mode: LoopMode,
 }
 
 impl Iceoryx {
     fn bus(&self, name: &str) -> Bus {
         let run = Run::join(self.run.base(), self.run.id()).unwrap();
-        let limits = Limits::of(LoopMode::Lockstep, self.n);
+        let limits = Limits::of(self.mode, self.n);
         Bus::new(&run, name, limits, self.waiting.clone()).unwrap()
     }
 }
@@ -105,6 +112,13 @@ impl Link for Iceoryx {
             n,
             hash,
             waiting: waiting(timeout),
+            mode: LoopMode::Lockstep,
+        }
+    }
+    fn real_time(n: usize, hash: [u8; 32], timeout: Duration) -> Self {
+        Self {
+            mode: LoopMode::Realtime,
+            ..Self::new(n, hash, timeout)
         }
     }
     fn plant(&self) -> impl PlantPorts {
@@ -400,17 +414,18 @@ enum Agents {
 }
 
 /// What the observer saw of a run: every role of `m` over `link`, each on its own thread (the
-/// plant on this one), in lockstep, the agents laid out as `agents`, and `beside` on a
-/// thread of its own. With a `late` observer, the plant's ports open only once the observer's
-/// are opening (opened, on a link where they can open first), and the observer waits `late`
-/// before it takes its first state.
+/// plant on this one), paced as `pacing` says, the agents laid out as `agents`, and `beside`
+/// on a thread of its own. With a `late` observer, the plant's ports open only once the
+/// observer's are opening (opened, on a link where they can open first), and the observer
+/// waits `late` before it takes its first state.
 fn run_beside<L: Link>(
     link: &L,
     m: &Model,
-    agents: Agents,
+    (agents, pacing): (Agents, Pacing),
     beside: impl FnOnce() + Send,
     late: Duration,
 ) -> Vec<Seen> {
+    let lockstep = pacing.mode == LoopMode::Lockstep;
     let hash = link.hash();
     let (opened, observing) = std::sync::mpsc::channel();
     let hosts: Vec<Range<usize>> = match &agents {
@@ -432,7 +447,7 @@ fn run_beside<L: Link>(
             }
             std::thread::sleep(late);
             let mut out = Vec::new();
-            let (r, _) = hmas_recorder::live::observe(&mut ports, m, true, TIMEOUT, |v, _| {
+            let (r, _) = hmas_recorder::live::observe(&mut ports, m, lockstep, TIMEOUT, |v, _| {
                 out.push(seen(v));
                 Ok(())
             });
@@ -450,16 +465,15 @@ fn run_beside<L: Link>(
                     .clone()
                     .map(|i| AgentTask::new(m, i, hash).unwrap())
                     .collect();
+                let newest = !lockstep;
                 let ran = match h.len() {
-                    1 => hmas_runtime::agent::run(
-                        &mut link.agent(h.start),
-                        &tasks,
-                        false,
-                        &mut |_| {},
-                    ),
+                    1 => {
+                        let mut ports = link.agent(h.start);
+                        hmas_runtime::agent::run(&mut ports, &tasks, newest, &mut |_| {})
+                    }
                     _ => {
                         let mut ports = link.host(h.clone()).unwrap();
-                        hmas_runtime::agent::run(&mut ports, &tasks, false, &mut |_| {})
+                        hmas_runtime::agent::run(&mut ports, &tasks, newest, &mut |_| {})
                     }
                 };
                 ran.unwrap()
@@ -476,7 +490,7 @@ fn run_beside<L: Link>(
             &mut ports,
             &mut task,
             readers,
-            Pacing::LOCKSTEP,
+            pacing,
             TIMEOUT,
             &mut |_, _| {},
         );
@@ -505,7 +519,7 @@ fn bit_for_bit<L: Link>() {
         let got = run_beside(
             &link,
             &m,
-            Agents::Each(0..m.agents()),
+            (Agents::Each(0..m.agents()), Pacing::LOCKSTEP),
             || {},
             Duration::ZERO,
         );
@@ -543,7 +557,13 @@ fn agent_hosts<L: Link>() {
         let e = link.host(0..2).map(drop).unwrap_err();
         return refused::<L>(Capability::AgentHosts, e);
     }
-    let got = run_beside(&link, &m, Agents::Hosts(2), || {}, Duration::ZERO);
+    let got = run_beside(
+        &link,
+        &m,
+        (Agents::Hosts(2), Pacing::LOCKSTEP),
+        || {},
+        Duration::ZERO,
+    );
     assert_eq!(got, simulated(&m));
 }
 
@@ -558,7 +578,13 @@ fn a_late_observer_misses_nothing<L: Link>() {
     let sim = simulated(&m);
     let link = L::new(m.agents(), hash, TIMEOUT);
     let late = Duration::from_millis(300);
-    let got = run_beside(&link, &m, Agents::Each(0..m.agents()), || {}, late);
+    let got = run_beside(
+        &link,
+        &m,
+        (Agents::Each(0..m.agents()), Pacing::LOCKSTEP),
+        || {},
+        late,
+    );
     let seen: std::collections::HashSet<u64> = got.iter().map(|s| s.k).collect();
     let missed: Vec<u64> = sim
         .iter()
@@ -580,7 +606,7 @@ fn a_slow_start_costs_real_time_nothing<L: Link>() {
     let (mut m, hash) = model("paper-fig8.toml");
     m.ticks = 6;
     let m = &m;
-    let link = &L::new(m.agents(), hash, TIMEOUT);
+    let link = &L::real_time(m.agents(), hash, TIMEOUT);
     let realtime = Pacing {
         mode: LoopMode::Realtime,
         period: Duration::from_millis(100),
@@ -623,6 +649,31 @@ fn a_slow_start_costs_real_time_nothing<L: Link>() {
     });
     assert_eq!(stats.ticks, m.ticks + 1);
     assert_eq!((stats.missed, stats.late), (0, 0), "{stats:?}");
+}
+
+/// In real time at 1 kHz, an observer whose ports opened before the plant's (on a link where
+/// they can) and that takes its first state 300 ms late still sees tick 0 and every tick
+/// after it: the clock starts only once every reader took State(0) (a recorder's file used to
+/// start at tick 17), and its buffer holds what comes while it is behind.
+fn a_late_observer_in_real_time_sees_every_tick<L: Link>() {
+    let _one = one_run();
+    let (mut m, hash) = model("paper-fig8.toml");
+    m.ticks = 1000;
+    let link = L::real_time(m.agents(), hash, TIMEOUT);
+    let pacing = Pacing {
+        mode: LoopMode::Realtime,
+        period: Duration::from_millis(1),
+        deadline: Duration::from_micros(500),
+    };
+    let agents = Agents::Each(0..m.agents());
+    let late = Duration::from_millis(300);
+    let seen = run_beside(&link, &m, (agents, pacing), || {}, late);
+    let ticks: Vec<u64> = seen.iter().map(|s| s.k).collect();
+    assert_eq!(
+        ticks,
+        (0..=m.ticks).collect::<Vec<_>>(),
+        "the ticks the observer saw"
+    );
 }
 
 /// The start barrier: a plant whose readers do not all come up says how many of how many did,
@@ -834,7 +885,13 @@ fn run_bridged<P: AgentPorts>(
             hmas_runtime::bridge::run(&mut near_host, &mut far_plant, &b, &mut |_| {}).unwrap();
         })
     };
-    run_beside(near, m, Agents::Each(local), bridge, Duration::ZERO)
+    run_beside(
+        near,
+        m,
+        (Agents::Each(local), Pacing::LOCKSTEP),
+        bridge,
+        Duration::ZERO,
+    )
 }
 
 /// Instantiates every property for every link: a module per link, a test per property.
@@ -860,6 +917,7 @@ every_link!(
     agent_hosts,
     a_late_observer_misses_nothing,
     a_slow_start_costs_real_time_nothing,
+    a_late_observer_in_real_time_sees_every_tick,
     the_start_barrier_says_who_is_missing,
     another_scenario_is_refused,
     a_missing_agent_ends_the_plants_wait,

@@ -2,7 +2,8 @@
 //! 0600, its shared memory 0600 — all but iceoryx2's own global management segment, which
 //! iceoryx2 0.10 creates 0666 whatever the config (RELIABILITY.md says what a foreign writer
 //! can do with it). Run as root, the test makes an unprivileged user and shows it can neither
-//! read nor write any of them, nor see the run in `hmas ps`, nor send it an event; elsewhere
+//! read nor write any of them, nor see the run in `hmas ps`, nor send it an event, neither with
+//! `hmas event` nor through the live view (whose token is in the run's directory); elsewhere
 //! that part is skipped, saying so.
 
 use hmas_tests::{assert_nothing_left, hmas_bin, scenario, Running};
@@ -67,12 +68,54 @@ fn other_user() -> bool {
             .is_ok_and(|s| s.success())
 }
 
+/// The environment variable that makes [`role_viewer`] connect to a live view's URL.
+const VIEW_URL: &str = "HMAS_PERMISSIONS_VIEW_URL";
+
+/// A viewer of another user (a no-op unless [`VIEW_URL`] is set): connects to the live view
+/// without the run's token, calls `/hmas/event` anyway, and prints what it was answered.
+#[test]
+fn role_viewer() {
+    let Ok(url) = std::env::var(VIEW_URL) else {
+        return;
+    };
+    let uri = url.parse().expect("a ws:// URL");
+    let req = tungstenite::ClientRequestBuilder::new(uri).with_sub_protocol("foxglove.sdk.v1");
+    let (mut ws, _) = tungstenite::connect(req).expect("the live view takes viewers");
+    let mut call = vec![0x02]; // Service Call Request: service 1, call 1, json.
+    for v in [1u32, 1, 4] {
+        call.extend_from_slice(&v.to_le_bytes());
+    }
+    call.extend_from_slice(br#"json{"event":"form"}"#);
+    ws.send(tungstenite::Message::binary(call)).unwrap();
+    loop {
+        if let tungstenite::Message::Text(t) = ws.read().unwrap() {
+            if t.as_str().contains("serviceCallFailure") || t.as_str().contains("Response") {
+                println!("ANSWER {}", t.as_str());
+                return;
+            }
+        }
+    }
+}
+
+/// A free port of 127.0.0.1.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
 #[test]
 fn a_runs_files_are_private_to_its_user() {
+    let port = free_port();
+    let live = format!("127.0.0.1:{port}");
     let run = Running::start(&[
         scenario("paper-fig3.toml").to_str().unwrap(),
         "--mode",
         "realtime",
+        "--live",
+        &live,
     ]);
     let root = Path::new(hmas_plumbing::DEFAULT_BASE).join(&run.id);
     let start = Instant::now();
@@ -143,6 +186,19 @@ fn a_runs_files_are_private_to_its_user() {
         assert!(!ok, "{said}");
         assert!(said.contains("belongs to another user"), "{said}");
         assert_eq!(said.trim().lines().count(), 1, "{said}");
+        // The live view: the other user sees the run, but without the owner's token (in the
+        // run's private directory) cannot raise an event through `/hmas/event`.
+        let me = std::env::current_exe().unwrap();
+        let viewer = format!(
+            "{VIEW_URL}=ws://{live}/ {} --exact role_viewer --nocapture",
+            me.display()
+        );
+        let (ok, said) = as_other(&viewer);
+        assert!(ok, "{said}");
+        assert!(
+            said.contains("ANSWER") && said.contains("may not call services"),
+            "{said}"
+        );
     } else {
         eprintln!("SKIPPED the other-user part: not root, so no user can be made to try");
     }

@@ -123,11 +123,18 @@ fn broken_inputs_give_clear_errors_in_every_reader() {
         *b ^= 0x5a;
     }
     std::fs::write(&corrupted, &c).unwrap();
+    // A good file with something after it: garbage, or the file itself again.
+    let appended = dir.join("appended.mcap");
+    std::fs::write(&appended, [&bytes[..], b"garbage\n"].concat()).unwrap();
+    let doubled = dir.join("doubled.mcap");
+    std::fs::write(&doubled, [&bytes[..], &bytes[..]].concat()).unwrap();
     let cases = [
         (&empty, "empty"),
         (&text, "not an MCAP file"),
         (&truncated, "truncated"),
         (&corrupted, "damaged"),
+        (&appended, "damaged"),
+        (&doubled, "damaged"),
     ];
     let out_dir = dir.join("out");
     for (file, why) in cases {
@@ -149,6 +156,8 @@ fn broken_inputs_give_clear_errors_in_every_reader() {
                 out_dir.to_str().unwrap(),
             ],
             vec!["replay", "plot", f, "-o", out_dir.to_str().unwrap()],
+            vec!["replay", "cat", f],
+            vec!["replay", "play", f, "--rate", "max"],
         ]) {
             let o = hmas(&args);
             let err = String::from_utf8_lossy(&o.stderr);
@@ -157,6 +166,12 @@ fn broken_inputs_give_clear_errors_in_every_reader() {
             assert!(err.contains(f), "{args:?} names the file: {err}");
             if file != &corrupted {
                 assert!(err.contains(why), "{args:?}: expected {why:?} in {err}");
+            }
+            // `info` reads from the end: the doubled file's last summary points into its first
+            // copy, which it calls damaged; every other reader reads from the start.
+            let from_the_end = args[1] == "info" && file == &doubled;
+            if (file == &appended || file == &doubled) && !from_the_end {
+                assert!(err.contains("follow its closing magic"), "{args:?}: {err}");
             }
         }
     }
@@ -172,4 +187,75 @@ fn broken_inputs_give_clear_errors_in_every_reader() {
         assert!(!o.status.success() && err.contains(why), "{err}");
         assert!(err.contains("nothing to recover"), "{err}");
     }
+}
+
+/// A real-time recording of paper-fig3's first 300 ticks written as `hmas run` writes one,
+/// with ticks 100 to 149 left out, and, if `dropped`, the recorder's event that says so on
+/// tick 150.
+fn real_time_with_a_gap(out: &std::path::Path, dropped: bool) {
+    use hmas_model::automaton::{Cause, EventRecord, Outcome};
+    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
+    let text = text.replace("duration = 30.0", "duration = 0.3");
+    let model = hmas_model::Model::load(&text, "fig3").unwrap();
+    let opts = hmas_format::RecordOptions {
+        run: Some(hmas_runtime::LoopMode::Realtime),
+        ..Default::default()
+    };
+    let mut rec = hmas_format::Recorder::create(out, &model, &text, opts).unwrap();
+    let drop = EventRecord {
+        tick: 150,
+        t: model.time(150),
+        event: hmas_format::DROPPED.into(),
+        from: "square".into(),
+        to: String::new(),
+        cause: Cause::Fault,
+        outcome: Outcome::Noted,
+        reason: hmas_format::dropped_reason(100, 149, "its buffer overflowed"),
+    };
+    hmas_model::Simulation::new(&model).run(|v| {
+        if (100..150).contains(&v.k) {
+            return;
+        }
+        let mut events = v.events.to_vec();
+        if v.k == 150 && dropped {
+            events.push(drop.clone());
+        }
+        let v = hmas_model::sim::TickView {
+            events: &events,
+            ..*v
+        };
+        rec.tick(&v).unwrap();
+    });
+    rec.finish().unwrap();
+}
+
+/// `replay verify` names ticks a real-time recording lacks, and passes only when the
+/// recorder's `dropped` event accounts for exactly them; `replay info` names the drop too.
+#[test]
+fn verify_names_every_tick_a_real_time_recording_lacks() {
+    let dir = temp_dir("gaps");
+    let (bare, told) = (dir.join("bare.mcap"), dir.join("told.mcap"));
+    real_time_with_a_gap(&bare, false);
+    real_time_with_a_gap(&told, true);
+    let o = hmas(&["replay", "verify", bare.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "a gap passed verify");
+    assert!(
+        err.contains("/hmas/metrics: ticks 100 to 149 are missing, and no `dropped` event"),
+        "{err}"
+    );
+    let o = hmas(&["replay", "verify", told.to_str().unwrap()]);
+    let said = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{said}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        said.contains("ticks 100 to 149 are not in it: the recorder recorded them as dropped"),
+        "{said}"
+    );
+    let o = hmas(&["replay", "info", told.to_str().unwrap()]);
+    let info = String::from_utf8_lossy(&o.stdout);
+    assert!(info.contains("dropped:   ticks 100 to 149"), "{info}");
 }

@@ -5,7 +5,7 @@
 //! [`MAX_CALLS`] calls in flight).
 
 use crate::protocol::{self, ClientOp, Level, Refusal, SUBPROTOCOLS};
-use crate::{Call, ChannelId, ClientStats, Responder, Shared as ServerShared};
+use crate::{Call, ChannelId, ClientStats, Responder, ServiceId, Shared as ServerShared};
 use crossbeam::channel::{bounded, unbounded, Receiver, Select, Sender};
 use std::collections::HashMap;
 use std::io::ErrorKind;
@@ -26,13 +26,72 @@ const IDLE: Duration = Duration::from_millis(10);
 const CONGESTED: Duration = Duration::from_millis(5);
 /// Messages taken from the queue between two looks at the socket.
 const BUDGET: usize = 256;
-/// Time for the handshake, and for the last flush when the server closes.
-const HANDSHAKE: Duration = Duration::from_secs(5);
+/// Time for the last flush when the server closes.
 const LAST_FLUSH: Duration = Duration::from_secs(1);
 /// Bytes tungstenite may hold for a client whose socket is full, beyond which writing fails.
 const WRITE_BUFFER_MAX: usize = 64 << 20;
 /// The largest message a client may send (a service call).
 const MAX_INCOMING: usize = 1 << 20;
+
+/// Why a client's subscribe, unsubscribe or service call is not taken: what its status message
+/// (or the service call failure) says.
+#[derive(Debug)]
+enum Refused {
+    /// A subscription to a channel the server does not have (of `channels`, from 1).
+    NoChannel { channel: ChannelId, channels: usize },
+    /// A subscription under an id in use.
+    IdInUse { id: u32 },
+    /// A second subscription to a channel.
+    Subscribed { channel: ChannelId },
+    /// An unsubscribe of a subscription the client does not have.
+    NoSubscription { id: u32 },
+    /// A call of a service the server does not have (of `services`, from 1).
+    NoService { service: ServiceId, services: usize },
+    /// A request in another encoding than the service takes.
+    Encoding {
+        service: String,
+        takes: String,
+        given: String,
+    },
+    /// [`MAX_CALLS`] calls of the client are waiting for their answer.
+    Busy,
+    /// A client that did not show the server's secret.
+    Untrusted,
+}
+
+impl std::fmt::Display for Refused {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::NoChannel { channel, channels } => write!(
+                f,
+                "subscribe: no channel {channel} (the channels are 1 to {channels})"
+            ),
+            Self::IdInUse { id } => write!(f, "subscribe: subscription id {id} is in use"),
+            Self::Subscribed { channel } => {
+                write!(f, "subscribe: already subscribed to channel {channel}")
+            }
+            Self::NoSubscription { id } => write!(f, "unsubscribe: no subscription {id}"),
+            Self::NoService { service, services } => {
+                write!(f, "no service {service} (the services are 1 to {services})")
+            }
+            Self::Encoding {
+                service,
+                takes,
+                given,
+            } => write!(f, "{service}: requests are `{takes}`, not `{given}`"),
+            Self::Busy => write!(
+                f,
+                "{MAX_CALLS} calls of this client are still waiting for their answer"
+            ),
+            Self::Untrusted => f.write_str(
+                "this connection may not call services: connect with the URL that started the \
+                 server (it carries `?token=…`)",
+            ),
+        }
+    }
+}
+
+impl std::error::Error for Refused {}
 
 /// A message for one subscription.
 pub(crate) struct Data {
@@ -57,6 +116,9 @@ pub(crate) struct Shared {
     pub(crate) data: Sender<Data>,
     pub(crate) dropped: AtomicU64,
     sent: AtomicU64,
+    /// Whether it showed the server's secret ([`crate::Options::secret`]): only then is it
+    /// offered the services.
+    trusted: bool,
 }
 
 impl Shared {
@@ -96,15 +158,82 @@ fn refuse(status: u16, body: String) -> ErrorResponse {
     r
 }
 
+/// A client's socket, which during the handshake gives every read and write only the time
+/// left of [`crate::HANDSHAKE`] (a client that sends its request a byte at a time cannot hold
+/// a thread longer), and after it none: the client thread never waits on the socket.
+pub(crate) struct Timed {
+    stream: TcpStream,
+    deadline: Option<Instant>,
+}
+
+impl Timed {
+    /// The time left, set on the socket; an error once it is up.
+    fn left(&self) -> std::io::Result<()> {
+        let Some(d) = self.deadline else {
+            return Ok(());
+        };
+        let left = d.saturating_duration_since(Instant::now());
+        if left.is_zero() {
+            return Err(std::io::Error::new(
+                ErrorKind::TimedOut,
+                "handshake too slow",
+            ));
+        }
+        self.stream.set_read_timeout(Some(left))?;
+        self.stream.set_write_timeout(Some(left))
+    }
+}
+
+impl std::io::Read for Timed {
+    fn read(&mut self, buf: &mut [u8]) -> std::io::Result<usize> {
+        self.left()?;
+        self.stream.read(buf)
+    }
+}
+
+impl std::io::Write for Timed {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.left()?;
+        self.stream.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.stream.flush()
+    }
+}
+
+/// Counts a connection out of the handshake when dropped.
+struct Pending<'a>(&'a ServerShared);
+
+impl Drop for Pending<'_> {
+    fn drop(&mut self) {
+        self.0.pending.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+/// Whether request `uri` carries the query `token=SECRET` of `secret` (none needed: yes).
+fn trusted(uri: &tungstenite::http::Uri, secret: Option<&str>) -> bool {
+    let Some(secret) = secret else {
+        return true;
+    };
+    let query = uri.query().unwrap_or_default();
+    query
+        .split('&')
+        .any(|kv| kv.strip_prefix("token=").is_some_and(|t| t == secret))
+}
+
 /// Serves the client on `stream` until it leaves or the server closes.
 pub(crate) fn serve(stream: TcpStream, server: Arc<ServerShared>) {
+    let pending = Pending(&server);
     let peer = stream
         .peer_addr()
         .map_or_else(|_| "?".into(), |a| a.to_string());
     let _ = stream.set_nodelay(true);
-    let _ = stream.set_read_timeout(Some(HANDSHAKE));
-    let _ = stream.set_write_timeout(Some(HANDSHAKE));
-    let chosen: Mutex<Option<&'static str>> = Mutex::new(None);
+    let stream = Timed {
+        stream,
+        deadline: Some(Instant::now() + crate::HANDSHAKE),
+    };
+    let chosen: Mutex<Option<(&'static str, bool)>> = Mutex::new(None);
     let full = server.clients.read().map_or(0, |c| c.len()) >= server.options.max_clients;
     let callback = |req: &Request, mut resp: Response| {
         let offered: Vec<&str> = req
@@ -136,7 +265,8 @@ pub(crate) fn serve(stream: TcpStream, server: Arc<ServerShared>) {
                 ),
             ));
         };
-        *chosen.lock().unwrap_or_else(|e| e.into_inner()) = Some(p);
+        let trusted = trusted(req.uri(), server.options.secret.as_deref());
+        *chosen.lock().unwrap_or_else(|e| e.into_inner()) = Some((p, trusted));
         resp.headers_mut().insert(
             "Sec-WebSocket-Protocol",
             tungstenite::http::HeaderValue::from_static(p),
@@ -151,10 +281,12 @@ pub(crate) fn serve(stream: TcpStream, server: Arc<ServerShared>) {
         // Not a WebSocket client, or refused above (it got the HTTP answer saying why).
         return;
     };
-    let Some(subprotocol) = *chosen.lock().unwrap_or_else(|e| e.into_inner()) else {
+    drop(pending);
+    let Some((subprotocol, trusted)) = *chosen.lock().unwrap_or_else(|e| e.into_inner()) else {
         return;
     };
-    if ws.get_ref().set_nonblocking(true).is_err() {
+    ws.get_mut().deadline = None;
+    if ws.get_ref().stream.set_nonblocking(true).is_err() {
         return;
     }
     // Numbered once it is a client: a probe that never completes the handshake is none.
@@ -171,6 +303,7 @@ pub(crate) fn serve(stream: TcpStream, server: Arc<ServerShared>) {
         data: data_tx,
         dropped: AtomicU64::new(0),
         sent: AtomicU64::new(0),
+        trusted,
     });
     server
         .clients
@@ -230,25 +363,34 @@ fn would_block(e: &WsError) -> bool {
 }
 
 impl Client<'_> {
+    /// The services this client is offered: every one when it is trusted, none otherwise.
+    fn services(&self) -> &[crate::Service] {
+        match self.shared.trusted {
+            true => &self.server.options.services,
+            false => &[],
+        }
+    }
+
     /// Serves the connection; why it ended.
     fn run(
         &mut self,
-        ws: &mut WebSocket<TcpStream>,
+        ws: &mut WebSocket<Timed>,
         data: &Receiver<Data>,
         out: &Receiver<Out>,
     ) -> String {
         let options = &self.server.options;
+        let services = self.services();
         let hello = [
             Some(protocol::server_info(
                 &options.name,
                 options.time,
-                &options.services,
+                services,
                 &options.metadata,
                 &self.server.session,
             )),
             Some(protocol::advertise((1..).zip(options.channels.iter()))),
-            (!options.services.is_empty())
-                .then(|| protocol::advertise_services((1..).zip(options.services.iter()))),
+            (!services.is_empty())
+                .then(|| protocol::advertise_services((1..).zip(services.iter()))),
         ];
         for m in hello.into_iter().flatten() {
             if let Err(e) = write(ws, Message::text(m)) {
@@ -319,7 +461,7 @@ impl Client<'_> {
     }
 
     /// Tells the client, at most once a second, how many of its messages were dropped.
-    fn tell_drops(&mut self, ws: &mut WebSocket<TcpStream>) -> Result<(), WsError> {
+    fn tell_drops(&mut self, ws: &mut WebSocket<Timed>) -> Result<(), WsError> {
         let dropped = self.shared.dropped.load(Ordering::Relaxed);
         if dropped == self.dropped_told
             || self
@@ -342,19 +484,24 @@ impl Client<'_> {
     }
 
     /// Acts on what the client said, or tells it why not.
-    fn take(&mut self, ws: &mut WebSocket<TcpStream>, op: Result<ClientOp, Refusal>) {
+    fn take(&mut self, ws: &mut WebSocket<Timed>, op: Result<ClientOp, Refusal>) {
         let said = match op {
             Ok(ClientOp::Subscribe(subs)) => subs
                 .into_iter()
                 .filter_map(|(id, channel)| self.subscribe(id, channel).err())
-                .map(|why| protocol::status(Level::Error, &why, None))
+                .map(|why| protocol::status(Level::Error, &why.to_string(), None))
                 .collect(),
             Ok(ClientOp::Unsubscribe(ids)) => ids
                 .into_iter()
                 .filter_map(|id| self.unsubscribe(id).err())
-                .map(|why| protocol::status(Level::Warning, &why, None))
+                .map(|why| protocol::status(Level::Warning, &why.to_string(), None))
                 .collect(),
-            Ok(ClientOp::Call(call)) => self.call(call).err().into_iter().collect(),
+            Ok(ClientOp::Call(call)) => {
+                let (service, id) = (call.service, call.call);
+                (self.call(call).err().into_iter())
+                    .map(|why| protocol::service_call_failure(service, id, &why.to_string()))
+                    .collect()
+            }
             Err(Refusal::Status(why)) => vec![protocol::status(Level::Error, &why, None)],
             Err(Refusal::Call { service, call, why }) => {
                 vec![protocol::service_call_failure(service, call, &why)]
@@ -366,60 +513,53 @@ impl Client<'_> {
         }
     }
 
-    fn subscribe(&mut self, id: u32, channel: ChannelId) -> Result<(), String> {
-        let count = self.shared.subscriptions.len();
-        let Some(index) = (channel as usize).checked_sub(1).filter(|&i| i < count) else {
-            return Err(format!(
-                "subscribe: no channel {channel} (the channels are 1 to {count})"
-            ));
+    fn subscribe(&mut self, id: u32, channel: ChannelId) -> Result<(), Refused> {
+        let channels = self.shared.subscriptions.len();
+        let Some(index) = (channel as usize).checked_sub(1).filter(|&i| i < channels) else {
+            return Err(Refused::NoChannel { channel, channels });
         };
         if self.subscriptions.contains_key(&id) {
-            return Err(format!("subscribe: subscription id {id} is in use"));
+            return Err(Refused::IdInUse { id });
         }
         let slot = &self.shared.subscriptions[index];
         if slot.load(Ordering::Acquire) != 0 {
-            return Err(format!(
-                "subscribe: already subscribed to channel {channel}"
-            ));
+            return Err(Refused::Subscribed { channel });
         }
         self.subscriptions.insert(id, index);
         slot.store(u64::from(id) + 1, Ordering::Release);
         Ok(())
     }
 
-    fn unsubscribe(&mut self, id: u32) -> Result<(), String> {
-        let index = self
-            .subscriptions
-            .remove(&id)
-            .ok_or_else(|| format!("unsubscribe: no subscription {id}"))?;
+    fn unsubscribe(&mut self, id: u32) -> Result<(), Refused> {
+        let index = (self.subscriptions.remove(&id)).ok_or(Refused::NoSubscription { id })?;
         self.shared.subscriptions[index].store(0, Ordering::Release);
         Ok(())
     }
 
-    /// Hands a service call to its service; the failure message when it cannot be made.
-    fn call(&mut self, c: protocol::CallRequest) -> Result<(), String> {
+    /// Hands a service call to its service; why not, when it cannot be made.
+    fn call(&mut self, c: protocol::CallRequest) -> Result<(), Refused> {
+        if !self.shared.trusted {
+            return Err(Refused::Untrusted);
+        }
         let services = &self.server.options.services;
-        let fail = |why: String| protocol::service_call_failure(c.service, c.call, &why);
         let Some(service) = (c.service as usize)
             .checked_sub(1)
             .and_then(|i| services.get(i))
         else {
-            return Err(fail(format!(
-                "no service {} (the services are 1 to {})",
-                c.service,
-                services.len()
-            )));
+            return Err(Refused::NoService {
+                service: c.service,
+                services: services.len(),
+            });
         };
         if c.encoding != service.request.encoding {
-            return Err(fail(format!(
-                "{}: requests are `{}`, not `{}`",
-                service.name, service.request.encoding, c.encoding
-            )));
+            return Err(Refused::Encoding {
+                service: service.name.clone(),
+                takes: service.request.encoding.clone(),
+                given: c.encoding,
+            });
         }
         if self.in_flight.load(Ordering::Relaxed) >= MAX_CALLS {
-            return Err(fail(format!(
-                "{MAX_CALLS} calls of this client are still waiting for their answer"
-            )));
+            return Err(Refused::Busy);
         }
         self.in_flight.fetch_add(1, Ordering::Relaxed);
         let responder = Responder {
@@ -441,7 +581,7 @@ impl Client<'_> {
 
     /// The server is closing: what the queue holds goes out (for at most [`LAST_FLUSH`]), then
     /// the close handshake.
-    fn close(&mut self, ws: &mut WebSocket<TcpStream>, data: &Receiver<Data>) -> String {
+    fn close(&mut self, ws: &mut WebSocket<Timed>, data: &Receiver<Data>) -> String {
         let start = Instant::now();
         let mut pending = data.try_iter();
         loop {
@@ -480,7 +620,7 @@ impl Client<'_> {
 
 /// Writes `m` (a socket that takes nothing more keeps it in tungstenite's buffer, which the
 /// next flush sends).
-fn write(ws: &mut WebSocket<TcpStream>, m: Message) -> Result<(), WsError> {
+fn write(ws: &mut WebSocket<Timed>, m: Message) -> Result<(), WsError> {
     match ws.write(m) {
         Err(e) if would_block(&e) => Ok(()),
         r => r,

@@ -202,7 +202,18 @@ pub struct Options {
     pub queue: usize,
     /// Clients served at once; one more is refused at the handshake (HTTP 503).
     pub max_clients: usize,
+    /// Connections that may be in their handshake at once (each has until [`HANDSHAKE`] to
+    /// finish it); one more is closed at once, before any thread is spent on it.
+    pub max_pending: usize,
+    /// The secret a client must show to call a service: the query `token=SECRET` of the URL it
+    /// connects to (`ws://host:port/?token=SECRET`). A client without it is served the
+    /// channels and the time, and no service (none is advertised to it, and a call is
+    /// refused). `None`: every client may call.
+    pub secret: Option<String>,
 }
+
+/// The time a connection has for its whole handshake.
+pub const HANDSHAKE: std::time::Duration = std::time::Duration::from_secs(5);
 
 impl Options {
     /// `channels` under `name`, with the server's time, no service, a queue of 1024 messages
@@ -216,6 +227,8 @@ impl Options {
             metadata: BTreeMap::new(),
             queue: 1024,
             max_clients: 16,
+            max_pending: 8,
+            secret: None,
         }
     }
 }
@@ -244,6 +257,10 @@ pub struct Stats {
     pub address: String,
     /// Every client, in order of connection.
     pub clients: Vec<ClientStats>,
+    /// Connections closed before their handshake because [`Options::max_pending`] were in
+    /// theirs.
+    #[serde(default)]
+    pub turned_away: u64,
 }
 
 impl Stats {
@@ -286,6 +303,10 @@ struct Shared {
     closing: AtomicBool,
     /// The client threads.
     threads: Mutex<Vec<JoinHandle<()>>>,
+    /// Connections in their handshake.
+    pending: std::sync::atomic::AtomicUsize,
+    /// Connections closed at once because [`Options::max_pending`] were in their handshake.
+    turned_away: AtomicU64,
     /// `serverInfo.sessionId`.
     session: String,
 }
@@ -317,6 +338,8 @@ impl Server {
             next_id: AtomicU64::new(0),
             closing: AtomicBool::new(false),
             threads: Mutex::new(Vec::new()),
+            pending: Default::default(),
+            turned_away: AtomicU64::new(0),
             session,
         });
         let accepting = shared.clone();
@@ -429,6 +452,7 @@ impl Shared {
         Stats {
             address: local.to_string(),
             clients,
+            turned_away: self.turned_away.load(Ordering::Relaxed),
         }
     }
 
@@ -438,7 +462,8 @@ impl Shared {
     }
 }
 
-/// Accepts connections until the server closes; each gets a thread of its own.
+/// Accepts connections until the server closes; each gets a thread of its own, unless
+/// [`Options::max_pending`] are in their handshake already: then it is closed at once.
 fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     for (n, stream) in listener.incoming().enumerate() {
         if shared.closing.load(Ordering::Acquire) {
@@ -449,6 +474,12 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
             std::thread::sleep(std::time::Duration::from_millis(10));
             continue;
         };
+        if shared.pending.load(Ordering::Acquire) >= shared.options.max_pending {
+            shared.turned_away.fetch_add(1, Ordering::Relaxed);
+            drop(stream);
+            continue;
+        }
+        shared.pending.fetch_add(1, Ordering::AcqRel);
         let serving = shared.clone();
         let spawned = std::thread::Builder::new()
             .name(format!("view-conn-{n}"))

@@ -244,24 +244,63 @@ fn capability_of(op: &str) -> Option<&'static str> {
     })
 }
 
-/// An unsigned 32-bit integer field `key` of `v`, `what` naming it in errors.
-fn u32_field(v: &Value, key: &str, what: &str) -> Result<u32, String> {
-    match v.get(key) {
-        None => Err(format!("{what}: `{key}` is missing")),
-        Some(x) => x
-            .as_u64()
-            .and_then(|n| u32::try_from(n).ok())
-            .ok_or_else(|| {
-                format!("{what}: `{key}` must be an integer from 0 to 2^32 - 1, not {x}")
-            }),
+/// A field of a client's message that is missing or not what the protocol says; `what` names
+/// the object it is a field of (`subscribe: subscriptions[0]`), `key` the field.
+#[derive(Clone, Debug, PartialEq, Eq)]
+enum BadField {
+    /// It is missing.
+    Missing { what: String, key: &'static str },
+    /// It is no unsigned 32-bit integer.
+    NotU32 {
+        what: String,
+        key: &'static str,
+        found: Value,
+    },
+    /// It is no array.
+    NotArray { what: String, key: &'static str },
+}
+
+impl std::fmt::Display for BadField {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Missing { what, key } => write!(f, "{what}: `{key}` is missing"),
+            Self::NotU32 { what, key, found } => write!(
+                f,
+                "{what}: `{key}` must be an integer from 0 to 2^32 - 1, not {found}"
+            ),
+            Self::NotArray { what, key } => write!(f, "{what}: `{key}` must be an array"),
+        }
     }
 }
 
-/// An array field `key` of `v`.
-fn array_field<'a>(v: &'a Value, key: &str, op: &str) -> Result<&'a Vec<Value>, String> {
-    v.get(key)
-        .and_then(Value::as_array)
-        .ok_or_else(|| format!("{op}: `{key}` must be an array"))
+impl std::error::Error for BadField {}
+
+/// A bad field refuses the message it is in.
+impl From<BadField> for Refusal {
+    fn from(e: BadField) -> Self {
+        Refusal::Status(e.to_string())
+    }
+}
+
+/// An unsigned 32-bit integer field `key` of `v`, `what` naming `v` in errors.
+fn u32_field(v: &Value, key: &'static str, what: &str) -> Result<u32, BadField> {
+    let what = || what.to_owned();
+    let x = v
+        .get(key)
+        .ok_or_else(|| BadField::Missing { what: what(), key })?;
+    (x.as_u64().and_then(|n| u32::try_from(n).ok())).ok_or_else(|| BadField::NotU32 {
+        what: what(),
+        key,
+        found: x.clone(),
+    })
+}
+
+/// An array field `key` of `v`, the message of op `op`.
+fn array_field<'a>(v: &'a Value, key: &'static str, op: &str) -> Result<&'a Vec<Value>, BadField> {
+    (v.get(key).and_then(Value::as_array)).ok_or_else(|| BadField::NotArray {
+        what: op.to_owned(),
+        key,
+    })
 }
 
 /// Parses a text message from a client.
@@ -278,18 +317,18 @@ pub fn parse_text(text: &str) -> Result<ClientOp, Refusal> {
         .ok_or_else(|| refuse("a text message must be a JSON object with a string `op`".into()))?;
     match op {
         "subscribe" => {
-            let subs = array_field(&v, "subscriptions", op).map_err(refuse)?;
+            let subs = array_field(&v, "subscriptions", op)?;
             let mut out = Vec::with_capacity(subs.len());
             for (i, s) in subs.iter().enumerate() {
                 let what = format!("subscribe: subscriptions[{i}]");
-                let id = u32_field(s, "id", &what).map_err(refuse)?;
-                let channel = u32_field(s, "channelId", &what).map_err(refuse)?;
+                let id = u32_field(s, "id", &what)?;
+                let channel = u32_field(s, "channelId", &what)?;
                 out.push((id, channel));
             }
             Ok(ClientOp::Subscribe(out))
         }
         "unsubscribe" => {
-            let ids = array_field(&v, "subscriptionIds", op).map_err(refuse)?;
+            let ids = array_field(&v, "subscriptionIds", op)?;
             ids.iter()
                 .enumerate()
                 .map(|(i, x)| {

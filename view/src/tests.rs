@@ -393,3 +393,106 @@ fn publishing_with_nobody_connected_is_free_and_stats_say_so() {
     assert_eq!(stats.clients, vec![]);
     assert!(stats.to_string().contains("no client connected"), "{stats}");
 }
+
+/// `connect` to the URL path-and-query `at` (e.g. `/?token=…`).
+fn connect_at(s: &Server, at: &str) -> Ws {
+    let stream = TcpStream::connect(s.local_addr()).unwrap();
+    stream
+        .set_read_timeout(Some(Duration::from_secs(5)))
+        .unwrap();
+    let uri = format!("ws://{}{at}", s.local_addr()).parse().unwrap();
+    let req = ClientRequestBuilder::new(uri).with_sub_protocol("foxglove.websocket.v1");
+    tungstenite::client(req, stream).map(|(ws, _)| ws).unwrap()
+}
+
+/// With a secret, only a client whose URL carries it is offered and may call the services;
+/// every client gets the channels.
+#[test]
+fn only_a_client_with_the_secret_may_call_a_service() {
+    let echo: Handler = Arc::new(|call: Call, r: Responder| r.respond(&call.payload));
+    let options = Options {
+        services: vec![Service {
+            name: "/echo".into(),
+            kind: "echo".into(),
+            request: json_schema("Req"),
+            response: json_schema("Resp"),
+            handler: echo,
+        }],
+        secret: Some("s3cret".into()),
+        ..Options::new("test", vec![channel("/a")])
+    };
+    let s = Server::bind("127.0.0.1:0", options).unwrap();
+    for (at, trusted) in [
+        ("/?token=s3cret", true),
+        ("/?token=guess", false),
+        ("/", false),
+    ] {
+        let mut ws = connect_at(&s, at);
+        let info = next_op(&mut ws, "serverInfo");
+        let caps = info["capabilities"].as_array().unwrap();
+        assert_eq!(caps.contains(&"services".into()), trusted, "{at}: {info}");
+        assert_eq!(next_op(&mut ws, "advertise")["channels"][0]["topic"], "/a");
+        call(&mut ws, 1, 7, "json", br#"{"x":1}"#);
+        if trusted {
+            let r = next_binary(&mut ws, protocol::OP_SERVICE_CALL_RESPONSE);
+            assert_eq!(
+                r,
+                protocol::service_call_response(1, 7, "json", br#"{"x":1}"#)
+            );
+        } else {
+            let f = next_op(&mut ws, "serviceCallFailure");
+            let why = f["message"].as_str().unwrap();
+            assert!(why.contains("may not call services"), "{at}: {why}");
+        }
+    }
+}
+
+/// The threads of this process.
+fn threads() -> usize {
+    std::fs::read_dir("/proc/self/task").unwrap().count()
+}
+
+/// 300 connections that never say a word cost at most `max_pending` threads, each for at
+/// most the handshake's time; the rest are closed at once and counted (a local user who keeps
+/// opening them can keep viewers waiting, never take the recorder's threads or descriptors).
+/// A client that sends its request a byte at a time is cut off once the handshake's time is
+/// up.
+#[test]
+fn half_open_connections_hold_few_threads_for_a_bounded_time() {
+    let s = server(64);
+    let before = threads();
+    let idle: Vec<TcpStream> = (0..300)
+        .filter_map(|_| TcpStream::connect(s.local_addr()).ok())
+        .collect();
+    std::thread::sleep(Duration::from_millis(300));
+    let during = threads();
+    assert!(
+        during <= before + s.shared.options.max_pending + 2,
+        "{during} threads with 300 half-open connections, {before} before"
+    );
+    assert!(s.stats().turned_away > 0, "{:?}", s.stats());
+    // Once the handshake's time is up, the silent ones are cut off and a client is served.
+    std::thread::sleep(HANDSHAKE + Duration::from_millis(500));
+    assert!(
+        threads() <= before + 1,
+        "{} threads after the handshakes' time",
+        threads()
+    );
+    let mut ws = connect(&s, "foxglove.sdk.v1").unwrap();
+    assert_eq!(next_op(&mut ws, "serverInfo")["name"], "test");
+    // A byte every 400 ms: cut off once the handshake's 5 s are up, not served forever.
+    let mut slow = TcpStream::connect(s.local_addr()).unwrap();
+    let start = Instant::now();
+    let request = b"GET / HTTP/1.1\r\nHost: x\r\n";
+    let cut = request.iter().cycle().take(100).any(|b| {
+        std::thread::sleep(Duration::from_millis(400));
+        std::io::Write::write_all(&mut slow, &[*b]).is_err()
+    });
+    assert!(cut, "a client trickling its handshake was never cut off");
+    assert!(
+        start.elapsed() < HANDSHAKE + Duration::from_secs(3),
+        "{:?}",
+        start.elapsed()
+    );
+    drop(idle);
+}

@@ -2,7 +2,7 @@
 //! and the metadata records its index points at, a few seeks and reads whatever the file's
 //! size. Every offset and length is checked against the file's size before it is used.
 
-use super::{check_magic, invalid};
+use super::{appended, check_magic, invalid};
 use crate::schemas::{METADATA, RUN_METADATA};
 use crate::{Error, Result};
 use mcap::records::{op, Record};
@@ -105,6 +105,15 @@ fn summary(src: &mut Source) -> Result<Vec<u8>> {
     let footer_at = src.len - magic - FOOTER;
     let tail = src.read(footer_at, FOOTER + magic, "the footer")?;
     if &tail[FOOTER as usize..] != mcap::MAGIC || tail[0] != op::FOOTER {
+        if let Some(end) = closing_magic(src)? {
+            return Err(invalid(
+                &src.label,
+                format!(
+                    "the recording is truncated or damaged ({})",
+                    appended(end, src.len)
+                ),
+            ));
+        }
         return Err(unfinished(
             src,
             "does not end with a footer and the MCAP magic",
@@ -139,6 +148,23 @@ fn summary(src: &mut Source) -> Result<Vec<u8>> {
     let mut records = covered;
     records.truncate((footer_at - summary_start) as usize);
     Ok(records)
+}
+
+/// How far back from the end of a file that does not end with the MCAP magic a reader looks
+/// for its closing magic (something appended after a whole recording).
+const APPENDED_WITHIN: u64 = 1 << 20;
+
+/// Where a footer and the closing magic end, within [`APPENDED_WITHIN`] of the end of the
+/// file, if they do: the file is a whole recording with bytes after it.
+fn closing_magic(src: &mut Source) -> Result<Option<u64>> {
+    let magic = mcap::MAGIC.len();
+    let from = src.len.saturating_sub(APPENDED_WITHIN);
+    let tail = src.read(from, src.len - from, "the end of the file")?;
+    let footer = FOOTER as usize;
+    let at = (footer..tail.len().saturating_sub(magic))
+        .rev()
+        .find(|&i| &tail[i..i + magic] == mcap::MAGIC && tail[i - footer] == op::FOOTER);
+    Ok(at.map(|i| from + (i + magic) as u64))
 }
 
 /// The parsed records of `summary`, each length checked against what is left.

@@ -771,18 +771,147 @@ fn cuboids_are_validated() {
 
 #[test]
 fn waypoints_are_validated() {
-    assert!(Motion::waypoints(vec![], 1.0)
-        .unwrap_err()
-        .0
-        .contains("at least one point"));
-    assert!(Motion::waypoints(vec![v2(0.0, 0.0)], 0.0)
+    let fault = |p: Vec<Vec3>| Motion::waypoints(p, 1.0).unwrap_err().0;
+    assert!(fault(vec![]).contains("at least 2 points"));
+    assert!(fault(vec![Vec3::zeros()]).contains("got 1"));
+    assert!(fault(vec![Vec3::zeros(), v2(f64::NAN, 0.0)]).contains("waypoint 2"));
+    assert!(fault(vec![v2(1.0, 0.0), v2(2.0, 0.0)]).contains("waypoint 1 must be the zero offset"));
+    let repeat = vec![Vec3::zeros(), v2(1.0, 0.0), v2(1.0, 0.0), v2(2.0, 0.0)];
+    assert!(fault(repeat.clone()).contains("waypoint 3 repeats waypoint 2"));
+    assert_eq!(WaypointFault::find(&repeat), Some(WaypointFault::Repeat(2)));
+    assert_eq!(WaypointFault::Repeat(2).index(), Some(2));
+    assert_eq!(WaypointFault::TooFew(1).index(), None);
+    let back_and_forth = vec![Vec3::zeros(), v2(1.0, 0.0), Vec3::zeros()];
+    assert_eq!(WaypointFault::find(&back_and_forth), None);
+    assert!(Motion::waypoints(back_and_forth, 0.0)
         .unwrap_err()
         .0
         .contains("positive"));
-    assert!(Motion::waypoints(vec![v2(f64::NAN, 0.0)], 1.0)
-        .unwrap_err()
-        .0
-        .contains("waypoint 1"));
+}
+
+#[test]
+fn outlines_list_each_edge_once() {
+    assert_eq!(Shape::Point(Vec3::zeros()).outline().edges().count(), 0);
+    let triangle = Shape::polygon(vec![v2(0.0, 0.0), v2(1.0, 0.0), v2(0.0, 1.0)]).unwrap();
+    let edges: Vec<_> = triangle.outline().edges().collect();
+    assert_eq!(edges, [(0, 1), (1, 2), (2, 0)]);
+    let cube = Shape::cuboid(Vec3::zeros(), Vec3::new(1.0, 1.0, 1.0)).unwrap();
+    let mut edges: Vec<_> = cube.outline().edges().collect();
+    edges.sort_unstable();
+    edges.dedup();
+    assert_eq!(edges.len(), 12);
+    assert_eq!(cube.outline().edges().count(), 12);
+}
+
+/// An axis-aligned box obstacle `[lo, hi]` moving with `motion`.
+fn block(lo: [f64; 3], hi: [f64; 3], motion: Motion) -> Obstacle {
+    Obstacle {
+        name: "b".into(),
+        shape: Shape::cuboid(Vec3::from(lo), Vec3::from(hi)).unwrap(),
+        motion,
+    }
+}
+
+#[test]
+fn the_gap_is_the_distance_between_the_obstacles() {
+    // two walls with parallel faces 0.8 apart: a vertex of one is nearest the other
+    let left = block([-3.0, 6.0, -1.0], [-0.4, 10.0, 1.0], Motion::Static);
+    let right = block([0.4, 6.0, -1.0], [3.0, 10.0, 1.0], Motion::Static);
+    assert!((left.gap(&right, 0.0) - 0.8).abs() < 1e-15);
+    // crossed bars, one 1.0 above the other: the nearest points lie inside an edge of each
+    // (no vertex of either is within 4 of the other)
+    let low = block([0.0, 0.0, 0.0], [1.0, 10.0, 1.0], Motion::Static);
+    let high = block([-10.0, 4.0, 2.0], [10.0, 5.0, 3.0], Motion::Static);
+    assert_eq!(low.gap(&high, 0.0), 1.0);
+    assert_eq!(high.gap(&low, 0.0), 1.0);
+    // apart by 1 in x and 1 in z, overlapping in y: √2
+    let beside = block([2.0, 5.5, 2.0], [12.0, 6.5, 3.0], Motion::Static);
+    assert!((low.gap(&beside, 0.0) - 2f64.sqrt()).abs() < 1e-15);
+    // moving: the high bar comes down by 1 per second and touches at t = 1, then overlaps
+    // without any vertex of either inside the other (a plus sign)
+    let falling = block(
+        [-10.0, 4.0, 2.0],
+        [10.0, 5.0, 3.0],
+        Motion::Velocity(-Vec3::z()),
+    );
+    assert!((low.gap(&falling, 0.5) - 0.5).abs() < 1e-15);
+    assert_eq!(low.gap(&falling, 1.0), 0.0);
+    assert_eq!(low.gap(&falling, 1.5), 0.0);
+    assert_eq!(falling.gap(&low, 1.5), 0.0);
+}
+
+#[test]
+fn the_gap_of_polygons_and_points() {
+    let left = still(
+        Shape::polygon(vec![
+            v2(-3.0, 6.0),
+            v2(-0.4, 6.0),
+            v2(-0.4, 10.0),
+            v2(-3.0, 10.0),
+        ])
+        .unwrap(),
+    );
+    let right = still(
+        Shape::polygon(vec![
+            v2(0.4, 6.0),
+            v2(3.0, 6.0),
+            v2(3.0, 10.0),
+            v2(0.4, 10.0),
+        ])
+        .unwrap(),
+    );
+    assert!((left.gap(&right, 0.0) - 0.8).abs() < 1e-15);
+    // a plus sign: the bars cross, no vertex of either inside the other
+    let across = still(
+        Shape::polygon(vec![
+            v2(-2.0, 7.0),
+            v2(2.0, 7.0),
+            v2(2.0, 8.0),
+            v2(-2.0, 8.0),
+        ])
+        .unwrap(),
+    );
+    let along = still(
+        Shape::polygon(vec![
+            v2(-0.5, 5.0),
+            v2(0.5, 5.0),
+            v2(0.5, 10.0),
+            v2(-0.5, 10.0),
+        ])
+        .unwrap(),
+    );
+    assert_eq!(across.gap(&along, 0.0), 0.0);
+    let post = still(Shape::Point(v2(0.0, 3.0)));
+    assert_eq!(post.gap(&along, 0.0), 2.0);
+    assert_eq!(post.gap(&still(Shape::Point(v2(3.0, 7.0))), 0.0), 5.0);
+}
+
+#[test]
+fn segment_distances() {
+    use super::gap::segment_distance as d;
+    let (o, x) = (Vec3::zeros(), Vec3::x());
+    assert_eq!(
+        d(&o, &x, &Vec3::new(0.5, 1.0, 0.0), &Vec3::new(0.5, 1.0, 2.0)),
+        1.0
+    );
+    assert_eq!(
+        d(&o, &x, &Vec3::new(2.0, 0.0, 0.0), &Vec3::new(3.0, 0.0, 0.0)),
+        1.0
+    );
+    assert_eq!(
+        d(&o, &x, &Vec3::new(0.2, 1.0, 0.0), &Vec3::new(0.8, 1.0, 0.0)),
+        1.0
+    );
+    assert_eq!(
+        d(
+            &o,
+            &x,
+            &Vec3::new(0.5, -1.0, 0.0),
+            &Vec3::new(0.5, 1.0, 0.0)
+        ),
+        0.0
+    );
+    assert_eq!(d(&o, &o, &x, &x), 1.0);
 }
 
 #[test]

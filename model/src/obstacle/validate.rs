@@ -89,16 +89,11 @@ impl Shape {
 }
 
 impl Motion {
-    /// Waypoint motion, checked: at least one point, finite coordinates, a positive finite speed.
+    /// Waypoint motion, checked by the rules of docs/model.md, "Moving obstacles" (see
+    /// [`WaypointFault`]) and a positive finite speed.
     pub fn waypoints(points: Vec<Vec3>, speed: f64) -> Result<Motion, Invalid> {
-        if points.is_empty() {
-            return Err(Invalid("waypoint motion needs at least one point".into()));
-        }
-        if let Some(i) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(Invalid(format!(
-                "waypoint {} has a coordinate that is not finite",
-                i + 1
-            )));
+        if let Some(fault) = WaypointFault::find(&points) {
+            return Err(Invalid(fault.to_string()));
         }
         if !(speed > 0.0 && speed.is_finite()) {
             return Err(Invalid(format!(
@@ -106,6 +101,71 @@ impl Motion {
             )));
         }
         Ok(Motion::Waypoints { points, speed })
+    }
+}
+
+/// Why a list of waypoints is refused (docs/model.md, "Moving obstacles"): the one set of
+/// rules behind [`Motion::waypoints`] and the scenario loader, which names the field.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum WaypointFault {
+    /// Fewer than two waypoints (this many): nothing to move along.
+    TooFew(usize),
+    /// Waypoint k (0-based) has a coordinate that is not finite.
+    NotFinite(usize),
+    /// The first waypoint is not the zero offset: the obstacle would not start where its
+    /// shape puts it, and the list reads as absolute positions.
+    FirstNotZero,
+    /// Waypoint k (0-based) equals waypoint k − 1: a leg of length 0, not a pause.
+    Repeat(usize),
+}
+
+impl WaypointFault {
+    /// The first rule `points` breaks, if any.
+    pub fn find(points: &[Vec3]) -> Option<WaypointFault> {
+        if points.len() < 2 {
+            return Some(WaypointFault::TooFew(points.len()));
+        }
+        if let Some(k) = points.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
+            return Some(WaypointFault::NotFinite(k));
+        }
+        if points[0] != Vec3::zeros() {
+            return Some(WaypointFault::FirstNotZero);
+        }
+        let repeat = points.windows(2).position(|w| w[0] == w[1]);
+        repeat.map(|k| WaypointFault::Repeat(k + 1))
+    }
+
+    /// The 0-based waypoint at fault, or `None` when the list as a whole is.
+    pub fn index(&self) -> Option<usize> {
+        match *self {
+            WaypointFault::TooFew(_) => None,
+            WaypointFault::FirstNotZero => Some(0),
+            WaypointFault::NotFinite(k) | WaypointFault::Repeat(k) => Some(k),
+        }
+    }
+}
+
+impl std::fmt::Display for WaypointFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            WaypointFault::TooFew(n) => write!(
+                f,
+                "waypoint motion needs at least 2 points (the zero offset and one more), got {n}"
+            ),
+            WaypointFault::NotFinite(k) => {
+                write!(f, "waypoint {} has a coordinate that is not finite", k + 1)
+            }
+            WaypointFault::FirstNotZero => write!(
+                f,
+                "waypoint 1 must be the zero offset: waypoints are offsets from the shape as given"
+            ),
+            WaypointFault::Repeat(k) => write!(
+                f,
+                "waypoint {} repeats waypoint {}: a leg of length 0 (waypoints are not pauses)",
+                k + 1,
+                k
+            ),
+        }
     }
 }
 
