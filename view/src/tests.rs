@@ -25,6 +25,17 @@ fn json_schema(name: &str) -> ServiceSchema {
     }
 }
 
+/// The service `/echo` answered by `handler`.
+fn echo_service(handler: Handler) -> Service {
+    Service {
+        name: "/echo".into(),
+        kind: "echo".into(),
+        request: json_schema("Req"),
+        response: json_schema("Resp"),
+        handler,
+    }
+}
+
 /// A server of two channels and one service that echoes, answering on another thread (the
 /// request `drop` drops the responder unanswered, `fail` fails).
 fn server(queue: usize) -> Server {
@@ -36,13 +47,7 @@ fn server(queue: usize) -> Server {
         });
     });
     let options = Options {
-        services: vec![Service {
-            name: "/echo".into(),
-            kind: "echo".into(),
-            request: json_schema("Req"),
-            response: json_schema("Resp"),
-            handler: echo,
-        }],
+        services: vec![echo_service(echo)],
         queue,
         ..Options::new("test", vec![channel("/a"), channel("/b")])
     };
@@ -411,13 +416,7 @@ fn connect_at(s: &Server, at: &str) -> Ws {
 fn only_a_client_with_the_secret_may_call_a_service() {
     let echo: Handler = Arc::new(|call: Call, r: Responder| r.respond(&call.payload));
     let options = Options {
-        services: vec![Service {
-            name: "/echo".into(),
-            kind: "echo".into(),
-            request: json_schema("Req"),
-            response: json_schema("Resp"),
-            handler: echo,
-        }],
+        services: vec![echo_service(echo)],
         secret: Some("s3cret".into()),
         ..Options::new("test", vec![channel("/a")])
     };
