@@ -4,6 +4,8 @@
 //! several agents reads each state once and wakes the plant once a tick (`hmas run
 //! --agents-per-process K`).
 
+pub mod outside;
+
 use core::fmt;
 use core::str::FromStr;
 use hmas_links::Args;

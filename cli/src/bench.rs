@@ -93,6 +93,27 @@ pub struct Args {
     /// Where `--sweep` writes its files.
     #[arg(long, default_value = "out/bench", value_name = "DIR")]
     pub out: PathBuf,
+    /// Make the last agent a process from outside in LANG (docs/protocol.md): `python` runs
+    /// the paper's law of the Python package (`PYTHON -m hmas_agent`, `pip install ./python`),
+    /// and its reply time (state in hand → control sent, as it stamps them) is reported
+    /// against hmas's own agents' in the same run. One process an agent, no baselines.
+    #[arg(long, value_name = "LANG", conflicts_with_all = ["sweep", "hosts", "agents_per_process"])]
+    pub external: Option<Language>,
+    /// With --external python: the interpreter, with the package installed.
+    #[arg(
+        long,
+        default_value = "python3",
+        value_name = "PYTHON",
+        requires = "external"
+    )]
+    pub python: PathBuf,
+}
+
+/// The language of an agent from outside that `hmas bench --external` measures.
+#[derive(clap::ValueEnum, Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Language {
+    /// The Python package in python/ (`hmas_agent`), the paper's law in numpy.
+    Python,
 }
 
 /// A positive number of seconds.
@@ -144,6 +165,27 @@ pub struct Row {
     /// The baselines, same strategy and placement.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub baselines: Option<Baselines>,
+    /// The agent from outside (`--external`), against hmas's own agents of the same run.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub outside: Option<OutsideFigures>,
+}
+
+/// What the agents from outside measured in a run, beside hmas's own agents.
+#[derive(Clone, Debug, Serialize)]
+pub struct OutsideFigures {
+    /// Their language (`python`), where hmas started them (`hmas bench --external`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub language: Option<String>,
+    /// Which agents they were, from 1.
+    pub agents: Vec<usize>,
+    /// Their controls missing at the deadline (real time), of the row's `missed`.
+    pub missed: u32,
+    /// State published → they have it.
+    pub wake_us: Percentiles,
+    /// They have the state → they send their control (the law and the publish).
+    pub reply_us: Percentiles,
+    /// Their reply p50 ÷ hmas's own agents' reply p50.
+    pub reply_over_own: f64,
 }
 
 /// What one link measured: the runtime's figures of a run over it.
@@ -260,6 +302,7 @@ pub fn run(args: &Args) -> Result<ExitCode> {
         let n = args.agents.into();
         let k = match args.agents_per_process {
             Some(k) => k,
+            None if args.external.is_some() => 1,
             None => best_k(args, n)?,
         };
         let at = Combination {
@@ -438,6 +481,8 @@ fn measure(args: &Args, at: &Combination, ticks: u64) -> Result<Option<Row>> {
         liveness: Some(Duration::from_secs(10)),
         quiet: true,
         time_limit: Some(args.budget),
+        // --external: the last agent is a process from outside (started by beside_outside).
+        external: args.external.map_or_else(Vec::new, |_| vec![n - 1]),
         ..Config::new(file.clone())
     };
     // The real-time floor first, on a quiet machine: as long as the run, within the budget.
@@ -452,7 +497,10 @@ fn measure(args: &Args, at: &Combination, ticks: u64) -> Result<Option<Row>> {
     } else {
         None
     };
-    let outcome = hmas_supervisor::execute(&config)?;
+    let outcome = match args.external {
+        Some(language) => beside_outside(args, config.clone(), language)?,
+        None => hmas_supervisor::execute(&config)?,
+    };
     match &outcome.end {
         End::Signal(_) => return Ok(None),
         end if end.failed() => eprintln!("hmas: {end}"),
@@ -461,15 +509,74 @@ fn measure(args: &Args, at: &Combination, ticks: u64) -> Result<Option<Row>> {
     let stats = outcome
         .stats
         .ok_or_else(|| anyhow!("the run of {n} agents gave no figures"))?;
-    let baselines = if args.no_baselines || args.mode == LoopMode::Realtime {
-        None
-    } else {
-        Some(baselines(&config, n, ticks, args.budget, &stats)?)
-    };
+    let baselines =
+        if args.no_baselines || args.mode == LoopMode::Realtime || args.external.is_some() {
+            None
+        } else {
+            Some(baselines(&config, n, ticks, args.budget, &stats)?)
+        };
     let limited = outcome.end == End::TimeLimit;
     let mut row = row(&config, n, &stats, limited, baselines);
     row.stalls = stalls.map(|f| f.against(row.misses_per_100k));
+    if let (Some(o), Some(language)) = (&mut row.outside, args.external) {
+        o.language = Some(format!("{language:?}").to_lowercase());
+    }
     Ok(Some(row))
+}
+
+/// Runs `config`, whose one agent from outside is a process in `language` that this starts
+/// once the run exists and ends with the run: the run's outcome.
+fn beside_outside(
+    args: &Args,
+    config: Config,
+    language: Language,
+) -> Result<hmas_supervisor::Outcome> {
+    let Language::Python = language;
+    let progress = std::sync::Arc::new(hmas_supervisor::Progress::default());
+    let n = config.external[0] + 1;
+    let config = Config {
+        progress: Some(progress.clone()),
+        ..config
+    };
+    std::thread::scope(|s| {
+        let run = s.spawn(|| hmas_supervisor::execute(&config));
+        let id = loop {
+            if let Some(id) = progress.id() {
+                break id.to_owned();
+            }
+            if run.is_finished() {
+                break String::new();
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        };
+        let mut agent = (!id.is_empty())
+            .then(|| {
+                Command::new(&args.python)
+                    .args(["-m", "hmas_agent", "--run", &id, "--agent", &n.to_string()])
+                    .arg("--base")
+                    .arg(&config.base)
+                    .spawn()
+                    .with_context(|| {
+                        format!(
+                            "cannot start `{} -m hmas_agent` (--python: an interpreter with \
+                             `pip install ./python`)",
+                            args.python.display()
+                        )
+                    })
+            })
+            .transpose();
+        let outcome = run.join().unwrap_or_else(|p| std::panic::resume_unwind(p));
+        if let Ok(Some(child)) = &mut agent {
+            let until = std::time::Instant::now() + Duration::from_secs(5);
+            while child.try_wait().ok().flatten().is_none() && std::time::Instant::now() < until {
+                std::thread::sleep(Duration::from_millis(10));
+            }
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+        agent?;
+        outcome
+    })
 }
 
 /// The row of one run of `config` with `n` agents: what `hmas bench` reports, and what
@@ -500,6 +607,14 @@ pub fn row(
         stalls: None,
         cut_short,
         baselines,
+        outside: s.outside.map(|o| OutsideFigures {
+            language: None,
+            agents: config.external.iter().map(|i| i + 1).collect(),
+            missed: o.missed,
+            wake_us: o.wake_us,
+            reply_us: o.reply_us,
+            reply_over_own: o.reply_us.p50 / s.reply_us.p50,
+        }),
     }
 }
 

@@ -114,11 +114,57 @@ pub struct Options {
     /// How long a process may take to start (from its launch to its first sign of life), ms.
     #[arg(long, default_value_t = 10_000, value_name = "MS")]
     pub timeout_ms: u64,
+    /// Agents that are processes of your own, which the run waits for instead of starting
+    /// them (`agent:2`, or `agent:2,agent:4`; agents numbered from 1): your law in any
+    /// language that follows docs/protocol.md, e.g. the Python package in python/. The run
+    /// prints how to attach. iceoryx2 only. Default: the scenario's `[launch]` `external`.
+    #[arg(long, value_name = "agent:I[,agent:J…]", value_parser = external)]
+    pub external: Option<External>,
+    /// How long an agent from outside may take to declare itself and have its ports up
+    /// before the run stops, naming it, in seconds.
+    #[arg(long, value_name = "S", default_value_t = 30.0, value_parser = seconds)]
+    pub attach_timeout: f64,
     /// After the run, print the loop latency summary as one JSON object on stdout (after the
     /// run id's line):
     /// agents, ticks, mode, wait, cpus, loop_us {p50, p90, p99, p999, max}.
     #[arg(long)]
     pub stats: bool,
+}
+
+/// `--external`: the agent indices (from 0), ascending, each once.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct External(pub Vec<usize>);
+
+/// `--external agent:I[,agent:J…]`, agents numbered from 1.
+pub fn external(s: &str) -> Result<External, BadValue> {
+    indices(s.split(',').map(str::trim))
+        .map(External)
+        .ok_or_else(|| {
+            BadValue::new(
+                s,
+                "is no list of agents: give agent:I (I from 1), or several separated by commas \
+                 (agent:2,agent:4)",
+            )
+        })
+}
+
+/// The indices (from 0) of agents written `agent:I`, ascending, each once; `None` if one is
+/// written otherwise.
+fn indices<'a>(agents: impl Iterator<Item = &'a str>) -> Option<Vec<usize>> {
+    let mut indices = agents
+        .map(hmas_model::model::external_agent)
+        .collect::<Option<Vec<usize>>>()?;
+    indices.sort_unstable();
+    indices.dedup();
+    Some(indices)
+}
+
+/// `--attach-timeout S`: a positive number of seconds.
+pub fn seconds(s: &str) -> Result<f64, BadValue> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(BadValue::new(s, "is not a positive number of seconds")),
+    }
 }
 
 /// `--agents-per-process K`: a whole number, at least 1.
@@ -172,8 +218,18 @@ impl Options {
             }
             _ => None,
         };
+        let external = match (&self.external, &model) {
+            (Some(e), _) => e.0.clone(),
+            (None, Some(m)) => {
+                let listed = m.launch.external.iter().flatten().map(String::as_str);
+                indices(listed).unwrap_or_default()
+            }
+            (None, None) => Vec::new(),
+        };
         let config = Config {
             machines,
+            external,
+            attach_timeout: Duration::from_secs_f64(self.attach_timeout),
             out: self.out.clone(),
             live: self.live,
             record_every: self.record_every,

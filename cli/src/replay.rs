@@ -8,6 +8,7 @@ use crate::value::BadValue;
 use anyhow::{anyhow, bail, Context, Result};
 use clap::{Args, Subcommand};
 use hmas_format::dynamic::{Decoder, Json};
+use hmas_format::external::Declared;
 use hmas_format::proto;
 use hmas_format::read::{self, Stored};
 use hmas_format::schemas::{ATTACHMENT, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_STATE};
@@ -55,7 +56,9 @@ pub enum Replay {
     /// message of every deterministic channel (state, metrics, events, scene) byte for byte,
     /// checks that no tick is missing or repeated, the scenario attachment against the
     /// metadata's text and SHA-256, and the summary against the data. Names the first
-    /// difference (channel, tick, field, agent, both values) and exits 1.
+    /// difference (channel, tick, field, agent, both values) and exits 1. A run with external
+    /// agents (`hmas run --external`) is re-simulated with their recorded controls as its
+    /// inputs, and says per external agent at how many ticks it left the paper's law.
     Verify {
         /// The recording.
         file: PathBuf,
@@ -84,6 +87,14 @@ pub enum Replay {
     /// event`) on their ticks, its events and Mode(k + 1) compared; the plant is fed every
     /// Control(k) and Mode(k + 1), its State(k + 1) compared. A process that dies, hangs or
     /// does not answer is named.
+    ///
+    /// With `--role agent:I --exec CMD` agent I is a process of your own (docs/protocol.md)
+    /// in hmas-agent's place: the rerun's run has agent I external, hmas starts CMD with
+    /// `--run ID --agent I --base DIR` appended, plays it the recorded states and compares its
+    /// controls in the same way, then ends it. Against a recording of the paper's law, a law of
+    /// your own diverges where it departs from it (tick 0 for most); against a recording made
+    /// with that same agent from outside (`hmas run --external agent:I`), a deterministic one
+    /// is identical.
     Rerun(Rerun),
     /// Publishes a recording onto a live bus as a run of its own: the services, frames and
     /// run directory of `hmas run`, so `hmas ps`, `hmas event`, the Python client and a
@@ -127,6 +138,23 @@ pub struct Rerun {
     /// milliseconds (one that dies is named at once, one that stops within 100 ms).
     #[arg(long, default_value_t = 10_000, value_name = "MS")]
     timeout_ms: u64,
+    /// Rerun a process of your own as agent I (only with --role agent:I), following
+    /// docs/protocol.md, instead of hmas-agent. CMD is one command line, split as a shell
+    /// splits a simple one (blanks; '…' and "…" quote; \ escapes) but run without a shell:
+    /// an unquoted | & ; < > ( ) $ ` is refused (give `sh -c '…'` for those). hmas appends
+    /// `--run ID --agent I --base DIR` (I from 1), unless CMD holds {run}, {agent} or {base}:
+    /// then those are replaced and nothing is appended. The process's stdout and stderr go to
+    /// hmas's stderr (stdout is the verdict's). When the rerun ends (verdict, error, Ctrl-C) it
+    /// has 2 s to end by itself after the final state, then gets SIGTERM (its process group),
+    /// SIGKILL 3 s later, and is reaped. A program that is not there, or a process that ends
+    /// before the rerun is done, is an error naming the command, its exit and its last line on
+    /// stderr.
+    #[arg(long, value_name = "CMD")]
+    exec: Option<String>,
+    /// With --exec: how long the process may take to declare itself and have its ports up,
+    /// in seconds (default 30).
+    #[arg(long, value_name = "S", requires = "exec", value_parser = crate::launch::seconds)]
+    attach_timeout: Option<f64>,
 }
 
 /// The options of `hmas replay play`.
@@ -305,6 +333,7 @@ fn info(file: &Path, json: bool) -> Result<ExitCode> {
             "run": if info.run.is_empty() { serde_json::Value::Null } else { run.into() },
             "time_range_ns": [info.time_range.0, info.time_range.1],
             "channels": channels,
+            "external": external_json(&info.external),
         });
         return print_lines(std::iter::once(out.to_string()));
     }
@@ -349,12 +378,39 @@ fn info(file: &Path, json: bool) -> Result<ExitCode> {
         lines.extend(final_metrics(&get(&info.run, "final_metrics")));
         lines.extend(least(&info.run));
     }
+    lines.extend(external_lines(&info.external));
     lines.push("channels:".into());
     for (topic, count) in &info.channels {
         let schema = info.schemas.get(topic).map_or("", String::as_str);
         lines.push(format!("  {topic:<18} {count:>10} messages  {schema}"));
     }
     print_lines(lines)
+}
+
+/// The external agents of `replay info` (the record `hmas.external`): one line each, or the
+/// entry as written and what is wrong with it.
+fn external_lines(record: &BTreeMap<String, String>) -> Vec<String> {
+    if record.is_empty() {
+        return Vec::new();
+    }
+    let mut lines = vec!["external agents (processes of the user's own):".to_string()];
+    for (key, value) in record {
+        lines.push(match Declared::parse(key, value) {
+            Ok(d) => format!("  agent {}: {}", d.index + 1, d.who()),
+            Err(e) => format!("  {e}"),
+        });
+    }
+    lines
+}
+
+/// The record `hmas.external` as JSON: each key's declaration as an object, or its value as
+/// written when that is not JSON.
+fn external_json(record: &BTreeMap<String, String>) -> serde_json::Value {
+    let entries = record.iter().map(|(key, value)| {
+        let parsed = serde_json::from_str(value);
+        (key.clone(), parsed.unwrap_or_else(|_| value.clone().into()))
+    });
+    serde_json::Value::Object(entries.collect())
 }
 
 /// The closing record's final metrics (the last `hmas.Metrics` message, as JSON) as labelled
@@ -559,21 +615,40 @@ fn verify(file: &Path) -> Result<ExitCode> {
         .iter()
         .map(|(topic, n)| format!("{topic} {n}"))
         .collect();
+    let inputs = if v.external.is_empty() {
+        String::new()
+    } else {
+        let agents: Vec<String> = (v.external.iter())
+            .map(|a| (a.declared.index + 1).to_string())
+            .collect();
+        let s = if agents.len() == 1 { "" } else { "s" };
+        format!(
+            " with the recorded controls of agent{s} {} (external) as its inputs",
+            agents.join(", ")
+        )
+    };
+    let why = match v.unreproduced {
+        Some(hmas_format::Unreproduced::Decimated { every }) => format!(
+            "a run with external agents that records one state in {every} (--record-every {every}): their controls of the ticks between, a re-simulation's inputs, are not in it, so no re-simulation reproduces it"
+        ),
+        _ => "a real-time run, which no re-simulation reproduces (late controls were replaced by the agents' previous ones)".to_string(),
+    };
     let mut lines = vec![if v.reproducible {
         format!(
-            "{}: verified {total} messages bit for bit against a re-simulation of the attached scenario ({}), ticks 0 to {}",
+            "{}: verified {total} messages bit for bit against a re-simulation of the attached scenario{inputs} ({}), ticks 0 to {}",
             file.display(),
             per.join(", "),
             v.last_tick
         )
     } else {
         format!(
-            "{}: a real-time run, which no re-simulation reproduces (late controls were replaced by the agents' previous ones): checked that every tick is there, once and in order, at its time, in {total} messages ({}), ticks 0 to {}, and the file's summary, metadata and closing record",
+            "{}: {why}: checked that every tick is there, once and in order, at its time, in {total} messages ({}), ticks 0 to {}, and the file's summary, metadata and closing record",
             file.display(),
             per.join(", "),
             v.last_tick
         )
     }];
+    lines.extend(v.external.iter().map(external_verdict));
     if v.faults > 0 && v.reproducible {
         lines.push(format!(
             "and {} fault event(s) of the run's supervisor (cause fault: no re-simulation has them), each checked in its place",
@@ -592,6 +667,42 @@ fn verify(file: &Path) -> Result<ExitCode> {
         ));
     }
     print_lines(lines)
+}
+
+/// `replay verify`'s line on an external agent: who it is, and how its controls compare with
+/// the paper's law.
+fn external_verdict(a: &hmas_format::ExternalAgent) -> String {
+    let who = format!(
+        "agent {} (external: {})",
+        a.declared.index + 1,
+        a.declared.who()
+    );
+    let Some(law) = a.law else {
+        return format!(
+            "{who}: its controls were the run's inputs; not compared with the paper's law (the run was not re-simulated)"
+        );
+    };
+    let compared = if law.follows() {
+        format!("follow the paper's law at every tick ({} ticks)", law.ticks)
+    } else {
+        format!(
+            "differ from the paper's law at {} of {} ticks (first at tick {}, largest difference {})",
+            law.differing,
+            law.ticks,
+            law.first.map_or("?".into(), |k| k.to_string()),
+            significant(law.largest)
+        )
+    };
+    format!("{who}: its controls {compared}; every other role re-derived bit for bit")
+}
+
+/// `v` to three significant digits: plain between 1e-3 and 1e6, else in scientific notation.
+fn significant(v: f64) -> String {
+    let short = format!("{v:.2e}");
+    match short.parse::<f64>() {
+        Ok(r) if r == 0.0 || (1e-3..1e6).contains(&r.abs()) => r.to_string(),
+        _ => short,
+    }
 }
 
 /// The topics `export` writes, and their files.
@@ -750,6 +861,7 @@ fn quote(s: &str) -> String {
 fn rerun(args: Rerun) -> Result<ExitCode> {
     use hmas_replay::rerun::{Config, RerunError, Verdict};
     let role = args.role;
+    let defaults = Config::new(args.file, role);
     let config = Config {
         set: args.set,
         ticks: args.ticks,
@@ -758,7 +870,11 @@ fn rerun(args: Rerun) -> Result<ExitCode> {
         max_ticks: *crate::load::MAX_TICKS
             .get()
             .unwrap_or(&crate::load::DEFAULT_MAX_TICKS),
-        ..Config::new(args.file, role)
+        exec: args.exec,
+        attach_timeout: args
+            .attach_timeout
+            .map_or(defaults.attach_timeout, std::time::Duration::from_secs_f64),
+        ..defaults
     };
     match hmas_replay::rerun::rerun(&config) {
         Ok(Verdict::Identical { ticks }) => {
@@ -767,6 +883,9 @@ fn rerun(args: Rerun) -> Result<ExitCode> {
         }
         Ok(Verdict::Diverged(d)) => {
             println!("{d}");
+            if let Some(note) = external_note(&config) {
+                eprintln!("hmas: {note}");
+            }
             Ok(ExitCode::FAILURE)
         }
         Err(e @ RerunError::Interrupted { number, .. }) => {
@@ -775,4 +894,25 @@ fn rerun(args: Rerun) -> Result<ExitCode> {
         }
         Err(e) => Err(e.into()),
     }
+}
+
+/// After a divergence of hmas's own agent process: whether the recording's agent was a
+/// process of the user's own (its record `hmas.external`), whose law hmas-agent does not
+/// follow, so that a divergence is expected and `--exec` is the rerun to give.
+fn external_note(config: &hmas_replay::rerun::Config) -> Option<String> {
+    let hmas_replay::rerun::Role::Agent(Some(i)) = config.role else {
+        return None;
+    };
+    if config.exec.is_some() {
+        return None;
+    }
+    let info = read::info(&config.file).ok()?;
+    let value = info.external.get(&format!("agent:{i}"))?;
+    let who = Declared::parse(&format!("agent:{i}"), value)
+        .map_or_else(|_| "a process of the user's own".to_owned(), |d| d.who());
+    Some(format!(
+        "agent {i} of {} was external ({who}): hmas-agent follows the paper's law, not its own; \
+         give --exec CMD to rerun that process",
+        config.file.display()
+    ))
 }

@@ -10,11 +10,13 @@
 //! ([`read`]) check every CRC and length and serve `hmas replay` and the figures,
 //! [`verify()`] re-simulates a recording and checks every deterministic byte,
 //! [`recover()`] rebuilds an indexed file from a truncated one, and [`frames`] rebuilds the
-//! frames of the run that made a recording. `hmas sim --out` and the recorder process of
+//! frames of the run that made a recording; [`external`] is how a recording declares the
+//! agents of its run that were processes of the user's own. `hmas sim --out` and the recorder process of
 //! `hmas run` (`hmas-recorder`) both write with it.
 
 pub mod dynamic;
 mod encode;
+pub mod external;
 pub mod frames;
 mod mcap_out;
 mod messages;
@@ -32,7 +34,10 @@ pub use frames::{Recorded, ReplayError, TickFrames};
 pub use read::Recording;
 pub use recover::{recover, Recovered};
 pub use threaded::Background;
-pub use verify::{verify, verify_with, Difference, Edited, FaultProblem, Verified};
+pub use verify::{
+    verify, verify_with, AgainstLaw, Difference, Edited, ExternalAgent, FaultProblem, Unreproduced,
+    Verified,
+};
 pub use writer::{sha256_hex, Recorder, Tap, Written};
 
 /// Errors of writing or reading a recording, with the file they concern.

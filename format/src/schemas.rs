@@ -25,6 +25,10 @@ pub const ATTACHMENT: &str = "scenario.toml";
 pub const METADATA: &str = "hmas";
 /// Name of the metadata record that closes a recording: what `replay info` shows.
 pub const RUN_METADATA: &str = "hmas.run";
+/// Name of the metadata record that declares the agents of a run that were processes of the
+/// user's own (`hmas run --external`, docs/protocol.md): one key `agent:<I>` (I from 1) per
+/// such agent ([`crate::external`]).
+pub const EXTERNAL_METADATA: &str = "hmas.external";
 
 /// A channel's schema: its name, and its FileDescriptorSet.
 #[derive(Clone, Debug, PartialEq, Eq)]

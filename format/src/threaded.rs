@@ -21,6 +21,7 @@ use hmas_model::automaton::EventRecord;
 use hmas_model::metrics::TickMetrics;
 use hmas_model::sim::{AgentControl, TickView};
 use hmas_model::Vec3;
+use std::collections::BTreeMap;
 use std::io::{Seek, Write};
 use std::ops::Range;
 use std::thread::JoinHandle;
@@ -68,6 +69,8 @@ enum Item {
     Tick(Copied),
     /// Events outside any tick ([`Background::events`]), in [`Batch::events`].
     Events(Range<usize>),
+    /// A metadata record ([`Background::metadata`]): its name and pairs.
+    Metadata(String, BTreeMap<String, String>),
 }
 
 /// Ticks copied on the run's thread, for the writer's thread to encode and write; cleared and
@@ -156,6 +159,7 @@ impl Batch {
                     }
                 }
                 Item::Events(range) => rec.events(&self.events[range.clone()])?,
+                Item::Metadata(name, pairs) => rec.metadata(name, pairs)?,
             }
         }
         Ok(())
@@ -230,6 +234,13 @@ impl Background {
     pub fn events(&mut self, events: &[EventRecord]) {
         let range = self.filling.copy_events(events);
         self.filling.items.push(Item::Events(range));
+    }
+
+    /// Queues the metadata record `name` with `pairs` for the writer, after the ticks queued
+    /// so far ([`Recorder::metadata`]: `hmas.external`, once a run with external agents has
+    /// started).
+    pub fn metadata(&mut self, name: &str, pairs: BTreeMap<String, String>) {
+        (self.filling.items).push(Item::Metadata(name.to_owned(), pairs));
     }
 
     /// Sends the batch being filled and starts another (a spent one when there is one).

@@ -6,23 +6,30 @@
 //! the tick they were recorded at. It also holds the scenario attachment to the metadata's
 //! text and SHA-256, the closing record `hmas.run` to the messages, and the summary's
 //! statistics to the data. The first difference is named: channel, tick, field, both values.
+//! A run with external agents (`hmas.external`, [`crate::external`]) is re-simulated with
+//! their recorded controls as its inputs, and those controls are held against the paper's law
+//! for information ([`ExternalAgent`]).
 
 mod difference;
+mod external;
 
 pub use difference::{Difference, Edited, FaultProblem};
+pub use external::{AgainstLaw, ExternalAgent};
 
 use crate::dynamic::{first_difference, Decoder, FieldDifference};
 use crate::encode::{Encoded, Encoder, RecordOptions, Topic};
+use crate::external::{declared, Declared, Malformed};
 use crate::read::{decode, Contents, Recording, Stored};
 use crate::schemas::*;
 use crate::writer::{sha256_hex, RunLog};
 use crate::{proto, Error, Result};
+use external::Inputs;
 use hmas_model::automaton::Cause;
 use hmas_model::{Model, Simulation};
 use std::collections::{BTreeMap, VecDeque};
 
 /// What a verified recording holds.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Verified {
     /// Messages compared bit for bit, per topic.
     pub compared: BTreeMap<String, u64>,
@@ -37,12 +44,32 @@ pub struct Verified {
     /// then what it holds is verified, and nothing after it.
     pub partial: bool,
     /// Whether the run can be reproduced: not a real-time run, whose late controls were
-    /// replaced by the wall clock. Then [`Verified::compared`] counts the messages whose ticks
-    /// and times were checked in order, not re-simulated.
+    /// replaced by the wall clock, nor a decimated run with external agents. Then
+    /// [`Verified::compared`] counts the messages whose ticks and times were checked in
+    /// order, not re-simulated.
     pub reproducible: bool,
+    /// Why the run was not re-simulated, when it was not ([`Verified::reproducible`] false).
+    pub unreproduced: Option<Unreproduced>,
+    /// The agents that were processes of the user's own (`hmas.external`), by index: their
+    /// recorded controls were the re-simulation's inputs, and are held against the paper's
+    /// law (when the run was re-simulated).
+    pub external: Vec<ExternalAgent>,
     /// The ticks of a real-time run the recorder recorded as dropped (first, last), each
     /// range checked to be missing, and every tick missing checked to be in one.
     pub dropped: Vec<(u64, u64)>,
+}
+
+/// Why a recording was checked tick by tick in order rather than re-simulated.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Unreproduced {
+    /// A real-time run: late controls were replaced by the agents' previous ones.
+    Realtime,
+    /// A run with external agents that records one state in `every` (`--record-every`):
+    /// their controls of the ticks between, the re-simulation's inputs, are not in it.
+    Decimated {
+        /// The metadata's `record_every`.
+        every: u64,
+    },
 }
 
 /// Checks `rec` as the module says; a difference is [`Error::Differs`].
@@ -88,11 +115,19 @@ pub fn verify_with(rec: &Recording, read: &dyn Fn(u64)) -> Result<Verified> {
     }
     check_schemas(&contents).map_err(differs)?;
     let claimed = claimed_last_tick(&contents).map_err(differs)?;
-    let mode = contents.metadata(METADATA).and_then(|m| m.get("mode"));
-    if mode.is_some_and(|m| m == "realtime") {
-        return in_order(rec, &contents, &model, &count);
+    let outside = external_agents(&contents, &model).map_err(differs)?;
+    if let Some(why) = unreproduced(&contents, &opts, &outside) {
+        let mut v = in_order(rec, &contents, &model, &count)?;
+        v.unreproduced = Some(why);
+        v.external = (outside.into_iter())
+            .map(|declared| ExternalAgent {
+                declared,
+                law: None,
+            })
+            .collect();
+        return Ok(v);
     }
-    let mut expected = Expected::new(&model, &opts, external);
+    let mut expected = Expected::new(&model, &opts, external, Inputs::new(&outside));
     let mut check = Check::default();
     rec.scan(|m| {
         count();
@@ -111,8 +146,42 @@ pub fn verify_with(rec: &Recording, read: &dyn Fn(u64)) -> Result<Verified> {
         horizon: model.ticks,
         partial,
         reproducible: true,
+        unreproduced: None,
+        external: expected.inputs.finish(outside),
         dropped: Vec::new(),
     })
+}
+
+/// Why a recording made with `opts`, whose external agents are `outside`, cannot be
+/// re-simulated, if it cannot: a real-time run, or a decimated one whose external agents'
+/// controls of the ticks between its states are not in it.
+fn unreproduced(
+    contents: &Contents,
+    opts: &RecordOptions,
+    outside: &[Declared],
+) -> Option<Unreproduced> {
+    let mode = contents.metadata(METADATA).and_then(|m| m.get("mode"));
+    if mode.is_some_and(|m| m == "realtime") {
+        return Some(Unreproduced::Realtime);
+    }
+    let every = opts.record_every;
+    (every > 1 && !outside.is_empty()).then_some(Unreproduced::Decimated { every })
+}
+
+/// The agents the metadata record `hmas.external` declares (none without one).
+fn external_agents(
+    contents: &Contents,
+    model: &Model,
+) -> std::result::Result<Vec<Declared>, Difference> {
+    let mut records = contents
+        .metadata
+        .iter()
+        .filter(|(name, _)| name == EXTERNAL_METADATA);
+    match (records.next(), records.count()) {
+        (None, _) => Ok(Vec::new()),
+        (Some((_, record)), 0) => Ok(declared(record, model.agents())?),
+        (Some(_), more) => Err(Malformed::Repeated { count: more + 1 }.into()),
+    }
 }
 
 /// `what`, found in `rec`.
@@ -169,6 +238,8 @@ fn in_order(
         horizon: model.ticks,
         partial: last_tick < model.ticks,
         reproducible: false,
+        unreproduced: Some(Unreproduced::Realtime),
+        external: Vec::new(),
         dropped,
     })
 }
@@ -467,11 +538,18 @@ struct Expected<'m> {
     scratch: Encoded,
     queues: BTreeMap<&'static str, VecDeque<Want>>,
     external: BTreeMap<u64, Vec<String>>,
+    /// The external agents' recorded controls, the re-simulation's inputs.
+    inputs: Inputs,
     finished: bool,
 }
 
 impl<'m> Expected<'m> {
-    fn new(model: &'m Model, opts: &RecordOptions, external: BTreeMap<u64, Vec<String>>) -> Self {
+    fn new(
+        model: &'m Model,
+        opts: &RecordOptions,
+        external: BTreeMap<u64, Vec<String>>,
+        inputs: Inputs,
+    ) -> Self {
         Expected {
             model,
             sim: Simulation::new(model),
@@ -479,6 +557,7 @@ impl<'m> Expected<'m> {
             scratch: Encoded::default(),
             queues: BTreeMap::new(),
             external,
+            inputs,
             finished: false,
         }
     }
@@ -499,10 +578,15 @@ impl<'m> Expected<'m> {
                 None => self.sim.inject(&label),
             }
         }
+        self.inputs.apply(&mut self.sim);
         let last = self.sim.done();
         self.scratch.clear();
         let (encoder, scratch) = (&mut self.encoder, &mut self.scratch);
-        self.sim.advance(&mut |v| encoder.tick(v, scratch));
+        let (inputs, model) = (&mut self.inputs, self.model);
+        self.sim.advance(&mut |v| {
+            encoder.tick(v, scratch);
+            inputs.observe(model, v);
+        });
         for (m, body) in self.scratch.iter() {
             self.queues
                 .entry(topic(m.topic))
@@ -598,6 +682,12 @@ impl Check {
             let e: proto::Event = decode(m)?;
             if e.cause == "fault" {
                 return self.fault(m, &e, expected.model);
+            }
+        }
+        if t == TOPIC_STATE && expected.inputs.any() {
+            // One that does not decode gives no inputs, and is named below as differing.
+            if let Ok(s) = decode(m) {
+                expected.inputs.state(expected.model, &s);
             }
         }
         let faults = if t == TOPIC_EVENTS { self.faults } else { 0 };

@@ -377,6 +377,25 @@ impl<W: Write + Seek> Recorder<W> {
         self.emit()
     }
 
+    /// Writes the metadata record `name` with `pairs` now, between the messages (the recorder
+    /// of a run with external agents writes `hmas.external` so, once the run has started:
+    /// [`crate::external::record`]). The records the writer writes itself, `hmas` and
+    /// `hmas.run`, are refused. A recording without a file (a tap alone) ignores it.
+    pub fn metadata(&mut self, name: &str, pairs: &BTreeMap<String, String>) -> Result<()> {
+        let Some(sink) = &mut self.sink else {
+            return Ok(());
+        };
+        if name == METADATA || name == RUN_METADATA {
+            return Err(Error::Invalid {
+                path: sink.path.clone(),
+                why: format!("the metadata record `{name}` is the writer's own"),
+            });
+        }
+        sink.out
+            .metadata(name, pairs)
+            .map_err(|cause| sink.failed(cause))
+    }
+
     /// Records the loop figures of one tick on `/hmas/latency` (a recording of a run of
     /// processes, [`RecordOptions::run`]).
     pub fn latency(&mut self, l: &Latency) -> Result<()> {

@@ -10,7 +10,9 @@
 //! * [`wait`] — the wait strategies over an iceoryx2 listener;
 //! * [`link`] — the port traits of every role over those services, and the clients of a run
 //!   from outside its processes (`hmas event`, the supervisor's reports);
-//! * [`pingpong`] — a two-process round trip, the floor of the loop latency.
+//! * [`pingpong`] — a two-process round trip, the floor of the loop latency;
+//! * `senders` — which agents each publisher of `control` hosts, by its node's name, for the
+//!   plant's check that a control comes from its agent's process.
 //!
 //! A typical process:
 //!
@@ -29,6 +31,7 @@ pub mod frames;
 pub mod link;
 pub mod pingpong;
 pub mod run;
+mod senders;
 pub mod services;
 pub mod wait;
 

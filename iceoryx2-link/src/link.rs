@@ -22,6 +22,7 @@ use core::time::Duration;
 use hmas_model::automaton::EventRecord;
 use hmas_model::Vec3;
 use hmas_runtime::msg::{Control, EventFrame, Mode, StateHeader, TriggerReply, TriggerRequest};
+use hmas_runtime::plant::{Rejection, Why};
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, PlantPorts, StateView};
 use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
@@ -157,6 +158,7 @@ pub struct PlantLink {
     modes: ModeSubscriber,
     mode_ready: Listener,
     record: Record,
+    senders: crate::senders::Senders,
     bus: Bus,
     /// The barrier's readers, until State(1) waits for them to be attached.
     attach: Option<usize>,
@@ -244,6 +246,10 @@ impl PlantLink {
             modes: bus.mode_subscriber()?,
             mode_ready: bus.listener(Ready::Mode)?,
             record: Record::open(&bus)?,
+            senders: crate::senders::Senders::new(
+                bus.control_service()?,
+                bus.node().config().clone(),
+            ),
             bus,
             attach: None,
             published: false,
@@ -288,9 +294,10 @@ impl PlantPorts for PlantLink {
     fn controls(
         &mut self,
         bound: Duration,
-        mut take: impl FnMut(&Control) -> bool,
+        mut take: impl FnMut(Result<&Control, Rejection>) -> bool,
     ) -> Result<(), LinkError> {
         let (controls, record) = (&self.controls, &mut self.record);
+        let senders = &mut self.senders;
         let mut complete = false;
         wait_for(
             self.bus.waiting(),
@@ -299,9 +306,20 @@ impl PlantPorts for PlantLink {
             "controls",
             || {
                 while let Some(sample) = controls.receive()? {
-                    for c in sample.payload() {
-                        record.control(c.get());
-                        complete = take(c.get());
+                    let hosts = senders.hosts(sample.origin());
+                    for c in sample.payload().iter().map(ControlWire::get) {
+                        let sent = match &hosts {
+                            Some(h) if !h.contains(&(c.agent as usize)) => Err(Rejection {
+                                agent: c.agent,
+                                tick: record.tick,
+                                why: Why::OtherAgent((h.len() == 1).then_some(h.start as u32)),
+                            }),
+                            _ => Ok(c),
+                        };
+                        if let Ok(c) = sent {
+                            record.control(c);
+                        }
+                        complete = take(sent);
                     }
                 }
                 Ok::<_, iceoryx2::port::ReceiveError>(complete.then_some(()))

@@ -500,7 +500,8 @@ impl Bus {
         self.slice_service(names::STATE, (2, l.readers()), 1, l.state_buffer)
     }
 
-    fn control_service(&self) -> Result<PortFactory<[Control]>, BusError> {
+    /// The `control` service (the plant looks up who publishes on it).
+    pub(crate) fn control_service(&self) -> Result<PortFactory<[Control]>, BusError> {
         let l = &self.limits;
         let ports = (l.agents + 1, l.control_readers());
         self.slice_service(names::CONTROL, ports, 0, l.control_buffer)

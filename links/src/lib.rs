@@ -79,11 +79,14 @@ pub enum Capability {
     /// The supervisor's fault reports (hold, resume, restart, stop) on the run's `events`,
     /// where the recorder records them.
     FaultReports,
+    /// Agents that are processes of the user's own, following docs/protocol.md
+    /// (`--external agent:I`).
+    OutsideAgents,
 }
 
 impl Capability {
     /// Every capability.
-    pub const ALL: [Self; 7] = [
+    pub const ALL: [Self; 8] = [
         Self::AgentHosts,
         Self::MultiHost,
         Self::UnderBridge,
@@ -91,6 +94,7 @@ impl Capability {
         Self::Rejoin,
         Self::OutsideEvents,
         Self::FaultReports,
+        Self::OutsideAgents,
     ];
 
     /// What it is, as a refusal names it ("… cannot …").
@@ -103,6 +107,7 @@ impl Capability {
             Self::Rejoin => "let a process join a run that has started",
             Self::OutsideEvents => "take event requests from outside the run",
             Self::FaultReports => "carry the supervisor's fault reports to the recording",
+            Self::OutsideAgents => "take agents that are processes of your own (docs/protocol.md)",
         }
     }
 }
@@ -129,7 +134,13 @@ impl Link {
         match self {
             Self::Iceoryx2 => matches!(
                 c,
-                AgentHosts | UnderBridge | ZeroCopy | Rejoin | OutsideEvents | FaultReports
+                AgentHosts
+                    | UnderBridge
+                    | ZeroCopy
+                    | Rejoin
+                    | OutsideEvents
+                    | FaultReports
+                    | OutsideAgents
             ),
             // The hub takes one agent a connection, and nobody once the run has started.
             Self::Uds => false,
@@ -154,6 +165,7 @@ impl Link {
             (_, ZeroCopy) => "it copies every frame",
             (_, MultiHost) => "it reaches this machine only",
             (_, UnderBridge) => "a bridge joins iceoryx2 to zenoh",
+            (_, OutsideAgents) => "the agent protocol is defined on iceoryx2's services",
             _ => "it was not built for it",
         })
     }

@@ -147,7 +147,7 @@ impl Model {
             obstacles,
             formations,
             automaton,
-            launch: launch(&s.launch)?,
+            launch: launch(&s.launch, n)?,
         };
         let bound = crate::stability::dt_bound(
             model.agents(),
@@ -375,8 +375,25 @@ fn vector(field: &str, v: &[f64], dim: usize) -> Result<Vec3> {
     Ok(out)
 }
 
-/// `[launch]`: a whole number of agents per process, and one way of saying it.
-fn launch(l: &LaunchSpec) -> Result<LaunchSpec> {
+/// The agent index (from 0) of `agent:I` (I from 1, as people number agents), or `None` when
+/// `text` is not that.
+pub fn external_agent(text: &str) -> Option<usize> {
+    let i: usize = text.strip_prefix("agent:")?.parse().ok()?;
+    i.checked_sub(1)
+}
+
+/// `[launch]`: a whole number of agents per process, and one way of saying it; agents from
+/// outside that the scenario has.
+fn launch(l: &LaunchSpec, n: usize) -> Result<LaunchSpec> {
+    for (k, text) in l.external.iter().flatten().enumerate() {
+        if external_agent(text).is_none_or(|i| i >= n) {
+            return Err(ScenarioError::at(
+                format!("launch.external[{}]", k + 1),
+                format!("\"{text}\""),
+                format!("agent:I with I from 1 to {n} (the agent a process of yours runs)"),
+            ));
+        }
+    }
     if l.agents_per_process == Some(0) {
         return Err(ScenarioError::at(
             "launch.agents_per_process",

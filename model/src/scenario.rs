@@ -57,6 +57,9 @@ pub struct LaunchSpec {
     /// Which agents share a process, pinned to which CPUs (`--hosts`, e.g.
     /// `"0-127@0,128-255@1"`).
     pub hosts: Option<String>,
+    /// The agents that are processes of the user's own (`--external`, e.g. `["agent:2"]`;
+    /// docs/protocol.md).
+    pub external: Option<Vec<String>>,
 }
 
 /// Where the path `f(t, ·)` is evaluated (docs/model.md, "The path f").

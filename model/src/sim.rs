@@ -390,6 +390,8 @@ pub struct Simulation<'m> {
     mode: ModeState,
     controls: Vec<AgentControl>,
     external: Vec<String>,
+    /// Controls that stand in for the law's on the current tick ([`Simulation::replace_control`]).
+    replaced: Vec<(usize, AgentControl)>,
     totals: RunTotals,
     events: Vec<EventRecord>,
     diverged: Option<u64>,
@@ -408,6 +410,7 @@ impl<'m> Simulation<'m> {
             mode,
             controls: vec![AgentControl::default(); model.agents()],
             external: Vec::new(),
+            replaced: Vec::new(),
             totals: RunTotals::new(m0.phi, model.agents()),
             events: Vec::new(),
             diverged: None,
@@ -419,9 +422,33 @@ impl<'m> Simulation<'m> {
         self.external.push(label.to_string());
     }
 
+    /// Makes `control` agent `i`'s control of the current tick (from 0), in place of the one
+    /// the law computes: the next [`Simulation::advance`] shows it, the plant holds it and the
+    /// totals count it, then forgets it. It is how a run whose agent was a process of the
+    /// user's own (docs/protocol.md) is re-derived from its recorded inputs (`replay verify`).
+    /// The law's controls are computed as ever, so a run that replaces none is unchanged.
+    ///
+    /// # Panics
+    ///
+    /// If `i` is not an agent of the model.
+    pub fn replace_control(&mut self, i: usize, control: AgentControl) {
+        assert!(
+            i < self.model.agents(),
+            "agent index {i} of {}",
+            self.model.agents()
+        );
+        self.replaced.push((i, control));
+    }
+
     /// The current tick.
     pub fn tick(&self) -> u64 {
         self.k
+    }
+
+    /// State(k) of the current tick k: the positions its controls are computed from (what a
+    /// law of its own, [`Simulation::replace_control`], reads).
+    pub fn positions(&self) -> &[Vec3] {
+        &self.x
     }
 
     /// The automaton's state before the current tick: the formation in force, the events
@@ -460,6 +487,9 @@ impl<'m> Simulation<'m> {
             self.mode.coupling,
             &mut self.controls,
         );
+        for (i, c) in self.replaced.drain(..) {
+            self.controls[i] = c;
+        }
         if self.done() {
             self.totals.add(&metrics, &self.controls, m.dt, false);
             observe(&TickView {

@@ -6,7 +6,7 @@
 
 use hmas_links::Args;
 use hmas_plumbing::{liveness, Loaded};
-use hmas_runtime::plant::{End, Pacing, PlantTask};
+use hmas_runtime::plant::{End, Pacing, PlantTask, Rejection};
 use hmas_runtime::ports::{ProcessLink, Role};
 use hmas_runtime::{LinkError, LoopStats};
 use std::time::Duration;
@@ -22,8 +22,12 @@ pub fn run(
     on_tick: &mut dyn FnMut(u64),
 ) -> Result<End, LinkError> {
     let model = &loaded.model;
-    let mut task = PlantTask::new(model, loaded.hash);
     let run = args.common.start("plant")?;
+    // The agents from outside (docs/protocol.md), as the run's info file says.
+    let outside = run.dir().info().external;
+    let mut task = PlantTask::new(model, loaded.hash)
+        .reporting(report, pacing.mode)
+        .outside(&outside);
     let plant = Plant {
         task: &mut task,
         readers,
@@ -34,6 +38,35 @@ pub fn run(
     let (end, stats) = args.over(&run, model.agents(), loaded.hash, plant);
     let _ = run.dir().write_stats(&stats);
     end
+}
+
+/// How often one agent's refused controls are reported at most: the supervisor acts on the
+/// first; an agent that sends nothing but bad ones would otherwise flood its socket.
+const REPORT_EVERY: Duration = Duration::from_secs(1);
+
+/// Tells the supervisor of a control refused as its sender's fault (docs/protocol.md, "What
+/// the plant refuses"), naming the sender as its process (`agent-1`), or no process when the
+/// control names an agent the run does not have; at most every [`REPORT_EVERY`] per agent.
+fn report(r: &Rejection) {
+    use std::collections::BTreeMap;
+    use std::sync::Mutex;
+    use std::time::Instant;
+    static LAST: Mutex<BTreeMap<Option<u32>, Instant>> = Mutex::new(BTreeMap::new());
+    let culprit = r.culprit(usize::MAX);
+    let Ok(mut last) = LAST.lock() else {
+        return;
+    };
+    if last
+        .get(&culprit)
+        .is_some_and(|t| t.elapsed() < REPORT_EVERY)
+    {
+        return;
+    }
+    last.insert(culprit, Instant::now());
+    let about = culprit.map_or_else(String::new, |i| {
+        hmas_plumbing::external::process_name(i as usize)
+    });
+    liveness::report(&about, r.tick, &r.to_string());
 }
 
 /// The plant's role: its ports, and its loop on them.

@@ -2,7 +2,8 @@
 //! and directory ([`run`], [`run_dir`]), the liveness beats by which the supervisor knows
 //! which process stopped ([`liveness`]), the stop flag that SIGINT and SIGTERM set and every
 //! wait looks at ([`stop`]), the arguments every process takes ([`Common`]), loading the
-//! scenario and the exit path of every process's `main` ([`process`]).
+//! scenario and the exit path of every process's `main` ([`process`]), and what an agent from
+//! outside and `hmas run` share of docs/protocol.md ([`external`]).
 //!
 //! It depends on the runtime (for [`hmas_runtime::wait::Waiting`], which it fills for a
 //! process) and on no link: a process picks its link through `hmas-links`.
@@ -29,6 +30,7 @@
 //! ```
 
 pub mod common;
+pub mod external;
 pub mod liveness;
 pub mod process;
 pub mod run;

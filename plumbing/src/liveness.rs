@@ -102,6 +102,84 @@ impl Beat {
     }
 }
 
+/// The phase byte of a datagram that is a [`Report`], not a beat.
+const REPORT: u8 = 3;
+
+/// The most bytes of a report's text.
+const REPORT_MAX: usize = 900;
+
+/// A fault one process of the run found in another, for the supervisor to act on by the
+/// culprit's fault policy: the plant's word on a control it refused (docs/protocol.md, "What
+/// the plant refuses").
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Report {
+    /// The process at fault (`agent-1`).
+    pub about: String,
+    /// The tick it happened at.
+    pub tick: u64,
+    /// What it did, in words.
+    pub what: String,
+}
+
+impl Report {
+    /// The datagram: tick (8 bytes, little-endian), the byte 3, four zero bytes, the sender's
+    /// pid (4 bytes, little-endian), `about`, a zero byte, `what` (cut at [`REPORT_MAX`]).
+    fn encode(&self) -> Vec<u8> {
+        let mut b = self.tick.to_le_bytes().to_vec();
+        b.push(REPORT);
+        b.extend_from_slice(&[0; 4]);
+        b.extend_from_slice(&std::process::id().to_le_bytes());
+        b.extend_from_slice(self.about.as_bytes());
+        b.push(0);
+        let mut end = self.what.len().min(REPORT_MAX);
+        while !self.what.is_char_boundary(end) {
+            end -= 1;
+        }
+        b.extend_from_slice(&self.what.as_bytes()[..end]);
+        b
+    }
+
+    /// The report in datagram `b`, if it is one.
+    fn decode(b: &[u8]) -> Option<Self> {
+        let tick = u64::from_le_bytes(b.get(..8)?.try_into().ok()?);
+        if *b.get(8)? != REPORT {
+            return None;
+        }
+        let text = std::str::from_utf8(b.get(17..)?).ok()?;
+        let (about, what) = text.split_once('\0')?;
+        Some(Report {
+            about: about.to_owned(),
+            tick,
+            what: what.to_owned(),
+        })
+    }
+}
+
+/// Tells the supervisor of the fault `what` of process `about` at `tick` (tried for up to
+/// [`BEAT`] while its queue is full; nothing without a supervisor).
+pub fn report(about: &str, tick: u64, what: &str) {
+    let Some(b) = BEATER.get() else {
+        return;
+    };
+    let datagram = Report {
+        about: about.to_owned(),
+        tick,
+        what: what.to_owned(),
+    }
+    .encode();
+    for _ in 0..BEAT.as_micros() / RETRY.as_micros() {
+        let Ok(b) = b.lock() else {
+            return;
+        };
+        match b.socket.send_to(&datagram, &b.to) {
+            Err(e) if e.kind() == std::io::ErrorKind::WouldBlock => {}
+            _ => return,
+        }
+        drop(b);
+        std::thread::sleep(RETRY);
+    }
+}
+
 /// This process's sending side, once [`start`] ran.
 struct Beater {
     socket: UnixDatagram,
@@ -221,8 +299,15 @@ fn beat(phase: Phase) -> Sent {
     }
 }
 
-/// The last beat of each process, and when it arrived.
-type Board = Arc<Mutex<BTreeMap<String, (Instant, Beat)>>>;
+/// The last beat of each process, and when it arrived; the reports not yet taken.
+#[derive(Default)]
+struct Board_ {
+    beats: BTreeMap<String, (Instant, Beat)>,
+    reports: Vec<Report>,
+}
+
+/// [`Board_`], shared with the reader thread.
+type Board = Arc<Mutex<Board_>>;
 
 /// The supervisor's side: the socket the beats arrive on, read by a thread of its own, and the
 /// last beat of each process.
@@ -268,20 +353,35 @@ impl Watch {
     /// What is known of `name`, if it ever beat.
     pub fn seen(&self, name: &str) -> Option<Seen> {
         let seen = self.seen.lock().ok()?;
-        seen.get(name).map(|(at, beat)| Seen {
+        seen.beats.get(name).map(|(at, beat)| Seen {
             beat: beat.clone(),
             ago: at.elapsed(),
         })
     }
 }
 
-/// Reads beats into `seen` as they arrive, until the socket is shut down.
+/// Reads beats and reports into `seen` as they arrive, until the socket is shut down.
 fn read(socket: &UnixDatagram, seen: &Board) {
-    let mut buf = [0u8; 256];
+    let mut buf = [0u8; 1024];
     while let Ok(n @ 1..) = socket.recv(&mut buf) {
-        if let (Some(beat), Ok(mut seen)) = (Beat::decode(&buf[..n]), seen.lock()) {
-            seen.insert(beat.name.clone(), (Instant::now(), beat));
+        let Ok(mut seen) = seen.lock() else {
+            return;
+        };
+        if let Some(report) = Report::decode(&buf[..n]) {
+            seen.reports.push(report);
+        } else if let Some(beat) = Beat::decode(&buf[..n]) {
+            seen.beats.insert(beat.name.clone(), (Instant::now(), beat));
         }
+    }
+}
+
+impl Watch {
+    /// The reports that came since the last call, oldest first.
+    pub fn reports(&self) -> Vec<Report> {
+        self.seen
+            .lock()
+            .map(|mut s| std::mem::take(&mut s.reports))
+            .unwrap_or_default()
     }
 }
 
@@ -315,6 +415,64 @@ mod tests {
         assert_eq!(Beat::decode(b"short"), None);
         assert_eq!(Beat::decode(&[0, 0, 0, 0, 0, 0, 0, 0, 7]), None);
         assert_eq!(Beat::decode(&[0, 0, 0, 0, 0, 0, 0, 0, 1, 0, 0]), None);
+    }
+
+    /// docs/protocol.md's beat table is the datagram: each field where it says, little-endian.
+    #[test]
+    fn a_beat_is_as_the_protocol_documents_it() {
+        let doc =
+            std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/protocol.md"))
+                .unwrap();
+        let beats = &doc[doc.find("\n## Beats").expect("a Beats section")..];
+        let rows: Vec<Vec<&str>> = beats
+            .lines()
+            .skip_while(|l| !l.starts_with('|'))
+            .take_while(|l| l.starts_with('|'))
+            .skip(2)
+            .map(|r| r.split('|').map(str::trim).collect())
+            .collect();
+        let at = |field: &str| {
+            let row = rows.iter().find(|r| r[3] == format!("`{field}`")).unwrap();
+            (
+                row[1].parse::<usize>().unwrap(),
+                row[2].parse::<usize>().ok(),
+            )
+        };
+        let b = Beat {
+            name: "agent-1".into(),
+            pid: 0x0A0B_0C0D,
+            tick: 0x0102_0304_0506_0708,
+            misses: 0x1112_1314,
+            phase: Phase::Waiting,
+        };
+        let bytes = b.encode();
+        let field = |name: &str| {
+            let (offset, size) = at(name);
+            &bytes[offset..size.map_or(bytes.len(), |s| offset + s)]
+        };
+        assert_eq!(field("tick"), b.tick.to_le_bytes());
+        assert_eq!(field("phase"), [1]);
+        assert_eq!(field("misses"), b.misses.to_le_bytes());
+        assert_eq!(field("pid"), b.pid.to_le_bytes());
+        assert_eq!(field("name"), b"agent-1");
+    }
+
+    #[test]
+    fn a_report_reads_back_and_is_no_beat() {
+        let r = Report {
+            about: "agent-1".into(),
+            tick: 17,
+            what: "u[0] is NaN".into(),
+        };
+        let b = r.encode();
+        assert_eq!(Report::decode(&b), Some(r));
+        assert_eq!(Beat::decode(&b), None);
+        let long = Report {
+            what: "é".repeat(REPORT_MAX),
+            ..Report::decode(&b).unwrap()
+        };
+        let cut = Report::decode(&long.encode()).unwrap();
+        assert!(cut.what.len() <= REPORT_MAX && cut.what.chars().all(|c| c == 'é'));
     }
 
     /// The one test that starts this process's beats (once a process): a beat that met a
@@ -357,6 +515,16 @@ mod tests {
         assert_eq!(s.beat.phase, Phase::Working);
         assert!(s.ago < Duration::from_secs(1));
         assert_eq!(w.seen("agent-0"), None);
+        report("agent-1", 9, "a control for tick 8");
+        let until = Instant::now() + Duration::from_secs(5);
+        let mut reports = w.reports();
+        while reports.is_empty() && Instant::now() < until {
+            std::thread::sleep(Duration::from_millis(1));
+            reports = w.reports();
+        }
+        assert_eq!(reports.len(), 1);
+        assert_eq!((reports[0].about.as_str(), reports[0].tick), ("agent-1", 9));
+        assert!(w.reports().is_empty(), "taken once");
         drop(w);
         assert!(!path.exists());
         std::fs::remove_dir_all(&dir).unwrap();

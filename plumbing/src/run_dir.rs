@@ -11,8 +11,11 @@
 //! | `attached/<process>` | each process but the plant, once it took State(0) | nothing: the plant counts them before State(1) |
 //! | `supervisor.sock` | `hmas run` | the socket the processes beat to |
 //! | `plant-stats.json` | the plant, at its end | its [`LoopStats`] |
-//! | `scenario.toml` | `hmas replay play` | the played recording's scenario, for the recorder |
+//! | `scenario.toml` | `hmas run` | the run's scenario text (a played recording's, which its processes load) |
 //! | `view-token` | `hmas run --live` | the live view's secret: a viewer with it may raise events |
+//! | `model.json` | `hmas run` | the model as the run's processes hold it, for agents from outside ([`crate::external`]) |
+//! | `declared/agent-<i>.json` | an agent from outside | its claim on agent index i ([`crate::external::Declaration`]) |
+//! | `refused/agent-<i>` | `hmas run` | why it refused that claim |
 
 use hmas_runtime::LoopStats;
 use std::fs;
@@ -57,11 +60,23 @@ impl RunDir {
     pub const SOCKET: &'static str = "supervisor.sock";
     /// The plant's figures.
     pub const STATS: &'static str = "plant-stats.json";
-    /// The scenario of a played recording, which the run's recorder loads.
+    /// The scenario text of the run (`hmas run` leaves a copy: a played recording's, which
+    /// the run's processes load, or the file's, for agents from outside).
     pub const SCENARIO: &'static str = "scenario.toml";
 
     /// The live view's figures (JSON, written by the recorder).
     pub const VIEW: &'static str = "view-stats.json";
+
+    /// The model as the run's processes hold it (JSON, written by `hmas run` for agents from
+    /// outside: docs/protocol.md, "model.json").
+    pub const MODEL: &'static str = "model.json";
+
+    /// The claims of agents from outside: `agent-<i>.json`, each a
+    /// [`crate::external::Declaration`].
+    pub const DECLARED: &'static str = "declared";
+
+    /// Why `hmas run` refused a claim: `agent-<i>`, the reason as text.
+    pub const REFUSED: &'static str = "refused";
 
     /// The live view's secret (written by `hmas run`): a viewer that connects with it in its
     /// URL may raise events; the file is the owner's alone, as the run's directory is.
@@ -163,8 +178,10 @@ impl RunDir {
 }
 
 /// What a run is, as its info file says: `key=value` lines (`scenario`, `agents`, `mode`,
-/// `wait`, `link`, `out`), read by `hmas ps`, `hmas event` and the Python client. A key the
-/// file lacks is `None`.
+/// `wait`, `link`, `out`, and for agents from outside `protocol`, `external`,
+/// `scenario-sha256`, `ticks`: docs/protocol.md, "Finding the run"), read by `hmas ps`,
+/// `hmas event`, the Python client and external agents. A key the file lacks is `None` (or
+/// empty).
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct RunInfo {
     /// The scenario file.
@@ -179,21 +196,37 @@ pub struct RunInfo {
     pub link: Option<String>,
     /// The recording, if the run records.
     pub out: Option<String>,
+    /// The version of the agent protocol the run speaks ([`crate::external::PROTOCOL`]).
+    pub protocol: Option<u32>,
+    /// The agents (indices from 0) that wait for a process from outside, ascending.
+    pub external: Vec<usize>,
+    /// The SHA-256 of the scenario text, hex.
+    pub scenario_sha256: Option<String>,
+    /// The horizon K.
+    pub ticks: Option<u64>,
 }
 
 impl RunInfo {
     /// The file's text.
     fn to_text(&self) -> String {
         let s = |v: &Option<String>| v.clone().unwrap_or_default();
-        format!(
-            "scenario={}\nagents={}\nmode={}\nwait={}\nlink={}\nout={}\n",
-            s(&self.scenario),
-            self.agents.map(|n| n.to_string()).unwrap_or_default(),
-            s(&self.mode),
-            s(&self.wait),
-            s(&self.link),
-            s(&self.out)
-        )
+        let n = |v: Option<String>| v.unwrap_or_default();
+        let external: Vec<String> = self.external.iter().map(usize::to_string).collect();
+        [
+            ("scenario", s(&self.scenario)),
+            ("agents", n(self.agents.map(|v| v.to_string()))),
+            ("mode", s(&self.mode)),
+            ("wait", s(&self.wait)),
+            ("link", s(&self.link)),
+            ("out", s(&self.out)),
+            ("protocol", n(self.protocol.map(|v| v.to_string()))),
+            ("external", external.join(",")),
+            ("scenario-sha256", s(&self.scenario_sha256)),
+            ("ticks", n(self.ticks.map(|v| v.to_string()))),
+        ]
+        .iter()
+        .map(|(k, v)| format!("{k}={v}\n"))
+        .collect()
     }
 
     /// The info in `text`; empty values are absent.
@@ -208,6 +241,13 @@ impl RunInfo {
                 "wait" => info.wait = value,
                 "link" => info.link = value,
                 "out" => info.out = value,
+                "protocol" => info.protocol = value.and_then(|v| v.parse().ok()),
+                "external" => {
+                    let v = value.unwrap_or_default();
+                    info.external = v.split(',').filter_map(|i| i.parse().ok()).collect();
+                }
+                "scenario-sha256" => info.scenario_sha256 = value,
+                "ticks" => info.ticks = value.and_then(|v| v.parse().ok()),
                 _ => {}
             }
         }
@@ -232,6 +272,10 @@ mod tests {
             wait: Some("block".into()),
             link: Some("uds".into()),
             out: None,
+            protocol: Some(1),
+            external: vec![1, 3],
+            scenario_sha256: Some("ab".repeat(32)),
+            ticks: Some(30_000),
         };
         run.write_info(&info).unwrap();
         assert_eq!(run.info(), info);

@@ -481,7 +481,17 @@ impl Role for Recording<'_> {
             rec = rec.every(LIVE_BATCH_INTERVAL);
         }
         let failed = match link.observer() {
-            Ok(mut ports) => record(&mut ports, model, &mut rec, self.lockstep, self.timeout).err(),
+            Ok(mut ports) => {
+                let dir = hmas_plumbing::RunDir::new(&self.root);
+                record(
+                    &mut ports,
+                    (model, &dir),
+                    &mut rec,
+                    self.lockstep,
+                    self.timeout,
+                )
+                .err()
+            }
             Err(e) => Some(e.into()),
         };
         // Finishing the file may take a while on a busy disk: the supervisor waits for the exit.
@@ -511,19 +521,46 @@ impl Role for Recording<'_> {
 }
 
 /// Records every tick the run shows `ports` into `rec` until the run stops (or is being
-/// stopped: then what came is recorded, the faults reported with the stop included).
+/// stopped: then what came is recorded, the faults reported with the stop included). With
+/// the first tick, the agents from outside of the run in `dir` (every one has declared itself
+/// by then: the plant's start barrier waited for them) go into `hmas.external`.
 fn record(
     ports: &mut impl ObserverPorts,
-    model: &Model,
+    (model, dir): (&Model, &hmas_plumbing::RunDir),
     rec: &mut Background,
     lockstep: bool,
     timeout: std::time::Duration,
 ) -> Result<(), LiveError> {
+    let mut first = true;
     let (result, faults) = observe(ports, model, lockstep, timeout, |v, l| {
+        if std::mem::take(&mut first) {
+            let outside = external(dir);
+            if !outside.is_empty() {
+                let record = hmas_format::external::record(&outside);
+                rec.metadata(hmas_format::schemas::EXTERNAL_METADATA, record);
+            }
+        }
         rec.tick_with(v, Some(l))
     });
     rec.events(&faults);
     result
+}
+
+/// The agents from outside of the run in `dir`, as their declarations say.
+fn external(dir: &hmas_plumbing::RunDir) -> Vec<hmas_format::external::Declared> {
+    let external = dir.info().external;
+    let declared = hmas_plumbing::external::declared(dir).into_iter();
+    let taken = declared.filter(|(i, _)| external.contains(i));
+    taken
+        .filter_map(|(_, d)| d.ok())
+        .map(|d| hmas_format::external::Declared {
+            index: d.index,
+            name: d.name,
+            version: d.version,
+            language: d.language,
+            protocol: d.protocol,
+        })
+        .collect()
 }
 
 /// Shows every tick the run shows `ports` to `out`, as the simulator shows it, until the run

@@ -818,7 +818,7 @@ impl Player<'_> {
         if topics.control {
             let mut held = 0;
             ports.plant.controls(WAIT, |c| {
-                held += usize::from(c.tick == k);
+                held += usize::from(c.is_ok_and(|c| c.tick == k));
                 held == f.controls.len()
             })?;
         }

@@ -19,17 +19,30 @@
 //! a process that dies is named at once, one that stops making progress within the liveness
 //! bound, and one that lives but does not answer within [`Config::timeout`]; Ctrl-C stops it,
 //! and the run's shared memory and directory are removed whatever happens.
+//!
+//! With [`Config::exec`] (`--role agent:I --exec CMD`) agent I's process is one of the user's
+//! own, following docs/protocol.md: the run is made with agent I external
+//! ([`hmas_supervisor::Config::external`]: its `info` says `external=<index>`, the supervisor
+//! checks the command's declaration and watches it by its beats), no hmas process is started,
+//! and this harness starts the command itself ([`exec`]: its words, its placeholders,
+//! its output) once the run is there, plays the recorded states to it as to hmas-agent, and
+//! ends it (SIGTERM, then SIGKILL, and reaps it) when the rerun ends, whatever ends it. A
+//! command that ends before the rerun is done is named with its exit and its last line on
+//! stderr.
+
+pub mod exec;
 
 use crate::set::{self, SetError};
 use core::fmt;
 use core::str::FromStr;
 use core::time::Duration;
+use exec::{Ended, Started};
 use hmas_format::frames::{Recorded, ReplayError, TickFrames};
 use hmas_iceoryx2::link::{Client, Processes};
 use hmas_iceoryx2::services::{Bus, Limits};
 use hmas_model::automaton::{Cause, Outcome};
 use hmas_model::{Model, Vec3};
-use hmas_plumbing::Run;
+use hmas_plumbing::{Run, RunDir};
 use hmas_runtime::msg::{Control, EventFrame, StateHeader, STATUS_STOPPED};
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, PlantPorts, ProcessLink};
 use hmas_runtime::wait::WaitStrategy;
@@ -103,6 +116,13 @@ pub struct Config {
     pub base: PathBuf,
     /// The most ticks the (changed) scenario may ask for (`hmas --max-ticks`).
     pub max_ticks: u64,
+    /// `--exec`: a command line of the user's own to run as agent I in hmas-agent's place
+    /// (only with [`Role::Agent`] of one agent; [`exec`] says how it is split and what
+    /// it is given).
+    pub exec: Option<String>,
+    /// With `exec`: how long the command may take to declare itself and have its ports up
+    /// before the rerun stops, naming how far it got.
+    pub attach_timeout: Duration,
 }
 
 impl Config {
@@ -117,6 +137,8 @@ impl Config {
             timeout: Duration::from_secs(10),
             base: PathBuf::from(hmas_plumbing::DEFAULT_BASE),
             max_ticks: hmas_supervisor::DEFAULT_MAX_TICKS,
+            exec: None,
+            attach_timeout: hmas_supervisor::DEFAULT_ATTACH,
         }
     }
 }
@@ -244,6 +266,42 @@ pub enum RerunError {
         /// The link's error.
         cause: LinkError,
     },
+    /// `--exec` with a role other than one agent.
+    #[error(
+        "--exec runs a process of yours in place of one agent's, so it needs --role agent:I \
+         (I from 1), not {role}: hmas's own process is rerun for that without --exec"
+    )]
+    ExecRole {
+        /// The role asked for.
+        role: Role,
+    },
+    /// `--exec`'s command cannot be split, or its program cannot be started.
+    #[error("--exec `{command}`: {why}")]
+    Exec {
+        /// The command line as given.
+        command: String,
+        /// What is wrong with it.
+        why: String,
+    },
+    /// `--exec`'s process ended before the rerun was done.
+    #[error(
+        "rerun of {role}: --exec `{command}` (pid {pid}) {how} {when}{}",
+        words.as_ref().map_or_else(String::new, |w| format!("; its last line on stderr: {w}"))
+    )]
+    ExecEnded {
+        /// The role rerun.
+        role: Role,
+        /// The command line as given.
+        command: String,
+        /// Its pid.
+        pid: u32,
+        /// How it ended: `exited with code 1`.
+        how: String,
+        /// When: `before it attached`, `while the rerun waited for Control(3) of agent 2`.
+        when: String,
+        /// Its last line on stderr.
+        words: Option<String>,
+    },
     /// SIGINT or SIGTERM stopped the rerun (its number).
     #[error("rerun of {role}: stopped by {signal}")]
     Interrupted {
@@ -259,6 +317,20 @@ pub enum RerunError {
 /// Reruns `config.role`'s process against `config.file`: identical over how many ticks, or
 /// the first divergence.
 pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
+    let exec = match (&config.exec, config.role) {
+        (None, _) => None,
+        (Some(line), Role::Agent(Some(_))) => {
+            let refused = |why: exec::CommandError| RerunError::Exec {
+                command: line.clone(),
+                why: why.to_string(),
+            };
+            let command = exec::Command::parse(line).map_err(refused)?;
+            // Before any run is made: a mistyped program leaves nothing behind.
+            command.check().map_err(refused)?;
+            Some((line.as_str(), command))
+        }
+        (Some(_), role) => return Err(RerunError::ExecRole { role }),
+    };
     let file = config.file.display().to_string();
     let rec = Recorded::load(&config.file)?;
     let attached = format!("{file} (attached scenario.toml)");
@@ -284,6 +356,8 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
                 agents: n,
             })
         }
+        // Agent i is external: the supervisor starts nothing, the harness starts the command.
+        Role::Agent(Some(_)) if exec.is_some() => Vec::new(),
         Role::Agent(Some(i)) => vec![format!("agent-{}", i - 1)],
         Role::Agent(None) => (0..n).map(|i| format!("agent-{i}")).collect(),
         Role::Coordinator => vec!["coordinator".into()],
@@ -296,6 +370,10 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
     sup.base = config.base.clone();
     sup.quiet = true;
     sup.max_ticks = config.max_ticks;
+    if let (Some(_), Role::Agent(Some(i))) = (&exec, config.role) {
+        sup.external = vec![i - 1];
+        sup.attach_timeout = config.attach_timeout;
+    }
     let harness = Harness {
         rec: &rec,
         model: &model,
@@ -303,6 +381,8 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
         ticks,
         wait: config.wait,
         timeout: config.timeout,
+        // An agent of the user's own may sleep on `state.ready` whatever this harness does.
+        peers_block: exec.is_some(),
     };
     let role = config.role;
     let beside = hmas_supervisor::Beside {
@@ -311,9 +391,29 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
         label: Some(format!("rerun of {file}")),
         stop_after: true,
     };
+    let play = |run: &Run| {
+        let started = match (&exec, role) {
+            (Some((_, command)), Role::Agent(Some(i))) => Some(
+                command
+                    .start(run.id(), i, &config.base)
+                    .map_err(Halt::Exec)?,
+            ),
+            _ => None,
+        };
+        let played = harness.play(run, role, started.as_ref());
+        if let Some(s) = &started {
+            // After a verdict the process got the final state: it ends by itself, in time.
+            s.end(if played.is_ok() {
+                exec::LEAVE
+            } else {
+                Duration::ZERO
+            });
+        }
+        played
+    };
     let (outcome, played) =
-        hmas_supervisor::execute_beside(&sup, &beside, |run| harness.play(run, role))
-            .map_err(RerunError::Start)?;
+        hmas_supervisor::execute_beside(&sup, &beside, play).map_err(RerunError::Start)?;
+    let command = exec.as_ref().map_or("", |(line, _)| *line);
     // The supervisor names agents' processes from 0 (`agent-1`); say which agent that is.
     let process = |what: String| {
         let agent = what
@@ -335,6 +435,18 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
             number,
         }),
         (Ok(verdict), _) => Ok(verdict),
+        (Err(Halt::Exec(why)), _) => Err(RerunError::Exec {
+            command: command.to_owned(),
+            why,
+        }),
+        (Err(Halt::Ended(ended, when)), _) => Err(RerunError::ExecEnded {
+            role,
+            command: command.to_owned(),
+            pid: ended.pid,
+            how: ended.how,
+            when,
+            words: ended.words,
+        }),
         (Err(Halt::Silent(what)), _) => Err(RerunError::Silent {
             role,
             what,
@@ -346,6 +458,8 @@ pub fn rerun(config: &Config) -> Result<Verdict, RerunError> {
         }
         (Err(Halt::Stopped), End::Fault(what)) => Err(process(what)),
         (Err(Halt::Stopped), end @ End::Diverged) => Err(process(end.to_string())),
+        // A declaration the supervisor refused, an agent that did not attach in time.
+        (Err(Halt::Stopped), End::Said(what)) => Err(process(what)),
         (Err(Halt::Stopped), _) => Err(process("it ended before the rerun was done".into())),
     }
 }
@@ -403,6 +517,10 @@ enum Halt {
     Silent(String),
     /// The harness's ports failed.
     Link(LinkError),
+    /// `--exec`'s command could not be started: why.
+    Exec(String),
+    /// `--exec`'s process ended before the rerun was done: how, and when.
+    Ended(Ended, String),
 }
 
 impl From<LinkError> for Halt {
@@ -421,6 +539,8 @@ impl fmt::Display for Halt {
             Self::Stopped => write!(f, "the run was stopped"),
             Self::Silent(what) => write!(f, "no {what} came"),
             Self::Link(e) => write!(f, "the harness's ports failed: {e}"),
+            Self::Exec(why) => write!(f, "--exec: {why}"),
+            Self::Ended(e, when) => write!(f, "--exec's process (pid {}) {} {when}", e.pid, e.how),
         }
     }
 }
@@ -438,13 +558,19 @@ struct Harness<'a> {
     ticks: u64,
     wait: WaitStrategy,
     timeout: Duration,
+    /// Whether the processes may block while the harness does not ([`Waiting::peers_block`]).
+    ///
+    /// [`Waiting::peers_block`]: hmas_runtime::wait::Waiting::peers_block
+    peers_block: bool,
 }
 
 impl Harness<'_> {
-    /// Plays the ports of every role but `role` on `run` until the verdict.
-    fn play(&self, run: &Run, role: Role) -> Result<Verdict, Halt> {
+    /// Plays the ports of every role but `role` on `run` until the verdict; `exec`: the
+    /// process of the user's own that plays agent I, watched for an early end at every wait.
+    fn play(&self, run: &Run, role: Role, exec: Option<&Started>) -> Result<Verdict, Halt> {
         let patience = Patience {
             bound: self.timeout,
+            exec,
         };
         match role {
             Role::Agent(one) => {
@@ -464,7 +590,7 @@ impl Harness<'_> {
         Processes {
             run,
             limits: Limits::of(LoopMode::Lockstep, self.model.agents()),
-            waiting: hmas_plumbing::stop::waiting(self.wait, SLICE, false),
+            waiting: hmas_plumbing::stop::waiting(self.wait, SLICE, self.peers_block),
         }
     }
 
@@ -489,13 +615,40 @@ impl Harness<'_> {
         let mut k = 0;
         'ticks: while k < self.ticks {
             let f = self.frames(k);
+            if k == 1 {
+                // The plant's port waits one slice for the second barrier before State(1); an
+                // agent may say it took State(0) only after its Control(0) (docs/protocol.md,
+                // "Joining"), and a slow one later than that.
+                let attached = || run.dir().announced(RunDir::ATTACHED).len() >= which.len();
+                p.wait(
+                    || format!("{} to say it took State(0)", agents(which)),
+                    || match attached() {
+                        true => Ok(()),
+                        false => {
+                            std::thread::sleep(Duration::from_millis(1));
+                            Err(LinkError::Timeout {
+                                after: Duration::from_millis(1),
+                                what: "attached",
+                            })
+                        }
+                    },
+                )?;
+            }
             plant.publish(&f.header(self.hash), &f.x)?;
             let mut got: Vec<Option<Control>> = vec![None; n];
             let mut stray = None;
+            let mut refused = None;
             let mut left = which.len();
             let what = || format!("Control({k}) of {}", agents(which));
             p.wait(what, || {
                 plant.controls(SLICE, |c| {
+                    let c = match c {
+                        Ok(c) => c,
+                        Err(r) => {
+                            refused = Some(r);
+                            return true;
+                        }
+                    };
                     let i = c.agent as usize;
                     match got.get_mut(i) {
                         Some(slot @ None) if c.tick == k && which.contains(&i) => {
@@ -507,6 +660,18 @@ impl Harness<'_> {
                     left == 0 || stray.is_some()
                 })
             })?;
+            if let Some(r) = refused {
+                verdict = Verdict::Diverged(Divergence {
+                    tick: k,
+                    who: r
+                        .culprit(n)
+                        .map_or("a process".into(), |i| format!("agent {}", i + 1)),
+                    field: "the control's agent".into(),
+                    recorded: "its own".into(),
+                    rerun: format!("agent {} ({r})", r.agent as u64 + 1),
+                });
+                break 'ticks;
+            }
             if let Some(c) = stray {
                 verdict = Verdict::Diverged(Divergence {
                     tick: k,
@@ -817,14 +982,16 @@ fn external(rec: &Recorded, dwell: u64) -> Vec<(u64, String)> {
 
 /// How long the harness waits for the process (until the supervisor stops the run: its
 /// termination flag ends every wait of the bus).
-struct Patience {
+struct Patience<'e> {
     /// The bound for one output of a live process.
     bound: Duration,
+    /// `--exec`'s process, whose end ends every wait.
+    exec: Option<&'e Started>,
 }
 
-impl Patience {
-    /// Waits for `f` (one [`SLICE`] a call) until it gives, the run stops, or `bound` passed
-    /// (then `what` was not sent).
+impl Patience<'_> {
+    /// Waits for `f` (one [`SLICE`] a call) until it gives, the run stops, `--exec`'s process
+    /// ends, or `bound` passed (then `what` was not sent).
     fn wait<T>(
         &self,
         what: impl Fn() -> String,
@@ -832,10 +999,16 @@ impl Patience {
     ) -> Result<T, Halt> {
         let start = Instant::now();
         loop {
-            match f() {
+            let failed = match f() {
                 Ok(v) => return Ok(v),
-                Err(LinkError::Timeout { .. }) => {}
-                Err(e) => return Err(e.into()),
+                Err(LinkError::Timeout { .. }) => None,
+                Err(e) => Some(e),
+            };
+            // Before the stop: the supervisor stops the run when the process is gone, and the
+            // process's own exit says more.
+            self.ended(|| format!("while the rerun waited for {}", what()))?;
+            if let Some(e) = failed {
+                return Err(e.into());
             }
             if hmas_plumbing::stop::requested() {
                 return Err(Halt::Stopped);
@@ -847,17 +1020,30 @@ impl Patience {
     }
 
     /// Waits for the process to come up until it does or the run stops: the supervisor
-    /// bounds a start (a process that does not start is named by it).
+    /// bounds a start (a process that does not start is named by it, an agent of the user's
+    /// own that does not attach too).
     fn forever(&self, mut f: impl FnMut() -> Result<(), LinkError>) -> Result<(), Halt> {
         loop {
-            match f() {
+            let failed = match f() {
                 Ok(()) => return Ok(()),
-                Err(LinkError::Startup(_) | LinkError::Timeout { .. }) => {}
-                Err(e) => return Err(e.into()),
+                Err(LinkError::Startup(_) | LinkError::Timeout { .. }) => None,
+                Err(e) => Some(e),
+            };
+            self.ended(|| "before it attached (its ports up, docs/protocol.md)".to_owned())?;
+            if let Some(e) = failed {
+                return Err(e.into());
             }
             if hmas_plumbing::stop::requested() {
                 return Err(Halt::Stopped);
             }
+        }
+    }
+
+    /// The halt, if `--exec`'s process has ended; `when`: the moment, in words.
+    fn ended(&self, when: impl FnOnce() -> String) -> Result<(), Halt> {
+        match self.exec.and_then(Started::ended) {
+            Some(e) => Err(Halt::Ended(e, when())),
+            None => Ok(()),
         }
     }
 }

@@ -183,6 +183,54 @@ impl<'m> AgentTask<'m> {
     }
 }
 
+/// A law of one agent of your own: its control on each state it answers (docs/protocol.md;
+/// the paper's law is [`agent_control`]). A closure `FnMut(&StateHeader, &[Vec3]) ->
+/// AgentControl` is one.
+pub trait Law {
+    /// The control on State(k): its header (tick, time, the mode in force) and the N
+    /// positions. The plant holds `coupling + u + c_i w` over the tick, so a law of its own
+    /// may put its whole command in `u`.
+    fn control(&mut self, header: &StateHeader, x: &[Vec3]) -> AgentControl;
+}
+
+impl<F: FnMut(&StateHeader, &[Vec3]) -> AgentControl> Law for F {
+    fn control(&mut self, header: &StateHeader, x: &[Vec3]) -> AgentControl {
+        self(header, x)
+    }
+}
+
+/// The loop of one agent, `task`'s, answering with `law` instead of the paper's: every
+/// state until the horizon or the end of the run, checked as [`run`] checks it; `newest`
+/// (real time) answers the newest state that came; `on_tick` sees each tick answered.
+pub fn run_law(
+    ports: &mut impl AgentPorts,
+    task: &AgentTask,
+    law: &mut impl Law,
+    newest: bool,
+    on_tick: &mut dyn FnMut(u64),
+) -> Result<(), AgentError> {
+    loop {
+        let control = ports.state(newest, |(h, x)| {
+            let woke_ns = now_ns();
+            if !task.answers(h, x)? {
+                return Ok(None);
+            }
+            let mut c = Control::new(h.tick, task.index as u32, &law.control(h, x));
+            c.woke_ns = woke_ns;
+            Ok::<_, AgentError>(Some(c))
+        })??;
+        let Some(mut c) = control else {
+            return Ok(());
+        };
+        c.sent_ns = now_ns();
+        ports.controls(std::slice::from_ref(&c))?;
+        on_tick(c.tick);
+        if task.is_last(c.tick) {
+            return Ok(());
+        }
+    }
+}
+
 /// The loop of a host of `tasks` (one or more consecutive agents of one run, as [`hosts`]
 /// makes them): answers every state until the horizon or the end of the run; `newest` (real
 /// time) answers the newest state that came; `on_tick` sees each tick answered.

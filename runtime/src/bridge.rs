@@ -45,6 +45,11 @@ pub fn run(
         controls.clear();
         let mut of_tick = 0;
         let waited = far.controls(bridge.bound, |c| {
+            // What the far link refuses is the far plant's to report; the near plant checks
+            // what is forwarded.
+            let Ok(c) = c else {
+                return of_tick == bridge.agents;
+            };
             // One control an agent: a late one (real time) gives way to its newer one, and one
             // sent again (a host back in the run answers the state again) counts once.
             if let Some(i) = controls.iter().position(|old| old.agent == c.agent) {

@@ -21,14 +21,91 @@ use hmas_model::{Model, Vec3};
 use std::time::Instant;
 
 /// What the plant did with one control frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Accept {
     /// Held for this tick.
     Held,
     /// A second control of one agent for one tick: the first one counts.
     Duplicate,
     /// Rejected (counted): not finite, another tick, or an unknown agent.
-    Rejected,
+    Rejected(Rejection),
+}
+
+/// A control the plant refused, and why (docs/protocol.md, "What the plant refuses").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rejection {
+    /// The agent index the control names (from 0).
+    pub agent: u32,
+    /// The plant's tick when it came.
+    pub tick: u64,
+    /// What is wrong with it.
+    pub why: Why,
+}
+
+/// What is wrong with a control the plant refused.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Why {
+    /// A term that is not finite (or a NaN `phi_min`): its name and value.
+    NotFinite(&'static str, [f64; 3]),
+    /// A control for another tick than the state's.
+    OtherTick(u64),
+    /// An agent index the run does not have (N).
+    NoSuchAgent(usize),
+    /// A control sent by another agent's process, which names it (the link knows who sent
+    /// it: the index of the agent that did, if it sends one agent's controls).
+    OtherAgent(Option<u32>),
+}
+
+impl core::fmt::Display for Rejection {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let (agent, tick) = (self.agent as u64 + 1, self.tick);
+        match self.why {
+            Why::NotFinite(term, v) => write!(
+                f,
+                "agent {agent} sent a control for tick {tick} whose `{term}` is not finite \
+                 ({v:?}): the plant refused it"
+            ),
+            Why::OtherTick(k) => write!(
+                f,
+                "agent {agent} sent a control for tick {k} while the plant was at tick {tick}: \
+                 the plant refused it"
+            ),
+            Why::NoSuchAgent(n) => write!(
+                f,
+                "a control for agent {agent} came at tick {tick}, but the run has {n} agents \
+                 (1 to {n}): the plant refused it"
+            ),
+            Why::OtherAgent(Some(by)) => write!(
+                f,
+                "agent {} sent a control for agent {agent} at tick {tick}: the plant refused \
+                 it (each agent sends its own)",
+                by as u64 + 1
+            ),
+            Why::OtherAgent(None) => write!(
+                f,
+                "a control for agent {agent} came at tick {tick} from a process that does not \
+                 host agent {agent}: the plant refused it"
+            ),
+        }
+    }
+}
+
+impl Rejection {
+    /// Whether the refusal is a fault of the sender: any but a control for an earlier tick in
+    /// real time, which is one that came late (replaced, and counted as missed too).
+    pub fn fault(&self, lockstep: bool) -> bool {
+        lockstep || !matches!(self.why, Why::OtherTick(k) if k < self.tick)
+    }
+
+    /// The agent at fault, as its index (from 0): the sender where the link knows it, else
+    /// the agent the control names, if the run has it.
+    pub fn culprit(&self, agents: usize) -> Option<u32> {
+        match self.why {
+            Why::OtherAgent(by) => by,
+            Why::NoSuchAgent(_) => None,
+            _ => ((self.agent as usize) < agents).then_some(self.agent),
+        }
+    }
 }
 
 /// How one tick of the plant ended.
@@ -53,8 +130,17 @@ pub struct PlantTask<'m> {
     held: Vec<bool>,
     waiting: usize,
     missed: u32,
+    /// Of `missed`, the controls of agents from outside.
+    missed_outside: u32,
     late: u32,
     rejected: u32,
+    /// Told of every control refused that is a fault of its sender ([`Rejection::fault`]).
+    report: fn(&Rejection),
+    /// Whether the run is in lockstep (for [`Rejection::fault`]).
+    lockstep: bool,
+    /// Per agent, whether it is a process from outside (docs/protocol.md), whose figures are
+    /// kept apart.
+    outside: Vec<bool>,
 }
 
 impl<'m> PlantTask<'m> {
@@ -77,8 +163,35 @@ impl<'m> PlantTask<'m> {
             held: vec![false; n],
             waiting: n,
             missed: 0,
+            missed_outside: 0,
             late: 0,
             rejected: 0,
+            report: |_| {},
+            lockstep: true,
+            outside: vec![false; n],
+        }
+    }
+
+    /// The plant, keeping the wake-up and reply times of agents `outside` (indices from 0:
+    /// processes from outside) apart from the others'.
+    pub fn outside(mut self, outside: &[usize]) -> Self {
+        for &i in outside {
+            if let Some(o) = self.outside.get_mut(i) {
+                *o = true;
+            }
+        }
+        self
+    }
+
+    /// The plant, telling `report` of every control it refuses that is a fault of its sender
+    /// in `mode` ([`Rejection::fault`]); the plant process tells the supervisor, which acts
+    /// by the sender's fault policy.
+    pub fn reporting(self, report: fn(&Rejection), mode: LoopMode) -> Self {
+        let lockstep = mode == LoopMode::Lockstep;
+        Self {
+            report,
+            lockstep,
+            ..self
         }
     }
 
@@ -122,14 +235,13 @@ impl<'m> PlantTask<'m> {
     /// Takes one control frame for tick k.
     pub fn accept(&mut self, c: &Control) -> Accept {
         let i = c.agent as usize;
-        let finite = [c.coupling, c.u, c.w]
-            .iter()
-            .flatten()
-            .all(|v| v.is_finite())
-            && !c.phi_min.is_nan();
-        if c.tick != self.k || i >= self.held.len() || !finite {
-            self.rejected += 1;
-            return Accept::Rejected;
+        if let Some(why) = self.wrong(c) {
+            let r = Rejection {
+                agent: c.agent,
+                tick: self.k,
+                why,
+            };
+            return self.refuse(r);
         }
         if self.held[i] {
             return Accept::Duplicate;
@@ -138,6 +250,30 @@ impl<'m> PlantTask<'m> {
         self.waiting -= 1;
         self.controls[i] = c.agent_control();
         Accept::Held
+    }
+
+    /// Counts the refused control `r`, and reports it if it is a fault.
+    pub fn refuse(&mut self, r: Rejection) -> Accept {
+        self.rejected += 1;
+        if r.fault(self.lockstep) {
+            (self.report)(&r);
+        }
+        Accept::Rejected(r)
+    }
+
+    /// What is wrong with control `c` for tick k, if anything.
+    fn wrong(&self, c: &Control) -> Option<Why> {
+        let terms = [("coupling", c.coupling), ("u", c.u), ("w", c.w)];
+        if let Some((term, v)) = terms.iter().find(|(_, v)| !v.iter().all(|x| x.is_finite())) {
+            return Some(Why::NotFinite(term, *v));
+        }
+        if c.phi_min.is_nan() {
+            return Some(Why::NotFinite("phi_min", [c.phi_min; 3]));
+        }
+        if c.agent as usize >= self.held.len() {
+            return Some(Why::NoSuchAgent(self.held.len()));
+        }
+        (c.tick != self.k).then_some(Why::OtherTick(c.tick))
     }
 
     /// Whether every agent's control for tick k is held.
@@ -149,6 +285,8 @@ impl<'m> PlantTask<'m> {
     /// (counted as missed, and the tick as late).
     pub fn fill_missing(&mut self) {
         self.missed += self.waiting as u32;
+        let outside = self.held.iter().zip(&self.outside);
+        self.missed_outside += outside.filter(|&(&held, &o)| o && !held).count() as u32;
         self.late += u32::from(self.waiting > 0);
         self.waiting = 0;
     }
@@ -215,21 +353,25 @@ fn histogram() -> Histogram {
     Histogram::new_with_bounds(1, 3_600_000_000_000, 3).expect("static bounds are valid")
 }
 
-/// Collects the loop latency of every tick and the agents' wake-up and reply times.
+/// Collects the loop latency of every tick and the agents' wake-up and reply times (those
+/// of the agents from outside apart).
 struct Meter {
     tick: Histogram,
     wake: Histogram,
     reply: Histogram,
+    /// The agents from outside's wake-up and reply times, if the run has any.
+    outside: Option<(Histogram, Histogram)>,
     ticks: u64,
     start: Instant,
 }
 
 impl Meter {
-    fn new() -> Self {
+    fn new(outside: bool) -> Self {
         Self {
             tick: histogram(),
             wake: histogram(),
             reply: histogram(),
+            outside: outside.then(|| (histogram(), histogram())),
             ticks: 0,
             start: Instant::now(),
         }
@@ -239,13 +381,16 @@ impl Meter {
         self.ticks >= WARMUP
     }
 
-    /// A control held for the state published at `published_ns`.
-    fn control(&mut self, c: &Control, published_ns: u64) {
+    /// A control held for the state published at `published_ns`, from an agent from outside
+    /// or not.
+    fn control(&mut self, c: &Control, published_ns: u64, outside: bool) {
         if self.measuring() && c.woke_ns != 0 {
-            self.wake
-                .saturating_record(c.woke_ns.saturating_sub(published_ns).max(1));
-            self.reply
-                .saturating_record(c.sent_ns.saturating_sub(c.woke_ns).max(1));
+            let (wake, reply) = match &mut self.outside {
+                Some((wake, reply)) if outside => (wake, reply),
+                _ => (&mut self.wake, &mut self.reply),
+            };
+            wake.saturating_record(c.woke_ns.saturating_sub(published_ns).max(1));
+            reply.saturating_record(c.sent_ns.saturating_sub(c.woke_ns).max(1));
         }
     }
 
@@ -267,6 +412,14 @@ impl Meter {
             loop_us: percentiles(&self.tick),
             wake_us: percentiles(&self.wake),
             reply_us: percentiles(&self.reply),
+            outside: self
+                .outside
+                .as_ref()
+                .map(|(wake, reply)| crate::stats::Outside {
+                    missed: task.missed_outside,
+                    wake_us: percentiles(wake),
+                    reply_us: percentiles(reply),
+                }),
         }
     }
 }
@@ -296,7 +449,7 @@ pub fn run(
     if let Err(e) = ports.await_peers(readers) {
         return (Err(e), LoopStats::default());
     }
-    let mut meter = Meter::new();
+    let mut meter = Meter::new(task.outside.contains(&true));
     // Real time: when State(1) went out, the clock of every later tick (see `bound`).
     let mut clock: Option<Instant> = None;
     let mut loop_ns = 0;
@@ -329,8 +482,12 @@ pub fn run(
             LoopMode::Realtime => START.min(timeout),
         };
         let got = ports.controls(bound, |c| {
-            if task.accept(c) == Accept::Held {
-                meter.control(c, t0);
+            match c.map(|c| (task.accept(c), c)) {
+                Ok((Accept::Held, c)) => meter.control(c, t0, task.outside[c.agent as usize]),
+                Ok(_) => {}
+                Err(r) => {
+                    task.refuse(r);
+                }
             }
             task.complete()
         });

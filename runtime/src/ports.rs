@@ -62,11 +62,13 @@ pub trait PlantPorts {
     /// Publishes State(k).
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), LinkError>;
     /// Gives every control that arrives to `take` until it returns `true` (the tick is
-    /// complete); [`LinkError::Timeout`] after `bound`.
+    /// complete); [`LinkError::Timeout`] after `bound`. A link that knows a control is wrong
+    /// where the plant cannot (iceoryx2: one sent by a process that does not host its agent)
+    /// gives `take` the refusal instead, which the plant counts and reports.
     fn controls(
         &mut self,
         bound: Duration,
-        take: impl FnMut(&Control) -> bool,
+        take: impl FnMut(Result<&Control, crate::plant::Rejection>) -> bool,
     ) -> Result<(), LinkError>;
     /// Waits for the mode in force from `effective_tick`.
     fn mode(&mut self, effective_tick: u64) -> Result<Mode, LinkError>;

@@ -55,4 +55,20 @@ pub struct LoopStats {
     /// Per control, all agents together: the agent has State(k) → it sends Control(k)
     /// (computing the control and publishing it).
     pub reply_us: Percentiles,
+    /// [`LoopStats::wake_us`] and [`LoopStats::reply_us`] of the agents from outside alone
+    /// (docs/protocol.md), when the run has any; the two above are then hmas's own agents'.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub outside: Option<Outside>,
+}
+
+/// The figures of the agents from outside of a run, as their controls say them.
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Outside {
+    /// Their controls that were missing at the deadline (real time), of
+    /// [`LoopStats::missed`].
+    pub missed: u32,
+    /// State(k) published → the agent has it.
+    pub wake_us: Percentiles,
+    /// The agent has State(k) → it sends Control(k).
+    pub reply_us: Percentiles,
 }

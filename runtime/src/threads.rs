@@ -235,16 +235,16 @@ impl PlantPorts for PlantThread {
     fn controls(
         &mut self,
         bound: Duration,
-        mut take: impl FnMut(&Control) -> bool,
+        mut take: impl FnMut(Result<&Control, crate::plant::Rejection>) -> bool,
     ) -> Result<(), LinkError> {
         let start = Instant::now();
         loop {
             let left = bound.saturating_sub(start.elapsed());
             let c = recv(&self.waiting, &self.controls, left, "controls")?;
-            if take(&c) {
+            if take(Ok(&c)) {
                 // What else came is part of this tick too (a duplicate).
                 while let Ok(c) = self.controls.try_recv() {
-                    take(&c);
+                    take(Ok(&c));
                 }
                 return Ok(());
             }

@@ -13,11 +13,15 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus};
 use std::time::{Duration, Instant};
 
-/// One child process.
+/// One process of the run: a child, or an agent from outside that hmas did not start
+/// (docs/protocol.md).
 pub(crate) struct Proc {
     /// Its name in the run (`plant`, `agent-3`, …).
     pub(crate) name: String,
-    pub(crate) child: Child,
+    /// The child (`None`: an agent from outside).
+    pub(crate) child: Option<Child>,
+    /// An agent from outside: its pid, once it declared itself.
+    pub(crate) declared: Option<u32>,
     /// How it ended, once it has.
     pub(crate) status: Option<ExitStatus>,
     /// When it was launched: its startup grace runs from here.
@@ -27,6 +31,28 @@ pub(crate) struct Proc {
 }
 
 impl Proc {
+    /// An agent from outside, named `name`, not declared yet; its attach time runs from now.
+    pub(crate) fn outside(name: String) -> Self {
+        Self {
+            name,
+            child: None,
+            declared: None,
+            status: None,
+            launched: Instant::now(),
+            restarts: 0,
+        }
+    }
+
+    /// Its pid: the child's, or the one an agent from outside declared.
+    pub(crate) fn pid(&self) -> Option<u32> {
+        self.child.as_ref().map(Child::id).or(self.declared)
+    }
+
+    /// Whether it is an agent from outside.
+    pub(crate) fn external(&self) -> bool {
+        self.child.is_none()
+    }
+
     /// Whether this is a plant that ended saying the scenario diverges.
     pub(crate) fn diverged(&self) -> bool {
         self.name == "plant" && self.status.and_then(|s| s.code()) == Some(EXIT_DIVERGED as i32)
@@ -83,9 +109,10 @@ impl Bins {
     }
 }
 
-/// Every process of a run of `config` with `n` agents on this machine, in launch order:
-/// plant, coordinator, recorder (on the first host), agent hosts (`agent-3`, or `agents-0-3`
-/// for several in one process), the bridge (a run spanning machines).
+/// Every process of a run of `config` with `n` agents on this machine that hmas starts, in
+/// launch order: plant, coordinator, recorder (on the first host), agent hosts (`agent-3`,
+/// or `agents-0-3` for several in one process), the bridge (a run spanning machines). The
+/// agents from outside ([`Config::external`]) are not among them.
 pub(crate) fn names(config: &Config, n: usize) -> Vec<String> {
     let mut names = Vec::new();
     if config.machines.as_ref().is_none_or(Machines::main) {
@@ -103,8 +130,24 @@ pub(crate) fn names(config: &Config, n: usize) -> Vec<String> {
 }
 
 /// The agent hosts on this machine: this machine's agents of a run spanning machines, K to a
-/// process; else every agent, as the layout says.
+/// process; else every agent, as the layout says; the agents from outside taken out of them
+/// (a host of agents 0 to 3 without agent 2 is the hosts 0-1 and 3).
 fn agent_hosts(config: &Config, n: usize) -> Vec<core::ops::Range<usize>> {
+    let outside = |i: &usize| config.external.contains(i);
+    let mut hosts = Vec::new();
+    for h in laid_out(config, n) {
+        let mut start = h.start;
+        for i in h.clone().filter(outside) {
+            hosts.extend((start < i).then_some(start..i));
+            start = i + 1;
+        }
+        hosts.extend((start < h.end).then_some(start..h.end));
+    }
+    hosts
+}
+
+/// The agent hosts as the layout says, every agent in one.
+fn laid_out(config: &Config, n: usize) -> Vec<core::ops::Range<usize>> {
     let k = config.agents_per_process;
     match &config.machines {
         Some(m) => {
@@ -141,9 +184,10 @@ fn bridge_args(c: &mut Command, config: &Config, m: &Machines, local_processes: 
     }
 }
 
-/// The processes of a run that read its states: every one but the plant.
+/// The processes of a run that read its states: every one but the plant, the agents from
+/// outside too.
 fn readers(config: &Config, n: usize) -> usize {
-    names(config, n).len() - 1
+    names(config, n).len() - 1 + config.external.len()
 }
 
 /// How to start the processes of a run (and one of them again).
@@ -266,7 +310,8 @@ impl Launch<'_> {
             .with_context(|| format!("cannot start {name}"))?;
         let proc = Proc {
             name: name.to_string(),
-            child,
+            child: Some(child),
+            declared: None,
             status: None,
             launched: Instant::now(),
             restarts: 0,
@@ -277,20 +322,21 @@ impl Launch<'_> {
             .hosts
             .as_ref()
             .and_then(|h| h.named(name)?.cpus.clone());
+        let pid = proc.pid().unwrap_or(0);
         let pinned = match own {
-            Some(cpus) => crate::Placement::List(cpus).pin(proc.child.id(), name, j),
-            None => self.config.cpus.pin(proc.child.id(), name, j),
+            Some(cpus) => crate::Placement::List(cpus).pin(pid, name, j),
+            None => self.config.cpus.pin(pid, name, j),
         };
         if let Err(e) = pinned {
             let mut proc = proc;
-            let _ = proc.child.kill();
-            let _ = proc.child.wait();
+            kill(&mut proc.child);
             return Err(e);
         }
         Ok(proc)
     }
 
-    /// Starts every process; if one cannot start, kills those started.
+    /// Starts every process, then adds the agents from outside, which it does not start; if
+    /// one cannot start, kills those started.
     pub(crate) fn all(&self) -> Result<Vec<Proc>> {
         let names = self.names();
         let mut procs: Vec<Proc> = Vec::with_capacity(names.len());
@@ -298,21 +344,33 @@ impl Launch<'_> {
             match self.one(name, j) {
                 Ok(p) => procs.push(p),
                 Err(e) => {
-                    terminate(&mut procs, nix::sys::signal::Signal::SIGKILL);
                     for p in &mut procs {
-                        let _ = p.child.wait();
+                        kill(&mut p.child);
                     }
                     return Err(e);
                 }
             }
         }
+        let outside = self.config.external.iter();
+        procs.extend(outside.map(|&i| Proc::outside(hmas_plumbing::external::process_name(i))));
         Ok(procs)
     }
 }
 
+/// Kills `child` and reaps it, if there is one.
+pub(crate) fn kill(child: &mut Option<Child>) {
+    if let Some(c) = child {
+        let _ = c.kill();
+        let _ = c.wait();
+    }
+}
+
+/// Sends `sig` to every child that runs (never to an agent from outside: its process is the
+/// user's, and it ends on the run's final state).
 pub(crate) fn terminate(procs: &mut [Proc], sig: nix::sys::signal::Signal) {
-    for p in procs.iter().filter(|p| p.status.is_none()) {
-        let pid = nix::unistd::Pid::from_raw(p.child.id() as i32);
+    let children = procs.iter().filter(|p| p.status.is_none());
+    for child in children.filter_map(|p| p.child.as_ref()) {
+        let pid = nix::unistd::Pid::from_raw(child.id() as i32);
         let _ = nix::sys::signal::kill(pid, sig);
     }
 }

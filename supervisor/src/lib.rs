@@ -27,6 +27,7 @@ pub mod hosts;
 mod launch;
 pub mod logs;
 pub mod machines;
+mod outside;
 pub mod placement;
 pub mod policy;
 mod watch;
@@ -96,6 +97,11 @@ pub struct Config {
     /// A run spanning machines (`--machines FILE --host NAME`): this machine's part, and
     /// a bridge to the others over zenoh.
     pub machines: Option<machines::Machines>,
+    /// The agents (indices from 0) that are processes of the user's own, which hmas does not
+    /// start but waits for (`--external agent:I`, docs/protocol.md).
+    pub external: Vec<usize>,
+    /// How long an agent from outside may take to declare itself and have its ports up.
+    pub attach_timeout: Duration,
     /// Where the run says how far it is while it goes (`hmas run`'s run id on stdout and its
     /// progress line); `None`: nobody asks.
     pub progress: Option<std::sync::Arc<Progress>>,
@@ -159,11 +165,12 @@ impl Config {
         }
     }
 
-    /// Whether the coordinator may block while the others do not, or the other way round:
-    /// then the plant and the coordinator, whose samples the other side reads, wake their
-    /// readers (`--peers-block`). The hosts' readers (the plant, the recorder) wait as they do.
+    /// Whether the coordinator may block while the others do not, or the other way round,
+    /// or an agent from outside may block (it waits as it likes: docs/protocol.md): then the
+    /// plant and the coordinator, whose samples the other side reads, wake their readers
+    /// (`--peers-block`). The hosts' readers (the plant, the recorder) wait as they do.
     pub fn peers_block(&self) -> bool {
-        self.coordinator_wait().may_block() != self.wait.may_block()
+        self.coordinator_wait().may_block() != self.wait.may_block() || !self.external.is_empty()
     }
 
     /// `hmas run SCENARIO` with every default: lockstep, blocking waits, unpinned, no
@@ -191,6 +198,8 @@ impl Config {
             agents_per_process: 1,
             hosts: None,
             machines: None,
+            external: Vec::new(),
+            attach_timeout: DEFAULT_ATTACH,
             progress: None,
         }
     }
@@ -202,6 +211,9 @@ impl Config {
         self.out.is_some() || self.live.is_some()
     }
 }
+
+/// The default of [`Config::attach_timeout`].
+pub const DEFAULT_ATTACH: Duration = Duration::from_secs(30);
 
 /// The default of [`Config::max_ticks`]: 10⁸ ticks, about a minute of simulation for four
 /// agents (a `dt` of 1e-9 asks for 10⁹ and more, by a slip of a digit).
@@ -229,6 +241,10 @@ pub enum End {
     },
     /// A process stopped making progress and its policy stopped the run: the fault in words.
     Fault(String),
+    /// The supervisor stopped the run for what it was told or found: a control the plant
+    /// refused (its sender's policy stop), a claim of an agent from outside it refused, one
+    /// that did not attach in time.
+    Said(String),
     /// The caller's play ([`execute_beside`]) failed: why.
     Played(String),
 }
@@ -255,6 +271,7 @@ impl std::fmt::Display for End {
                 write!(f, "{name} (pid {pid}) {how}; stopped the rest of the run")
             }
             Self::Fault(what) => write!(f, "{what}; stopped the run (--on-fault stop)"),
+            Self::Said(what) => write!(f, "{what}; stopped the run"),
             Self::Played(why) => write!(f, "{why}; stopped the run"),
         }
     }
@@ -295,7 +312,7 @@ macro_rules! say {
 /// that could not start (a bad scenario or config, a missing binary, no room for its files).
 pub fn execute(config: &Config) -> Result<Outcome> {
     let loaded = hmas_plumbing::load(&config.scenario)?;
-    let (outcome, _) = host(config, &loaded.model, None::<(&Beside, NoPlay)>)?;
+    let (outcome, _) = host(config, &loaded, None::<(&Beside, NoPlay)>)?;
     Ok(outcome)
 }
 
@@ -365,11 +382,15 @@ pub fn execute_beside<T: Send, E: std::fmt::Display + Send>(
     beside: &Beside,
     play: impl FnOnce(&Run) -> std::result::Result<T, E> + Send,
 ) -> Result<(Outcome, std::result::Result<T, E>)> {
-    let model = match beside.scenario {
-        Some(text) => hmas_model::Model::load(text, &beside.name(config))?,
-        None => hmas_plumbing::load(&config.scenario)?.model,
+    let loaded = match beside.scenario {
+        Some(text) => hmas_plumbing::Loaded {
+            model: hmas_model::Model::load(text, &beside.name(config))?,
+            text: text.to_owned(),
+            hash: hmas_model::model::scenario_hash(text),
+        },
+        None => hmas_plumbing::load(&config.scenario)?,
     };
-    let (outcome, played) = host(config, &model, Some((beside, play)))?;
+    let (outcome, played) = host(config, &loaded, Some((beside, play)))?;
     let played = played.context("the play did not run")?;
     Ok((outcome, played))
 }
@@ -379,12 +400,13 @@ pub fn execute_beside<T: Send, E: std::fmt::Display + Send>(
 /// what cannot run, make the run, start and watch its processes (and the play), then end it.
 fn host<T: Send, E: std::fmt::Display + Send>(
     config: &Config,
-    model: &hmas_model::Model,
+    loaded: &hmas_plumbing::Loaded,
     beside: Option<(
         &Beside,
         impl FnOnce(&Run) -> std::result::Result<T, E> + Send,
     )>,
 ) -> Result<(Outcome, Option<std::result::Result<T, E>>)> {
+    let model = &loaded.model;
     let about = beside.as_ref().map(|(b, _)| *b);
     refuse(config, model, about)?;
     let bins = Bins::find()?;
@@ -392,7 +414,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         // The play's waits and back-pressure look at this flag; set on the same signals.
         hmas_plumbing::stop::handle_termination()?;
     }
-    let (run, scenario) = make_run(config, model, about)?;
+    let (run, scenario) = make_run(config, loaded, about)?;
     let signals = Signals::forward()?;
     let n = model.agents();
     let mut watching = Watching {
@@ -404,6 +426,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         holding: None,
         suspects: Default::default(),
         faults: Faults::open(&run, config, n)?,
+        outside: outside::Outside::new(&run, config, &loaded.hash),
         launch: Launch {
             bins: &bins,
             config,
@@ -450,6 +473,12 @@ fn refuse(config: &Config, model: &hmas_model::Model, beside: Option<&Beside>) -
     }
     let n = model.agents();
     check(config)?;
+    if let Some(i) = config.external.iter().find(|&&i| i >= n) {
+        bail!(
+            "--external agent:{}: the scenario has {n} agents (agent:1 to agent:{n})",
+            i + 1
+        );
+    }
     if let Some(h) = &config.hosts {
         h.check(n, Placement::cpus())?;
     }
@@ -487,9 +516,10 @@ fn refuse(config: &Config, model: &hmas_model::Model, beside: Option<&Beside>) -
 /// the caller's [`Progress`] its id. The run, and the scenario file its processes load.
 fn make_run(
     config: &Config,
-    model: &hmas_model::Model,
+    loaded: &hmas_plumbing::Loaded,
     beside: Option<&Beside>,
 ) -> Result<(Run, PathBuf)> {
+    let model = &loaded.model;
     let cleaned = hmas_links::cleanup_stale(&config.base)?;
     if !cleaned.runs.is_empty() {
         say!(
@@ -502,14 +532,13 @@ fn make_run(
     let run = hmas_links::create_run(&config.base)?;
     let n = model.agents();
     let label = beside.and_then(|b| b.label.as_deref());
-    write_info(&run, config, n, label)?;
+    let copy = run.root().join(hmas_plumbing::RunDir::SCENARIO);
+    hmas_plumbing::run_dir::write_private(&copy, loaded.text.as_bytes())
+        .with_context(|| format!("cannot write {}", copy.display()))?;
+    write_model(&run, model, &loaded.hash)?;
+    write_info(&run, config, loaded, label)?;
     let scenario = match beside.and_then(|b| b.scenario) {
-        Some(text) => {
-            let path = run.root().join(hmas_plumbing::RunDir::SCENARIO);
-            hmas_plumbing::run_dir::write_private(&path, text.as_bytes())
-                .with_context(|| format!("cannot write {}", path.display()))?;
-            path
-        }
+        Some(_) => copy,
         None => config.scenario.clone(),
     };
     say!(
@@ -535,6 +564,22 @@ fn make_run(
             config,
             "hmas: live view: ws://{addr}/?token={token} (open it in Foxglove or Lichtblick; a \
              viewer without the token sees the run but cannot raise events)"
+        );
+    }
+    for &i in &config.external {
+        say!(
+            config,
+            "hmas: run {id} waits up to {:?} for agent {agent}, a process of yours (docs/protocol.md): \
+             start it with --run {id} --agent {agent}{base}, e.g. `python python/examples/paper_law.py \
+             --run {id} --agent {agent}{base}`",
+            config.attach_timeout,
+            id = run.id(),
+            agent = i + 1,
+            base = if config.base == Path::new(hmas_plumbing::DEFAULT_BASE) {
+                String::new()
+            } else {
+                format!(" --base {}", config.base.display())
+            },
         );
     }
     // After the line that names the run: a caller's lines about it come after that one.
@@ -672,6 +717,7 @@ fn end(
         Some(Stop::TimeLimit) => End::TimeLimit,
         Some(Stop::Died(name, pid, how)) => End::Died { name, pid, how },
         Some(Stop::Fault(f)) => End::Fault(f.describe()),
+        Some(Stop::Said(what)) => End::Said(what),
         Some(Stop::Played(why)) => End::Played(why),
     };
     Outcome {
@@ -737,6 +783,30 @@ fn check(config: &Config) -> Result<()> {
             bail!("{machines}: {why}");
         }
     }
+    if !config.external.is_empty() {
+        let external: Vec<String> = config
+            .external
+            .iter()
+            .map(|i| format!("agent:{}", i + 1))
+            .collect();
+        let external = format!("--external {}", external.join(","));
+        config
+            .link
+            .refuse(Capability::OutsideAgents)
+            .with_context(|| external.clone())?;
+        if config.on_fault.of("agent") == FaultPolicy::Restart {
+            bail!(
+                "{external} with --on-fault {}: hmas can start again only the agents it started, \
+                 not a process of yours; give agent=hold or agent=stop",
+                config.on_fault
+            );
+        }
+        if config.machines.is_some() {
+            bail!(
+                "{external}: not with --machines (agents from outside join a run on one machine)"
+            );
+        }
+    }
     if config.agents_per_process == 0 {
         bail!("--agents-per-process 0: a process hosts at least one agent");
     }
@@ -758,16 +828,35 @@ fn check(config: &Config) -> Result<()> {
     Ok(())
 }
 
+/// Leaves the model as the run's processes hold it in the run's directory, for agents from
+/// outside (docs/protocol.md, "model.json"), before anything starts.
+fn write_model(run: &Run, model: &hmas_model::Model, hash: &[u8; 32]) -> Result<()> {
+    let path = run.root().join(hmas_plumbing::RunDir::MODEL);
+    let json = hmas_plumbing::external::model_json(model, hash);
+    hmas_plumbing::run_dir::write_private(&path, json.as_bytes())
+        .with_context(|| format!("cannot write {}", path.display()))
+}
+
 /// Says in the run's directory what it runs, for `hmas runs` and clients: the scenario
 /// file, or the `label` of a run played beside.
-fn write_info(run: &Run, config: &Config, n: usize, label: Option<&str>) -> Result<()> {
+fn write_info(
+    run: &Run,
+    config: &Config,
+    loaded: &hmas_plumbing::Loaded,
+    label: Option<&str>,
+) -> Result<()> {
+    let (model, hash) = (&loaded.model, &loaded.hash);
     let info = hmas_plumbing::RunInfo {
         scenario: Some(label.map_or_else(|| config.scenario.display().to_string(), str::to_owned)),
-        agents: Some(n),
+        agents: Some(model.agents()),
         mode: Some(config.mode.to_string()),
         wait: Some(config.wait.to_string()),
         link: Some(config.link.to_string()),
         out: config.out.as_deref().map(|p| p.display().to_string()),
+        protocol: Some(hmas_plumbing::external::PROTOCOL),
+        external: config.external.clone(),
+        scenario_sha256: Some(hmas_runtime::agent::hex(hash)),
+        ticks: Some(model.ticks),
     };
     run.dir().write_info(&info).with_context(|| {
         format!(

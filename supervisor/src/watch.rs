@@ -23,6 +23,9 @@ pub(crate) enum Stop {
     Died(String, u32, String),
     TimeLimit,
     Fault(Fault),
+    /// A fault the supervisor was told of (the plant's word on a refused control), or a
+    /// refusal of an agent from outside: what, in words.
+    Said(String),
     /// The caller's play failed: why.
     Played(String),
 }
@@ -38,43 +41,66 @@ pub(crate) struct Fault {
     /// How long ago the plant ended, when this process still waits for a peer: nothing will
     /// come ([`stranded`]).
     stranded: Option<Duration>,
+    /// Whether it is an agent from outside (docs/protocol.md), which its user knows by its
+    /// number rather than its process's name.
+    external: bool,
 }
 
 impl Fault {
+    /// Who: `agent-1 (pid 812)`, or for an agent from outside `agent-1 (pid 812; agent 2,
+    /// yours)`.
+    fn who(&self) -> String {
+        match self.external {
+            true => format!(
+                "{} (pid {}; {}, yours)",
+                self.name,
+                self.pid,
+                person(&self.name)
+            ),
+            false => format!("{} (pid {})", self.name, self.pid),
+        }
+    }
+
     /// The fault in words: who, since when, at which tick, in which state.
     pub(crate) fn describe(&self) -> String {
         match (&self.seen, self.stranded) {
             (Some(s), Some(ago)) => format!(
-                "{} (pid {}) still waits for a peer after tick {}, but the plant ended {} ms ago \
+                "{} still waits for a peer after tick {}, but the plant ended {} ms ago \
                  and nothing more will come ({})",
-                self.name,
-                self.pid,
+                self.who(),
                 s.beat.tick,
                 ago.as_millis(),
                 self.state
             ),
             (None, _) => format!(
-                "{} (pid {}) did not start: no sign of life since it was launched ({})",
-                self.name, self.pid, self.state
+                "{} did not start: no sign of life since it was launched ({})",
+                self.who(),
+                self.state
             ),
             (Some(s), _) if s.beat.phase == Phase::Done => format!(
-                "{} (pid {}) said it was done after tick {} but has not exited for {} s ({})",
-                self.name,
-                self.pid,
+                "{} said it was done after tick {} but has not exited for {} s ({})",
+                self.who(),
                 s.beat.tick,
                 s.ago.as_secs(),
                 self.state
             ),
             (Some(s), None) => format!(
-                "{} (pid {}) stopped making progress after tick {}: no sign of life for {} ms ({})",
-                self.name,
-                self.pid,
+                "{} stopped making progress after tick {}: no sign of life for {} ms ({})",
+                self.who(),
                 s.beat.tick,
                 s.ago.as_millis(),
                 self.state
             ),
         }
     }
+}
+
+/// The agent a process of one agent is to people (`agent-1` is `agent 2`, numbered from 1 as
+/// on the command line), or its name.
+fn person(name: &str) -> String {
+    name.strip_prefix("agent-")
+        .and_then(|i| i.parse::<usize>().ok())
+        .map_or_else(|| name.to_owned(), |i| format!("agent {}", i + 1))
 }
 
 /// What the kernel says process `pid` is doing: the state letter of `/proc/<pid>/stat`.
@@ -251,7 +277,7 @@ impl Faults {
     /// Reports `action` (stop, hold, resume, restart) with `what` as its reason, and says it
     /// on stderr unless quiet (a stop the final report says); `tick`: the last tick of the
     /// process concerned.
-    fn note(&self, action: &str, tick: u64, what: &str) {
+    pub(crate) fn note(&self, action: &str, tick: u64, what: &str) {
         if !self.quiet && action != "stop" {
             eprintln!("hmas: {what}");
         }
@@ -277,6 +303,8 @@ pub(crate) struct Watching<'a> {
     pub(crate) suspects: std::collections::BTreeMap<u32, Suspect>,
     /// Where actions are reported.
     pub(crate) faults: Faults,
+    /// The agents from outside: their claims, checked, and how long they may take to attach.
+    pub(crate) outside: crate::outside::Outside,
     /// How to start a child again.
     pub(crate) launch: Launch<'a>,
 }
@@ -288,23 +316,26 @@ impl Watching<'_> {
             if p.status.is_some() {
                 return None;
             }
+            // An agent from outside that has not declared itself is watched by
+            // `Outside::look`.
+            let pid = p.pid()?;
             // A beat of a predecessor (started again in its place) is not one of this process.
-            let seen = self
-                .watch
-                .seen(&p.name)
-                .filter(|s| s.beat.pid == p.child.id());
+            let seen = self.watch.seen(&p.name).filter(|s| s.beat.pid == pid);
             let stranded = stranded(self.plant_ended, &seen, self.startup);
+            let startup = match p.external() {
+                true => self.outside.attach,
+                false => self.startup,
+            };
             let late = match &seen {
                 _ if stranded.is_some() => true,
-                None => p.launched.elapsed() > self.startup,
+                None => p.launched.elapsed() > startup,
                 Some(s) if s.beat.phase == Phase::Done => s.ago > DONE_GRACE,
                 Some(s) => s.ago > self.bound,
             };
             if !late {
-                self.suspects.remove(&p.child.id());
+                self.suspects.remove(&pid);
                 return None;
             }
-            let pid = p.child.id();
             let (state, mut words) = described(pid);
             let fault = match (&seen, state) {
                 _ if stranded.is_some() => true,
@@ -331,6 +362,7 @@ impl Watching<'_> {
                     seen,
                     state: words,
                     stranded,
+                    external: p.external(),
                 };
                 (j, f)
             })
@@ -351,6 +383,14 @@ impl Watching<'_> {
     /// Looks at the children and acts on a fault by its process's policy: a fault to stop the
     /// run for, if there is one.
     fn look(&mut self, procs: &mut [Proc]) -> Option<Stop> {
+        if let Some(stop) = self.outside.look(procs, &self.faults) {
+            return Some(stop);
+        }
+        for r in self.watch.reports() {
+            if let Some(stop) = self.reported(procs, r) {
+                return Some(stop);
+            }
+        }
         let Some((j, f)) = self.fault(procs) else {
             if let Some((name, since)) = self.holding.take() {
                 let what = format!(
@@ -385,6 +425,87 @@ impl Watching<'_> {
         None
     }
 
+    /// Acts on report `r` (a control the plant refused) by its culprit's policy: the stop, if
+    /// it stops the run.
+    fn reported(&mut self, procs: &mut [Proc], r: hmas_plumbing::liveness::Report) -> Option<Stop> {
+        let culprit = procs.iter().position(|p| hosts(&p.name, &r.about));
+        let policy = culprit.map(|j| self.launch.config.on_fault.of(&procs[j].name));
+        match (culprit, policy) {
+            (Some(_), Some(FaultPolicy::Hold)) => {
+                let what = format!(
+                    "{}; the run goes on (--on-fault hold): in lockstep it waits for a control \
+                     the plant can take, in real time the agent's previous one stands in",
+                    r.what
+                );
+                self.faults.note("hold", r.tick, &what);
+                None
+            }
+            (Some(j), Some(FaultPolicy::Restart)) => {
+                let e = self.restart(&mut procs[j], &r.what, r.tick).err()?;
+                self.faults.note("stop", r.tick, &e.to_string());
+                Some(Stop::Said(e.to_string()))
+            }
+            _ => {
+                let what = format!("{}; stopping the run (--on-fault stop)", r.what);
+                self.faults.note("stop", r.tick, &what);
+                Some(Stop::Said(r.what))
+            }
+        }
+    }
+
+    /// Ends the watch of the agents from outside that are gone, of every one once the run is
+    /// being stopped (`over`), of those that never came once the plant ended, and of those
+    /// still there a grace after the plant ended: hmas does not stop them, they end on the
+    /// run's final state or its directory's removal. The stop, if one is gone before it said it
+    /// was done while the run goes on.
+    fn outside_ended(&mut self, procs: &mut [Proc], over: bool) -> Option<Stop> {
+        let lingered = self.plant_ended.is_some_and(|t| t.elapsed() > GRACE);
+        let mut stop = None;
+        for p in procs
+            .iter_mut()
+            .filter(|p| p.external() && p.status.is_none())
+        {
+            let tick = self.tick_of(&p.name);
+            let done = self
+                .watch
+                .seen(&p.name)
+                .is_some_and(|s| s.beat.phase == Phase::Done);
+            let ended = match p.declared {
+                Some(pid) if !crate::outside::alive(pid) => {
+                    if !done && !over && self.plant_ended.is_none() && stop.is_none() {
+                        let how = format!(
+                            "is gone after tick {tick} without saying it was done ({}, a \
+                             process of yours: hmas cannot start it again)",
+                            person(&p.name)
+                        );
+                        let why = format!("{} (pid {pid}) {how}", p.name);
+                        self.faults
+                            .note("stop", tick, &format!("{why}; stopping the run"));
+                        stop = Some(Stop::Died(p.name.clone(), pid, how));
+                    }
+                    true
+                }
+                None => over || self.plant_ended.is_some(),
+                // A run being stopped publishes nothing more: the agent learns of the end by
+                // the run's directory going, which waits for nothing of it.
+                Some(_) if over => true,
+                Some(pid) if lingered => {
+                    eprintln!(
+                        "hmas: {} (pid {pid}, from outside) still runs after the run ended; left \
+                         alone",
+                        p.name
+                    );
+                    true
+                }
+                Some(_) => false,
+            };
+            if ended {
+                p.status = Some(std::os::unix::process::ExitStatusExt::from_raw(0));
+            }
+        }
+        stop
+    }
+
     /// Reports the stop for fault `f`.
     fn stop(&self, f: Fault, tick: u64) -> Option<Stop> {
         let what = format!("{}; stopping the run (--on-fault stop)", f.describe());
@@ -411,7 +532,7 @@ impl Watching<'_> {
         if expected {
             return None;
         }
-        let (pid, tick) = (p.child.id(), self.tick_of(&p.name));
+        let (pid, tick) = (p.pid().unwrap_or(0), self.tick_of(&p.name));
         let mut how = describe(&status);
         if let Some(words) = crate::logs::last_words(self.launch.run.root(), &p.name) {
             how = format!("{how} ({words})");
@@ -437,8 +558,7 @@ impl Watching<'_> {
             return Err(Unrestarted::TooOften { why });
         }
         if p.status.is_none() {
-            let _ = p.child.kill();
-            let _ = p.child.wait();
+            crate::launch::kill(&mut p.child);
         }
         // The dead process's ports, so that its successor finds room in every service.
         let _ = hmas_links::release_dead(self.launch.config.link, self.launch.run);
@@ -457,10 +577,21 @@ impl Watching<'_> {
         }
         let what = format!(
             "{why}; started it again as pid {} (--on-fault restart, {restarts} of {MAX_RESTARTS})",
-            p.child.id()
+            p.pid().unwrap_or(0)
         );
         self.faults.note("restart", tick, &what);
         Ok(())
+    }
+}
+
+/// Whether the process named `name` hosts the agent whose process name is `agent`
+/// (`agent-3`): it is that process, or a host of several agents among which is agent 3.
+fn hosts(name: &str, agent: &str) -> bool {
+    let index = |n: &str, prefix| n.strip_prefix(prefix).map(hmas_runtime::agent::parse_range);
+    match (index(name, "agents-"), index(agent, "agent-")) {
+        _ if name == agent => true,
+        (Some(Ok(range)), Some(Ok(one))) => range.contains(&one.start),
+        _ => false,
     }
 }
 
@@ -481,7 +612,10 @@ pub(crate) fn supervise(
     loop {
         for j in 0..procs.len() {
             let p = &mut procs[j];
-            let Ok(Some(status)) = p.status.map_or_else(|| p.child.try_wait(), |_| Ok(None)) else {
+            let Some(child) = p.child.as_mut().filter(|_| p.status.is_none()) else {
+                continue;
+            };
+            let Ok(Some(status)) = child.try_wait() else {
                 continue;
             };
             p.status = Some(status);
@@ -491,6 +625,9 @@ pub(crate) fn supervise(
             if stop.is_none() {
                 stop = watching.ended(procs, j, status);
             }
+        }
+        if let Some(gone) = watching.outside_ended(procs, stop.is_some() || kill_at.is_some()) {
+            stop = stop.or(Some(gone));
         }
         let played = beside.is_none_or(crate::Played::done);
         if played && procs.iter().all(|p| p.status.is_some()) {

@@ -17,19 +17,16 @@ from __future__ import annotations
 import os
 import re
 import signal
-import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
 import pytest
-from mcap.reader import make_reader
-from mcap_protobuf.decoder import DecoderFactory
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
-from check_recording import REPO, check_recording, to_dict  # noqa: E402
+from check_recording import REPO, check_recording  # noqa: E402
+from processes import Proc, topic  # noqa: E402
 from hmas_client import DEFAULT_BASE, RunClient, shm_leftovers  # noqa: E402
 
 # The binary scripts/test builds (cargo build --workspace --bins), or $HMAS_BIN, as in
@@ -51,82 +48,21 @@ IO_TIMEOUT = 20.0
 RUN_ID = re.compile(r"hmas: run (\d+-[0-9a-f]+) ")
 
 
-class Launched:
-    """`hmas run` in the background, its stderr collected line by line."""
+class Launched(Proc):
+    """`hmas run ARGS…` in the background, its output collected line by line."""
 
     def __init__(self, *args: str | Path) -> None:
         if not BIN.is_file():
             pytest.fail(f"{BIN} is missing: build it first (cargo build --workspace --bins)")
-        self.args = [str(BIN), *map(str, args)]
-        self.proc = subprocess.Popen(
-            self.args,
-            cwd=REPO,
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        self.stderr: list[str] = []
-        self.stdout: list[str] = []
-        self._changed = threading.Condition()
-        self._threads = [
-            threading.Thread(target=self._drain, args=(self.proc.stderr, self.stderr), daemon=True),
-            threading.Thread(target=self._drain, args=(self.proc.stdout, self.stdout), daemon=True),
-        ]
-        for t in self._threads:
-            t.start()
-
-    def _drain(self, stream, lines: list[str]) -> None:
-        for line in stream:
-            with self._changed:
-                lines.append(line)
-                self._changed.notify_all()
-        with self._changed:
-            self._changed.notify_all()
+        super().__init__([BIN, *args], "hmas run")
 
     def run_id(self, timeout: float) -> str:
         """The run id from the `hmas: run <ID> — …` line."""
-        deadline = time.monotonic() + timeout
-        with self._changed:
-            while True:
-                for line in self.stderr:
-                    if m := RUN_ID.match(line):
-                        return m.group(1)
-                if self.proc.poll() is not None and not any(t.is_alive() for t in self._threads):
-                    pytest.fail(f"hmas run exited {self.proc.returncode} before naming its run\n{self.output()}")
-                left = deadline - time.monotonic()
-                if left <= 0:
-                    pytest.fail(f"hmas run named no run within {timeout} s\n{self.output()}")
-                self._changed.wait(min(left, 0.5))
-
-    def wait(self, timeout: float) -> int:
-        try:
-            code = self.proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            pytest.fail(f"hmas run still running after {timeout} s\n{self.output()}")
-        for t in self._threads:
-            t.join(timeout=10)
-        return code
+        return self.line(self.stderr, RUN_ID, timeout).group(1)
 
     def stop(self) -> None:
         """Ends the run if it is still going (after a failure): SIGINT, then SIGKILL."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-
-    def output(self) -> str:
-        return f"$ {' '.join(self.args)}\nstdout:\n{''.join(self.stdout)}\nstderr:\n{''.join(self.stderr)}"
-
-
-def topic(path: Path, name: str) -> list[dict]:
-    """The messages on `name`, decoded from the file's own schema (check_recording.to_dict)."""
-    with open(path, "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
-        return [to_dict(v) for _s, _c, _m, v in reader.iter_decoded_messages(topics=[name])]
+        super().stop(grace=15)
 
 
 def test_python_client_reads_state_and_triggers_an_event(tmp_path: Path) -> None:

@@ -45,6 +45,18 @@ pub fn hmas_bin() -> PathBuf {
     bin
 }
 
+/// The example agent of the `hmas-agent` crate (`agent/examples/saturated.rs`), an agent
+/// from outside (docs/protocol.md), built beside the tests by `cargo test`.
+pub fn example_agent() -> PathBuf {
+    let bin = hmas_bin().with_file_name("examples").join("saturated");
+    assert!(
+        bin.exists(),
+        "{} is missing (cargo test builds examples)",
+        bin.display()
+    );
+    bin
+}
+
 /// Runs `hmas ARGS…` and returns its output.
 pub fn hmas(args: &[&str]) -> Output {
     Command::new(hmas_bin())

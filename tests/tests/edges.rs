@@ -3,7 +3,9 @@
 //! files printed on a terminal.
 
 use hmas_tests::{cat, hmas, hmas_bin, out_dir, scenario, Running};
+use std::path::Path;
 use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
 
 /// Whether `bytes` hold a control character other than a line end (what would move a
 /// terminal's cursor or clear its screen).
@@ -21,6 +23,17 @@ fn raw_control(bytes: &[u8]) -> bool {
 fn two_hundred_concurrent_events_each_get_an_answer() {
     let file = scenario("paper-fig1.toml");
     let run = Running::start(&[file.to_str().unwrap(), "--mode", "realtime"]);
+    // Against a run that is going: its start beside 200 starting processes on two CPUs can
+    // take longer than an event's 5 s (seen: "timed out after 5s waiting for the coordinator
+    // to come up"), and that is not what this is about.
+    let attached = Path::new("/tmp/hmas")
+        .join(&run.id)
+        .join("attached/coordinator");
+    let until = Instant::now() + Duration::from_secs(60);
+    while !attached.exists() {
+        assert!(Instant::now() < until, "the run never got going");
+        std::thread::sleep(Duration::from_millis(10));
+    }
     let children: Vec<_> = (0..200)
         .map(|_| {
             Command::new(hmas_bin())

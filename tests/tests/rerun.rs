@@ -438,3 +438,111 @@ fn bad_input_gets_one_clear_line() {
         text(&o).1
     );
 }
+
+/// paper-fig3 for its first 2 s, recorded by `hmas sim` into `dir`: the scenario and the file.
+fn short_fig3(dir: &Path) -> (Model, PathBuf) {
+    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
+    let text = text.replace("duration = 30.0", "duration = 2.0");
+    let file = dir.join("fig3-2s.toml");
+    std::fs::write(&file, &text).unwrap();
+    let out = dir.join("fig3-2s.mcap");
+    sim_out(&file, &out);
+    (Model::load(&text, "fig3-2s").unwrap(), out)
+}
+
+/// `--exec`'s value for the Rust example agent with top speed `max_speed`.
+fn example_exec(max_speed: &str) -> String {
+    format!(
+        "{} --max-speed {max_speed}",
+        hmas_tests::example_agent().display()
+    )
+}
+
+#[test]
+fn an_agent_of_ones_own_with_the_papers_law_reruns_identical() {
+    // Unsaturated, the example sends hmas-agent's control field for field.
+    let (_, out) = short_fig3(&temp_dir("exec-paper"));
+    let exec = example_exec("1e300");
+    identical(&rerun(&out, &["--role", "agent:2", "--exec", &exec]), 2000);
+}
+
+#[test]
+fn an_agent_of_ones_own_with_another_law_diverges_where_computed_here() {
+    let (model, out) = short_fig3(&temp_dir("exec-saturated"));
+    // Independently: agent 2's command on State(0), and a top speed below it, so the example
+    // puts it all in u at once and the first field that differs is coupling's first nonzero.
+    let mode = hmas_model::automaton::ModeState::initial(&model);
+    let c = agent_control(&model, 1, &model.x0, 0.0, mode.formation, mode.coupling);
+    let speed = (c.coupling + c.u + c.w * model.c[1]).norm();
+    let j = (0..3)
+        .find(|&j| c.coupling[j] != 0.0)
+        .expect("agent 2 is coupled");
+    let exec = example_exec(&(speed / 2.0).to_string());
+    let o = rerun(&out, &["--role", "agent:2", "--exec", &exec]);
+    let (stdout, stderr) = text(&o);
+    assert_eq!(o.status.code(), Some(1), "{stdout}\n{stderr}");
+    let want = format!(
+        "agent 2 diverges at tick 0: coupling[{j}] recorded {:?}, rerun 0.0",
+        c.coupling[j]
+    );
+    assert!(
+        stdout.contains(&want),
+        "want `{want}`, got: {stdout}\n{stderr}"
+    );
+}
+
+#[test]
+fn an_exec_that_ends_early_or_cannot_start_is_named_and_nothing_is_left() {
+    let (_, out) = short_fig3(&temp_dir("exec-bad"));
+    // It ends before it declares itself: its exit and its last words are named.
+    let child = spawn_rerun(
+        &out,
+        &[
+            "--role",
+            "agent:2",
+            "--exec",
+            "sh -c 'echo my law is broken >&2; exit 3' {run}",
+        ],
+    );
+    let pid = child.id();
+    let o = finish(child);
+    let (stdout, stderr) = text(&o);
+    assert!(!o.status.success(), "{stdout}");
+    for w in ["exited with code 3", "my law is broken", "agent 2"] {
+        assert!(stderr.contains(w), "`{w}` not in {stderr}");
+    }
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    nothing_left_by(pid);
+    // Refused before any run is made, in one line each.
+    let cases: [(&[&str], &[&str]); 3] = [
+        (
+            &[
+                "--role",
+                "agent:2",
+                "--exec",
+                "/nonexistent/my-agent --fast",
+            ],
+            &["/nonexistent/my-agent"],
+        ),
+        (
+            &["--role", "plant", "--exec", "sh"],
+            &["--role agent:I", "plant"],
+        ),
+        (
+            &["--role", "agent:2", "--exec", "my-agent | tee log"],
+            &["`|`", "sh -c"],
+        ),
+    ];
+    for (args, words) in cases {
+        let child = spawn_rerun(&out, args);
+        let pid = child.id();
+        let o = finish(child);
+        let (stdout, stderr) = text(&o);
+        assert!(!o.status.success(), "{args:?}: {stdout}");
+        assert_eq!(stderr.trim().lines().count(), 1, "{args:?}: {stderr}");
+        for w in words {
+            assert!(stderr.contains(w), "{args:?}: `{w}` not in {stderr}");
+        }
+        nothing_left_by(pid);
+    }
+}

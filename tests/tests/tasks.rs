@@ -107,7 +107,7 @@ fn the_plant_rejects_bad_controls_and_counts_them() {
     let mut late = good(1);
     late.tick = 7;
     for bad in [nan, inf, late, good(4)] {
-        assert_eq!(plant.accept(&bad), Accept::Rejected, "{bad:?}");
+        assert!(matches!(plant.accept(&bad), Accept::Rejected(_)), "{bad:?}");
     }
     assert_eq!(plant.accept(&good(0)), Accept::Held);
     assert_eq!(plant.accept(&good(0)), Accept::Duplicate);

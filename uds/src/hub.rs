@@ -358,7 +358,7 @@ impl PlantPorts for Hub {
     fn controls(
         &mut self,
         bound: Duration,
-        mut take: impl FnMut(&Control) -> bool,
+        mut take: impl FnMut(Result<&Control, hmas_runtime::plant::Rejection>) -> bool,
     ) -> Result<(), LinkError> {
         let tick = self.tick;
         let forward = !self.observers.is_empty();
@@ -387,7 +387,7 @@ impl PlantPorts for Hub {
                             }
                             a.peer.inbox.pop(&f);
                             a.last = Some(c.tick);
-                            complete |= take(&c);
+                            complete |= take(Ok(&c));
                             continue;
                         }
                         if complete {

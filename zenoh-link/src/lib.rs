@@ -580,7 +580,7 @@ impl PlantPorts for PlantLink {
     fn controls(
         &mut self,
         bound: Duration,
-        mut take: impl FnMut(&Control) -> bool,
+        mut take: impl FnMut(Result<&Control, hmas_runtime::plant::Rejection>) -> bool,
     ) -> Result<(), LinkError> {
         let Self {
             states,
@@ -612,7 +612,7 @@ impl PlantPorts for PlantLink {
                 bytemuck::try_cast_slice(b).map_err(|_| garbled("control", b.len()))?;
             let mut complete = false;
             for c in cs {
-                complete = take(c);
+                complete = take(Ok(c));
             }
             Ok(complete.then_some(()))
         })

@@ -13,6 +13,25 @@ fn ratio(v: Option<f64>) -> String {
 /// The rows as a markdown table, and the links' table when some row has baselines.
 pub fn markdown(rows: &[Row]) -> String {
     let mut s = combinations(rows);
+    for (r, o) in rows.iter().filter_map(|r| Some((r, r.outside.as_ref()?))) {
+        let agents: Vec<String> = o.agents.iter().map(|a| format!("agent {a}")).collect();
+        s +=
+            &format!(
+            "\n{} from outside{}: reply p50 {:.1} µs, p99 {:.1}, max {:.1}; wake p50 {:.1} µs; \
+             {} missed; hmas's own agents in the same run: reply p50 {:.1} µs, p99 {:.1}; \
+             {:.1}× theirs at p50\n",
+            agents.join(", "),
+            o.language.as_ref().map_or_else(String::new, |l| format!(" ({l})")),
+            o.reply_us.p50,
+            o.reply_us.p99,
+            o.reply_us.max,
+            o.wake_us.p50,
+            o.missed,
+            r.reply_us.p50,
+            r.reply_us.p99,
+            o.reply_over_own
+        );
+    }
     if rows.iter().any(|r| r.baselines.is_some() && r.ticks > 0) {
         s += "\n";
         s += &links(rows);

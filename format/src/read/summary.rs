@@ -3,7 +3,7 @@
 //! size. Every offset and length is checked against the file's size before it is used.
 
 use super::{appended, check_magic, invalid};
-use crate::schemas::{METADATA, RUN_METADATA};
+use crate::schemas::{EXTERNAL_METADATA, METADATA, RUN_METADATA};
 use crate::{Error, Result};
 use mcap::records::{op, Record};
 use std::collections::BTreeMap;
@@ -29,6 +29,9 @@ pub struct Info {
     pub hmas: BTreeMap<String, String>,
     /// The closing record `hmas.run` (ticks, events taken, final metrics), if the run finished.
     pub run: BTreeMap<String, String>,
+    /// The record `hmas.external` as written (`agent:<I>` → its declaration as JSON; read it
+    /// with [`crate::external::Declared::parse`]): empty when no agent of the run was external.
+    pub external: BTreeMap<String, String>,
 }
 
 /// The file being read, named in errors.
@@ -256,5 +259,6 @@ fn read_info(src: &mut Source, summary: &[u8]) -> Result<Info> {
         time_range: (stats.message_start_time, stats.message_end_time),
         hmas,
         run: metadata.remove(RUN_METADATA).unwrap_or_default(),
+        external: metadata.remove(EXTERNAL_METADATA).unwrap_or_default(),
     })
 }

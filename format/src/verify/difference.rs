@@ -15,6 +15,9 @@ pub enum Difference {
     /// A message, schema or channel that does not decode.
     #[error(transparent)]
     Undecodable(#[from] Undecodable),
+    /// The metadata record `hmas.external` is not what hmas writes.
+    #[error(transparent)]
+    External(#[from] crate::external::Malformed),
     /// The metadata names another scenario than the attached one.
     #[error("the metadata's name is {metadata:?}, the attached scenario's is {scenario:?}")]
     Name {
