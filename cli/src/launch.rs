@@ -218,13 +218,23 @@ impl Options {
             }
             _ => None,
         };
-        let external = match (&self.external, &model) {
-            (Some(e), _) => e.0.clone(),
-            (None, Some(m)) => {
-                let listed = m.launch.external.iter().flatten().map(String::as_str);
-                indices(listed).unwrap_or_default()
+        let listed = model.as_ref().and_then(|m| m.launch.external.as_ref());
+        let external = match (&machines, &self.external, listed) {
+            (Some(m), None, None) => match m.main() {
+                true => m.hosts[0].external.clone(),
+                false => Vec::new(),
+            },
+            (Some(m), _, _) => anyhow::bail!(
+                "{}: with --machines the agents from outside are the machines file's to say \
+                 (external = [\"agent:I\"] in the first host's [[host]]), not --external's \
+                 or the scenario's [launch]",
+                m.file.display()
+            ),
+            (None, Some(e), _) => e.0.clone(),
+            (None, None, Some(listed)) => {
+                indices(listed.iter().map(String::as_str)).unwrap_or_default()
             }
-            (None, None) => Vec::new(),
+            (None, None, None) => Vec::new(),
         };
         let config = Config {
             machines,

@@ -801,10 +801,28 @@ fn check(config: &Config) -> Result<()> {
                 config.on_fault
             );
         }
-        if config.machines.is_some() {
-            bail!(
-                "{external}: not with --machines (agents from outside join a run on one machine)"
-            );
+        if let Some(m) = config.machines.as_ref() {
+            let theirs = config
+                .external
+                .iter()
+                .find(|i| !m.here().agents.contains(i));
+            if let Some(i) = theirs {
+                bail!(
+                    "{external}: agent:{} is not one of this host's ({}); an agent from \
+                     outside joins the first host's run ({})",
+                    i + 1,
+                    m.here().name,
+                    m.hosts[0].name
+                );
+            }
+            if !m.main() {
+                bail!(
+                    "{external}: an agent from outside joins the first host's run ({}), not \
+                     host {}'s",
+                    m.hosts[0].name,
+                    m.here().name
+                );
+            }
         }
     }
     if config.agents_per_process == 0 {

@@ -14,6 +14,11 @@
 //! name = "b"
 //! agents = "2-3"
 //! ```
+//!
+//! The first host may leave some of its agents to processes of the user's own
+//! (docs/protocol.md): `external = ["agent:2"]`, numbered from 1 as on the command line. They
+//! join the first host's run, where the plant and the recorder are (the recording says what
+//! they declared); another host's agent from outside is refused, naming the first host.
 
 use anyhow::{bail, Context, Result};
 use core::ops::Range;
@@ -35,6 +40,43 @@ struct Entry {
     name: String,
     agents: String,
     listen: Option<String>,
+    external: Option<Vec<String>>,
+}
+
+/// The agents from outside of host entry `e` (the `i`th, with `agents`), as indices from 0;
+/// `at` names a field of the file.
+fn external(
+    e: &Entry,
+    i: usize,
+    agents: &Range<usize>,
+    at: &dyn Fn(usize, &str) -> String,
+) -> Result<Vec<usize>> {
+    let mut external = Vec::new();
+    for (k, text) in e.external.iter().flatten().enumerate() {
+        let field = at(i, &format!("external[{}]", k + 1));
+        let Some(j) = hmas_model::model::external_agent(text) else {
+            bail!("{field} = {text:?}: an agent is agent:I, I from 1");
+        };
+        if i > 0 {
+            bail!(
+                "{field} = {text:?}: an agent from outside joins the first host's run, where \
+                 the plant and the recorder are; give it to the first host"
+            );
+        }
+        if !agents.contains(&j) || external.contains(&j) {
+            bail!(
+                "{field} = {text:?}: host {} runs agents {} (agent:{} to agent:{}), each \
+                 named once",
+                e.name,
+                hmas_runtime::agent::range_text(agents),
+                agents.start + 1,
+                agents.end
+            );
+        }
+        external.push(j);
+    }
+    external.sort_unstable();
+    Ok(external)
 }
 
 /// One machine of a run.
@@ -44,6 +86,9 @@ pub struct Machine {
     pub name: String,
     /// Its agents.
     pub agents: Range<usize>,
+    /// Those of its agents that are processes of the user's own (indices from 0; the first
+    /// host's only).
+    pub external: Vec<usize>,
 }
 
 /// The machines of a run, and which one this is.
@@ -94,9 +139,11 @@ impl Machines {
                     at(i, "listen")
                 );
             }
+            let external = external(e, i, &agents, &at)?;
             hosts.push(Machine {
                 name: e.name.clone(),
                 agents,
+                external,
             });
         }
         let Some(listen) = file.host.first().map(|h| h.listen.clone()) else {
@@ -197,6 +244,11 @@ mod tests {
         assert_eq!(a.key, b.key);
         assert!(a.main() && !b.main());
         assert_eq!(b.here().agents, 2..4);
+        let ours = TWO.replace(
+            "agents = \"0-1\"",
+            "agents = \"0-1\"\nexternal = [\"agent:2\"]",
+        );
+        assert_eq!(load(&ours, "b").unwrap().hosts[0].external, [1]);
         assert_eq!(a.listen, "tcp/10.0.0.1:7447");
         a.check(4).unwrap();
         let e = a.check(5).unwrap_err().to_string();
@@ -233,6 +285,24 @@ mod tests {
             .unwrap_err()
             .to_string()
             .contains("only the first host listens"));
+        let on_b = TWO.replace(
+            "agents = \"2-3\"",
+            "agents = \"2-3\"\nexternal = [\"agent:3\"]",
+        );
+        let e = load(&on_b, "a").unwrap_err().to_string();
+        assert!(
+            e.contains("host[1].external[1] = \"agent:3\"") && e.contains("first host"),
+            "{e}"
+        );
+        let not_its = TWO.replace(
+            "agents = \"0-1\"",
+            "agents = \"0-1\"\nexternal = [\"agent:3\"]",
+        );
+        let e = load(&not_its, "a").unwrap_err().to_string();
+        assert!(
+            e.contains("host[0].external[1]") && e.contains("agent:1 to agent:2"),
+            "{e}"
+        );
         let e = load(&format!("{TWO}colour = 1\n"), "a").unwrap_err();
         assert!(format!("{e:#}").contains("colour"), "{e:#}");
     }

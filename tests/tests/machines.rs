@@ -19,7 +19,8 @@
 
 use hmas_bench::netns;
 use hmas_tests::{
-    assert_same_recording, assert_same_topics, cat, hmas, hmas_bin, scenario, sim_record,
+    assert_same_recording, assert_same_topics, cat, example_agent, hmas, hmas_bin, scenario,
+    sim_record,
 };
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
@@ -112,42 +113,37 @@ impl Machines {
         out: Option<&Path>,
         flags: &[&str],
     ) -> Host {
-        let mut args = vec![
-            "run".to_owned(),
-            scenario.display().to_string(),
-            "--machines".to_owned(),
-            launch.display().to_string(),
-            "--host".to_owned(),
-            host.to_owned(),
-        ];
-        if let Some(out) = out {
-            args.extend(["--out".to_owned(), out.display().to_string()]);
-        }
-        args.extend(RUN_FLAGS.iter().chain(flags).map(|f| f.to_string()));
-        let mut child = self
-            .pair
-            .command(host, &hmas_bin())
-            .args(&args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("`ip netns exec` starts");
-        let stderr = Arc::new(Mutex::new(Vec::new()));
-        let mut pipe = child.stderr.take().unwrap();
-        let sink = Arc::clone(&stderr);
-        std::thread::spawn(move || {
-            let mut buf = [0u8; 4096];
-            while let Ok(n @ 1..) = pipe.read(&mut buf) {
-                sink.lock().unwrap().extend_from_slice(&buf[..n]);
-            }
-        });
-        Host {
-            name: host,
-            child,
-            status: None,
-            stderr,
-        }
+        let mut c = self.pair.command(host, &hmas_bin());
+        c.args(run_args(host, (scenario, launch), out, flags));
+        spawn(host, c)
+    }
+
+    /// [`Machines::run`] with an agent from outside beside it in the host's namespaces: once
+    /// the run has printed its id, `agent` (the Rust example agent) as agent 2, with the
+    /// paper's law; the host's exit is its `hmas run`'s, after both ended.
+    fn run_beside(
+        &self,
+        host: &'static str,
+        (scenario, launch): (&Path, &Path),
+        out: &Path,
+        agent: &Path,
+    ) -> Host {
+        const BESIDE: &str = r#"hmas=$1 agent=$2 ids=$3; shift 3
+"$hmas" "$@" > "$ids" &
+run=$!
+until [ -s "$ids" ]; do kill -0 $run 2>/dev/null || break; sleep 0.01; done
+"$agent" --run "$(head -n 1 "$ids")" --agent 2 --max-speed 1e300 &
+wait $run; code=$?
+wait
+exit $code"#;
+        let ids = out.with_extension("id");
+        let mut c = self.pair.command(host, Path::new("/bin/sh"));
+        c.args(["-c", BESIDE, "sh"])
+            .arg(hmas_bin())
+            .arg(agent)
+            .arg(&ids)
+            .args(run_args(host, (scenario, launch), Some(out), &[]));
+        spawn(host, c)
     }
 
     /// The pid of host `host`'s bridge: the one process named `hmas-bridge` in the host's
@@ -176,6 +172,54 @@ impl Machines {
     fn assert_nothing_left(&self) {
         let left = self.pair.left();
         assert!(left.is_empty(), "left running: {left:?}");
+    }
+}
+
+/// The arguments of host `host`'s `hmas run` of `scenario` as `launch` says, recording to
+/// `out` if given, with `flags` besides [`RUN_FLAGS`].
+fn run_args(
+    host: &str,
+    (scenario, launch): (&Path, &Path),
+    out: Option<&Path>,
+    flags: &[&str],
+) -> Vec<String> {
+    let mut args = vec![
+        "run".to_owned(),
+        scenario.display().to_string(),
+        "--machines".to_owned(),
+        launch.display().to_string(),
+        "--host".to_owned(),
+        host.to_owned(),
+    ];
+    if let Some(out) = out {
+        args.extend(["--out".to_owned(), out.display().to_string()]);
+    }
+    args.extend(RUN_FLAGS.iter().chain(flags).map(|f| f.to_string()));
+    args
+}
+
+/// Starts `c` as host `host`'s run, its stderr collected.
+fn spawn(host: &'static str, mut c: std::process::Command) -> Host {
+    let mut child = c
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("`ip netns exec` starts");
+    let stderr = Arc::new(Mutex::new(Vec::new()));
+    let mut pipe = child.stderr.take().unwrap();
+    let sink = Arc::clone(&stderr);
+    std::thread::spawn(move || {
+        let mut buf = [0u8; 4096];
+        while let Ok(n @ 1..) = pipe.read(&mut buf) {
+            sink.lock().unwrap().extend_from_slice(&buf[..n]);
+        }
+    });
+    Host {
+        name: host,
+        child,
+        status: None,
+        stderr,
     }
 }
 
@@ -313,6 +357,45 @@ fn paper_fig3_on_two_hosts_records_what_the_simulator_does() {
         report(&mut [&mut a, &mut b], &out)
     );
     assert_same_recording(&sim, &out);
+    machines.assert_nothing_left();
+}
+
+/// Agent 2, one of host a's, is a process of the user's own (the machines file's `external`):
+/// the Rust example agent with the paper's law, started in host a's namespaces beside its
+/// `hmas run`. Both hosts' runs end well, the agents move as `hmas sim` moves them, and the
+/// recording says what agent 2 declared.
+#[test]
+fn an_agent_from_outside_joins_the_first_hosts_run() {
+    if skipped("an_agent_from_outside_joins_the_first_hosts_run") {
+        return;
+    }
+    let (dir, file, _, out) = setup("external");
+    let text = std::fs::read_to_string(&file).unwrap();
+    let file = dir.join("fig3-2s.toml");
+    std::fs::write(&file, text.replace("duration = 30.0", "duration = 2.0")).unwrap();
+    let launch = dir.join("external.toml");
+    let theirs = LAUNCH.replace(
+        "agents = \"0-1\"",
+        "agents = \"0-1\"\nexternal = [\"agent:2\"]",
+    );
+    std::fs::write(&launch, theirs).unwrap();
+    let sim = dir.join("sim.mcap");
+    sim_record(&file, &sim);
+    let machines = Machines::new("external");
+    let mut b = machines.run("b", (&file, &launch), None, &[]);
+    let mut a = machines.run_beside("a", (&file, &launch), &out, &example_agent());
+    let [sa, sb] = finish([&mut a, &mut b], RUN_WITHIN, &out);
+    let said = report(&mut [&mut a, &mut b], &out);
+    assert!(sa.success() && sb.success(), "a host's run failed:{said}");
+    assert!(said.contains("agent 2 (saturated (Rust example)"), "{said}");
+    assert_same_topics(
+        &sim,
+        &out,
+        &["/hmas/state", "/hmas/metrics", "/hmas/events"],
+    );
+    let info = hmas(&["replay", "info", out.to_str().unwrap()]);
+    let info = String::from_utf8_lossy(&info.stdout);
+    assert!(info.contains("agent 2: saturated (Rust example)"), "{info}");
     machines.assert_nothing_left();
 }
 
