@@ -310,22 +310,30 @@ def test_a_second_claim_is_told_who_holds_the_agent_and_the_run_goes_on(tmp_path
 def test_an_agent_that_dies_stops_the_run_naming_it(tmp_path: Path, fault: str, status: int) -> None:
     """Killed without a word, or its law raised: either way it leaves before the horizon
     without saying it is done, and the run stops (it does not wait for it)."""
-    with External(short(tmp_path, 0.5)) as run:
+    out = tmp_path / "died.mcap"
+    with External(short(tmp_path, 0.5), "--out", out) as run:
         agent = run.agent(HELPER, "--fault", fault, "--at", str(AT))
         assert agent.wait(60) == status, run.output()
         code = run.run.wait(60)
     assert code == 1, f"hmas run exited {code}\n{run.output()}"
-    assert re.search(r"agent 2\b|agent-1\b", run.run.err()), run.output()
-    assert f"pid {agent.proc.pid}" in run.run.err(), run.output()
+    # The tick of its last beat (beats go at most every 10 ms).
+    said = rf"agent-1 \(pid {agent.proc.pid}\) is gone after tick (\d+) without saying it was done \(agent 2, "
+    m = re.search(said, run.run.err())
+    assert m and int(m[1]) < AT, run.output()
+    assert_received(out, AT, run.output())
     if fault == "raise":
         assert f"the law broke at tick {AT}" in agent.err(), run.output()
     assert_clean(run.id, run.output())
 
 
 def test_an_agent_that_hangs_stops_the_run_naming_it(tmp_path: Path) -> None:
-    with External(short(tmp_path, 0.5)) as run:
+    out = tmp_path / "hung.mcap"
+    with External(short(tmp_path, 0.5), "--out", out) as run:
         agent = run.agent(HELPER, "--fault", "hang", "--at", str(AT))
         code = run.run.wait(60)
         assert agent.proc.poll() is None, run.output()  # hmas never signals an external agent
     assert code == 1, f"hmas run exited {code}\n{run.output()}"
-    assert re.search(r"agent 2\b|agent-1\b", run.run.err()), run.output()
+    said = rf"agent-1 \(pid {agent.proc.pid}; agent 2, yours\) stopped making progress after tick (\d+)"
+    m = re.search(said, run.run.err())
+    assert m and int(m[1]) < AT, run.output()
+    assert_received(out, AT, run.output())
