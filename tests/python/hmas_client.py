@@ -9,8 +9,9 @@
 
 What it mirrors (iceoryx2-link/src/frames.rs, iceoryx2-link/src/services.rs, iceoryx2-link/src/run.rs, plumbing/src/run.rs):
 
-* the frames as `ctypes` structures with the Rust side's type names (`hmas_AgentState`,
-  `hmas_StateHeader`, `hmas_TriggerRequest`, `hmas_TriggerReply`); their sizes and field
+* the frames as `ctypes` structures with the Rust side's type names: `hmas_AgentState` and
+  `hmas_StateHeader` are the agent package's (`hmas_agent.frames`, docs/protocol.md), the
+  trigger's `hmas_TriggerRequest` and `hmas_TriggerReply` this module's; their sizes and field
   offsets are checked when this module is imported, against the layout tables in frames.rs;
 * a run's iceoryx2 configuration: iceoryx2's defaults (no config file read, as the Rust side's
   `Config::default()`) with the prefix `hmas_<id>_` and the root path `<base>/<id>/`;
@@ -46,6 +47,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import iceoryx2 as iox2
+from hmas_agent.frames import STATUS_RUNNING, AgentState, StateHeader
 
 # The default base directory of the per-run root paths (plumbing/src/run.rs DEFAULT_BASE).
 DEFAULT_BASE = Path("/tmp/hmas")
@@ -58,48 +60,11 @@ INFO_FILE = "info"
 LABEL_CAP = 64
 REASON_CAP = 192
 
-# StateHeader.status (frames.rs STATUS_RUNNING, STATUS_STOPPED, STATUS_ABORTED).
-STATUS_RUNNING = 0
-STATUS_STOPPED = 1
-STATUS_ABORTED = 2
-
 # TriggerReply.outcome (frames.rs outcome_code).
 OUTCOMES = {0: "taken", 1: "refused", 2: "deferred"}
 
 # How often the client looks for a sample or a response while it waits.
 POLL = 0.001
-
-
-class AgentState(ctypes.Structure):
-    """One agent's state, an element of the `state` slice (size 24, align 8)."""
-
-    _fields_ = [("x", ctypes.c_double * 3)]
-
-    @staticmethod
-    def type_name() -> str:
-        return "hmas_AgentState"
-
-
-class StateHeader(ctypes.Structure):
-    """The user header of every `state` sample (size 88, align 8)."""
-
-    _fields_ = [
-        ("tick", ctypes.c_uint64),
-        ("t", ctypes.c_double),
-        ("formation", ctypes.c_uint32),
-        ("coupling", ctypes.c_uint32),
-        ("status", ctypes.c_uint32),
-        ("missed", ctypes.c_uint32),
-        ("rejected", ctypes.c_uint32),
-        ("_pad", ctypes.c_uint32),
-        ("loop_ns", ctypes.c_uint64),
-        ("published_ns", ctypes.c_uint64),
-        ("scenario_hash", ctypes.c_uint8 * 32),
-    ]
-
-    @staticmethod
-    def type_name() -> str:
-        return "hmas_StateHeader"
 
 
 class TriggerRequest(ctypes.Structure):
