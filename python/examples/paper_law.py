@@ -25,7 +25,7 @@ def main() -> int:
     try:
         with Agent(args.run, args.agent, base=args.base, version="1.0") as agent:
             outcome = agent.run(PaperLaw(agent.model, agent.index))
-    except (AgentError, NotImplementedError) as e:
+    except (AgentError, NotImplementedError, ValueError) as e:
         print(f"paper_law.py: {e}", file=sys.stderr)
         return 1
     print(f"paper_law.py: agent {args.agent}: {outcome.reason} after {outcome.answered} states", file=sys.stderr)

@@ -6,8 +6,9 @@
 The agent computes the paper's three terms (hmas_agent.laws.PaperLaw), adds them as the plant
 would (v = coupling + u + c_i w) and, when ‖v‖ exceeds the maximum speed (--max-speed, 1.0
 by default, in the scenario's length units per second), scales v down to it: an actuator
-that cannot push harder. The whole command goes in `u` (coupling and w zero), so the
-recording shows it as the formation term. φ_min is the paper law's. In paper-fig3 agent 2
+that cannot push harder. A saturated command goes in `u` (coupling and w zero), so the
+recording shows it as the formation term; below the maximum the paper's control is sent as it
+is. φ_min is the paper law's. In paper-fig3 agent 2
 starts about 5 units from its place in the square with a command of about 3.2, so it is
 saturated at the start and the recording differs from `hmas sim`'s.
 """
@@ -44,13 +45,13 @@ def main() -> int:
                 c = paper(state)
                 v = np.asarray(c.coupling) + np.asarray(c.u) + c_i * np.asarray(c.w)
                 speed = math.sqrt(float(v @ v))
-                if speed > args.max_speed:
-                    v = v * (args.max_speed / speed)
-                    saturated += 1
-                return Control(u=v, phi_min=c.phi_min)
+                if speed <= args.max_speed:
+                    return c  # the paper's control as it is
+                saturated += 1
+                return Control(u=v * (args.max_speed / speed), phi_min=c.phi_min)
 
             outcome = agent.run(law)
-    except (AgentError, NotImplementedError) as e:
+    except (AgentError, NotImplementedError, ValueError) as e:
         print(f"saturated.py: {e}", file=sys.stderr)
         return 1
     print(

@@ -113,18 +113,27 @@ class RunInfo:
             raise NotExternal(self.run, index + 1, list(self.external), self.agents)
 
 
+#: How long [`find_run`] waits for a run's directory that is not there, s.
+ABSENT = 2.0
+
+
 def find_run(
     run: str, base: str | os.PathLike = DEFAULT_BASE, timeout: float = 30.0
 ) -> RunInfo:
     """The run `run` under `base`, once its `info` and `model.json` are there: waits up to
-    `timeout` s for them. Raises [`RunNotFound`] when the run's directory never appeared
-    (naming it and the runs there are), [`RunTimeout`] when it did but its files did not."""
+    `timeout` s for them. Raises [`RunNotFound`] when the run's directory is not there within
+    [`ABSENT`] s (`hmas run` makes it before it prints the id: a run that is not there is a
+    mistyped id or a run that ended; the error names the runs there are), [`RunTimeout`] when
+    it is but its files did not come."""
     if not run or "/" in run or run in (".", ".."):
         raise RunNotFound(root_of(str(run).replace("/", "_") or "''", base), list_runs(base), 0)
     root = root_of(run, base)
-    deadline = time.monotonic() + timeout
+    start = time.monotonic()
+    deadline = start + timeout
     problem = None
     while True:
+        if not root.is_dir() and time.monotonic() - start >= min(ABSENT, timeout):
+            raise RunNotFound(root, list_runs(base), min(ABSENT, timeout))
         if (root / "info").is_file() and (root / "model.json").is_file():
             try:
                 return RunInfo.parse(run, root, read_info(root / "info"))

@@ -13,6 +13,8 @@ import math
 import os
 import socket
 import subprocess
+import threading
+import time
 import sys
 from pathlib import Path
 
@@ -36,7 +38,7 @@ from hmas_agent.errors import (
 from hmas_agent.laws import PaperLaw, phi
 from hmas_agent.obstacles import Body
 from hmas_agent.model import Model, Obstacle
-from hmas_agent.run import find_run
+from hmas_agent.run import ABSENT, find_run
 
 SHA = "ab" * 32
 S2 = math.sqrt(2) / 2
@@ -103,15 +105,23 @@ def test_no_such_run_names_the_directory_and_the_runs_there(tmp_path: Path) -> N
     assert "there is no run under" in str(e.value), e.value
 
 
-def test_a_run_that_appears_within_the_timeout_is_found(tmp_path: Path) -> None:
-    proc = subprocess.Popen(
-        [sys.executable, "-c", f"import time, sys; sys.path[:0] = [{str(Path(__file__).parent)!r}]; time.sleep(0.3); import test_agent_package as t; from pathlib import Path; t.make_run(Path({str(tmp_path)!r}), 'late-1')"]
-    )
+def test_a_run_that_appears_soon_is_found(tmp_path: Path) -> None:
+    # hmas run makes the directory just before it prints the id: a little later is found.
+    maker = threading.Timer(0.3, make_run, args=(tmp_path, "late-1"))
+    maker.start()
     try:
         info = find_run("late-1", tmp_path, timeout=20)
     finally:
-        proc.wait(timeout=20)
+        maker.join()
     assert info.agents == 4 and info.external == (1,) and info.ticks == 100 and info.keys["other"] == "x"
+
+
+def test_a_run_that_is_not_there_is_said_soon_whatever_the_timeout(tmp_path: Path) -> None:
+    start = time.monotonic()
+    with pytest.raises(RunNotFound) as e:
+        find_run("4-0000000d", tmp_path, timeout=30)
+    assert time.monotonic() - start < ABSENT + 1, e.value
+    assert f"waited {ABSENT:g} s" in str(e.value), e.value
 
 
 def test_a_run_without_its_files_is_a_timeout(tmp_path: Path) -> None:
