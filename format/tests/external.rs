@@ -235,37 +235,39 @@ fn an_external_agent_on_the_paper_law_is_reported_as_following_it() {
     assert_eq!(law.largest, 0.0);
 }
 
+/// `replay verify` of the recording `make` writes as `name` fails, saying `said`.
+fn fails_saying(make: Make, name: &str, said: &str) {
+    let e = verified(&make.write(name)).unwrap_err();
+    assert!(e.contains(said), "{e}");
+}
+
 /// The same run without its declaration is a run whose agent 2 left the law: verify names
 /// agent 2's control at tick 0.
 #[test]
 fn without_its_declaration_an_external_agent_is_a_difference() {
-    let path = Make {
-        external: Vec::new(),
-        ..Make::new(half_u)
-    }
-    .write("undeclared.mcap");
-    let e = verified(&path).unwrap_err();
-    assert!(
-        e.contains("verify FAILED: /hmas/state: tick 0: field agents[1].u[0] (agent 2)"),
-        "{e}"
+    fails_saying(
+        Make {
+            external: Vec::new(),
+            ..Make::new(half_u)
+        },
+        "undeclared.mcap",
+        "verify FAILED: /hmas/state: tick 0: field agents[1].u[0] (agent 2)",
     );
 }
 
 /// A built-in agent's control changed in the file is named: channel, tick, field, agent.
 #[test]
 fn a_tampered_built_in_control_fails_naming_it() {
-    let path = Make {
-        tamper: Tamper::Control {
-            tick: 100,
-            agent: 0,
+    fails_saying(
+        Make {
+            tamper: Tamper::Control {
+                tick: 100,
+                agent: 0,
+            },
+            ..Make::new(half_u)
         },
-        ..Make::new(half_u)
-    }
-    .write("tampered-control.mcap");
-    let e = verified(&path).unwrap_err();
-    assert!(
-        e.contains("/hmas/state: tick 100: field agents[0].u[0] (agent 1): recorded"),
-        "{e}"
+        "tampered-control.mcap",
+        "/hmas/state: tick 100: field agents[0].u[0] (agent 1): recorded",
     );
 }
 
@@ -274,36 +276,32 @@ fn a_tampered_built_in_control_fails_naming_it() {
 /// them named).
 #[test]
 fn a_tampered_external_control_shows_in_the_next_state() {
-    let path = Make {
-        tamper: Tamper::Control {
-            tick: 100,
-            agent: EXTERNAL,
+    fails_saying(
+        Make {
+            tamper: Tamper::Control {
+                tick: 100,
+                agent: EXTERNAL,
+            },
+            ..Make::new(half_u)
         },
-        ..Make::new(half_u)
-    }
-    .write("tampered-external.mcap");
-    let e = verified(&path).unwrap_err();
-    assert!(
-        e.contains("verify FAILED: /hmas/state: tick 101: field agents["),
-        "{e}"
+        "tampered-external.mcap",
+        "verify FAILED: /hmas/state: tick 101: field agents[",
     );
 }
 
 /// A state changed in the file is named.
 #[test]
 fn a_tampered_state_fails_naming_it() {
-    let path = Make {
-        tamper: Tamper::State {
-            tick: 200,
-            agent: 2,
+    fails_saying(
+        Make {
+            tamper: Tamper::State {
+                tick: 200,
+                agent: 2,
+            },
+            ..Make::new(half_u)
         },
-        ..Make::new(half_u)
-    }
-    .write("tampered-state.mcap");
-    let e = verified(&path).unwrap_err();
-    assert!(
-        e.contains("/hmas/state: tick 200: field agents[2].x[0] (agent 3): recorded"),
-        "{e}"
+        "tampered-state.mcap",
+        "/hmas/state: tick 200: field agents[2].x[0] (agent 3): recorded",
     );
 }
 
@@ -315,15 +313,13 @@ fn a_declaration_of_another_agent_fails_naming_the_undeclared_one() {
         index: 2,
         ..saturated()
     };
-    let path = Make {
-        external: vec![record(&[other])],
-        ..Make::new(half_u)
-    }
-    .write("declared-other.mcap");
-    let e = verified(&path).unwrap_err();
-    assert!(
-        e.contains("/hmas/state: tick 0: field agents[1].u[0] (agent 2)"),
-        "{e}"
+    fails_saying(
+        Make {
+            external: vec![record(&[other])],
+            ..Make::new(half_u)
+        },
+        "declared-other.mcap",
+        "/hmas/state: tick 0: field agents[1].u[0] (agent 2)",
     );
 }
 
