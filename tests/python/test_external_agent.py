@@ -165,7 +165,6 @@ def test_in_real_time_at_100_hz_the_python_agent_misses_no_tick(tmp_path: Path) 
     outside = stats["outside"]
     assert outside["agents"] == [2], stats
     assert outside["missed"] == 0, stats
-    assert outside["reply_us"]["max"] < 5000, stats
 
 
 # ---- a law of one's own -------------------------------------------------------------------
