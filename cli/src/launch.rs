@@ -34,6 +34,10 @@ pub struct Options {
     /// Record state and scene only every K-th tick (metrics, events, latency: every tick).
     #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     pub record_every: u64,
+    /// How the recording's chunks are compressed: zstd (the default), lz4 or none; the
+    /// messages are the same (BENCHMARKS.md, "Compression", says what each costs).
+    #[arg(long, value_name = "HOW", default_value = "zstd", value_parser = clap::value_parser!(hmas_format::Compression))]
+    pub compression: hmas_format::Compression,
     /// lockstep: a barrier per tick, deterministic. realtime: one tick per dt / SPEED of
     /// wall-clock time, with a deadline for the controls (a missed one is replaced by the
     /// agent's previous control, counted and recorded).
@@ -243,6 +247,7 @@ impl Options {
             out: self.out.clone(),
             live: self.live,
             record_every: self.record_every,
+            compression: self.compression,
             mode: self.mode,
             wait,
             coordinator_wait: self.coordinator_wait,

@@ -58,6 +58,10 @@ enum Command {
         /// Record state and scene only every K-th tick (metrics and events: every tick).
         #[arg(long, value_name = "K", default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
         record_every: u64,
+        /// How the recording's chunks are compressed: zstd (the default), lz4 or none; the
+        /// messages are the same (BENCHMARKS.md, "Compression", says what each costs).
+        #[arg(long, value_name = "HOW", default_value = "zstd", value_parser = clap::value_parser!(hmas_format::Compression))]
+        compression: hmas_format::Compression,
     },
     /// Runs a scenario as processes: plant, coordinator, recorder and one process per agent,
     /// talking over iceoryx2 shared memory.
@@ -207,7 +211,8 @@ fn main() -> ExitCode {
             json,
             out,
             record_every,
-        } => sim::run(&scenario, json, out.as_deref(), record_every),
+            compression,
+        } => sim::run(&scenario, json, out.as_deref(), record_every, compression),
         Command::Run(opts) => launch::run(&opts),
         Command::Event {
             label,

@@ -13,10 +13,17 @@ use std::process::ExitCode;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
 
-/// Runs `hmas sim FILE [--json] [--out OUT] [--record-every K]`.
-pub fn run(path: &Path, json: bool, out: Option<&Path>, record_every: u64) -> Result<ExitCode> {
+/// Runs `hmas sim FILE [--json] [--out OUT] [--record-every K] [--compression HOW]`.
+pub fn run(
+    path: &Path,
+    json: bool,
+    out: Option<&Path>,
+    record_every: u64,
+    compression: hmas_format::Compression,
+) -> Result<ExitCode> {
     let opts = RecordOptions {
         record_every,
+        compression,
         ..RecordOptions::default()
     };
     match load::input(path)? {

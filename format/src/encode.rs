@@ -29,6 +29,8 @@ pub struct RecordOptions {
     /// The loop of the processes recorded (`hmas run`), or none (`hmas sim`): a run of
     /// processes has the channel `/hmas/latency`, and a real-time one is not reproducible.
     pub run: Option<LoopMode>,
+    /// How the chunks are compressed (the messages are the same whichever it is).
+    pub compression: crate::mcap_out::Compression,
 }
 
 impl Default for RecordOptions {
@@ -39,6 +41,7 @@ impl Default for RecordOptions {
             chunk_seconds: 1.0,
             scene_hz: 50.0,
             run: None,
+            compression: crate::mcap_out::Compression::Zstd,
         }
     }
 }

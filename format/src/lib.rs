@@ -31,6 +31,7 @@ mod writer;
 
 pub use encode::{Encoded, Encoder, Latency, RecordOptions};
 pub use frames::{Recorded, ReplayError, TickFrames};
+pub use mcap_out::Compression;
 pub use read::Recording;
 pub use recover::{recover, Recovered};
 pub use threaded::Background;

@@ -38,6 +38,59 @@ mod op {
 /// file; −3 costs 190 M for 6.1 MB (JSON recordings were 6.7 MB).
 const LEVEL: i32 = -3;
 
+/// How every chunk of a file is compressed (`--compression`): zstd at [`LEVEL`] (the
+/// default: BENCHMARKS.md, "Compression"), lz4 (frames, its default level) or none. Every
+/// MCAP reader hmas is tested against reads all three.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Compression {
+    /// zstd, [`LEVEL`].
+    #[default]
+    Zstd,
+    /// lz4 frames.
+    Lz4,
+    /// Uncompressed chunks.
+    None,
+}
+
+impl Compression {
+    /// The names `--compression` takes.
+    pub const NAMES: [&'static str; 3] = ["zstd", "lz4", "none"];
+
+    /// Its name in a chunk record (MCAP: `zstd`, `lz4`, or empty for none).
+    fn chunk_name(self) -> &'static str {
+        match self {
+            Self::Zstd => "zstd",
+            Self::Lz4 => "lz4",
+            Self::None => "",
+        }
+    }
+}
+
+impl core::fmt::Display for Compression {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        let i = [Self::Zstd, Self::Lz4, Self::None]
+            .iter()
+            .position(|c| c == self);
+        f.write_str(Self::NAMES[i.unwrap_or(0)])
+    }
+}
+
+impl core::str::FromStr for Compression {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        match s {
+            "zstd" => Ok(Self::Zstd),
+            "lz4" => Ok(Self::Lz4),
+            "none" => Ok(Self::None),
+            _ => Err(format!(
+                "`{s}` is no compression hmas writes: {}",
+                Self::NAMES.join(", ")
+            )),
+        }
+    }
+}
+
 /// A record body being built: little-endian fields, strings and byte arrays with their length
 /// prefixes, as the specification lays them out.
 #[derive(Default)]
@@ -116,6 +169,7 @@ pub struct McapOut<W: Write + Seek> {
     position: u64,
     /// The CRC of the data section so far.
     data_crc: crc32fast::Hasher,
+    compression: Compression,
     compressor: zstd::bulk::Compressor<'static>,
     /// The compressed bytes of the last chunk (kept for its memory).
     compressed: Vec<u8>,
@@ -143,12 +197,14 @@ struct Counts {
 }
 
 impl<W: Write + Seek> McapOut<W> {
-    /// Starts a file on `out`: magic and header (`profile`, `library`).
-    pub fn new(out: W, profile: &str, library: &str) -> io::Result<Self> {
+    /// Starts a file on `out` whose chunks are compressed with `compression`: magic and
+    /// header (`profile`, `library`).
+    pub fn new(out: W, profile: &str, library: &str, compression: Compression) -> io::Result<Self> {
         let mut w = McapOut {
             out,
             position: 0,
             data_crc: crc32fast::Hasher::new(),
+            compression,
             compressor: zstd::bulk::Compressor::new(LEVEL)?,
             compressed: Vec::new(),
             chunk: Chunk::default(),
@@ -262,16 +318,29 @@ impl<W: Write + Seek> McapOut<W> {
         let mut compressed = std::mem::take(&mut self.compressed);
         compressed.clear();
         let c = &self.chunk;
-        compressed.reserve(zstd::zstd_safe::compress_bound(c.records.len()));
-        self.compressor
-            .compress_to_buffer(&c.records[..], &mut compressed)?;
+        match self.compression {
+            Compression::Zstd => {
+                compressed.reserve(zstd::zstd_safe::compress_bound(c.records.len()));
+                self.compressor
+                    .compress_to_buffer(&c.records[..], &mut compressed)?;
+            }
+            Compression::Lz4 => {
+                let mut e = lz4::EncoderBuilder::new().build(compressed)?;
+                e.write_all(&c.records)?;
+                let (done, result) = e.finish();
+                result?;
+                compressed = done;
+            }
+            Compression::None => compressed.extend_from_slice(&c.records),
+        }
+        let name = self.compression.chunk_name();
         let (size, packed) = (c.records.len() as u64, compressed.len() as u64);
         let mut head = Body::default();
         head.u64(c.start)
             .u64(c.end)
             .u64(size)
             .u32(crc32fast::hash(&c.records))
-            .str("zstd")
+            .str(name)
             .u64(packed);
         let (start, end) = (c.start, c.end);
         let chunk_at = self.position;
@@ -307,7 +376,7 @@ impl<W: Write + Seek> McapOut<W> {
             .u64(chunk_length)
             .bytes32(&offsets.0)
             .u64(indexes.len() as u64)
-            .str("zstd")
+            .str(name)
             .u64(packed)
             .u64(size);
         record(&mut self.chunk_indexes, op::CHUNK_INDEX, &ci.0);
@@ -438,7 +507,8 @@ mod tests {
 
     /// A file with two channels over several chunks, an attachment and two metadata records.
     fn file() -> (Vec<u8>, Vec<Sent>) {
-        let mut w = McapOut::new(Cursor::new(Vec::new()), "hmas", "test").unwrap();
+        let mut w =
+            McapOut::new(Cursor::new(Vec::new()), "hmas", "test", Compression::Zstd).unwrap();
         w.attach("scenario.toml", "application/toml", b"name = \"x\"")
             .unwrap();
         let meta = BTreeMap::from([("k".to_string(), "v".to_string())]);

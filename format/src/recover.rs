@@ -7,7 +7,7 @@
 use crate::read::{Contents, End, Recording, Stop};
 use crate::schemas::{ENCODING, RUN_METADATA};
 use crate::writer::{io_error, start, RunLog};
-use crate::{Error, Result};
+use crate::{Compression, Error, Result};
 use std::collections::BTreeMap;
 use std::fs::File;
 use std::io::BufWriter;
@@ -36,7 +36,7 @@ pub fn recover(broken: &Path, fixed: &Path) -> Result<Recovered> {
     let outp = fixed.display().to_string();
     let err = io_error(&outp);
     let file = File::create(fixed).map_err(&err)?;
-    let mut out = start(BufWriter::new(file), &outp)?;
+    let mut out = start(BufWriter::new(file), &outp, Compression::default())?;
     let mut ids: BTreeMap<u16, u16> = BTreeMap::new();
     let mut log = RunLog::default();
     let mut messages = 0;

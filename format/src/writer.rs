@@ -5,7 +5,7 @@
 //! the attachment `scenario.toml` and in the metadata record `hmas`.
 
 use crate::encode::{Encoded, Encoder, Latency, RecordOptions, Tick, Topic};
-use crate::mcap_out::McapOut;
+use crate::mcap_out::{Compression, McapOut};
 use crate::schemas::*;
 use crate::{nanos, proto, Error, Result};
 use hmas_model::automaton::EventRecord;
@@ -259,10 +259,15 @@ pub(crate) fn replace(path: &Path) -> std::io::Result<(File, Option<File>)> {
     Ok((File::create(path)?, replaced))
 }
 
-/// Starts an hmas recording on `w` (`path` names it in errors): magic and header.
-pub(crate) fn start<W: Write + Seek>(w: W, path: &str) -> Result<McapOut<W>> {
+/// Starts an hmas recording on `w` (`path` names it in errors), its chunks compressed with
+/// `compression`: magic and header.
+pub(crate) fn start<W: Write + Seek>(
+    w: W,
+    path: &str,
+    compression: Compression,
+) -> Result<McapOut<W>> {
     let library = format!("hmas-recorder {}", env!("CARGO_PKG_VERSION"));
-    McapOut::new(w, "hmas", &library).map_err(io_error(path))
+    McapOut::new(w, "hmas", &library, compression).map_err(io_error(path))
 }
 
 /// The error of writing `path`.
@@ -282,7 +287,7 @@ impl<W: Write + Seek> Recorder<W> {
         scenario: &str,
         opts: RecordOptions,
     ) -> Result<Self> {
-        let mut out = start(w, &path)?;
+        let mut out = start(w, &path, opts.compression)?;
         out.attach(ATTACHMENT, "application/toml", scenario.as_bytes())
             .map_err(io_error(&path))?;
         out.metadata(METADATA, &metadata(model, scenario, &opts))

@@ -25,12 +25,16 @@ struct Args {
     /// Record state and scene only every k-th tick (metrics and events always).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..))]
     record_every: u64,
+    /// How the file's chunks are compressed: zstd, lz4 or none.
+    #[arg(long, default_value = "zstd", value_parser = clap::value_parser!(hmas_format::Compression))]
+    compression: hmas_format::Compression,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
     let opts = RecordOptions {
         record_every: args.record_every,
+        compression: args.compression,
         run: Some(args.run.common.mode),
         ..RecordOptions::default()
     };

@@ -285,6 +285,7 @@ impl Launch<'_> {
                     c.arg("--live").arg(addr.to_string());
                 }
                 c.arg("--record-every").arg(config.record_every.to_string());
+                c.arg("--compression").arg(config.compression.to_string());
             }
             "bridge" => {
                 if let Some(m) = &config.machines {

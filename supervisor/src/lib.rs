@@ -58,6 +58,8 @@ pub struct Config {
     pub live: Option<std::net::SocketAddr>,
     /// Record state and scene only every K-th tick.
     pub record_every: u64,
+    /// How the recording's chunks are compressed.
+    pub compression: hmas_format::Compression,
     /// Lockstep or real time.
     pub mode: LoopMode,
     /// How every process waits for its input (the coordinator: see `coordinator_wait`).
@@ -181,6 +183,7 @@ impl Config {
             out: None,
             live: None,
             record_every: 1,
+            compression: hmas_format::Compression::Zstd,
             mode: LoopMode::Lockstep,
             wait: WaitStrategy::Block,
             coordinator_wait: None,

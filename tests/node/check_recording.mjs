@@ -9,7 +9,8 @@
 // Two passes over the file, both with CRC validation:
 //
 // * A linear pass with McapStreamReader from the magic to the footer and closing magic (a
-//   truncated file fails here); every chunk must be zstd; on every channel, log times must not
+//   truncated file fails here); every chunk must have the compression asked for (zstd unless
+//   said: `hmas --compression` writes zstd, lz4 or none, "" in the file); on every channel, log times must not
 //   decrease in file order; the data-section CRC (DataEnd) is checked too.
 // * An indexed pass with McapIndexedReader (summary CRC, chunk indexes, message indexes,
 //   readMessages/readAttachments/readMetadata as Lichtblick's indexed source uses them).
@@ -348,7 +349,7 @@ class TopicChecks {
  * attachment (bytes), first/last (topic -> first/last decoded message, as Lichtblick shows
  * it), chunks, compressions, problems (strings), problemCount, ok }.
  */
-export async function checkRecording(file, { scenario: scenarioFile } = {}) {
+export async function checkRecording(file, { scenario: scenarioFile, compression = "zstd" } = {}) {
   const problems = new Problems();
   const report = {
     file,
@@ -367,13 +368,13 @@ export async function checkRecording(file, { scenario: scenarioFile } = {}) {
   const scenarioBytes = scenarioFile === undefined ? undefined : new Uint8Array(await fs.readFile(scenarioFile));
   const decompressHandlers = await loadDecompressHandlers();
 
-  const stream = streamPass(bytes, decompressHandlers, problems);
+  const stream = streamPass(bytes, decompressHandlers, problems, compression);
   report.compressions = stream.compressions;
   report.chunks = stream.chunks;
 
   const handle = await fs.open(file, "r");
   try {
-    await indexedPass(new FileReadable(handle, bytes.length), bytes, decompressHandlers, stream, scenarioBytes, problems, report);
+    await indexedPass(new FileReadable(handle, bytes.length), bytes, decompressHandlers, stream, scenarioBytes, problems, report, compression);
   } finally {
     await handle.close();
   }
@@ -433,7 +434,7 @@ function decodeMessage(where, parsed, message, problems) {
   return value;
 }
 
-function streamPass(bytes, decompressHandlers, problems) {
+function streamPass(bytes, decompressHandlers, problems, compression) {
   const out = {
     schemas: new Map(),
     channels: new Map(),
@@ -534,13 +535,13 @@ function streamPass(bytes, decompressHandlers, problems) {
     fail(err);
   }
   for (const c of out.compressions) {
-    if (c !== "zstd") problems.add(`chunk compression ${JSON.stringify(c)}, expected "zstd"`);
+    if (c !== compression) problems.add(`chunk compression ${JSON.stringify(c)}, expected ${JSON.stringify(compression)}`);
   }
   if (out.complete && out.chunks === 0) problems.add("the file has no chunk");
   return out;
 }
 
-async function indexedPass(readable, bytes, decompressHandlers, stream, scenarioBytes, problems, report) {
+async function indexedPass(readable, bytes, decompressHandlers, stream, scenarioBytes, problems, report, compression) {
   let reader;
   try {
     reader = await McapIndexedReader.Initialize({ readable, decompressHandlers });
@@ -554,7 +555,7 @@ async function indexedPass(readable, bytes, decompressHandlers, stream, scenario
   if (reader.attachmentIndexes.length === 0) problems.add("the summary has no attachment index");
   if (reader.metadataIndexes.length === 0) problems.add("the summary has no metadata index");
   for (const ci of reader.chunkIndexes) {
-    if (ci.compression !== "zstd") problems.add(`chunk at ${ci.chunkStartOffset}: compression ${JSON.stringify(ci.compression)}, expected "zstd"`);
+    if (ci.compression !== compression) problems.add(`chunk at ${ci.chunkStartOffset}: compression ${JSON.stringify(ci.compression)}, expected ${JSON.stringify(compression)}`);
   }
   // Data-section CRC: every byte before the DataEnd record.
   if (reader.dataSectionCrc !== undefined && reader.dataSectionCrc !== 0) {

@@ -2,9 +2,10 @@
 // here with the same libraries at the versions it pins, so that a recording these functions
 // cannot decode is one Lichtblick cannot show either:
 //
-// * decompressHandlers.ts: chunks are decompressed by @lichtblick/wasm-zstd's
-//   `decompress(buffer, Number(decompressedSize))` (Lichtblick also registers lz4 and bz2; an
-//   hmas recording uses zstd only, so those two are left out and any other compression fails).
+// * decompressHandlers.ts: chunks are decompressed by @lichtblick/wasm-zstd's and
+//   @lichtblick/wasm-lz4's `decompress(buffer, Number(decompressedSize))` (Lichtblick also
+//   registers bz2, which hmas never writes, so it is left out and fails here); an uncompressed
+//   chunk needs no handler.
 // * parseChannel.ts: a channel with message encoding `protobuf` needs a schema with encoding
 //   `protobuf`, and goes to parseProtobufSchema(schema.name, schema.data).
 // * parseProtobufSchema.ts: `Root.fromDescriptor(bytes, { keepCase: true })` (protobufjs with
@@ -20,6 +21,7 @@
 
 import { createRequire } from "node:module";
 import * as wasmZstd from "@lichtblick/wasm-zstd";
+import decompressLZ4 from "@lichtblick/wasm-lz4";
 
 const require = createRequire(import.meta.url);
 /** @type {typeof import("protobufjs")} */
@@ -29,13 +31,15 @@ require("protobufjs/ext/descriptor");
 
 let handlersPromise;
 
-/** Lichtblick's loadDecompressHandlers(), zstd only. */
+/** Lichtblick's loadDecompressHandlers(), zstd and lz4. */
 export async function loadDecompressHandlers() {
   return await (handlersPromise ??= (async () => {
-    await wasmZstd.isLoaded;
+    await Promise.all([wasmZstd.isLoaded, decompressLZ4.isLoaded]);
     return {
       zstd: (buffer, decompressedSize) =>
         new Uint8Array(wasmZstd.decompress(buffer, Number(decompressedSize))),
+      lz4: (buffer, decompressedSize) =>
+        new Uint8Array(decompressLZ4(buffer, Number(decompressedSize))),
     };
   })());
 }

@@ -33,13 +33,13 @@ after(async () => {
   if (tmp) await fs.rm(tmp, { recursive: true, force: true });
 });
 
-/** Records a scenario with `hmas sim SCENARIO --out FILE`; the file's path. */
-async function record(name) {
+/** Records a scenario with `hmas sim SCENARIO --out FILE [ARGS…]`; the file's path. */
+async function record(name, args = [], tag = name) {
   await fs.access(HMAS).catch(() => {
     throw new Error(`no hmas binary at ${HMAS} (build it, or set HMAS_BIN)`);
   });
-  const out = path.join(tmp, `${name}.mcap`);
-  await run(HMAS, ["sim", path.join(SCENARIOS, `${name}.toml`), "--out", out], {
+  const out = path.join(tmp, `${tag}.mcap`);
+  await run(HMAS, ["sim", path.join(SCENARIOS, `${name}.toml`), "--out", out, ...args], {
     timeout: 60_000,
     maxBuffer: 16 * 1024 * 1024,
   });
@@ -76,6 +76,20 @@ describe("hmas sim recordings decode as in Lichtblick", () => {
     assert.ok(Array.isArray(scene.entities) && scene.entities.length > 0, "scene has entities");
     console.log(`paper-fig3: checked ${report.messages} messages on ${report.channels} channels`);
   });
+
+  for (const [how, inFile] of [["lz4", "lz4"], ["none", ""]]) {
+    test(`paper-fig3 with --compression ${how}: the same messages, chunks "${inFile}"`, async () => {
+      const scenario = path.join(SCENARIOS, "paper-fig3.toml");
+      const file = await record("paper-fig3", ["--compression", how], `paper-fig3-${how}`);
+      const report = await checkRecording(file, { scenario, compression: inFile });
+      assertClean(report);
+      const zstd = await checkRecording(await recording("paper-fig3"), { scenario });
+      assert.equal(report.messages, zstd.messages);
+      assert.deepEqual(report.counts, zstd.counts);
+      assert.deepEqual(report.last, zstd.last);
+      assert.deepEqual([...report.compressions], [inFile]);
+    });
+  }
 
   test("paper-fig1 (2D, no obstacle: min_clearance absent, not 0)", async () => {
     const file = await recording("paper-fig1");

@@ -198,6 +198,19 @@ def test_two_runs_write_identical_messages(runs, tmp_path):
     assert messages(first, DETERMINISTIC) == messages(second, DETERMINISTIC)
 
 
+@pytest.mark.parametrize("how", ["lz4", "none"])
+def test_every_compression_holds_the_same_messages(runs, tmp_path, how):
+    """`--compression lz4|none`: the official reader (lz4 chunks through the `lz4` package,
+    as mcap's reader does) reads every check of docs/recording.md, and the messages are the
+    zstd file's, byte for byte."""
+    other = record(FIG3, tmp_path / f"{how}.mcap", "--compression", how)
+    check_recording(other, FIG3, expect_complete=True)
+    with open(other, "rb") as f:
+        chunks = {c.compression for c in make_reader(f).get_summary().chunk_indexes}
+    assert chunks == {"" if how == "none" else how}, chunks
+    assert messages(runs("paper-fig3")) == messages(other)
+
+
 def test_record_every_thins_state_only(tmp_path):
     scenario = SCENARIOS / "octahedron-box.toml"
     out = record(scenario, tmp_path / "every10.mcap", "--record-every", "10")

@@ -259,3 +259,29 @@ fn verify_names_every_tick_a_real_time_recording_lacks() {
     let info = String::from_utf8_lossy(&o.stdout);
     assert!(info.contains("dropped:   ticks 100 to 149"), "{info}");
 }
+
+/// `hmas run --compression lz4|none`: the recorder writes the chunks so, and the run records
+/// what `hmas sim` (zstd) does, message for message; uncompressed is the largest file.
+#[test]
+fn a_run_records_the_same_messages_under_every_compression() {
+    let dir = temp_dir("compression");
+    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
+    let file = dir.join("fig3-3s.toml");
+    std::fs::write(&file, text.replace("duration = 30.0", "duration = 3.0")).unwrap();
+    let sim = dir.join("sim.mcap");
+    sim_out(file.to_str().unwrap(), &sim, &[]);
+    let mut sizes = Vec::new();
+    for how in ["lz4", "none"] {
+        let run = dir.join(format!("{how}.mcap"));
+        let (f, r) = (file.to_str().unwrap(), run.to_str().unwrap());
+        let o = hmas(&["run", f, "--out", r, "--compression", how]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        hmas_tests::assert_same_recording(&sim, &run);
+        sizes.push(std::fs::metadata(&run).unwrap().len());
+    }
+    let zstd = std::fs::metadata(&sim).unwrap().len();
+    assert!(
+        zstd < sizes[0] && sizes[0] < sizes[1],
+        "zstd {zstd}, lz4 and none {sizes:?}"
+    );
+}
