@@ -201,7 +201,7 @@ def _default_name() -> str:
 class Agent:
     """Agent `agent` (from 1, as on `hmas run --external agent:I`) of the run `run`.
 
-    The constructor finds the run under `base` (waiting up to `timeout` s for it), checks
+    The constructor finds the run under `base` (its files waited for up to `timeout` s), checks
     that it speaks protocol version 1, runs over iceoryx2 and waits for this agent, and reads
     its model ([`Agent.model`]); it claims nothing yet. [`Agent.run`] (or iterating) joins —
     declares the agent as `name`, `version`, `language` (defaults: the script's file name,
