@@ -29,6 +29,20 @@ pub fn scenario(name: &str) -> PathBuf {
     root().join("scenarios").join(name)
 }
 
+/// paper-fig3 cut to its first `seconds` of simulated time, written into `dir` (as
+/// `fig3-<seconds>s.toml`): its path.
+pub fn short_fig3(dir: &std::path::Path, seconds: f64) -> PathBuf {
+    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).expect("paper-fig3 reads");
+    assert!(
+        text.contains("duration = 30.0"),
+        "paper-fig3's duration changed"
+    );
+    let text = text.replace("duration = 30.0", &format!("duration = {seconds:?}"));
+    let path = dir.join(format!("fig3-{seconds}s.toml"));
+    std::fs::write(&path, text).expect("the short scenario is written");
+    path
+}
+
 /// The `hmas` binary of the same build profile as the running test.
 pub fn hmas_bin() -> PathBuf {
     let exe = std::env::current_exe().expect("the test knows where it runs");

@@ -369,10 +369,8 @@ fn an_agent_from_outside_joins_the_first_hosts_run() {
     if skipped("an_agent_from_outside_joins_the_first_hosts_run") {
         return;
     }
-    let (dir, file, _, out) = setup("external");
-    let text = std::fs::read_to_string(&file).unwrap();
-    let file = dir.join("fig3-2s.toml");
-    std::fs::write(&file, text.replace("duration = 30.0", "duration = 2.0")).unwrap();
+    let (dir, _, _, out) = setup("external");
+    let file = hmas_tests::short_fig3(&dir, 2.0);
     let launch = dir.join("external.toml");
     let theirs = LAUNCH.replace(
         "agents = \"0-1\"",

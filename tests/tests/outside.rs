@@ -4,18 +4,11 @@
 //! paper-fig3 run; the Python package's own tests (tests/python/test_external_agent.py) cover
 //! the bad inputs, from processes that misbehave on purpose.
 
-use hmas_tests::{cat, example_agent, hmas, out_dir, recorded, scenario, sim_record, Running};
-use std::path::{Path, PathBuf};
+use hmas_tests::{
+    cat, example_agent, hmas, out_dir, recorded, scenario, short_fig3, sim_record, Running,
+};
+use std::path::Path;
 use std::process::Command;
-
-/// paper-fig3 for `duration` seconds, written into `dir`.
-fn short_fig3(dir: &Path, duration: f64) -> PathBuf {
-    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
-    let text = text.replace("duration = 30.0", &format!("duration = {duration}"));
-    let path = dir.join("fig3-short.toml");
-    std::fs::write(&path, text).unwrap();
-    path
-}
 
 /// Runs `scenario` with agent 2 from outside, the example agent given `max_speed`, into
 /// `out`; what `hmas run` printed, and the example's exit.

@@ -265,9 +265,7 @@ fn verify_names_every_tick_a_real_time_recording_lacks() {
 #[test]
 fn a_run_records_the_same_messages_under_every_compression() {
     let dir = temp_dir("compression");
-    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
-    let file = dir.join("fig3-3s.toml");
-    std::fs::write(&file, text.replace("duration = 30.0", "duration = 3.0")).unwrap();
+    let file = hmas_tests::short_fig3(&dir, 3.0);
     let sim = dir.join("sim.mcap");
     sim_out(file.to_str().unwrap(), &sim, &[]);
     let mut sizes = Vec::new();

@@ -441,12 +441,10 @@ fn bad_input_gets_one_clear_line() {
 
 /// paper-fig3 for its first 2 s, recorded by `hmas sim` into `dir`: the scenario and the file.
 fn short_fig3(dir: &Path) -> (Model, PathBuf) {
-    let text = std::fs::read_to_string(scenario("paper-fig3.toml")).unwrap();
-    let text = text.replace("duration = 30.0", "duration = 2.0");
-    let file = dir.join("fig3-2s.toml");
-    std::fs::write(&file, &text).unwrap();
+    let file = hmas_tests::short_fig3(dir, 2.0);
     let out = dir.join("fig3-2s.mcap");
     sim_out(&file, &out);
+    let text = std::fs::read_to_string(&file).unwrap();
     (Model::load(&text, "fig3-2s").unwrap(), out)
 }
 
