@@ -51,6 +51,8 @@ _FIRST_CHECK_NS = 1_000_000
 #: wakes no sleeper when its own strategy is `yield`); in real time the plant wakes the
 #: sleepers on `state.ready`, and a state comes every period, so the agent sleeps soon.
 _SPIN_NS = {"lockstep": 5_000_000, "realtime": 200_000}
+#: How long an agent that answered the horizon waits for the plant's final frame, s.
+_FINAL = 1.0
 #: The longest sleep of a wait, µs (a notification on `state.ready` ends it sooner).
 _SLICE_US = 1000
 #: The wire layout of a `hmas_Control`, for one `struct.pack_into` per tick.
@@ -313,6 +315,7 @@ class Agent:
                     sample.delete()
                 if self._ticks is not None and state.tick >= self._ticks:
                     self._end("horizon")
+                    self._await_final()
                     return
         finally:
             self.close()
@@ -609,6 +612,23 @@ class Agent:
                 os.sched_yield()
             else:
                 listener.timed_wait(slice_)
+
+    def _await_final(self) -> None:
+        """After the horizon's answer: waits up to [`_FINAL`] s for the plant's final frame,
+        which follows once the plant holds every control of the horizon, so that this
+        process's exit takes no CPU from an agent still answering or from the plant
+        (docs/protocol.md, "The end of a run")."""
+        import iceoryx2 as iox2
+
+        sub, listener = self._ports.subscriber, self._ports.listener
+        slice_ = iox2.Duration.from_micros(_SLICE_US)
+        deadline = time.monotonic() + _FINAL
+        while time.monotonic() < deadline and not self._gone():
+            sample = sub.receive()
+            if sample is not None:
+                sample.delete()
+                return
+            listener.timed_wait(slice_)
 
     def _state_of(self, sample, woke: int) -> State | None:
         """The [`State`] of a sample, or None when it ends the run (status not 0)."""
