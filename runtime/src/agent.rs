@@ -226,21 +226,9 @@ pub fn run_law(
         ports.controls(std::slice::from_ref(&c))?;
         on_tick(c.tick);
         if task.is_last(c.tick) {
-            await_final(ports, newest);
             return Ok(());
         }
     }
-}
-
-/// After the horizon's control: waits for the plant's final frame, which follows once the
-/// plant holds every control of the horizon, so that this process's exit takes no CPU from an
-/// agent still answering or from the plant. (Measured, real time at 100 Hz with four agent
-/// processes on two CPUs: the horizon's tick came after its deadline in every run, as the
-/// first agents to answer tore their processes down; BENCHMARKS.md, "Agents from outside".)
-/// Whatever ends the wait — the frame, a stop, a plant gone — ends it: the horizon was
-/// answered.
-fn await_final(ports: &mut impl AgentPorts, newest: bool) {
-    let _ = ports.state(newest, |(h, _)| h.tick);
 }
 
 /// The loop of a host of `tasks` (one or more consecutive agents of one run, as [`hosts`]
@@ -294,7 +282,6 @@ pub fn run(
         let tick = controls[0].tick;
         on_tick(tick);
         if first.is_last(tick) {
-            await_final(ports, newest);
             return Ok(());
         }
     }
