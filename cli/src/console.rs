@@ -1,5 +1,5 @@
-//! The terminal of `hmas replay play`: keys in (space pauses and plays on, s or → steps one
-//! tick, q quits) and a progress line out, each only where there is a terminal, so a play in
+//! The terminal of `hmas replay play`: keys in (space pauses and plays on, s steps one tick
+//! while paused, ← and → seek a simulated second back and forward, q quits) and a progress line out, each only where there is a terminal, so a play in
 //! a pipe or a test is quiet. The keys need the terminal to hand over each byte as it is typed
 //! without echoing it: non-canonical mode through termios (nix), with ISIG left on, so that
 //! Ctrl-C stays SIGINT and stops the run the way it stops `hmas run` (the recording
@@ -11,13 +11,19 @@ use nix::sys::termios::{self, LocalFlags, SetArg, SpecialCharacterIndices, Termi
 use std::io::{IsTerminal, Read};
 use std::sync::mpsc;
 
-/// The keys of `bytes` as a terminal sends them (→ is `ESC [ C`); other bytes are ignored.
+/// The keys of `bytes` as a terminal sends them (→ is `ESC [ C`, ← `ESC [ D`); other bytes
+/// are ignored.
 fn keys(bytes: &[u8]) -> Vec<Key> {
     let mut out = Vec::new();
     let mut i = 0;
     while i < bytes.len() {
-        if bytes[i..].starts_with(b"\x1b[C") {
-            out.push(Key::Step);
+        let arrow = match bytes[i..] {
+            [0x1b, b'[', b'C', ..] => Some(Key::Forward),
+            [0x1b, b'[', b'D', ..] => Some(Key::Back),
+            _ => None,
+        };
+        if let Some(key) = arrow {
+            out.push(key);
             i += 3;
             continue;
         }
@@ -110,9 +116,9 @@ impl Console for Terminal {
             return;
         };
         let what = if p.paused {
-            "paused (space, s/→, q)"
+            "paused (space, s, ←/→, q)"
         } else {
-            "playing (space, q)"
+            "playing (space, ←/→, q)"
         };
         let pass = if p.pass > 0 {
             format!(", pass {}", p.pass + 1)
@@ -138,8 +144,8 @@ mod tests {
     #[test]
     fn keys_as_a_terminal_sends_them() {
         assert_eq!(
-            keys(b" s\x1b[Cxq"),
-            [Key::Pause, Key::Step, Key::Step, Key::Quit]
+            keys(b" s\x1b[Cx\x1b[Dq"),
+            [Key::Pause, Key::Step, Key::Forward, Key::Back, Key::Quit]
         );
         assert_eq!(keys(b"\x1b[A"), [], "↑ is no key of the play");
     }

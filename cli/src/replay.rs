@@ -105,8 +105,12 @@ pub enum Replay {
     /// bit for bit; a file that cannot fill them (recorded with --record-every above 1, a tick
     /// missing) is refused before anything plays. The run is lockstep: a reader that does not
     /// keep up (the recorder, an observer) holds the play back, nothing is dropped. On a
-    /// terminal: space pauses and plays on, s or → steps one tick while paused, q ends the play
-    /// (the run ends as at the end of the file), and a progress line; quiet otherwise. An event
+    /// terminal: space pauses and plays on, s steps one tick while paused, ← and → seek one
+    /// simulated second back and forward (playing or paused: the tick sought is published at
+    /// once), q ends the play (the run ends as at the end of the file), and a progress line;
+    /// quiet otherwise. After a seek (or a --loop pass) the ticks go on from the last one
+    /// published, as with --loop: the frames are the file's, the tick numbers and times run on
+    /// (--out records the run as played). An event
     /// request (`hmas event`) is answered at once: refused, the events come from the
     /// recording. Ctrl-C or SIGTERM stops the play, finishes the --out file, leaves nothing in
     /// /dev/shm or /tmp/hmas, and exits 130 or 143.
@@ -173,7 +177,8 @@ pub struct Play {
     /// over.
     #[arg(long = "loop")]
     looping: bool,
-    /// Start paused: nothing is published until space (play) or s / → (one tick).
+    /// Start paused: nothing is published until space or a viewer's play, s (one tick) or a
+    /// seek (the tick sought).
     #[arg(long)]
     start_paused: bool,
     /// Begin at the first tick at or after this simulated time, in seconds (it keeps its
@@ -194,11 +199,19 @@ pub struct Play {
     /// (state, metrics, events, scene) equals the original's.
     #[arg(long, value_name = "FILE")]
     out: Option<PathBuf>,
-    /// Serve the play live over the Foxglove WebSocket protocol (Foxglove, Lichtblick: open
-    /// ws://ADDR), as `hmas run --live` does: the scene, state, metrics and events channels as
-    /// recorded, the simulated time, and /hmas/event (answered: refused, the events come from
-    /// the recording). Without a value: 127.0.0.1:8765. A viewer never slows the play: what a
-    /// client cannot take is dropped and counted, and the counts are printed at the end.
+    /// Serve the recording live over the Foxglove WebSocket protocol (Foxglove, Lichtblick:
+    /// open the ws://ADDR/?token=… it prints). This process serves it, from the file: for each
+    /// tick played, the file's scene, state, metrics and events messages at their recorded
+    /// times, and that time as the server's; /hmas/event answers refused. To a viewer with the
+    /// token it offers ranged playback (capability playbackControl, over the window's times):
+    /// Foxglove's play, pause, seek (either way) and speed drive the play, and every change
+    /// (a key, a --loop pass, the end) is sent back as a playback state. Once a viewer has
+    /// done so, the end of the window holds (status ended) until a seek, q, Ctrl-C or SIGTERM,
+    /// instead of ending the run. A seek outside the window is clamped to it, with a warning
+    /// naming both. --rate max is reported as speed 0. Lichtblick has no playback control: it
+    /// follows the time, back too. Without a value: 127.0.0.1:8765. A viewer never slows the
+    /// play: what a client cannot take is dropped and counted, and the counts are printed at
+    /// the end.
     #[arg(long, value_name = "ADDR", num_args = 0..=1, default_missing_value = hmas_view::DEFAULT_ADDR)]
     live: Option<std::net::SocketAddr>,
     /// How every port of the run waits for its input: block, spin-then-block[:SPINS], yield,
@@ -273,6 +286,9 @@ fn play(args: &Play) -> Result<ExitCode> {
     let report = hmas_replay::play::play(&config, &mut terminal)?;
     drop(terminal);
     let outcome = &report.outcome;
+    if let Some(view) = &report.view {
+        eprintln!("hmas: {view}");
+    }
     let recording = crate::launch::aftermath(outcome);
     let played = match &report.played {
         Ok(p) => {

@@ -457,7 +457,7 @@ impl Role for Recording<'_> {
         // never waits for one.
         let view = match self.outputs.live {
             Some(addr) => Some(
-                LiveView::serve(addr, &self.name, self.events, self.secret)
+                LiveView::serve(addr, &self.name, self.events, self.secret, None)
                     .map_err(|cause| LiveError::View { addr, cause })?,
             ),
             None => None,

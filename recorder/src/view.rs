@@ -12,7 +12,9 @@
 //! Two ways in: [`LiveView::encoded`] serves what an encoder made (the recorder process does
 //! this on its writer thread, after writing the file), and [`LiveView::message`] serves a
 //! message as stored in a recording (a caller with ticks and no file makes a
-//! [`hmas_format::Recorder::tap_only`]). It is the recorder's [`Tap`].
+//! [`hmas_format::Recorder::tap_only`]). It is the recorder's [`Tap`]. A player of a recording
+//! (`hmas replay play --live`) serves with [`hmas_view::Playback`] too, so that a viewer's
+//! timeline drives it ([`LiveView::playback_state`] says where it is).
 
 use crossbeam::channel::{unbounded, Sender};
 use hmas_format::schemas::{self, TOPIC_EVENTS, TOPIC_METRICS, TOPIC_SCENE, TOPIC_STATE};
@@ -105,13 +107,15 @@ type EventCall = (String, Responder);
 impl LiveView {
     /// Serves on `addr` (port 0: any free port, see [`LiveView::local_addr`]) under the name
     /// `name`; with `events`, the service `/hmas/event` too.
-    /// A viewer may call `/hmas/event` only with `secret` in its URL (`?token=SECRET`), when
-    /// there is one; every viewer is served the channels.
+    /// A viewer may call `/hmas/event` (and control the `playback`, when there is one) only
+    /// with `secret` in its URL (`?token=SECRET`), when there is one; every viewer is served
+    /// the channels.
     pub fn serve(
         addr: SocketAddr,
         name: &str,
         events: Option<MakeEvents>,
         secret: Option<String>,
+        playback: Option<hmas_view::Playback>,
     ) -> std::io::Result<Self> {
         let channels = TOPICS
             .iter()
@@ -128,6 +132,7 @@ impl LiveView {
             .collect();
         let mut options = Options::new(name, channels);
         options.secret = secret;
+        options.playback = playback;
         options
             .metadata
             .insert("hmas".into(), env!("CARGO_PKG_VERSION").into());
@@ -176,6 +181,12 @@ impl LiveView {
     /// Sets the server's time (the simulated time of the latest tick served), in ns.
     pub fn time(&self, t_ns: u64) {
         self.server.time(t_ns);
+    }
+
+    /// Tells every viewer that may control the playback where it is (see
+    /// [`hmas_view::Server::playback_state`]).
+    pub fn playback_state(&self, state: &hmas_view::protocol::PlaybackState) {
+        self.server.playback_state(state);
     }
 
     /// Serves every message of `e`, then sets the time to the last one's.

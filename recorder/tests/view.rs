@@ -18,7 +18,7 @@ fn the_view_serves_the_bytes_the_file_holds() {
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/paper-fig8.toml");
     let loaded = hmas_plumbing::load(&scenario).unwrap();
     let model = &loaded.model;
-    let view = LiveView::serve("127.0.0.1:0".parse().unwrap(), "test", None, None).unwrap();
+    let view = LiveView::serve("127.0.0.1:0".parse().unwrap(), "test", None, None, None).unwrap();
 
     let stream = TcpStream::connect(view.local_addr()).unwrap();
     stream

@@ -2,7 +2,8 @@
 //! run's frames carried (the state, each agent's control in its three terms, the mode, the
 //! automaton's events); `hmas-format`'s [`frames`](hmas_format::frames) rebuilds those frames
 //! exactly, or says before anything is played which frame the file cannot fill. [`play`]
-//! publishes them onto a live run of its own (`hmas replay play`); [`rerun`] feeds them to one
+//! publishes them onto a live run of its own (`hmas replay play`; with `--live` the player
+//! serves the file to viewers itself, [`view`]); [`rerun`] feeds them to one
 //! role's real process and compares what it sends with what the file holds, after [`set`] has
 //! changed the recording's scenario if asked.
 //!
@@ -14,5 +15,6 @@
 pub mod play;
 pub mod rerun;
 pub mod set;
+pub mod view;
 
 pub use hmas_format::frames::{Recorded, ReplayError, TickFrames};

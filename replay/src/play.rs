@@ -9,9 +9,14 @@
 //!
 //! The part that decides what is published when is free of the bus and the clock, so tests
 //! drive it directly: [`Window`] (which ticks `--from`/`--to` select), [`Schedule`] (the order
-//! of the frames, and the tick numbers of `--loop`'s passes) and [`Pacer`] (the recording's
-//! simulated time × `--rate`, pause and step).
+//! of the frames, seeks, and the tick numbers of `--loop`'s passes and of what follows a seek)
+//! and [`Pacer`] (the recording's simulated time × `--rate`, pause, step and seek).
+//!
+//! With `--live` the player serves the recording itself ([`crate::view`]): a viewer's play,
+//! pause, seek and speed drive the [`Pacer`] and the [`Schedule`], and the play's state goes
+//! back to every viewer.
 
+use crate::view::{Stored, View};
 use anyhow::{bail, Context, Result};
 use hmas_format::frames::{Recorded, TickFrames};
 use hmas_iceoryx2::link::{AgentLink, CoordinatorLink, PlantLink, Processes};
@@ -23,6 +28,7 @@ use hmas_runtime::msg::{Control, Mode, StateHeader, TriggerReply, STATUS_ABORTED
 use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, PlantPorts, ProcessLink};
 use hmas_runtime::wait::WaitStrategy;
 use hmas_runtime::{LinkError, LoopMode};
+use hmas_view::protocol::{PlaybackCommand, PlaybackState, PlaybackStatus};
 use std::path::PathBuf;
 use std::str::FromStr;
 use std::time::{Duration, Instant};
@@ -149,21 +155,22 @@ impl FromStr for Topics {
     }
 }
 
-/// What records a play, in one place: the run's recorder process and its options (a live
-/// view, when there is one, goes here too).
+/// Where a play goes besides the bus: the run's recorder process, and the player's own live
+/// view.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Recording {
-    /// The MCAP file the recorder writes (`--out`), as `hmas run --out` does.
+    /// The MCAP file the run's recorder writes (`--out`), as `hmas run --out` does: the run as
+    /// played (after a seek its ticks go on, as after a `--loop` pass).
     pub out: Option<PathBuf>,
-    /// Where the recorder serves the play live over the Foxglove WebSocket protocol
-    /// (`--live`), as `hmas run --live` does.
+    /// Where the player serves the recording over the Foxglove WebSocket protocol (`--live`),
+    /// with ranged playback ([`crate::view`]).
     pub live: Option<std::net::SocketAddr>,
 }
 
 impl Recording {
-    /// Whether the play has a recorder process (a file to write, or a live view).
+    /// Whether the play has a recorder process (a file to write).
     pub fn recorder(&self) -> bool {
-        self.out.is_some() || self.live.is_some()
+        self.out.is_some()
     }
 }
 
@@ -176,7 +183,7 @@ pub struct PlayConfig {
     pub rate: Rate,
     /// Play again from the start at the end, until stopped.
     pub looping: bool,
-    /// Start paused (on a terminal: space plays, s or → steps one tick).
+    /// Start paused (on a terminal: space plays, s steps one tick; a viewer's play).
     pub start_paused: bool,
     /// The first simulated second played (the first tick at or after it).
     pub from: Option<f64>,
@@ -225,17 +232,14 @@ impl PlayConfig {
                 Topics::NAMES.join(", ")
             );
         }
-        if self.recording.recorder() && !(t.state && t.control) {
-            let with = match (&self.recording.out, self.recording.live) {
-                (Some(out), _) => format!("--out {}", out.display()),
-                (None, _) => "--live".to_string(),
-            };
+        if let (Some(out), false) = (&self.recording.out, t.state && t.control) {
             bail!(
-                "--topics {} with {with}: the recorder (which writes the file and serves the \
-                 live view) makes tick k from State(k), every Control(k) and the state after \
-                 it, so state and control must be published (events may be left out: then \
-                 there are no /hmas/events; mode it does not read)",
+                "--topics {} with --out {}: the recorder makes tick k from State(k), every \
+                 Control(k) and the state after it, so state and control must be published \
+                 (events may be left out: then there are no /hmas/events; mode it does not \
+                 read)",
                 t.names(),
+                out.display(),
             );
         }
         Ok(())
@@ -247,11 +251,18 @@ impl PlayConfig {
 pub enum Key {
     /// Pause, or play on (space).
     Pause,
-    /// Publish one tick while paused (s or →).
+    /// Publish one tick while paused (s).
     Step,
+    /// Seek [`SEEK_KEY`] back (←), playing or paused.
+    Back,
+    /// Seek [`SEEK_KEY`] forward (→), playing or paused.
+    Forward,
     /// End the play after this tick (q).
     Quit,
 }
+
+/// How far ← and → seek, in simulated seconds.
+pub const SEEK_KEY: f64 = 1.0;
 
 /// Where a play is, for a progress line.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -387,17 +398,36 @@ impl Window {
 
 /// The frames of a play in order, and the tick each is published as.
 ///
-/// The first pass publishes the window's ticks under their own numbers. A run's ticks only
-/// increase, so with `--loop` pass p publishes frame k as tick `k + p · L` (L: the ticks in
-/// the window) at time `(k + p · L) · dt`: the ticks run on without a gap or a repeat, as if
-/// the run went on, while positions, controls and modes start over. The first pass is the
-/// recording bit for bit; a later pass is the same frames under later ticks and times.
+/// Until the first jump the play publishes the window's ticks under their own numbers: the
+/// recording bit for bit. A run's ticks only increase, so after a jump — `--loop` starting
+/// the window over, a seek in either direction — the frames go on under the tick after the
+/// last one published, at time tick · dt: with `--loop` pass p publishes frame k as tick
+/// `k + p · L` (L: the ticks in the window). The ticks run on without a gap or a repeat, as if
+/// the run went on, while positions, controls and modes jump.
 #[derive(Clone, Debug)]
 pub struct Schedule {
     window: Window,
     looping: bool,
-    /// The next frame, and its pass.
-    next: Option<(usize, u64)>,
+    /// The next frame, if any is left.
+    next: Option<usize>,
+    /// The pass of the next frame (of the last one, once none is left).
+    pass: u64,
+    /// Where the frames since the last jump began: frame `f` went out as tick `k`, and frame
+    /// `f + n` goes as `k + n`.
+    anchor: (usize, u64),
+    /// The tick last taken.
+    last: Option<u64>,
+}
+
+/// A frame to publish: which, in which pass, as which tick.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Slot {
+    /// The frame (an index into the recording's ticks).
+    pub frame: usize,
+    /// The pass (from 0; more than one with `--loop`).
+    pub pass: u64,
+    /// The tick it is published as.
+    pub tick: u64,
 }
 
 impl Schedule {
@@ -406,32 +436,46 @@ impl Schedule {
         Self {
             window,
             looping,
-            next: Some((window.first, 0)),
+            next: Some(window.first),
+            pass: 0,
+            anchor: (window.first, window.first as u64),
+            last: None,
         }
     }
 
     /// The next frame to publish and its pass, if there is one left (without taking it).
     pub fn peek(&self) -> Option<(usize, u64)> {
-        self.next
+        self.next.map(|i| (i, self.pass))
     }
 
-    /// Takes the next frame and its pass.
-    pub fn take(&mut self) -> Option<(usize, u64)> {
-        let now = self.next?;
-        let (i, pass) = now;
-        self.next = if i < self.window.last {
-            Some((i + 1, pass))
+    /// Takes the next frame.
+    pub fn take(&mut self) -> Option<Slot> {
+        let frame = self.next?;
+        let (f, k) = self.anchor;
+        let slot = Slot {
+            frame,
+            pass: self.pass,
+            tick: k + (frame - f) as u64,
+        };
+        self.last = Some(slot.tick);
+        self.next = if frame < self.window.last {
+            Some(frame + 1)
         } else if self.looping {
-            Some((self.window.first, pass + 1))
+            self.pass += 1;
+            self.anchor = (self.window.first, slot.tick + 1);
+            Some(self.window.first)
         } else {
             None
         };
-        Some(now)
+        Some(slot)
     }
 
-    /// The tick frame `tick` (its number in the recording) is published as in `pass`.
-    pub fn tick(&self, tick: u64, pass: u64) -> u64 {
-        tick + pass * self.window.ticks()
+    /// Makes `frame` (clamped to the window) the next, in the same pass; a play that has
+    /// ended goes on from it.
+    pub fn seek(&mut self, frame: usize) {
+        let frame = frame.clamp(self.window.first, self.window.last);
+        self.next = Some(frame);
+        self.anchor = (frame, self.last.map_or(frame as u64, |k| k + 1));
     }
 }
 
@@ -479,18 +523,50 @@ impl Pacer {
         self.paused
     }
 
-    /// Takes a key pressed at `now`, `published` ticks into the play (quit is the caller's).
+    /// The pace.
+    pub fn rate(&self) -> Rate {
+        self.rate
+    }
+
+    /// Plays on at `rate` from `now`, `published` ticks into the play.
+    pub fn set_rate(&mut self, rate: Rate, now: Instant, published: u64) {
+        self.rate = rate;
+        self.anchor = (now, published);
+    }
+
+    /// Plays (on) from `now`, `published` ticks into the play; nothing if it plays.
+    pub fn play(&mut self, now: Instant, published: u64) {
+        if self.paused {
+            self.paused = false;
+            self.steps = 0;
+            self.anchor = (now, published);
+        }
+    }
+
+    /// Pauses; nothing if it is paused.
+    pub fn pause(&mut self) {
+        self.paused = true;
+    }
+
+    /// The play jumped at `now`, `published` ticks into it: the frame sought goes out at once
+    /// (paused, as the one step; playing, with the pace counted from it).
+    pub fn seeked(&mut self, now: Instant, published: u64) {
+        if self.paused {
+            self.steps = 1;
+        } else {
+            self.anchor = (now, published);
+        }
+    }
+
+    /// Takes a key pressed at `now`, `published` ticks into the play (quit and the seeks are
+    /// the caller's).
     pub fn key(&mut self, key: Key, now: Instant, published: u64) {
         match key {
-            Key::Pause if self.paused => {
-                self.paused = false;
-                self.steps = 0;
-                self.anchor = (now, published);
-            }
-            Key::Pause => self.paused = true,
+            Key::Pause if self.paused => self.play(now, published),
+            Key::Pause => self.pause(),
             Key::Step if self.paused => self.steps += 1,
             // A step while playing: nothing to do.
-            Key::Step | Key::Quit => {}
+            Key::Step | Key::Back | Key::Forward | Key::Quit => {}
         }
     }
 
@@ -555,6 +631,9 @@ pub struct Report {
     pub outcome: hmas_supervisor::Outcome,
     /// What the play did, or why it failed.
     pub played: Result<Played>,
+    /// The live view's figures (every viewer: what it was sent, what it missed), with
+    /// `--live`.
+    pub view: Option<hmas_view::Stats>,
 }
 
 /// Plays `config.file` onto a run of its own (see the module's documentation), with keys
@@ -567,10 +646,14 @@ pub fn play(config: &PlayConfig, console: &mut dyn Console) -> Result<Report> {
     let times: Vec<f64> = rec.ticks.iter().map(|f| f.t).collect();
     let window = Window::select(&times, config.from, config.to)
         .map_err(|e| anyhow::anyhow!("{}: {e}", config.file.display()))?;
+    let stored = (config.recording.live)
+        .map(|_| Stored::load(&config.file, rec.ticks.len()))
+        .transpose()?;
     let file = config.file.display().to_string();
     let supervisor = hmas_supervisor::Config {
         out: config.recording.out.clone(),
-        live: config.recording.live,
+        // The player serves the view itself (crate::view), not the run's recorder.
+        live: None,
         wait: config.wait,
         base: config.base.clone(),
         quiet: config.quiet,
@@ -592,10 +675,17 @@ pub fn play(config: &PlayConfig, console: &mut dyn Console) -> Result<Report> {
         schedule: Schedule::new(window, config.looping),
         window,
         refusal: format!("this run replays {file}: its events come from the recording"),
+        stored,
     };
-    let (outcome, played) =
-        hmas_supervisor::execute_beside(&supervisor, &beside, |run| player.run(run, console))?;
-    Ok(Report { outcome, played })
+    let mut view = None;
+    let (outcome, played) = hmas_supervisor::execute_beside(&supervisor, &beside, |run| {
+        player.run(run, console, &mut view)
+    })?;
+    Ok(Report {
+        outcome,
+        played,
+        view,
+    })
 }
 
 /// The wait bound of the play's own ports: a day, as for every process of a run (the
@@ -613,6 +703,8 @@ struct Player<'a> {
     window: Window,
     /// The reason every event request is refused with.
     refusal: String,
+    /// What the live view serves, until it is served (`--live`).
+    stored: Option<Stored>,
 }
 
 /// Every port of the run but the recorder's, in one process.
@@ -632,9 +724,14 @@ struct Last {
 }
 
 impl Player<'_> {
-    /// Opens the ports, waits for the recorder, publishes every frame the schedule gives as
-    /// the pacer says, then the stopped frame.
-    fn run(mut self, run: &Run, console: &mut dyn Console) -> Result<Played> {
+    /// Opens the ports and the live view (`--live`), plays, and leaves the view's figures in
+    /// `figures` once it is closed.
+    fn run(
+        mut self,
+        run: &Run,
+        console: &mut dyn Console,
+        figures: &mut Option<hmas_view::Stats>,
+    ) -> Result<Played> {
         let n = self.rec.model.agents();
         let link = || Processes {
             run,
@@ -646,6 +743,50 @@ impl Player<'_> {
             agents: link().agents(0..n)?,
             coordinator: link().coordinator()?,
         };
+        let view = match (self.stored.take(), self.config.recording.live) {
+            (Some(stored), Some(addr)) => Some(self.serve(run, stored, addr)?),
+            _ => None,
+        };
+        let played = self.play(&mut ports, view.as_ref(), console);
+        *figures = view.map(View::close);
+        played
+    }
+
+    /// Serves `stored` on `addr`, for viewers with the run's token to control; says where.
+    fn serve(&self, run: &Run, stored: Stored, addr: std::net::SocketAddr) -> Result<View> {
+        let token = run.dir().new_view_token().with_context(|| {
+            format!(
+                "cannot write the live view's secret in {}",
+                run.root().display()
+            )
+        })?;
+        if !self.config.quiet {
+            eprintln!(
+                "hmas: live view: ws://{addr}/?token={token} (open it in Foxglove or \
+                 Lichtblick; with the token, Foxglove's timeline plays, pauses, seeks and sets \
+                 the speed of this play; without it a viewer watches and controls nothing)"
+            );
+        }
+        let w = self.window;
+        let name = format!("hmas replay play {}", self.config.file.display());
+        View::serve(
+            stored,
+            (w.first, w.last),
+            addr,
+            &name,
+            token,
+            self.refusal.clone(),
+        )
+    }
+
+    /// Waits for the recorder, publishes every frame the schedule gives as the pacer, the
+    /// keys and the viewers say, then the stopped frame.
+    fn play(
+        &mut self,
+        ports: &mut Ports,
+        view: Option<&View>,
+        console: &mut dyn Console,
+    ) -> Result<Played> {
         let recorder = usize::from(self.config.recording.recorder());
         let mut played = Played {
             ticks: 0,
@@ -667,50 +808,113 @@ impl Player<'_> {
         );
         let mut last: Option<Last> = None;
         let mut shown = start;
+        // The frame the play is at: the last published, or the one sought.
+        let mut at = self.window.first;
+        // Whether a viewer has controlled the play: then its end holds, for a seek back.
+        let mut controlled = false;
+        // Whether the viewers were told that the play is at its end.
+        let mut told_end = false;
         let failed = loop {
             if termination_requested() {
                 break None;
             }
             let mut quit = false;
             while let Some(key) = console.key() {
-                quit |= key == Key::Quit;
-                pacer.key(key, Instant::now(), played.ticks);
+                let now = Instant::now();
+                match key {
+                    Key::Quit => quit = true,
+                    Key::Back | Key::Forward => {
+                        let by = if key == Key::Back {
+                            -SEEK_KEY
+                        } else {
+                            SEEK_KEY
+                        };
+                        at = self.frame_at(self.rec.ticks[at].t + by);
+                        self.schedule.seek(at);
+                        pacer.seeked(now, played.ticks);
+                        told_end = false;
+                        self.tell(view, &pacer, at, true, None);
+                    }
+                    Key::Pause => {
+                        pacer.key(key, now, played.ticks);
+                        self.tell(view, &pacer, at, false, None);
+                    }
+                    Key::Step => pacer.key(key, now, played.ticks),
+                }
                 console.progress(&self.progress(last, pacer.paused()));
             }
             if quit {
                 played.end = PlayEnd::Quit;
                 break None;
             }
-            let Some((frame, pass)) = self.schedule.peek() else {
+            while let Some(r) = view.and_then(View::request) {
+                controlled = true;
+                let now = Instant::now();
+                match r.command {
+                    PlaybackCommand::Play => pacer.play(now, played.ticks),
+                    PlaybackCommand::Pause => pacer.pause(),
+                }
+                pacer.set_rate(Rate::Times(f64::from(r.speed)), now, played.ticks);
+                let seek = (r.seek_ns.zip(view))
+                    .map(|(ns, v)| v.stored().frame_at(ns, self.window.first, self.window.last));
+                if let Some(frame) = seek {
+                    at = frame;
+                    self.schedule.seek(frame);
+                    pacer.seeked(now, played.ticks);
+                    told_end = false;
+                }
+                self.tell(view, &pacer, at, seek.is_some(), Some(r.request_id));
+                console.progress(&self.progress(last, pacer.paused()));
+            }
+            let tick = last.map_or(0, |l| l.header.tick);
+            if self.schedule.peek().is_none() {
+                if !told_end {
+                    told_end = true;
+                    self.tell(view, &pacer, at, false, None);
+                }
+                if controlled {
+                    // A viewer drives the play: it stays at its end for the viewer to seek.
+                    self.idle(ports, tick, SLICE)?;
+                    continue;
+                }
                 played.end = PlayEnd::Finished;
                 break None;
-            };
-            let tick = last.map_or(0, |l| l.header.tick);
+            }
             match pacer.pace(Instant::now(), played.ticks) {
                 Pace::Go => {}
                 Pace::Wait(left) => {
-                    self.idle(&mut ports, tick, left.min(SLICE))?;
+                    self.idle(ports, tick, left.min(SLICE))?;
                     continue;
                 }
                 Pace::Paused => {
-                    self.idle(&mut ports, tick, SLICE)?;
+                    self.idle(ports, tick, SLICE)?;
                     continue;
                 }
             }
-            self.schedule.take();
-            match self.tick(&mut ports, frame, pass) {
+            let Some(slot) = self.schedule.take() else {
+                continue;
+            };
+            match self.tick(ports, slot) {
                 Ok(header) => {
+                    if let Some(v) = view {
+                        v.serve_frame(slot.frame, header.tick);
+                    }
+                    if last.is_some_and(|l| l.pass < slot.pass) {
+                        // --loop went back to the start of the window.
+                        self.tell(view, &pacer, slot.frame, true, None);
+                    }
+                    at = slot.frame;
                     last = Some(Last {
                         header,
-                        frame,
-                        pass,
+                        frame: slot.frame,
+                        pass: slot.pass,
                     })
                 }
                 Err(LinkError::Interrupted) => break None,
                 Err(e) => break Some(e),
             }
             played.ticks += 1;
-            played.passes = pass + 1;
+            played.passes = played.passes.max(slot.pass + 1);
             pacer.published();
             if pacer.paused() || shown.elapsed() >= PROGRESS_EVERY {
                 shown = Instant::now();
@@ -718,7 +922,7 @@ impl Player<'_> {
             }
         };
         played.seconds = start.elapsed().as_secs_f64();
-        self.stop(&mut ports, last, played.end == PlayEnd::Stopped);
+        self.stop(ports, last, played.end == PlayEnd::Stopped);
         console.finish();
         match failed {
             Some(e) => Err(e).context(format!(
@@ -727,6 +931,45 @@ impl Player<'_> {
             )),
             None => Ok(played),
         }
+    }
+
+    /// The last frame of the window at or before simulated time `t` (its first if none is).
+    fn frame_at(&self, t: f64) -> usize {
+        let w = self.window;
+        let ticks = &self.rec.ticks[w.first..=w.last];
+        // A nanosecond's tolerance: 2.0 − 1.0 finds the tick at 1.0.
+        w.first + ticks.partition_point(|f| f.t <= t + 1e-9).saturating_sub(1)
+    }
+
+    /// Tells the viewers where the play is: at frame `at`, jumped there or not, in answer to
+    /// `request_id` or of its own.
+    fn tell(
+        &self,
+        view: Option<&View>,
+        pacer: &Pacer,
+        at: usize,
+        did_seek: bool,
+        request_id: Option<String>,
+    ) {
+        let Some(v) = view else {
+            return;
+        };
+        let status = match (self.schedule.peek(), pacer.paused()) {
+            (None, _) => PlaybackStatus::Ended,
+            (Some(_), true) => PlaybackStatus::Paused,
+            (Some(_), false) => PlaybackStatus::Playing,
+        };
+        v.state(&PlaybackState {
+            status,
+            current_ns: v.stored().time_ns(at),
+            speed: match pacer.rate() {
+                Rate::Times(x) => x as f32,
+                // No pacing: no speed to say.
+                Rate::Max => 0.0,
+            },
+            did_seek,
+            request_id,
+        });
     }
 
     /// Where the play is, after `last`.
@@ -758,20 +1001,18 @@ impl Player<'_> {
             .answer_now(|_| TriggerReply::new(tick, EventOutcome::Refused, reason))
     }
 
-    /// Publishes frame `i` in `pass` as the run's processes do, in their order: State(k)
+    /// Publishes `slot`'s frame as tick k as the run's processes do, in their order: State(k)
     /// (the agents' and the coordinator's ports take it, as theirs would), every Control(k),
     /// the events of k, Mode(k + 1) of the frame that follows (none after the last), the
     /// replies to event requests (refused); then the plant's ports take the controls and the mode.
     /// Returns State(k)'s header.
-    fn tick(&self, ports: &mut Ports, i: usize, pass: u64) -> Result<StateHeader, LinkError> {
+    fn tick(&self, ports: &mut Ports, slot: Slot) -> Result<StateHeader, LinkError> {
         let topics = self.config.topics;
-        let f: &TickFrames = &self.rec.ticks[i];
-        let k = self.schedule.tick(f.tick, pass);
-        let t = if pass == 0 {
-            f.t
-        } else {
-            self.rec.model.time(k)
-        };
+        let f: &TickFrames = &self.rec.ticks[slot.frame];
+        let k = slot.tick;
+        // Under its own number (no jump yet): the recording's time, bit for bit.
+        let own = k == f.tick;
+        let t = if own { f.t } else { self.rec.model.time(k) };
         let header = StateHeader {
             tick: k,
             t,
@@ -791,7 +1032,7 @@ impl Player<'_> {
         }
         if topics.events && !f.events.is_empty() {
             let shifted: Vec<EventRecord>;
-            let events = if pass == 0 {
+            let events = if own {
                 &f.events
             } else {
                 shifted = f
@@ -934,18 +1175,71 @@ mod tests {
     fn a_loop_numbers_its_passes_on_from_the_last_tick() {
         let w = Window { first: 3, last: 5 };
         let mut once = Schedule::new(w, false);
-        let got: Vec<_> = std::iter::from_fn(|| once.take()).collect();
-        assert_eq!(got, [(3, 0), (4, 0), (5, 0)]);
-        let mut looped = Schedule::new(w, true);
-        let ticks: Vec<u64> = (0..8)
-            .map(|_| {
-                let (i, pass) = looped.take().unwrap();
-                looped.tick(i as u64, pass)
-            })
+        let got: Vec<_> = std::iter::from_fn(|| once.take())
+            .map(|s| (s.frame, s.pass, s.tick))
             .collect();
+        assert_eq!(got, [(3, 0, 3), (4, 0, 4), (5, 0, 5)]);
+        let mut looped = Schedule::new(w, true);
+        let ticks: Vec<u64> = (0..8).map(|_| looped.take().unwrap().tick).collect();
         // Frames 3, 4, 5 and again, as ticks that only increase, without a gap.
         assert_eq!(ticks, [3, 4, 5, 6, 7, 8, 9, 10]);
         assert_eq!(looped.peek(), Some((5, 2)));
+    }
+
+    #[test]
+    fn a_seek_goes_on_from_the_frame_sought_under_the_next_tick() {
+        let w = Window { first: 2, last: 9 };
+        let mut s = Schedule::new(w, false);
+        // Before anything is published a seek keeps the frames' own numbers.
+        s.seek(5);
+        assert_eq!(
+            s.take(),
+            Some(Slot {
+                frame: 5,
+                pass: 0,
+                tick: 5
+            })
+        );
+        assert_eq!(s.take().map(|s| s.tick), Some(6));
+        // Back: frame 3 goes out as tick 7, and on from there.
+        s.seek(3);
+        let got: Vec<_> = (0..2).map(|_| s.take().unwrap()).collect();
+        assert_eq!(
+            got,
+            [
+                Slot {
+                    frame: 3,
+                    pass: 0,
+                    tick: 7
+                },
+                Slot {
+                    frame: 4,
+                    pass: 0,
+                    tick: 8
+                }
+            ]
+        );
+        // Forward, beyond the window: clamped to its last frame, then the end.
+        s.seek(100);
+        assert_eq!(
+            s.take(),
+            Some(Slot {
+                frame: 9,
+                pass: 0,
+                tick: 9
+            })
+        );
+        assert_eq!(s.peek(), None);
+        // A play at its end goes on from a seek; before the window: its first frame.
+        s.seek(0);
+        assert_eq!(
+            s.take(),
+            Some(Slot {
+                frame: 2,
+                pass: 0,
+                tick: 10
+            })
+        );
     }
 
     #[test]
@@ -992,5 +1286,36 @@ mod tests {
         );
         p.key(Key::Quit, t0 + ms(1010), 3);
         assert!(p.paused(), "quit is the caller's");
+    }
+
+    #[test]
+    fn a_viewer_plays_pauses_seeks_and_sets_the_speed() {
+        let t0 = Instant::now();
+        let ms = Duration::from_millis;
+        let mut p = Pacer::new(Rate::Max, 0.01, false, t0);
+        // Paused, a seek publishes the frame sought, once.
+        p.pause();
+        p.pause();
+        assert!(p.paused(), "pause twice is paused");
+        p.seeked(t0, 7);
+        assert_eq!(p.pace(t0, 7), Pace::Go);
+        p.published();
+        assert_eq!(p.pace(t0, 8), Pace::Paused);
+        // Playing at 2×: the pace counts from the moment of the request.
+        p.play(t0 + ms(100), 8);
+        p.set_rate(Rate::Times(2.0), t0 + ms(100), 8);
+        assert_eq!(p.rate(), Rate::Times(2.0));
+        assert_eq!(p.pace(t0 + ms(100), 8), Pace::Go);
+        assert_eq!(p.pace(t0 + ms(100), 9), Pace::Wait(ms(5)));
+        // A seek while playing: the frame sought at once, the pace from it.
+        p.seeked(t0 + ms(500), 30);
+        assert_eq!(p.pace(t0 + ms(500), 30), Pace::Go);
+        assert_eq!(p.pace(t0 + ms(500), 31), Pace::Wait(ms(5)));
+        p.play(t0 + ms(900), 31);
+        assert_eq!(
+            p.pace(t0 + ms(900), 31),
+            Pace::Go,
+            "play while playing keeps the pace"
+        );
     }
 }

@@ -1,8 +1,9 @@
 //! One client: the handshake (the subprotocol chosen), then one thread that reads what the
 //! client says, writes what the server has for it, and never waits on a socket. The data comes
 //! through a bounded queue that [`crate::Server::publish`] fills without waiting (full: dropped
-//! and counted); answers to service calls through an unbounded one (a client has at most
-//! [`MAX_CALLS`] calls in flight).
+//! and counted); answers to service calls and playback states through an unbounded one (a
+//! client has at most [`MAX_CALLS`] calls in flight), which goes first: whatever was put there
+//! before a message of the data is written before it.
 
 use crate::protocol::{self, ClientOp, Level, Refusal, SUBPROTOCOLS};
 use crate::{Call, ChannelId, ClientStats, Responder, ServiceId, Shared as ServerShared};
@@ -57,6 +58,14 @@ enum Refused {
     Busy,
     /// A client that did not show the server's secret.
     Untrusted,
+    /// A playback control request to a server that offers none.
+    NoPlayback,
+    /// A playback control request of a client that did not show the server's secret.
+    PlaybackUntrusted,
+    /// A playback speed that is no finite number above 0.
+    Speed { speed: f32 },
+    /// A playback control request after the playback's owner has stopped taking them.
+    PlayerGone,
 }
 
 impl std::fmt::Display for Refused {
@@ -87,6 +96,20 @@ impl std::fmt::Display for Refused {
                 "this connection may not call services: connect with the URL that started the \
                  server (it carries `?token=…`)",
             ),
+            Self::NoPlayback => f.write_str(
+                "playback control is not supported: this server does not declare the capability \
+                 `playbackControl`",
+            ),
+            Self::PlaybackUntrusted => f.write_str(
+                "this connection may not control the playback: connect with the URL that \
+                 started the server (it carries `?token=…`)",
+            ),
+            Self::Speed { speed } => write!(
+                f,
+                "playback control request: speed {speed} is not a speed (a finite number above \
+                 0, 1 being real time); the request is not taken"
+            ),
+            Self::PlayerGone => f.write_str("playback control request: the playback has ended"),
         }
     }
 }
@@ -114,11 +137,13 @@ pub(crate) struct Shared {
     /// Per channel (index = id - 1): the subscription id plus one, 0 when not subscribed.
     subscriptions: Vec<AtomicU64>,
     pub(crate) data: Sender<Data>,
+    /// What goes to it before any data: answers to its service calls, playback states.
+    pub(crate) out: Sender<Out>,
     pub(crate) dropped: AtomicU64,
     sent: AtomicU64,
     /// Whether it showed the server's secret ([`crate::Options::secret`]): only then is it
-    /// offered the services.
-    trusted: bool,
+    /// offered the services and playback control.
+    pub(crate) trusted: bool,
 }
 
 impl Shared {
@@ -301,6 +326,7 @@ pub(crate) fn serve(stream: TcpStream, server: Arc<ServerShared>) {
             .map(|_| AtomicU64::new(0))
             .collect(),
         data: data_tx,
+        out: out_tx.clone(),
         dropped: AtomicU64::new(0),
         sent: AtomicU64::new(0),
         trusted,
@@ -371,6 +397,11 @@ impl Client<'_> {
         }
     }
 
+    /// The playback this client is offered: the server's, when it is trusted.
+    fn playback(&self) -> Option<&crate::Playback> {
+        (self.server.options.playback.as_ref()).filter(|_| self.shared.trusted)
+    }
+
     /// Serves the connection; why it ended.
     fn run(
         &mut self,
@@ -387,6 +418,7 @@ impl Client<'_> {
                 services,
                 &options.metadata,
                 &self.server.session,
+                self.playback().map(|p| (p.start_ns, p.end_ns)),
             )),
             Some(protocol::advertise((1..).zip(options.channels.iter()))),
             (!services.is_empty())
@@ -413,18 +445,19 @@ impl Client<'_> {
                 }
             }
             let mut wrote = false;
-            // Answers to service calls.
-            while let Ok(m) = out.try_recv() {
-                wrote = true;
-                if let Err(e) = write(ws, m.into()) {
-                    return ended_by(&e);
-                }
+            // Answers to service calls, playback states.
+            if let Err(e) = drain(ws, out, &mut wrote) {
+                return ended_by(&e);
             }
             // Data, unless the socket is still full.
             let time = self.server.time();
             if !congested {
                 for m in data.try_iter().take(BUDGET) {
                     wrote = true;
+                    // What was put out before this message goes before it.
+                    if let Err(e) = drain(ws, out, &mut wrote) {
+                        return ended_by(&e);
+                    }
                     let frame = protocol::message_data(m.subscription, m.log_time_ns, &m.payload);
                     if let Err(e) = write(ws, Message::binary(frame)) {
                         return ended_by(&e);
@@ -432,7 +465,8 @@ impl Client<'_> {
                     self.shared.sent.fetch_add(1, Ordering::Relaxed);
                 }
                 if let (true, Some(t)) = (options.time, time) {
-                    if self.time_sent.is_none_or(|s| t > s) {
+                    // A time that goes back (a seek) is sent too.
+                    if self.time_sent != Some(t) {
                         wrote = true;
                         self.time_sent = Some(t);
                         if let Err(e) = write(ws, Message::binary(protocol::time(t))) {
@@ -502,6 +536,7 @@ impl Client<'_> {
                     .map(|why| protocol::service_call_failure(service, id, &why.to_string()))
                     .collect()
             }
+            Ok(ClientOp::Playback(request)) => self.control(request),
             Err(Refusal::Status(why)) => vec![protocol::status(Level::Error, &why, None)],
             Err(Refusal::Call { service, call, why }) => {
                 vec![protocol::service_call_failure(service, call, &why)]
@@ -511,6 +546,46 @@ impl Client<'_> {
             // A failure to write shows at the next read or flush.
             let _ = write(ws, Message::text(m));
         }
+    }
+
+    /// Hands a playback control request to the playback's owner, its seek clamped to the
+    /// data's range; the status messages to send the client (why it was refused, or that its
+    /// seek was clamped).
+    fn control(&self, mut request: protocol::PlaybackRequest) -> Vec<String> {
+        let error = |why: Refused| vec![protocol::status(Level::Error, &why.to_string(), None)];
+        let Some(playback) = self.playback() else {
+            return error(match self.server.options.playback {
+                Some(_) => Refused::PlaybackUntrusted,
+                None => Refused::NoPlayback,
+            });
+        };
+        if !(request.speed.is_finite() && request.speed > 0.0) {
+            return error(Refused::Speed {
+                speed: request.speed,
+            });
+        }
+        let mut said = Vec::new();
+        if let Some(seek) = request.seek_ns {
+            let (start, end) = (playback.start_ns, playback.end_ns);
+            let clamped = seek.clamp(start, end.max(start));
+            if clamped != seek {
+                let s = |ns: u64| ns as f64 / 1e9;
+                let m = format!(
+                    "playback control request: seek to {seek} ns ({} s) is outside the data, \
+                     {start} ns ({} s) to {end} ns ({} s): sought {clamped} ns ({} s) instead",
+                    s(seek),
+                    s(start),
+                    s(end),
+                    s(clamped)
+                );
+                said.push(protocol::status(Level::Warning, &m, None));
+                request.seek_ns = Some(clamped);
+            }
+        }
+        if playback.requests.send(request).is_err() {
+            return error(Refused::PlayerGone);
+        }
+        said
     }
 
     fn subscribe(&mut self, id: u32, channel: ChannelId) -> Result<(), Refused> {
@@ -616,6 +691,15 @@ impl Client<'_> {
         }
         "the server closed".into()
     }
+}
+
+/// Writes everything waiting in `out`, noting in `wrote` that something was.
+fn drain(ws: &mut WebSocket<Timed>, out: &Receiver<Out>, wrote: &mut bool) -> Result<(), WsError> {
+    while let Ok(m) = out.try_recv() {
+        *wrote = true;
+        write(ws, m.into())?;
+    }
+    Ok(())
 }
 
 /// Writes `m` (a socket that takes nothing more keeps it in tungstenite's buffer, which the

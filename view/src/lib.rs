@@ -18,6 +18,10 @@
 //! * services ([`Service`], capability `services`): a client's call goes to the service's
 //!   handler with a [`Responder`] that answers it (a Service Call Response, or a Service Call
 //!   Failure with the reason) from any thread;
+//! * ranged playback ([`Playback`], capability `playbackControl`): the server info carries the
+//!   data's first and last time; a client's Playback Control Request (play or pause, speed,
+//!   seek) goes to the server's owner, who says where the playback is with
+//!   [`Server::playback_state`] (to every client that may control it);
 //! * a status message (level error) for anything a client says that it does not take:
 //!   malformed JSON, an unknown op or opcode, an op of a capability it does not declare, a
 //!   subscription to a channel that does not exist. Bad input never ends the server.
@@ -185,6 +189,20 @@ impl Drop for Responder {
     }
 }
 
+/// Ranged playback: the data's time range, and where the clients' Playback Control Requests
+/// go. A seek outside the range is clamped to it (the client is told with a warning status);
+/// a request with a speed that is no finite number above 0 is refused with an error status
+/// and does not go on.
+#[derive(Clone, Debug)]
+pub struct Playback {
+    /// The data's first time, in ns (the server info's `dataStartTime`).
+    pub start_ns: u64,
+    /// The data's last time, in ns (`dataEndTime`), at or after `start_ns`.
+    pub end_ns: u64,
+    /// Where the requests go, in the order they came.
+    pub requests: std::sync::mpsc::Sender<protocol::PlaybackRequest>,
+}
+
 /// What the server serves.
 #[derive(Clone, Debug)]
 pub struct Options {
@@ -208,8 +226,10 @@ pub struct Options {
     /// The secret a client must show to call a service: the query `token=SECRET` of the URL it
     /// connects to (`ws://host:port/?token=SECRET`). A client without it is served the
     /// channels and the time, and no service (none is advertised to it, and a call is
-    /// refused). `None`: every client may call.
+    /// refused). `None`: every client may call. The same holds for playback control.
     pub secret: Option<String>,
+    /// Ranged playback, if the server offers it (to a client with the secret).
+    pub playback: Option<Playback>,
 }
 
 /// The time a connection has for its whole handshake.
@@ -229,6 +249,7 @@ impl Options {
             max_clients: 16,
             max_pending: 8,
             secret: None,
+            playback: None,
         }
     }
 }
@@ -399,6 +420,26 @@ impl Server {
             .store(ns.saturating_add(1), Ordering::Release);
         // Waking the clients is left to the data: a client with nothing to send looks at the
         // time every few milliseconds.
+    }
+
+    /// Tells every client that may control the playback ([`Options::playback`]) where it is:
+    /// an answer to a request (with its id), or a change of the server's own (the end, a
+    /// pause from elsewhere). It goes before any message published after it, and is never
+    /// dropped.
+    pub fn playback_state(&self, state: &protocol::PlaybackState) {
+        if self.shared.options.playback.is_none() {
+            return;
+        }
+        let m = protocol::playback_state(state);
+        let clients = self
+            .shared
+            .clients
+            .read()
+            .unwrap_or_else(|e| e.into_inner());
+        for c in clients.iter().filter(|c| c.trusted) {
+            // A client gone has no use for it.
+            let _ = c.out.send(client::Out::Binary(m.clone()));
+        }
     }
 
     /// The figures so far: every client served, those that left included.

@@ -1,9 +1,15 @@
 //! The messages of the Foxglove WebSocket protocol (`foxglove.websocket.v1`) this server sends
 //! and takes, as bytes and JSON, free of any socket: what the server says (server info,
-//! advertisements, status, message data, time, service answers) and what a client may say
-//! (subscribe, unsubscribe, a service call), with a clear error for anything else.
+//! advertisements, status, message data, time, service answers, playback state) and what a
+//! client may say (subscribe, unsubscribe, a service call, a playback control request), with a
+//! clear error for anything else.
 //!
-//! Every integer of a binary message is little-endian, as the protocol says.
+//! Every integer of a binary message is little-endian, as the protocol says. Playback control
+//! (the capability `playbackControl`) is not in the protocol's last published specification
+//! (github.com/foxglove/ws-protocol, `docs/spec.md`, since removed): its messages are laid out
+//! as the Foxglove SDK lays them out (`rust/foxglove/src/protocol/common/client/
+//! playback_control_request.rs` and `…/server/playback_state.rs`), the same in the SDK's `v1`
+//! and `v2`.
 
 use crate::{Channel, ChannelId, Service, ServiceId};
 use base64::Engine as _;
@@ -24,10 +30,14 @@ pub const OP_MESSAGE_DATA: u8 = 0x01;
 pub const OP_TIME: u8 = 0x02;
 /// Opcode of a Service Call Response (server to client).
 pub const OP_SERVICE_CALL_RESPONSE: u8 = 0x03;
+/// Opcode of a Playback State message (server to client).
+pub const OP_PLAYBACK_STATE: u8 = 0x05;
 /// Opcode of a Client Message Data message (client to server; not taken here).
 pub const OP_CLIENT_MESSAGE_DATA: u8 = 0x01;
 /// Opcode of a Service Call Request (client to server).
 pub const OP_SERVICE_CALL_REQUEST: u8 = 0x02;
+/// Opcode of a Playback Control Request (client to server).
+pub const OP_PLAYBACK_CONTROL_REQUEST: u8 = 0x03;
 
 /// The level of a status message.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -55,17 +65,28 @@ pub fn schema_text(schema_encoding: &str, schema: &[u8]) -> String {
     }
 }
 
-/// The `serverInfo` message.
+/// A time of the `serverInfo` message (`dataStartTime`, `dataEndTime`): `{"sec", "nsec"}`.
+fn timestamp(ns: u64) -> Value {
+    let sec = u32::try_from(ns / 1_000_000_000).unwrap_or(u32::MAX);
+    json!({ "sec": sec, "nsec": ns % 1_000_000_000 })
+}
+
+/// The `serverInfo` message; with `playback`, the data's first and last time in ns, the
+/// capability `playbackControl` and `dataStartTime`/`dataEndTime`.
 pub fn server_info(
     name: &str,
     time: bool,
     services: &[Service],
     metadata: &std::collections::BTreeMap<String, String>,
     session: &str,
+    playback: Option<(u64, u64)>,
 ) -> String {
     let mut capabilities = Vec::new();
     if time {
         capabilities.push("time");
+    }
+    if playback.is_some() {
+        capabilities.push("playbackControl");
     }
     let mut info = json!({
         "op": "serverInfo",
@@ -86,6 +107,10 @@ pub fn server_info(
             .expect("an array")
             .push("services".into());
         info["supportedEncodings"] = json!(encodings);
+    }
+    if let Some((start, end)) = playback {
+        info["dataStartTime"] = timestamp(start);
+        info["dataEndTime"] = timestamp(end);
     }
     info.to_string()
 }
@@ -190,6 +215,72 @@ pub fn service_call_response(
     out
 }
 
+/// What a client asks of the playback: play or pause.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlaybackCommand {
+    /// Play (0).
+    Play,
+    /// Pause (1).
+    Pause,
+}
+
+/// A Playback Control Request, parsed: the viewer's play/pause, speed and seek.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlaybackRequest {
+    /// Play or pause.
+    pub command: PlaybackCommand,
+    /// The speed, as a factor of real time.
+    pub speed: f32,
+    /// The time to seek to, in ns (as the data's times), when the viewer seeks.
+    pub seek_ns: Option<u64>,
+    /// The client's name for the request, which the Playback State answering it carries.
+    pub request_id: String,
+}
+
+/// The status of a playback, as a Playback State says it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PlaybackStatus {
+    /// Playing at the speed said (0).
+    Playing = 0,
+    /// Paused (1).
+    Paused = 1,
+    /// Not playing yet, for a reason of the server's (2).
+    Buffering = 2,
+    /// At the end of the data (3).
+    Ended = 3,
+}
+
+/// A Playback State: where the playback is and how it goes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlaybackState {
+    /// Playing, paused, ended.
+    pub status: PlaybackStatus,
+    /// The playback's time, in ns (as the data's times).
+    pub current_ns: u64,
+    /// The speed, as a factor of real time.
+    pub speed: f32,
+    /// Whether the playback jumped (a seek, a loop back to the start), so that a viewer drops
+    /// what it holds.
+    pub did_seek: bool,
+    /// The request this answers, if it answers one.
+    pub request_id: Option<String>,
+}
+
+/// A Playback State message: opcode, status (u8), time (u64 ns), speed (f32), did seek (u8),
+/// the request id's length (u32) and the id.
+pub fn playback_state(s: &PlaybackState) -> Vec<u8> {
+    let id = s.request_id.as_deref().unwrap_or_default();
+    let mut out = Vec::with_capacity(19 + id.len());
+    out.push(OP_PLAYBACK_STATE);
+    out.push(s.status as u8);
+    out.extend_from_slice(&s.current_ns.to_le_bytes());
+    out.extend_from_slice(&s.speed.to_le_bytes());
+    out.push(u8::from(s.did_seek));
+    out.extend_from_slice(&(id.len() as u32).to_le_bytes());
+    out.extend_from_slice(id.as_bytes());
+    out
+}
+
 /// A Service Call Request, parsed.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct CallRequest {
@@ -204,7 +295,7 @@ pub struct CallRequest {
 }
 
 /// What a client may say, parsed.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub enum ClientOp {
     /// Subscribe: `(subscription id, channel id)` pairs.
     Subscribe(Vec<(u32, ChannelId)>),
@@ -212,6 +303,8 @@ pub enum ClientOp {
     Unsubscribe(Vec<u32>),
     /// Call a service.
     Call(CallRequest),
+    /// Control the playback.
+    Playback(PlaybackRequest),
 }
 
 /// Why a client's message was not taken: the sentence the status message (or the service
@@ -356,6 +449,54 @@ fn le_u32(b: &[u8], at: usize) -> Option<u32> {
     Some(u32::from_le_bytes(bytes.try_into().ok()?))
 }
 
+/// The length of a Playback Control Request without its request id: opcode, command (u8),
+/// speed (f32), had seek (u8), seek time (u64), the id's length (u32).
+const PLAYBACK_HEADER: usize = 1 + 1 + 4 + 1 + 8 + 4;
+
+/// Parses a Playback Control Request (`b` starts with its opcode). Bytes after the request id
+/// are ignored, as the SDK ignores them.
+fn parse_playback(b: &[u8]) -> Result<PlaybackRequest, Refusal> {
+    let refuse = |s: String| Refusal::Status(s);
+    if b.len() < PLAYBACK_HEADER {
+        return Err(refuse(format!(
+            "a playback control request of {} bytes is too short: its header is {PLAYBACK_HEADER} bytes",
+            b.len()
+        )));
+    }
+    let command = match b[1] {
+        0 => PlaybackCommand::Play,
+        1 => PlaybackCommand::Pause,
+        other => {
+            return Err(refuse(format!(
+                "playback control request: command {other} is neither 0 (play) nor 1 (pause)"
+            )))
+        }
+    };
+    let speed = f32::from_le_bytes([b[2], b[3], b[4], b[5]]);
+    let seek_ns = match b[6] {
+        0 => None,
+        _ => Some(u64::from_le_bytes(b[7..15].try_into().unwrap_or_default())),
+    };
+    let len = le_u32(b, 15).unwrap_or_default() as usize;
+    let id = b
+        .get(PLAYBACK_HEADER..PLAYBACK_HEADER.saturating_add(len))
+        .ok_or_else(|| {
+            refuse(format!(
+                "playback control request: its request id is {len} bytes long, but only {} bytes follow",
+                b.len() - PLAYBACK_HEADER
+            ))
+        })?;
+    let request_id = std::str::from_utf8(id)
+        .map_err(|_| refuse("playback control request: its request id is not UTF-8".into()))?
+        .to_owned();
+    Ok(PlaybackRequest {
+        command,
+        speed,
+        seek_ns,
+        request_id,
+    })
+}
+
 /// Parses a binary message from a client.
 pub fn parse_binary(b: &[u8]) -> Result<ClientOp, Refusal> {
     let refuse = |s: String| Refusal::Status(s);
@@ -392,6 +533,7 @@ pub fn parse_binary(b: &[u8]) -> Result<ClientOp, Refusal> {
                 payload: b[13 + len..].to_vec(),
             }))
         }
+        OP_PLAYBACK_CONTROL_REQUEST => parse_playback(b).map(ClientOp::Playback),
         OP_CLIENT_MESSAGE_DATA => Err(refuse(
             "client message data is not supported: this server does not declare the capability `clientPublish`".into(),
         )),
@@ -520,6 +662,130 @@ mod tests {
             matches!(parse_binary(&[0x01, 0, 0]), Err(Refusal::Status(s)) if s.contains("clientPublish"))
         );
         assert!(matches!(parse_binary(&[0x7f]), Err(Refusal::Status(s)) if s.contains("0x7f")));
+    }
+
+    /// A Playback Control Request as the Foxglove SDK writes one.
+    fn playback_request(command: u8, speed: f32, seek: Option<u64>, id: &str) -> Vec<u8> {
+        let mut b = vec![OP_PLAYBACK_CONTROL_REQUEST, command];
+        b.extend_from_slice(&speed.to_le_bytes());
+        b.push(u8::from(seek.is_some()));
+        b.extend_from_slice(&seek.unwrap_or(0).to_le_bytes());
+        b.extend_from_slice(&(id.len() as u32).to_le_bytes());
+        b.extend_from_slice(id.as_bytes());
+        b
+    }
+
+    #[test]
+    fn playback_control_requests_parse() {
+        // The SDK's own snapshot of "play, speed 1, seek to 123456789 ns, id some-id".
+        let sdk: Vec<u8> = [
+            0x03, 0x00, 0x00, 0x00, 0x80, 0x3f, 0x01, 0x15, 0xcd, 0x5b, 0x07, 0x00, 0x00, 0x00,
+            0x00, 0x07, 0x00, 0x00, 0x00,
+        ]
+        .into_iter()
+        .chain(*b"some-id")
+        .collect();
+        assert_eq!(sdk, playback_request(0, 1.0, Some(123_456_789), "some-id"));
+        assert_eq!(
+            parse_binary(&sdk),
+            Ok(ClientOp::Playback(PlaybackRequest {
+                command: PlaybackCommand::Play,
+                speed: 1.0,
+                seek_ns: Some(123_456_789),
+                request_id: "some-id".into(),
+            }))
+        );
+        // No seek: the seek time's bytes are there and ignored.
+        let mut b = playback_request(1, 0.5, None, "");
+        b[7] = 0xff;
+        assert_eq!(
+            parse_binary(&b),
+            Ok(ClientOp::Playback(PlaybackRequest {
+                command: PlaybackCommand::Pause,
+                speed: 0.5,
+                seek_ns: None,
+                request_id: String::new(),
+            }))
+        );
+    }
+
+    #[test]
+    fn short_or_garbled_playback_requests_get_a_sentence_never_a_panic() {
+        let why = |b: &[u8]| match parse_binary(b) {
+            Err(Refusal::Status(s)) => s,
+            other => panic!("{b:?}: {other:?}"),
+        };
+        let full = playback_request(0, 2.0, Some(5), "abc");
+        for cut in 1..PLAYBACK_HEADER {
+            assert!(why(&full[..cut]).contains("too short"), "{cut}");
+        }
+        for cut in PLAYBACK_HEADER..full.len() {
+            let w = why(&full[..cut]);
+            assert!(
+                w.contains("3 bytes long") && w.contains("request id"),
+                "{w}"
+            );
+        }
+        assert!(why(&playback_request(2, 1.0, None, "x")).contains("command 2"));
+        let mut huge = playback_request(0, 1.0, None, "");
+        huge[15..19].copy_from_slice(&u32::MAX.to_le_bytes());
+        assert!(why(&huge).contains("4294967295 bytes long"));
+        let mut bad = playback_request(0, 1.0, None, "ab");
+        bad[PLAYBACK_HEADER] = 0xff;
+        assert!(why(&bad).contains("not UTF-8"));
+        // Any bytes at all: an answer, never a panic.
+        let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+        for n in 0..2000usize {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let len = n % 40;
+            let mut b: Vec<u8> = (0..len).map(|i| (x >> (i % 8 * 8)) as u8).collect();
+            if let Some(first) = b.first_mut() {
+                *first = OP_PLAYBACK_CONTROL_REQUEST;
+            }
+            let _ = parse_binary(&b);
+        }
+    }
+
+    #[test]
+    fn playback_state_layout_and_server_info_range() {
+        let s = PlaybackState {
+            status: PlaybackStatus::Ended,
+            current_ns: 12_345,
+            speed: 1.0,
+            did_seek: true,
+            request_id: Some("r1".into()),
+        };
+        let b = playback_state(&s);
+        assert_eq!(b[0], 0x05);
+        assert_eq!(b[1], 3);
+        assert_eq!(&b[2..10], &12_345u64.to_le_bytes());
+        assert_eq!(&b[10..14], &1.0f32.to_le_bytes());
+        assert_eq!(b[14], 1);
+        assert_eq!(le_u32(&b, 15), Some(2));
+        assert_eq!(&b[19..], b"r1");
+        let none = playback_state(&PlaybackState {
+            request_id: None,
+            ..s
+        });
+        assert_eq!((none.len(), le_u32(&none, 15)), (19, Some(0)));
+        let info: Value = serde_json::from_str(&server_info(
+            "x",
+            true,
+            &[],
+            &Default::default(),
+            "s",
+            Some((1_000_000, 18_500_000_000)),
+        ))
+        .unwrap();
+        assert_eq!(info["capabilities"], json!(["time", "playbackControl"]));
+        assert_eq!(info["dataStartTime"], json!({"sec": 0, "nsec": 1_000_000}));
+        assert_eq!(info["dataEndTime"], json!({"sec": 18, "nsec": 500_000_000}));
+        let plain: Value =
+            serde_json::from_str(&server_info("x", true, &[], &Default::default(), "s", None))
+                .unwrap();
+        assert!(plain.get("dataStartTime").is_none());
     }
 
     #[test]

@@ -495,3 +495,175 @@ fn half_open_connections_hold_few_threads_for_a_bounded_time() {
     );
     drop(idle);
 }
+
+/// A Playback Control Request as the Foxglove SDK writes one.
+fn playback_request(command: u8, speed: f32, seek: Option<u64>, id: &str) -> Vec<u8> {
+    let mut b = vec![protocol::OP_PLAYBACK_CONTROL_REQUEST, command];
+    b.extend_from_slice(&speed.to_le_bytes());
+    b.push(u8::from(seek.is_some()));
+    b.extend_from_slice(&seek.unwrap_or(0).to_le_bytes());
+    b.extend_from_slice(&(id.len() as u32).to_le_bytes());
+    b.extend_from_slice(id.as_bytes());
+    b
+}
+
+/// Playback control: the range in the server info, requests to the owner (a seek outside the
+/// range clamped, with a warning), bad ones refused with an error status, the owner's states
+/// to every trusted client ahead of the data published after them, a time that goes back sent.
+#[test]
+fn playback_requests_reach_the_owner_and_states_reach_the_clients() {
+    use protocol::{PlaybackCommand, PlaybackState, PlaybackStatus};
+    let (tx, rx) = std::sync::mpsc::channel();
+    let options = Options {
+        secret: Some("s3cret".into()),
+        playback: Some(Playback {
+            start_ns: 1_000_000_000,
+            end_ns: 9_000_000_000,
+            requests: tx,
+        }),
+        ..Options::new("test", vec![channel("/a")])
+    };
+    let s = Server::bind("127.0.0.1:0", options).unwrap();
+    let mut ws = connect_at(&s, "/?token=s3cret");
+    let info = next_op(&mut ws, "serverInfo");
+    assert_eq!(
+        info["capabilities"],
+        serde_json::json!(["time", "playbackControl"])
+    );
+    assert_eq!(
+        info["dataStartTime"],
+        serde_json::json!({"sec": 1, "nsec": 0})
+    );
+    assert_eq!(
+        info["dataEndTime"],
+        serde_json::json!({"sec": 9, "nsec": 0})
+    );
+
+    let got = || rx.recv_timeout(Duration::from_secs(5)).unwrap();
+    ws.send(Message::binary(playback_request(
+        1,
+        2.0,
+        Some(5_000_000_000),
+        "a",
+    )))
+    .unwrap();
+    let r = got();
+    assert_eq!(
+        (r.command, r.speed, r.seek_ns, r.request_id.as_str()),
+        (PlaybackCommand::Pause, 2.0, Some(5_000_000_000), "a")
+    );
+    // Beyond the end: clamped, and said so with the value and the range.
+    ws.send(Message::binary(playback_request(
+        0,
+        1.0,
+        Some(20_000_000_000),
+        "b",
+    )))
+    .unwrap();
+    let status = next_op(&mut ws, "status");
+    let m = status["message"].as_str().unwrap();
+    assert_eq!(status["level"], 1, "{m}");
+    assert!(
+        m.contains("20000000000 ns (20 s)")
+            && m.contains("1000000000 ns (1 s) to 9000000000 ns (9 s)"),
+        "{m}"
+    );
+    assert_eq!(got().seek_ns, Some(9_000_000_000));
+    ws.send(Message::binary(playback_request(0, 1.0, Some(0), "c")))
+        .unwrap();
+    assert_eq!(got().seek_ns, Some(1_000_000_000));
+    let status = next_op(&mut ws, "status");
+    assert!(
+        status["message"].as_str().unwrap().contains("seek to 0 ns"),
+        "{status}"
+    );
+    // Refused: a speed that is none, a short request, an untrusted client.
+    for (bytes, says) in [
+        (playback_request(0, f32::NAN, None, "d"), "speed NaN"),
+        (playback_request(0, -1.0, None, "e"), "speed -1"),
+        (playback_request(0, 0.0, None, "f"), "speed 0"),
+        (
+            playback_request(0, 1.0, None, "g")[..12].to_vec(),
+            "too short",
+        ),
+        (playback_request(7, 1.0, None, "h"), "command 7"),
+    ] {
+        ws.send(Message::binary(bytes)).unwrap();
+        let status = next_op(&mut ws, "status");
+        assert_eq!(status["level"], 2);
+        assert!(
+            status["message"].as_str().unwrap().contains(says),
+            "{status}"
+        );
+    }
+    assert!(rx.try_recv().is_err(), "nothing refused reaches the owner");
+
+    // The owner's state goes before the data published after it.
+    subscribe(&s, &mut ws, 1, 1);
+    let state = PlaybackState {
+        status: PlaybackStatus::Playing,
+        current_ns: 2_000_000_000,
+        speed: 1.0,
+        did_seek: true,
+        request_id: Some("c".into()),
+    };
+    s.playback_state(&state);
+    s.publish(1, 2_000_000_000, b"after");
+    s.time(8_000_000_000);
+    let next = |ws: &mut Ws| loop {
+        if let Message::Binary(b) = ws.read().unwrap() {
+            return b.to_vec();
+        }
+    };
+    assert_eq!(next(&mut ws), protocol::playback_state(&state));
+    assert_eq!(
+        next(&mut ws),
+        protocol::message_data(1, 2_000_000_000, b"after")
+    );
+    assert_eq!(next(&mut ws), protocol::time(8_000_000_000));
+    // A time that goes back (a seek back) is sent as well.
+    s.time(2_000_000_000);
+    assert_eq!(next(&mut ws), protocol::time(2_000_000_000));
+    let mut stranger = connect_at(&s, "/");
+    let info = next_op(&mut stranger, "serverInfo");
+    assert_eq!(info["capabilities"], serde_json::json!(["time"]), "{info}");
+    stranger
+        .send(Message::binary(playback_request(0, 1.0, None, "i")))
+        .unwrap();
+    let status = next_op(&mut stranger, "status");
+    assert!(
+        status["message"]
+            .as_str()
+            .unwrap()
+            .contains("may not control the playback"),
+        "{status}"
+    );
+    assert!(rx.try_recv().is_err(), "nothing refused reaches the owner");
+    drop(rx);
+    ws.send(Message::binary(playback_request(0, 1.0, None, "j")))
+        .unwrap();
+    let status = next_op(&mut ws, "status");
+    assert!(
+        status["message"].as_str().unwrap().contains("ended"),
+        "{status}"
+    );
+}
+
+/// A server without playback says so when asked for it.
+#[test]
+fn playback_control_without_the_capability_is_refused() {
+    let s = server(4);
+    let mut ws = connect(&s, "foxglove.sdk.v1").unwrap();
+    let info = next_op(&mut ws, "serverInfo");
+    assert!(info.get("dataStartTime").is_none());
+    ws.send(Message::binary(playback_request(0, 1.0, None, "x")))
+        .unwrap();
+    let status = next_op(&mut ws, "status");
+    assert!(
+        status["message"]
+            .as_str()
+            .unwrap()
+            .contains("`playbackControl`"),
+        "{status}"
+    );
+}
