@@ -15,7 +15,9 @@ mod recover;
 mod replay;
 mod runs;
 mod sim;
+mod top;
 mod value;
+mod watch;
 
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
@@ -140,6 +142,72 @@ enum Command {
         #[arg(long, default_value_t = 30.0, value_name = "S")]
         timeout_s: f64,
     },
+    /// Shows what each process of a live run is doing, refreshed a few times a second.
+    ///
+    /// Per process: its role, pid, CPU share, resident memory, what it last said it was doing
+    /// and how long ago, its loop (the plant) or reply (an agent host) time p50 / p99 over the
+    /// last second, late ticks (the plant) or missed controls (an agent), how many ticks it is
+    /// behind the plant (the recorder's buffer), and its fault state; above them the run's
+    /// tick, simulated time, ticks/s, formation, coupling and events taken. Keys: s sorts (name, CPU, p99),
+    /// q quits. The figures are the run's own (the plant's and the supervisor's, left in the
+    /// run's directory); watching costs the run nothing but two small file reads.
+    Top {
+        /// The run (see `hmas ps`); default: the only or the newest live run.
+        run: Option<String>,
+        /// Print one snapshot and exit (looking twice, 0.3 s apart, for the CPU shares).
+        #[arg(long)]
+        once: bool,
+        /// With --once: the snapshot as one JSON object (per process `name`, `role`, `pid`,
+        /// `cpu_percent`, `rss_mib`, `tick`, `phase`, `beat_age_ms`, `state`, `external`,
+        /// `loop_us`, `reply_us`, `wake_us` (`p50`, `p99`, `max`), `late_or_missed`,
+        /// `behind`; for the run `tick`, `ticks`, `t`, `ticks_per_s`, `formation`,
+        /// `coupling`, `events`, `late`, `missed`, `rejected`).
+        #[arg(long, requires = "once")]
+        json: bool,
+        /// How often the view is redrawn, ms.
+        #[arg(long, default_value_t = 500, value_name = "MS", value_parser = clap::value_parser!(u64).range(50..=60_000))]
+        interval_ms: u64,
+    },
+    /// Prints a live channel's messages as they go, decoded as `replay cat` prints them.
+    ///
+    /// The channels are a recording's: /hmas/state, /hmas/metrics, /hmas/events,
+    /// /hmas/latency, /foxglove/scene; each message is the very body the run's recording would
+    /// hold for that tick (a watch started at tick 0 numbers them as the file does). The run
+    /// never waits for a watcher: one that falls behind (a slow terminal, a paused pipe)
+    /// misses ticks and says how many at the end. iceoryx2 runs only. Ends with the run,
+    /// after --count messages, or on Ctrl-C.
+    Echo {
+        /// `[RUN] CHANNEL`: the run (see `hmas ps`; default: the only or the newest live run)
+        /// and the channel.
+        #[arg(num_args = 1..=2, value_name = "[RUN] CHANNEL", required = true)]
+        words: Vec<String>,
+        /// One JSON object a line, as `hmas replay cat` prints them (`topic`, `sequence`,
+        /// `log_time`, `publish_time`, `data`); default: the topic, the time and the data.
+        #[arg(long)]
+        json: bool,
+        /// End after this many messages.
+        #[arg(long, short = 'n', value_name = "N")]
+        count: Option<u64>,
+    },
+    /// Prints a live channel's rate once a second: messages per second and the interval's
+    /// min, max, mean and standard deviation.
+    ///
+    /// The intervals are between the plant's publications of the ticks that carry the
+    /// channel's messages, by the plant's clock (not when this process read them), so they
+    /// are the run's own. The run never waits for this watcher. iceoryx2 runs only.
+    Hz {
+        /// `[RUN] CHANNEL`: the run (default: the only or the newest live run) and the
+        /// channel.
+        #[arg(num_args = 1..=2, value_name = "[RUN] CHANNEL", required = true)]
+        words: Vec<String>,
+        /// One JSON object a report (`topic`, `messages`, `hz`, `min_ms`, `max_ms`,
+        /// `mean_ms`, `std_ms`).
+        #[arg(long)]
+        json: bool,
+        /// End after this many reports.
+        #[arg(long, short = 'n', value_name = "N")]
+        count: Option<u64>,
+    },
     /// Prints what the processes of a run wrote on stderr, each line prefixed with its process.
     ///
     /// A live run's logs come from its directory (the last MiB or so of each process); after
@@ -239,6 +307,24 @@ fn main() -> ExitCode {
                     timeout,
                 )
             }),
+        Command::Top {
+            run,
+            once,
+            json,
+            interval_ms,
+        } => top::run(
+            Path::new(hmas_plumbing::DEFAULT_BASE),
+            run.as_deref(),
+            once,
+            json,
+            Duration::from_millis(interval_ms),
+        ),
+        Command::Echo { words, json, count } => {
+            watch::echo(Path::new(hmas_plumbing::DEFAULT_BASE), &words, json, count)
+        }
+        Command::Hz { words, json, count } => {
+            watch::hz(Path::new(hmas_plumbing::DEFAULT_BASE), &words, json, count)
+        }
         Command::Logs { run, role, follow } => logs::run(
             Path::new(hmas_plumbing::DEFAULT_BASE),
             run.as_deref(),

@@ -574,14 +574,15 @@ fn cat(file: &Path, select: &Select) -> Result<ExitCode> {
     print_done(out.flush())
 }
 
-/// One line of `cat`, in the key names and order of the official `mcap cat --json`.
+/// One line of `cat` (and `hmas echo --json`), in the key names and order of the official
+/// `mcap cat --json`.
 #[derive(serde::Serialize)]
-struct Line<'a> {
-    topic: &'a str,
-    sequence: u32,
-    log_time: u64,
-    publish_time: u64,
-    data: Json<'a>,
+pub(crate) struct Line<'a> {
+    pub(crate) topic: &'a str,
+    pub(crate) sequence: u32,
+    pub(crate) log_time: u64,
+    pub(crate) publish_time: u64,
+    pub(crate) data: Json<'a>,
 }
 
 /// The end of a stream to stdout: a reader that went away is not an error.

@@ -263,7 +263,7 @@ impl Encoder {
     }
 
     /// Appends the loop figures `l` (`/hmas/latency`) to `out`.
-    pub(crate) fn latency(&self, l: &Latency, out: &mut Encoded) {
+    pub fn latency(&self, l: &Latency, out: &mut Encoded) {
         let body = proto::Latency {
             tick: l.tick,
             loop_ns: l.loop_ns,

@@ -34,6 +34,7 @@ pub mod run;
 mod senders;
 pub mod services;
 pub mod wait;
+pub mod watch;
 
 pub use iceoryx2;
 pub use link::Processes;

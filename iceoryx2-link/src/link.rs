@@ -147,6 +147,10 @@ impl AgentPorts for AgentLink {
             "notify control.ready",
         )
     }
+
+    fn set_timeout(&mut self, timeout: Duration) {
+        self.bus.set_timeout(timeout);
+    }
 }
 
 /// The plant's ports on iceoryx2.
@@ -180,7 +184,17 @@ struct Record {
     seen: Vec<Control>,
     /// Per agent, whether `seen` is of `tick`.
     fresh: Vec<bool>,
+    /// The same record again for watchers ([`crate::services::names::TAP`]), published while
+    /// one is subscribed: its publisher, its service, and whether one is.
+    tap: (
+        RecordPublisher,
+        PortFactory<[AgentRecord], StateHeaderWire>,
+        bool,
+    ),
 }
+
+/// How often (in ticks) the plant looks whether a watcher subscribed to `tap`.
+const TAP_LOOK: u64 = 64;
 
 /// The agent index of a control slot of a `record` sample that no control ever filled.
 pub const NO_CONTROL: u32 = u32::MAX;
@@ -200,6 +214,7 @@ impl Record {
             tick: 0,
             seen: vec![none; n],
             fresh: vec![false; n],
+            tap: (bus.tap_publisher()?, bus.tap_service()?, false),
         })
     }
 
@@ -215,24 +230,44 @@ impl Record {
 
     /// Publishes State(k) (`header`, `x`) with the controls seen for tick k − 1, and starts
     /// collecting those of tick k.
+    /// Watchers on `tap` get it too (looked for every [`TAP_LOOK`] ticks).
     fn publish(&mut self, header: &StateHeader, x: &[Vec3]) -> Result<(), BusError> {
+        use iceoryx2::service::port_factory::PortFactory as _;
         if self.on {
-            let seen = &self.seen;
-            let mut sample = self
-                .publisher
-                .loan_slice_uninit(x.len())
-                .map_err(|e| BusError::ice("loan record", e))?;
-            *sample.user_header_mut() = StateHeaderWire::new(header);
-            let sample = sample.write_from_fn(|i| AgentRecord {
-                x: AgentState::new(&x[i]),
-                control: ControlWire::new(&seen[i]),
-            });
-            sample.send().map_err(|e| BusError::ice("send record", e))?;
+            send_record(&self.publisher, header, x, &self.seen)?;
+        }
+        let (tap, service, watched) = &mut self.tap;
+        if header.tick.is_multiple_of(TAP_LOOK) || header.stopped() {
+            *watched = service.dynamic_config().number_of_subscribers() > 0;
+        }
+        if *watched {
+            send_record(tap, header, x, &self.seen)?;
         }
         self.tick = header.tick;
         self.fresh.fill(false);
         Ok(())
     }
+}
+
+/// Sends State(k) (`header`, `x`) with the controls `seen` for tick k − 1 on `publisher`.
+fn send_record(
+    publisher: &RecordPublisher,
+    header: &StateHeader,
+    x: &[Vec3],
+    seen: &[Control],
+) -> Result<(), BusError> {
+    let mut sample = publisher
+        .loan_slice_uninit(x.len())
+        .map_err(|e| BusError::ice("loan record", e))?;
+    *sample.user_header_mut() = StateHeaderWire::new(header);
+    let sample = sample.write_from_fn(|i| AgentRecord {
+        x: AgentState::new(&x[i]),
+        control: ControlWire::new(&seen[i]),
+    });
+    sample
+        .send()
+        .map_err(|e| BusError::ice("send record", e))
+        .map(drop)
 }
 
 impl PlantLink {
@@ -498,15 +533,7 @@ impl ObserverPorts for ObserverLink {
         let (records, w) = (&self.records, self.bus.waiting());
         let sample = wait_for(w, &self.ready, w.timeout, "state", || records.receive())?;
         let header = *sample.user_header().get();
-        self.x.clear();
-        self.controls.clear();
-        for r in sample.payload() {
-            self.x.push(r.x.position());
-            let c = r.control.get();
-            if c.agent != NO_CONTROL {
-                self.controls.push(*c);
-            }
-        }
+        unpack(sample.payload(), &mut self.x, &mut self.controls);
         drop(sample);
         if !self.said {
             let joined = |e| BusError::ice("join the publishers", e);
@@ -519,16 +546,41 @@ impl ObserverPorts for ObserverLink {
 
     fn drain(
         &mut self,
-        mut control: impl FnMut(&Control),
-        mut event: impl FnMut(&EventFrame),
+        control: impl FnMut(&Control),
+        event: impl FnMut(&EventFrame),
     ) -> Result<(), LinkError> {
-        self.controls.drain(..).for_each(|c| control(&c));
-        let received = |e| BusError::ice("receive", e);
-        while let Some(e) = self.events.receive().map_err(received)? {
-            event(e.payload().get());
-        }
-        Ok(())
+        drain(&mut self.controls, &self.events, control, event)
     }
+}
+
+/// A record's positions into `x` and the controls it carries into `controls` (what an
+/// observer is shown of a tick).
+pub(crate) fn unpack(records: &[AgentRecord], x: &mut Vec<Vec3>, controls: &mut Vec<Control>) {
+    x.clear();
+    controls.clear();
+    for r in records {
+        x.push(r.x.position());
+        let c = r.control.get();
+        if c.agent != NO_CONTROL {
+            controls.push(*c);
+        }
+    }
+}
+
+/// Hands an observer's `controls` of the last record to `control` and every event that came
+/// on `events` to `event`.
+pub(crate) fn drain(
+    controls: &mut Vec<Control>,
+    events: &EventsSubscriber,
+    mut control: impl FnMut(&Control),
+    mut event: impl FnMut(&EventFrame),
+) -> Result<(), LinkError> {
+    controls.drain(..).for_each(|c| control(&c));
+    let received = |e| BusError::ice("receive", e);
+    while let Some(e) = events.receive().map_err(received)? {
+        event(e.payload().get());
+    }
+    Ok(())
 }
 
 /// Raises the event `label` in the run `bus` belongs to, as a client (what `hmas event` does):

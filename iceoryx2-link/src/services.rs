@@ -88,6 +88,10 @@ pub mod names {
     pub const MODE: &str = "mode";
     /// The automaton's events.
     pub const EVENTS: &str = "events";
+    /// The plant's record of each tick again, for watchers (`hmas echo`, `hmas hz`): slice
+    /// of N [`AgentRecord`](crate::frames::AgentRecord), published only while one is
+    /// subscribed, and overwriting what a watcher has not read, so that it never slows the run.
+    pub const TAP: &str = "tap";
     /// External event requests.
     pub const TRIGGER: &str = "trigger";
     /// Wake-up after a `state` publish.
@@ -200,6 +204,10 @@ impl Limits {
             ..Self::for_agents(n)
         }
     }
+
+    /// The samples a watcher's `tap` subscriber holds ([`names::TAP`]): what it may fall
+    /// behind by before it misses ticks.
+    pub const TAP_BUFFER: usize = 256;
 
     /// The most ticks the recorder's buffer holds in real time: 8 s at 1 kHz.
     pub const RECORD_TICKS: usize = 8192;
@@ -373,6 +381,11 @@ impl Bus {
         &self.waiting
     }
 
+    /// Bounds this process's waits that follow by `timeout`.
+    pub fn set_timeout(&mut self, timeout: Duration) {
+        self.waiting.timeout = timeout;
+    }
+
     /// The process's iceoryx2 node.
     pub fn node(&self) -> &Node<Service> {
         &self.node
@@ -449,7 +462,7 @@ impl Bus {
         name: &str,
         (publishers, subscribers): (usize, usize),
         history: usize,
-        buffer: usize,
+        (buffer, overflow): (usize, bool),
     ) -> Result<PortFactory<[T], H>, BusError>
     where
         T: core::fmt::Debug + iceoryx2::prelude::IceoryxSend + iceoryx2::prelude::ZeroCopySend,
@@ -465,14 +478,33 @@ impl Bus {
             .max_nodes(l.max_nodes())
             .history_size(history)
             .subscriber_max_buffer_size(buffer)
-            .enable_safe_overflow(l.safe_overflow)
+            .enable_safe_overflow(overflow)
             .open_or_create()
             .map_err(|e| BusError::ice(format!("open service {name}"), e))
     }
 
     fn record_service(&self) -> Result<PortFactory<[AgentRecord], StateHeader>, BusError> {
         let l = &self.limits;
-        self.slice_service(names::RECORD, (2, 1), 0, l.record_buffer)
+        let buffer = (l.record_buffer, l.safe_overflow);
+        self.slice_service(names::RECORD, (2, 1), 0, buffer)
+    }
+
+    /// The `tap` service ([`names::TAP`]): one publisher (the plant), the observers as
+    /// subscribers, [`Limits::TAP_BUFFER`] samples each, overwritten when full.
+    pub fn tap_service(&self) -> Result<PortFactory<[AgentRecord], StateHeader>, BusError> {
+        let l = &self.limits;
+        let buffer = (Limits::TAP_BUFFER, true);
+        self.slice_service(names::TAP, (1, l.observers), 0, buffer)
+    }
+
+    /// The `tap` publisher (the plant): slices of exactly N, preallocated.
+    pub fn tap_publisher(&self) -> Result<RecordPublisher, BusError> {
+        self.slice_publisher(self.tap_service()?, self.limits.agents, names::TAP)
+    }
+
+    /// A `tap` subscriber (a watcher).
+    pub fn tap_subscriber(&self) -> Result<RecordSubscriber, BusError> {
+        subscriber(self.tap_service()?, Limits::TAP_BUFFER, names::TAP)
     }
 
     /// The `record` publisher (the plant): slices of exactly N, preallocated; and its
@@ -497,14 +529,16 @@ impl Bus {
 
     fn state_service(&self) -> Result<PortFactory<[AgentState], StateHeader>, BusError> {
         let l = &self.limits;
-        self.slice_service(names::STATE, (2, l.readers()), 1, l.state_buffer)
+        let buffer = (l.state_buffer, l.safe_overflow);
+        self.slice_service(names::STATE, (2, l.readers()), 1, buffer)
     }
 
     /// The `control` service (the plant looks up who publishes on it).
     pub(crate) fn control_service(&self) -> Result<PortFactory<[Control]>, BusError> {
         let l = &self.limits;
         let ports = (l.agents + 1, l.control_readers());
-        self.slice_service(names::CONTROL, ports, 0, l.control_buffer)
+        let buffer = (l.control_buffer, l.safe_overflow);
+        self.slice_service(names::CONTROL, ports, 0, buffer)
     }
 
     /// A `control` publisher (an agent host), for samples of up to `agents` controls.

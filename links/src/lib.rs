@@ -82,11 +82,14 @@ pub enum Capability {
     /// Agents that are processes of the user's own, following docs/protocol.md
     /// (`--external agent:I`).
     OutsideAgents,
+    /// Watchers of a live run that read every tick without slowing it (`hmas echo`, `hmas
+    /// hz`).
+    Watch,
 }
 
 impl Capability {
     /// Every capability.
-    pub const ALL: [Self; 8] = [
+    pub const ALL: [Self; 9] = [
         Self::AgentHosts,
         Self::MultiHost,
         Self::UnderBridge,
@@ -95,6 +98,7 @@ impl Capability {
         Self::OutsideEvents,
         Self::FaultReports,
         Self::OutsideAgents,
+        Self::Watch,
     ];
 
     /// What it is, as a refusal names it ("… cannot …").
@@ -108,6 +112,7 @@ impl Capability {
             Self::OutsideEvents => "take event requests from outside the run",
             Self::FaultReports => "carry the supervisor's fault reports to the recording",
             Self::OutsideAgents => "take agents that are processes of your own (docs/protocol.md)",
+            Self::Watch => "let a watcher read the run's ticks as they go (`hmas echo`, `hmas hz`)",
         }
     }
 }
@@ -141,6 +146,7 @@ impl Link {
                     | OutsideEvents
                     | FaultReports
                     | OutsideAgents
+                    | Watch
             ),
             // The hub takes one agent a connection, and nobody once the run has started.
             Self::Uds => false,
@@ -166,6 +172,7 @@ impl Link {
             (_, MultiHost) => "it reaches this machine only",
             (_, UnderBridge) => "a bridge joins iceoryx2 to zenoh",
             (_, OutsideAgents) => "the agent protocol is defined on iceoryx2's services",
+            (_, Watch) => "only iceoryx2's plant publishes its ticks for watchers",
             _ => "it was not built for it",
         })
     }
@@ -423,10 +430,14 @@ impl Outside<'_> {
     fn bus(&self, name: &str, c: Capability) -> Result<hmas_iceoryx2::services::Bus, OutsideError> {
         self.link.refuse(c)?;
         let limits = hmas_iceoryx2::services::Limits::of(self.mode, self.agents);
-        let waiting = hmas_runtime::wait::Waiting::new(
-            hmas_runtime::wait::WaitStrategy::Block,
-            Duration::from_secs(10),
-        );
+        let waiting = hmas_runtime::wait::Waiting {
+            // A process that handles SIGINT ([`hmas_plumbing::stop`]) ends its waits on it.
+            stop: hmas_plumbing::stop::flag(),
+            ..hmas_runtime::wait::Waiting::new(
+                hmas_runtime::wait::WaitStrategy::Block,
+                Duration::from_secs(10),
+            )
+        };
         let bus = hmas_iceoryx2::services::Bus::new(self.run, name, limits, waiting);
         Ok(bus.map_err(LinkError::from)?)
     }
@@ -443,6 +454,16 @@ pub fn raise(
 ) -> Result<TriggerReply, OutsideError> {
     let bus = to.bus(name, Capability::OutsideEvents)?;
     Ok(hmas_iceoryx2::link::raise(&bus, label, timeout)?)
+}
+
+/// A watcher's ports on the run (`hmas echo`, `hmas hz`): every tick as the recorder is shown
+/// it, read without slowing the run ([`hmas_iceoryx2::watch`]), as node `name`. A link
+/// without [`Capability::Watch`] refuses.
+pub fn watch(to: &Outside, name: &str) -> Result<hmas_iceoryx2::watch::WatchLink, OutsideError> {
+    let mut bus = to.bus(name, Capability::Watch)?;
+    // A run may pause for as long as it likes; the watcher ends with it, or on Ctrl-C.
+    bus.set_timeout(Duration::from_secs(24 * 3600));
+    Ok(hmas_iceoryx2::watch::WatchLink::open(bus).map_err(LinkError::from)?)
 }
 
 /// Reports on a run's `events` that never wait for a reader: the supervisor's and a bridge's,

@@ -1,8 +1,9 @@
 //! hmas-plant — the plant process: the runtime's plant ([`hmas_runtime::plant`]: it owns the
 //! state, paces the ticks — a barrier in lockstep, a period with a deadline in real time — and
 //! integrates with the simulator's own step) over the run's link
-//! ([`hmas_links::Args::over`]), beating to the run's supervisor every tick and leaving its
-//! loop figures in the run's directory for `hmas run`.
+//! ([`hmas_links::Args::over`]), beating to the run's supervisor every tick, leaving its
+//! figures of each second in the run's directory for `hmas top` as it goes
+//! ([`hmas_plumbing::live`]) and its loop figures at the end for `hmas run`.
 
 use hmas_links::Args;
 use hmas_plumbing::{liveness, Loaded};
@@ -27,7 +28,11 @@ pub fn run(
     let outside = run.dir().info().external;
     let mut task = PlantTask::new(model, loaded.hash)
         .reporting(report, pacing.mode)
-        .outside(&outside);
+        .outside(&outside)
+        .live(hmas_plumbing::live::plant_sink(
+            run.dir().clone(),
+            model.clone(),
+        ));
     let plant = Plant {
         task: &mut task,
         readers,

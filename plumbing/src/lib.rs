@@ -31,6 +31,7 @@
 
 pub mod common;
 pub mod external;
+pub mod live;
 pub mod liveness;
 pub mod process;
 pub mod run;

@@ -42,6 +42,15 @@ pub enum Phase {
 }
 
 impl Phase {
+    /// In words: `working`, `waiting`, `done`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Working => "working",
+            Self::Waiting => "waiting",
+            Self::Done => "done",
+        }
+    }
+
     /// The byte on the wire.
     fn code(self) -> u8 {
         match self {

@@ -11,6 +11,8 @@
 //! | `attached/<process>` | each process but the plant, once it took State(0) | nothing: the plant counts them before State(1) |
 //! | `supervisor.sock` | `hmas run` | the socket the processes beat to |
 //! | `plant-stats.json` | the plant, at its end | its [`LoopStats`] |
+//! | `live-plant.json` | the plant, every second | its figures of the last second, for `hmas top` ([`crate::live::PlantLive`]) |
+//! | `live-processes.json` | `hmas run`, five times a second | what it knows of every process, for `hmas top` ([`crate::live::Processes`]) |
 //! | `scenario.toml` | `hmas run` | the run's scenario text (a played recording's, which its processes load) |
 //! | `view-token` | `hmas run --live` | the live view's secret: a viewer with it may raise events |
 //! | `model.json` | `hmas run` | the model as the run's processes hold it, for agents from outside ([`crate::external`]) |

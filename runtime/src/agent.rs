@@ -12,6 +12,7 @@ use crate::ports::{AgentPorts, LinkError};
 use hmas_model::sim::{agent_control, controls_of, AgentControl};
 use hmas_model::{Model, Vec3};
 use std::ops::Range;
+use std::time::Duration;
 
 /// Why an agent stopped short of the horizon.
 #[derive(Debug, thiserror::Error)]
@@ -226,9 +227,26 @@ pub fn run_law(
         ports.controls(std::slice::from_ref(&c))?;
         on_tick(c.tick);
         if task.is_last(c.tick) {
+            await_final(ports, newest);
             return Ok(());
         }
     }
+}
+
+/// How long an agent that answered the horizon waits for the plant's final frame.
+pub const FINAL_WAIT: Duration = Duration::from_secs(1);
+
+/// After the horizon's control: waits at most [`FINAL_WAIT`] for the plant's final frame,
+/// which follows once the plant holds every control of the horizon, so that this process's
+/// exit takes no CPU from an agent still answering or from the plant. (Measured, real time at
+/// 100 Hz with four agent processes on two CPUs: the horizon's tick came after its deadline in
+/// every run, as the first agents to answer tore their processes down; BENCHMARKS.md, "Agents
+/// from outside".) Whatever ends the wait — the frame, the bound, a stop, a plant gone — ends
+/// it: the horizon was answered. (A host across machines never sees the frame: its bridge ends
+/// at the horizon.)
+fn await_final(ports: &mut impl AgentPorts, newest: bool) {
+    ports.set_timeout(FINAL_WAIT);
+    let _ = ports.state(newest, |(h, _)| h.tick);
 }
 
 /// The loop of a host of `tasks` (one or more consecutive agents of one run, as [`hosts`]
@@ -282,6 +300,7 @@ pub fn run(
         let tick = controls[0].tick;
         on_tick(tick);
         if first.is_last(tick) {
+            await_final(ports, newest);
             return Ok(());
         }
     }

@@ -13,7 +13,7 @@ use crate::msg::{
     now_ns, Control, Mode, StateHeader, STATUS_ABORTED, STATUS_RUNNING, STATUS_STOPPED,
 };
 use crate::ports::{LinkError, PlantPorts};
-use crate::stats::{percentiles, LoopStats, WARMUP};
+use crate::stats::{percentiles, LoopStats, Window, WARMUP, WINDOW};
 use core::time::Duration;
 use hmas_model::automaton::ModeState;
 use hmas_model::sim::{plant_step, AgentControl};
@@ -130,8 +130,8 @@ pub struct PlantTask<'m> {
     held: Vec<bool>,
     waiting: usize,
     missed: u32,
-    /// Of `missed`, the controls of agents from outside.
-    missed_outside: u32,
+    /// Of `missed`, each agent's.
+    missed_each: Vec<u32>,
     late: u32,
     rejected: u32,
     /// Told of every control refused that is a fault of its sender ([`Rejection::fault`]).
@@ -141,6 +141,19 @@ pub struct PlantTask<'m> {
     /// Per agent, whether it is a process from outside (docs/protocol.md), whose figures are
     /// kept apart.
     outside: Vec<bool>,
+    /// Where the loop hands its figures of each [`Window`], if anywhere ([`PlantTask::live`]).
+    live: Option<LiveSink>,
+}
+
+/// Takes each [`Window`] of the plant's figures as the loop hands it on; it swaps the
+/// window's contents for an empty one of its own, as roomy (the loop clears what it gets
+/// back, and only ever pushes within its room).
+pub struct LiveSink(pub Box<dyn FnMut(&mut Window) + Send>);
+
+impl core::fmt::Debug for LiveSink {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str("LiveSink")
+    }
 }
 
 impl<'m> PlantTask<'m> {
@@ -163,12 +176,23 @@ impl<'m> PlantTask<'m> {
             held: vec![false; n],
             waiting: n,
             missed: 0,
-            missed_outside: 0,
+            missed_each: vec![0; n],
             late: 0,
             rejected: 0,
             report: |_| {},
             lockstep: true,
             outside: vec![false; n],
+            live: None,
+        }
+    }
+
+    /// The plant, handing its figures of each [`WINDOW`] of the run to `sink` as the loop
+    /// goes (`hmas top`): the loop pushes each tick's and control's times, and once a window
+    /// the window itself.
+    pub fn live(self, sink: LiveSink) -> Self {
+        Self {
+            live: Some(sink),
+            ..self
         }
     }
 
@@ -285,10 +309,22 @@ impl<'m> PlantTask<'m> {
     /// (counted as missed, and the tick as late).
     pub fn fill_missing(&mut self) {
         self.missed += self.waiting as u32;
-        let outside = self.held.iter().zip(&self.outside);
-        self.missed_outside += outside.filter(|&(&held, &o)| o && !held).count() as u32;
+        for (missed, _) in self
+            .missed_each
+            .iter_mut()
+            .zip(&self.held)
+            .filter(|(_, &h)| !h)
+        {
+            *missed += 1;
+        }
         self.late += u32::from(self.waiting > 0);
         self.waiting = 0;
+    }
+
+    /// Of the controls missed, those of agents from outside.
+    fn missed_outside(&self) -> u32 {
+        let each = self.missed_each.iter().zip(&self.outside);
+        each.filter(|(_, &o)| o).map(|(m, _)| m).sum()
     }
 
     /// Every control came, but the plant saw them only after the deadline (it was not running
@@ -363,10 +399,16 @@ struct Meter {
     outside: Option<(Histogram, Histogram)>,
     ticks: u64,
     start: Instant,
+    /// The window being filled and where it goes ([`PlantTask::live`]).
+    live: Option<(Window, LiveSink)>,
 }
 
 impl Meter {
-    fn new(outside: bool) -> Self {
+    fn new(outside: bool, live: Option<LiveSink>, agents: usize) -> Self {
+        let window = Window {
+            span_ns: (now_ns(), 0),
+            ..Window::new(agents)
+        };
         Self {
             tick: histogram(),
             wake: histogram(),
@@ -374,6 +416,7 @@ impl Meter {
             outside: outside.then(|| (histogram(), histogram())),
             ticks: 0,
             start: Instant::now(),
+            live: live.map(|sink| (window, sink)),
         }
     }
 
@@ -384,6 +427,12 @@ impl Meter {
     /// A control held for the state published at `published_ns`, from an agent from outside
     /// or not.
     fn control(&mut self, c: &Control, published_ns: u64, outside: bool) {
+        if let Some((w, _)) = &mut self.live {
+            if c.woke_ns != 0 {
+                let wake = c.woke_ns.saturating_sub(published_ns);
+                w.push_control((c.agent, wake, c.sent_ns.saturating_sub(c.woke_ns)));
+            }
+        }
         if self.measuring() && c.woke_ns != 0 {
             let (wake, reply) = match &mut self.outside {
                 Some((wake, reply)) if outside => (wake, reply),
@@ -394,11 +443,33 @@ impl Meter {
         }
     }
 
-    fn tick(&mut self, loop_ns: u64) {
+    /// The tick of `task` took `loop_ns`, ending at `now_ns`.
+    fn tick(&mut self, loop_ns: u64, now_ns: u64, task: &PlantTask) {
         if self.measuring() {
             self.tick.saturating_record(loop_ns.max(1));
         }
         self.ticks += 1;
+        let Some((w, sink)) = &mut self.live else {
+            return;
+        };
+        w.push_loop(loop_ns);
+        // The formation of the last tick seen, kept in the window between its hand-ons.
+        if task.k > 0 && task.mode.formation != w.formation {
+            w.switches += 1;
+        }
+        w.formation = task.mode.formation;
+        if now_ns.saturating_sub(w.span_ns.0) < WINDOW.as_nanos() as u64 {
+            return;
+        }
+        w.span_ns.1 = now_ns;
+        (w.tick, w.t) = (task.k, task.model.time(task.k));
+        w.coupling = task.mode.coupling;
+        (w.late, w.rejected) = (task.late, task.rejected);
+        w.missed.extend_from_slice(&task.missed_each);
+        let (formation, switches) = (w.formation, w.switches);
+        (sink.0)(w);
+        w.clear();
+        (w.span_ns, w.formation, w.switches) = ((now_ns, 0), formation, switches);
     }
 
     fn stats(&self, task: &PlantTask) -> LoopStats {
@@ -416,7 +487,7 @@ impl Meter {
                 .outside
                 .as_ref()
                 .map(|(wake, reply)| crate::stats::Outside {
-                    missed: task.missed_outside,
+                    missed: task.missed_outside(),
                     wake_us: percentiles(wake),
                     reply_us: percentiles(reply),
                 }),
@@ -449,7 +520,8 @@ pub fn run(
     if let Err(e) = ports.await_peers(readers) {
         return (Err(e), LoopStats::default());
     }
-    let mut meter = Meter::new(task.outside.contains(&true));
+    let outside = task.outside.contains(&true);
+    let mut meter = Meter::new(outside, task.live.take(), task.model.agents());
     // Real time: when State(1) went out, the clock of every later tick (see `bound`).
     let mut clock: Option<Instant> = None;
     let mut loop_ns = 0;
@@ -499,11 +571,12 @@ pub fn run(
             }
             Err(e) => break Err(e),
         };
-        loop_ns = now_ns().saturating_sub(t0);
+        let now = now_ns();
+        loop_ns = now.saturating_sub(t0);
         if complete && on_the_clock && loop_ns > bound.as_nanos() as u64 {
             task.overran();
         }
-        meter.tick(loop_ns);
+        meter.tick(loop_ns, now, task);
         on_tick(task.tick(), task.missed);
         if task.at_horizon() {
             break Ok(End::Horizon);

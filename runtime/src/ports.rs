@@ -53,6 +53,9 @@ pub trait AgentPorts {
     fn state<R>(&mut self, newest: bool, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError>;
     /// Sends the hosted agents' controls of one tick, waking the plant once.
     fn controls(&mut self, c: &[Control]) -> Result<(), LinkError>;
+    /// Bounds the waits that follow by `timeout` instead of the one the ports were opened
+    /// with (an agent that answered the horizon waits only a short while for the final frame).
+    fn set_timeout(&mut self, timeout: Duration);
 }
 
 /// The plant's ports: the states out, the controls and the mode in, and the start barrier.

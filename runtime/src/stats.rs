@@ -72,3 +72,80 @@ pub struct Outside {
     /// The agent has State(k) → it sends Control(k).
     pub reply_us: Percentiles,
 }
+
+/// How long a [`Window`] of the plant's figures is: `hmas top` shows the last one.
+pub const WINDOW: core::time::Duration = core::time::Duration::from_secs(1);
+
+/// What the plant saw over the last [`WINDOW`] of its run, raw: the loop only pushes onto it
+/// and hands it on whole ([`crate::plant::PlantTask::live`]); whoever takes it sums it up
+/// (the plant process, on a thread of its own, for `hmas top`).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Window {
+    /// The last tick of the window.
+    pub tick: u64,
+    /// Its simulated time, s.
+    pub t: f64,
+    /// The mode in force: formation and coupling indices.
+    pub formation: u32,
+    /// The coupling index.
+    pub coupling: u32,
+    /// The clock ([`crate::msg::now_ns`]) when the window began and ended.
+    pub span_ns: (u64, u64),
+    /// The loop latency of each tick of the window, ns (the first [`Window::TICKS`]).
+    pub loops: Vec<u64>,
+    /// Per control held in the window: its agent, its wake-up and its reply, ns (the first
+    /// [`Window::controls_of`]).
+    pub controls: Vec<(u32, u64, u64)>,
+    /// Since the start of the run: late ticks, rejected controls, and each agent's missed
+    /// controls.
+    pub late: u32,
+    /// Controls rejected since the start.
+    pub rejected: u32,
+    /// Times the formation changed since the start (the events the automaton took).
+    pub switches: u32,
+    /// Each agent's controls missed since the start (real time).
+    pub missed: Vec<u32>,
+}
+
+impl Window {
+    /// The most ticks' loop times a window holds: at a faster rate, the first ones of each
+    /// window.
+    pub const TICKS: usize = 16_384;
+
+    /// The most controls' times a window of `n` agents holds: at least 256 an agent.
+    pub fn controls_of(n: usize) -> usize {
+        Self::TICKS.max(256 * n)
+    }
+
+    /// An empty window with room for the samples of `n` agents, so that the loop never grows
+    /// it (it pushes only while there is room: [`Window::push_loop`]).
+    pub fn new(n: usize) -> Self {
+        Self {
+            loops: Vec::with_capacity(Self::TICKS),
+            controls: Vec::with_capacity(Self::controls_of(n)),
+            missed: Vec::with_capacity(n),
+            ..Self::default()
+        }
+    }
+
+    /// Notes a tick's loop time, if there is room.
+    pub fn push_loop(&mut self, ns: u64) {
+        if self.loops.len() < self.loops.capacity() {
+            self.loops.push(ns);
+        }
+    }
+
+    /// Notes a control's agent, wake-up and reply, if there is room.
+    pub fn push_control(&mut self, c: (u32, u64, u64)) {
+        if self.controls.len() < self.controls.capacity() {
+            self.controls.push(c);
+        }
+    }
+
+    /// Empties it for the next stretch, keeping its buffers.
+    pub fn clear(&mut self) {
+        self.loops.clear();
+        self.controls.clear();
+        self.missed.clear();
+    }
+}

@@ -163,6 +163,10 @@ impl AgentPorts for AgentThread {
         }
         Ok(())
     }
+
+    fn set_timeout(&mut self, timeout: Duration) {
+        self.waiting.timeout = timeout;
+    }
 }
 
 /// The plant's ports.

@@ -428,6 +428,7 @@ fn host<T: Send, E: std::fmt::Display + Send>(
         startup: config.startup,
         holding: None,
         suspects: Default::default(),
+        published: None,
         faults: Faults::open(&run, config, n)?,
         outside: outside::Outside::new(&run, config, &loaded.hash),
         launch: Launch {

@@ -210,6 +210,9 @@ const DONE_GRACE: Duration = Duration::from_secs(60);
 /// How often the supervisor looks at its children.
 const LOOK: Duration = Duration::from_millis(10);
 
+/// How often the supervisor leaves the processes' live figures for `hmas top`.
+const PUBLISH: Duration = Duration::from_millis(200);
+
 /// The liveness bound of `config`: its own, or 100 ms in lockstep and the larger of
 /// 100 ms and five periods in real time.
 pub(crate) fn liveness_bound(config: &Config, dt: f64) -> Duration {
@@ -301,6 +304,8 @@ pub(crate) struct Watching<'a> {
     pub(crate) holding: Option<(String, Instant)>,
     /// Runnable processes found silent, by pid.
     pub(crate) suspects: std::collections::BTreeMap<u32, Suspect>,
+    /// When the processes' live figures were last left for `hmas top` ([`PUBLISH`]).
+    pub(crate) published: Option<Instant>,
     /// Where actions are reported.
     pub(crate) faults: Faults,
     /// The agents from outside: their claims, checked, and how long they may take to attach.
@@ -513,6 +518,45 @@ impl Watching<'_> {
         Some(Stop::Fault(f))
     }
 
+    /// Leaves what the supervisor knows of every process for `hmas top`
+    /// ([`hmas_plumbing::live::Processes`]), at most every [`PUBLISH`].
+    fn publish(&mut self, procs: &[Proc]) {
+        use hmas_plumbing::live::{ProcessLive, Processes};
+        if self.published.is_some_and(|t| t.elapsed() < PUBLISH) {
+            return;
+        }
+        self.published = Some(Instant::now());
+        let holding = self.holding.as_ref().map(|(name, _)| name.as_str());
+        let processes = procs
+            .iter()
+            .map(|p| {
+                let seen = self.watch.seen(&p.name);
+                let state = match p.status {
+                    Some(s) if s.success() => "ended".to_owned(),
+                    Some(s) => format!("ended ({s})"),
+                    None if holding == Some(p.name.as_str()) => "held".to_owned(),
+                    None if p.restarts > 0 => format!("ok (restarted {}×)", p.restarts),
+                    None => "ok".to_owned(),
+                };
+                ProcessLive {
+                    name: p.name.clone(),
+                    pid: p.pid().unwrap_or(0),
+                    tick: seen.as_ref().map_or(0, |s| s.beat.tick),
+                    phase: seen
+                        .as_ref()
+                        .map_or("starting", |s| s.beat.phase.name())
+                        .to_owned(),
+                    beat_age_ms: seen.as_ref().map_or(0.0, |s| s.ago.as_secs_f64() * 1e3),
+                    state,
+                    external: p.external(),
+                }
+            })
+            .collect();
+        let snapshot = Processes { processes };
+        let dir = self.launch.run.dir();
+        let _ = hmas_plumbing::live::write(dir, hmas_plumbing::live::PROCESSES, &snapshot);
+    }
+
     /// The last tick `name` beat with.
     fn tick_of(&self, name: &str) -> u64 {
         self.watch.seen(name).map_or(0, |s| s.beat.tick)
@@ -636,6 +680,7 @@ pub(crate) fn supervise(
         if stop.is_none() {
             stop = watching.look(procs);
         }
+        watching.publish(procs);
         if let Some(p) = &watching.launch.config.progress {
             p.set_tick(watching.tick_of("plant"), watching.misses_of("plant"));
         }

@@ -947,6 +947,9 @@ impl<P: AgentPorts> AgentPorts for Counting<P> {
     fn controls(&mut self, c: &[Control]) -> Result<(), LinkError> {
         self.ports.controls(c)
     }
+    fn set_timeout(&mut self, timeout: Duration) {
+        self.ports.set_timeout(timeout);
+    }
 }
 
 /// Only the link between machines cuts a host's states to what its agents can reach, so this

@@ -11,6 +11,7 @@ use hmas_runtime::ports::{AgentPorts, CoordinatorPorts, ObserverPorts, StateView
 use hmas_runtime::wait::Waiting;
 use hmas_runtime::LinkError;
 use std::path::Path;
+use std::time::Duration;
 
 /// Waits for the next state from `plant` (with `newest`, the newest of those that are in),
 /// hands it to `f` and consumes it; every other frame before it goes to `other`.
@@ -90,6 +91,10 @@ impl AgentPorts for AgentLink {
             wire::put(&mut self.out, Kind::Control, &[bytemuck::bytes_of(c)]);
         }
         self.plant.send(&self.waiting, &self.out, "state")
+    }
+
+    fn set_timeout(&mut self, timeout: Duration) {
+        self.waiting.timeout = timeout;
     }
 }
 

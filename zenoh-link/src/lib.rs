@@ -511,6 +511,10 @@ impl AgentPorts for AgentLink {
         let bytes: &[u8] = bytemuck::cast_slice(c);
         self.control.put(bytes.to_vec()).wait().map_err(transport)
     }
+
+    fn set_timeout(&mut self, timeout: Duration) {
+        self.waiting.timeout = timeout;
+    }
 }
 
 /// A host of a bridge's plant side: its process name and its agents.
