@@ -493,11 +493,14 @@ impl CoordinatorPorts for CoordinatorLink {
 }
 
 /// An observer's ports on iceoryx2: the recorder's. It reads the plant's `record` (State(k)
-/// with every Control(k − 1), one sample a tick, in a buffer deep enough in real time that a
-/// recorder held or stopped for seconds loses nothing) and the automaton's `events`.
+/// with every Control(k − 1), one sample a tick, in a buffer deep enough that a recorder held
+/// or stopped for seconds loses nothing, and that it may read in batches) and the automaton's
+/// `events`. It looks for records every [`RECORD_LOOK`], sleeping between, rather than being
+/// woken by each state: woken with the agents by every State(k), it took a CPU from them at the
+/// moment they answer (the loop 1.27 × slower with a recorder, `--live` alone as much as
+/// `--out`: BENCHMARKS.md, "Recording overhead").
 pub struct ObserverLink {
     records: RecordSubscriber,
-    ready: Listener,
     events: EventsSubscriber,
     /// The last record's positions, contiguous (the state the observer is shown).
     x: Vec<Vec3>,
@@ -514,7 +517,6 @@ impl ObserverLink {
         let n = bus.limits().agents;
         let link = Self {
             records: bus.record_subscriber()?,
-            ready: bus.listener(Ready::State)?,
             events: bus.events_subscriber()?,
             x: Vec::with_capacity(n),
             controls: Vec::with_capacity(n),
@@ -531,7 +533,10 @@ impl ObserverPorts for ObserverLink {
     /// published), before it says it is attached.
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
         let (records, w) = (&self.records, self.bus.waiting());
-        let sample = wait_for(w, &self.ready, w.timeout, "state", || records.receive())?;
+        let received = |e| LinkError::from(BusError::ice("receive record", e));
+        let sample = napping(w, RECORD_LOOK, "state", || {
+            records.receive().map_err(received)
+        })?;
         let header = *sample.user_header().get();
         unpack(sample.payload(), &mut self.x, &mut self.controls);
         drop(sample);
@@ -551,6 +556,29 @@ impl ObserverPorts for ObserverLink {
     ) -> Result<(), LinkError> {
         drain(&mut self.controls, &self.events, control, event)
     }
+}
+
+/// How long the recorder sleeps between looks at `record` when nothing is there: at 80 000
+/// ticks a second, 40 ticks a look, well within the buffer ([`Limits::record_buffer`]).
+pub const RECORD_LOOK: Duration = Duration::from_micros(500);
+
+/// Waits as `w` does (its timeout, its stop flag, its beats), but by looking with `poll` every
+/// `look` and sleeping between, whatever `w`'s strategy: for a reader off the tick's path,
+/// which must neither be woken by every sample nor spin beside the processes on it.
+pub(crate) fn napping<T>(
+    w: &Waiting,
+    look: Duration,
+    what: &'static str,
+    poll: impl FnMut() -> Result<Option<T>, LinkError>,
+) -> Result<T, LinkError> {
+    let sleeping = Waiting {
+        strategy: hmas_runtime::wait::WaitStrategy::Block,
+        ..w.clone()
+    };
+    sleeping.until(w.timeout, what, poll, |_| {
+        std::thread::sleep(look);
+        Ok(())
+    })
 }
 
 /// A record's positions into `x` and the controls it carries into `controls` (what an

@@ -152,8 +152,10 @@ pub struct Limits {
     pub backpressure_timeout: Duration,
     /// Buffer of a `state` subscriber (agents need 1–2).
     pub state_buffer: usize,
-    /// Buffer of the `record` subscriber, the recorder's: in real time, how many ticks a
-    /// recorder may fall behind (held, stopped, slow) and lose none ([`Limits::real_time`]).
+    /// Buffer of the `record` subscriber, the recorder's: how many ticks a recorder may fall
+    /// behind (held, stopped, slow, or between two looks: it reads in batches) before the plant
+    /// waits for it (lockstep) or it loses ticks (real time): [`Limits::RECORD_TICKS`], or as
+    /// many as fit in [`Limits::RECORD_BYTES`] for large N.
     pub record_buffer: usize,
     /// Buffer of a `control` subscriber, per publisher: ten ticks of one host's sample (the
     /// recorder may lag the plant by the `state` buffer, eight ticks).
@@ -177,7 +179,7 @@ impl Limits {
             safe_overflow: false,
             backpressure_timeout: Duration::from_secs(24 * 3600),
             state_buffer: 8,
-            record_buffer: 8,
+            record_buffer: Self::record_ticks(n),
             control_buffer: 12,
             mode_buffer: 8,
             events_buffer: 64,
@@ -192,24 +194,28 @@ impl Limits {
         }
     }
 
-    /// The real-time limits for `n` agents: overflow overwrites instead of waiting, and the
-    /// recorder's buffer holds [`Limits::RECORD_TICKS`] ticks, or as many as fit in
-    /// [`Limits::RECORD_BYTES`] for large N.
+    /// The real-time limits for `n` agents: overflow overwrites instead of waiting.
     pub fn real_time(n: usize) -> Self {
-        let sample =
-            core::mem::size_of::<StateHeader>() + n.max(1) * core::mem::size_of::<AgentRecord>();
         Self {
             safe_overflow: true,
-            record_buffer: (Self::RECORD_BYTES / sample).clamp(8, Self::RECORD_TICKS),
             ..Self::for_agents(n)
         }
+    }
+
+    /// The recorder's buffer for `n` agents: [`Limits::RECORD_TICKS`], or as many ticks as fit
+    /// in [`Limits::RECORD_BYTES`].
+    fn record_ticks(n: usize) -> usize {
+        let sample =
+            core::mem::size_of::<StateHeader>() + n.max(1) * core::mem::size_of::<AgentRecord>();
+        (Self::RECORD_BYTES / sample).clamp(8, Self::RECORD_TICKS)
     }
 
     /// The samples a watcher's `tap` subscriber holds ([`names::TAP`]): what it may fall
     /// behind by before it misses ticks.
     pub const TAP_BUFFER: usize = 256;
 
-    /// The most ticks the recorder's buffer holds in real time: 8 s at 1 kHz.
+    /// The most ticks the recorder's buffer holds: 8 s at 1 kHz in real time, 0.1 s of a
+    /// lockstep run at full speed.
     pub const RECORD_TICKS: usize = 8192;
 
     /// The most bytes of samples the recorder's buffer holds in real time (shared memory the

@@ -6,7 +6,7 @@
 //! that falls behind sees a gap in the ticks. It joins no barrier (the run does not wait for
 //! it, nor count it).
 
-use crate::link::{drain, unpack};
+use crate::link::{drain, napping, unpack};
 use crate::services::{Bus, EventsSubscriber, RecordSubscriber};
 use crate::BusError;
 use hmas_model::Vec3;
@@ -54,12 +54,7 @@ impl ObserverPorts for WatchLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
         let (records, w) = (&self.records, self.bus.waiting());
         let received = |e| LinkError::from(BusError::ice("receive tap", e));
-        let poll = || records.receive().map_err(received);
-        let nap = |_| {
-            std::thread::sleep(LOOK);
-            Ok(())
-        };
-        let sample = w.until(w.timeout, "state", poll, nap)?;
+        let sample = napping(w, LOOK, "state", || records.receive().map_err(received))?;
         let header = *sample.user_header().get();
         unpack(sample.payload(), &mut self.x, &mut self.controls);
         drop(sample);
