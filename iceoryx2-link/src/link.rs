@@ -502,6 +502,10 @@ impl CoordinatorPorts for CoordinatorLink {
 pub struct ObserverLink {
     records: RecordSubscriber,
     events: EventsSubscriber,
+    /// The events taken off `events` at every look, so that the coordinator never waits for a
+    /// recorder whose records lag (lockstep: up to the record buffer behind); handed on by
+    /// [`ObserverPorts::drain`].
+    early: Vec<EventFrame>,
     /// The last record's positions, contiguous (the state the observer is shown).
     x: Vec<Vec3>,
     /// The last record's controls, for [`ObserverPorts::drain`].
@@ -518,6 +522,7 @@ impl ObserverLink {
         let link = Self {
             records: bus.record_subscriber()?,
             events: bus.events_subscriber()?,
+            early: Vec::new(),
             x: Vec::with_capacity(n),
             controls: Vec::with_capacity(n),
             said: false,
@@ -534,7 +539,9 @@ impl ObserverPorts for ObserverLink {
     fn state<R>(&mut self, f: impl FnOnce(StateView) -> R) -> Result<R, LinkError> {
         let (records, w) = (&self.records, self.bus.waiting());
         let received = |e| LinkError::from(BusError::ice("receive record", e));
+        let (events, early) = (&self.events, &mut self.early);
         let sample = napping(w, RECORD_LOOK, "state", || {
+            drain(&mut Vec::new(), events, |_| {}, |e| early.push(*e))?;
             records.receive().map_err(received)
         })?;
         let header = *sample.user_header().get();
@@ -552,8 +559,9 @@ impl ObserverPorts for ObserverLink {
     fn drain(
         &mut self,
         control: impl FnMut(&Control),
-        event: impl FnMut(&EventFrame),
+        mut event: impl FnMut(&EventFrame),
     ) -> Result<(), LinkError> {
+        self.early.drain(..).for_each(|e| event(&e));
         drain(&mut self.controls, &self.events, control, event)
     }
 }

@@ -37,7 +37,11 @@ fn two_hundred_concurrent_events_each_get_an_answer() {
     let children: Vec<_> = (0..200)
         .map(|_| {
             Command::new(hmas_bin())
+                // 200 processes joining iceoryx2 at once keep two CPUs busy for seconds, and
+                // the coordinator answers in turn: the default 5 s for an answer is about a
+                // stalled run, not about this (seen: 1 in 3 runs timed out).
                 .args(["event", "no-such-event", "--run", &run.id])
+                .args(["--timeout-ms", "30000"])
                 .stdout(Stdio::piped())
                 .stderr(Stdio::piped())
                 .spawn()
