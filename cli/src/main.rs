@@ -177,10 +177,8 @@ enum Command {
     /// misses ticks and says how many at the end. iceoryx2 runs only. Ends with the run,
     /// after --count messages, or on Ctrl-C.
     Echo {
-        /// `[RUN] CHANNEL`: the run (see `hmas ps`; default: the only or the newest live run)
-        /// and the channel.
-        #[arg(num_args = 1..=2, value_name = "[RUN] CHANNEL", required = true)]
-        words: Vec<String>,
+        #[command(flatten)]
+        channel: watch::LiveChannel,
         /// One JSON object a line, as `hmas replay cat` prints them (`topic`, `sequence`,
         /// `log_time`, `publish_time`, `data`); default: the topic, the time and the data.
         #[arg(long)]
@@ -196,10 +194,8 @@ enum Command {
     /// channel's messages, by the plant's clock (not when this process read them), so they
     /// are the run's own. The run never waits for this watcher. iceoryx2 runs only.
     Hz {
-        /// `[RUN] CHANNEL`: the run (default: the only or the newest live run) and the
-        /// channel.
-        #[arg(num_args = 1..=2, value_name = "[RUN] CHANNEL", required = true)]
-        words: Vec<String>,
+        #[command(flatten)]
+        channel: watch::LiveChannel,
         /// One JSON object a report (`topic`, `messages`, `hz`, `min_ms`, `max_ms`,
         /// `mean_ms`, `std_ms`).
         #[arg(long)]
@@ -319,12 +315,26 @@ fn main() -> ExitCode {
             json,
             Duration::from_millis(interval_ms),
         ),
-        Command::Echo { words, json, count } => {
-            watch::echo(Path::new(hmas_plumbing::DEFAULT_BASE), &words, json, count)
-        }
-        Command::Hz { words, json, count } => {
-            watch::hz(Path::new(hmas_plumbing::DEFAULT_BASE), &words, json, count)
-        }
+        Command::Echo {
+            channel,
+            json,
+            count,
+        } => watch::echo(
+            Path::new(hmas_plumbing::DEFAULT_BASE),
+            &channel,
+            json,
+            count,
+        ),
+        Command::Hz {
+            channel,
+            json,
+            count,
+        } => watch::hz(
+            Path::new(hmas_plumbing::DEFAULT_BASE),
+            &channel,
+            json,
+            count,
+        ),
         Command::Logs { run, role, follow } => logs::run(
             Path::new(hmas_plumbing::DEFAULT_BASE),
             run.as_deref(),

@@ -11,8 +11,17 @@ use std::path::Path;
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
+/// Which live channel `echo` and `hz` read.
+#[derive(clap::Args, Debug)]
+pub struct LiveChannel {
+    /// `[RUN] CHANNEL`: the run (see `hmas ps`; default: the only or the newest live run) and
+    /// the channel.
+    #[arg(num_args = 1..=2, value_name = "[RUN] CHANNEL", required = true)]
+    words: Vec<String>,
+}
+
 /// `[RUN] CHANNEL` as given: the run (none: the only or newest live one) and the channel.
-pub fn run_and_channel(words: &[String]) -> Result<(Option<&str>, &'static str)> {
+fn run_and_channel(words: &[String]) -> Result<(Option<&str>, &'static str)> {
     let (run, channel) = match words {
         [channel] => (None, channel),
         [run, channel] => (Some(run.as_str()), channel),
@@ -46,8 +55,8 @@ fn missed(w: &hmas_top::watch::Watched) {
 }
 
 /// `hmas echo [RUN] CHANNEL [--json] [--count N]`.
-pub fn echo(base: &Path, words: &[String], json: bool, count: Option<u64>) -> Result<ExitCode> {
-    let (run, topic) = run_and_channel(words)?;
+pub fn echo(base: &Path, live: &LiveChannel, json: bool, count: Option<u64>) -> Result<ExitCode> {
+    let (run, topic) = run_and_channel(&live.words)?;
     let id = crate::runs::live_or_newest(base, run)?;
     hmas_plumbing::stop::handle_termination()?;
     let channel = channel(topic);
@@ -155,8 +164,8 @@ const REPORT_EVERY: Duration = Duration::from_secs(1);
 
 /// `hmas hz [RUN] CHANNEL [--json] [--count N]`: a report a second of the window since the
 /// last one (its first message the last of the window before).
-pub fn hz(base: &Path, words: &[String], json: bool, count: Option<u64>) -> Result<ExitCode> {
-    let (run, topic) = run_and_channel(words)?;
+pub fn hz(base: &Path, live: &LiveChannel, json: bool, count: Option<u64>) -> Result<ExitCode> {
+    let (run, topic) = run_and_channel(&live.words)?;
     let id = crate::runs::live_or_newest(base, run)?;
     hmas_plumbing::stop::handle_termination()?;
     let mut times: Vec<u64> = Vec::new();

@@ -96,14 +96,7 @@ impl PlantLive {
     /// The figures of window `w` of a run of `model` (`w`'s buffers are sorted in place).
     pub fn of(model: &Model, w: &mut Window) -> Self {
         let window_s = w.span_ns.1.saturating_sub(w.span_ns.0) as f64 / 1e9;
-        let name = |names: Vec<&str>, i: u32| names.get(i as usize).map_or("?", |n| n).to_owned();
-        let formations = model.formations.iter().map(|f| f.name.as_str()).collect();
-        let couplings = model
-            .coupling
-            .matrices
-            .iter()
-            .map(|m| m.name.as_str())
-            .collect();
+        let of = |name: Option<&String>| name.map_or("?", |n| n).to_owned();
         w.controls.sort_unstable_by_key(|&(agent, ..)| agent);
         let agents = (0..model.agents()).map(|i| agent(i, w)).collect::<Vec<_>>();
         Self {
@@ -113,8 +106,12 @@ impl PlantLive {
             dt: model.dt,
             ticks_per_s: w.loops.len() as f64 / window_s.max(1e-9),
             window_s,
-            formation: name(formations, w.formation),
-            coupling: name(couplings, w.coupling),
+            formation: of(model.formations.get(w.formation as usize).map(|f| &f.name)),
+            coupling: of(model
+                .coupling
+                .matrices
+                .get(w.coupling as usize)
+                .map(|m| &m.name)),
             loop_us: Spread::of(&mut w.loops),
             late: w.late,
             rejected: w.rejected,
@@ -188,6 +185,7 @@ pub fn read<T: for<'de> Deserialize<'de>>(dir: &RunDir, name: &str) -> Option<T>
 /// exchange, so that neither allocates once warm. The loop never waits: a window the thread
 /// is not ready for is dropped (the next one replaces it a [`WINDOW`](hmas_runtime::stats::WINDOW) later).
 pub fn plant_sink(dir: RunDir, model: Model) -> LiveSink {
+    let agents = model.agents();
     let (full, windows) = crossbeam::channel::bounded::<Window>(1);
     let (empty, emptied) = crossbeam::channel::bounded::<Window>(2);
     let spawned = std::thread::Builder::new()
@@ -204,10 +202,8 @@ pub fn plant_sink(dir: RunDir, model: Model) -> LiveSink {
         if !on {
             return;
         }
-        // Once warm, a window the thread emptied; until then one made as roomy (`missed` has
-        // room for one an agent).
-        let n = w.missed.capacity();
-        let mut spare = emptied.try_recv().unwrap_or_else(|_| Window::new(n));
+        // Once warm, a window the thread emptied; until then one made as roomy.
+        let mut spare = emptied.try_recv().unwrap_or_else(|_| Window::new(agents));
         std::mem::swap(w, &mut spare);
         // `spare` is now the full window; if the thread is busy it is dropped.
         let _ = full.try_send(spare);

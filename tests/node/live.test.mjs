@@ -13,7 +13,6 @@
 
 import { spawn } from "node:child_process";
 import fs from "node:fs/promises";
-import net from "node:net";
 import path from "node:path";
 import os from "node:os";
 import { after, test } from "node:test";
@@ -23,6 +22,7 @@ import { fileURLToPath } from "node:url";
 import wsProtocol from "@foxglove/ws-protocol"; // CommonJS: no named exports for ESM
 import WebSocket from "ws";
 
+import { accepts, freePort } from "./net.mjs";
 import { parseProtobufSchema } from "./lichtblick.mjs";
 
 const { FoxgloveClient } = wsProtocol;
@@ -34,28 +34,11 @@ const HMAS = process.env.HMAS_BIN ?? path.join(REPO, "target", "debug", "hmas");
 const SCENARIO = path.join(REPO, "scenarios", "paper-fig8.toml");
 const TOPICS = ["/foxglove/scene", "/hmas/state", "/hmas/metrics", "/hmas/events"];
 
-/** A free TCP port on loopback. */
-async function freePort() {
-  return await new Promise((resolve, reject) => {
-    const s = net.createServer();
-    s.on("error", reject);
-    s.listen(0, "127.0.0.1", () => {
-      const { port } = s.address();
-      s.close(() => resolve(port));
-    });
-  });
-}
-
 /** Resolves once something accepts TCP connections on `port` (within `ms`). */
 async function listening(port, ms, child) {
   const start = Date.now();
   for (;;) {
-    const ok = await new Promise((resolve) => {
-      const c = net.connect(port, "127.0.0.1");
-      c.on("connect", () => (c.destroy(), resolve(true)));
-      c.on("error", () => resolve(false));
-    });
-    if (ok) return;
+    if (await accepts(port)) return;
     if (child.exitCode !== null) throw new Error(`hmas run ended (${child.exitCode}) before the view listened`);
     if (Date.now() - start > ms) throw new Error(`nothing listens on ${port} after ${ms} ms`);
     await new Promise((r) => setTimeout(r, 50));

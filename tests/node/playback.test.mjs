@@ -13,7 +13,6 @@
 
 import { spawn } from "node:child_process";
 import fs from "node:fs/promises";
-import net from "node:net";
 import os from "node:os";
 import path from "node:path";
 import { after, test } from "node:test";
@@ -23,6 +22,7 @@ import { fileURLToPath } from "node:url";
 import wsProtocol from "@foxglove/ws-protocol"; // CommonJS: no named exports for ESM
 import WebSocket from "ws";
 
+import { accepts, freePort } from "./net.mjs";
 import { parseProtobufSchema } from "./lichtblick.mjs";
 
 const { FoxgloveClient } = wsProtocol;
@@ -65,29 +65,13 @@ function playbackState(data) {
   };
 }
 
-async function freePort() {
-  return await new Promise((resolve, reject) => {
-    const s = net.createServer();
-    s.on("error", reject);
-    s.listen(0, "127.0.0.1", () => {
-      const { port } = s.address();
-      s.close(() => resolve(port));
-    });
-  });
-}
-
 /** Resolves with the live view's URL once hmas has printed it and the view listens. */
 async function liveUrl(child, out, port) {
   const start = Date.now();
   for (;;) {
     const m = out.stderr.match(/live view: (ws:\/\/127\.0\.0\.1:\d+\/\?token=[0-9a-f]{32})/);
     if (m) {
-      const ok = await new Promise((resolve) => {
-        const c = net.connect(port, "127.0.0.1");
-        c.on("connect", () => (c.destroy(), resolve(true)));
-        c.on("error", () => resolve(false));
-      });
-      if (ok) return m[1];
+      if (await accepts(port)) return m[1];
     }
     if (child.exitCode !== null) throw new Error(`hmas ended (${child.exitCode}):\n${out.stderr}`);
     if (Date.now() - start > 30_000) throw new Error(`no live view after 30 s:\n${out.stderr}`);

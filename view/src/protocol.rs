@@ -542,7 +542,7 @@ pub fn parse_binary(b: &[u8]) -> Result<ClientOp, Refusal> {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
 
     #[test]
@@ -665,7 +665,12 @@ mod tests {
     }
 
     /// A Playback Control Request as the Foxglove SDK writes one.
-    fn playback_request(command: u8, speed: f32, seek: Option<u64>, id: &str) -> Vec<u8> {
+    pub(crate) fn playback_request(
+        command: u8,
+        speed: f32,
+        seek: Option<u64>,
+        id: &str,
+    ) -> Vec<u8> {
         let mut b = vec![OP_PLAYBACK_CONTROL_REQUEST, command];
         b.extend_from_slice(&speed.to_le_bytes());
         b.push(u8::from(seek.is_some()));

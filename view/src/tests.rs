@@ -1,6 +1,7 @@
 //! The server over real loopback sockets, with tungstenite's client on the other side.
 
 use super::*;
+use crate::protocol::tests::playback_request;
 use serde_json::Value;
 use std::net::TcpStream;
 use std::time::{Duration, Instant};
@@ -494,17 +495,6 @@ fn half_open_connections_hold_few_threads_for_a_bounded_time() {
         start.elapsed()
     );
     drop(idle);
-}
-
-/// A Playback Control Request as the Foxglove SDK writes one.
-fn playback_request(command: u8, speed: f32, seek: Option<u64>, id: &str) -> Vec<u8> {
-    let mut b = vec![protocol::OP_PLAYBACK_CONTROL_REQUEST, command];
-    b.extend_from_slice(&speed.to_le_bytes());
-    b.push(u8::from(seek.is_some()));
-    b.extend_from_slice(&seek.unwrap_or(0).to_le_bytes());
-    b.extend_from_slice(&(id.len() as u32).to_le_bytes());
-    b.extend_from_slice(id.as_bytes());
-    b
 }
 
 /// Playback control: the range in the server info, requests to the owner (a seek outside the
